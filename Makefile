@@ -1,0 +1,41 @@
+# shmp: every set-up step lives here. Two commands on a fresh machine:
+#   make demo    environment + synthetic data + model + report
+#   make test    environment + the whole test suite
+PYTHON ?= python3.11
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+SHMP   := $(VENV)/bin/shmp
+PRESET ?= demo
+DATA   ?= data_synth/$(PRESET)
+JOBS   ?= 2
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
+
+.PHONY: venv demo test bench known novel features table22 table33 clean data default-model
+
+$(VENV)/.installed: pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q --no-deps pysodmetrics
+	touch $@
+
+venv: $(VENV)/.installed
+
+test: venv
+	$(PY) -m pytest -q tests
+
+$(DATA)/manifest.json: | venv
+	$(SHMP) generate --preset $(PRESET) --out $(DATA)
+
+data: $(DATA)/manifest.json
+
+demo: venv
+	$(PY) -m shmp.experiments.demo --out demo --jobs $(JOBS)
+
+bench: venv
+	$(PY) -m pip install -q spams-bin || echo "spams-bin not installable here: benchmarks run without it"
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf demo experiments/runs .cache

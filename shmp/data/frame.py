@@ -1,0 +1,191 @@
+"""The RGB-D frame type and camera intrinsics."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shmp.data.labels import N_AFFORDANCES, N_CLASSES
+from shmp.errors import DataError, FrameError
+
+__all__ = ["Intrinsics", "FrameId", "Frame"]
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole camera intrinsics with a **0-based** principal point.
+
+    A pixel at column ``u`` and row ``v`` (0-based, ``u = 0`` the centre of
+    the leftmost pixel) with depth ``Z`` back-projects to
+    ``X = (u - cx) Z / fx``, ``Y = (v - cy) Z / fy``.
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths in pixels.
+    cx, cy : float
+        Principal point in 0-based pixel coordinates.
+
+    Notes
+    -----
+    The authors' MATLAB code uses ``cx = 320, cy = 240`` in 1-based pixel
+    coordinates; that is ``cx = 319, cy = 239`` 0-based, which is what
+    :meth:`primesense` returns.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self):
+        for name in ("fx", "fy", "cx", "cy"):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ValueError(f"Intrinsics.{name} must be finite, got {v!r}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+
+    @classmethod
+    def primesense(cls, width: int = 640, height: int = 480) -> "Intrinsics":
+        """The Primesense/Kinect v1 constants of the UMD dataset.
+
+        f = 570.3 px; principal point (320, 240) 1-based = (319, 239) 0-based
+        for a 640x480 frame. For another size the principal point is put at
+        the image centre, ``((width - 1) / 2, (height - 1) / 2)``.
+        """
+        if (width, height) == (640, 480):
+            return cls(570.3, 570.3, 319.0, 239.0)
+        return cls(570.3, 570.3, (width - 1) / 2.0, (height - 1) / 2.0)
+
+    def scaled(self, factor: float) -> "Intrinsics":
+        """Intrinsics of the image resized by ``factor`` (pixel centres kept)."""
+        return Intrinsics(
+            self.fx * factor,
+            self.fy * factor,
+            (self.cx + 0.5) * factor - 0.5,
+            (self.cy + 0.5) * factor - 0.5,
+        )
+
+    def cropped(self, x0: int, y0: int) -> "Intrinsics":
+        """Intrinsics of the crop whose top-left pixel is (x0, y0)."""
+        return Intrinsics(self.fx, self.fy, self.cx - x0, self.cy - y0)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, path) -> "Intrinsics":
+        """Read ``{"fx":..,"fy":..,"cx":..,"cy":..}`` (0-based principal point)."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+            return cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]))
+        except FileNotFoundError:
+            raise DataError(path, "intrinsics file not found") from None
+        except (ValueError, KeyError, TypeError) as e:
+            raise DataError(path, f"not a valid intrinsics JSON with fx, fy, cx, cy: {e}") from None
+
+
+@dataclass(frozen=True)
+class FrameId:
+    """Where a frame comes from.
+
+    Attributes
+    ----------
+    tool : str
+        Tool or scene name, e.g. ``"mug_03"`` or ``"scene_01"``.
+    category : str
+        Tool category (``tool.rsplit('_', 1)[0]``), ``"clutter"`` for scenes.
+    frame : int
+        Frame number in the file names.
+    paths : dict
+        Source files by kind: ``rgb``, ``depth``, ``label``, ``rank``.
+    """
+
+    tool: str
+    category: str
+    frame: int
+    paths: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def stem(self) -> str:
+        return f"{self.tool}_{self.frame:08d}"
+
+
+@dataclass(eq=False)
+class Frame:
+    """One registered RGB-D frame, optionally with ground truth.
+
+    Attributes
+    ----------
+    rgb : ndarray of uint8, shape (H, W, 3)
+    depth : ndarray of float32, shape (H, W)
+        Metres; NaN where the sensor gave no reading.
+    intrinsics : Intrinsics
+    labels : ndarray of uint8, shape (H, W), or None
+        0 background, 1..7 affordances (see :mod:`shmp.data.labels`).
+    ranks : ndarray of uint8, shape (H, W, 7), or None
+        ``ranks[..., k]`` is the rank of affordance ``k + 1`` (1 = most
+        likely, 9 = does not apply, 0 = background).
+    id : FrameId or None
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    intrinsics: Intrinsics
+    labels: np.ndarray | None = None
+    ranks: np.ndarray | None = None
+    id: FrameId | None = None
+
+    def __post_init__(self):
+        where = None if self.id is None else self.id.paths.get("rgb")
+        self.validate(where)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth.shape
+
+    @property
+    def name(self) -> str:
+        return self.id.stem if self.id is not None else "<frame>"
+
+    def validate(self, where=None) -> None:
+        """Check dtypes, shapes and label values; raise :class:`FrameError`."""
+        if where is None:
+            where = self.name
+        rgb, depth = self.rgb, self.depth
+        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise FrameError(where, f"RGB must be uint8 HxWx3, got {_desc(rgb)}")
+        if not isinstance(depth, np.ndarray) or depth.dtype != np.float32 or depth.ndim != 2:
+            raise FrameError(where, f"depth must be float32 HxW in metres, got {_desc(depth)}")
+        if rgb.shape[:2] != depth.shape:
+            raise FrameError(where, f"RGB is {rgb.shape[1]}x{rgb.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}")
+        if np.any(depth[np.isfinite(depth)] <= 0) or np.any(np.isinf(depth)):
+            raise FrameError(where, "depth must be positive metres with NaN for missing (found <= 0 or inf)")
+        if self.labels is not None:
+            lab = self.labels
+            if not isinstance(lab, np.ndarray) or lab.dtype != np.uint8 or lab.shape != depth.shape:
+                raise FrameError(where, f"labels must be uint8 of shape {depth.shape}, got {_desc(lab)}")
+            if lab.size and lab.max() >= N_CLASSES:
+                raise FrameError(where, f"labels outside 0..{N_CLASSES - 1} (max {int(lab.max())})")
+        if self.ranks is not None:
+            rk = self.ranks
+            if not isinstance(rk, np.ndarray) or rk.dtype != np.uint8 or rk.shape != depth.shape + (N_AFFORDANCES,):
+                raise FrameError(where, f"ranks must be uint8 of shape {depth.shape + (N_AFFORDANCES,)}, got {_desc(rk)}")
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean mask of pixels with a depth reading."""
+        return np.isfinite(self.depth)
+
+
+def _desc(a) -> str:
+    if isinstance(a, np.ndarray):
+        return f"{a.dtype} array of shape {a.shape}"
+    return type(a).__name__

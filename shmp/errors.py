@@ -1,0 +1,51 @@
+"""The one exception family of shmp.
+
+Every error that bad input can cause is a :class:`ShmpError`; its message
+names the file (when there is one) and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = [
+    "ShmpError",
+    "DataError",
+    "FrameError",
+    "ModelFileError",
+    "ConfigError",
+]
+
+
+class ShmpError(Exception):
+    """Base class of every error shmp raises on purpose."""
+
+
+class ConfigError(ShmpError, ValueError):
+    """A parameter or option has an invalid value."""
+
+
+class DataError(ShmpError):
+    """A file or folder of input data is missing, unreadable or inconsistent.
+
+    Parameters
+    ----------
+    path : str or os.PathLike or None
+        The offending file or folder.
+    problem : str
+        What is wrong, in words a user can act on.
+    """
+
+    def __init__(self, path, problem: str):
+        self.path = None if path is None else os.fspath(path)
+        self.problem = problem
+        msg = problem if self.path is None else f"{self.path}: {problem}"
+        super().__init__(msg)
+
+
+class FrameError(DataError):
+    """One RGB-D frame cannot be read or its parts disagree."""
+
+
+class ModelFileError(DataError):
+    """A model file is missing, altered, or of another format version."""
