@@ -1,0 +1,29 @@
+"""Shared fixtures: the tiny synthetic dataset, generated once per session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+REAL_SAMPLE = Path(os.environ.get("SHMP_REAL_SAMPLE", SHARED / "umd" / "real_sample"))
+
+
+@pytest.fixture(scope="session")
+def real_sample_dir() -> Path:
+    if not REAL_SAMPLE.exists():
+        pytest.skip(f"real samples not found at {REAL_SAMPLE} (set SHMP_REAL_SAMPLE)")
+    return REAL_SAMPLE
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """Root of the ``tiny`` synthetic preset (seed 0), shared by all tests."""
+    from shmp.data.synthetic import generate
+
+    out = tmp_path_factory.mktemp("tiny") / "tiny"
+    generate("tiny", out, seed=0, progress=False)
+    return out
