@@ -9,7 +9,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
-REAL_SAMPLE = Path(os.environ.get("SHMP_REAL_SAMPLE", SHARED / "umd" / "real_sample"))
+REAL_SAMPLE = Path(os.environ.get("SHMP_REAL_SAMPLE", REPO / "shmp" / "data" / "real_sample"))
 
 
 @pytest.fixture(scope="session")
