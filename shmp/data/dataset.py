@@ -239,7 +239,7 @@ class UMDDataset:
         if (width, height) != (640, 480) and not self._warned_centre:
             self._warned_centre = True
             warnings.warn(
-                f"{self.root}: frames are {width}x{height}, not 640x480, and there is no intrinsics.json; "
+                f"{self.root}: frames are not 640x480 (first seen: {width}x{height}) and there is no intrinsics.json; "
                 "using f = 570.3 px with the principal point at the image centre",
                 stacklevel=3,
             )
