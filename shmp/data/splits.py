@@ -84,8 +84,18 @@ def _lines(path: Path) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
 
 
+def _key(path) -> tuple:
+    """Cache key of a metadata file: its path and modification stamp."""
+    path = Path(path).resolve()
+    try:
+        st = path.stat()
+        return path, st.st_mtime_ns, st.st_size
+    except OSError:
+        return path, None, None
+
+
 @lru_cache(maxsize=64)
-def _read_two_column_cached(path: Path) -> tuple[tuple[int, str], ...]:
+def _read_two_column_cached(path: Path, *_stamp) -> tuple[tuple[int, str], ...]:
     rows = []
     for i, ln in enumerate(_lines(path), 1):
         parts = ln.split()
@@ -97,11 +107,11 @@ def _read_two_column_cached(path: Path) -> tuple[tuple[int, str], ...]:
 
 def read_two_column(path) -> list[tuple[int, str]]:
     """Rows ``(number, tool)`` of a ``<number> <tool>`` file."""
-    return list(_read_two_column_cached(Path(path).resolve()))
+    return list(_read_two_column_cached(*_key(path)))
 
 
 @lru_cache(maxsize=16)
-def _read_folds_cached(path: Path) -> tuple[tuple[str, tuple[int, ...]], ...]:
+def _read_folds_cached(path: Path, *_stamp) -> tuple[tuple[str, tuple[int, ...]], ...]:
     rows = []
     pat = re.compile(r"folds:\s*(.*?)\s*object:\s*(\S+)$")
     for i, ln in enumerate(_lines(path), 1):
@@ -115,7 +125,7 @@ def _read_folds_cached(path: Path) -> tuple[tuple[str, tuple[int, ...]], ...]:
 
 def read_folds(path) -> list[tuple[str, tuple[int, ...]]]:
     """Rows ``(tool, (b1..b10))`` of ``category_10_fold.txt``."""
-    return list(_read_folds_cached(Path(path).resolve()))
+    return list(_read_folds_cached(*_key(path)))
 
 
 def tool_names(root=None) -> tuple[str, ...]:

@@ -1,0 +1,379 @@
+"""Numba kernels of Batch-OMP and K-SVD, each with a plain numpy twin.
+
+The kernels receive contiguous arrays of one float dtype (float32 or float64)
+and do only the loops; the public functions in :mod:`shmp.sparse.omp` and
+:mod:`shmp.sparse.ksvd` validate input and call them. Every ``*_numpy``
+function computes the same thing with numpy/scipy one signal at a time and is
+the reference the tests use.
+
+Sparse codes travel in a *compact* form: ``idx`` (n, T) int32 atom indices in
+the order OMP selected them (``-1`` pads unused slots) and ``coef`` (n, T) of
+the signal dtype.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+from scipy.linalg import solve_triangular
+
+__all__ = [
+    "omp_gram_compact",
+    "omp_gram_compact_numpy",
+    "compact_to_dense",
+    "residual_sq_norms",
+    "residual_sq_norms_numpy",
+    "ksvd_update_atoms",
+    "ksvd_update_atoms_numpy",
+]
+
+
+def _eps(dtype):
+    return float(np.finfo(dtype).eps)
+
+
+# --------------------------------------------------------------------------- OMP
+@njit(cache=True, nogil=True)
+def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, sel, I,
+             idx_out, coef_out):
+    """Batch-OMP for one signal (Rubinstein et al. 2008, Algorithm 3).
+
+    ``a0`` = D x (the correlations), ``G`` = D D^T. No residual vector is
+    formed: the correlations are updated as alpha = alpha0 - G_I gamma_I and the
+    squared residual norm, where a tolerance asks for it, as
+    ||x||^2 - gamma_I . alpha0_I.
+    """
+    K = a0.shape[0]
+    for k in range(K):
+        alpha[k] = a0[k]
+        sel[k] = False
+    n = 0
+    while n < T:
+        if tol >= 0.0:
+            res2 = xnorm2
+            for j in range(n):
+                res2 -= gamma[j] * a0[I[j]]
+            if res2 <= tol:
+                break
+        # atom selection: largest |correlation| among unselected atoms
+        lam = -1
+        best = -1.0
+        for k in range(K):
+            if not sel[k]:
+                v = abs(alpha[k])
+                if v > best:
+                    best = v
+                    lam = k
+        if lam < 0 or best * best <= eps * xnorm2:
+            break  # residual ~ 0 (or zero signal)
+        # progressive Cholesky: solve L w = G[I, lam], pivot = G[lam,lam] - |w|^2
+        glam = G[lam]
+        w2 = 0.0
+        for j in range(n):
+            s = float(glam[I[j]])
+            for m in range(j):
+                s -= L[j, m] * L[n, m]
+            s /= L[j, j]
+            L[n, j] = s
+            w2 += s * s
+        piv = float(glam[lam]) - w2
+        if piv <= piv_tol * float(glam[lam]):
+            break  # new atom linearly dependent on the selected ones
+        L[n, n] = np.sqrt(piv)
+        sel[lam] = True
+        I[n] = lam
+        n += 1
+        # gamma = (L L^T)^-1 alpha0_I by two triangular solves
+        for j in range(n):
+            s = float(a0[I[j]])
+            for m in range(j):
+                s -= L[j, m] * rhs[m]
+            rhs[j] = s / L[j, j]
+        for j in range(n - 1, -1, -1):
+            s = rhs[j]
+            for m in range(j + 1, n):
+                s -= L[m, j] * gamma[m]
+            gamma[j] = s / L[j, j]
+        if n == T:
+            break
+        # alpha = alpha0 - G_I gamma (G symmetric: rows of G, contiguous)
+        for k in range(K):
+            alpha[k] = a0[k]
+        for j in range(n):
+            gam_t[j] = gamma[j]
+        for j in range(n):
+            g = gam_t[j]
+            row = G[I[j]]
+            for k in range(K):
+                alpha[k] -= g * row[k]
+    for j in range(n):
+        idx_out[j] = I[j]
+        coef_out[j] = gamma[j]
+    for j in range(n, idx_out.shape[0]):
+        idx_out[j] = -1
+        coef_out[j] = 0.0
+    return n
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def _omp_gram_compact_nb(alpha0, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
+    n_sig, K = alpha0.shape
+    n_chunks = min(n_sig, 64)
+    for c in prange(n_chunks):
+        lo = (n_sig * c) // n_chunks
+        hi = (n_sig * (c + 1)) // n_chunks
+        alpha = np.empty(K, dtype=alpha0.dtype)
+        L = np.zeros((T, T), dtype=np.float64)
+        gamma = np.zeros(T, dtype=np.float64)
+        gam_t = np.zeros(T, dtype=alpha0.dtype)
+        rhs = np.zeros(T, dtype=np.float64)
+        sel = np.zeros(K, dtype=np.bool_)
+        I = np.zeros(T, dtype=np.int32)
+        for i in range(lo, hi):
+            _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, L,
+                     gamma, gam_t, rhs, sel, I, idx_out[i], coef_out[i])
+
+
+def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
+    """Batch-OMP from correlations ``alpha0 = X D^T`` and Gram ``G = D D^T``.
+
+    Parameters
+    ----------
+    alpha0 : ndarray (n, K), float32 or float64, C-contiguous
+    G : ndarray (K, K), same dtype
+    xnorm2 : ndarray (n,) float64, squared norms of the signals
+    n_nonzero : int, at most this many atoms per signal (T)
+    tol : float or None, stop once the squared residual norm is <= tol
+    piv_tol : float or None, relative Cholesky pivot under which a new atom
+        counts as linearly dependent (default ``100 * eps`` of the dtype)
+
+    Returns
+    -------
+    idx : ndarray (n, T) int32, selected atoms in selection order, -1 padded
+    coef : ndarray (n, T) of the dtype of ``alpha0``
+    """
+    n, K = alpha0.shape
+    T = int(n_nonzero)
+    eps = _eps(alpha0.dtype)
+    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
+    idx = np.empty((n, T), dtype=np.int32)
+    coef = np.empty((n, T), dtype=alpha0.dtype)
+    if n == 0 or T == 0:
+        idx.fill(-1)
+        coef.fill(0)
+        return idx, coef
+    _omp_gram_compact_nb(alpha0, G, np.ascontiguousarray(xnorm2, dtype=np.float64), T,
+                         -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
+    return idx, coef
+
+
+def omp_gram_compact_numpy(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
+    """Plain numpy/scipy twin of :func:`omp_gram_compact` (one signal at a time).
+
+    Same stopping rules; the Cholesky factor is rebuilt from scratch with
+    ``numpy.linalg.cholesky`` and the coefficients solved with scipy's
+    triangular solver, so it shares no arithmetic code with the kernel.
+    """
+    n, K = alpha0.shape
+    T = int(n_nonzero)
+    eps = _eps(alpha0.dtype)
+    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
+    idx = np.full((n, T), -1, dtype=np.int32)
+    coef = np.zeros((n, T), dtype=alpha0.dtype)
+    G64 = G.astype(np.float64)
+    for i in range(n):
+        a0 = alpha0[i].astype(np.float64)
+        alpha = a0.copy()
+        sel: list[int] = []
+        gamma = np.zeros(0)
+        while len(sel) < T:
+            if tol is not None and xnorm2[i] - gamma @ a0[sel] <= tol:
+                break
+            masked = np.abs(alpha)
+            masked[sel] = -1.0
+            lam = int(np.argmax(masked))
+            if masked[lam] ** 2 <= eps * xnorm2[i]:
+                break
+            trial = sel + [lam]
+            Gs = G64[np.ix_(trial, trial)]
+            if len(sel):
+                w = solve_triangular(np.linalg.cholesky(G64[np.ix_(sel, sel)]),
+                                     G64[sel, lam], lower=True)
+                if G64[lam, lam] - w @ w <= piv_tol * G64[lam, lam]:
+                    break
+            Lc = np.linalg.cholesky(Gs)
+            gamma = solve_triangular(Lc.T, solve_triangular(Lc, a0[trial], lower=True))
+            sel = trial
+            alpha = a0 - G64[:, sel] @ gamma
+        idx[i, : len(sel)] = sel
+        coef[i, : len(sel)] = gamma
+    return idx, coef
+
+
+@njit(cache=True, parallel=True)
+def _compact_to_dense_nb(idx, coef, out):
+    for i in prange(idx.shape[0]):
+        for t in range(idx.shape[1]):
+            k = idx[i, t]
+            if k >= 0:
+                out[i, k] = coef[i, t]
+
+
+def compact_to_dense(idx, coef, n_atoms):
+    """Scatter compact codes into a dense (n, n_atoms) array."""
+    out = np.zeros((idx.shape[0], n_atoms), dtype=coef.dtype)
+    if idx.size:
+        _compact_to_dense_nb(idx, coef, out)
+    return out
+
+
+# ------------------------------------------------------------------- residuals
+@njit(cache=True, parallel=True)
+def _residual_sq_norms_nb(X, D, idx, coef, out):
+    n, p = X.shape
+    T = idx.shape[1]
+    for i in prange(n):
+        s = 0.0
+        for f in range(p):
+            r = float(X[i, f])
+            for t in range(T):
+                k = idx[i, t]
+                if k >= 0:
+                    r -= float(coef[i, t]) * float(D[k, f])
+            s += r * r
+        out[i] = s
+
+
+def residual_sq_norms(X, D, idx, coef):
+    """Squared residual norms ||x_i - sum_t coef_it d_idx_it||^2 (float64)."""
+    out = np.empty(X.shape[0], dtype=np.float64)
+    if X.shape[0]:
+        _residual_sq_norms_nb(X, D, idx, coef, out)
+    return out
+
+
+def residual_sq_norms_numpy(X, D, idx, coef):
+    """Numpy twin of :func:`residual_sq_norms`."""
+    dense = np.zeros((X.shape[0], D.shape[0]))
+    rows = np.repeat(np.arange(X.shape[0]), idx.shape[1])
+    keep = idx.ravel() >= 0
+    np.add.at(dense, (rows[keep], idx.ravel()[keep]), coef.ravel()[keep].astype(np.float64))
+    R = X.astype(np.float64) - dense @ D.astype(np.float64)
+    return np.einsum("ij,ij->i", R, R)
+
+
+# ------------------------------------------------------------- K-SVD atom update
+@njit(cache=True)
+def _ksvd_update_atoms_nb(X, D, idx, coef, order, starts, users, slots, unused):
+    """Approximate K-SVD dictionary update, atoms in sequence (Gauss-Seidel).
+
+    For atom j with users I and coefficients g (Rubinstein et al. 2008,
+    Algorithm 5):  d = E_I^T g / ||E_I^T g||,  g = E_I d, where
+    E_I = X_I - Gamma_I D + g d_j^T is never formed: each user's residual is
+    recomputed from its compact code.
+    """
+    n, p = X.shape
+    T = idx.shape[1]
+    e = np.empty(p, dtype=np.float64)
+    d = np.empty(p, dtype=np.float64)
+    n_unused = 0
+    for oj in range(order.shape[0]):
+        j = order[oj]
+        lo = starts[j]
+        hi = starts[j + 1]
+        if hi == lo:
+            unused[n_unused] = j
+            n_unused += 1
+            continue
+        for f in range(p):
+            d[f] = 0.0
+        # pass 1: d = sum_i g_i e_i, with e_i = x_i - sum_{t: k != j} c_t d_k
+        for u in range(lo, hi):
+            i = users[u]
+            for f in range(p):
+                e[f] = X[i, f]
+            for t in range(T):
+                k = idx[i, t]
+                if k >= 0 and k != j:
+                    c = float(coef[i, t])
+                    for f in range(p):
+                        e[f] -= c * D[k, f]
+            g = float(coef[i, slots[u]])
+            for f in range(p):
+                d[f] += g * e[f]
+        nrm = 0.0
+        for f in range(p):
+            nrm += d[f] * d[f]
+        nrm = np.sqrt(nrm)
+        if nrm <= 0.0:
+            unused[n_unused] = j
+            n_unused += 1
+            continue
+        for f in range(p):
+            D[j, f] = d[f] / nrm
+        # pass 2: g_i = e_i . d
+        for u in range(lo, hi):
+            i = users[u]
+            for f in range(p):
+                e[f] = X[i, f]
+            for t in range(T):
+                k = idx[i, t]
+                if k >= 0 and k != j:
+                    c = float(coef[i, t])
+                    for f in range(p):
+                        e[f] -= c * D[k, f]
+            s = 0.0
+            for f in range(p):
+                s += e[f] * D[j, f]
+            coef[i, slots[u]] = s
+    return n_unused
+
+
+def _atom_users(idx, n_atoms):
+    """CSR lists of the signals using each atom: (starts, users, slots)."""
+    rows, slots = np.nonzero(idx >= 0)
+    atoms = idx[rows, slots]
+    order = np.argsort(atoms, kind="stable")
+    counts = np.bincount(atoms, minlength=n_atoms)
+    starts = np.zeros(n_atoms + 1, dtype=np.int64)
+    np.cumsum(counts, out=starts[1:])
+    return starts, rows[order].astype(np.int64), slots[order].astype(np.int64)
+
+
+def ksvd_update_atoms(X, D, idx, coef, order):
+    """Update ``D`` (float64, in place) and ``coef`` (in place) atom by atom.
+
+    Returns the array of atoms that had no user (or a zero update), in the
+    order visited; they are left unchanged for the caller to replace.
+    """
+    starts, users, slots = _atom_users(idx, D.shape[0])
+    unused = np.empty(D.shape[0], dtype=np.int64)
+    k = _ksvd_update_atoms_nb(X, D, idx, coef, np.ascontiguousarray(order, dtype=np.int64),
+                              starts, users, slots, unused)
+    return unused[:k].copy()
+
+
+def ksvd_update_atoms_numpy(X, D, idx, coef, order):
+    """Numpy twin of :func:`ksvd_update_atoms`: forms E_I explicitly."""
+    unused = []
+    X64 = X.astype(np.float64)
+    for j in order:
+        rows, slots = np.nonzero(idx == j)
+        if rows.size == 0:
+            unused.append(j)
+            continue
+        dense = np.zeros((rows.size, D.shape[0]))
+        for t in range(idx.shape[1]):
+            k = idx[rows, t]
+            ok = k >= 0
+            dense[np.nonzero(ok)[0], k[ok]] += coef[rows[ok], t]
+        g = coef[rows, slots].astype(np.float64)
+        E = X64[rows] - dense @ D + np.outer(g, D[j])
+        d = E.T @ g
+        nrm = np.linalg.norm(d)
+        if nrm <= 0:
+            unused.append(j)
+            continue
+        D[j] = d / nrm
+        coef[rows, slots] = E @ D[j]
+    return np.asarray(unused, dtype=np.int64)
