@@ -6,8 +6,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 SHMP   := $(VENV)/bin/shmp
 PRESET ?= demo
-DATA   ?= data_synth/$(PRESET)
+DATA   ?=
 JOBS   ?= 2
+SEED   ?= 0
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
 .PHONY: venv demo test bench known novel features table22 table33 clean data default-model
@@ -25,13 +26,20 @@ venv: $(VENV)/.installed
 test: venv
 	$(PY) -m pytest -q tests
 
-$(DATA)/manifest.json: | venv
-	$(SHMP) generate --preset $(PRESET) --out $(DATA)
+# synthetic data of a preset, generated once
+data_synth/%/manifest.json: | venv
+	$(SHMP) generate --preset $* --out data_synth/$* --seed $(SEED)
 
-data: $(DATA)/manifest.json
+data: data_synth/$(PRESET)/manifest.json
+
+# experiments: DATA=<UMD root> to run on real data, PRESET=tiny|demo|umd for size
+EXPERIMENTS := known novel features table22 table33
+$(EXPERIMENTS): venv
+	$(PY) -m shmp.experiments $@ --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
+	    $(if $(DATA),--data $(DATA),) --out experiments/runs/$@$(if $(filter demo,$(PRESET)),,-$(PRESET))
 
 demo: venv
-	$(PY) -m shmp.experiments.demo --out demo --jobs $(JOBS)
+	$(PY) -m shmp.experiments.demo --out demo --jobs $(JOBS) $(if $(DATA),--data $(DATA),)
 
 bench: venv
 	$(PY) -m pip install -q spams-bin || echo "spams-bin not installable here: benchmarks run without it"

@@ -20,6 +20,7 @@ from scipy.linalg import solve_triangular
 __all__ = [
     "omp_gram_compact",
     "omp_gram_compact_numpy",
+    "omp_direct_compact",
     "compact_to_dense",
     "residual_sq_norms",
     "residual_sq_norms_numpy",
@@ -33,7 +34,7 @@ def _eps(dtype):
 
 
 # --------------------------------------------------------------------------- OMP
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
 def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, sel, I,
              idx_out, coef_out):
     """Batch-OMP for one signal (Rubinstein et al. 2008, Algorithm 3).
@@ -44,9 +45,12 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, s
     ||x||^2 - gamma_I . alpha0_I.
     """
     K = a0.shape[0]
+    for j in range(I.shape[0]):
+        if I[j] >= 0:
+            sel[I[j]] = False
+        I[j] = -1
     for k in range(K):
         alpha[k] = a0[k]
-        sel[k] = False
     n = 0
     while n < T:
         if tol >= 0.0:
@@ -55,17 +59,23 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, s
                 res2 -= gamma[j] * a0[I[j]]
             if res2 <= tol:
                 break
-        # atom selection: largest |correlation| among unselected atoms
-        lam = -1
-        best = -1.0
-        for k in range(K):
-            if not sel[k]:
-                v = abs(alpha[k])
-                if v > best:
-                    best = v
-                    lam = k
-        if lam < 0 or best * best <= eps * xnorm2:
+        # atom selection: largest |correlation| among unselected atoms (the
+        # selected ones hold alpha = 0 exactly). Two vectorisable passes: the
+        # maximum, then its first position.
+        best = abs(alpha[0])
+        for k in range(1, K):
+            v = abs(alpha[k])
+            if v > best:
+                best = v
+        if float(best) * float(best) <= eps * xnorm2:
             break  # residual ~ 0 (or zero signal)
+        lam = -1
+        for k in range(K):
+            if abs(alpha[k]) == best:
+                lam = k
+                break
+        if lam < 0 or sel[lam]:
+            break
         # progressive Cholesky: solve L w = G[I, lam], pivot = G[lam,lam] - |w|^2
         glam = G[lam]
         w2 = 0.0
@@ -106,6 +116,8 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, s
             row = G[I[j]]
             for k in range(K):
                 alpha[k] -= g * row[k]
+        for j in range(n):
+            alpha[I[j]] = 0.0
     for j in range(n):
         idx_out[j] = I[j]
         coef_out[j] = gamma[j]
@@ -128,10 +140,68 @@ def _omp_gram_compact_nb(alpha0, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_
         gam_t = np.zeros(T, dtype=alpha0.dtype)
         rhs = np.zeros(T, dtype=np.float64)
         sel = np.zeros(K, dtype=np.bool_)
-        I = np.zeros(T, dtype=np.int32)
+        I = np.full(T, -1, dtype=np.int32)
         for i in range(lo, hi):
             _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, L,
                      gamma, gam_t, rhs, sel, I, idx_out[i], coef_out[i])
+
+
+@njit(cache=True, parallel=True, nogil=True, fastmath=True)
+def _omp_direct_compact_nb(X, DT, G, T, tol, eps, piv_tol, idx_out, coef_out):
+    """Batch-OMP computing alpha0 = D x and ||x||^2 in the kernel (small n_features).
+
+    For short signals (layer-1 patches, 25-75 values) the product X D^T is
+    memory-bound; computing each signal's correlations just before coding it
+    keeps them in cache and avoids writing and re-reading an (n, K) array.
+    """
+    n_sig, p = X.shape
+    K = DT.shape[1]
+    n_chunks = min(n_sig, 64)
+    for c in prange(n_chunks):
+        lo = (n_sig * c) // n_chunks
+        hi = (n_sig * (c + 1)) // n_chunks
+        a0 = np.empty(K, dtype=X.dtype)
+        alpha = np.empty(K, dtype=X.dtype)
+        L = np.zeros((T, T), dtype=np.float64)
+        gamma = np.zeros(T, dtype=np.float64)
+        gam_t = np.zeros(T, dtype=X.dtype)
+        rhs = np.zeros(T, dtype=np.float64)
+        sel = np.zeros(K, dtype=np.bool_)
+        I = np.full(T, -1, dtype=np.int32)
+        for i in range(lo, hi):
+            x = X[i]
+            for k in range(K):
+                a0[k] = 0.0
+            xn = 0.0
+            for f in range(p):
+                v = x[f]
+                xn += float(v) * float(v)
+                row = DT[f]
+                for k in range(K):
+                    a0[k] += v * row[k]
+            _omp_one(a0, G, xn, T, tol, eps, piv_tol, alpha, L,
+                     gamma, gam_t, rhs, sel, I, idx_out[i], coef_out[i])
+
+
+def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None):
+    """Batch-OMP of the rows of ``X`` on ``D`` (correlations formed in the kernel).
+
+    Same result as ``omp_gram_compact(X @ D.T, G, ||X||^2, ...)``; meant for
+    signals of a few dozen features.
+    """
+    n = X.shape[0]
+    T = int(n_nonzero)
+    eps = _eps(X.dtype)
+    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
+    idx = np.empty((n, T), dtype=np.int32)
+    coef = np.empty((n, T), dtype=X.dtype)
+    if n == 0 or T == 0:
+        idx.fill(-1)
+        coef.fill(0)
+        return idx, coef
+    _omp_direct_compact_nb(X, np.ascontiguousarray(D.T), G, T,
+                           -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
+    return idx, coef
 
 
 def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):

@@ -1,0 +1,374 @@
+"""Numba kernels of RGB-D SLIC (:func:`shmp.superpixels.rgbd_slic`) with numpy twins.
+
+Data layout shared by kernels and twins:
+
+``feat`` (11, H, W) float32, channel planes
+    ``[L/alpha, a/alpha, b/alpha, x/beta, y/beta, z/beta, nx, ny, nz,
+    has_point, has_normal]``; the point (normal) channels hold 0 where the
+    pixel has none and the two flags are 1.0 / 0.0, so the kernel needs no
+    branch on missing data.
+``cen`` (K, 15) float32, per cluster centre
+    ``[L/alpha, a/alpha, b/alpha, x/beta, y/beta, z/beta, nx, ny, nz,
+    u, v, has_point, has_normal, z/(fx beta), z/(fy beta)]``: mean features
+    of its pixels, its mean image position (column ``u``, row ``v``) and the
+    size of a pixel, in units of ``beta``, at its depth (used when the pixel
+    or the centre lacks a 3D point).
+
+The squared distance of eq. 2.1 between pixel ``i`` and centre ``k`` is
+``dc^2 + ds^2 + (angle / gamma)^2`` in these scaled units, with
+
+* ``ds^2 = |x_i - x_k|^2`` when both have a point, else the image-plane
+  distance converted to metres at the centre's depth,
+  ``((u_i - u_k) z_k / fx)^2 + ((v_i - v_k) z_k / fy)^2`` (over ``beta^2``);
+* the normal term dropped when either lacks a normal.
+
+The angle uses :func:`acos_approx` (error below 1e-4 rad).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "N_FEAT",
+    "N_CEN",
+    "acos_approx",
+    "acos_approx_np",
+    "assign_nb",
+    "assign_np",
+    "accumulate_nb",
+    "accumulate_np",
+    "enforce_connectivity_nb",
+    "enforce_connectivity_py",
+    "features_nb",
+    "features_np",
+]
+
+N_FEAT = 11
+N_CEN = 15
+N_ACC = 14  # count, Lab(3), n_pt, xyz(3), n_nrm, nrm(3), u, v
+
+# Abramowitz & Stegun 4.4.45: acos(x) = sqrt(1 - x) (a0 + a1 x + a2 x^2 + a3 x^3), 0 <= x <= 1
+_A0 = np.float32(1.5707288)
+_A1 = np.float32(-0.2121144)
+_A2 = np.float32(0.0742610)
+_A3 = np.float32(-0.0187293)
+_PI = np.float32(np.pi)
+
+
+@njit(cache=True, inline="always")
+def acos_approx(x):
+    """Polynomial arccos of a float32 in [-1, 1] (clipped), |error| < 1e-4 rad."""
+    if x > 1.0:
+        x = np.float32(1.0)
+    elif x < -1.0:
+        x = np.float32(-1.0)
+    ax = abs(x)
+    r = np.sqrt(np.float32(1.0) - ax) * (_A0 + ax * (_A1 + ax * (_A2 + ax * _A3)))
+    if x < 0.0:
+        r = _PI - r
+    return r
+
+
+def acos_approx_np(x):
+    """Numpy twin of :func:`acos_approx`."""
+    x = np.clip(np.asarray(x, dtype=np.float32), np.float32(-1.0), np.float32(1.0))
+    ax = np.abs(x)
+    r = np.sqrt(np.float32(1.0) - ax) * (_A0 + ax * (_A1 + ax * (_A2 + ax * _A3)))
+    return np.where(x < 0, _PI - r, r).astype(np.float32)
+
+
+@njit(cache=True, parallel=True)
+def assign_nb(feat, cen, S, inv_g2, labels):
+    """Assignment step: each pixel joins the nearest centre (eq. 2.1) whose window holds it.
+
+    Parallel over rows; for a row, every centre whose ``2S x 2S`` window
+    (``|u - u_k| <= S``, ``|v - v_k| <= S``) covers it is scanned in
+    increasing index over its columns, with a branch-free inner loop that
+    LLVM vectorises. Pixels in no centre's window keep their label; ties go
+    to the lower centre index. ``labels`` is updated in place.
+    """
+    h, w = feat.shape[1:]
+    k_n = cen.shape[0]
+    one = np.float32(1.0)
+    for v in prange(h):
+        best = np.full(w, np.inf, dtype=np.float32)
+        lab = labels[v]
+        L = feat[0, v]
+        A = feat[1, v]
+        B = feat[2, v]
+        X = feat[3, v]
+        Y = feat[4, v]
+        Z = feat[5, v]
+        NX = feat[6, v]
+        NY = feat[7, v]
+        NZ = feat[8, v]
+        PT = feat[9, v]
+        NO = feat[10, v]
+        fv = np.float32(v)
+        for k in range(k_n):
+            dv = fv - cen[k, 10]
+            if abs(dv) > S:
+                continue
+            cu = cen[k, 9]
+            u0 = max(0, int(np.ceil(cu - S)))
+            u1 = min(w - 1, int(np.floor(cu + S)))
+            cl, ca, cb = cen[k, 0], cen[k, 1], cen[k, 2]
+            cx, cy, cz = cen[k, 3], cen[k, 4], cen[k, 5]
+            cnx, cny, cnz = cen[k, 6], cen[k, 7], cen[k, 8]
+            cpt, cno = cen[k, 11], cen[k, 12]
+            mx, my = cen[k, 13], cen[k, 14]
+            ev = dv * my
+            ev2 = ev * ev
+            kk = np.int32(k)
+            for u in range(u0, u1 + 1):
+                e0 = L[u] - cl
+                e1 = A[u] - ca
+                e2 = B[u] - cb
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                e0 = X[u] - cx
+                e1 = Y[u] - cy
+                e2 = Z[u] - cz
+                d3 = e0 * e0 + e1 * e1 + e2 * e2
+                eu = (np.float32(u) - cu) * mx
+                dp = eu * eu + ev2
+                m = PT[u] * cpt
+                d += m * d3 + (one - m) * dp
+                x = NX[u] * cnx + NY[u] * cny + NZ[u] * cnz
+                x = min(max(x, -one), one)
+                ax = abs(x)
+                r = np.sqrt(one - ax) * (_A0 + ax * (_A1 + ax * (_A2 + ax * _A3)))
+                r = _PI - r if x < 0 else r
+                d += (NO[u] * cno) * (r * r * inv_g2)
+                better = d < best[u]
+                best[u] = d if better else best[u]
+                lab[u] = kk if better else lab[u]
+
+
+def assign_np(feat, cen, S, inv_g2, labels):
+    """Numpy twin of :func:`assign_nb`: loops over centres, vectorised over each window."""
+    h, w = feat.shape[1:]
+    out = labels.copy()
+    best = np.full((h, w), np.inf, dtype=np.float32)
+    uu = np.arange(w, dtype=np.float32)
+    vv = np.arange(h, dtype=np.float32)
+    one = np.float32(1.0)
+    inv_g2 = np.float32(inv_g2)
+    for k in range(len(cen)):
+        c = cen[k]
+        du = uu - c[9]
+        dv = vv - c[10]
+        cols = np.nonzero(np.abs(du) <= S)[0]
+        rows = np.nonzero(np.abs(dv) <= S)[0]
+        if len(cols) == 0 or len(rows) == 0:
+            continue
+        f = feat[:, rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        e = f[0:3] - c[0:3, None, None]
+        d = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        e = f[3:6] - c[3:6, None, None]
+        d3 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        eu = (du[cols] * c[13])[None, :]
+        ev = (dv[rows] * c[14])[:, None]
+        dp = eu * eu + ev * ev
+        m = f[9] * c[11]
+        d = d + (m * d3 + (one - m) * dp)
+        x = f[6] * c[6] + f[7] * c[7] + f[8] * c[8]
+        r = acos_approx_np(x)
+        d = d + (f[10] * c[12]) * (r * r * inv_g2)
+        d = d.astype(np.float32)
+        b = best[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        o = out[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        better = d < b
+        b[better] = d[better]
+        o[better] = k
+    return out
+
+
+@njit(cache=True, parallel=True)
+def accumulate_nb(feat, labels, n_centres, n_chunks):
+    """Per-centre sums for the update step, in ``n_chunks`` row bands (summed by the caller).
+
+    Returns ``acc`` (n_chunks, K, 14) float64: count, sum of Lab, number of
+    points, sum of xyz, number of normals, sum of normals, sum of u, sum of v.
+    """
+    h, w = feat.shape[1:]
+    acc = np.zeros((n_chunks, n_centres, N_ACC))
+    rows_per = (h + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        for v in range(ch * rows_per, min(h, (ch + 1) * rows_per)):
+            for u in range(w):
+                k = labels[v, u]
+                a = acc[ch, k]
+                a[0] += 1.0
+                a[1] += feat[0, v, u]
+                a[2] += feat[1, v, u]
+                a[3] += feat[2, v, u]
+                if feat[9, v, u] > 0:
+                    a[4] += 1.0
+                    a[5] += feat[3, v, u]
+                    a[6] += feat[4, v, u]
+                    a[7] += feat[5, v, u]
+                if feat[10, v, u] > 0:
+                    a[8] += 1.0
+                    a[9] += feat[6, v, u]
+                    a[10] += feat[7, v, u]
+                    a[11] += feat[8, v, u]
+                a[12] += u
+                a[13] += v
+    return acc
+
+
+def accumulate_np(feat, labels, n_centres):
+    """Numpy twin of :func:`accumulate_nb` (already summed over chunks): (K, 14)."""
+    h, w = feat.shape[1:]
+    lab = labels.ravel()
+    f = feat.reshape(N_FEAT, -1).astype(np.float64)
+    acc = np.zeros((n_centres, N_ACC))
+    has_pt = f[9] > 0
+    has_n = f[10] > 0
+    acc[:, 0] = np.bincount(lab, minlength=n_centres)
+    for i in range(3):
+        acc[:, 1 + i] = np.bincount(lab, f[i], minlength=n_centres)
+        acc[:, 5 + i] = np.bincount(lab[has_pt], f[3 + i, has_pt], minlength=n_centres)
+        acc[:, 9 + i] = np.bincount(lab[has_n], f[6 + i, has_n], minlength=n_centres)
+    acc[:, 4] = np.bincount(lab[has_pt], minlength=n_centres)
+    acc[:, 8] = np.bincount(lab[has_n], minlength=n_centres)
+    vv, uu = np.divmod(np.arange(h * w), w)
+    acc[:, 12] = np.bincount(lab, uu.astype(np.float64), minlength=n_centres)
+    acc[:, 13] = np.bincount(lab, vv.astype(np.float64), minlength=n_centres)
+    return acc
+
+
+@njit(cache=True)
+def enforce_connectivity_nb(labels, min_size):
+    """Relabel 4-connected components; merge those under ``min_size`` pixels into a neighbour.
+
+    Components are visited in raster order of their first pixel and get
+    consecutive new labels. A component smaller than ``min_size`` takes the
+    new label of the pixel left of (else above) its first pixel, which was
+    visited before; the first component of the image is never merged.
+    Returns int32 labels ``0..n-1``.
+    """
+    h, w = labels.shape
+    out = np.full((h, w), -1, dtype=np.int32)
+    qv = np.empty(h * w, dtype=np.int64)
+    qu = np.empty(h * w, dtype=np.int64)
+    nxt = 0
+    for v0 in range(h):
+        for u0 in range(w):
+            if out[v0, u0] >= 0:
+                continue
+            lab = labels[v0, u0]
+            adj = -1
+            if u0 > 0:
+                adj = out[v0, u0 - 1]
+            elif v0 > 0:
+                adj = out[v0 - 1, u0]
+            out[v0, u0] = nxt
+            qv[0] = v0
+            qu[0] = u0
+            head = 0
+            tail = 1
+            while head < tail:
+                v = qv[head]
+                u = qu[head]
+                head += 1
+                for d in range(4):
+                    if d == 0:
+                        vv, uu = v, u + 1
+                    elif d == 1:
+                        vv, uu = v + 1, u
+                    elif d == 2:
+                        vv, uu = v, u - 1
+                    else:
+                        vv, uu = v - 1, u
+                    if vv < 0 or vv >= h or uu < 0 or uu >= w:
+                        continue
+                    if out[vv, uu] >= 0 or labels[vv, uu] != lab:
+                        continue
+                    out[vv, uu] = nxt
+                    qv[tail] = vv
+                    qu[tail] = uu
+                    tail += 1
+            if tail < min_size and adj >= 0:
+                for i in range(tail):
+                    out[qv[i], qu[i]] = adj
+            else:
+                nxt += 1
+    return out
+
+
+def enforce_connectivity_py(labels, min_size):
+    """Plain-Python twin of :func:`enforce_connectivity_nb` (small images only)."""
+    from collections import deque
+
+    h, w = labels.shape
+    out = np.full((h, w), -1, dtype=np.int32)
+    nxt = 0
+    for v0 in range(h):
+        for u0 in range(w):
+            if out[v0, u0] >= 0:
+                continue
+            lab = labels[v0, u0]
+            adj = out[v0, u0 - 1] if u0 > 0 else (out[v0 - 1, u0] if v0 > 0 else -1)
+            comp = [(v0, u0)]
+            out[v0, u0] = nxt
+            q = deque(comp)
+            while q:
+                v, u = q.popleft()
+                for vv, uu in ((v, u + 1), (v + 1, u), (v, u - 1), (v - 1, u)):
+                    if 0 <= vv < h and 0 <= uu < w and out[vv, uu] < 0 and labels[vv, uu] == lab:
+                        out[vv, uu] = nxt
+                        comp.append((vv, uu))
+                        q.append((vv, uu))
+            if len(comp) < min_size and adj >= 0:
+                for v, u in comp:
+                    out[v, u] = adj
+            else:
+                nxt += 1
+    return out
+
+
+@njit(cache=True, parallel=True)
+def features_nb(lab, points, normals, inv_alpha, inv_beta):
+    """Channel planes ``feat`` (11, H, W) of the module docstring from Lab, points, normals."""
+    h, w = lab.shape[:2]
+    feat = np.zeros((N_FEAT, h, w), dtype=np.float32)
+    for v in prange(h):
+        for u in range(w):
+            feat[0, v, u] = lab[v, u, 0] * inv_alpha
+            feat[1, v, u] = lab[v, u, 1] * inv_alpha
+            feat[2, v, u] = lab[v, u, 2] * inv_alpha
+            x = points[v, u, 0]
+            y = points[v, u, 1]
+            z = points[v, u, 2]
+            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
+                feat[3, v, u] = x * inv_beta
+                feat[4, v, u] = y * inv_beta
+                feat[5, v, u] = z * inv_beta
+                feat[9, v, u] = 1.0
+                a = normals[v, u, 0]
+                b = normals[v, u, 1]
+                c = normals[v, u, 2]
+                if np.isfinite(a) and np.isfinite(b) and np.isfinite(c):
+                    feat[6, v, u] = a
+                    feat[7, v, u] = b
+                    feat[8, v, u] = c
+                    feat[10, v, u] = 1.0
+    return feat
+
+
+def features_np(lab, points, normals, inv_alpha, inv_beta):
+    """Numpy twin of :func:`features_nb`."""
+    inv_alpha = np.float32(inv_alpha)
+    inv_beta = np.float32(inv_beta)
+    feat = np.zeros((N_FEAT,) + lab.shape[:2], dtype=np.float32)
+    feat[0:3] = np.moveaxis(lab * inv_alpha, 2, 0)
+    pt = np.all(np.isfinite(points), axis=2)
+    nr = pt & np.all(np.isfinite(normals), axis=2)
+    feat[3:6] = np.moveaxis(np.where(pt[..., None], points * inv_beta, 0), 2, 0)
+    feat[6:9] = np.moveaxis(np.where(nr[..., None], normals, 0), 2, 0)
+    feat[9] = pt
+    feat[10] = nr
+    return feat

@@ -1,0 +1,36 @@
+"""The embedded default dataset: synthetic RGB-D tool frames in the UMD layout.
+
+``generate(preset, out, seed)`` writes a dataset that the UMD reader reads
+unchanged; ``sample_frame(tool, seed, size)`` renders one labelled frame in
+memory. See ``docs/synthetic_calibration.md`` for how the sensor model was
+matched to the real Primesense samples.
+"""
+
+from shmp.data.synthetic.generate import (
+    GENERATOR_VERSION,
+    PRESETS,
+    Preset,
+    generate,
+    intrinsics_for,
+    plan,
+    render_clutter_frame,
+    render_tool_frame,
+    sample_frame,
+)
+from shmp.data.synthetic.sensor import SensorModel
+from shmp.data.synthetic.tools import build_tool, tool_names
+
+__all__ = [
+    "GENERATOR_VERSION",
+    "PRESETS",
+    "Preset",
+    "generate",
+    "plan",
+    "sample_frame",
+    "render_tool_frame",
+    "render_clutter_frame",
+    "intrinsics_for",
+    "SensorModel",
+    "build_tool",
+    "tool_names",
+]

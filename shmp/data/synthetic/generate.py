@@ -1,0 +1,307 @@
+"""Write a synthetic dataset in the UMD layout: presets, frame plan, parallel generation."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from shmp.data.frame import Frame, FrameId, Intrinsics
+from shmp.data.io import atomic_write_bytes, write_frame
+from shmp.data.synthetic.render import render_scene
+from shmp.data.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, rng_for, scene_name, turntable_scene
+from shmp.data.synthetic.sensor import SensorModel
+from shmp.data.synthetic.tools import build_tool, categories, tool_names
+from shmp.errors import ConfigError, DataError
+
+__all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
+           "render_clutter_frame", "plan", "intrinsics_for", "frame_number", "META_FILES"]
+
+#: Bumped whenever the bytes a seed produces change.
+GENERATOR_VERSION = "1.0.0"
+META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
+              "tool_type.txt")
+JPEG_QUALITY = 90
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Size of a synthetic dataset.
+
+    Attributes
+    ----------
+    name : str
+    size : (width, height)
+        Image size; intrinsics are the Primesense ones scaled by ``width / 640``.
+    views_per_tool : int
+        Turntable views of each tool.
+    tools : tuple of str or None
+        Tool names to render (None: all 105).
+    clutter_frames : int
+        Frames of each of the three clutter scenes (0: no clutter).
+    n_scenes : int
+    """
+
+    name: str
+    size: tuple
+    views_per_tool: int
+    tools: tuple | None
+    clutter_frames: int
+    n_scenes: int = N_CLUTTER_SCENES
+
+
+def _split_sides(name: str) -> dict:
+    sides = {}
+    for line in resources.files("shmp.data").joinpath("umd_meta", name).read_text().splitlines():
+        p = line.split()
+        if len(p) == 2:
+            sides[p[1]] = int(p[0])
+    return sides
+
+
+def _tiny_tools() -> tuple:
+    """One training and one test tool of every category (category_split.txt)."""
+    sides = _split_sides("category_split.txt")
+    out = []
+    for cat in categories():
+        pool = [t for t in tool_names() if t.rsplit("_", 1)[0] == cat]
+        for side in (1, 2):
+            out.append(next(t for t in pool if sides.get(t) == side))
+    return tuple(out)
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset("tiny", (160, 120), 2, _tiny_tools(), 2, 1),
+    "demo": Preset("demo", (640, 480), 3, None, 4, N_CLUTTER_SCENES),
+    "umd": Preset("umd", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
+}
+
+
+def frame_number(view: int) -> int:
+    """Frame number of the 0-based view: 1, 4, 7, ... (``frame % 3 == 1`` as the labelled real frames)."""
+    return 1 + 3 * int(view)
+
+
+def intrinsics_for(size) -> Intrinsics:
+    """Primesense intrinsics for an image of ``size = (width, height)``.
+
+    640x480 gives :meth:`Intrinsics.primesense`; other sizes scale it by
+    ``width / 640`` (pixel centres kept), with the principal point at the
+    image centre when the aspect ratio is not 4:3.
+    """
+    W, H = int(size[0]), int(size[1])
+    if W < 8 or H < 8:
+        raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
+    base = Intrinsics.primesense()
+    if (W, H) == (640, 480):
+        return base
+    s = W / 640.0
+    k = base.scaled(s)
+    if abs(H - 480 * s) > 1e-9:
+        return Intrinsics(k.fx, k.fy, (W - 1) / 2.0, (H - 1) / 2.0)
+    return k
+
+
+def plan(preset) -> list[tuple]:
+    """The frames a preset writes, without rendering them.
+
+    Returns
+    -------
+    list of (kind, name, category, frames)
+        ``kind`` is ``"tool"`` or ``"clutter"``; ``frames`` the frame numbers.
+    """
+    p = _preset(preset)
+    tools = p.tools if p.tools is not None else tool_names()
+    frames = [frame_number(i) for i in range(p.views_per_tool)]
+    out = [("tool", t, t.rsplit("_", 1)[0], frames) for t in tools]
+    if p.clutter_frames:
+        cf = [frame_number(i) for i in range(p.clutter_frames)]
+        out += [("clutter", scene_name(k), "clutter", cf) for k in range(p.n_scenes)]
+    return out
+
+
+def _preset(preset) -> Preset:
+    if isinstance(preset, Preset):
+        return preset
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[preset]
+
+
+def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
+                      sensor: SensorModel = SensorModel()) -> Frame:
+    """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
+
+    The frame number in its id is ``1 + 3 view``.
+    """
+    model = build_tool(tool, seed)
+    scene = turntable_scene(model, view, n_views, seed)
+    fn = frame_number(view)
+    fid = FrameId(tool, model.category, fn)
+    return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn), sensor, fid)
+
+
+def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
+                         sensor: SensorModel = SensorModel()) -> Frame:
+    """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory."""
+    if not 0 <= scene < N_CLUTTER_SCENES:
+        raise ConfigError(f"clutter scene must be 0..{N_CLUTTER_SCENES - 1}, got {scene}")
+    sc = clutter_scene(scene, index, n_frames, seed)
+    fn = frame_number(index)
+    name = scene_name(scene)
+    fid = FrameId(name, "clutter", fn)
+    return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn), sensor, fid)
+
+
+def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int = 0) -> Frame:
+    """One synthetic labelled RGB-D frame in memory (for tests and benchmarks).
+
+    Parameters
+    ----------
+    tool : str
+        A UMD tool name (``"mug_03"``) or a clutter scene (``"scene_01"``).
+    seed : int
+    size : (width, height)
+    view : int
+        0-based view index (turntable angle / camera position).
+
+    Returns
+    -------
+    Frame
+    """
+    if tool.startswith("scene_"):
+        k = int(tool.split("_")[1]) - 1
+        return render_clutter_frame(k, view, 150, seed, size)
+    return render_tool_frame(tool, view, 300, seed, size)
+
+
+@contextlib.contextmanager
+def _fixed_mat_timestamp():
+    """Pin the creation time that scipy writes into MAT headers (same seed, same bytes)."""
+    from scipy.io.matlab import _mio5
+
+    real = _mio5.time
+
+    class _T:
+        @staticmethod
+        def asctime(*a):
+            return "Thu Jan  1 00:00:00 1970"
+
+        def __getattr__(self, k):
+            return getattr(real, k)
+
+    _mio5.time = _T()
+    try:
+        yield
+    finally:
+        _mio5.time = real
+
+
+def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path) -> int:
+    folder = out / ("tools" if kind == "tool" else "clutter") / name
+    folder.mkdir(parents=True, exist_ok=True)
+    with _fixed_mat_timestamp():
+        for i, fn in enumerate(frames):
+            if kind == "tool":
+                fr = render_tool_frame(name, i, len(frames), seed, p.size)
+            else:
+                fr = render_clutter_frame(int(name.split("_")[1]) - 1, i, len(frames), seed, p.size)
+            write_frame(fr, folder, jpeg_quality=JPEG_QUALITY)
+    return len(frames)
+
+
+def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
+             sheets: bool = False) -> Path:
+    """Write a synthetic RGB-D tool dataset in the UMD layout.
+
+    Parameters
+    ----------
+    preset : {"tiny", "demo", "umd"} or Preset
+        ``tiny``: 34 tools (one train and one test tool per category of
+        ``category_split.txt``) x 2 views at 160x120 plus one clutter scene,
+        seconds; ``demo``: all 105 tools x 3 views at 640x480 plus 3 clutter
+        scenes x 4 frames; ``umd``: 105 x 300 views and 3 x 150 clutter frames.
+    out : path-like
+        Dataset root; created. Existing frames of the same names are replaced.
+    seed : int
+        Same seed and preset give the same bytes, for any ``jobs``.
+    progress : bool
+        Show a tqdm progress bar over tools.
+    jobs : int
+        Worker processes (joblib); 1 renders in this process.
+    sheets : bool
+        Also write ``contact_sheet.png`` (and ``comparison.png`` against the
+        bundled real samples) into the root.
+
+    Returns
+    -------
+    pathlib.Path
+        The dataset root, holding ``tools/``, ``clutter/``, the five split
+        files, ``intrinsics.json`` and ``manifest.json`` (written last).
+
+    Raises
+    ------
+    ConfigError
+        Unknown preset, negative seed or ``jobs < 1``.
+    """
+    p = _preset(preset)
+    if out is None:
+        raise ConfigError("generate needs an output folder (out=...)")
+    if int(seed) < 0:
+        raise ConfigError(f"seed must be >= 0, got {seed}")
+    if int(jobs) < 1:
+        raise ConfigError(f"jobs must be >= 1, got {jobs}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DataError(out, "output path exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = out / "manifest.json"
+    if manifest.exists():
+        manifest.unlink()  # an interrupted run must not look complete
+    units = plan(p)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=sum(len(u[3]) for u in units), desc=f"generate {p.name}", unit="frame", disable=not progress)
+    try:
+        if jobs == 1:
+            for kind, name, _, frames in units:
+                bar.update(_write_unit(kind, name, frames, p, seed, out))
+        else:
+            from joblib import Parallel, delayed
+
+            par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
+            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out) for k, nm, _, fr in units):
+                bar.update(n)
+    finally:
+        bar.close()
+    for name in META_FILES:
+        atomic_write_bytes(out / name, resources.files("shmp.data").joinpath("umd_meta", name).read_bytes())
+    intr = intrinsics_for(p.size)
+    atomic_write_bytes(out / "intrinsics.json", (json.dumps(intr.to_dict(), indent=2) + "\n").encode())
+    if sheets:
+        from shmp.data.synthetic.sheets import comparison_sheet, contact_sheet, default_real_roots
+
+        contact_sheet(out, out / "contact_sheet.png")
+        comparison_sheet(out, default_real_roots(), out / "comparison.png")
+    info = {
+        "generator": "shmp.data.synthetic",
+        "generator_version": GENERATOR_VERSION,
+        "preset": p.name,
+        "seed": int(seed),
+        "image_size": {"width": p.size[0], "height": p.size[1]},
+        "intrinsics": intr.to_dict(),
+        "all_frames_labelled": True,
+        "frame_numbering": "1 + 3 * view (frame % 3 == 1)",
+        "n_tools": sum(1 for u in units if u[0] == "tool"),
+        "n_clutter_scenes": sum(1 for u in units if u[0] == "clutter"),
+        "frames": {u[1]: len(u[3]) for u in units},
+        "n_frames": sum(len(u[3]) for u in units),
+        "preset_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()},
+    }
+    atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
+    return out

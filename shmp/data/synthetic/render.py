@@ -1,0 +1,357 @@
+"""Render a scene of tools into a registered RGB-D frame with labels and ranks.
+
+Pure numpy/numba (no OpenGL): the scene's triangle meshes are z-buffered by
+:func:`shmp.data.synthetic._kernels.rasterize` into camera depth, normals,
+object-local texture coordinates and part ids; colour is shaded per pixel
+(an ambient term plus two lights, Blinn-Phong specular, per-material texture),
+depth goes through the Primesense model of :mod:`~shmp.data.synthetic.sensor`,
+and labels and ranks are looked up from the parts' roles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from shmp.data.frame import Frame, FrameId, Intrinsics
+from shmp.data.labels import N_AFFORDANCES
+from shmp.data.synthetic._kernels import rasterize
+from shmp.data.synthetic.mesh import Mesh, box, concat, grid, tube
+from shmp.data.synthetic.sensor import SensorModel, colour_sensor, primesense_depth
+from shmp.data.synthetic.tools import MATERIALS, TEXTURES, ToolModel, role_label_ranks
+from shmp.errors import ConfigError
+
+__all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "ZNEAR"]
+
+#: Triangles with a vertex closer than this (m) are dropped; the background
+#: is tessellated so that such triangles are never in view.
+ZNEAR = 0.05
+
+
+@dataclass
+class Camera:
+    """A camera pose: ``p_cam = R @ (p_world - position)`` (x right, y down, z forward)."""
+
+    position: np.ndarray
+    R: np.ndarray
+
+
+def look_at(position, target, roll: float = 0.0) -> Camera:
+    """Camera at ``position`` looking at ``target`` with world z up, rolled by ``roll`` rad."""
+    position = np.asarray(position, np.float64)
+    f = np.asarray(target, np.float64) - position
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-9:
+        raise ConfigError("camera looks straight down: choose an elevation below 90 degrees")
+    x /= np.linalg.norm(x)
+    y = np.cross(f, x)
+    c, s = np.cos(roll), np.sin(roll)
+    x, y = c * x + s * y, -s * x + c * y
+    return Camera(position, np.stack([x, y, f]))
+
+
+@dataclass
+class Placement:
+    """A tool at a rigid pose in the world: ``x_world = R @ x_tool + t``."""
+
+    model: ToolModel
+    R: np.ndarray
+    t: np.ndarray
+
+
+@dataclass
+class Scene:
+    """Everything one frame shows.
+
+    The table top is the plane z = 0 centred on the origin; the board (if
+    any) is a box of ``board_size = (width, depth, height)`` at ``board_pose``.
+    """
+
+    tools: list[Placement]
+    camera: Camera
+    board_pose: tuple | None = None
+    board_size: tuple = (0.46, 0.36, 0.045)
+    table_radius: float = 0.55
+    wall_distance: float = 1.05
+    lights: tuple = (((0.35, -0.45, 1.6), 0.55), ((-0.8, 0.6, 1.9), 0.35))
+    ambient: float = 0.38
+    tint: tuple = (0.97, 1.0, 1.06)
+    exposure: float = 1.0
+    palette: dict = field(default_factory=dict)
+
+
+# --- background ---------------------------------------------------------------
+
+_SCENE_PARTS = ("table", "rim", "wall", "floor", "board_side", "board")
+_SCENE_ALBEDO = {
+    "table": (0.50, 0.50, 0.52), "rim": (0.55, 0.32, 0.13), "wall": (0.58, 0.56, 0.57),
+    "floor": (0.10, 0.10, 0.11), "board_side": (0.32, 0.50, 0.80), "board": (0.085, 0.11, 0.34),
+}
+_SCENE_MAT = {"table": "matte", "rim": "wood", "wall": "matte", "floor": "matte", "board_side": "plastic",
+              "board": "felt"}
+_SCENE_TEX = {"table": "table", "rim": "wood", "wall": "wall", "floor": "plain", "board_side": "plain",
+              "board": "board"}
+
+
+@lru_cache(maxsize=8)
+def _background(table_radius: float, wall_distance: float) -> Mesh:
+    meshes = []
+    # table disk, polar grid fine enough for the near-plane rule
+    rim_w = 0.03
+    r = np.linspace(0, table_radius - rim_w, 12)
+    th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    P = np.stack([r[:, None] * np.cos(th), r[:, None] * np.sin(th), np.zeros((12, 64))], -1)
+    m = grid(P, 0, wrap_v=True)
+    m.N[:] = (0, 0, 1)
+    meshes.append(m)
+    rc = table_radius - rim_w / 2
+    path = np.stack([rc * np.cos(th), rc * np.sin(th), np.full(64, 0.004)], 1)
+    meshes.append(_with_part(tube(path, rim_w / 2, 0.008, 8, closed=True, squareness=3.0), 1))
+    # wall: a half cylinder behind the table (+y side), from the floor up
+    a = np.linspace(-0.1, np.pi + 0.1, 40)
+    zz = np.linspace(-0.75, 1.6, 8)
+    P = np.stack([wall_distance * np.cos(a)[None].repeat(8, 0), wall_distance * np.sin(a)[None].repeat(8, 0),
+                  zz[:, None].repeat(40, 1)], -1)
+    meshes.append(_with_part(grid(P), 2))
+    # floor
+    x = np.linspace(-3, 3, 25)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    m = grid(np.stack([X, Y, np.full_like(X, -0.75)], -1), 3)
+    m.N[:] = (0, 0, 1)
+    meshes.append(m)
+    return concat(meshes)
+
+
+@lru_cache(maxsize=8)
+def _board(size: tuple) -> Mesh:
+    w, d, h = size
+    sides = _with_part(box((w, d, h), (0, 0, h / 2)), 4)
+    x = np.linspace(-w / 2, w / 2, 5)
+    y = np.linspace(-d / 2, d / 2, 5)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    top = grid(np.stack([X, Y, np.full_like(X, h + 2e-4)], -1), 5)
+    top.N[:] = (0, 0, 1)
+    return concat([sides, top])
+
+
+def _with_part(m: Mesh, p: int) -> Mesh:
+    m.P[:] = p
+    return m
+
+
+# --- the part table -----------------------------------------------------------
+
+def _part_table(scene: Scene):
+    """Per-part arrays: albedo, specular, shininess, texture, dropout rate, label, ranks, object."""
+    rows = []
+    for name in _SCENE_PARTS:
+        alb = scene.palette.get(name, _SCENE_ALBEDO[name])
+        rows.append((alb, _SCENE_MAT[name], _SCENE_TEX[name], "none", -1))
+    for k, pl in enumerate(scene.tools):
+        for part in pl.model.parts:
+            tex = part.texture or MATERIALS[part.material][3]
+            rows.append((part.albedo, part.material, tex, part.role, k))
+    n = len(rows)
+    albedo = np.zeros((n, 3), np.float32)
+    ks = np.zeros(n, np.float32)
+    shin = np.zeros(n, np.float32)
+    tex = np.zeros(n, np.int32)
+    fail = np.zeros(n, np.float32)
+    label = np.zeros(n, np.uint8)
+    ranks = np.zeros((n, N_AFFORDANCES), np.uint8)
+    obj = np.zeros(n, np.int32)
+    for i, (alb, mat, tx, role, k) in enumerate(rows):
+        albedo[i] = alb
+        ks[i], shin[i], fail[i], _ = MATERIALS[mat]
+        tex[i] = TEXTURES[tx]
+        label[i], ranks[i] = role_label_ranks(role)
+        obj[i] = k
+    return albedo, ks, shin, tex, fail, label, ranks, obj
+
+
+# --- rendering ------------------------------------------------------------------
+
+def _gather(scene: Scene):
+    """World-space vertices, normals, texture coords, faces and global part ids."""
+    Vs, Ns, Ts, Fs, Ps = [], [], [], [], []
+    off = 0
+    poff = 0
+
+    def put(m: Mesh, R, t, p0):
+        nonlocal off
+        Vs.append(m.V @ R.T + t)
+        Ns.append(m.N @ R.T)
+        Ts.append(m.V)
+        Fs.append(m.F + off)
+        Ps.append(m.P + p0)
+        off += m.V.shape[0]
+
+    I = np.eye(3)
+    bg = _background(float(scene.table_radius), float(scene.wall_distance))
+    put(bg, I, np.zeros(3), 0)
+    if scene.board_pose is not None:
+        R, t = scene.board_pose
+        put(_board(tuple(scene.board_size)), np.asarray(R), np.asarray(t), 0)
+    poff = len(_SCENE_PARTS)
+    for pl in scene.tools:
+        put(pl.model.mesh, np.asarray(pl.R), np.asarray(pl.t), poff)
+        poff += len(pl.model.parts)
+    return (np.concatenate(Vs), np.concatenate(Ns), np.concatenate(Ts), np.concatenate(Fs).astype(np.int32),
+            np.concatenate(Ps).astype(np.int32))
+
+
+def rasterize_scene(scene: Scene, intrinsics: Intrinsics, size):
+    """Z-buffer the scene: camera z (inf = nothing), normals and texture coords (H, W, 6), part ids."""
+    W, H = size
+    Vw, Nw, T, F, P = _gather(scene)
+    R, C = scene.camera.R, scene.camera.position
+    Vc = (Vw - C) @ R.T
+    A = np.concatenate([Nw @ R.T, T], 1).astype(np.float32)
+    zbuf = np.full((H, W), np.inf, np.float32)
+    abuf = np.zeros((H, W, 6), np.float32)
+    pbuf = np.full((H, W), -1, np.int32)
+    rasterize(np.ascontiguousarray(Vc), A, F, P, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
+              ZNEAR, zbuf, abuf, pbuf)
+    return zbuf, abuf, pbuf
+
+
+def _texture(albedo, tex_id, tc, part, rng):
+    """Modulate per-pixel albedo (n, 3) by the part textures, from object-local coords tc (n, 3)."""
+    x, y, z = tc[:, 0], tc[:, 1], tc[:, 2]
+    out = albedo
+    ph = (part % 7).astype(np.float32) * np.float32(1.7)
+    m = tex_id == TEXTURES["wood"]
+    if m.any():
+        g = np.sin(np.float32(2 * np.pi) * (y[m] * 70 + z[m] * 70 + 0.7 * np.sin(x[m] * 23 + ph[m]) + ph[m]))
+        out[m] *= (0.9 + 0.1 * g)[:, None]
+    m = tex_id == TEXTURES["paper"]
+    if m.any():
+        ang = np.arctan2(y[m], x[m])
+        band = np.sin(ang * 3 + z[m] * 25 + ph[m])
+        c1 = np.array([0.80, 0.20, 0.30], np.float32)
+        c2 = np.array([0.30, 0.60, 0.80], np.float32)
+        o = out[m]
+        o = np.where((band > 0.75)[:, None], c1, o)
+        o = np.where((band < -0.85)[:, None], c2, o)
+        out[m] = o
+    m = tex_id == TEXTURES["brushed"]
+    if m.any():
+        out[m] *= (0.96 + 0.04 * np.sin(x[m] * 900))[:, None]
+    m = tex_id == TEXTURES["grip"]
+    if m.any():
+        s = (np.sin(x[m] * 700) * np.sin(y[m] * 700) > 0).astype(np.float32)
+        out[m] *= (0.85 + 0.15 * s)[:, None]
+    m = tex_id == TEXTURES["dots"]
+    if m.any():
+        ang = np.arctan2(y[m], x[m]) * np.float32(6 / (2 * np.pi))
+        zz = z[m] * 18
+        d2 = (ang - np.floor(ang) - 0.5) ** 2 + (zz - np.floor(zz) - 0.5) ** 2
+        out[m] = np.where((d2 < 0.06)[:, None], np.array([0.85, 0.85, 0.8], np.float32), out[m])
+    m = (tex_id == TEXTURES["felt"]) | (tex_id == TEXTURES["board"]) | (tex_id == TEXTURES["table"])
+    if m.any():
+        out[m] *= (1.0 + 0.04 * rng.standard_normal(int(m.sum()), dtype=np.float32))[:, None]
+    return out
+
+
+def _markers(albedo, tex_id, tc, board_size):
+    """Black-and-white 2x2 checker markers in the board corners."""
+    m = tex_id == TEXTURES["board"]
+    if not m.any():
+        return albedo
+    w, d, _ = board_size
+    s = 0.022
+    ax = w / 2 - np.abs(tc[m, 0])
+    ay = d / 2 - np.abs(tc[m, 1])
+    inside = (ax < 2 * s) & (ay < 2 * s) & (ax > 0.002) & (ay > 0.002)
+    chk = ((np.floor(ax / s) + np.floor(ay / s)) % 2) == 0
+    col = np.where(chk[:, None], np.float32(0.03), np.float32(0.9)).astype(np.float32)
+    o = albedo[m]
+    o = np.where(inside[:, None], col * np.ones(3, np.float32), o)
+    albedo[m] = o
+    return albedo
+
+
+def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: SensorModel = SensorModel(),
+                 frame_id: FrameId | None = None) -> Frame:
+    """Render one frame of a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    intrinsics : Intrinsics
+        0-based principal point, for an image of ``size``.
+    size : (width, height)
+    rng : numpy Generator
+        Drives the sensor noise and texture noise (the scene itself is fixed).
+    sensor : SensorModel
+    frame_id : FrameId or None
+
+    Returns
+    -------
+    Frame
+        RGB (shaded, noisy, blurred; JPEG is applied by ``write_frame``),
+        depth in metres with NaN where the sensor model lost it, labels (the
+        rank-1 affordance of each tool pixel, 0 elsewhere) and ranks (9 for
+        affordances that do not apply, 0 on background and unlabelled parts).
+    """
+    W, H = int(size[0]), int(size[1])
+    if W < 8 or H < 8:
+        raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
+    zbuf, abuf, pbuf = rasterize_scene(scene, intrinsics, (W, H))
+    albedo_t, ks_t, shin_t, tex_t, fail_t, label_t, ranks_t, _ = _part_table(scene)
+    hit = pbuf >= 0
+    part = np.where(hit, pbuf, 0)
+    # geometry per pixel
+    uu = (np.arange(W, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx)
+    vv = (np.arange(H, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy)
+    ray = np.empty((H, W, 3), np.float32)
+    ray[..., 0] = uu[None, :]
+    ray[..., 1] = vv[:, None]
+    ray[..., 2] = 1.0
+    zc = np.where(hit, zbuf, np.float32(10.0))
+    Pc = ray * zc[..., None]
+    vdir = -ray / np.linalg.norm(ray, axis=2, keepdims=True)
+    n = abuf[..., :3]
+    n = n / np.maximum(np.linalg.norm(n, axis=2, keepdims=True), np.float32(1e-6))
+    ndv = np.einsum("hwc,hwc->hw", n, vdir)
+    n = np.where((ndv < 0)[..., None], -n, n)
+    ndv = np.abs(ndv)
+    # material per pixel
+    flat = part.ravel()
+    albedo = albedo_t[flat].copy()
+    albedo = _texture(albedo, tex_t[flat], abuf[..., 3:].reshape(-1, 3), flat, rng)
+    albedo = _markers(albedo, tex_t[flat], abuf[..., 3:].reshape(-1, 3), tuple(scene.board_size))
+    albedo = albedo.reshape(H, W, 3)
+    ks = ks_t[part]
+    shin = shin_t[part]
+    # shading: ambient + two point lights, Blinn-Phong
+    R, C = scene.camera.R, scene.camera.position
+    diffuse = np.full((H, W), np.float32(scene.ambient), np.float32)
+    spec = np.zeros((H, W), np.float32)
+    for pos, inten in scene.lights:
+        Lc = (R @ (np.asarray(pos, np.float64) - C)).astype(np.float32)
+        l = Lc[None, None, :] - Pc
+        l /= np.linalg.norm(l, axis=2, keepdims=True)
+        ndl = np.einsum("hwc,hwc->hw", n, l)
+        diffuse += np.float32(inten) * np.maximum(ndl, 0)
+        h = l + vdir
+        h /= np.maximum(np.linalg.norm(h, axis=2, keepdims=True), np.float32(1e-6))
+        ndh = np.maximum(np.einsum("hwc,hwc->hw", n, h), 0)
+        spec += np.float32(inten) * np.power(ndh, shin) * (ndl > 0)
+    spec *= ks
+    tint = np.asarray(scene.tint, np.float32)
+    lin = (albedo * diffuse[..., None] + spec[..., None]) * tint * np.float32(scene.exposure)
+    rr = (ray[..., 0] ** 2 + ray[..., 1] ** 2) / np.float32(0.31)
+    lin *= (1.0 - 0.22 * rr)[..., None]
+    lin[~hit] = 0.0
+    rgb = colour_sensor(lin, rng, sensor)
+    # depth through the sensor model
+    lum = albedo @ np.array([0.3, 0.5, 0.2], np.float32)
+    depth = primesense_depth(np.where(hit, zbuf, np.float32(np.inf)), ndv, lum, spec, fail_t[part],
+                             intrinsics.fx, rng, sensor)
+    labels = np.where(hit, label_t[part], 0).astype(np.uint8)
+    ranks = np.where(hit[..., None], ranks_t[part], 0).astype(np.uint8)
+    return Frame(rgb, depth, intrinsics, labels, ranks, frame_id)

@@ -1,0 +1,134 @@
+"""The scenes of the synthetic dataset: the turntable of the real captures and three clutter scenes.
+
+Turntable: one tool on the blue board, which turns through 360 degrees over
+the views of the tool; the camera looks down from 40 to 60 degrees of
+elevation, 0.6 to 1.0 m away, with small jitter in aim, distance, elevation
+and roll. Clutter: several tools on the table, touching and occluding each
+other, seen by a camera that moves along an arc.
+
+Every random draw comes from a generator seeded by ``(seed, names...)``
+(:func:`rng_for`), never from the order of rendering, so that frames can be
+rendered in any order and in parallel with the same bytes.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from shmp.data.synthetic.mesh import rot_z
+from shmp.data.synthetic.render import Placement, Scene, look_at
+from shmp.data.synthetic.tools import ToolModel, build_tool, categories, tool_names
+
+__all__ = ["rng_for", "turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name"]
+
+N_CLUTTER_SCENES = 3
+BOARD_SIZE = (0.46, 0.36, 0.045)
+
+
+def rng_for(seed: int, *names) -> np.random.Generator:
+    """A generator seeded by the dataset seed and a path of names/numbers (order-free)."""
+    words = [int(seed) & 0xFFFFFFFF] + [zlib.crc32(str(n).encode()) for n in names]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+def scene_name(k: int) -> str:
+    """``scene_01`` .. ``scene_03``."""
+    return f"scene_{k + 1:02d}"
+
+
+def _lights(rng):
+    return (((0.35 + rng.normal(0, 0.1), -0.45 + rng.normal(0, 0.1), 1.6 + rng.normal(0, 0.1)),
+             0.55 * rng.uniform(0.85, 1.15)),
+            ((-0.8 + rng.normal(0, 0.15), 0.6 + rng.normal(0, 0.15), 1.9), 0.35 * rng.uniform(0.8, 1.2)))
+
+
+def _palette(rng):
+    g = rng.uniform(0.9, 1.1)
+    return {"table": tuple(np.array([0.50, 0.50, 0.52]) * g),
+            "board": tuple(np.array([0.085, 0.11, 0.34]) * rng.uniform(0.9, 1.1)),
+            "wall": tuple(np.array([0.58, 0.56, 0.57]) * rng.uniform(0.9, 1.1))}
+
+
+def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) -> Scene:
+    """The scene of view ``view`` (0-based) of ``n_views`` of a tool on the turntable.
+
+    The session (camera distance and elevation, where the tool lies on the
+    board, lights) depends on ``(seed, tool)``; the turntable angle and the
+    jitter on ``(seed, tool, view)``.
+    """
+    s = rng_for(seed, "session", model.name)
+    el0 = np.deg2rad(s.uniform(40, 60))
+    d0 = 0.6 + 0.4 * s.beta(2.0, 4.0)
+    yaw0 = s.uniform(0, 2 * np.pi)
+    room = max(0.0, 0.16 - 0.5 * model.extent)
+    off = s.uniform(-1, 1, 2) * min(room, 0.04)
+    phase = s.uniform(0, 2 * np.pi)
+    lights = _lights(s)
+    palette = _palette(s)
+    exposure = s.uniform(0.9, 1.1)
+    f = rng_for(seed, "view", model.name, view)
+    phi = phase + 2 * np.pi * view / max(n_views, 1) + f.normal(0, 0.2 * 2 * np.pi / max(n_views, 1))
+    el = el0 + np.deg2rad(f.normal(0, 1.5))
+    d = d0 + f.normal(0, 0.01)
+    h = BOARD_SIZE[2]
+    Rb = rot_z(phi)
+    centre = Rb @ np.array([off[0], off[1], 0.0]) + np.array([0.0, 0.0, h])
+    target = centre + f.normal(0, 0.012, 3) + np.array([0.0, 0.0, 0.02])
+    az = -np.pi / 2 + f.normal(0, 0.02)
+    pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    cam = look_at(pos, target, roll=np.deg2rad(f.normal(0, 1.5)))
+    tool = Placement(model, rot_z(phi + yaw0), centre)
+    return Scene([tool], cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
+                 palette=palette, exposure=exposure)
+
+
+def clutter_tools(k: int, seed: int = 0) -> list[str]:
+    """The tool names on clutter scene ``k`` (5 to 7 tools of distinct categories)."""
+    rng = rng_for(seed, "clutter", k)
+    cats = categories()
+    n = int(rng.integers(5, 8))
+    chosen = rng.choice(len(cats), n, replace=False)
+    names = tool_names()
+    out = []
+    for c in sorted(chosen):
+        pool = [t for t in names if t.rsplit("_", 1)[0] == cats[c]]
+        out.append(pool[int(rng.integers(len(pool)))])
+    return out
+
+
+def _clutter_layout(k: int, seed: int):
+    rng = rng_for(seed, "clutter-layout", k)
+    placed = []
+    for name in clutter_tools(k, seed):
+        model = build_tool(name, seed)
+        for _ in range(60):
+            p = rng.uniform(-0.17, 0.17, 2)
+            ok = all(np.hypot(*(p - q)) > 0.55 * (model.extent + e) for q, e in ((q, e) for q, e, _, _ in placed))
+            if ok:
+                break
+        placed.append((p, model.extent, rng.uniform(0, 2 * np.pi), model))
+    return placed
+
+
+def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0) -> Scene:
+    """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
+
+    The tools stay put on the table; the camera moves along an arc of about
+    80 degrees of azimuth while its elevation and distance swing.
+    """
+    placed = _clutter_layout(k, seed)
+    s = rng_for(seed, "clutter-session", k)
+    lights = _lights(s)
+    palette = _palette(s)
+    t = frame_index / max(n_frames - 1, 1)
+    f = rng_for(seed, "clutter-view", k, frame_index)
+    az = -np.pi / 2 + np.deg2rad(-40 + 80 * t + f.normal(0, 1.0))
+    el = np.deg2rad(50 + 9 * np.sin(2 * np.pi * t + s.uniform(0, 6.3)) + f.normal(0, 1.0))
+    d = 0.8 + 0.12 * np.cos(2 * np.pi * t) + f.normal(0, 0.01)
+    target = np.array([0.0, 0.0, 0.03]) + f.normal(0, 0.01, 3)
+    pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    cam = look_at(pos, target, roll=np.deg2rad(f.normal(0, 1.5)))
+    tools = [Placement(m, rot_z(yaw), np.array([p[0], p[1], 0.0])) for p, _, yaw, m in placed]
+    return Scene(tools, cam, board_pose=None, lights=lights, palette=palette)

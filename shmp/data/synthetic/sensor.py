@@ -1,0 +1,199 @@
+"""A Primesense / Kinect v1 structured-light depth sensor model.
+
+Applied to the ideal z-buffer of the renderer; every effect is a plain
+function of arrays so that it can be tested and calibrated alone (see
+``docs/synthetic_calibration.md`` for the figures matched against the real
+UMD samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.special import ndtr, ndtri
+
+from shmp.data.synthetic._kernels import projector_shadow
+
+__all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "colour_sensor"]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Parameters of the depth and colour sensor (defaults calibrated on the real samples).
+
+    Attributes
+    ----------
+    baseline : float
+        Camera-projector baseline (m); 7.5 cm on the Kinect v1.
+    subpixel : int
+        Disparity is measured in 1/``subpixel`` pixel steps, so the depth step
+        is ``z**2 / (fx * baseline * subpixel)`` (2.85e-3 z^2 m at fx = 570.3 px,
+        about 3 mm at 1 m).
+    disparity_noise : float
+        Std of the (spatially correlated) disparity noise, px: axial noise
+        grows with ``z**2``.
+    noise_corr : float
+        Gaussian correlation length of that noise, px.
+    edge_jitter : float
+        Probability that a pixel next to a depth discontinuity takes the depth
+        of a random neighbour (edges jitter by a pixel).
+    shadow_fill : float
+        Fraction of projector-shadow pixels a band keeps missing; the rest
+        are filled by the sensor's own interpolation (narrow bands vanish).
+    grazing_cos : float
+        Below this |cos| between surface normal and view ray, depth fails.
+    dark_level, dark_rate : float
+        Surfaces darker than ``dark_level`` (albedo luminance) lose depth
+        with a probability rising to ``dark_rate``.
+    specular_rate : float
+        Probability scale of losing depth in a specular highlight (metal).
+    dropout : float
+        Rate of sparse random dropouts anywhere.
+    z_min, z_max : float
+        Working range (m); outside it there is no reading.
+    """
+
+    baseline: float = 0.075
+    subpixel: int = 8
+    disparity_noise: float = 0.05
+    noise_corr: float = 1.2
+    edge_jitter: float = 0.5
+    shadow_fill: float = 0.5
+    grazing_cos: float = 0.12
+    dark_level: float = 0.15
+    dark_rate: float = 0.5
+    specular_rate: float = 0.9
+    dropout: float = 0.0008
+    z_min: float = 0.45
+    z_max: float = 4.0
+    colour_noise: float = 2.0
+    colour_blur: float = 0.7
+
+
+def disparity_step(z, fx: float = 570.3, baseline: float = 0.075, subpixel: int = 8):
+    """Depth step (m) of one disparity level at depth ``z``: ``z^2 / (fx b s)``."""
+    z = np.asarray(z, np.float64)
+    return z * z / (fx * baseline * subpixel)
+
+
+def depth_from_disparity(z, fx: float, baseline: float, subpixel: int, noise=None):
+    """Quantise depth in disparity: ``d = fx b / z`` rounded to 1/subpixel px.
+
+    Parameters
+    ----------
+    z : float array, m (NaN/inf pass through)
+    noise : float array or None
+        Disparity noise (px) added before the rounding.
+    """
+    fb = fx * baseline
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = fb / z
+        if noise is not None:
+            d = d + noise
+        dq = np.round(d * subpixel) / subpixel
+        return (fb / dq).astype(np.float32)
+
+
+def _smooth_noise(rng, shape, sigma, corr):
+    n = rng.standard_normal(shape).astype(np.float32)
+    if corr > 0:
+        n = cv2.GaussianBlur(n, (0, 0), corr)
+        # keep the std after the blur: a Gaussian of width s averages ~4 pi s^2 samples
+        n *= np.float32(np.sqrt(4 * np.pi) * corr)
+    return n * np.float32(sigma)
+
+
+def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: SensorModel = SensorModel()):
+    """Turn an ideal z-buffer into a Primesense-like depth map.
+
+    Parameters
+    ----------
+    z : float32 (H, W)
+        Ideal camera z (m); inf where nothing was hit.
+    normal_cos : float32 (H, W)
+        |cos| of the angle between surface normal and view ray.
+    albedo_lum : float32 (H, W)
+        Surface albedo luminance in [0, 1] (dark surfaces return little IR).
+    specular : float32 (H, W)
+        Specular highlight strength towards the camera, >= 0 (shiny metal).
+    fail : float32 (H, W)
+        Material base dropout rate.
+    fx : float
+        Focal length (px) of the image (scaled with the image).
+    rng : numpy Generator
+    model : SensorModel
+
+    Returns
+    -------
+    depth : float32 (H, W), m, NaN where missing
+
+    Notes
+    -----
+    Order of effects: edge jitter, projector shadow (on the jittered
+    geometry), correlated disparity noise and quantisation in 1/8 px
+    disparity steps, the sensor's 2x2 resampling onto the colour grid
+    (registration; it blends neighbouring levels on smooth surfaces), then
+    missing depth on dark, specular and grazing surfaces and sparse dropouts.
+    """
+    H, W = z.shape
+    z = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
+    fb = fx * model.baseline
+    # --- edge jitter -------------------------------------------------------
+    zf = np.where(np.isfinite(z), z, np.float32(20.0))
+    gx = np.abs(np.diff(zf, axis=1, append=zf[:, -1:]))
+    gy = np.abs(np.diff(zf, axis=0, append=zf[-1:, :]))
+    edge = (np.maximum(gx, gy) > 0.02 * np.minimum(zf, 5.0))
+    edge = cv2.dilate(edge.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    ev, eu = np.nonzero(edge)
+    if len(ev):
+        pick = rng.random(len(ev)) < model.edge_jitter
+        ev, eu = ev[pick], eu[pick]
+        du = rng.integers(-1, 2, len(ev))
+        dv = rng.integers(-1, 2, len(ev))
+        src = z[np.clip(ev + dv, 0, H - 1), np.clip(eu + du, 0, W - 1)]
+        z = z.copy()
+        z[ev, eu] = src
+    # --- projector shadow --------------------------------------------------
+    shadow = projector_shadow(z, fb, 0.5)
+    if model.shadow_fill < 1.0 and shadow.any():
+        # narrow bands are interpolated by the sensor: keep a band only where
+        # a smoothed random field says so, so that wide bands survive
+        keep = _smooth_noise(rng, (H, W), 1.0, 1.5) > np.float32(ndtri(1.0 - model.shadow_fill))
+        band = cv2.erode(shadow.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0
+        shadow = band | (shadow & keep)
+    # --- disparity noise and quantisation ---------------------------------
+    noise = _smooth_noise(rng, (H, W), model.disparity_noise, model.noise_corr)
+    d = depth_from_disparity(z, fx, model.baseline, model.subpixel, noise)
+    # --- registration resampling (2x2 blend on continuous surfaces) -------
+    dd = np.where(np.isfinite(d), d, np.float32(0.0))
+    pad = np.pad(dd, ((0, 1), (0, 1)), mode="edge")
+    q = np.stack([pad[:-1, :-1], pad[:-1, 1:], pad[1:, :-1], pad[1:, 1:]])
+    qmin, qmax = q.min(0), q.max(0)
+    cont = (qmin > 0) & (qmax - qmin < 0.01 * np.maximum(qmax, 0.1))
+    out = np.where(cont, q.mean(0), dd).astype(np.float32)
+    # --- missing depth ------------------------------------------------------
+    p = fail.astype(np.float32).copy()
+    p += model.dark_rate * np.clip((model.dark_level - albedo_lum) / model.dark_level, 0, 1)
+    p += model.specular_rate * np.clip(specular - 0.35, 0, 1)
+    p += np.clip((model.grazing_cos - normal_cos) / model.grazing_cos, 0, 1)
+    p += model.dropout
+    # spatially correlated uniform field: small blobs of missing depth, not salt
+    field = ndtr(_smooth_noise(rng, (H, W), 1.0, 1.0)).astype(np.float32)
+    missing = (field < p) | shadow | (out <= 0) | (out < model.z_min) | (out > model.z_max)
+    out[missing] = np.nan
+    return out
+
+
+def colour_sensor(linear_rgb, rng, model: SensorModel = SensorModel()):
+    """Camera response: gamma, slight blur, noise; float linear RGB -> uint8.
+
+    JPEG compression is applied when the frame is written
+    (:func:`shmp.data.io.write_frame`).
+    """
+    img = np.clip(linear_rgb, 0, 1.2).astype(np.float32)
+    img = cv2.GaussianBlur(img, (0, 0), model.colour_blur)
+    img = np.power(np.clip(img, 0, 1), np.float32(1 / 1.6)) * np.float32(255.0)
+    img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(model.colour_noise)
+    return np.clip(img + 0.5, 0, 255).astype(np.uint8)

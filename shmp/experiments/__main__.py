@@ -1,0 +1,55 @@
+"""``python -m shmp.experiments NAME``: run one experiment config (the Make targets).
+
+Without ``--data`` the synthetic dataset of the same preset is used, generated
+under ``data_synth/<preset>`` when absent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from shmp.errors import ShmpError
+
+
+def synthetic_root(preset: str, base="data_synth") -> Path:
+    """The synthetic dataset of ``preset`` under ``base``, generated if absent."""
+    root = Path(base) / preset
+    if not (root / "manifest.json").is_file():
+        from shmp.data.synthetic import generate
+
+        print(f"generating the synthetic '{preset}' dataset in {root} ...", flush=True)
+        generate(preset, root, seed=0, progress=True)
+    return root
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m shmp.experiments", description=__doc__)
+    p.add_argument("experiment", help="config name in experiments/ (known, novel, features, table22, table33) or a JSON path")
+    p.add_argument("--data", default=None, help="dataset root (default: the synthetic dataset of --preset)")
+    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "umd"), help="size of every stage")
+    p.add_argument("--out", default=None, help="output folder (default experiments/runs/<name>)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache", default=None, help="feature cache folder (default $SHMP_CACHE or .cache/shmp)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    from shmp.experiments.runner import load_config, run_experiment
+
+    try:
+        cfg = load_config(args.experiment)
+        data = args.data or synthetic_root(args.preset)
+        out = Path(args.out or Path("experiments") / "runs" / cfg.name)
+        run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,
+                       cache_dir=args.cache, progress=not args.no_progress)
+    except ShmpError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"\nreport: {out / 'report.md'}")
+    print((out / "report.md").read_text().split("## Accuracy per affordance")[0][-1500:])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,97 @@
+"""On-disk caches that let an experiment resume without recomputing.
+
+Two kinds of entries, both plain ``.npz`` (never pickle), written atomically:
+
+* **encoders**: HMP dictionaries, keyed by the content of the training frames
+  they were learned from and the encoder configuration;
+* **features**: a frame's superpixels, region graph and pooled HMP features,
+  keyed by the frame's file contents, the encoder and the segmentation
+  configuration.
+
+A key is a SHA-1 over what determines the result, so a changed frame, a
+different seed or another preset can never pick up a stale entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from shmp.data.io import atomic_write_bytes
+
+__all__ = ["default_cache_dir", "file_digest", "frame_key", "config_key", "ArrayStore"]
+
+
+def default_cache_dir() -> Path:
+    """``$SHMP_CACHE`` or ``<cwd>/.cache/shmp``."""
+    return Path(os.environ.get("SHMP_CACHE", Path.cwd() / ".cache" / "shmp"))
+
+
+def file_digest(path, _memo: dict = {}) -> str:  # noqa: B006 - memo keyed by stamp
+    """SHA-1 of a file's bytes (memoised by path, size and mtime)."""
+    p = Path(path)
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _memo:
+        _memo[key] = hashlib.sha1(p.read_bytes()).hexdigest()
+    return _memo[key]
+
+
+def frame_key(record) -> str:
+    """Content key of a dataset record: its files' digests (labels included)."""
+    h = hashlib.sha1()
+    for kind in ("rgb", "depth", "label", "rank"):
+        p = record.path(kind)
+        h.update(kind.encode())
+        h.update(file_digest(p).encode() if p.is_file() else b"-")
+    return h.hexdigest()
+
+
+def config_key(*parts) -> str:
+    """SHA-1 of JSON-serialisable parts (sorted keys)."""
+    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+class ArrayStore:
+    """A folder of ``.npz`` entries: arrays plus a JSON metadata blob.
+
+    Parameters
+    ----------
+    root : path-like
+    """
+
+    def __init__(self, root):
+        self.root = Path(root)
+
+    def path(self, namespace: str, key: str) -> Path:
+        return self.root / namespace / key[:2] / f"{key}.npz"
+
+    def has(self, namespace: str, key: str) -> bool:
+        return self.path(namespace, key).is_file()
+
+    def save(self, namespace: str, key: str, arrays: dict, meta: dict | None = None) -> Path:
+        bio = io.BytesIO()
+        payload = {k: np.asarray(v) for k, v in arrays.items()}
+        payload["__meta__"] = np.frombuffer(json.dumps(meta or {}, sort_keys=True).encode(), np.uint8)
+        np.savez(bio, **payload)
+        p = self.path(namespace, key)
+        atomic_write_bytes(p, bio.getvalue())
+        return p
+
+    def load(self, namespace: str, key: str):
+        """``(arrays, meta)`` or ``None`` if absent or unreadable (then recomputed)."""
+        p = self.path(namespace, key)
+        if not p.is_file():
+            return None
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(bytes(arrays.pop("__meta__")).decode())
+            return arrays, meta
+        except Exception:  # a damaged cache entry is recomputed, never trusted
+            return None

@@ -1,0 +1,201 @@
+"""Batch orthogonal matching pursuit (Batch-OMP).
+
+Rubinstein, Zibulevsky and Elad (2008), "Efficient implementation of the K-SVD
+algorithm using Batch Orthogonal Matching Pursuit", Technion CS-2008-08,
+Algorithm 3: a precomputed Gram matrix, the correlations of every signal with
+every atom by one matrix product, a progressive Cholesky update and no
+residual vector.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import numba
+import numpy as np
+
+from ..errors import ConfigError
+from . import _kernels
+
+__all__ = ["batch_omp", "batch_omp_compact"]
+
+#: signals this short get their correlations computed inside the kernel
+_DIRECT_MAX_FEATURES = 80
+#: bytes of correlations per chunk on the BLAS path
+_CHUNK_BYTES = 16 << 20
+
+
+@contextmanager
+def _numba_threads(n_jobs):
+    """Run numba kernels with ``n_jobs`` threads (None: all, -1: all)."""
+    if n_jobs is None or n_jobs == -1:
+        yield
+        return
+    if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+        raise ConfigError(f"n_jobs must be None, -1 or a positive integer, got {n_jobs!r}")
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(int(n_jobs), numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
+def _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol):
+    X = np.asarray(X)
+    dictionary = np.asarray(dictionary)
+    if X.ndim != 2:
+        raise ConfigError(f"X must be 2-D (n_samples, n_features), got shape {X.shape}")
+    if dictionary.ndim != 2:
+        raise ConfigError(
+            f"dictionary must be 2-D (n_atoms, n_features), got shape {dictionary.shape}")
+    if dictionary.shape[1] != X.shape[1]:
+        raise ConfigError(
+            f"X has {X.shape[1]} features but the dictionary's atoms have "
+            f"{dictionary.shape[1]}")
+    if dictionary.shape[0] == 0:
+        raise ConfigError("the dictionary has no atoms")
+    dtype = X.dtype if X.dtype in (np.float32, np.float64) else np.float64
+    if not np.issubdtype(X.dtype, np.number):
+        raise ConfigError(f"X must be numeric, got dtype {X.dtype}")
+    X = np.ascontiguousarray(X, dtype=dtype)
+    D = np.ascontiguousarray(dictionary, dtype=dtype)
+    if not (np.isfinite(X).all() and np.isfinite(D).all()):
+        raise ConfigError("X and dictionary must be finite (no NaN or inf)")
+    n_atoms = D.shape[0]
+    max_t = min(n_atoms, X.shape[1])
+    if n_nonzero_coefs is None:
+        if tol is None:
+            n_nonzero_coefs = max(1, int(round(0.1 * X.shape[1])))
+        else:
+            n_nonzero_coefs = max_t
+    if not isinstance(n_nonzero_coefs, (int, np.integer)) or n_nonzero_coefs < 1:
+        raise ConfigError(f"n_nonzero_coefs must be a positive integer, got {n_nonzero_coefs!r}")
+    if tol is not None and (not np.isscalar(tol) or not tol >= 0):
+        raise ConfigError(f"tol must be a non-negative float or None, got {tol!r}")
+    # more atoms than the rank can never be used: OMP stops on the pivot test
+    T = int(min(n_nonzero_coefs, n_atoms))
+    if gram is None:
+        G = D @ D.T
+    else:
+        G = np.ascontiguousarray(gram, dtype=dtype)
+        if G.shape != (n_atoms, n_atoms):
+            raise ConfigError(f"gram must have shape {(n_atoms, n_atoms)}, got {G.shape}")
+    diag = np.diag(G)
+    if gram is None and not np.allclose(diag, 1.0, atol=1e-3 if dtype == np.float32 else 1e-6):
+        raise ConfigError("the dictionary's atoms (rows) must have unit L2 norm")
+    return X, D, G, T
+
+
+def batch_omp_compact(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=None,
+                      piv_tol=None):
+    """Batch-OMP returning compact codes ``(idx, coef)``, each (n_samples, T).
+
+    Same parameters as :func:`batch_omp`. ``idx[i]`` lists the atoms chosen for
+    signal ``i`` in the order OMP chose them, padded with ``-1``; ``coef[i]``
+    their coefficients (0 where padded). This is the form K-SVD and the HMP
+    encoder use: it costs ``T`` instead of ``n_atoms`` numbers per signal.
+    """
+    X, D, G, T = _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol)
+    return _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs, piv_tol=piv_tol)
+
+
+def _batch_omp_compact_checked(X, D, G, T, *, tol=None, n_jobs=None, piv_tol=None):
+    """Batch-OMP on validated, contiguous arrays of one dtype (no checks)."""
+    n, p = X.shape
+    with _numba_threads(n_jobs):
+        if p <= _DIRECT_MAX_FEATURES:
+            return _kernels.omp_direct_compact(X, D, G, T, tol=tol, piv_tol=piv_tol)
+        idx = np.empty((n, T), dtype=np.int32)
+        coef = np.empty((n, T), dtype=X.dtype)
+        # chunks keep alpha0 in cache between the BLAS product and the kernel
+        step = max(1, _CHUNK_BYTES // (4 * D.shape[0]))
+        for lo in range(0, n, step):
+            Xc = X[lo:lo + step]
+            alpha0 = Xc @ D.T  # alpha0 = D^T x for all signals: one BLAS product
+            xnorm2 = np.einsum("ij,ij->i", Xc, Xc, dtype=np.float64)
+            idx[lo:lo + step], coef[lo:lo + step] = _kernels.omp_gram_compact(
+                alpha0, G, xnorm2, T, tol=tol, piv_tol=piv_tol)
+        return idx, coef
+
+
+def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=None):
+    """Sparse codes by Batch orthogonal matching pursuit.
+
+    Solves, for every row x of ``X``, ``min_g ||x - g D||_2`` subject to
+    ``||g||_0 <= n_nonzero_coefs`` greedily (the sparse coding step of eq. 2.2
+    of the thesis), with the Batch-OMP algorithm: the Gram matrix
+    ``G = D D^T`` and the correlations ``alpha0 = X D^T`` are computed once by
+    matrix products, the support grows one atom at a time with a progressive
+    Cholesky factorisation of ``G_II``, and the correlations are updated as
+    ``alpha = alpha0 - G_I gamma_I`` without forming a residual.
+
+    Parameters
+    ----------
+    X : array_like of shape (n_samples, n_features)
+        Signals, one per row. float32 and float64 are kept; other numeric
+        dtypes are converted to float64.
+    dictionary : array_like of shape (n_atoms, n_features)
+        Atoms on rows, each of unit L2 norm (scikit-learn's ``sparse_encode``
+        convention).
+    n_nonzero_coefs : int or None
+        Largest number of non-zero coefficients per signal (T). Values above
+        the rank of the dictionary are allowed: the pursuit stops when the
+        residual vanishes or the next atom is linearly dependent on the chosen
+        ones. None means ``tol`` decides (or 10% of n_features without ``tol``).
+    gram : array_like of shape (n_atoms, n_atoms), optional
+        Precomputed ``dictionary @ dictionary.T`` (saves one product when the
+        same dictionary encodes many batches).
+    tol : float, optional
+        Stop a signal's pursuit once its squared residual norm is <= ``tol``
+        (scikit-learn's convention for ``orthogonal_mp_gram``).
+    n_jobs : int, optional
+        Number of numba threads (signals are coded in parallel); None or -1
+        uses all.
+
+    Returns
+    -------
+    codes : ndarray of shape (n_samples, n_atoms)
+        Sparse codes, same dtype as X (float32 or float64).
+
+    Raises
+    ------
+    ConfigError
+        Shapes that disagree, non-unit atoms, non-finite values, or a bad
+        ``n_nonzero_coefs``, ``tol`` or ``n_jobs``.
+
+    Notes
+    -----
+    A signal stops early when the largest remaining correlation satisfies
+    ``|alpha_k|^2 <= eps ||x||^2`` (its residual is zero to rounding; an
+    all-zero signal gets all-zero codes) or when the Cholesky pivot
+    ``G_kk - ||w||^2`` of the new atom is below ``100 eps G_kk`` (the atom is a
+    linear combination of chosen ones, e.g. a near-duplicate). The
+    coefficients solve the normal equations ``G_II gamma = alpha0_I``, so they
+    agree with :func:`sklearn.linear_model.orthogonal_mp_gram` to rounding.
+    The Cholesky factor and coefficients are kept in float64 even for float32
+    input; the correlation update runs in the input dtype.
+
+    References
+    ----------
+    .. [1] R. Rubinstein, M. Zibulevsky, M. Elad, "Efficient implementation of
+       the K-SVD algorithm using Batch Orthogonal Matching Pursuit", Technion
+       CS-2008-08, 2008, Algorithm 3.
+    .. [2] L. Bo, X. Ren, D. Fox, "Unsupervised feature learning for RGB-D
+       based object recognition", ISER 2012.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from shmp.sparse import batch_omp
+    >>> rng = np.random.default_rng(0)
+    >>> D = rng.standard_normal((8, 5)); D /= np.linalg.norm(D, axis=1, keepdims=True)
+    >>> X = 2.0 * D[[3]] - 0.5 * D[[6]]
+    >>> codes = batch_omp(X, D, 2)
+    >>> np.flatnonzero(codes[0]).tolist(), np.round(codes[0, [3, 6]], 6).tolist()
+    ([3, 6], [2.0, -0.5])
+    """
+    X, D, G, T = _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol)
+    idx, coef = _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs)
+    with _numba_threads(n_jobs):
+        return _kernels.compact_to_dense(idx, coef, D.shape[0])

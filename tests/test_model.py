@@ -1,0 +1,268 @@
+"""Model files (no pickle, verified) and the SHMP estimator end to end on the tiny preset."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from shmp._modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
+from shmp.errors import ConfigError, ModelFileError
+
+
+def _arrays():
+    rng = np.random.default_rng(0)
+    return {"hmp/D0": rng.normal(size=(5, 4)).astype(np.float32), "svm/coef": rng.normal(size=(3, 7)),
+            "columns": np.arange(7, dtype=np.int64), "flag": np.array([True, False])}
+
+
+def test_roundtrip_and_plain_numpy_load(tmp_path):
+    p = tmp_path / "m.npz"
+    meta = {"params": {"C": 1.0, "features": ["depth"]}, "data": {"n_frames": 3}}
+    digest = save_model(p, _arrays(), meta)
+    arrays, got = load_model(p)
+    for k, v in _arrays().items():
+        assert arrays[k].dtype == v.dtype and np.array_equal(arrays[k], v)
+    assert got["params"] == meta["params"] and got["format_version"] == FORMAT_VERSION
+    assert got["content_sha256"] == digest == content_hash(arrays, got)
+    # numpy alone reads it without pickle
+    with np.load(p, allow_pickle=False) as z:
+        assert set(z.files) == {"__meta__", *_arrays()}
+        assert json.loads(z["__meta__"].tobytes())["format"] == "shmp-model"
+
+
+def test_same_content_same_bytes(tmp_path):
+    save_model(tmp_path / "a.npz", _arrays(), {"x": 1})
+    save_model(tmp_path / "b.npz", dict(reversed(list(_arrays().items()))), {"x": 1})
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+
+
+@pytest.mark.parametrize("where", [0.02, 0.3, 0.5, 0.75, 0.98])
+def test_flipped_byte_is_refused(tmp_path, where):
+    p = tmp_path / "m.npz"
+    save_model(p, _arrays(), {"x": 1})
+    data = bytearray(p.read_bytes())
+    i = int(where * (len(data) - 1))
+    data[i] ^= 0x01
+    p.write_bytes(bytes(data))
+    with pytest.raises(ModelFileError) as e:
+        load_model(p)
+    assert str(p) in str(e.value)
+
+
+def test_every_single_byte_flip_is_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    save_model(p, {"a": np.arange(3, dtype=np.int16)}, {"x": 1})
+    orig = p.read_bytes()
+    for i in range(len(orig)):
+        data = bytearray(orig)
+        data[i] ^= 0x10
+        p.write_bytes(bytes(data))
+        with pytest.raises(ModelFileError):
+            load_model(p)
+
+
+def _rewrite_meta(p, change):
+    """Rewrite the metadata, keeping a *valid* hash, to test the version check."""
+    arrays, meta = load_model(p)
+    change(meta)
+    meta["content_sha256"] = content_hash(arrays, meta)
+    p.write_bytes(_archive_bytes(arrays, meta))
+
+
+def test_wrong_version_and_format_are_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    save_model(p, _arrays(), {"x": 1})
+    _rewrite_meta(p, lambda m: m.update(format_version=FORMAT_VERSION + 1))
+    with pytest.raises(ModelFileError, match="version"):
+        load_model(p)
+    save_model(p, _arrays(), {"x": 1})
+    _rewrite_meta(p, lambda m: m.update(format="something-else"))
+    with pytest.raises(ModelFileError, match="format"):
+        load_model(p)
+
+
+def test_altered_content_with_stale_hash_is_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    save_model(p, _arrays(), {"x": 1})
+    arrays, meta = load_model(p)
+    arrays["svm/coef"] = arrays["svm/coef"] + 1.0
+    p.write_bytes(_archive_bytes(arrays, meta))  # well-formed zip, old hash
+    with pytest.raises(ModelFileError, match="hash"):
+        load_model(p)
+
+
+def test_missing_and_foreign_files_are_refused(tmp_path):
+    with pytest.raises(ModelFileError, match="not found"):
+        load_model(tmp_path / "nope.npz")
+    (tmp_path / "t.npz").write_text("hello")
+    with pytest.raises(ModelFileError, match="not an"):
+        load_model(tmp_path / "t.npz")
+    np.savez(tmp_path / "plain.npz", a=np.arange(3))
+    with pytest.raises(ModelFileError, match="__meta__"):
+        load_model(tmp_path / "plain.npz")
+    # an object array (what pickle would carry) is refused on load, not unpickled
+    bio = io.BytesIO()
+    with zipfile.ZipFile(bio, "w") as zf:
+        b = io.BytesIO()
+        np.lib.format.write_array(b, np.array([{"evil": 1}], dtype=object), allow_pickle=True)
+        zf.writestr("a.npy", b.getvalue())
+        zf.writestr("__meta__.npy", _npy(np.frombuffer(_canonical_json({"format": "shmp-model"}), np.uint8)))
+    (tmp_path / "obj.npz").write_bytes(bio.getvalue())
+    with pytest.raises(ModelFileError):
+        load_model(tmp_path / "obj.npz")
+
+
+def _npy(a):
+    b = io.BytesIO()
+    np.lib.format.write_array(b, a)
+    return b.getvalue()
+
+
+def test_save_refuses_object_arrays(tmp_path):
+    with pytest.raises(ModelFileError):
+        save_model(tmp_path / "m.npz", {"a": np.array(["x", None], dtype=object)}, {})
+
+
+# ---------------------------------------------------------------------------
+# the estimator
+# ---------------------------------------------------------------------------
+def test_resolve_features():
+    from shmp.model import resolve_features
+
+    assert resolve_features("all") == ("gray", "depth", "normal", "curvature")
+    assert resolve_features("appearance") == ("rgb", "gray")
+    assert resolve_features("geometry") == ("depth", "normal", "curvature")
+    assert resolve_features("depth,normal") == ("depth", "normal")
+    assert resolve_features(["curvature", "depth", "depth"]) == ("curvature", "depth")
+    with pytest.raises(ConfigError):
+        resolve_features("colour")
+
+
+def test_get_set_params():
+    from shmp.model import SHMP
+
+    m = SHMP(features="geometry", crf=False)
+    assert m.get_params()["features"] == "geometry"
+    m.set_params(crf_weight=0.5)
+    assert m.crf_weight == 0.5
+    with pytest.raises(ConfigError):
+        SHMP(crf_weight="often")._validate()
+
+
+@pytest.fixture(scope="module")
+def tiny_split(tiny_dataset):
+    from shmp.data.dataset import UMDDataset
+
+    ds = UMDDataset(tiny_dataset)
+    tools = ds.tools
+    train = ds.select(tools[: max(2, len(tools) - 2)])
+    test = ds.select(tools[max(2, len(tools) - 2):])
+    return train, test
+
+
+@pytest.fixture(scope="module")
+def fitted(tiny_split):
+    from shmp.model import SHMP
+
+    train, _ = tiny_split
+    m = SHMP(hmp_preset="tiny", n_segments=60, crf=True, crf_weight="cv", cv=2, progress=False, random_state=0)
+    m.fit(train, manifest={"split": "test"})
+    return m
+
+
+def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
+    from shmp.data.labels import N_CLASSES
+
+    _, test = tiny_split
+    frame = test[0]
+    lab = fitted.predict(frame)
+    P = fitted.predict_proba(frame)
+    assert lab.dtype == np.uint8 and lab.shape == frame.shape
+    assert P.dtype == np.float32 and P.shape == frame.shape + (N_CLASSES,)
+    assert np.allclose(P.sum(-1), 1.0, atol=1e-5)
+    assert lab.max() < N_CLASSES
+    assert fitted.crf_weight_ in [float(g) for g in fitted.crf_grid_]
+    # every pixel of a superpixel has the same label and probabilities
+    pred = fitted.predict_frame(frame)
+    assert np.array_equal(pred.labels, pred.segment_labels[pred.segments].astype(np.uint8))
+    # the CRF labelling never has a higher energy than the SVM's argmax
+    from shmp.crf import energy, pairwise_weights
+
+    ff = fitted.extract(frame)
+    U = -np.log(np.maximum(pred.segment_proba, 1e-6))
+    wts = pairwise_weights(ff.graph)
+    e_crf = energy(pred.segment_labels, U, ff.graph.edges, wts, fitted.crf_weight_)
+    e_svm = energy(U.argmin(1), U, ff.graph.edges, wts, fitted.crf_weight_)
+    assert e_crf <= e_svm + 1e-9
+
+
+def test_learns_something_on_training_frames(fitted, tiny_split):
+    from shmp.metrics import class_accuracy
+
+    train, _ = tiny_split
+    accs = [class_accuracy(fitted.predict(f), f.labels, include_background=True) for f in list(train)[:4]]
+    # far above the 1/8 of guessing (the SVM saw these frames)
+    assert np.nanmean(accs) > 0.4
+
+
+def test_save_load_same_predictions_and_bytes(fitted, tiny_split, tmp_path):
+    from shmp.model import SHMP
+
+    _, test = tiny_split
+    p1, p2 = tmp_path / "a.npz", tmp_path / "b.npz"
+    d1 = fitted.save(p1)
+    loaded = SHMP.load(p1)
+    assert loaded.save(p2) == d1
+    assert p1.read_bytes() == p2.read_bytes()
+    for f in list(test)[:2]:
+        assert np.array_equal(fitted.predict(f), loaded.predict(f))
+        assert np.array_equal(fitted.predict_proba(f), loaded.predict_proba(f))
+    meta = loaded.model_meta_
+    assert meta["params"]["hmp_preset"] == "tiny"
+    assert meta["data"]["split"] == "test" and meta["data"]["n_frames"] > 0
+
+
+def test_same_seed_same_model_bytes(fitted, tiny_split, tmp_path):
+    from shmp.model import SHMP
+
+    train, _ = tiny_split
+    again = SHMP(**fitted.get_params()).fit(train, manifest={"split": "test"})
+    fitted.save(tmp_path / "a.npz")
+    again.save(tmp_path / "b.npz")
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+
+
+def test_fit_features_reuses_cached_features_and_subsets_kinds(fitted, tiny_split):
+    from shmp.model import SHMP, FrameFeatures
+
+    train, test = tiny_split
+    feats = fitted.extract_all(list(train)[:6])
+    # through plain arrays, as an experiment cache would store them
+    feats = [FrameFeatures.from_arrays(f.to_arrays(), group=f.group, name=f.name) for f in feats]
+    depth_only = SHMP(features=["depth"], crf=False, hmp_preset="tiny", n_segments=60, cv=2, progress=False)
+    depth_only.fit_features(feats, encoder=fitted.encoder_)
+    cols = depth_only.columns_
+    assert 0 < len(cols) < feats[0].X.shape[1]
+    assert depth_only.classifier_.n_features_in_ == len(cols)
+    lab = depth_only.predict(test[0])
+    assert lab.shape == test[0].shape
+
+
+def test_predict_parts_geometry(fitted, tiny_split):
+    _, test = tiny_split
+    frame = test[0]
+    pred = fitted.predict_frame(frame)
+    parts = fitted.predict_parts(frame, min_pixels=1, prediction=pred)
+    fg = pred.labels > 0
+    assert sum(p.n_pixels for p in parts) == int(fg.sum())
+    for p in parts:
+        assert np.all(pred.labels[p.mask] == p.label)
+        pts = pred.points[p.mask]
+        pts = pts[np.all(np.isfinite(pts), 1)]
+        if len(pts):
+            assert np.allclose(p.centroid, pts.mean(0), atol=1e-5)
+        assert 0 <= p.confidence <= 1
