@@ -92,6 +92,7 @@ def assign_nb(feat, cen, S, inv_g2, labels):
     h, w = feat.shape[1:]
     k_n = cen.shape[0]
     one = np.float32(1.0)
+    zero = np.float32(0.0)
     for v in prange(h):
         best = np.full(w, np.inf, dtype=np.float32)
         lab = labels[v]
@@ -122,28 +123,47 @@ def assign_nb(feat, cen, S, inv_g2, labels):
             ev = dv * my
             ev2 = ev * ev
             kk = np.int32(k)
-            for u in range(u0, u1 + 1):
-                e0 = L[u] - cl
-                e1 = A[u] - ca
-                e2 = B[u] - cb
+            n = u1 - u0 + 1
+            if n <= 0:
+                continue
+            # slices give LLVM a unit-stride loop it vectorises
+            Ls = L[u0:u1 + 1]
+            As = A[u0:u1 + 1]
+            Bs = B[u0:u1 + 1]
+            Xs = X[u0:u1 + 1]
+            Ys = Y[u0:u1 + 1]
+            Zs = Z[u0:u1 + 1]
+            NXs = NX[u0:u1 + 1]
+            NYs = NY[u0:u1 + 1]
+            NZs = NZ[u0:u1 + 1]
+            PTs = PT[u0:u1 + 1]
+            NOs = NO[u0:u1 + 1]
+            bs = best[u0:u1 + 1]
+            ls = lab[u0:u1 + 1]
+            fu0 = np.float32(u0) - cu
+            for i in range(n):
+                e0 = Ls[i] - cl
+                e1 = As[i] - ca
+                e2 = Bs[i] - cb
                 d = e0 * e0 + e1 * e1 + e2 * e2
-                e0 = X[u] - cx
-                e1 = Y[u] - cy
-                e2 = Z[u] - cz
+                e0 = Xs[i] - cx
+                e1 = Ys[i] - cy
+                e2 = Zs[i] - cz
                 d3 = e0 * e0 + e1 * e1 + e2 * e2
-                eu = (np.float32(u) - cu) * mx
+                eu = (np.float32(i) + fu0) * mx
                 dp = eu * eu + ev2
-                m = PT[u] * cpt
+                m = PTs[i] * cpt
                 d += m * d3 + (one - m) * dp
-                x = NX[u] * cnx + NY[u] * cny + NZ[u] * cnz
+                x = NXs[i] * cnx + NYs[i] * cny + NZs[i] * cnz
                 x = min(max(x, -one), one)
                 ax = abs(x)
                 r = np.sqrt(one - ax) * (_A0 + ax * (_A1 + ax * (_A2 + ax * _A3)))
-                r = _PI - r if x < 0 else r
-                d += (NO[u] * cno) * (r * r * inv_g2)
-                better = d < best[u]
-                best[u] = d if better else best[u]
-                lab[u] = kk if better else lab[u]
+                r = np.float32(_PI - r) if x < zero else r
+                d += (NOs[i] * cno) * (r * r * inv_g2)
+                b = bs[i]
+                better = d < b
+                bs[i] = d if better else b
+                ls[i] = kk if better else ls[i]
 
 
 def assign_np(feat, cen, S, inv_g2, labels):
@@ -168,7 +188,8 @@ def assign_np(feat, cen, S, inv_g2, labels):
         d = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
         e = f[3:6] - c[3:6, None, None]
         d3 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-        eu = (du[cols] * c[13])[None, :]
+        fu0 = np.float32(cols[0]) - c[9]
+        eu = ((np.arange(len(cols), dtype=np.float32) + fu0) * c[13])[None, :]
         ev = (dv[rows] * c[14])[:, None]
         dp = eu * eu + ev * ev
         m = f[9] * c[11]

@@ -351,7 +351,10 @@ def test_markdown_helpers():
     t = markdown_table([["a", 0.5, np.nan], ["bb", 1, None]], ["name", "x", "y"])
     lines = t.strip().split("\n")
     assert len(lines) == 4
-    assert lines[1].replace(" ", "") == "|:---|---:|---:|"
+    rule = [c.strip() for c in lines[1].strip("|").split("|")]
+    assert rule[0].startswith(":") and set(rule[0][1:]) == {"-"}
+    assert all(c.endswith(":") and set(c[:-1]) == {"-"} for c in rule[1:])
+    assert len({len(ln) for ln in lines}) == 1  # columns padded to one width
     assert lines[2].split("|")[2].strip() == "0.500" and lines[2].split("|")[3].strip() == "-"
     assert mean_std([0.7, 0.8]) == "75.0 ± 5.0"
     assert mean_std([0.646]) == "64.6"
