@@ -21,6 +21,10 @@ __all__ = [
     "smallest_eigvec_sym3",
     "curvatures_quadric_nb",
     "curvatures_quadric_np",
+    "srgb_linear_np",
+    "lab_from_linear_nb",
+    "lab_from_linear_np",
+    "LAB_MATRIX",
 ]
 
 
@@ -592,3 +596,57 @@ def curvatures_quadric_np(points, normals, half, range_tol, min_points):
             ev = np.linalg.eigvals(-np.linalg.solve(I, II)).real
             k1[v, u], k2[v, u] = ev.max(), ev.min()
     return k1, k2
+
+
+# --------------------------------------------------------------------------
+# sRGB -> CIELAB (D65), constants of skimage.color
+# --------------------------------------------------------------------------
+_XYZ_FROM_RGB = np.array([[0.412453, 0.357580, 0.180423],
+                          [0.212671, 0.715160, 0.072169],
+                          [0.019334, 0.119193, 0.950227]])
+_WHITE_D65 = np.array([0.95047, 1.0, 1.08883])
+#: rows: X/Xn, Y/Yn, Z/Zn from linear RGB
+LAB_MATRIX = _XYZ_FROM_RGB / _WHITE_D65[:, None]
+
+
+def srgb_linear_np(c):
+    """sRGB companding inverse of values in [0, 1] (float64)."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+
+
+@njit(cache=True, inline="always")
+def _lab_f(t):
+    if t > 0.008856:
+        return np.cbrt(t)
+    return 7.787 * t + 16.0 / 116.0
+
+
+@njit(cache=True, parallel=True)
+def lab_from_linear_nb(lin_u8_lut, rgb_u8, M):
+    """CIELAB of a uint8 sRGB image through a 256-entry linearisation table."""
+    h, w = rgb_u8.shape[:2]
+    out = np.empty((h, w, 3), dtype=np.float32)
+    for v in prange(h):
+        for u in range(w):
+            r = lin_u8_lut[rgb_u8[v, u, 0]]
+            g = lin_u8_lut[rgb_u8[v, u, 1]]
+            b = lin_u8_lut[rgb_u8[v, u, 2]]
+            fx = _lab_f(M[0, 0] * r + M[0, 1] * g + M[0, 2] * b)
+            fy = _lab_f(M[1, 0] * r + M[1, 1] * g + M[1, 2] * b)
+            fz = _lab_f(M[2, 0] * r + M[2, 1] * g + M[2, 2] * b)
+            out[v, u, 0] = 116.0 * fy - 16.0
+            out[v, u, 1] = 500.0 * (fx - fy)
+            out[v, u, 2] = 200.0 * (fy - fz)
+    return out
+
+
+def lab_from_linear_np(lin):
+    """Numpy twin: CIELAB of linear RGB (H, W, 3) in [0, 1]."""
+    xyz = np.asarray(lin, dtype=np.float64) @ LAB_MATRIX.T
+    f = np.where(xyz > 0.008856, np.cbrt(xyz), 7.787 * xyz + 16.0 / 116.0)
+    lab = np.empty(xyz.shape, dtype=np.float32)
+    lab[..., 0] = 116.0 * f[..., 1] - 16.0
+    lab[..., 1] = 500.0 * (f[..., 0] - f[..., 1])
+    lab[..., 2] = 200.0 * (f[..., 1] - f[..., 2])
+    return lab

@@ -468,11 +468,6 @@ def hog_depth(depth, n_orientations=4, cell=8):
 # --------------------------------------------------------------------------
 # appearance
 # --------------------------------------------------------------------------
-# sRGB (D65) -> XYZ and the D65 2-degree white point, as skimage.color
-_XYZ_FROM_RGB = np.array([[0.412453, 0.357580, 0.180423],
-                          [0.212671, 0.715160, 0.072169],
-                          [0.019334, 0.119193, 0.950227]])
-_WHITE_D65 = np.array([0.95047, 1.0, 1.08883])
 _GRAY_WEIGHTS = np.array([0.2125, 0.7154, 0.0721], dtype=np.float32)
 
 
@@ -496,12 +491,7 @@ def rgb_to_gray(rgb):
     return (x @ _GRAY_WEIGHTS).astype(np.float32)
 
 
-def _srgb_linear_lut():
-    c = np.arange(256) / 255.0
-    return np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
-
-
-_LIN_LUT = _srgb_linear_lut()
+_LIN_LUT = _gk.srgb_linear_np(np.arange(256) / 255.0)
 
 
 def rgb_to_lab(rgb):
@@ -522,17 +512,8 @@ def rgb_to_lab(rgb):
     FrameError
     """
     if isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3:
-        lin = _LIN_LUT[rgb]
-    else:
-        c = _check_rgb(rgb).astype(np.float64)
-        lin = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
-    xyz = lin @ (_XYZ_FROM_RGB.T / _WHITE_D65[:, None].T)
-    f = np.where(xyz > 0.008856, np.cbrt(xyz), 7.787 * xyz + 16.0 / 116.0)
-    lab = np.empty(xyz.shape, dtype=np.float32)
-    lab[..., 0] = 116.0 * f[..., 1] - 16.0
-    lab[..., 1] = 500.0 * (f[..., 0] - f[..., 1])
-    lab[..., 2] = 200.0 * (f[..., 1] - f[..., 2])
-    return lab
+        return _gk.lab_from_linear_nb(_LIN_LUT, np.ascontiguousarray(rgb), _gk.LAB_MATRIX)
+    return _gk.lab_from_linear_np(_gk.srgb_linear_np(_check_rgb(rgb)))
 
 
 # --------------------------------------------------------------------------

@@ -547,3 +547,28 @@ def _json_default(o):
     if isinstance(o, Path):
         return str(o)
     raise TypeError(type(o).__name__)
+
+
+def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: FeatureBank, seed: int = 0,
+                kinds=None):
+    """A fitted :class:`~shmp.model.SHMP` for the training side of ``split``, from the bank's cache.
+
+    ``kinds`` (default: the spec's) are the kinds the encoder codes; pass the
+    union used by an experiment to reuse its cached dictionaries and features.
+    """
+    from shmp.model import SHMP, resolve_features
+
+    sp = SIZE_PRESETS[preset]
+    train, _ = ds.split(split)
+    train = train.subsample(per_tool=sp.train_per_tool)
+    kinds = list(resolve_features(spec.features) if kinds is None else kinds)
+    enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
+    feats = bank.features(train.records, enc, key, desc=f"{split} train features")
+    model = SHMP(**{**bank.base_params, "features": spec.features, "crf": spec.crf, "random_state": seed,
+                    "progress": False})
+    model.data_manifest_ = {"dataset": ds.given_root.name, "split": split, "tools": sorted(train.tools),
+                            "n_frames": len(feats), "manifest": ds.manifest, "preset": preset}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit_features([ff for ff, _ in feats.values()], encoder=enc)
+    return model

@@ -187,3 +187,180 @@ def projector_shadow_numpy(depth, fb, tol):
     run = np.minimum.accumulate(xp[:, ::-1], axis=1)[:, ::-1]
     prev = np.concatenate([run[:, 1:], np.full((H, 1), np.inf)], axis=1)
     return ok & (xp > prev + tol)
+
+
+# Texture ids (mirrors tools.TEXTURES; kept literal here so the kernel is self-contained).
+_T_WOOD, _T_PAPER, _T_BRUSHED, _T_FELT, _T_BOARD, _T_TABLE, _T_DOTS, _T_GRIP = 1, 2, 3, 4, 5, 6, 7, 8
+_MARKER = 0.022
+
+
+@njit(cache=True, nogil=True)
+def _texel(tex, x, y, z, ph, noise, bw, bd, r, g, b):  # pragma: no cover - numba
+    if tex == _T_WOOD:
+        s = 0.9 + 0.1 * np.sin(2 * np.pi * (y * 70 + z * 70 + 0.7 * np.sin(x * 23 + ph) + ph))
+        return r * s, g * s, b * s
+    if tex == _T_PAPER:
+        band = np.sin(np.arctan2(y, x) * 3 + z * 25 + ph)
+        if band > 0.75:
+            return 0.80, 0.20, 0.30
+        if band < -0.85:
+            return 0.30, 0.60, 0.80
+        return r, g, b
+    if tex == _T_BRUSHED:
+        s = 0.96 + 0.04 * np.sin(x * 900)
+        return r * s, g * s, b * s
+    if tex == _T_GRIP:
+        s = 0.85 + 0.15 * (np.sin(x * 700) * np.sin(y * 700) > 0)
+        return r * s, g * s, b * s
+    if tex == _T_DOTS:
+        a = np.arctan2(y, x) * (6 / (2 * np.pi))
+        zz = z * 18
+        d2 = (a - np.floor(a) - 0.5) ** 2 + (zz - np.floor(zz) - 0.5) ** 2
+        if d2 < 0.06:
+            return 0.85, 0.85, 0.80
+        return r, g, b
+    if tex == _T_FELT or tex == _T_BOARD or tex == _T_TABLE:
+        s = 1.0 + 0.04 * noise
+        r, g, b = r * s, g * s, b * s
+        if tex == _T_BOARD:
+            ax = bw - abs(x)
+            ay = bd - abs(y)
+            if ax < 2 * _MARKER and ay < 2 * _MARKER and ax > 0.002 and ay > 0.002:
+                if (np.floor(ax / _MARKER) + np.floor(ay / _MARKER)) % 2 == 0:
+                    return 0.03, 0.03, 0.03
+                return 0.9, 0.9, 0.9
+        return r, g, b
+    return r, g, b
+
+
+@njit(cache=True, nogil=True)
+def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
+          vignette, noise, bw, bd, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
+    """Per-pixel shading: texture, ambient + point lights (Lambert + Blinn-Phong), vignetting.
+
+    Writes linear RGB (``rgb``, H x W x 3), |cos| between the normal and the
+    view ray (``ndv_out``), the specular strength (``spec_out``) and the
+    albedo luminance (``lum_out``). Normals are flipped to face the camera
+    (two-sided surfaces). Pixels without a surface (``pbuf < 0``) are black.
+    """
+    H, W = zbuf.shape
+    nl = lights.shape[0]
+    for v in range(H):
+        ry = (v - cy) / fy
+        for u in range(W):
+            p = pbuf[v, u]
+            if p < 0:
+                rgb[v, u, 0] = 0.0
+                rgb[v, u, 1] = 0.0
+                rgb[v, u, 2] = 0.0
+                ndv_out[v, u] = 0.0
+                spec_out[v, u] = 0.0
+                lum_out[v, u] = 0.0
+                continue
+            rx = (u - cx) / fx
+            z = zbuf[v, u]
+            px, py, pz = rx * z, ry * z, z
+            rn = np.sqrt(rx * rx + ry * ry + 1.0)
+            vx, vy, vz = -rx / rn, -ry / rn, -1.0 / rn
+            nx, ny, nz = abuf[v, u, 0], abuf[v, u, 1], abuf[v, u, 2]
+            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if nn < 1e-6:
+                nn = 1e-6
+            nx, ny, nz = nx / nn, ny / nn, nz / nn
+            ndv = nx * vx + ny * vy + nz * vz
+            if ndv < 0:
+                nx, ny, nz, ndv = -nx, -ny, -nz, -ndv
+            r, g, b = _texel(tex[p], abuf[v, u, 3], abuf[v, u, 4], abuf[v, u, 5], phase[p], noise[v, u], bw, bd,
+                             albedo[p, 0], albedo[p, 1], albedo[p, 2])
+            dif = ambient
+            sp = 0.0
+            for k in range(nl):
+                lx, ly, lz = lights[k, 0] - px, lights[k, 1] - py, lights[k, 2] - pz
+                ln = np.sqrt(lx * lx + ly * ly + lz * lz)
+                lx, ly, lz = lx / ln, ly / ln, lz / ln
+                ndl = nx * lx + ny * ly + nz * lz
+                if ndl > 0:
+                    dif += intensity[k] * ndl
+                    hx, hy, hz = lx + vx, ly + vy, lz + vz
+                    hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+                    if hn > 1e-6:
+                        ndh = (nx * hx + ny * hy + nz * hz) / hn
+                        if ndh > 0:
+                            sp += intensity[k] * ndh ** shin[p]
+            sp *= ks[p]
+            vig = 1.0 - vignette * (rx * rx + ry * ry)
+            rgb[v, u, 0] = (r * dif + sp) * tint[0] * vig
+            rgb[v, u, 1] = (g * dif + sp) * tint[1] * vig
+            rgb[v, u, 2] = (b * dif + sp) * tint[2] * vig
+            ndv_out[v, u] = ndv
+            spec_out[v, u] = sp
+            lum_out[v, u] = 0.3 * r + 0.5 * g + 0.2 * b
+
+
+def _texel_numpy(tex, x, y, z, ph, noise, bw, bd, alb):
+    out = alb.copy()
+    m = tex == _T_WOOD
+    s = 0.9 + 0.1 * np.sin(2 * np.pi * (y * 70 + z * 70 + 0.7 * np.sin(x * 23 + ph) + ph))
+    out[m] *= s[m, None]
+    m = tex == _T_PAPER
+    band = np.sin(np.arctan2(y, x) * 3 + z * 25 + ph)
+    out[m & (band > 0.75)] = (0.80, 0.20, 0.30)
+    out[m & (band < -0.85)] = (0.30, 0.60, 0.80)
+    m = tex == _T_BRUSHED
+    out[m] *= (0.96 + 0.04 * np.sin(x * 900))[m, None]
+    m = tex == _T_GRIP
+    out[m] *= (0.85 + 0.15 * (np.sin(x * 700) * np.sin(y * 700) > 0))[m, None]
+    m = tex == _T_DOTS
+    a = np.arctan2(y, x) * (6 / (2 * np.pi))
+    zz = z * 18
+    d2 = (a - np.floor(a) - 0.5) ** 2 + (zz - np.floor(zz) - 0.5) ** 2
+    out[m & (d2 < 0.06)] = (0.85, 0.85, 0.80)
+    m = (tex == _T_FELT) | (tex == _T_BOARD) | (tex == _T_TABLE)
+    out[m] *= (1.0 + 0.04 * noise)[m, None]
+    m = tex == _T_BOARD
+    ax, ay = bw - np.abs(x), bd - np.abs(y)
+    ins = m & (ax < 2 * _MARKER) & (ay < 2 * _MARKER) & (ax > 0.002) & (ay > 0.002)
+    chk = (np.floor(ax / _MARKER) + np.floor(ay / _MARKER)) % 2 == 0
+    out[ins & chk] = 0.03
+    out[ins & ~chk] = 0.9
+    return out
+
+
+def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
+                vignette, noise, bw, bd, rgb, ndv_out, spec_out, lum_out):
+    """Pure-numpy twin of :func:`shade`."""
+    H, W = zbuf.shape
+    hit = pbuf >= 0
+    p = np.where(hit, pbuf, 0)
+    rx = ((np.arange(W) - cx) / fx)[None, :].repeat(H, 0)
+    ry = ((np.arange(H) - cy) / fy)[:, None].repeat(W, 1)
+    z = np.where(hit, zbuf, 1.0).astype(np.float64)
+    P = np.stack([rx * z, ry * z, z], -1)
+    rn = np.sqrt(rx ** 2 + ry ** 2 + 1)
+    Vd = -np.stack([rx, ry, np.ones_like(rx)], -1) / rn[..., None]
+    n = abuf[..., :3].astype(np.float64)
+    n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
+    ndv = (n * Vd).sum(-1)
+    n = np.where((ndv < 0)[..., None], -n, n)
+    ndv = np.abs(ndv)
+    alb = _texel_numpy(tex[p], abuf[..., 3].astype(np.float64), abuf[..., 4].astype(np.float64),
+                       abuf[..., 5].astype(np.float64), phase[p], noise, bw, bd, albedo[p].astype(np.float64))
+    dif = np.full((H, W), float(ambient))
+    sp = np.zeros((H, W))
+    for k in range(lights.shape[0]):
+        L = lights[k][None, None, :] - P
+        L /= np.linalg.norm(L, axis=-1, keepdims=True)
+        ndl = (n * L).sum(-1)
+        lit = ndl > 0
+        dif += np.where(lit, intensity[k] * ndl, 0)
+        Hh = L + Vd
+        hn = np.linalg.norm(Hh, axis=-1)
+        ndh = (n * Hh).sum(-1) / np.maximum(hn, 1e-6)
+        sp += np.where(lit & (hn > 1e-6) & (ndh > 0), intensity[k] * np.maximum(ndh, 0) ** shin[p], 0)
+    sp *= ks[p]
+    vig = 1.0 - vignette * (rx ** 2 + ry ** 2)
+    out = (alb * dif[..., None] + sp[..., None]) * np.asarray(tint)[None, None, :] * vig[..., None]
+    rgb[:] = np.where(hit[..., None], out, 0)
+    ndv_out[:] = np.where(hit, ndv, 0)
+    spec_out[:] = np.where(hit, sp, 0)
+    lum_out[:] = np.where(hit, alb @ np.array([0.3, 0.5, 0.2]), 0)

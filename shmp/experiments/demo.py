@@ -1,0 +1,155 @@
+"""``make demo``: from a fresh machine to a report in one command.
+
+1. generates the synthetic demo dataset (``data_synth/demo``) unless it exists;
+2. runs the demo experiment: Appearance, Geometry, All and All + CRF trained on
+   the ``category_split`` training tools and scored on its test tools, and
+   the same for ``novel_split`` (Table 2.2 and Table 3.3 layouts);
+3. saves the All + CRF model of the category split (``demo/model.npz``);
+4. predicts the test frames and the 16 real UMD frames shipped with shmp
+   (``demo/predictions/``, ``demo/real/``) through ``shmp predict``;
+5. writes ``demo/report.md`` with the tables, plots and overlays and prints
+   where it is and its headline numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
+
+
+def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) -> Path | None:
+    """Tile the ``*_overlay.png`` files of a predict run into one figure."""
+    import cv2
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    files = sorted(pred_dir.glob("*_overlay.png"))[:max_n]
+    if not files:
+        return None
+    cols = min(4, len(files))
+    rows = (len(files) + cols - 1) // cols
+    fig = Figure(figsize=(3.2 * cols, 2.9 * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    for i, f in enumerate(files):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        img = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB)
+        ax.imshow(img)
+        ax.set_title(f.name.replace("_overlay.png", ""), fontsize=8)
+        ax.axis("off")
+    fig.suptitle(title)
+    fig.savefig(out_png, dpi=110)
+    return out_png
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m shmp.experiments.demo", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="demo")
+    p.add_argument("--data", default=None, help="dataset root (default: synthetic demo data, generated if absent)")
+    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "umd"))
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 16 shipped)")
+    args = p.parse_args(argv)
+
+    from shmp.cli import main as shmp_main
+    from shmp.data.dataset import UMDDataset
+    from shmp.experiments.__main__ import synthetic_root
+    from shmp.experiments.cache import ArrayStore, default_cache_dir
+    from shmp.experiments.runner import (SIZE_PRESETS, FeatureBank, ModelSpec, load_config, run_experiment,
+                                         train_model)
+    from shmp.model import resolve_features
+
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = Path(args.data) if args.data else synthetic_root(args.preset)
+    print(f"\n== data: {data}", flush=True)
+    shmp_main(["inspect", str(data), "--no-progress", "--max-frames", "60"])
+
+    cfg = load_config("demo")
+    print("\n== experiment (Table 2.2 and 3.3 layouts)", flush=True)
+    metrics = run_experiment(cfg, data, out / "experiment", preset=args.preset, n_jobs=args.jobs, seed=args.seed)
+
+    print("\n== model file (All + CRF, category_split training tools)", flush=True)
+    ds = UMDDataset(data)
+    sp = SIZE_PRESETS[args.preset]
+    bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
+                            "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(default_cache_dir()),
+                       n_jobs=args.jobs)
+    union = []
+    for m in cfg.models:
+        union += [k for k in resolve_features(m.features) if k not in union]
+    model = train_model(ds, "category_split", ModelSpec("All + CRF", "all", True), args.preset, bank,
+                        seed=args.seed, kinds=union)
+    model_path = out / "model.npz"
+    model.save(model_path)
+    print(f"saved {model_path} (CRF weight w = {model.crf_weight_:g})")
+
+    print("\n== predictions", flush=True)
+    _, test = ds.split("category_split")
+    picks = test.subsample(per_tool=1)
+    pick_dir = out / "inputs"
+    shutil.rmtree(pick_dir, ignore_errors=True)
+    pick_dir.mkdir(parents=True)
+    seen = set()
+    for r in picks.records:
+        if r.category in seen:
+            continue
+        seen.add(r.category)
+        for kind in ("rgb", "depth"):
+            shutil.copy(r.path(kind), pick_dir / r.path(kind).name)
+    if ds.intrinsics is not None:
+        shutil.copy(ds.root / "intrinsics.json", pick_dir / "intrinsics.json")
+    shmp_main(["predict", "--model", str(model_path), "--input", str(pick_dir), "--out", str(out / "predictions"),
+               "--jobs", str(args.jobs), "--quiet"])
+    real_ok = Path(args.real).exists()
+    if real_ok:
+        shmp_main(["predict", "--model", str(model_path), "--input", str(args.real), "--out", str(out / "real"),
+                   "--jobs", str(args.jobs), "--quiet"])
+    grid_syn = _overlay_grid(out / "predictions", out / "predictions.png",
+                             "S-HMP (All + CRF) on synthetic test tools, one per category")
+    grid_real = _overlay_grid(out / "real", out / "real.png",
+                              "The same model on the 16 real UMD frames (trained on synthetic data only)") if real_ok else None
+
+    # ---------------------------------------------------------------- report
+    exp = (out / "experiment" / "report.md").read_text()
+    exp = exp.replace("](", "](experiment/")
+    known = metrics["settings"]["known"]
+    novel = metrics["settings"]["novel"]
+    head = {k: 100 * v["All + CRF"]["class_accuracy_mean"] for k, v in (("known", known), ("novel", novel))}
+    fw = {k: v["All + CRF"]["pooled"]["mean"]["fw"] for k, v in (("known", known), ("novel", novel))}
+    wall = time.perf_counter() - t0
+    lines = ["# shmp demo report", "",
+             f"S-HMP trained on the synthetic demo dataset (`{data}`), {metrics['preset']} size preset, seed "
+             f"{args.seed}; {wall / 60:.1f} minutes for data, experiment, model and predictions.", "",
+             "## Headline", "",
+             f"- Known categories (category_split): average class accuracy **{head['known']:.1f}%** "
+             f"(All + CRF), mean F^w {fw['known'] or 0:.3f}",
+             f"- Novel categories (novel_split): average class accuracy **{head['novel']:.1f}%** "
+             f"(All + CRF), mean F^w {fw['novel'] or 0:.3f}",
+             f"- Model file: `{model_path}` (All + CRF, CRF weight w = {model.crf_weight_:g} by cross-validation)", ""]
+    if grid_syn:
+        lines += ["## Predictions on synthetic test tools", "", f"![synthetic]({grid_syn.name})", ""]
+    if grid_real:
+        lines += ["## Predictions on real UMD frames", "",
+                  "The 16 real frames of the UMD dataset shipped with shmp (square crops; principal point "
+                  "assumed at the crop centre), labelled by the model trained on synthetic data only.", "",
+                  f"![real]({grid_real.name})", ""]
+    lines += ["---", "", exp.replace("# demo", "# Experiment", 1)]
+    (out / "report.md").write_text("\n".join(lines))
+    print(f"\nreport: {out / 'report.md'}")
+    print(f"known categories: {head['known']:.1f}% average class accuracy (All + CRF); "
+          f"novel categories: {head['novel']:.1f}%; wall time {wall / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

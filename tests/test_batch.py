@@ -1,0 +1,246 @@
+"""Per-frame outputs, parts geometry, input discovery, and `shmp train` / `shmp predict`."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from shmp.data.frame import Intrinsics
+from shmp.io_outputs import LABEL_COLORS, overlay_labels, write_label_png, write_ply, write_proba_npz
+from shmp.parts import extract_parts
+
+
+def _parse_ply(path):
+    """A PLY reader written from the format spec (independent of shmp.io_outputs)."""
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    lines = data[:end].decode("ascii").splitlines()
+    assert lines[0] == "ply"
+    fmt = lines[1].split()[1]
+    n = int([ln for ln in lines if ln.startswith("element vertex")][0].split()[2])
+    types = {"float": "<f4", "uchar": "u1"}
+    props = [(ln.split()[2], types[ln.split()[1]]) for ln in lines if ln.startswith("property")]
+    if fmt == "binary_little_endian":
+        return np.frombuffer(data[end:], dtype=np.dtype(props), count=n)
+    rows = [r.split() for r in data[end:].decode("ascii").splitlines() if r.strip()]
+    out = np.zeros(n, dtype=np.dtype(props))
+    for i, (name, _) in enumerate(props):
+        out[name] = [float(r[i]) for r in rows]
+    return out
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_ply_roundtrip(tmp_path, binary):
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(6, 5, 3)).astype(np.float32)
+    pts[0, 0] = np.nan
+    col = rng.integers(0, 256, size=(6, 5, 3)).astype(np.uint8)
+    lab = rng.integers(0, 8, size=(6, 5)).astype(np.uint8)
+    p = write_ply(tmp_path / "c.ply", pts, col, lab, binary=binary)
+    v = _parse_ply(p)
+    keep = np.all(np.isfinite(pts.reshape(-1, 3)), 1)
+    assert len(v) == keep.sum() == 29
+    got = np.stack([v["x"], v["y"], v["z"]], 1)
+    assert np.allclose(got, pts.reshape(-1, 3)[keep], atol=1e-5)
+    assert np.array_equal(v["label"], lab.ravel()[keep])
+    assert np.array_equal(np.stack([v["red"], v["green"], v["blue"]], 1), col.reshape(-1, 3)[keep])
+
+
+def test_label_png_proba_npz_and_overlay(tmp_path):
+    lab = np.zeros((40, 50), np.uint8)
+    lab[20:30, 20:40] = 3
+    lab[5:8, 45:48] = 7
+    write_label_png(tmp_path / "l.png", lab)
+    back = cv2.imread(str(tmp_path / "l.png"), cv2.IMREAD_UNCHANGED)
+    assert back.dtype == np.uint8 and np.array_equal(back, lab)
+    P = np.random.default_rng(1).dirichlet(np.ones(8), size=(40, 50)).astype(np.float32)
+    write_proba_npz(tmp_path / "p.npz", P)
+    with np.load(tmp_path / "p.npz", allow_pickle=False) as z:
+        assert z["proba"].dtype == np.float16 and np.allclose(z["proba"], P, atol=1e-3)
+    rgb = np.full((40, 50, 3), 100, np.uint8)
+    ov = overlay_labels(rgb, lab, alpha=0.5, legend=False)
+    assert np.array_equal(ov[lab == 0], rgb[lab == 0])
+    expect = np.rint(0.5 * 100 + 0.5 * LABEL_COLORS[3].astype(float))
+    assert np.array_equal(ov[25, 25], expect.astype(np.uint8))
+    assert len({tuple(c) for c in LABEL_COLORS}) == 8
+
+
+def test_parts_of_a_tilted_plane():
+    # a plane z = 1 + 0.5 x seen by a pinhole camera; one rectangle of label 2
+    h, w = 60, 80
+    K = Intrinsics(100.0, 100.0, 39.5, 29.5)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    # ray (x, y, 1) * z with z = 1 / (1 - 0.5 x') so that Z = 1 + 0.5 X
+    xr, yr = (u - K.cx) / K.fx, (v - K.cy) / K.fy
+    z = 1.0 / (1.0 - 0.5 * xr)
+    pts = np.stack([xr * z, yr * z, z], -1)
+    n = np.array([0.5, 0.0, -1.0]) / np.linalg.norm([0.5, 0.0, -1.0])
+    normals = np.broadcast_to(n, pts.shape).copy()
+    labels = np.zeros((h, w), np.uint8)
+    labels[20:40, 10:70] = 2
+    labels[0:2, 0:2] = 5  # below min_pixels
+    P = np.zeros((h, w, 8))
+    P[..., 2] = 0.7
+    P[..., 0] = 0.3
+    parts = extract_parts(labels, pts, normals, P, K, min_pixels=10)
+    assert len(parts) == 1
+    p = parts[0]
+    sel = labels == 2
+    assert p.label == 2 and p.name == "cut" and p.n_pixels == sel.sum() == 1200
+    assert np.allclose(p.centroid, pts[sel].mean(0))
+    # the long side runs along the plane's x direction
+    d = np.array([1.0, 0.0, 0.5]) / np.linalg.norm([1.0, 0.0, 0.5])
+    assert abs(abs(p.principal_axis @ d) - 1) < 1e-3
+    assert np.allclose(np.abs(p.mean_normal), np.abs(n))
+    assert p.confidence == pytest.approx(0.7)
+    # surface area against the exact area of the pixel footprints on the plane
+    ref = np.sum((pts[sel, 2] / K.fx) * (pts[sel, 2] / K.fy)
+                 / np.abs(np.sum(normals[sel] * pts[sel] / np.linalg.norm(pts[sel], axis=1)[:, None], 1)))
+    assert p.area_m2 == pytest.approx(ref)
+    # extent along the axis: the 2..98 percentile spread of the rectangle's length
+    proj = (pts[sel] - p.centroid) @ p.principal_axis
+    assert p.extent[0] == pytest.approx(np.percentile(proj, 98) - np.percentile(proj, 2))
+    js = p.to_dict()
+    json.dumps(js, allow_nan=False)
+    assert js["name"] == "cut"
+
+
+def test_discover_inputs_naming(tmp_path):
+    from shmp.batch import discover_inputs
+
+    (tmp_path / "a").mkdir()
+    for name in ["x_rgb.jpg", "x_depth.png", "y.png", "y_depth.png", "lonely.jpg", "x_label.png"]:
+        (tmp_path / "a" / name).write_bytes(b"0")
+    (tmp_path / "b" / "rgb").mkdir(parents=True)
+    (tmp_path / "b" / "depth").mkdir()
+    (tmp_path / "b" / "rgb" / "z.png").write_bytes(b"0")
+    (tmp_path / "b" / "depth" / "z.png").write_bytes(b"0")
+    items = discover_inputs([tmp_path / "a", tmp_path / "b", tmp_path / "missing.jpg"])
+    got = {(i.stem, i.depth.name if i.depth else None, i.error is None) for i in items}
+    assert ("x", "x_depth.png", True) in got
+    assert ("y", "y_depth.png", True) in got
+    assert ("z", "z.png", True) in got
+    assert ("lonely", None, False) in got
+    assert ("missing", None, False) in got
+    assert len(items) == 5  # x_depth.png, y_depth.png, x_label.png, depth/z.png are not colour inputs
+
+
+# ---------------------------------------------------------------------------
+# end to end on the tiny synthetic preset
+# ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def model_file(tiny_dataset, tmp_path_factory):
+    from shmp.cli import main
+
+    out = tmp_path_factory.mktemp("model") / "tiny.npz"
+    rc = main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--out", str(out),
+               "--preset", "tiny", "--n-segments", "60", "--max-frames-per-tool", "1", "--crf-weight", "0.1",
+               "--quiet"])
+    assert rc == 0 and out.exists()
+    return out
+
+
+def test_train_cli_writes_a_loadable_model(model_file, tiny_dataset):
+    from shmp.data.splits import load_split
+    from shmp.model import SHMP
+
+    m = SHMP.load(model_file)
+    meta = m.model_meta_
+    assert meta["data"]["split"] == "category_split"
+    train_tools = set(load_split("category_split", tiny_dataset).train)
+    assert set(meta["data"]["tools"]) <= train_tools
+    assert m.crf_weight_ == pytest.approx(0.1)
+    assert meta["params"]["hmp_preset"] == "tiny"
+
+
+def _broken_folder(tiny_dataset, dst):
+    """Three good frames and three broken ones in a plain folder."""
+    src = sorted((tiny_dataset / "tools").glob("*/*_rgb.jpg"))[:4]
+    dst.mkdir()
+    for r in src[:3]:
+        shutil.copy(r, dst / r.name)
+        shutil.copy(str(r).replace("_rgb.jpg", "_depth.png"), dst / r.name.replace("_rgb.jpg", "_depth.png"))
+    # truncated JPEG
+    data = src[3].read_bytes()
+    (dst / "trunc_rgb.jpg").write_bytes(data[: len(data) // 2])
+    shutil.copy(str(src[3]).replace("_rgb.jpg", "_depth.png"), dst / "trunc_depth.png")
+    # missing depth partner
+    shutil.copy(src[3], dst / "nodepth_rgb.jpg")
+    # wrong-size depth
+    shutil.copy(src[3], dst / "small_rgb.jpg")
+    cv2.imwrite(str(dst / "small_depth.png"), np.full((10, 10), 800, np.uint16))
+    return [r.name[: -len("_rgb.jpg")] for r in src[:3]]
+
+
+def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, capsys):
+    from shmp.cli import main
+    from shmp.io_outputs import OUTPUT_SUFFIXES
+
+    good = _broken_folder(tiny_dataset, tmp_path / "in")
+    out = tmp_path / "out"
+    rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in"), "--out", str(out),
+               "--quiet"])
+    assert rc == 1  # some inputs failed, the others are done
+    for stem in good:
+        for suf in OUTPUT_SUFFIXES.values():
+            assert (out / f"{stem}{suf}").is_file(), f"{stem}{suf}"
+        lab = cv2.imread(str(out / f"{stem}_label.png"), cv2.IMREAD_UNCHANGED)
+        v = _parse_ply(out / f"{stem}.ply")
+        assert len(v) > 0 and lab.max() < 8
+        assert np.all((v["z"] > 0.3) & (v["z"] < 2.0))  # metres
+        assert set(np.unique(v["label"])) <= set(np.unique(lab))
+        with np.load(out / f"{stem}_proba.npz", allow_pickle=False) as z:
+            assert z["proba"].shape == lab.shape + (8,)
+        parts = json.loads((out / f"{stem}_parts.json").read_text())
+        assert parts["stem"] == stem and isinstance(parts["parts"], list)
+    errors = json.loads((out / "errors.json").read_text())
+    bad = {e["stem"]: e["error"] for e in errors}
+    assert set(bad) == {"trunc", "nodepth", "small"}
+    assert "truncated" in bad["trunc"].lower()
+    assert "depth" in bad["nodepth"].lower()
+    assert "10x10" in bad["small"]
+    assert (out / "failures.txt").read_text().count("\n") == 3
+    assert not list(out.glob(".*.part"))  # no temporary files left
+
+    # a rerun skips the finished frames (their files are not rewritten)
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob(f"{good[0]}*")}
+    rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in"), "--out", str(out),
+               "--quiet"])
+    assert rc == 1
+    assert {p: p.stat().st_mtime_ns for p in out.glob(f"{good[0]}*")} == mtimes
+    assert "3 already done" in capsys.readouterr().err
+    # --overwrite redoes them, with the same result
+    before = (out / f"{good[0]}_label.png").read_bytes()
+    rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in" / f"{good[0]}_rgb.jpg"),
+               "--out", str(out), "--overwrite", "--quiet"])
+    assert rc == 0
+    assert (out / f"{good[0]}_label.png").read_bytes() == before
+    assert json.loads((out / "errors.json").read_text()) == []
+
+
+def test_predict_parallel_matches_serial(model_file, tiny_dataset, tmp_path):
+    from shmp.cli import main
+
+    tool = sorted((tiny_dataset / "tools").iterdir())[0]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["predict", "--model", str(model_file), "--input", str(tool), "--out", str(a), "--quiet"]) == 0
+    assert main(["predict", "--model", str(model_file), "--input", str(tool), "--out", str(b), "--quiet",
+                 "--jobs", "2"]) == 0
+    la = sorted(p.name for p in a.glob("*_label.png"))
+    assert la and la == sorted(p.name for p in b.glob("*_label.png"))
+    for n in la:
+        assert (a / n).read_bytes() == (b / n).read_bytes()
+
+
+def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):
+    from shmp.cli import main
+
+    (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 not really")
+    rc = main(["predict", "--model", str(tmp_path / "bad.npz"), "--input", str(tiny_dataset), "--out",
+               str(tmp_path / "o")])
+    assert rc == 2
+    assert "bad.npz" in capsys.readouterr().err
