@@ -28,7 +28,7 @@ The angle uses :func:`acos_approx` (error below 1e-4 rad).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import get_thread_id, njit, prange
 
 __all__ = [
     "N_FEAT",
@@ -37,7 +37,6 @@ __all__ = [
     "acos_approx_np",
     "assign_nb",
     "assign_np",
-    "accumulate_nb",
     "accumulate_np",
     "enforce_connectivity_nb",
     "enforce_connectivity_py",
@@ -80,14 +79,19 @@ def acos_approx_np(x):
 
 
 @njit(cache=True, parallel=True)
-def assign_nb(feat, cen, S, inv_g2, labels):
-    """Assignment step: each pixel joins the nearest centre (eq. 2.1) whose window holds it.
+def assign_nb(feat, cen, S, inv_g2, labels, acc):
+    """Assignment step, fused with the sums of the update step.
 
-    Parallel over rows; for a row, every centre whose ``2S x 2S`` window
-    (``|u - u_k| <= S``, ``|v - v_k| <= S``) covers it is scanned in
-    increasing index over its columns, with a branch-free inner loop that
-    LLVM vectorises. Pixels in no centre's window keep their label; ties go
-    to the lower centre index. ``labels`` is updated in place.
+    Each pixel joins the nearest centre (eq. 2.1) whose ``2S x 2S`` window
+    (``|u - u_k| <= S``, ``|v - v_k| <= S``) holds it. Parallel over rows;
+    for a row, every centre whose window covers it is scanned in increasing
+    index over its columns with a branch-free inner loop that LLVM
+    vectorises. Pixels in no centre's window keep their label; ties go to
+    the lower centre index. ``labels`` is updated in place.
+
+    Once a row is assigned, its pixels are added to ``acc[thread]`` (shape
+    (n_threads, K, 14), zeroed by the caller, summed over threads by the
+    caller): the sums of :func:`accumulate_np`.
     """
     h, w = feat.shape[1:]
     k_n = cen.shape[0]
@@ -164,6 +168,30 @@ def assign_nb(feat, cen, S, inv_g2, labels):
                 better = d < b
                 bs[i] = d if better else b
                 ls[i] = kk if better else ls[i]
+        _accumulate_row(feat, lab, v, acc[get_thread_id()])
+
+
+@njit(cache=True, inline="always")
+def _accumulate_row(feat, lab, v, a):
+    w = lab.shape[0]
+    for u in range(w):
+        k = lab[u]
+        a[k, 0] += 1.0
+        a[k, 1] += feat[0, v, u]
+        a[k, 2] += feat[1, v, u]
+        a[k, 3] += feat[2, v, u]
+        if feat[9, v, u] > 0:
+            a[k, 4] += 1.0
+            a[k, 5] += feat[3, v, u]
+            a[k, 6] += feat[4, v, u]
+            a[k, 7] += feat[5, v, u]
+        if feat[10, v, u] > 0:
+            a[k, 8] += 1.0
+            a[k, 9] += feat[6, v, u]
+            a[k, 10] += feat[7, v, u]
+            a[k, 11] += feat[8, v, u]
+        a[k, 12] += u
+        a[k, 13] += v
 
 
 def assign_np(feat, cen, S, inv_g2, labels):
@@ -206,42 +234,13 @@ def assign_np(feat, cen, S, inv_g2, labels):
     return out
 
 
-@njit(cache=True, parallel=True)
-def accumulate_nb(feat, labels, n_centres, n_chunks):
-    """Per-centre sums for the update step, in ``n_chunks`` row bands (summed by the caller).
-
-    Returns ``acc`` (n_chunks, K, 14) float64: count, sum of Lab, number of
-    points, sum of xyz, number of normals, sum of normals, sum of u, sum of v.
-    """
-    h, w = feat.shape[1:]
-    acc = np.zeros((n_chunks, n_centres, N_ACC))
-    rows_per = (h + n_chunks - 1) // n_chunks
-    for ch in prange(n_chunks):
-        for v in range(ch * rows_per, min(h, (ch + 1) * rows_per)):
-            for u in range(w):
-                k = labels[v, u]
-                a = acc[ch, k]
-                a[0] += 1.0
-                a[1] += feat[0, v, u]
-                a[2] += feat[1, v, u]
-                a[3] += feat[2, v, u]
-                if feat[9, v, u] > 0:
-                    a[4] += 1.0
-                    a[5] += feat[3, v, u]
-                    a[6] += feat[4, v, u]
-                    a[7] += feat[5, v, u]
-                if feat[10, v, u] > 0:
-                    a[8] += 1.0
-                    a[9] += feat[6, v, u]
-                    a[10] += feat[7, v, u]
-                    a[11] += feat[8, v, u]
-                a[12] += u
-                a[13] += v
-    return acc
-
-
 def accumulate_np(feat, labels, n_centres):
-    """Numpy twin of :func:`accumulate_nb` (already summed over chunks): (K, 14)."""
+    """Per-centre sums of the update step, (K, 14) float64.
+
+    Columns: count, sum of Lab, number of points, sum of xyz, number of
+    normals, sum of normals, sum of u, sum of v. Reference for the sums that
+    :func:`assign_nb` accumulates.
+    """
     h, w = feat.shape[1:]
     lab = labels.ravel()
     f = feat.reshape(N_FEAT, -1).astype(np.float64)

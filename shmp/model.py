@@ -426,8 +426,11 @@ class SHMP(BaseEstimator):
             raise ConfigError(f"encoder has no features of kind(s) {missing} (it codes {enc_kinds})")
         cols = []
         for k in kinds:
-            for sl in _kind_slices(encoder, k):
-                cols.append(np.arange(encoder_n_features(encoder))[sl])
+            if hasattr(encoder, "columns"):
+                cols.append(np.asarray(encoder.columns(kinds=[k]), dtype=np.int64))
+            else:
+                for sl in _kind_slices(encoder, k):
+                    cols.append(np.arange(encoder_n_features(encoder))[sl])
         return np.concatenate(cols).astype(np.int64)
 
     def _new_classifier(self, seed):

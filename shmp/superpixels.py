@@ -40,9 +40,10 @@ def _pixel_focal(points, intrinsics):
     """
     if intrinsics is not None:
         return float(intrinsics.fx), float(intrinsics.fy)
+    step = max(1, min(points.shape[:2]) // 64)  # a subsample of rows / columns suffices
     with np.errstate(invalid="ignore", divide="ignore"):
-        r = points[..., 0] / points[..., 2]
-        s = points[..., 1] / points[..., 2]
+        r = points[::step, :, 0] / points[::step, :, 2]
+        s = points[:, ::step, 1] / points[:, ::step, 2]
         dx = np.diff(r, axis=1)
         dy = np.diff(s, axis=0)
     dx = dx[np.isfinite(dx)]
@@ -306,11 +307,11 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
     if n_threads is not None:
         numba.set_num_threads(int(n_threads))
     try:
-        n_chunks = 2 * numba.get_num_threads()
+        acc = np.zeros((numba.get_num_threads(), k, _sk.N_ACC))
         for _ in range(n_iter):
-            _sk.assign_nb(feat, cen, np.float32(S), inv_g2, labels)
-            acc = _sk.accumulate_nb(feat, labels, k, n_chunks).sum(axis=0)
-            cen = _centres_from_sums(acc, cen, mpp)
+            acc[...] = 0.0
+            _sk.assign_nb(feat, cen, np.float32(S), inv_g2, labels, acc)
+            cen = _centres_from_sums(acc.sum(axis=0), cen, mpp)
         if enforce_connectivity:
             min_size = int(min_size_factor * h * w / k)
             labels = _sk.enforce_connectivity_nb(labels, max(min_size, 1))

@@ -117,6 +117,16 @@ def test_authors_protocol_skips_fixed_crop_on_other_sizes():
     assert p.shape == (10, 10, N_CLASSES)
 
 
+def test_protocol_resize_all_false_keeps_other_sizes_at_full_resolution():
+    labels = np.zeros((100, 120), np.uint8)
+    labels[10:30, 40:60] = 4
+    prot = Protocol("authors-native", crop=AUTHORS.crop, scale=0.5, crop_to_labels=True, resize_all=False)
+    _, lab, _ = prepare(prot, None, labels, None)
+    assert lab.shape == (20, 20) and (lab == 4).all()
+    _, lab640, _ = prepare(prot, None, _frame_640()[1], None)
+    assert lab640.shape == (50, 50)
+
+
 def test_authors_protocol_without_labels_keeps_resized_frame():
     labels = np.zeros((480, 640), np.uint8)
     p, lab, rk = prepare("authors", None, labels, None)

@@ -59,9 +59,16 @@ class Protocol:
         1 = no resize).
     crop_to_labels : bool
         Crop to the bounding box of the labelled (non-background) pixels.
-    only_present : bool
-        Score an affordance's F^w only on images whose ground truth contains
-        it (otherwise its F^w is NaN there and skipped anyway).
+    resize_all : bool
+        Resize frames of other shapes too (default); if False only frames of
+        ``crop_frame_shape`` are resized, e.g. for low-resolution synthetic
+        presets.
+
+    Notes
+    -----
+    Under every protocol an affordance's F^w is scored only on images whose
+    ground truth (after cropping) contains it: F^w of an empty mask is
+    undefined (:func:`shmp.metrics.weighted_fmeasure` returns NaN).
     """
 
     name: str
@@ -69,7 +76,7 @@ class Protocol:
     crop_frame_shape: tuple[int, int] = (480, 640)
     scale: float = 1.0
     crop_to_labels: bool = False
-    only_present: bool = True
+    resize_all: bool = True
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -246,10 +253,12 @@ class _Window:
 
 def _window(protocol: Protocol, labels: np.ndarray) -> _Window:
     crop = None
-    if protocol.crop is not None and labels.shape[:2] == tuple(protocol.crop_frame_shape):
+    native = labels.shape[:2] == tuple(protocol.crop_frame_shape)
+    if protocol.crop is not None and native:
         (r0, r1), (c0, c1) = protocol.crop
         crop = (slice(r0, r1), slice(c0, c1))
-    w = _Window(crop, float(protocol.scale), None)
+    scale = float(protocol.scale) if (native or protocol.resize_all) else 1.0
+    w = _Window(crop, scale, None)
     if not protocol.crop_to_labels:
         return w
     lab = w.labels(labels)
@@ -469,7 +478,7 @@ class Evaluation:
         present = np.array([(gt == k).any() for k in range(1, N_CLASSES)])
         if probs is not None:
             for i, k in enumerate(range(1, N_CLASSES)):
-                if present[i] or not self.protocol.only_present:
+                if present[i]:
                     fw[i] = weighted_fmeasure(probs[..., k], gt == k, beta=self.beta)
                 if ranks is not None and (present[i] or self.rw_images == "all"):
                     rw[i] = rank_weighted_fmeasure(probs[..., k], ranks[..., i], beta=self.beta)

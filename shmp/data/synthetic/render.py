@@ -17,7 +17,7 @@ import numpy as np
 
 from shmp.data.frame import Frame, FrameId, Intrinsics
 from shmp.data.labels import N_AFFORDANCES
-from shmp.data.synthetic._kernels import rasterize
+from shmp.data.synthetic._kernels import rasterize, shade
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, tube
 from shmp.data.synthetic.sensor import SensorModel, colour_sensor, primesense_depth
 from shmp.data.synthetic.tools import MATERIALS, TEXTURES, ToolModel, role_label_ranks
@@ -28,6 +28,8 @@ __all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "ZNEAR"]
 #: Triangles with a vertex closer than this (m) are dropped; the background
 #: is tessellated so that such triangles are never in view.
 ZNEAR = 0.05
+#: Vignetting: brightness falls by this factor times the squared ray slope.
+VIGNETTE = 0.7
 
 
 @dataclass
@@ -73,9 +75,9 @@ class Scene:
     tools: list[Placement]
     camera: Camera
     board_pose: tuple | None = None
-    board_size: tuple = (0.46, 0.36, 0.045)
-    table_radius: float = 0.55
-    wall_distance: float = 1.05
+    board_size: tuple = (0.50, 0.38, 0.05)
+    table_radius: float = 0.45
+    wall_distance: float = 0.8
     lights: tuple = (((0.35, -0.45, 1.6), 0.55), ((-0.8, 0.6, 1.9), 0.35))
     ambient: float = 0.38
     tint: tuple = (0.97, 1.0, 1.06)
@@ -218,62 +220,6 @@ def rasterize_scene(scene: Scene, intrinsics: Intrinsics, size):
     return zbuf, abuf, pbuf
 
 
-def _texture(albedo, tex_id, tc, part, rng):
-    """Modulate per-pixel albedo (n, 3) by the part textures, from object-local coords tc (n, 3)."""
-    x, y, z = tc[:, 0], tc[:, 1], tc[:, 2]
-    out = albedo
-    ph = (part % 7).astype(np.float32) * np.float32(1.7)
-    m = tex_id == TEXTURES["wood"]
-    if m.any():
-        g = np.sin(np.float32(2 * np.pi) * (y[m] * 70 + z[m] * 70 + 0.7 * np.sin(x[m] * 23 + ph[m]) + ph[m]))
-        out[m] *= (0.9 + 0.1 * g)[:, None]
-    m = tex_id == TEXTURES["paper"]
-    if m.any():
-        ang = np.arctan2(y[m], x[m])
-        band = np.sin(ang * 3 + z[m] * 25 + ph[m])
-        c1 = np.array([0.80, 0.20, 0.30], np.float32)
-        c2 = np.array([0.30, 0.60, 0.80], np.float32)
-        o = out[m]
-        o = np.where((band > 0.75)[:, None], c1, o)
-        o = np.where((band < -0.85)[:, None], c2, o)
-        out[m] = o
-    m = tex_id == TEXTURES["brushed"]
-    if m.any():
-        out[m] *= (0.96 + 0.04 * np.sin(x[m] * 900))[:, None]
-    m = tex_id == TEXTURES["grip"]
-    if m.any():
-        s = (np.sin(x[m] * 700) * np.sin(y[m] * 700) > 0).astype(np.float32)
-        out[m] *= (0.85 + 0.15 * s)[:, None]
-    m = tex_id == TEXTURES["dots"]
-    if m.any():
-        ang = np.arctan2(y[m], x[m]) * np.float32(6 / (2 * np.pi))
-        zz = z[m] * 18
-        d2 = (ang - np.floor(ang) - 0.5) ** 2 + (zz - np.floor(zz) - 0.5) ** 2
-        out[m] = np.where((d2 < 0.06)[:, None], np.array([0.85, 0.85, 0.8], np.float32), out[m])
-    m = (tex_id == TEXTURES["felt"]) | (tex_id == TEXTURES["board"]) | (tex_id == TEXTURES["table"])
-    if m.any():
-        out[m] *= (1.0 + 0.04 * rng.standard_normal(int(m.sum()), dtype=np.float32))[:, None]
-    return out
-
-
-def _markers(albedo, tex_id, tc, board_size):
-    """Black-and-white 2x2 checker markers in the board corners."""
-    m = tex_id == TEXTURES["board"]
-    if not m.any():
-        return albedo
-    w, d, _ = board_size
-    s = 0.022
-    ax = w / 2 - np.abs(tc[m, 0])
-    ay = d / 2 - np.abs(tc[m, 1])
-    inside = (ax < 2 * s) & (ay < 2 * s) & (ax > 0.002) & (ay > 0.002)
-    chk = ((np.floor(ax / s) + np.floor(ay / s)) % 2) == 0
-    col = np.where(chk[:, None], np.float32(0.03), np.float32(0.9)).astype(np.float32)
-    o = albedo[m]
-    o = np.where(inside[:, None], col * np.ones(3, np.float32), o)
-    albedo[m] = o
-    return albedo
-
-
 def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: SensorModel = SensorModel(),
                  frame_id: FrameId | None = None) -> Frame:
     """Render one frame of a scene.
@@ -301,57 +247,26 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     if W < 8 or H < 8:
         raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
     zbuf, abuf, pbuf = rasterize_scene(scene, intrinsics, (W, H))
-    albedo_t, ks_t, shin_t, tex_t, fail_t, label_t, ranks_t, _ = _part_table(scene)
+    albedo_t, ks_t, shin_t, tex_t, fail_t, label_t, ranks_t, obj_t = _part_table(scene)
     hit = pbuf >= 0
     part = np.where(hit, pbuf, 0)
-    # geometry per pixel
-    uu = (np.arange(W, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx)
-    vv = (np.arange(H, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy)
-    ray = np.empty((H, W, 3), np.float32)
-    ray[..., 0] = uu[None, :]
-    ray[..., 1] = vv[:, None]
-    ray[..., 2] = 1.0
-    zc = np.where(hit, zbuf, np.float32(10.0))
-    Pc = ray * zc[..., None]
-    vdir = -ray / np.linalg.norm(ray, axis=2, keepdims=True)
-    n = abuf[..., :3]
-    n = n / np.maximum(np.linalg.norm(n, axis=2, keepdims=True), np.float32(1e-6))
-    ndv = np.einsum("hwc,hwc->hw", n, vdir)
-    n = np.where((ndv < 0)[..., None], -n, n)
-    ndv = np.abs(ndv)
-    # material per pixel
-    flat = part.ravel()
-    albedo = albedo_t[flat].copy()
-    albedo = _texture(albedo, tex_t[flat], abuf[..., 3:].reshape(-1, 3), flat, rng)
-    albedo = _markers(albedo, tex_t[flat], abuf[..., 3:].reshape(-1, 3), tuple(scene.board_size))
-    albedo = albedo.reshape(H, W, 3)
-    ks = ks_t[part]
-    shin = shin_t[part]
-    # shading: ambient + two point lights, Blinn-Phong
     R, C = scene.camera.R, scene.camera.position
-    diffuse = np.full((H, W), np.float32(scene.ambient), np.float32)
-    spec = np.zeros((H, W), np.float32)
-    for pos, inten in scene.lights:
-        Lc = (R @ (np.asarray(pos, np.float64) - C)).astype(np.float32)
-        l = Lc[None, None, :] - Pc
-        l /= np.linalg.norm(l, axis=2, keepdims=True)
-        ndl = np.einsum("hwc,hwc->hw", n, l)
-        diffuse += np.float32(inten) * np.maximum(ndl, 0)
-        h = l + vdir
-        h /= np.maximum(np.linalg.norm(h, axis=2, keepdims=True), np.float32(1e-6))
-        ndh = np.maximum(np.einsum("hwc,hwc->hw", n, h), 0)
-        spec += np.float32(inten) * np.power(ndh, shin) * (ndl > 0)
-    spec *= ks
-    tint = np.asarray(scene.tint, np.float32)
-    lin = (albedo * diffuse[..., None] + spec[..., None]) * tint * np.float32(scene.exposure)
-    rr = (ray[..., 0] ** 2 + ray[..., 1] ** 2) / np.float32(0.31)
-    lin *= (1.0 - 0.22 * rr)[..., None]
-    lin[~hit] = 0.0
+    lights = np.array([R @ (np.asarray(pos, np.float64) - C) for pos, _ in scene.lights], np.float64)
+    inten = np.array([i for _, i in scene.lights], np.float64)
+    phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
+    noise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.46)
+    lin = np.empty((H, W, 3), np.float32)
+    ndv = np.empty((H, W), np.float32)
+    spec = np.empty((H, W), np.float32)
+    lum = np.empty((H, W), np.float32)
+    tint = np.asarray(scene.tint, np.float64) * scene.exposure
+    bw, bd = scene.board_size[0] / 2, scene.board_size[1] / 2
+    shade(zbuf, abuf, pbuf, albedo_t, ks_t, shin_t, tex_t, phase, lights, inten, float(scene.ambient), tint,
+          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, VIGNETTE, noise, bw, bd, lin, ndv, spec, lum)
     rgb = colour_sensor(lin, rng, sensor)
-    # depth through the sensor model
-    lum = albedo @ np.array([0.3, 0.5, 0.2], np.float32)
-    depth = primesense_depth(np.where(hit, zbuf, np.float32(np.inf)), ndv, lum, spec, fail_t[part],
-                             intrinsics.fx, rng, sensor)
+    # depth through the sensor model; the dark-surface term applies to tools only
+    ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
+    depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)
     labels = np.where(hit, label_t[part], 0).astype(np.uint8)
     ranks = np.where(hit[..., None], ranks_t[part], 0).astype(np.uint8)
     return Frame(rgb, depth, intrinsics, labels, ranks, frame_id)

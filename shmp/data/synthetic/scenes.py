@@ -24,7 +24,7 @@ from shmp.data.synthetic.tools import ToolModel, build_tool, categories, tool_na
 __all__ = ["rng_for", "turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name"]
 
 N_CLUTTER_SCENES = 3
-BOARD_SIZE = (0.46, 0.36, 0.045)
+BOARD_SIZE = (0.50, 0.38, 0.05)
 
 
 def rng_for(seed: int, *names) -> np.random.Generator:
@@ -60,7 +60,7 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     """
     s = rng_for(seed, "session", model.name)
     el0 = np.deg2rad(s.uniform(40, 60))
-    d0 = 0.6 + 0.4 * s.beta(2.0, 4.0)
+    d0 = 0.6 + 0.4 * s.beta(1.5, 6.0)
     yaw0 = s.uniform(0, 2 * np.pi)
     room = max(0.0, 0.16 - 0.5 * model.extent)
     off = s.uniform(-1, 1, 2) * min(room, 0.04)

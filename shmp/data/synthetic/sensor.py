@@ -157,10 +157,11 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
         z[ev, eu] = src
     # --- projector shadow --------------------------------------------------
     shadow = projector_shadow(z, fb, 0.5)
+    blobs = _smooth_noise(rng, (H, W), 1.0, 1.2)
     if model.shadow_fill < 1.0 and shadow.any():
         # narrow bands are interpolated by the sensor: keep a band only where
         # a smoothed random field says so, so that wide bands survive
-        keep = _smooth_noise(rng, (H, W), 1.0, 1.5) > np.float32(ndtri(1.0 - model.shadow_fill))
+        keep = blobs > np.float32(ndtri(1.0 - model.shadow_fill))
         band = cv2.erode(shadow.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0
         shadow = band | (shadow & keep)
     # --- disparity noise and quantisation ---------------------------------
@@ -180,20 +181,24 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     p += np.clip((model.grazing_cos - normal_cos) / model.grazing_cos, 0, 1)
     p += model.dropout
     # spatially correlated uniform field: small blobs of missing depth, not salt
-    field = ndtr(_smooth_noise(rng, (H, W), 1.0, 1.0)).astype(np.float32)
+    field = ndtr(-blobs).astype(np.float32)
     missing = (field < p) | shadow | (out <= 0) | (out < model.z_min) | (out > model.z_max)
     out[missing] = np.nan
     return out
 
 
+_GAMMA_LUT = (np.linspace(0, 1, 4096, dtype=np.float32) ** np.float32(1 / 1.6) * np.float32(255.0)).astype(np.float32)
+
+
 def colour_sensor(linear_rgb, rng, model: SensorModel = SensorModel()):
-    """Camera response: gamma, slight blur, noise; float linear RGB -> uint8.
+    """Camera response: slight blur, gamma 1/1.6, noise; float linear RGB -> uint8.
 
     JPEG compression is applied when the frame is written
     (:func:`shmp.data.io.write_frame`).
     """
-    img = np.clip(linear_rgb, 0, 1.2).astype(np.float32)
-    img = cv2.GaussianBlur(img, (0, 0), model.colour_blur)
-    img = np.power(np.clip(img, 0, 1), np.float32(1 / 1.6)) * np.float32(255.0)
-    img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(model.colour_noise)
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    img = cv2.GaussianBlur(np.asarray(linear_rgb, np.float32), (0, 0), model.colour_blur)
+    idx = (np.clip(img, 0, 1) * np.float32(4095) + np.float32(0.5)).astype(np.uint16)
+    out = _GAMMA_LUT[idx]
+    # uniform noise of the given std (cheaper than Gaussian, same second moment)
+    out += (rng.random(out.shape, dtype=np.float32) - np.float32(0.5)) * np.float32(3.464 * model.colour_noise)
+    return np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)

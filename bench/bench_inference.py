@@ -1,0 +1,114 @@
+"""Per-frame time of the whole S-HMP inference at 640x480, stage by stage.
+
+Goal: 1 s per frame on 2 cores. Trains a small model on synthetic 640x480
+frames (``shmp.data.synthetic.sample_frame``), then times on held-out frames:
+geometry (clean depth, 3D points, normals, Lab), RGB-D SLIC + region graph,
+raw feature maps, HMP encoding + pooling, SVM, CRF. Peers measured in the
+same run: scikit-image's ``slic`` (colour only) for the superpixel stage and
+the pure-numpy ICM of :mod:`shmp.crf` for the CRF stage.
+
+    python bench/bench_inference.py [--preset demo|thesis|tiny] [--frames N] [--train N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+import numpy as np
+
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".cache", "numba"))
+
+
+def _best(f, repeat=1):
+    ts = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = f()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"))
+    ap.add_argument("--frames", type=int, default=3, help="test frames timed")
+    ap.add_argument("--train", type=int, default=8, help="training frames")
+    args = ap.parse_args(argv)
+
+    from skimage.segmentation import slic as sk_slic
+
+    from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
+    from shmp.data.synthetic import sample_frame
+    from shmp.geometry import backproject, clean_depth, raw_feature_maps, rgb_to_lab, surface_normals
+    from shmp.model import SHMP
+    from shmp.superpixels import region_adjacency, rgbd_slic
+
+    tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
+    size = (640, 480)
+    train = [sample_frame(tools[i % len(tools)], seed=0, size=size, view=i) for i in range(args.train)]
+    test = [sample_frame(tools[i % len(tools)], seed=1, size=size, view=50 + i) for i in range(args.frames)]
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = SHMP(hmp_preset=args.preset, crf_weight=0.1, progress=False, random_state=0).fit(train)
+    t_train = time.perf_counter() - t0
+    enc, clf = model.encoder_, model.classifier_
+
+    rows = {k: [] for k in ("geometry", "RGB-D SLIC + graph", "raw feature maps", "HMP encode + pool",
+                            "SVM", "CRF (alpha-expansion)", "total (predict_frame)",
+                            "peer: skimage slic (RGB)", "peer: ICM (numpy)")}
+    for f in test:
+        model.predict_frame(f)  # warm (numba compiled, caches)
+        def geometry():
+            p = backproject(clean_depth(f.depth)[0], f.intrinsics)
+            return p, surface_normals(p), rgb_to_lab(f.rgb)
+
+        def superpixels():
+            s = rgbd_slic(f.rgb, pts, nrm, n_segments=300, intrinsics=f.intrinsics, lab=lab)
+            s = np.ascontiguousarray(s, dtype=np.int32)
+            return s, region_adjacency(s, pts, lab, nrm)
+
+        tg, (pts, nrm, lab) = _best(geometry)
+        rows["geometry"].append(tg)
+        ts, (seg, graph) = _best(superpixels)
+        rows["RGB-D SLIC + graph"].append(ts)
+        tm, maps = _best(lambda: raw_feature_maps(f, model.kinds_, points=pts, normals=nrm))
+        rows["raw feature maps"].append(tm)
+        th, X = _best(lambda: np.asarray(enc.encode(maps, seg), np.float32))
+        rows["HMP encode + pool"].append(th)
+        tv, P = _best(lambda: clf.predict_proba(X[:, model.columns_]), repeat=3)
+        rows["SVM"].append(tv)
+        U = -np.log(np.maximum(P, 1e-6))
+        W = pairwise_weights(graph)
+        tc, _ = _best(lambda: alpha_expansion(U, graph.edges, W, model.crf_weight_), repeat=3)
+        rows["CRF (alpha-expansion)"].append(tc)
+        tt, _ = _best(lambda: model.predict_frame(f))
+        rows["total (predict_frame)"].append(tt)
+        tk, _ = _best(lambda: sk_slic(f.rgb, n_segments=300, compactness=10, start_label=0))
+        rows["peer: skimage slic (RGB)"].append(tk)
+        ti, _ = _best(lambda: icm_labels(U, graph.edges, W, model.crf_weight_))
+        rows["peer: ICM (numpy)"].append(ti)
+
+    total = np.median(rows["total (predict_frame)"])
+    print(f"S-HMP inference, 640x480, preset {args.preset!r}, {X.shape[1]} features, "
+          f"{len(np.unique(seg))} superpixels; {os.cpu_count()} logical cores; "
+          f"training on {args.train} frames took {t_train:.1f} s\n")
+    print("| stage | median s/frame | share of total | ratio to peer |")
+    print("| --- | ---: | ---: | ---: |")
+    peer = {"RGB-D SLIC + graph": "peer: skimage slic (RGB)", "CRF (alpha-expansion)": "peer: ICM (numpy)"}
+    for k, v in rows.items():
+        m = float(np.median(v))
+        ratio = ""
+        if k in peer:
+            ratio = f"{m / float(np.median(rows[peer[k]])):.2f}x"
+        share = "" if k.startswith("peer") else f"{100 * m / total:.0f} %"
+        print(f"| {k} | {m:.3f} | {share} | {ratio} |")
+    print(f"\ngoal: 1 s/frame on 2 cores -> {'met' if total <= 1.0 else 'NOT met'} ({total:.2f} s/frame)")
+
+
+if __name__ == "__main__":
+    main()
