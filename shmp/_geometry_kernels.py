@@ -616,9 +616,28 @@ def srgb_linear_np(c):
 
 
 @njit(cache=True, inline="always")
+def _cbrt_pos(t):
+    """Cube root of ``t > 0``: range reduction to [1/8, 1], a quadratic guess
+    and two Halley steps (relative error ~1e-13; faster than libm cbrt)."""
+    s = 1.0
+    while t < 0.125:
+        t *= 8.0
+        s *= 0.5
+    while t > 1.0:
+        t *= 0.125
+        s *= 2.0
+    y = 0.41034846 + t * (0.94989531 - 0.3711107 * t)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * t) / (2.0 * y3 + t)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * t) / (2.0 * y3 + t)
+    return s * y
+
+
+@njit(cache=True, inline="always")
 def _lab_f(t):
     if t > 0.008856:
-        return np.cbrt(t)
+        return _cbrt_pos(t)
     return 7.787 * t + 16.0 / 116.0
 
 

@@ -33,6 +33,7 @@ from numba import get_thread_id, njit, prange
 __all__ = [
     "N_FEAT",
     "N_CEN",
+    "N_ACC",
     "acos_approx",
     "acos_approx_np",
     "assign_nb",

@@ -38,7 +38,7 @@ from shmp.metrics import (
     weighted_fmeasure,
 )
 
-__all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "prepare", "Evaluation"]
+__all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "imresize", "prepare", "Evaluation"]
 
 
 @dataclass(frozen=True)

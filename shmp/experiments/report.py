@@ -56,14 +56,15 @@ __all__ = [
 ]
 
 _COLOR_BY_NAME = {
+    # chosen to stand out on the blue boards of the UMD captures
     "background": (0, 0, 0),
-    "grasp": (230, 25, 75),       # red
-    "cut": (255, 205, 0),         # yellow
-    "scoop": (60, 180, 75),       # green
-    "contain": (0, 110, 220),     # blue
-    "pound": (245, 120, 30),      # orange
-    "support": (150, 40, 190),    # purple
-    "wrap-grasp": (40, 220, 230),  # cyan
+    "grasp": (230, 25, 75),        # red
+    "cut": (255, 215, 0),          # yellow
+    "scoop": (60, 190, 75),        # green
+    "contain": (240, 50, 230),     # magenta
+    "pound": (245, 130, 48),       # orange
+    "support": (165, 105, 45),     # brown
+    "wrap-grasp": (70, 230, 240),  # cyan
 }
 #: RGB colour (uint8) of each label id, shape (8, 3); background black.
 LABEL_COLORS: np.ndarray = np.array([_COLOR_BY_NAME[n] for n in LABEL_NAMES], dtype=np.uint8)

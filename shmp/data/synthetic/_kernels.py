@@ -7,7 +7,7 @@ the kernels against; the renderer calls the numba versions.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = [
     "rasterize",
@@ -17,7 +17,10 @@ __all__ = [
 ]
 
 
-@njit(cache=True, nogil=True)
+_FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
 def rasterize(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):  # pragma: no cover - numba
     """Z-buffer triangles into depth, attribute and part-id buffers (in place).
 
@@ -194,7 +197,7 @@ _T_WOOD, _T_PAPER, _T_BRUSHED, _T_FELT, _T_BOARD, _T_TABLE, _T_DOTS, _T_GRIP = 1
 _MARKER = 0.022
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_FM)
 def _texel(tex, x, y, z, ph, noise, bw, bd, r, g, b):  # pragma: no cover - numba
     if tex == _T_WOOD:
         s = 0.9 + 0.1 * np.sin(2 * np.pi * (y * 70 + z * 70 + 0.7 * np.sin(x * 23 + ph) + ph))
@@ -233,7 +236,7 @@ def _texel(tex, x, y, z, ph, noise, bw, bd, r, g, b):  # pragma: no cover - numb
     return r, g, b
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=_FM, parallel=True)
 def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
           vignette, noise, bw, bd, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
     """Per-pixel shading: texture, ambient + point lights (Lambert + Blinn-Phong), vignetting.
@@ -245,7 +248,7 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
     """
     H, W = zbuf.shape
     nl = lights.shape[0]
-    for v in range(H):
+    for v in prange(H):
         ry = (v - cy) / fy
         for u in range(W):
             p = pbuf[v, u]
@@ -285,7 +288,7 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
                     hn = np.sqrt(hx * hx + hy * hy + hz * hz)
                     if hn > 1e-6:
                         ndh = (nx * hx + ny * hy + nz * hz) / hn
-                        if ndh > 0:
+                        if ndh > 0 and ks[p] >= 0.03:
                             sp += intensity[k] * ndh ** shin[p]
             sp *= ks[p]
             vig = 1.0 - vignette * (rx * rx + ry * ry)
@@ -356,7 +359,7 @@ def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensit
         Hh = L + Vd
         hn = np.linalg.norm(Hh, axis=-1)
         ndh = (n * Hh).sum(-1) / np.maximum(hn, 1e-6)
-        sp += np.where(lit & (hn > 1e-6) & (ndh > 0), intensity[k] * np.maximum(ndh, 0) ** shin[p], 0)
+        sp += np.where(lit & (hn > 1e-6) & (ndh > 0) & (ks[p] >= 0.03), intensity[k] * np.maximum(ndh, 0) ** shin[p], 0)
     sp *= ks[p]
     vig = 1.0 - vignette * (rx ** 2 + ry ** 2)
     out = (alb * dif[..., None] + sp[..., None]) * np.asarray(tint)[None, None, :] * vig[..., None]

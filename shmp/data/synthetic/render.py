@@ -121,7 +121,9 @@ def _background(table_radius: float, wall_distance: float) -> Mesh:
     # floor
     x = np.linspace(-3, 3, 25)
     X, Y = np.meshgrid(x, x, indexing="ij")
-    m = grid(np.stack([X, Y, np.full_like(X, -0.75)], -1), 3)
+    Xc, Yc = 0.5 * (X[1:, 1:] + X[:-1, :-1]), 0.5 * (Y[1:, 1:] + Y[:-1, :-1])
+    hidden = np.hypot(Xc, Yc) < table_radius - 0.2  # under the table: never seen from above it
+    m = grid(np.stack([X, Y, np.full_like(X, -0.75)], -1), 3, mask=~hidden)
     m.N[:] = (0, 0, 1)
     meshes.append(m)
     return concat(meshes)
@@ -192,15 +194,15 @@ def _gather(scene: Scene):
         off += m.V.shape[0]
 
     I = np.eye(3)
-    bg = _background(float(scene.table_radius), float(scene.wall_distance))
-    put(bg, I, np.zeros(3), 0)
-    if scene.board_pose is not None:
-        R, t = scene.board_pose
-        put(_board(tuple(scene.board_size)), np.asarray(R), np.asarray(t), 0)
+    # front to back (tools, board, room) so that fewer pixels are written twice
     poff = len(_SCENE_PARTS)
     for pl in scene.tools:
         put(pl.model.mesh, np.asarray(pl.R), np.asarray(pl.t), poff)
         poff += len(pl.model.parts)
+    if scene.board_pose is not None:
+        R, t = scene.board_pose
+        put(_board(tuple(scene.board_size)), np.asarray(R), np.asarray(t), 0)
+    put(_background(float(scene.table_radius), float(scene.wall_distance)), I, np.zeros(3), 0)
     return (np.concatenate(Vs), np.concatenate(Ns), np.concatenate(Ts), np.concatenate(Fs).astype(np.int32),
             np.concatenate(Ps).astype(np.int32))
 
@@ -267,6 +269,7 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     # depth through the sensor model; the dark-surface term applies to tools only
     ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
     depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)
-    labels = np.where(hit, label_t[part], 0).astype(np.uint8)
-    ranks = np.where(hit[..., None], ranks_t[part], 0).astype(np.uint8)
+    # part 0 (the table) has label 0 and ranks 0, like pixels that hit nothing
+    labels = label_t[part]
+    ranks = ranks_t[part]
     return Frame(rgb, depth, intrinsics, labels, ranks, frame_id)

@@ -169,11 +169,12 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     d = depth_from_disparity(z, fx, model.baseline, model.subpixel, noise)
     # --- registration resampling (2x2 blend on continuous surfaces) -------
     dd = np.where(np.isfinite(d), d, np.float32(0.0))
-    pad = np.pad(dd, ((0, 1), (0, 1)), mode="edge")
-    q = np.stack([pad[:-1, :-1], pad[:-1, 1:], pad[1:, :-1], pad[1:, 1:]])
-    qmin, qmax = q.min(0), q.max(0)
+    k2 = np.ones((2, 2), np.uint8)
+    qmin = cv2.erode(dd, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    qmax = cv2.dilate(dd, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    qmean = cv2.boxFilter(dd, -1, (2, 2), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
     cont = (qmin > 0) & (qmax - qmin < 0.01 * np.maximum(qmax, 0.1))
-    out = np.where(cont, q.mean(0), dd).astype(np.float32)
+    out = np.where(cont, qmean, dd).astype(np.float32)
     # --- missing depth ------------------------------------------------------
     p = fail.astype(np.float32).copy()
     p += model.dark_rate * np.clip((model.dark_level - albedo_lum) / model.dark_level, 0, 1)
