@@ -74,7 +74,7 @@ def pool_band_numpy(idx, coef, row0, pw, q, pooled, seg, seg_out):
     dense = np.zeros((m, K), dtype=coef.dtype)
     rows = np.repeat(np.arange(m), T)
     ok = idx.ravel() >= 0
-    dense[rows[ok], idx.ravel()[ok]] = np.abs(coef.ravel()[ok])
+    np.maximum.at(dense, (rows[ok], idx.ravel()[ok]), np.abs(coef.ravel()[ok]))
     pos = np.arange(m)
     r = row0 + pos // pw
     c = pos % pw

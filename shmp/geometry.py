@@ -380,7 +380,7 @@ def shape_index(k1, k2):
         If shapes differ or ``k1 < k2`` somewhere.
     """
     k1, k2 = _check_k(k1, k2)
-    return (-(2.0 / np.pi) * np.arctan2(k1 + k2, k1 - k2)).astype(np.float32)
+    return (-(2.0 / np.pi) * np.arctan2(k1 + k2, k1 - k2) + 0.0).astype(np.float32)  # no -0
 
 
 def curvedness(k1, k2):

@@ -236,8 +236,9 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
        ``|v - v_k| <= S``) holds it, then each centre becomes the mean of
        its pixels (colour, 3D position over pixels with depth, normal
        renormalised, image position). The numba kernel is parallel over
-       rows and scans, per pixel, the centres binned in the 3x3 cells of
-       side ``S`` around it, which is exactly the set whose window holds it.
+       rows: each row scans the centres whose window covers it, with a
+       vectorised loop over the window's columns, and adds its pixels to
+       per-thread sums for the update.
     3. Connectivity enforcement.
 
     Pixels without depth are still segmented: when the pixel or the centre

@@ -59,8 +59,8 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     jitter on ``(seed, tool, view)``.
     """
     s = rng_for(seed, "session", model.name)
-    el0 = np.deg2rad(s.uniform(40, 60))
-    d0 = 0.6 + 0.4 * s.beta(1.5, 6.0)
+    el0 = np.deg2rad(40 + 20 * s.beta(1.5, 2.5))
+    d0 = 0.62 + 0.38 * s.beta(2.0, 7.0)
     yaw0 = s.uniform(0, 2 * np.pi)
     room = max(0.0, 0.16 - 0.5 * model.extent)
     off = s.uniform(-1, 1, 2) * min(room, 0.04)

@@ -53,23 +53,36 @@ class SensorModel:
         Rate of sparse random dropouts anywhere.
     z_min, z_max : float
         Working range (m); outside it there is no reading.
+    colour_noise, colour_blur : float
+        Std of colour noise (8-bit levels) and of the Gaussian blur (px).
+    registration_blend : bool
+        Blend 2x2 neighbourhoods on smooth surfaces (fills the gaps between
+        disparity levels). Off: the real samples keep those gaps (about 70 %
+        of the millimetre values occur at 0.7 m, as pure 1/8 px quantisation
+        predicts).
+    fx_ref : float
+        Focal length (px) of the physical 640x480 sensor: disparity noise and
+        quantisation are those of the full-size sensor whatever the size of
+        the image rendered (a reduced image is a resampled capture).
     """
 
     baseline: float = 0.075
     subpixel: int = 8
-    disparity_noise: float = 0.05
+    disparity_noise: float = 0.07
     noise_corr: float = 1.2
     edge_jitter: float = 0.5
-    shadow_fill: float = 0.5
+    shadow_fill: float = 0.3
     grazing_cos: float = 0.12
     dark_level: float = 0.15
-    dark_rate: float = 0.5
-    specular_rate: float = 0.9
+    dark_rate: float = 0.3
+    specular_rate: float = 0.6
     dropout: float = 0.0008
     z_min: float = 0.45
     z_max: float = 4.0
     colour_noise: float = 2.0
     colour_blur: float = 0.7
+    fx_ref: float = 570.3
+    registration_blend: bool = False
 
 
 def disparity_step(z, fx: float = 570.3, baseline: float = 0.075, subpixel: int = 8):
@@ -133,9 +146,7 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     -----
     Order of effects: edge jitter, projector shadow (on the jittered
     geometry), correlated disparity noise and quantisation in 1/8 px
-    disparity steps, the sensor's 2x2 resampling onto the colour grid
-    (registration; it blends neighbouring levels on smooth surfaces), then
-    missing depth on dark, specular and grazing surfaces and sparse dropouts.
+    disparity steps (optionally a 2x2 registration blend), then missing depth on dark, specular and grazing surfaces and sparse dropouts.
     """
     H, W = z.shape
     z = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
@@ -165,16 +176,18 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
         band = cv2.erode(shadow.astype(np.uint8), np.ones((1, 3), np.uint8)) > 0
         shadow = band | (shadow & keep)
     # --- disparity noise and quantisation ---------------------------------
-    noise = _smooth_noise(rng, (H, W), model.disparity_noise, model.noise_corr)
-    d = depth_from_disparity(z, fx, model.baseline, model.subpixel, noise)
-    # --- registration resampling (2x2 blend on continuous surfaces) -------
-    dd = np.where(np.isfinite(d), d, np.float32(0.0))
-    k2 = np.ones((2, 2), np.uint8)
-    qmin = cv2.erode(dd, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-    qmax = cv2.dilate(dd, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-    qmean = cv2.boxFilter(dd, -1, (2, 2), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
-    cont = (qmin > 0) & (qmax - qmin < 0.01 * np.maximum(qmax, 0.1))
-    out = np.where(cont, qmean, dd).astype(np.float32)
+    scale = fx / model.fx_ref
+    noise = _smooth_noise(rng, (H, W), model.disparity_noise, model.noise_corr * min(scale, 1.0))
+    d = depth_from_disparity(z, model.fx_ref, model.baseline, model.subpixel, noise)
+    # --- registration resampling (optional 2x2 blend on continuous surfaces) --
+    out = np.where(np.isfinite(d), d, np.float32(0.0)).astype(np.float32)
+    if model.registration_blend:
+        k2 = np.ones((2, 2), np.uint8)
+        qmin = cv2.erode(out, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        qmax = cv2.dilate(out, k2, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        qmean = cv2.boxFilter(out, -1, (2, 2), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
+        cont = (qmin > 0) & (qmax - qmin < 0.01 * np.maximum(qmax, 0.1))
+        out = np.where(cont, qmean, out).astype(np.float32)
     # --- missing depth ------------------------------------------------------
     p = fail.astype(np.float32).copy()
     p += model.dark_rate * np.clip((model.dark_level - albedo_lum) / model.dark_level, 0, 1)

@@ -68,7 +68,7 @@ MATERIALS = {
     "plastic": (0.25, 30.0, 0.0, "plain"),
     "rubber": (0.05, 6.0, 0.01, "grip"),
     "ceramic": (0.45, 60.0, 0.0, "plain"),
-    "metal": (0.9, 40.0, 0.04, "brushed"),
+    "metal": (0.55, 40.0, 0.02, "brushed"),
     "paper": (0.03, 5.0, 0.0, "paper"),
     "felt": (0.02, 4.0, 0.0, "felt"),
     "matte": (0.04, 6.0, 0.0, "plain"),

@@ -1,0 +1,32 @@
+"""``shmp generate``: write a synthetic RGB-D tool dataset in the UMD layout."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from shmp.data.synthetic.generate import PRESETS
+
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
+                        help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
+                             "3 clutter scenes at 640x480; umd: the size of the real dataset")
+    parser.add_argument("--out", required=True, help="dataset root to write")
+    parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from shmp.data.synthetic.generate import generate
+
+    t0 = time.perf_counter()
+    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=args.jobs,
+                   sheets=not args.no_sheets)
+    if not args.quiet:
+        print(f"wrote {args.preset} dataset to {out} in {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,157 @@
+"""Experiment protocols end to end on the tiny preset: runner, cache, evaluate, demo pieces, notebook."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shmp.data.dataset import UMDDataset
+from shmp.experiments.cache import ArrayStore, config_key, frame_key
+from shmp.experiments.runner import ExperimentConfig, ModelSpec, _groups_of_tools, run_experiment, train_model
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("feature_cache")
+
+
+@pytest.fixture(scope="session")
+def known_novel(tiny_dataset, cache_dir, tmp_path_factory):
+    """A small Table-2.2-like run: one known fold and the novel split, two feature sets."""
+    cfg = ExperimentConfig(
+        name="t22", settings={"known": ["fold:1"], "novel": ["novel_split"]},
+        models=(ModelSpec("Geometry", "geometry", False), ModelSpec("All", "all", False),
+                ModelSpec("All + CRF", "all", True)),
+        tables=("accuracy", "metrics"), overlays=2)
+    out = tmp_path_factory.mktemp("t22")
+    metrics = run_experiment(cfg, tiny_dataset, out, preset="tiny", n_jobs=2, cache_dir=cache_dir, progress=False)
+    return cfg, metrics, out
+
+
+def test_experiment_outputs(known_novel, tiny_dataset):
+    cfg, metrics, out = known_novel
+    for f in ("metrics.json", "results.csv", "report.md", "accuracy.png", "affordance_accuracy.png",
+              "confusion_known.png", "confusion_novel.png"):
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert on_disk["settings"].keys() == {"known", "novel"}
+    for setting in ("known", "novel"):
+        for name in ("Geometry", "All", "All + CRF"):
+            m = on_disk["settings"][setting][name]
+            acc = m["class_accuracy_mean"]
+            assert 0.0 <= acc <= 1.0
+            ps = m["per_split"][0]
+            # pooled confusion counts every scored pixel exactly once per model
+            assert np.asarray(ps["confusion"]).sum() > 0
+            # class accuracy is the mean over affordances of the per-class recalls
+            per = [ps["affordances"][a]["accuracy"] for a in ps["affordances"]]
+            per = [p for p in per if p is not None]
+            assert acc == pytest.approx(np.mean(per))
+    text = (out / "report.md").read_text()
+    assert "| known" in text and "F^w" in text and "overlay_" in text
+
+
+def test_no_test_tool_in_training(known_novel, tiny_dataset):
+    _, metrics, _ = known_novel
+    ds = UMDDataset(tiny_dataset)
+    for setting, split in (("known", "fold:1"), ("novel", "novel_split")):
+        train, test = ds.split(split)
+        ps = metrics["settings"][setting]["All"]["per_split"][0]
+        assert ps["n_train"] == len(train) and ps["n_test"] == len(test)
+        assert not set(train.tools) & set(test.tools)
+
+
+def test_rerun_uses_the_cache(known_novel, tiny_dataset, cache_dir, tmp_path, monkeypatch):
+    cfg, metrics, _ = known_novel
+    import shmp.model
+
+    def boom(*a, **k):
+        raise AssertionError("recomputed features although they are cached")
+
+    monkeypatch.setattr(shmp.model.SHMP, "_extract", boom)
+    monkeypatch.setattr(shmp.model.SHMP, "fit_encoder", boom)
+    again = run_experiment(cfg, tiny_dataset, tmp_path, preset="tiny", n_jobs=1, cache_dir=cache_dir, progress=False)
+    # same seed, same data: identical numbers
+    for s in metrics["settings"]:
+        for name in metrics["settings"][s]:
+            assert again["settings"][s][name]["class_accuracy_mean"] == metrics["settings"][s][name]["class_accuracy_mean"]
+
+
+def test_cache_keys_follow_content(tiny_dataset, tmp_path):
+    ds = UMDDataset(tiny_dataset)
+    a, b = ds.records[0], ds.records[1]
+    assert frame_key(a) != frame_key(b) and frame_key(a) == frame_key(a)
+    assert config_key(1, {"x": 2}) == config_key(1, {"x": 2}) != config_key(1, {"x": 3})
+    store = ArrayStore(tmp_path)
+    store.save("ns", "ab12", {"x": np.arange(3)}, {"m": 1})
+    arrays, meta = store.load("ns", "ab12")
+    assert meta == {"m": 1} and arrays["x"].tolist() == [0, 1, 2]
+    store.path("ns", "ab12").write_bytes(b"damaged")
+    assert store.load("ns", "ab12") is None  # recomputed, never trusted
+
+
+def test_two_dictionary_groups():
+    tools = [f"{c}_{i:02d}" for c in ("mug", "knife", "bowl") for i in range(1, 6)]
+    a, b = _groups_of_tools(tools, seed=0)
+    assert a | b == set(tools) and not a & b
+    for c in ("mug", "knife", "bowl"):
+        na = sum(t.startswith(c) for t in a)
+        assert abs(na - (5 - na)) <= 1  # every category on both sides
+    assert _groups_of_tools(tools, seed=0) == (a, b)
+
+
+def test_train_save_evaluate_cli(known_novel, tiny_dataset, cache_dir, tmp_path):
+    from shmp.experiments.cache import ArrayStore
+    from shmp.experiments.runner import SIZE_PRESETS, FeatureBank
+
+    sp = SIZE_PRESETS["tiny"]
+    ds = UMDDataset(tiny_dataset)
+    bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
+                            "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(cache_dir), progress=False)
+    model = train_model(ds, "novel_split", ModelSpec("All + CRF", "all", True), "tiny", bank,
+                        kinds=("depth", "normal", "curvature", "gray"))
+    path = tmp_path / "m.npz"
+    model.save(path)
+    for protocol in ("authors", "full"):
+        out = tmp_path / protocol
+        r = subprocess.run([sys.executable, "-m", "shmp", "evaluate", "--model", str(path), "--data",
+                            str(tiny_dataset), "--split", "novel_split", "--out", str(out), "--protocol", protocol,
+                            "--no-progress", "--overlays", "1"], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-2000:]
+        d = json.loads((out / "metrics.json").read_text())
+        _, test = ds.split("novel_split")
+        assert d["n_frames"] == len(test) and d["protocol"] == protocol
+        assert set(d["affordances"]) == {"grasp", "cut", "scoop", "contain", "pound", "support", "wrap-grasp"}
+        assert (out / "report.md").is_file() and (out / "confusion.png").is_file()
+
+
+def test_feature_ablation_notebook(tiny_dataset, cache_dir, tmp_path):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    nb = nbformat.read(REPO / "notebooks" / "feature_ablation.ipynb", as_version=4)
+    env = {"SHMP_PRESET": "tiny", "SHMP_DATA": str(tiny_dataset), "SHMP_RESULTS": str(tmp_path / "none"),
+           "SHMP_NOTEBOOK_OUT": str(tmp_path / "nb"), "SHMP_CACHE": str(cache_dir)}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
+                                resources={"metadata": {"path": str(REPO / "notebooks")}}).execute()
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    out = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "appearance" in out and "geometry" in out
+    m = json.loads((tmp_path / "nb" / "metrics.json").read_text())
+    assert set(m["settings"]) == {"known", "novel"}
+    assert {"rgb", "gray", "depth", "normal", "curvature"} <= set(m["settings"]["known"])

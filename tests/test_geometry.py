@@ -1,0 +1,371 @@
+"""Tests of shmp.geometry on analytic surfaces rendered through the camera model.
+
+Depth maps of a plane, a sphere, a cylinder and a bowl (the inside of a
+sphere) are made by ray casting through ``Intrinsics.primesense(w, h)``;
+normals and curvatures are compared with their closed forms at stated
+tolerances, and each numba kernel with its numpy twin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import skimage.color
+
+from shmp import _geometry_kernels as gk
+from shmp import geometry as g
+from shmp.data.frame import Frame, Intrinsics
+from shmp.data.io import read_frame
+from shmp.errors import ConfigError, FrameError, ShmpError
+
+W, H = 96, 80
+K = Intrinsics.primesense(W, H)
+
+
+def rays(intr=K, w=W, h=H):
+    """Ray directions (H, W, 3) with z = 1, so the ray parameter is the depth."""
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    return np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+
+
+def render_plane(normal, offset):
+    """Depth of the plane ``n . X = offset``."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    d = rays()
+    return (offset / (d @ n)).astype(np.float32), n
+
+
+def render_sphere(centre, r, inside=False):
+    """Depth of a sphere: near side, or far side (``inside``: a bowl seen from inside)."""
+    d = rays()
+    c = np.asarray(centre, float)
+    a = np.sum(d * d, -1)
+    b = -2.0 * (d @ c)
+    cc = c @ c - r * r
+    disc = b * b - 4 * a * cc
+    sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+    t = (-b + (sq if inside else -sq)) / (2 * a)
+    return t.astype(np.float32)
+
+
+def render_cylinder(x0, z0, r):
+    """Depth of a vertical cylinder (axis parallel to y through (x0, *, z0)), near side."""
+    d = rays()
+    a = d[..., 0] ** 2 + d[..., 2] ** 2
+    b = -2.0 * (d[..., 0] * x0 + d[..., 2] * z0)
+    cc = x0 * x0 + z0 * z0 - r * r
+    disc = b * b - 4 * a * cc
+    t = (-b - np.sqrt(np.where(disc >= 0, disc, np.nan))) / (2 * a)
+    return t.astype(np.float32)
+
+
+def degrade(depth, rng, noise=0.0, holes=0.0):
+    """Gaussian noise (metres) and random single-pixel holes."""
+    d = depth + rng.normal(0, noise, depth.shape).astype(np.float32) if noise else depth.copy()
+    if holes:
+        d[rng.random(d.shape) < holes] = np.nan
+    return d
+
+
+def angle_deg(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, -1), -1, 1)))
+
+
+def interior(mask, margin):
+    """Pixels of ``mask`` at least ``margin`` pixels from its outside (and the border)."""
+    from scipy import ndimage
+
+    m = np.pad(mask, 1)
+    return ndimage.binary_erosion(m, iterations=margin)[1:-1, 1:-1]
+
+
+def geometry_of(depth, noise):
+    if noise:
+        depth, _ = g.clean_depth(depth)
+    p = g.backproject(depth, K)
+    n = g.surface_normals(p)
+    return p, n
+
+
+# --------------------------------------------------------------------------
+# back-projection and depth clean-up
+# --------------------------------------------------------------------------
+def test_backproject_formula_and_nan():
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.5, 1.5, (H, W)).astype(np.float32)
+    d[3, 5] = np.nan
+    p = g.backproject(d, K)
+    assert p.dtype == np.float32 and p.shape == (H, W, 3)
+    v, u = 7, 11
+    np.testing.assert_allclose(p[v, u], [(u - K.cx) * d[v, u] / K.fx, (v - K.cy) * d[v, u] / K.fy, d[v, u]],
+                               rtol=1e-6)
+    assert np.all(np.isnan(p[3, 5]))
+    assert np.isfinite(p).sum() == 3 * (H * W - 1)
+
+
+def test_clean_depth_fill_twin_and_mask():
+    rng = np.random.default_rng(1)
+    d, _ = render_plane((0.1, -0.3, -1.0), -0.9)
+    d = degrade(d, rng, holes=0.2)
+    d[10:14, 20:40] = np.nan  # a 4-row hole: filled along columns only
+    d[40:70, 50:90] = np.nan  # too wide to fill
+    nb = gk.fill_holes_nb(d, 5, 0.02)
+    np_ = gk.fill_holes_np(d, 5, 0.02)
+    np.testing.assert_allclose(nb, np_, rtol=1e-6, equal_nan=True)
+    filled, measured = g.clean_depth(d, max_gap=5, smooth_sigma=0)
+    np.testing.assert_array_equal(measured, np.isfinite(d))
+    np.testing.assert_array_equal(filled[measured], d[measured])
+    # holes in a plane are filled close to the plane (linear interpolation of Z
+    # over at most 5 px of a plane at 0.9 m: error well below 1 mm)
+    truth, _ = render_plane((0.1, -0.3, -1.0), -0.9)
+    ok = np.isfinite(filled) & ~measured
+    assert ok.sum() > 0.15 * H * W
+    assert np.max(np.abs(filled[ok] - truth[ok])) < 5e-4
+    assert np.all(np.isnan(filled[50:60, 65:75]))  # the middle of the wide hole stays NaN
+
+
+def test_clean_depth_never_bridges_a_discontinuity():
+    d = np.full((H, W), 0.8, np.float32)
+    d[:, W // 2:] = 1.0  # a 20 cm step
+    d[:, W // 2 - 2:W // 2 + 2] = np.nan  # hole on the step
+    d[20, 10:13] = np.nan  # hole inside the near side
+    filled, measured = g.clean_depth(d, max_gap=8, edge_threshold=0.02, smooth_sigma=1.5)
+    assert np.all(np.isnan(filled[:, W // 2 - 2:W // 2 + 2]))
+    np.testing.assert_allclose(filled[20, 10:13], 0.8, atol=1e-6)
+    # smoothing keeps each side exactly at its value
+    np.testing.assert_allclose(filled[:, :W // 2 - 2], 0.8, atol=1e-6)
+    np.testing.assert_allclose(filled[:, W // 2 + 2:], 1.0, atol=1e-6)
+
+
+def test_smooth_twin_and_noise_reduction():
+    rng = np.random.default_rng(2)
+    truth, _ = render_plane((0.0, -0.5, -1.0), -0.8)
+    d = degrade(truth, rng, noise=0.002, holes=0.05)
+    nb = gk.smooth_depth_nb(d, 2, 1.0, 0.02)
+    np_ = gk.smooth_depth_np(d, 2, 1.0, 0.02)
+    np.testing.assert_allclose(nb, np_, rtol=1e-5, atol=1e-7, equal_nan=True)
+    ok = np.isfinite(nb)
+    assert np.std((nb - truth)[ok]) < 0.5 * np.std((d - truth)[ok])
+
+
+# --------------------------------------------------------------------------
+# normals
+# --------------------------------------------------------------------------
+def test_eigvec_closed_form_matches_eigh():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.normal(size=(3, 3))
+        c = a @ a.T * rng.uniform(1e-6, 1)
+        x = np.array(gk.smallest_eigvec_sym3(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2]))
+        e = np.linalg.eigh(c)[1][:, 0]
+        assert abs(abs(x @ e) - 1) < 1e-6
+
+
+@pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.001, 0.05)])
+def test_normals_plane(noise, holes):
+    rng = np.random.default_rng(4)
+    depth, n_true = render_plane((0.2, -0.4, -1.0), -0.9)
+    n_true = n_true if n_true @ [0, 0, 1] < 0 else -n_true  # facing the camera
+    p, n = geometry_of(degrade(depth, rng, noise, holes), noise)
+    ok = np.isfinite(n[..., 0])
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(np.linalg.norm(n[ok], axis=1), 1.0, atol=1e-5)
+    assert np.all(np.sum(n[ok] * p[ok], axis=1) < 0)
+    ang = angle_deg(n[ok], n_true)
+    if noise == 0:
+        assert ang.max() < 0.05  # exact up to float32
+    else:
+        assert np.median(ang) < 2.0 and np.percentile(ang, 95) < 5.0
+
+
+def test_normals_kernel_matches_twin():
+    rng = np.random.default_rng(5)
+    d = degrade(render_sphere((0.01, 0.0, 0.7), 0.08), rng, 0.001, 0.05)
+    p = g.backproject(d, K)
+    nb = g.surface_normals(p, window=7)
+    np_ = gk.normals_pca_np(p, 3, 0.01, 3)
+    both = np.isfinite(nb[..., 0]) & np.isfinite(np_[..., 0])
+    assert np.array_equal(np.isfinite(nb[..., 0]), np.isfinite(np_[..., 0]))
+    assert angle_deg(nb[both], np_[both]).max() < 0.05
+
+
+def test_normals_sphere_and_gating():
+    r, c = 0.08, np.array([0.0, 0.0, 0.7])
+    d = render_sphere(c, r)
+    p = g.backproject(d, K)
+    n = g.surface_normals(p)
+    truth = (p - c) / r  # outward = camera-facing on the near side
+    ok = interior(np.isfinite(d), 6) & np.isfinite(n[..., 0])
+    assert np.median(angle_deg(n[ok], truth[ok])) < 1.0
+    # a window straddling a 10 cm step: the gate keeps the far side out
+    step = np.full((H, W), 0.8, np.float32)
+    step[:, W // 2:] = 0.9
+    ns = g.surface_normals(g.backproject(step, K))
+    assert np.all(angle_deg(ns.reshape(-1, 3), [0, 0, -1]) < 0.05)
+
+
+def test_normals_box_matches_pca_on_smooth_surfaces():
+    for depth in (render_plane((0.2, -0.4, -1.0), -0.9)[0], render_cylinder(0.0, 0.9, 0.4)):
+        p = g.backproject(depth, K)
+        a = g.surface_normals(p, window=5, range_tol=0.05)
+        b = g.surface_normals(p, window=5, method="box")
+        ok = interior(np.isfinite(depth), 3)
+        assert angle_deg(a[ok], b[ok]).max() < 0.1
+
+
+# --------------------------------------------------------------------------
+# curvature, shape index, curvedness
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
+def test_curvature_plane(noise, holes):
+    rng = np.random.default_rng(6)
+    depth, _ = render_plane((0.1, -0.5, -1.0), -0.8)
+    p, n = geometry_of(degrade(depth, rng, noise, holes), noise)
+    # 0.5 mm noise: a 15 px window (about 2 cm here); noise-free: the default 11
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    ok = np.isfinite(k1)
+    assert ok.mean() > 0.9
+    assert np.all(k1[ok] >= k2[ok])
+    # 1/m: flat beyond a 1 km radius without noise; with noise below 1.5 1/m,
+    # against 10 1/m for the 10 cm sphere below
+    tol = 1e-3 if noise == 0 else 1.5
+    assert np.median(np.abs(k1[ok])) < tol and np.median(np.abs(k2[ok])) < tol
+
+
+@pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
+def test_curvature_sphere_convex(noise, holes):
+    rng = np.random.default_rng(7)
+    r = 0.1
+    d = render_sphere((0.0, 0.0, 0.75), r)
+    p, n = geometry_of(degrade(d, rng, noise, holes), noise)
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
+    # noise spreads k1 up and k2 down (they are sorted); their mean stays unbiased
+    rel = 0.03 if noise == 0 else 0.2
+    assert abs(np.median(k1[ok]) * r - 1) < rel and abs(np.median(k2[ok]) * r - 1) < rel
+    assert abs(np.median(k1[ok] + k2[ok]) * r / 2 - 1) < 0.03
+    si = g.shape_index(k1[ok], k2[ok])
+    assert np.median(si) < (-0.98 if noise == 0 else -0.85)  # convex umbilic: the -1 extreme
+    np.testing.assert_allclose(np.median(g.curvedness(k1[ok], k2[ok])), 1 / r, rtol=rel)
+
+
+def test_curvature_bowl_concave():
+    r = 0.3
+    d = render_sphere((0.0, 0.0, 0.6), r, inside=True)  # far side: the inside of a bowl
+    p, n = geometry_of(d, 0)
+    k1, k2 = g.principal_curvatures(p, n)
+    ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
+    np.testing.assert_allclose(np.median(k1[ok]), -1 / r, rtol=0.03)
+    np.testing.assert_allclose(np.median(k2[ok]), -1 / r, rtol=0.03)
+    assert np.median(g.shape_index(k1[ok], k2[ok])) > 0.9
+
+
+@pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
+def test_curvature_cylinder(noise, holes):
+    rng = np.random.default_rng(8)
+    r = 0.1
+    d = render_cylinder(0.0, 0.75, r)
+    p, n = geometry_of(degrade(d, rng, noise, holes), noise)
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
+    rel = 0.03 if noise == 0 else 0.05
+    assert abs(np.median(k1[ok]) * r - 1) < rel
+    assert abs(np.median(k2[ok]) * r) < rel
+    si = g.shape_index(k1[ok], k2[ok])
+    assert abs(np.median(si) + 0.5) < (0.02 if noise == 0 else 0.05)
+
+
+def test_curvature_kernel_matches_twin():
+    rng = np.random.default_rng(9)
+    d = degrade(render_sphere((0.0, 0.0, 0.7), 0.1), rng, 0.0005, 0.05)
+    p = g.backproject(d, K)
+    n = g.surface_normals(p, window=7)
+    sl = (slice(30, 46), slice(40, 60))
+    ps, ns = np.ascontiguousarray(p[sl]), np.ascontiguousarray(n[sl])
+    a1, a2 = g.principal_curvatures(ps, ns, window=7)
+    b1, b2 = gk.curvatures_quadric_np(ps, ns, 3, 0.01, 6)
+    assert np.array_equal(np.isfinite(a1), np.isfinite(b1))
+    ok = np.isfinite(a1)
+    assert ok.sum() > 100
+    np.testing.assert_allclose(a1[ok], b1[ok], rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(a2[ok], b2[ok], rtol=1e-3, atol=1e-3)
+
+
+def test_shape_index_and_curvedness_closed_forms():
+    k1 = np.array([1.0, 1.0, 2.0, 0.0, -1.0, 0.0, 3.0, np.nan])
+    k2 = np.array([1.0, 0.0, -2.0, 0.0, -1.0, -1.0, 1.0, 0.0])
+    si = g.shape_index(k1, k2)
+    expected = -(2 / np.pi) * np.arctan(np.divide(k1 + k2, k1 - k2, where=k1 != k2, out=np.zeros(8)))
+    expected[[0, 3, 4]] = [-1.0, 0.0, 1.0]  # the umbilic limits
+    np.testing.assert_allclose(si[:7], expected[:7], atol=1e-6)
+    assert np.isnan(si[7])
+    np.testing.assert_allclose(g.curvedness(k1, k2)[:7], np.sqrt((k1 ** 2 + k2 ** 2) / 2)[:7], rtol=1e-6)
+    assert np.all(np.abs(si[:7]) <= 1)
+    with pytest.raises(ConfigError):
+        g.shape_index(np.array([0.0]), np.array([1.0]))
+
+
+# --------------------------------------------------------------------------
+# HoG-depth, appearance, raw maps
+# --------------------------------------------------------------------------
+def test_hog_depth_orientation_bins():
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    for depth, b in (((0.8 + 0.001 * u).astype(np.float32), 0), ((0.8 + 0.001 * v).astype(np.float32), 2),
+                     ((0.8 + 0.001 * (u + v)).astype(np.float32), 1)):
+        h = g.hog_depth(depth, n_orientations=4, cell=5)
+        assert h.shape == (H, W, 4) and h.dtype == np.float32 and np.all(np.isfinite(h))
+        inner = h[5:-5, 5:-5]
+        assert np.all(np.argmax(inner, axis=2) == b)
+        np.testing.assert_allclose(inner[..., b], 1.0, atol=1e-3)
+
+
+def test_appearance_matches_skimage():
+    rng = np.random.default_rng(10)
+    rgb = rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)
+    np.testing.assert_allclose(g.rgb_to_lab(rgb), skimage.color.rgb2lab(rgb), atol=1e-3)
+    f = rgb.astype(np.float32) / 255
+    np.testing.assert_allclose(g.rgb_to_lab(f), skimage.color.rgb2lab(f), atol=1e-3)
+    np.testing.assert_allclose(g.rgb_to_gray(rgb), skimage.color.rgb2gray(rgb), atol=1e-6)
+    lin = gk.srgb_linear_np(rgb / 255.0)
+    np.testing.assert_allclose(gk.lab_from_linear_nb(gk.srgb_linear_np(np.arange(256) / 255.0), rgb, gk.LAB_MATRIX),
+                               gk.lab_from_linear_np(lin), atol=1e-4)
+
+
+def test_raw_feature_maps_on_real_frame(real_sample_dir):
+    path = sorted((real_sample_dir / "tools" / "mug_03").glob("*_rgb.jpg"))[0]
+    frame = read_frame(path)
+    depth = frame.depth.copy()
+    depth[5:15, 5:40] = np.nan  # a hole clean-up cannot fill
+    frame = Frame(frame.rgb, depth, frame.intrinsics)
+    maps = g.raw_feature_maps(frame)
+    assert tuple(maps) == g.RAW_FEATURE_KINDS
+    for kind, m in maps.items():
+        assert m.dtype == np.float32 and m.shape == frame.shape + (g.RAW_FEATURE_CHANNELS[kind],)
+        assert np.all(np.isfinite(m)), kind
+    filled, _ = g.clean_depth(depth)
+    ok = np.isfinite(filled)
+    np.testing.assert_array_equal(maps["depth"][ok, 0], filled[ok])
+    np.testing.assert_allclose(np.linalg.norm(maps["normal"], axis=2), 1.0, atol=1e-5)
+    assert np.all(np.abs(maps["curvature"]) < 1)
+    assert np.all(maps["curvature"][..., 0] >= maps["curvature"][..., 1])
+    np.testing.assert_allclose(maps["gray"][..., 0], skimage.color.rgb2gray(frame.rgb), atol=1e-6)
+    sub = g.raw_feature_maps(frame, kinds=("gray", "normal"))
+    assert tuple(sub) == ("gray", "normal")
+    np.testing.assert_array_equal(sub["normal"], maps["normal"])
+
+
+def test_bad_input_raises():
+    with pytest.raises(FrameError):
+        g.backproject(np.zeros((4, 4, 2)), K)
+    with pytest.raises(FrameError):
+        g.clean_depth(-np.ones((4, 4), np.float32))
+    with pytest.raises(ConfigError):
+        g.backproject(np.ones((4, 4), np.float32), (570.3, 570.3, 1, 1))
+    with pytest.raises(ConfigError):
+        g.surface_normals(np.ones((4, 4, 3), np.float32), window=4)
+    with pytest.raises(ConfigError):
+        g.surface_normals(np.ones((4, 4, 3), np.float32), method="svd")
+    with pytest.raises(ShmpError):
+        g.raw_feature_maps(np.zeros((4, 4)))
+    with pytest.raises(ConfigError):
+        g.raw_feature_maps(Frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), K), kinds=("hha",))

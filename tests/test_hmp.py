@@ -1,0 +1,203 @@
+"""HMPEncoder: layout, pooling against a plain numpy reference, determinism, state."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from shmp import _hmp_kernels
+from shmp.errors import ConfigError, ModelFileError
+from shmp.hmp import HMPConfig, HMPEncoder, LayerConfig, get_preset
+from shmp.sparse import batch_omp
+
+H, W = 64, 80
+
+
+def _maps(seed):
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[:H, :W] / 9.0
+    g = np.sin(x * rng.uniform(0.5, 2) + rng.uniform(0, 6)) * np.cos(y * rng.uniform(0.5, 2))
+    g = g + 0.1 * rng.standard_normal((H, W))
+    n = np.stack([np.cos(g), np.sin(g), g**2], axis=-1)
+    return {"depth": g[..., None].astype(np.float32), "normal": n.astype(np.float32)}
+
+
+def _segments(seed=0):
+    rng = np.random.default_rng(seed)
+    seg = (np.arange(H)[:, None] // 16) * 5 + (np.arange(W)[None, :] // 16)
+    seg = seg.astype(np.int64)
+    seg[rng.integers(0, H), rng.integers(0, W)] = seg.max() + 1  # a one-pixel segment
+    return seg
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    frames = [_maps(s) for s in range(3)]
+    return HMPEncoder(preset="tiny", random_state=0).fit(frames), frames
+
+
+def test_layout(fitted):
+    enc, _ = fitted
+    cfg = get_preset("tiny")
+    assert enc.kinds_ == ("depth", "normal")
+    widths = {k: [cfg.layer1.atoms_for(c), cfg.layer2.n_atoms, cfg.layer3.n_atoms]
+              for k, c in (("depth", 1), ("normal", 3))}
+    assert enc.n_features_out_ == sum(map(sum, widths.values())) == len(enc.feature_names_out_)
+    stop = 0
+    for k in enc.kinds_:
+        for (path, layer), w in zip((("P1", 1), ("P1", 2), ("P2", 3)), widths[k]):
+            sl = enc.feature_slices_[(k, path, layer)]
+            assert sl.start == stop and sl.stop - sl.start == w
+            assert enc.feature_names_out_[sl.start] == f"{k}/{path}/L{layer}/0"
+            stop = sl.stop
+    assert enc.dictionaries_[("normal", 1)].shape == (12, 75)
+    assert enc.dictionaries_[("normal", 2)].shape == (16, 16 * 12)
+    assert enc.dictionaries_[("depth", 3)].shape == (16, 9 * 16)
+    cols = enc.columns(kinds=["normal"], layers=[1, 2])
+    np.testing.assert_array_equal(cols, np.arange(enc.feature_slices_[("normal", "P1", 1)].start,
+                                                  enc.feature_slices_[("normal", "P1", 2)].stop))
+
+
+def _ref_layer(inp, D, T, s, first, min_norm=0.1):
+    """Dense |codes| of every valid position, by explicit loops over patches."""
+    h, w, C = inp.shape
+    ph, pw = h - s + 1, w - s + 1
+    P = np.empty((ph, pw, C * s * s), dtype=np.float32)
+    for i in range(ph):
+        for j in range(pw):
+            patch = inp[i:i + s, j:j + s, :].transpose(2, 0, 1).astype(np.float32)  # (C, s, s)
+            if first:
+                patch = patch - patch.mean(axis=(1, 2), keepdims=True)
+            v = patch.ravel()
+            if not first:
+                v = v / max(np.linalg.norm(v), min_norm)
+            P[i, j] = v
+    return np.abs(batch_omp(P.reshape(ph * pw, -1), D, T)).reshape(ph, pw, -1)
+
+
+def _ref_pool(A, q):
+    hp, wp = A.shape[0] // q, A.shape[1] // q
+    return A[: hp * q, : wp * q].reshape(hp, q, wp, q, -1).max(axis=(1, 3))
+
+
+def _ref_segment_max(A, seg, origin, step, n_seg):
+    ph, pw, K = A.shape
+    out = np.zeros((n_seg, K), dtype=np.float32)
+    hit = np.zeros(n_seg, bool)
+    for i in range(ph):
+        for j in range(pw):
+            r = min(int(np.floor(origin + step * i + 0.5)), seg.shape[0] - 1)
+            c = min(int(np.floor(origin + step * j + 0.5)), seg.shape[1] - 1)
+            out[seg[r, c]] = np.maximum(out[seg[r, c]], A[i, j])
+            hit[seg[r, c]] = True
+    for s in np.flatnonzero(~hit):  # fallback: position nearest the centroid
+        yy, xx = np.nonzero(seg == s)
+        i = int(np.clip(np.floor((yy.mean() - origin) / step + 0.5), 0, ph - 1))
+        j = int(np.clip(np.floor((xx.mean() - origin) / step + 0.5), 0, pw - 1))
+        out[s] = A[i, j]
+    return out
+
+
+def test_encode_matches_numpy_reference(fitted):
+    enc, frames = fitted
+    cfg = enc.config_
+    seg = _segments()
+    n_seg = seg.max() + 1
+    X = enc.encode(frames[0], seg)
+    assert X.shape == (n_seg, enc.n_features_out_) and X.dtype == np.float32
+    for k in enc.kinds_:
+        L1, L2, L3 = cfg.layer1, cfg.layer2, cfg.layer3
+        A1 = _ref_layer(frames[0][k], enc.dictionaries_[(k, 1)], L1.n_nonzero_coefs, 5, True)
+        P1 = _ref_pool(A1, 4)
+        A2 = _ref_layer(P1, enc.dictionaries_[(k, 2)], L2.n_nonzero_coefs, 4, False)
+        P2 = _ref_pool(A2, 3)
+        A3 = _ref_layer(P2, enc.dictionaries_[(k, 3)], L3.n_nonzero_coefs, 3, False)
+        # receptive-field centres: layer 1 at 2 + i, pooled 3.5 + 4 i, layer 2 9.5 + 4 i,
+        # pooled 13.5 + 12 i, layer 3 25.5 + 12 i
+        refs = {1: _ref_segment_max(A1, seg, 2.0, 1.0, n_seg),
+                2: _ref_segment_max(A2, seg, 9.5, 4.0, n_seg),
+                3: _ref_segment_max(A3, seg, 25.5, 12.0, n_seg)}
+        for (kk, path, layer), sl in enc.feature_slices_.items():
+            if kk == k:
+                np.testing.assert_allclose(X[:, sl], refs[layer], atol=2e-5, err_msg=f"{k} L{layer}")
+    # every segment, even the one-pixel one, has non-zero top-layer features
+    assert np.all(X[:, enc.columns(layers=[3])].max(axis=1) > 0)
+
+
+def test_pool_band_kernel_matches_numpy_twin():
+    rng = np.random.default_rng(0)
+    m, T, K, pw = 60, 3, 7, 10
+    idx = np.array([rng.choice(K, T, replace=False) for _ in range(m)], dtype=np.int32)
+    idx[:, 2][rng.random(m) < 0.3] = -1
+    coef = rng.standard_normal((m, T)).astype(np.float32)
+    seg = rng.integers(-1, 5, m).astype(np.int32)
+    outs = []
+    for fn in (_hmp_kernels.pool_band, _hmp_kernels.pool_band_numpy):
+        pooled = np.zeros((4, 3, K), np.float32)
+        so = np.zeros((5, K), np.float32)
+        fn(idx, coef, 2, pw, 3, pooled, seg, so)
+        outs.append((pooled, so))
+    np.testing.assert_array_equal(outs[0][0], outs[1][0])
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+
+
+def test_fit_deterministic_and_seeded(fitted):
+    enc, frames = fitted
+    again = HMPEncoder(preset="tiny", random_state=0).fit(lambda: iter(frames))
+    other = HMPEncoder(preset="tiny", random_state=1).fit(frames)
+    for key, D in enc.dictionaries_.items():
+        assert D.tobytes() == again.dictionaries_[key].tobytes()
+    assert not np.array_equal(enc.dictionaries_[("depth", 1)], other.dictionaries_[("depth", 1)])
+
+
+def test_state_round_trip_without_pickle(fitted):
+    enc, frames = fitted
+    arrays, meta = enc.get_state()
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    buf.seek(0)
+    with np.load(buf, allow_pickle=False) as z:
+        loaded = {k: z[k] for k in z.files}
+    enc2 = HMPEncoder.from_state(loaded, json.loads(json.dumps(meta)))
+    segs = [_segments(1), _segments(2)]
+    a = enc.transform(frames[:2], segs)
+    b = enc2.transform(frames[:2], segs)
+    assert len(a) == 2
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert enc2.feature_slices_ == enc.feature_slices_
+    bad = dict(meta, version=99)
+    with pytest.raises(ModelFileError):
+        HMPEncoder.from_state(loaded, bad)
+    with pytest.raises(ModelFileError):
+        HMPEncoder.from_state({k: v for k, v in loaded.items() if "L2" not in k}, meta)
+
+
+def test_single_path_and_custom_config():
+    cfg = HMPConfig(layer1=LayerConfig(3, 6, 2, pool_size=2, n_samples=2000, n_iter=2),
+                    layer2=LayerConfig(2, 5, 2, n_samples=500, n_iter=2),
+                    layer3=LayerConfig(2, 5, 2), paths=("P1",))
+    frames = [{"gray": _maps(s)["depth"]} for s in range(2)]
+    enc = HMPEncoder(config=cfg, random_state=0).fit(frames)
+    assert set(enc.feature_slices_) == {("gray", "P1", 1), ("gray", "P1", 2)}
+    X = enc.encode(frames[0], _segments())
+    assert X.shape == (_segments().max() + 1, 11)
+
+
+def test_bad_input_raises(fitted):
+    enc, frames = fitted
+    with pytest.raises(ConfigError):
+        HMPEncoder(preset="tiny").fit(f for f in frames)  # one-shot generator
+    with pytest.raises(ConfigError):
+        HMPEncoder(preset="nope").fit(frames)
+    with pytest.raises(ConfigError):
+        enc.encode(frames[0], np.zeros((H - 1, W), np.int64))
+    with pytest.raises(ConfigError):
+        enc.encode({"depth": frames[0]["depth"]}, _segments())
+    with pytest.raises(ConfigError):
+        HMPEncoder(preset="tiny").encode(frames[0], _segments())
+    with pytest.raises(ConfigError):
+        LayerConfig(0, 5, 2)

@@ -1,0 +1,181 @@
+"""Tests of RGB-D SLIC (eq. 2.1) and the region adjacency graph (eq. 2.4 terms)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from shmp import _slic_kernels as sk
+from shmp import geometry as g
+from shmp import superpixels as sp
+from shmp.data.frame import Intrinsics
+from shmp.data.io import read_frame
+from shmp.errors import ConfigError, FrameError
+
+W, H = 96, 72
+K = Intrinsics.primesense(W, H)
+
+
+def crease_scene(colour=(120, 120, 120), noise_rgb=0.0, seed=0):
+    """A roof: two planes meeting at a vertical crease at column W/2, same colour.
+
+    The left plane turns 35 degrees one way, the right one the other, both
+    at 0.8 m on the crease, so position is continuous across the crease and
+    only the normal changes.
+    """
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    x = (u - K.cx) / K.fx
+    t = np.tan(np.radians(35))
+    # plane z = 0.8 + t |X|  ->  Z = 0.8 / (1 - t |x|)
+    depth = (0.8 / (1 - t * np.abs(x))).astype(np.float32)
+    rgb = np.empty((H, W, 3), np.float64)
+    rgb[...] = colour
+    if noise_rgb:
+        rgb += rng.normal(0, noise_rgb, rgb.shape)
+    rgb = np.clip(rgb, 0, 255).astype(np.uint8)
+    points = g.backproject(depth, K)
+    normals = g.surface_normals(points, window=5)
+    return rgb, points, normals, u < K.cx
+
+
+def real_frame(real_sample_dir, tool="mug_03"):
+    path = sorted((real_sample_dir / "tools" / tool).glob("*_rgb.jpg"))[0]
+    fr = read_frame(path)
+    filled, _ = g.clean_depth(fr.depth)
+    points = g.backproject(filled, fr.intrinsics)
+    return fr, points, g.surface_normals(points)
+
+
+def test_acos_approx():
+    x = np.linspace(-1, 1, 20001, dtype=np.float32)
+    assert np.max(np.abs(sk.acos_approx_np(x) - np.arccos(x.astype(np.float64)))) < 1e-4
+
+
+def test_assign_kernel_matches_twin(real_sample_dir):
+    fr, p, n = real_frame(real_sample_dir)
+    p = p.copy()
+    p[10:30, 10:50] = np.nan  # pixels without depth use the image-plane rule
+    n[40:60, 60:90] = np.nan  # and pixels without a normal drop the normal term
+    feat = sp.slic_features(fr.rgb, p, n, 1.0, 0.05)
+    np.testing.assert_array_equal(feat, sk.features_np(g.rgb_to_lab(fr.rgb), p, n, np.float32(1.0), np.float32(20.0)))
+    vs, us, S, labels = sp._grid_centres(feat, 60, 0.125)
+    mpp = (np.float32(1 / 570.3), np.float32(1 / 570.3), np.float32(18.0))
+    cen = sp._centres_from_pixels(feat, vs, us, mpp)
+    inv_g2 = np.float32(64.0)
+    for _ in range(3):  # a few iterations so that centres have moved off the grid
+        lab_np = sk.assign_np(feat, cen, np.float32(S), inv_g2, labels)
+        acc = np.zeros((2, len(cen), sk.N_ACC))
+        sk.assign_nb(feat, cen, np.float32(S), inv_g2, labels, acc)
+        np.testing.assert_array_equal(labels, lab_np)
+        np.testing.assert_allclose(acc.sum(0), sk.accumulate_np(feat, labels, len(cen)), rtol=1e-9, atol=1e-6)
+        cen = sp._centres_from_sums(acc.sum(0), cen, mpp)
+
+
+def test_connectivity_kernel_matches_twin():
+    rng = np.random.default_rng(0)
+    lab = ndimage.zoom(rng.integers(0, 6, (8, 10)), 4, order=0).astype(np.int32)
+    lab[rng.random(lab.shape) < 0.05] = 7  # specks
+    a = sk.enforce_connectivity_nb(lab, 6)
+    b = sk.enforce_connectivity_py(lab, 6)
+    np.testing.assert_array_equal(a, b)
+    # every output segment is one 4-connected component
+    for k in range(a.max() + 1):
+        assert ndimage.label(a == k)[1] == 1
+    assert np.array_equal(np.unique(a), np.arange(a.max() + 1))
+
+
+def test_segments_contiguous_count_and_deterministic(real_sample_dir):
+    fr, p, n = real_frame(real_sample_dir, "trowel_01")
+    labels = sp.rgbd_slic(fr.rgb, p, n, n_segments=150)
+    assert labels.dtype == np.int32 and labels.shape == fr.shape
+    k = labels.max() + 1
+    assert np.array_equal(np.unique(labels), np.arange(k))
+    assert 0.5 * 150 <= k <= 1.5 * 150
+    for i in range(k):
+        assert ndimage.label(labels == i)[1] == 1
+    sizes = np.bincount(labels.ravel())
+    assert sizes.min() >= int(0.25 * labels.size / 150) * 0.99 or sizes.argmin() == 0
+    np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150))
+    np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150, n_threads=1))
+
+
+def boundary_precision(labels, truth_boundary, tol=1):
+    """Fraction of segment-boundary pixels within ``tol`` px of a true boundary."""
+    b = np.zeros(labels.shape, bool)
+    b[:, 1:] |= labels[:, 1:] != labels[:, :-1]
+    b[1:, :] |= labels[1:, :] != labels[:-1, :]
+    near = ndimage.binary_dilation(truth_boundary, iterations=tol)
+    return b, near
+
+
+def test_crease_splits_on_normals():
+    """Same colour, continuous position: only the normals can find the crease."""
+    rgb, p, n, left = crease_scene(noise_rgb=0.5)
+    labels = sp.rgbd_slic(rgb, p, n, n_segments=24)
+    # purity: each segment lies (almost) on one side of the crease
+    pure = [max(np.mean(left[labels == k]), 1 - np.mean(left[labels == k])) for k in range(labels.max() + 1)]
+    sizes = np.bincount(labels.ravel())
+    assert np.average(pure, weights=sizes) > 0.97
+    # without the normal term (gamma huge) the grid ignores the crease
+    no_n = sp.rgbd_slic(rgb, p, n, n_segments=24, gamma=1e6)
+    pure_no = [max(np.mean(left[no_n == k]), 1 - np.mean(left[no_n == k])) for k in range(no_n.max() + 1)]
+    assert np.average(pure, weights=sizes) > np.average(pure_no, weights=np.bincount(no_n.ravel())) + 0.01
+
+
+def test_missing_depth_still_segmented(real_sample_dir):
+    fr, p, n = real_frame(real_sample_dir)
+    p = p.copy()
+    p[:, : fr.shape[1] // 3] = np.nan  # a third of the frame without depth
+    labels = sp.rgbd_slic(fr.rgb, p, n, n_segments=80)
+    assert labels.min() == 0
+    sizes = np.bincount(labels[:, : fr.shape[1] // 3].ravel())
+    assert np.count_nonzero(sizes) >= 10  # the depth-less third has its own segments
+
+
+def test_region_adjacency_matches_loops():
+    rng = np.random.default_rng(1)
+    lab = ndimage.zoom(rng.integers(0, 5, (4, 5)), (3, 3), order=0)
+    lab = sk.enforce_connectivity_py(lab.astype(np.int32), 1)
+    h, w = lab.shape
+    pts = rng.normal(size=(h, w, 3)).astype(np.float32)
+    pts[0, 0] = np.nan
+    labc = rng.normal(size=(h, w, 3)).astype(np.float32)
+    nrm = rng.normal(size=(h, w, 3))
+    nrm /= np.linalg.norm(nrm, axis=2, keepdims=True)
+    rg = sp.region_adjacency(lab, points=pts, lab=labc, normals=nrm)
+    n = lab.max() + 1
+    ref = {}
+    for v in range(h):
+        for u in range(w):
+            for vv, uu in ((v, u + 1), (v + 1, u)):
+                if vv < h and uu < w and lab[v, u] != lab[vv, uu]:
+                    key = (min(lab[v, u], lab[vv, uu]), max(lab[v, u], lab[vv, uu]))
+                    ref[key] = ref.get(key, 0) + 1
+    keys = sorted(ref)
+    np.testing.assert_array_equal(rg.edges, np.array(keys, dtype=np.int32).reshape(-1, 2))
+    np.testing.assert_array_equal(rg.boundary_length, [ref[k] for k in keys])
+    assert rg.edges.dtype == np.int32 and np.all(rg.edges[:, 0] < rg.edges[:, 1])
+    for k in range(n):
+        m = lab == k
+        assert rg.n_pixels[k] == m.sum()
+        ok = m & np.isfinite(pts[..., 0])
+        np.testing.assert_allclose(rg.centroid[k], pts[ok].mean(0), rtol=1e-5)
+        np.testing.assert_allclose(rg.mean_lab[k], labc[m].mean(0), rtol=1e-5, atol=1e-6)
+        mn = nrm[m].mean(0)
+        np.testing.assert_allclose(rg.mean_normal[k], mn / np.linalg.norm(mn), rtol=1e-6)
+    with pytest.raises(AttributeError):
+        rg.edges = None  # frozen
+
+
+def test_bad_input_raises():
+    rgb, p, n, _ = crease_scene()
+    with pytest.raises(FrameError):
+        sp.rgbd_slic(rgb, p[:10], n)
+    with pytest.raises(ConfigError):
+        sp.rgbd_slic(rgb, p, n, n_segments=0)
+    with pytest.raises(ConfigError):
+        sp.rgbd_slic(rgb, p, n, beta=-1)
+    with pytest.raises(FrameError):
+        sp.region_adjacency(np.zeros((3, 3), np.float32))
