@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 from numba import get_thread_id, njit, prange
 
+from shmp._geometry_kernels import _lab_f
+
 __all__ = [
     "N_FEAT",
     "N_CEN",
@@ -43,6 +45,7 @@ __all__ = [
     "enforce_connectivity_py",
     "features_nb",
     "features_np",
+    "features_rgb_nb",
 ]
 
 N_FEAT = 11
@@ -55,6 +58,7 @@ _A1 = np.float32(-0.2121144)
 _A2 = np.float32(0.0742610)
 _A3 = np.float32(-0.0187293)
 _PI = np.float32(np.pi)
+_BIG = np.float32(3.0e38)
 
 
 @njit(cache=True, inline="always")
@@ -79,7 +83,7 @@ def acos_approx_np(x):
     return np.where(x < 0, _PI - r, r).astype(np.float32)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=True)
 def assign_nb(feat, cen, S, inv_g2, labels, acc):
     """Assignment step, fused with the sums of the update step.
 
@@ -99,7 +103,7 @@ def assign_nb(feat, cen, S, inv_g2, labels, acc):
     one = np.float32(1.0)
     zero = np.float32(0.0)
     for v in prange(h):
-        best = np.full(w, np.inf, dtype=np.float32)
+        best = np.full(w, _BIG, dtype=np.float32)  # finite: fastmath assumes no inf
         lab = labels[v]
         L = feat[0, v]
         A = feat[1, v]
@@ -199,7 +203,7 @@ def assign_np(feat, cen, S, inv_g2, labels):
     """Numpy twin of :func:`assign_nb`: loops over centres, vectorised over each window."""
     h, w = feat.shape[1:]
     out = labels.copy()
-    best = np.full((h, w), np.inf, dtype=np.float32)
+    best = np.full((h, w), _BIG, dtype=np.float32)
     uu = np.arange(w, dtype=np.float32)
     vv = np.arange(h, dtype=np.float32)
     one = np.float32(1.0)
@@ -392,4 +396,44 @@ def features_np(lab, points, normals, inv_alpha, inv_beta):
     feat[6:9] = np.moveaxis(np.where(nr[..., None], normals, 0), 2, 0)
     feat[9] = pt
     feat[10] = nr
+    return feat
+
+
+@njit(cache=True, parallel=True)
+def features_rgb_nb(rgb, lin_lut, M, points, normals, inv_alpha, inv_beta):
+    """:func:`features_nb` straight from uint8 sRGB (CIELAB computed on the fly).
+
+    ``lin_lut`` and ``M`` are :data:`shmp.geometry._LIN_LUT` and
+    :data:`shmp._geometry_kernels.LAB_MATRIX`; the Lab values equal
+    :func:`shmp._geometry_kernels.lab_from_linear_nb`.
+    """
+    h, w = rgb.shape[:2]
+    feat = np.zeros((N_FEAT, h, w), dtype=np.float32)
+    for v in prange(h):
+        for u in range(w):
+            r = lin_lut[rgb[v, u, 0]]
+            g = lin_lut[rgb[v, u, 1]]
+            b = lin_lut[rgb[v, u, 2]]
+            fx = _lab_f(M[0, 0] * r + M[0, 1] * g + M[0, 2] * b)
+            fy = _lab_f(M[1, 0] * r + M[1, 1] * g + M[1, 2] * b)
+            fz = _lab_f(M[2, 0] * r + M[2, 1] * g + M[2, 2] * b)
+            feat[0, v, u] = np.float32(116.0 * fy - 16.0) * inv_alpha
+            feat[1, v, u] = np.float32(500.0 * (fx - fy)) * inv_alpha
+            feat[2, v, u] = np.float32(200.0 * (fy - fz)) * inv_alpha
+            x = points[v, u, 0]
+            y = points[v, u, 1]
+            z = points[v, u, 2]
+            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
+                feat[3, v, u] = x * inv_beta
+                feat[4, v, u] = y * inv_beta
+                feat[5, v, u] = z * inv_beta
+                feat[9, v, u] = 1.0
+                a = normals[v, u, 0]
+                b2 = normals[v, u, 1]
+                c = normals[v, u, 2]
+                if np.isfinite(a) and np.isfinite(b2) and np.isfinite(c):
+                    feat[6, v, u] = a
+                    feat[7, v, u] = b2
+                    feat[8, v, u] = c
+                    feat[10, v, u] = 1.0
     return feat

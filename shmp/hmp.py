@@ -226,9 +226,9 @@ PRESETS: dict[str, HMPConfig] = {
         upper_crop=128, crops_per_frame=4,
     ),
     "demo": HMPConfig(
-        layer1=LayerConfig(5, 32, 3, pool_size=2, stride=2, n_atoms_multi=64, n_samples=200_000, n_iter=8),
-        layer2=LayerConfig(4, 200, 5, pool_size=2, stride=2, n_samples=20_000, n_iter=8),
-        layer3=LayerConfig(3, 200, 5, pool_size=None, n_samples=10_000, n_iter=8),
+        layer1=LayerConfig(5, 24, 3, pool_size=2, stride=2, n_atoms_multi=48, n_samples=200_000, n_iter=8),
+        layer2=LayerConfig(4, 128, 4, pool_size=2, stride=2, n_samples=20_000, n_iter=8),
+        layer3=LayerConfig(3, 128, 4, pool_size=None, n_samples=10_000, n_iter=8),
         upper_crop=128, crops_per_frame=3,
     ),
     "tiny": HMPConfig(

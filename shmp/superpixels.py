@@ -17,7 +17,8 @@ import numpy as np
 from shmp import _slic_kernels as _sk
 from shmp.data.frame import Intrinsics
 from shmp.errors import ConfigError, FrameError
-from shmp.geometry import rgb_to_lab
+from shmp._geometry_kernels import LAB_MATRIX
+from shmp.geometry import _LIN_LUT, rgb_to_lab
 
 __all__ = ["rgbd_slic", "slic_features", "region_adjacency", "RegionGraph"]
 
@@ -61,12 +62,17 @@ def slic_features(rgb, points, normals, alpha=1.0, beta=0.05, lab=None):
     ``points`` (``normals`` or ``points``) is not finite. ``lab`` may pass
     a precomputed :func:`shmp.geometry.rgb_to_lab` of ``rgb``.
     """
+    inv_a, inv_b = np.float32(1.0 / alpha), np.float32(1.0 / beta)
+    if lab is None and isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8:
+        return _sk.features_rgb_nb(np.ascontiguousarray(rgb), _LIN_LUT, LAB_MATRIX,
+                                   np.ascontiguousarray(points, dtype=np.float32),
+                                   np.ascontiguousarray(normals, dtype=np.float32), inv_a, inv_b)
     if lab is None:
         lab = rgb_to_lab(rgb)
     return _sk.features_nb(np.ascontiguousarray(lab, dtype=np.float32),
                            np.ascontiguousarray(points, dtype=np.float32),
                            np.ascontiguousarray(normals, dtype=np.float32),
-                           np.float32(1.0 / alpha), np.float32(1.0 / beta))
+                           inv_a, inv_b)
 
 
 def _grid_centres(feat, n_segments, gamma):

@@ -157,10 +157,12 @@ def test_get_set_params():
 def tiny_split(tiny_dataset):
     from shmp.data.dataset import UMDDataset
 
-    ds = UMDDataset(tiny_dataset)
+    ds = UMDDataset(tiny_dataset, include_clutter=False)
     tools = ds.tools
-    train = ds.select(tools[: max(2, len(tools) - 2)])
-    test = ds.select(tools[max(2, len(tools) - 2):])
+    # one view of each of 12 tools (bowls, cups, hammers, knives, ladles, mallets) to train,
+    # two unseen tools to test: small enough to keep this file fast
+    train = ds.select(tools[:12]).subsample(per_tool=1)
+    test = ds.select(tools[12:14]).subsample(per_tool=1)
     return train, test
 
 
@@ -179,15 +181,15 @@ def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
 
     _, test = tiny_split
     frame = test[0]
-    lab = fitted.predict(frame)
-    P = fitted.predict_proba(frame)
+    pred = fitted.predict_frame(frame)
+    lab, P = pred.labels, pred.proba
+    assert np.array_equal(fitted.predict(frame), lab)
     assert lab.dtype == np.uint8 and lab.shape == frame.shape
     assert P.dtype == np.float32 and P.shape == frame.shape + (N_CLASSES,)
     assert np.allclose(P.sum(-1), 1.0, atol=1e-5)
     assert lab.max() < N_CLASSES
     assert fitted.crf_weight_ in [float(g) for g in fitted.crf_grid_]
     # every pixel of a superpixel has the same label and probabilities
-    pred = fitted.predict_frame(frame)
     assert np.array_equal(pred.labels, pred.segment_labels[pred.segments].astype(np.uint8))
     # the CRF labelling never has a higher energy than the SVM's argmax
     from shmp.crf import energy, pairwise_weights
@@ -219,8 +221,9 @@ def test_save_load_same_predictions_and_bytes(fitted, tiny_split, tmp_path):
     assert loaded.save(p2) == d1
     assert p1.read_bytes() == p2.read_bytes()
     for f in list(test)[:2]:
-        assert np.array_equal(fitted.predict(f), loaded.predict(f))
-        assert np.array_equal(fitted.predict_proba(f), loaded.predict_proba(f))
+        a, b = fitted.predict_frame(f), loaded.predict_frame(f)
+        assert np.array_equal(a.labels, b.labels)
+        assert np.array_equal(a.proba, b.proba)
     meta = loaded.model_meta_
     assert meta["params"]["hmp_preset"] == "tiny"
     assert meta["data"]["split"] == "test" and meta["data"]["n_frames"] > 0
@@ -240,7 +243,7 @@ def test_fit_features_reuses_cached_features_and_subsets_kinds(fitted, tiny_spli
     from shmp.model import SHMP, FrameFeatures
 
     train, test = tiny_split
-    feats = fitted.extract_all(list(train)[:6])
+    feats = fitted.extract_all(list(train)[:5])
     # through plain arrays, as an experiment cache would store them
     feats = [FrameFeatures.from_arrays(f.to_arrays(), group=f.group, name=f.name) for f in feats]
     depth_only = SHMP(features=["depth"], crf=False, hmp_preset="tiny", n_segments=60, cv=2, progress=False)

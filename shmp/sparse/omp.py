@@ -22,7 +22,7 @@ __all__ = ["batch_omp", "batch_omp_compact"]
 #: signals this short get their correlations computed inside the kernel
 _DIRECT_MAX_FEATURES = 80
 #: bytes of correlations per chunk on the BLAS path
-_CHUNK_BYTES = 16 << 20
+_CHUNK_BYTES = 64 << 20
 
 
 @contextmanager

@@ -18,9 +18,105 @@ __all__ = [
 
 
 _FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
+#: Pixel centres within this (barycentric) distance of an edge count as inside, so
+#: that shared edges leave no cracks; the z-test settles the overlap.
+_EPS = 1e-9
 
 
 @njit(cache=True, nogil=True, fastmath=_FM)
+def _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf):  # pragma: no cover - numba
+    H, W = zbuf.shape
+    k = A.shape[1]
+    for t in range(F.shape[0]):
+        i0 = F[t, 0]
+        i1 = F[t, 1]
+        i2 = F[t, 2]
+        z0 = Zc[i0]
+        z1 = Zc[i1]
+        z2 = Zc[i2]
+        if z0 < znear or z1 < znear or z2 < znear:
+            continue
+        v0 = Vp[i0]
+        v1 = Vp[i1]
+        v2 = Vp[i2]
+        vmin = int(np.ceil(min(v0, min(v1, v2))))
+        vmax = int(np.floor(max(v0, max(v1, v2))))
+        if vmin < r0:
+            vmin = r0
+        if vmax > r1 - 1:
+            vmax = r1 - 1
+        if vmin > vmax:
+            continue
+        u0 = U[i0]
+        u1 = U[i1]
+        u2 = U[i2]
+        umin = int(np.ceil(min(u0, min(u1, u2))))
+        umax = int(np.floor(max(u0, max(u1, u2))))
+        if umin < 0:
+            umin = 0
+        if umax > W - 1:
+            umax = W - 1
+        if umin > umax:
+            continue
+        area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
+        if area == 0.0:
+            continue
+        inv_area = 1.0 / area
+        iz0 = 1.0 / z0
+        iz1 = 1.0 / z1
+        iz2 = 1.0 / z2
+        # w0 = a0 u + b0(v), w1 = a1 u + b1(v): the covered span of each row
+        a0 = (v1 - v2) * inv_area
+        a1 = (v2 - v0) * inv_area
+        a2 = -a0 - a1
+        for v in range(vmin, vmax + 1):
+            b0 = (u1 * (v2 - v) - u2 * (v1 - v)) * inv_area
+            b1 = (u2 * (v0 - v) - u0 * (v2 - v)) * inv_area
+            b2 = 1.0 - b0 - b1
+            lo = float(umin)
+            hi = float(umax)
+            if a0 > 0:
+                lo = max(lo, -b0 / a0)
+            elif a0 < 0:
+                hi = min(hi, -b0 / a0)
+            elif b0 < 0:
+                continue
+            if a1 > 0:
+                lo = max(lo, -b1 / a1)
+            elif a1 < 0:
+                hi = min(hi, -b1 / a1)
+            elif b1 < 0:
+                continue
+            if a2 > 0:
+                lo = max(lo, -b2 / a2)
+            elif a2 < 0:
+                hi = min(hi, -b2 / a2)
+            elif b2 < 0:
+                continue
+            if lo > hi + 1.0:
+                continue
+            ulo = max(umin, int(np.floor(lo)) - 1)
+            uhi = min(umax, int(np.ceil(hi)) + 1)
+            for u in range(ulo, uhi + 1):
+                w0 = a0 * u + b0
+                w1 = a1 * u + b1
+                w2 = 1.0 - w0 - w1
+                if w0 < -_EPS or w1 < -_EPS or w2 < -_EPS:
+                    continue
+                iz = w0 * iz0 + w1 * iz1 + w2 * iz2
+                if iz * zbuf[v, u] <= 1.0:  # z = 1 / iz is not nearer (no division)
+                    continue
+                z = 1.0 / iz
+                zbuf[v, u] = z
+                pbuf[v, u] = FP[t]
+                c0 = w0 * iz0 * z
+                c1 = w1 * iz1 * z
+                c2 = w2 * iz2 * z
+                for c in range(k):
+                    abuf[v, u, c] = c0 * A[i0, c] + c1 * A[i1, c] + c2 * A[i2, c]
+
+
+@njit(cache=True, nogil=True, parallel=True)
 def rasterize(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):  # pragma: no cover - numba
     """Z-buffer triangles into depth, attribute and part-id buffers (in place).
 
@@ -48,66 +144,33 @@ def rasterize(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):  # pragma: 
     Notes
     -----
     A pixel (u, v) is covered when its centre lies inside the projected
-    triangle (edge functions of the same sign, either winding). Attributes
-    and depth are interpolated with the perspective-correct rule: ``1/z`` and
-    ``a/z`` are affine in screen space.
+    triangle (barycentric coordinates >= -1e-9, so shared edges leave no
+    cracks; the z-test settles ties). Attributes and depth are interpolated
+    with the perspective-correct rule: ``1/z`` and ``a/z`` are affine in
+    screen space. Rows are cut into bands rasterised in parallel; within a
+    row only the span the triangle covers is visited.
     """
     H, W = zbuf.shape
-    k = A.shape[1]
-    for t in range(F.shape[0]):
-        i0 = F[t, 0]
-        i1 = F[t, 1]
-        i2 = F[t, 2]
-        z0 = V[i0, 2]
-        z1 = V[i1, 2]
-        z2 = V[i2, 2]
-        if z0 < znear or z1 < znear or z2 < znear:
-            continue
-        u0 = fx * V[i0, 0] / z0 + cx
-        v0 = fy * V[i0, 1] / z0 + cy
-        u1 = fx * V[i1, 0] / z1 + cx
-        v1 = fy * V[i1, 1] / z1 + cy
-        u2 = fx * V[i2, 0] / z2 + cx
-        v2 = fy * V[i2, 1] / z2 + cy
-        area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
-        if area == 0.0:
-            continue
-        umin = int(np.ceil(min(u0, min(u1, u2))))
-        umax = int(np.floor(max(u0, max(u1, u2))))
-        vmin = int(np.ceil(min(v0, min(v1, v2))))
-        vmax = int(np.floor(max(v0, max(v1, v2))))
-        if umin < 0:
-            umin = 0
-        if vmin < 0:
-            vmin = 0
-        if umax > W - 1:
-            umax = W - 1
-        if vmax > H - 1:
-            vmax = H - 1
-        if umin > umax or vmin > vmax:
-            continue
-        inv_area = 1.0 / area
-        iz0 = 1.0 / z0
-        iz1 = 1.0 / z1
-        iz2 = 1.0 / z2
-        for v in range(vmin, vmax + 1):
-            for u in range(umin, umax + 1):
-                w0 = ((u1 - u) * (v2 - v) - (u2 - u) * (v1 - v)) * inv_area
-                w1 = ((u2 - u) * (v0 - v) - (u0 - u) * (v2 - v)) * inv_area
-                w2 = 1.0 - w0 - w1
-                if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
-                    continue
-                iz = w0 * iz0 + w1 * iz1 + w2 * iz2
-                z = 1.0 / iz
-                if z >= zbuf[v, u]:
-                    continue
-                zbuf[v, u] = z
-                pbuf[v, u] = FP[t]
-                a0 = w0 * iz0 * z
-                a1 = w1 * iz1 * z
-                a2 = w2 * iz2 * z
-                for c in range(k):
-                    abuf[v, u, c] = a0 * A[i0, c] + a1 * A[i1, c] + a2 * A[i2, c]
+    n = V.shape[0]
+    U = np.empty(n)
+    Vp = np.empty(n)
+    Zc = np.empty(n)
+    for i in range(n):
+        z = V[i, 2]
+        Zc[i] = z
+        if z > 0:
+            U[i] = fx * V[i, 0] / z + cx
+            Vp[i] = fy * V[i, 1] / z + cy
+        else:
+            U[i] = 0.0
+            Vp[i] = 0.0
+    nb = 16
+    step = (H + nb - 1) // nb
+    for b in prange(nb):
+        r0 = b * step
+        r1 = min(H, r0 + step)
+        if r0 < r1:
+            _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf)
 
 
 def rasterize_numpy(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):
@@ -126,8 +189,10 @@ def rasterize_numpy(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):
         uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
         w0 = ((u[1] - uu) * (v[2] - vv) - (u[2] - uu) * (v[1] - vv)) / area
         w1 = ((u[2] - uu) * (v[0] - vv) - (u[0] - uu) * (v[2] - vv)) / area
+        inb = (uu >= np.ceil(u.min())) & (uu <= np.floor(u.max())) & (vv >= np.ceil(v.min())) & (vv <= np.floor(v.max()))
+        w0 = np.where(inb, w0, -1.0)
         w2 = 1.0 - w0 - w1
-        inside = (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
+        inside = (w0 >= -_EPS) & (w1 >= -_EPS) & (w2 >= -_EPS)
         iz = w0 / z[0] + w1 / z[1] + w2 / z[2]
         with np.errstate(divide="ignore"):
             zz = np.where(inside, 1.0 / np.where(inside, iz, 1.0), np.inf)
@@ -236,12 +301,28 @@ def _texel(tex, x, y, z, ph, noise, bw, bd, r, g, b):  # pragma: no cover - numb
     return r, g, b
 
 
+@njit(cache=True, nogil=True)
+def _encode(lut, x, n):  # pragma: no cover - numba
+    if x < 0.0:
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    y = lut[int(x * 4095.0 + 0.5)] + n + 0.5
+    if y < 0.0:
+        return 0
+    if y > 255.0:
+        return 255
+    return int(y)
+
+
 @njit(cache=True, nogil=True, fastmath=_FM, parallel=True)
 def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
-          vignette, noise, bw, bd, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
+          vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
     """Per-pixel shading: texture, ambient + point lights (Lambert + Blinn-Phong), vignetting.
 
-    Writes linear RGB (``rgb``, H x W x 3), |cos| between the normal and the
+    Writes 8-bit RGB (``rgb``, H x W x 3: linear radiance through the
+    camera response ``lut`` (4096 entries over [0, 1]) plus the luminance
+    noise ``cnoise`` in grey levels), |cos| between the normal and the
     view ray (``ndv_out``), the specular strength (``spec_out``) and the
     albedo luminance (``lum_out``). Normals are flipped to face the camera
     (two-sided surfaces). Pixels without a surface (``pbuf < 0``) are black.
@@ -253,9 +334,9 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
         for u in range(W):
             p = pbuf[v, u]
             if p < 0:
-                rgb[v, u, 0] = 0.0
-                rgb[v, u, 1] = 0.0
-                rgb[v, u, 2] = 0.0
+                rgb[v, u, 0] = 0
+                rgb[v, u, 1] = 0
+                rgb[v, u, 2] = 0
                 ndv_out[v, u] = 0.0
                 spec_out[v, u] = 0.0
                 lum_out[v, u] = 0.0
@@ -292,9 +373,9 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
                             sp += intensity[k] * ndh ** shin[p]
             sp *= ks[p]
             vig = 1.0 - vignette * (rx * rx + ry * ry)
-            rgb[v, u, 0] = (r * dif + sp) * tint[0] * vig
-            rgb[v, u, 1] = (g * dif + sp) * tint[1] * vig
-            rgb[v, u, 2] = (b * dif + sp) * tint[2] * vig
+            rgb[v, u, 0] = _encode(lut, (r * dif + sp) * tint[0] * vig, cnoise[v, u])
+            rgb[v, u, 1] = _encode(lut, (g * dif + sp) * tint[1] * vig, cnoise[v, u])
+            rgb[v, u, 2] = _encode(lut, (b * dif + sp) * tint[2] * vig, cnoise[v, u])
             ndv_out[v, u] = ndv
             spec_out[v, u] = sp
             lum_out[v, u] = 0.3 * r + 0.5 * g + 0.2 * b
@@ -330,7 +411,7 @@ def _texel_numpy(tex, x, y, z, ph, noise, bw, bd, alb):
 
 
 def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
-                vignette, noise, bw, bd, rgb, ndv_out, spec_out, lum_out):
+                vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):
     """Pure-numpy twin of :func:`shade`."""
     H, W = zbuf.shape
     hit = pbuf >= 0
@@ -363,7 +444,9 @@ def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensit
     sp *= ks[p]
     vig = 1.0 - vignette * (rx ** 2 + ry ** 2)
     out = (alb * dif[..., None] + sp[..., None]) * np.asarray(tint)[None, None, :] * vig[..., None]
-    rgb[:] = np.where(hit[..., None], out, 0)
+    idx = (np.clip(out, 0, 1) * 4095.0 + 0.5).astype(np.int64)
+    enc = np.clip(np.floor(lut[idx] + cnoise[..., None] + 0.5), 0, 255)
+    rgb[:] = np.where(hit[..., None], enc, 0).astype(np.uint8)
     ndv_out[:] = np.where(hit, ndv, 0)
     spec_out[:] = np.where(hit, sp, 0)
     lum_out[:] = np.where(hit, alb @ np.array([0.3, 0.5, 0.2]), 0)

@@ -19,7 +19,7 @@ from shmp.data.frame import Frame, FrameId, Intrinsics
 from shmp.data.labels import N_AFFORDANCES
 from shmp.data.synthetic._kernels import rasterize, shade
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, tube
-from shmp.data.synthetic.sensor import SensorModel, colour_sensor, primesense_depth
+from shmp.data.synthetic.sensor import GAMMA_LUT, SensorModel, colour_blur, primesense_depth
 from shmp.data.synthetic.tools import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.errors import ConfigError
 
@@ -81,7 +81,7 @@ class Scene:
     lights: tuple = (((0.35, -0.45, 1.6), 0.55), ((-0.8, 0.6, 1.9), 0.35))
     ambient: float = 0.38
     tint: tuple = (0.97, 1.0, 1.06)
-    exposure: float = 1.0
+    exposure: float = 0.8
     palette: dict = field(default_factory=dict)
 
 
@@ -90,7 +90,7 @@ class Scene:
 _SCENE_PARTS = ("table", "rim", "wall", "floor", "board_side", "board")
 _SCENE_ALBEDO = {
     "table": (0.50, 0.50, 0.52), "rim": (0.55, 0.32, 0.13), "wall": (0.58, 0.56, 0.57),
-    "floor": (0.10, 0.10, 0.11), "board_side": (0.32, 0.50, 0.80), "board": (0.085, 0.11, 0.34),
+    "floor": (0.10, 0.10, 0.11), "board_side": (0.32, 0.50, 0.80), "board": (0.06, 0.075, 0.27),
 }
 _SCENE_MAT = {"table": "matte", "rim": "wood", "wall": "matte", "floor": "matte", "board_side": "plastic",
               "board": "felt"}
@@ -113,17 +113,16 @@ def _background(table_radius: float, wall_distance: float) -> Mesh:
     path = np.stack([rc * np.cos(th), rc * np.sin(th), np.full(64, 0.004)], 1)
     meshes.append(_with_part(tube(path, rim_w / 2, 0.008, 8, closed=True, squareness=3.0), 1))
     # wall: a half cylinder behind the table (+y side), from the floor up
-    a = np.linspace(-0.1, np.pi + 0.1, 40)
-    zz = np.linspace(-0.75, 1.6, 8)
+    a = np.linspace(-0.7, np.pi + 0.7, 48)
+    zz = np.linspace(-0.75, 1.4, 8)
     P = np.stack([wall_distance * np.cos(a)[None].repeat(8, 0), wall_distance * np.sin(a)[None].repeat(8, 0),
-                  zz[:, None].repeat(40, 1)], -1)
+                  zz[:, None].repeat(48, 1)], -1)
     meshes.append(_with_part(grid(P), 2))
-    # floor
-    x = np.linspace(-3, 3, 25)
-    X, Y = np.meshgrid(x, x, indexing="ij")
-    Xc, Yc = 0.5 * (X[1:, 1:] + X[:-1, :-1]), 0.5 * (Y[1:, 1:] + Y[:-1, :-1])
-    hidden = np.hypot(Xc, Yc) < table_radius - 0.2  # under the table: never seen from above it
-    m = grid(np.stack([X, Y, np.full_like(X, -0.75)], -1), 3, mask=~hidden)
+    # floor: a ring around the table (under the table it is never seen from above it)
+    r = np.linspace(table_radius - 0.05, 2.5, 6)
+    th = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    P = np.stack([r[:, None] * np.cos(th), r[:, None] * np.sin(th), np.full((6, 48), -0.75)], -1)
+    m = grid(P, 3, wrap_v=True)
     m.N[:] = (0, 0, 1)
     meshes.append(m)
     return concat(meshes)
@@ -133,6 +132,8 @@ def _background(table_radius: float, wall_distance: float) -> Mesh:
 def _board(size: tuple) -> Mesh:
     w, d, h = size
     sides = _with_part(box((w, d, h), (0, 0, h / 2)), 4)
+    vertical = np.abs(sides.N[sides.F[:, 0], 2]) < 0.5  # the top is the textured grid below; no bottom
+    sides = Mesh(sides.V, sides.N, sides.F[vertical], sides.P[vertical])
     x = np.linspace(-w / 2, w / 2, 5)
     y = np.linspace(-d / 2, d / 2, 5)
     X, Y = np.meshgrid(x, y, indexing="ij")
@@ -257,15 +258,17 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     inten = np.array([i for _, i in scene.lights], np.float64)
     phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
     noise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.46)
-    lin = np.empty((H, W, 3), np.float32)
+    cnoise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.464 * sensor.colour_noise)
+    rgb = np.empty((H, W, 3), np.uint8)
     ndv = np.empty((H, W), np.float32)
     spec = np.empty((H, W), np.float32)
     lum = np.empty((H, W), np.float32)
     tint = np.asarray(scene.tint, np.float64) * scene.exposure
     bw, bd = scene.board_size[0] / 2, scene.board_size[1] / 2
     shade(zbuf, abuf, pbuf, albedo_t, ks_t, shin_t, tex_t, phase, lights, inten, float(scene.ambient), tint,
-          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, VIGNETTE, noise, bw, bd, lin, ndv, spec, lum)
-    rgb = colour_sensor(lin, rng, sensor)
+          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, VIGNETTE, noise, bw, bd, GAMMA_LUT, cnoise,
+          rgb, ndv, spec, lum)
+    rgb = colour_blur(rgb, sensor)
     # depth through the sensor model; the dark-surface term applies to tools only
     ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
     depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)

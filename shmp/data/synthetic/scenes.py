@@ -47,7 +47,7 @@ def _lights(rng):
 def _palette(rng):
     g = rng.uniform(0.9, 1.1)
     return {"table": tuple(np.array([0.50, 0.50, 0.52]) * g),
-            "board": tuple(np.array([0.085, 0.11, 0.34]) * rng.uniform(0.9, 1.1)),
+            "board": tuple(np.array([0.06, 0.075, 0.27]) * rng.uniform(0.9, 1.1)),
             "wall": tuple(np.array([0.58, 0.56, 0.57]) * rng.uniform(0.9, 1.1))}
 
 
@@ -59,7 +59,7 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     jitter on ``(seed, tool, view)``.
     """
     s = rng_for(seed, "session", model.name)
-    el0 = np.deg2rad(40 + 20 * s.beta(1.5, 2.5))
+    el0 = np.deg2rad(40 + 20 * s.beta(1.3, 3.0))
     d0 = 0.62 + 0.38 * s.beta(2.0, 7.0)
     yaw0 = s.uniform(0, 2 * np.pi)
     room = max(0.0, 0.16 - 0.5 * model.extent)
@@ -67,7 +67,7 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     phase = s.uniform(0, 2 * np.pi)
     lights = _lights(s)
     palette = _palette(s)
-    exposure = s.uniform(0.9, 1.1)
+    exposure = 0.8 * s.uniform(0.9, 1.1)
     f = rng_for(seed, "view", model.name, view)
     phi = phase + 2 * np.pi * view / max(n_views, 1) + f.normal(0, 0.2 * 2 * np.pi / max(n_views, 1))
     el = el0 + np.deg2rad(f.normal(0, 1.5))
@@ -131,4 +131,4 @@ def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0) -> Sce
     pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     cam = look_at(pos, target, roll=np.deg2rad(f.normal(0, 1.5)))
     tools = [Placement(m, rot_z(yaw), np.array([p[0], p[1], 0.0])) for p, _, yaw, m in placed]
-    return Scene(tools, cam, board_pose=None, lights=lights, palette=palette)
+    return Scene(tools, cam, board_pose=None, lights=lights, palette=palette, exposure=0.8)

@@ -16,7 +16,7 @@ from scipy.special import ndtr, ndtri
 
 from shmp.data.synthetic._kernels import projector_shadow
 
-__all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "colour_sensor"]
+__all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "colour_blur", "GAMMA_LUT"]
 
 
 @dataclass(frozen=True)
@@ -201,18 +201,17 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     return out
 
 
-_GAMMA_LUT = (np.linspace(0, 1, 4096, dtype=np.float32) ** np.float32(1 / 1.6) * np.float32(255.0)).astype(np.float32)
+#: Camera response: linear radiance in [0, 1] (4096 steps) -> grey level, gamma 1/1.6.
+GAMMA_LUT = (np.linspace(0, 1, 4096) ** (1 / 1.6) * 255.0).astype(np.float32)
 
 
-def colour_sensor(linear_rgb, rng, model: SensorModel = SensorModel()):
-    """Camera response: slight blur, gamma 1/1.6, noise; float linear RGB -> uint8.
+def colour_blur(rgb, model: SensorModel = SensorModel()):
+    """The slight optical blur of the colour camera (Gaussian, ``model.colour_blur`` px), uint8 in and out.
 
-    JPEG compression is applied when the frame is written
-    (:func:`shmp.data.io.write_frame`).
+    Shading, the camera response (:data:`GAMMA_LUT`) and the sensor noise are
+    applied per pixel by :func:`shmp.data.synthetic._kernels.shade`; JPEG
+    compression when the frame is written (:func:`shmp.data.io.write_frame`).
     """
-    img = cv2.GaussianBlur(np.asarray(linear_rgb, np.float32), (0, 0), model.colour_blur)
-    idx = (np.clip(img, 0, 1) * np.float32(4095) + np.float32(0.5)).astype(np.uint16)
-    out = _GAMMA_LUT[idx]
-    # uniform noise of the given std (cheaper than Gaussian, same second moment)
-    out += (rng.random(out.shape, dtype=np.float32) - np.float32(0.5)) * np.float32(3.464 * model.colour_noise)
-    return np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)
+    if model.colour_blur <= 0:
+        return rgb
+    return cv2.GaussianBlur(rgb, (0, 0), model.colour_blur)

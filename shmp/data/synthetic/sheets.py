@@ -112,7 +112,7 @@ def contact_sheet(root, out_png, height: int = 120, columns: int = 2) -> Path:
     tiles = []
     for cat, p in sorted(firsts.items()):
         f = read_frame(p)
-        tiles.append(_caption(_triple(f, height), f"{cat}: {Path(p).name[:-8]}"))
+        tiles.append(_caption(_triple(f, height), Path(p).name[: -len("_rgb.jpg")]))
     w = max(t.shape[1] for t in tiles)
     tiles = [np.pad(t, ((0, 0), (0, w - t.shape[1]), (0, 0))) for t in tiles]
     while len(tiles) % columns:

@@ -71,7 +71,7 @@ MATERIALS = {
     "metal": (0.55, 40.0, 0.02, "brushed"),
     "paper": (0.03, 5.0, 0.0, "paper"),
     "felt": (0.02, 4.0, 0.0, "felt"),
-    "matte": (0.04, 6.0, 0.0, "plain"),
+    "matte": (0.02, 6.0, 0.0, "plain"),
 }
 MATERIAL_IDS = {m: i for i, m in enumerate(MATERIALS)}
 
@@ -189,7 +189,7 @@ def _colour(b: _Builder, material: str):
     if material == "wood":
         return _jitter(rng, b.choice([(0.72, 0.55, 0.36), (0.62, 0.42, 0.24), (0.80, 0.66, 0.46), (0.45, 0.28, 0.15)]), 0.04)
     if material == "metal":
-        return _jitter(rng, b.choice([(0.72, 0.72, 0.74), (0.62, 0.63, 0.66), (0.80, 0.80, 0.82), (0.30, 0.30, 0.32)]), 0.02)
+        return _jitter(rng, b.choice([(0.55, 0.55, 0.57), (0.48, 0.49, 0.52), (0.62, 0.62, 0.64), (0.25, 0.25, 0.27)]), 0.02)
     if material == "rubber":
         return _jitter(rng, b.choice([(0.08, 0.08, 0.08), (0.12, 0.12, 0.14), (0.10, 0.10, 0.10), (0.55, 0.10, 0.08)]), 0.02)
     if material == "paper":
@@ -582,6 +582,7 @@ def _tool_seed(seed: int, *names) -> np.random.SeedSequence:
     return np.random.SeedSequence(words)
 
 
+@lru_cache(maxsize=256)
 def build_tool(name: str, seed: int = 0) -> ToolModel:
     """Build the parametric model of one tool instance.
 
@@ -596,6 +597,7 @@ def build_tool(name: str, seed: int = 0) -> ToolModel:
     Returns
     -------
     ToolModel
+        Cached: the same object for the same ``(name, seed)``; do not modify.
 
     Raises
     ------

@@ -1,0 +1,102 @@
+"""Rendering throughput of the synthetic dataset generator (frames per second at 640x480).
+
+Measures ``render_tool_frame`` in memory (single process), the same with the
+frames written in the UMD format, and a small dataset written with 2 worker
+processes, plus the numpy twin of the rasteriser as the reference the numba
+kernel replaces. Run: ``python bench/bench_render.py [--frames N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".cache", "numba"))
+
+
+def main(argv=None) -> int:
+    import numpy as np
+
+    from shmp.data.frame import Intrinsics
+    from shmp.data.io import write_frame
+    from shmp.data.synthetic import Preset, generate, render_tool_frame
+    from shmp.data.synthetic import _kernels as K
+    from shmp.data.synthetic.render import _gather
+    from shmp.data.synthetic.scenes import turntable_scene
+    from shmp.data.synthetic.tools import build_tool, tool_names
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=40)
+    a = ap.parse_args(argv)
+    names = list(tool_names())
+    tools = [names[(7 * i) % len(names)] for i in range(a.frames)]
+    render_tool_frame(tools[0], 0, 3, 0)  # numba compile / cache load
+    for t in set(tools):
+        build_tool(t, 0)
+
+    t0 = time.perf_counter()
+    for i, t in enumerate(tools):
+        render_tool_frame(t, i % 3, 3, 0)
+    render_s = time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        for i, t in enumerate(tools):
+            write_frame(render_tool_frame(t, i % 3, 3, 0), tmp)
+        write_s = time.perf_counter() - t0
+
+    n_tools = max(2, a.frames // 3)
+    p = Preset("bench", (640, 480), 3, tuple(names[:: max(1, len(names) // n_tools)][:n_tools]), 0, 0)
+    n_par = 3 * len(p.tools)
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(p, os.path.join(tmp, "warm"), progress=False, jobs=2)  # start the workers' imports once
+        t0 = time.perf_counter()
+        generate(p, os.path.join(tmp, "x"), progress=False, jobs=2)
+        par_s = time.perf_counter() - t0
+
+    # rasteriser alone: numba kernel vs its numpy twin (one scene, 640x480)
+    scene = turntable_scene(build_tool("mug_03", 0), 0, 3, 0)
+    Vw, Nw, T, F, P = _gather(scene)
+    Vc = (Vw - scene.camera.position) @ scene.camera.R.T
+    A = np.concatenate([Nw @ scene.camera.R.T, T], 1).astype(np.float32)
+    intr = Intrinsics.primesense()
+
+    def raster(fn):
+        z = np.full((480, 640), np.inf, np.float32)
+        ab = np.zeros((480, 640, 6), np.float32)
+        pb = np.full((480, 640), -1, np.int32)
+        t0 = time.perf_counter()
+        fn(Vc, A, F, P, intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
+        return time.perf_counter() - t0
+
+    raster(K.rasterize)
+    nb = min(raster(K.rasterize) for _ in range(5))
+    sub = slice(0, min(len(F), 400))  # the twin is slow: time a slice of the triangles and scale
+    t_np = 0.0
+    z = np.full((480, 640), np.inf, np.float32)
+    ab = np.zeros((480, 640, 6), np.float32)
+    pb = np.full((480, 640), -1, np.int32)
+    t0 = time.perf_counter()
+    K.rasterize_numpy(Vc, A, F[sub], P[sub], intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
+    t_np = (time.perf_counter() - t0) * len(F) / (sub.stop - sub.start)
+
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores; "
+          f"{a.frames} turntable frames of different tools at 640x480\n")
+    print("| what | frames | seconds | frames/s | vs target 20 fps |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for what, n, s in (("render in memory, 1 process", a.frames, render_s),
+                       ("render + write UMD files, 1 process", a.frames, write_s),
+                       ("generate() with jobs=2 (render + write)", n_par, par_s)):
+        print(f"| {what} | {n} | {s:.2f} | {n / s:.1f} | {n / s / 20:.2f}x |")
+    print(f"\n| rasteriser, one 640x480 scene ({len(F)} triangles) | ms | ratio |")
+    print("| --- | ---: | ---: |")
+    print(f"| numba kernel | {nb * 1e3:.1f} | 1.0 |")
+    print(f"| numpy twin (extrapolated from {sub.stop} triangles) | {t_np * 1e3:.0f} | {t_np / nb:.0f}x slower |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
