@@ -37,16 +37,16 @@ def main(argv=None) -> int:
     for t in set(tools):
         build_tool(t, 0)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i, t in enumerate(tools):
         render_tool_frame(t, i % 3, 3, 0)
-    render_s = time.perf_counter() - t0
+    render_s, render_cpu = time.perf_counter() - t0, time.process_time() - c0
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i, t in enumerate(tools):
             write_frame(render_tool_frame(t, i % 3, 3, 0), tmp)
-        write_s = time.perf_counter() - t0
+        write_s, write_cpu = time.perf_counter() - t0, time.process_time() - c0
 
     n_tools = max(2, a.frames // 3)
     p = Preset("bench", (640, 480), 3, tuple(names[:: max(1, len(names) // n_tools)][:n_tools]), 0, 0)
@@ -85,12 +85,14 @@ def main(argv=None) -> int:
 
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores; "
           f"{a.frames} turntable frames of different tools at 640x480\n")
-    print("| what | frames | seconds | frames/s | vs target 20 fps |")
-    print("| --- | ---: | ---: | ---: | ---: |")
-    for what, n, s in (("render in memory, 1 process", a.frames, render_s),
-                       ("render + write UMD files, 1 process", a.frames, write_s),
-                       ("generate() with jobs=2 (render + write)", n_par, par_s)):
-        print(f"| {what} | {n} | {s:.2f} | {n / s:.1f} | {n / s / 20:.2f}x |")
+    print("| what | frames | wall s | frames/s | vs target 20 fps | CPU ms / frame |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    for what, n, s, c in (("render in memory, 1 process", a.frames, render_s, render_cpu),
+                          ("render + write UMD files, 1 process", a.frames, write_s, write_cpu),
+                          ("generate() with jobs=2 (render + write)", n_par, par_s, None)):
+        cpu = f"{c / n * 1e3:.0f}" if c is not None else "-"
+        print(f"| {what} | {n} | {s:.2f} | {n / s:.1f} | {n / s / 20:.2f}x | {cpu} |")
+    print("\n(CPU ms / frame sums all threads of this process: 2 cores / that figure bounds the 2-core rate.)")
     print(f"\n| rasteriser, one 640x480 scene ({len(F)} triangles) | ms | ratio |")
     print("| --- | ---: | ---: |")
     print(f"| numba kernel | {nb * 1e3:.1f} | 1.0 |")

@@ -21,6 +21,7 @@ __all__ = [
     "smallest_eigvec_sym3",
     "curvatures_quadric_nb",
     "curvatures_quadric_np",
+    "normals_from_moments_nb",
     "srgb_linear_np",
     "lab_from_linear_nb",
     "lab_from_linear_np",
@@ -134,6 +135,10 @@ def smooth_depth_nb(depth, radius, sigma, edge_threshold):
     h, w = depth.shape
     out = np.empty_like(depth)
     inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    wt_tab = np.empty((2 * radius + 1, 2 * radius + 1))
+    for dv in range(-radius, radius + 1):
+        for du in range(-radius, radius + 1):
+            wt_tab[dv + radius, du + radius] = np.exp(-(du * du + dv * dv) * inv2s2)
     for v in prange(h):
         for u in range(w):
             dc = depth[v, u]
@@ -153,7 +158,7 @@ def smooth_depth_nb(depth, radius, sigma, edge_threshold):
                     d = depth[vv, uu]
                     if np.isnan(d) or abs(d - dc) > edge_threshold:
                         continue
-                    wt = np.exp(-(du * du + dv * dv) * inv2s2)
+                    wt = wt_tab[dv + radius, du + radius]
                     acc += wt * d
                     wsum += wt
             out[v, u] = acc / wsum
@@ -276,6 +281,8 @@ def normals_pca_nb(points, half, range_tol, min_points):
             pz = points[v, u, 2]
             rc = np.sqrt(px * px + py * py + pz * pz)
             tol = range_tol * rc
+            lo2 = (rc - tol) * (rc - tol)
+            hi2 = (rc + tol) * (rc + tol)
             n = 0
             sx = sy = sz = 0.0
             sxx = sxy = sxz = syy = syz = szz = 0.0
@@ -286,8 +293,8 @@ def normals_pca_nb(points, half, range_tol, min_points):
                         continue
                     qy = points[vv, uu, 1]
                     qz = points[vv, uu, 2]
-                    rq = np.sqrt(qx * qx + qy * qy + qz * qz)
-                    if abs(rq - rc) > tol:
+                    rq2 = qx * qx + qy * qy + qz * qz
+                    if rq2 < lo2 or rq2 > hi2:  # |rq - rc| > tol without a sqrt
                         continue
                     dx = qx - px
                     dy = qy - py
@@ -490,6 +497,8 @@ def curvatures_quadric_nb(points, normals, half, range_tol, min_points):
             t1x, t1y, t1z, t2x, t2y, t2z = _tangent_basis(nx, ny, nz)
             rc = np.sqrt(px * px + py * py + pz * pz)
             tol = range_tol * rc
+            lo2 = (rc - tol) * (rc - tol)
+            hi2 = (rc + tol) * (rc + tol)
             n = 0
             sc = 0.0
             for vv in range(max(0, v - half), min(h, v + half + 1)):
@@ -499,8 +508,8 @@ def curvatures_quadric_nb(points, normals, half, range_tol, min_points):
                         continue
                     qy = points[vv, uu, 1]
                     qz = points[vv, uu, 2]
-                    rq = np.sqrt(qx * qx + qy * qy + qz * qz)
-                    if abs(rq - rc) > tol:
+                    rq2 = qx * qx + qy * qy + qz * qz
+                    if rq2 < lo2 or rq2 > hi2:  # |rq - rc| > tol without a sqrt
                         continue
                     dx = qx - px
                     dy = qy - py
@@ -669,3 +678,34 @@ def lab_from_linear_np(lin):
     lab[..., 1] = 500.0 * (f[..., 0] - f[..., 1])
     lab[..., 2] = 200.0 * (f[..., 1] - f[..., 2])
     return lab
+
+
+@njit(cache=True, parallel=True)
+def normals_from_moments_nb(n, s, ss, points, min_points):
+    """Normals from window moments (count ``n``, sums ``s`` (3, H, W), products ``ss`` (6, H, W)).
+
+    ``ss`` holds the sums of xx, xy, xz, yy, yz, zz. Same orientation and
+    NaN rules as :func:`normals_pca_nb`; reference: ``np.linalg.eigh`` in
+    :func:`shmp.geometry._normals_box` with ``use_numba=False``.
+    """
+    h, w = n.shape
+    out = np.full((h, w, 3), np.nan, dtype=np.float32)
+    for v in prange(h):
+        for u in range(w):
+            c = n[v, u]
+            if np.isnan(points[v, u, 0]) or c < min_points:
+                continue
+            mx = s[0, v, u] / c
+            my = s[1, v, u] / c
+            mz = s[2, v, u] / c
+            nx, ny, nz = smallest_eigvec_sym3(
+                ss[0, v, u] / c - mx * mx, ss[1, v, u] / c - mx * my, ss[2, v, u] / c - mx * mz,
+                ss[3, v, u] / c - my * my, ss[4, v, u] / c - my * mz, ss[5, v, u] / c - mz * mz)
+            if np.isnan(nx):
+                continue
+            if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * points[v, u, 2] > 0.0:
+                nx, ny, nz = -nx, -ny, -nz
+            out[v, u, 0] = nx
+            out[v, u, 1] = ny
+            out[v, u, 2] = nz
+    return out

@@ -258,41 +258,42 @@ def surface_normals(points, window=11, range_tol=0.01, min_points=3, method="pca
     raise ConfigError(f"method must be 'pca' or 'box', got {method!r}")
 
 
-def _normals_box(p, window, min_points):
-    """Normals from box-filtered moments (covariance filtering), no range gate."""
+def _normals_box(p, window, min_points, use_numba=True):
+    """Normals from box-filtered moments (covariance filtering), no range gate.
+
+    Moments are taken about the image's mean point for precision; the
+    per-pixel eigenvectors come from the closed-form numba kernel, or from
+    ``np.linalg.eigh`` with ``use_numba=False`` (the reference).
+    """
     import cv2
 
     valid = np.isfinite(p[..., 0])
-    # centre coordinates per image for float precision: subtract the mean point
     ref = np.nanmean(p.reshape(-1, 3), axis=0) if valid.any() else np.zeros(3)
     q = np.where(valid[..., None], p - ref, 0.0).astype(np.float64)
-    m = valid.astype(np.float64)
 
     def box(a):
         return cv2.boxFilter(a, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT)
 
-    n = box(m)
-    s = [box(q[..., i]) for i in range(3)]
-    ss = {}
-    for i in range(3):
-        for j in range(i, 3):
-            ss[i, j] = box(q[..., i] * q[..., j])
+    n = box(valid.astype(np.float64))
+    s = np.stack([box(q[..., i]) for i in range(3)])
+    pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    ss = np.stack([box(q[..., i] * q[..., j]) for i, j in pairs])
+    if use_numba:
+        return _gk.normals_from_moments_nb(n, s, ss, p, float(min_points))
     ok = valid & (n >= min_points)
     out = np.full(p.shape, np.nan, dtype=np.float32)
     if not ok.any():
         return out
     nn = n[ok]
-    mu = np.stack([s[i][ok] / nn for i in range(3)], axis=1)
+    mu = s[:, ok].T / nn[:, None]
     cov = np.empty((len(nn), 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            c = ss[i, j][ok] / nn - mu[:, i] * mu[:, j]
-            cov[:, i, j] = c
-            cov[:, j, i] = c
+    for (i, j), m in zip(pairs, ss):
+        c = m[ok] / nn - mu[:, i] * mu[:, j]
+        cov[:, i, j] = c
+        cov[:, j, i] = c
     evals, evecs = np.linalg.eigh(cov)
     nrm = evecs[:, :, 0]
-    flip = np.sum(nrm * p[ok], axis=1) > 0
-    nrm[flip] *= -1
+    nrm[np.sum(nrm * p[ok], axis=1) > 0] *= -1
     nrm[~(evals[:, -1] > 0)] = np.nan
     out[ok] = nrm
     return out

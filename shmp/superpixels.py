@@ -255,13 +255,18 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
     either lacks a normal the normal term is dropped. ``d_n`` uses a
     polynomial arccos (error < 1e-4 rad).
 
-    Units: with colour in CIELAB units, ``alpha = 1`` makes one Lab unit
-    (about a just-noticeable difference) weigh as much as 5 cm of 3D
-    distance and 7.2 degrees of normal angle. At 1 m a 640x480 frame with
-    300 segments has ``S`` = 32 px = 5.6 cm, so inside a window the spatial
-    term is at most about 1.3 while colour and normal differences of a few
-    units dominate: segments follow colour and normal edges closely and are
-    only loosely compact.
+    Units: colour in CIELAB units (L 0..100), position in metres, angle in
+    radians. ``alpha = 1`` makes one Lab unit (about a just-noticeable
+    difference) weigh as much as 5 cm of 3D distance or 7.2 degrees of
+    normal angle. At 1 m a 640x480 frame with 300 segments has ``S`` = 32
+    px = 5.6 cm, so inside a window the spatial term is at most about 1.3,
+    while colour contrasts of tens of Lab units and normal changes of tens
+    of degrees dominate: segments snap to colour and crease edges, and on
+    flat, noisy or textured areas they turn irregular (they follow the
+    sensor's colour noise), so connectivity enforcement merges fragments and
+    a frame ends with 0.8-0.9 ``n_segments``. ``alpha`` about 10 gives
+    compact segments close to skimage's default look while still following
+    depth and normal edges (see ``bench/bench_slic.py``).
 
     References
     ----------
@@ -331,7 +336,7 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
 
 def _relabel(labels):
     """Map the used ids of ``labels`` to ``0..n-1`` keeping their order."""
-    uniq, inv = np.unique(labels, return_inverse=True)
+    _, inv = np.unique(labels, return_inverse=True)
     return inv.reshape(labels.shape).astype(np.int32)
 
 

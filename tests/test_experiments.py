@@ -25,11 +25,11 @@ def cache_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def known_novel(tiny_dataset, cache_dir, tmp_path_factory):
-    """A small Table-2.2-like run: one known fold and the novel split, two feature sets."""
+    """A small Table-2.2-like run on the category and novel splits (the notebook reuses its cache)."""
     cfg = ExperimentConfig(
-        name="t22", settings={"known": ["fold:1"], "novel": ["novel_split"]},
-        models=(ModelSpec("Geometry", "geometry", False), ModelSpec("All", "all", False),
-                ModelSpec("All + CRF", "all", True)),
+        name="t22", settings={"known": ["category_split"], "novel": ["novel_split"]},
+        models=(ModelSpec("Appearance", "appearance", False), ModelSpec("Geometry", "geometry", False),
+                ModelSpec("All", "all", False), ModelSpec("All + CRF", "all", True)),
         tables=("accuracy", "metrics"), overlays=2)
     out = tmp_path_factory.mktemp("t22")
     metrics = run_experiment(cfg, tiny_dataset, out, preset="tiny", n_jobs=2, cache_dir=cache_dir, progress=False)
@@ -62,7 +62,7 @@ def test_experiment_outputs(known_novel, tiny_dataset):
 def test_no_test_tool_in_training(known_novel, tiny_dataset):
     _, metrics, _ = known_novel
     ds = UMDDataset(tiny_dataset)
-    for setting, split in (("known", "fold:1"), ("novel", "novel_split")):
+    for setting, split in (("known", "category_split"), ("novel", "novel_split")):
         train, test = ds.split(split)
         ps = metrics["settings"][setting]["All"]["per_split"][0]
         assert ps["n_train"] == len(train) and ps["n_test"] == len(test)
@@ -98,6 +98,20 @@ def test_cache_keys_follow_content(tiny_dataset, tmp_path):
     assert store.load("ns", "ab12") is None  # recomputed, never trusted
 
 
+def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_path):
+    """The 10-fold protocol (two folds here) with the thesis's two dictionary groups."""
+    cfg = ExperimentConfig(name="known2", settings={"known": ["fold:1", "fold:2"]},
+                           models=(ModelSpec("Geometry", "geometry", False),), dictionaries="two-groups",
+                           protocol="full", overlays=0)
+    m = run_experiment(cfg, tiny_dataset, tmp_path, preset="tiny", n_jobs=2, cache_dir=cache_dir, progress=False)
+    g = m["settings"]["known"]["Geometry"]
+    assert [ps["split"] for ps in g["per_split"]] == ["fold:1", "fold:2"]
+    assert g["class_accuracy_std"] is not None
+    accs = [ps["mean"]["class_accuracy"] for ps in g["per_split"]]
+    assert g["class_accuracy_mean"] == pytest.approx(np.mean(accs))
+    assert "±" in (tmp_path / "report.md").read_text()
+
+
 def test_two_dictionary_groups():
     tools = [f"{c}_{i:02d}" for c in ("mug", "knife", "bowl") for i in range(1, 6)]
     a, b = _groups_of_tools(tools, seed=0)
@@ -117,7 +131,7 @@ def test_train_save_evaluate_cli(known_novel, tiny_dataset, cache_dir, tmp_path)
     bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
                             "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(cache_dir), progress=False)
     model = train_model(ds, "novel_split", ModelSpec("All + CRF", "all", True), "tiny", bank,
-                        kinds=("depth", "normal", "curvature", "gray"))
+                        kinds=("rgb", "gray", "depth", "normal", "curvature"))
     path = tmp_path / "m.npz"
     model.save(path)
     for protocol in ("authors", "full"):

@@ -369,3 +369,14 @@ def test_bad_input_raises():
         g.raw_feature_maps(np.zeros((4, 4)))
     with pytest.raises(ConfigError):
         g.raw_feature_maps(Frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), K), kinds=("hha",))
+
+
+def test_normals_box_kernel_matches_eigh():
+    rng = np.random.default_rng(11)
+    p = g.backproject(degrade(render_sphere((0.0, 0.0, 0.7), 0.1), rng, 0.001, 0.05), K)
+    a = g._normals_box(p, 5, 3, use_numba=True)
+    b = g._normals_box(p, 5, 3, use_numba=False)
+    assert np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
+    ok = np.isfinite(a[..., 0])
+    assert ok.sum() > 1000 and angle_deg(a[ok], b[ok]).max() < 0.05
+    assert np.all(np.sum(a[ok] * p[ok], axis=1) < 0)

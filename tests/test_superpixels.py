@@ -100,19 +100,12 @@ def test_segments_contiguous_count_and_deterministic(real_sample_dir):
     assert 0.5 * 150 <= k <= 1.5 * 150
     for i in range(k):
         assert ndimage.label(labels == i)[1] == 1
+    # fragments below min_size_factor * N / K are merged (segment 0, the first
+    # one visited, is never merged); the seed grid has at most 1.2 x 150 cells
     sizes = np.bincount(labels.ravel())
-    assert sizes.min() >= int(0.25 * labels.size / 150) * 0.99 or sizes.argmin() == 0
+    assert sizes[1:].min() >= int(0.25 * labels.size / (1.2 * 150))
     np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150))
     np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150, n_threads=1))
-
-
-def boundary_precision(labels, truth_boundary, tol=1):
-    """Fraction of segment-boundary pixels within ``tol`` px of a true boundary."""
-    b = np.zeros(labels.shape, bool)
-    b[:, 1:] |= labels[:, 1:] != labels[:, :-1]
-    b[1:, :] |= labels[1:, :] != labels[:-1, :]
-    near = ndimage.binary_dilation(truth_boundary, iterations=tol)
-    return b, near
 
 
 def test_crease_splits_on_normals():

@@ -13,7 +13,7 @@ import pytest
 
 from shmp.data import Intrinsics, read_frame
 from shmp.data.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
-from shmp.data.synthetic import PRESETS, Preset, generate, plan, render_tool_frame, sample_frame
+from shmp.data.synthetic import Preset, generate, plan, render_tool_frame, sample_frame
 from shmp.data.synthetic import _kernels as K
 from shmp.data.synthetic.calibration import depth_statistics, object_crop, real_statistics, summarise
 from shmp.data.synthetic.render import _SCENE_PARTS, rasterize_scene
@@ -167,6 +167,7 @@ def test_shade_matches_numpy_twin():
     tex = np.array([0, 1, 5, 3, 7], np.int32)
     ph = np.arange(5) * 1.7
     L = np.array([[0.3, -1.0, 0.2], [-0.5, -0.8, 0.6]])
+    L /= np.linalg.norm(L, axis=1, keepdims=True)
     I = np.array([0.55, 0.35])
     noise = rng.standard_normal((H, W)).astype(np.float32)
     from shmp.data.synthetic.sensor import GAMMA_LUT

@@ -6,7 +6,7 @@ memory. See ``docs/synthetic_calibration.md`` for how the sensor model was
 matched to the real Primesense samples.
 """
 
-from shmp.data.synthetic.generate import (
+from shmp.data.synthetic.generator import (
     GENERATOR_VERSION,
     PRESETS,
     Preset,

@@ -320,7 +320,9 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
           vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
     """Per-pixel shading: texture, ambient + point lights (Lambert + Blinn-Phong), vignetting.
 
-    Writes 8-bit RGB (``rgb``, H x W x 3: linear radiance through the
+    ``lights`` are unit vectors towards directional lights, in the camera
+    frame, with strengths ``intensity``. Writes 8-bit RGB (``rgb``, H x W x 3:
+    linear radiance through the
     camera response ``lut`` (4096 entries over [0, 1]) plus the luminance
     noise ``cnoise`` in grey levels), |cos| between the normal and the
     view ray (``ndv_out``), the specular strength (``spec_out``) and the
@@ -358,19 +360,20 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
                              albedo[p, 0], albedo[p, 1], albedo[p, 2])
             dif = ambient
             sp = 0.0
+            shiny = ks[p] >= 0.03
             for k in range(nl):
-                lx, ly, lz = lights[k, 0] - px, lights[k, 1] - py, lights[k, 2] - pz
-                ln = np.sqrt(lx * lx + ly * ly + lz * lz)
-                lx, ly, lz = lx / ln, ly / ln, lz / ln
+                # lights are directional in the camera frame (unit vectors towards the light)
+                lx, ly, lz = lights[k, 0], lights[k, 1], lights[k, 2]
                 ndl = nx * lx + ny * ly + nz * lz
                 if ndl > 0:
                     dif += intensity[k] * ndl
-                    hx, hy, hz = lx + vx, ly + vy, lz + vz
-                    hn = np.sqrt(hx * hx + hy * hy + hz * hz)
-                    if hn > 1e-6:
-                        ndh = (nx * hx + ny * hy + nz * hz) / hn
-                        if ndh > 0 and ks[p] >= 0.03:
-                            sp += intensity[k] * ndh ** shin[p]
+                    if shiny:
+                        hx, hy, hz = lx + vx, ly + vy, lz + vz
+                        hn2 = hx * hx + hy * hy + hz * hz
+                        if hn2 > 1e-12:
+                            ndh = (nx * hx + ny * hy + nz * hz) / np.sqrt(hn2)
+                            if ndh > 0:
+                                sp += intensity[k] * ndh ** shin[p]
             sp *= ks[p]
             vig = 1.0 - vignette * (rx * rx + ry * ry)
             rgb[v, u, 0] = _encode(lut, (r * dif + sp) * tint[0] * vig, cnoise[v, u])
@@ -432,8 +435,7 @@ def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensit
     dif = np.full((H, W), float(ambient))
     sp = np.zeros((H, W))
     for k in range(lights.shape[0]):
-        L = lights[k][None, None, :] - P
-        L /= np.linalg.norm(L, axis=-1, keepdims=True)
+        L = np.broadcast_to(lights[k][None, None, :], P.shape)
         ndl = (n * L).sum(-1)
         lit = ndl > 0
         dif += np.where(lit, intensity[k] * ndl, 0)

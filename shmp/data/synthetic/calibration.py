@@ -135,7 +135,7 @@ def summarise(rows: list[dict], keys=None) -> dict:
 
 def generated_statistics(tools, seed: int = 0, views=(0, 1), size=(640, 480)) -> list[dict]:
     """:func:`depth_statistics` of object crops of generated turntable frames."""
-    from shmp.data.synthetic.generate import render_tool_frame
+    from shmp.data.synthetic.generator import render_tool_frame
 
     rows = []
     for t in tools:

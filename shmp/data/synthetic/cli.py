@@ -9,7 +9,7 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from shmp.data.synthetic.generate import PRESETS
+    from shmp.data.synthetic.generator import PRESETS
 
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from shmp.data.synthetic.generate import generate
+    from shmp.data.synthetic.generator import generate
 
     t0 = time.perf_counter()
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=args.jobs,

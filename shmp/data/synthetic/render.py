@@ -254,7 +254,10 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     hit = pbuf >= 0
     part = np.where(hit, pbuf, 0)
     R, C = scene.camera.R, scene.camera.position
-    lights = np.array([R @ (np.asarray(pos, np.float64) - C) for pos, _ in scene.lights], np.float64)
+    # lights are far compared with the tool: directional, towards the light from the camera's target
+    centre = C + 0.7 * R[2]
+    lights = np.array([R @ (np.asarray(pos, np.float64) - centre) for pos, _ in scene.lights], np.float64)
+    lights /= np.linalg.norm(lights, axis=1, keepdims=True)
     inten = np.array([i for _, i in scene.lights], np.float64)
     phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
     noise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.46)
@@ -273,6 +276,6 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
     depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)
     # part 0 (the table) has label 0 and ranks 0, like pixels that hit nothing
-    labels = label_t[part]
-    ranks = ranks_t[part]
+    labels = np.take(label_t, part)
+    ranks = np.take(ranks_t, part, axis=0)
     return Frame(rgb, depth, intrinsics, labels, ranks, frame_id)

@@ -46,9 +46,9 @@ def _lights(rng):
 
 def _palette(rng):
     g = rng.uniform(0.9, 1.1)
-    return {"table": tuple(np.array([0.50, 0.50, 0.52]) * g),
+    return {"table": tuple(np.array([0.42, 0.42, 0.45]) * g),
             "board": tuple(np.array([0.06, 0.075, 0.27]) * rng.uniform(0.9, 1.1)),
-            "wall": tuple(np.array([0.58, 0.56, 0.57]) * rng.uniform(0.9, 1.1))}
+            "wall": tuple(np.array([0.50, 0.48, 0.50]) * rng.uniform(0.9, 1.1))}
 
 
 def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) -> Scene:
@@ -64,12 +64,13 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     yaw0 = s.uniform(0, 2 * np.pi)
     room = max(0.0, 0.16 - 0.5 * model.extent)
     off = s.uniform(-1, 1, 2) * min(room, 0.04)
-    phase = s.uniform(0, 2 * np.pi)
+    phase = np.deg2rad(s.normal(0, 6))  # view 0 sees the board square on, as frame 1 of the real captures
     lights = _lights(s)
     palette = _palette(s)
     exposure = 0.8 * s.uniform(0.9, 1.1)
     f = rng_for(seed, "view", model.name, view)
-    phi = phase + 2 * np.pi * view / max(n_views, 1) + f.normal(0, 0.2 * 2 * np.pi / max(n_views, 1))
+    spacing = 2 * np.pi / max(n_views, 1)
+    phi = phase + spacing * view + f.normal(0, min(0.2 * spacing, np.deg2rad(3.0)))
     el = el0 + np.deg2rad(f.normal(0, 1.5))
     d = d0 + f.normal(0, 0.01)
     h = BOARD_SIZE[2]

@@ -110,7 +110,12 @@ def depth_from_disparity(z, fx: float, baseline: float, subpixel: int, noise=Non
 
 
 def _smooth_noise(rng, shape, sigma, corr):
-    n = rng.standard_normal(shape).astype(np.float32)
+    """Spatially correlated noise of std ``sigma``: blurred white noise.
+
+    The white noise is uniform (cheaper to draw than Gaussian); after a blur
+    of ``corr >= 1`` px it is Gaussian to the eye (central limit).
+    """
+    n = (rng.random(shape, dtype=np.float32) - np.float32(0.5)) * np.float32(np.sqrt(12.0))
     if corr > 0:
         n = cv2.GaussianBlur(n, (0, 0), corr)
         # keep the std after the blur: a Gaussian of width s averages ~4 pi s^2 samples
@@ -146,7 +151,8 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     -----
     Order of effects: edge jitter, projector shadow (on the jittered
     geometry), correlated disparity noise and quantisation in 1/8 px
-    disparity steps (optionally a 2x2 registration blend), then missing depth on dark, specular and grazing surfaces and sparse dropouts.
+    disparity steps (optionally a 2x2 registration blend), then missing depth
+    on dark, specular and grazing surfaces and sparse dropouts.
     """
     H, W = z.shape
     z = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
@@ -194,9 +200,12 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     p += model.specular_rate * np.clip(specular - 0.35, 0, 1)
     p += np.clip((model.grazing_cos - normal_cos) / model.grazing_cos, 0, 1)
     p += model.dropout
-    # spatially correlated uniform field: small blobs of missing depth, not salt
-    field = ndtr(-blobs).astype(np.float32)
-    missing = (field < p) | shadow | (out <= 0) | (out < model.z_min) | (out > model.z_max)
+    # spatially correlated field: small blobs of missing depth, not salt;
+    # P(blobs > ndtri(1 - p)) = p, evaluated exactly only where p exceeds the base rate
+    missing = blobs > np.float32(ndtri(1.0 - model.dropout))
+    sel = p > np.float32(model.dropout * 1.001)
+    missing[sel] |= ndtr(-blobs[sel]) < p[sel]
+    missing |= shadow | (out <= 0) | (out < model.z_min) | (out > model.z_max)
     out[missing] = np.nan
     return out
 

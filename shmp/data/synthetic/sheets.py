@@ -155,7 +155,6 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
     if not firsts:
         raise DataError(root, "no generated frames under tools/")
     blocks = []
-    head = np.full((24, 10, 3), 255, np.uint8)
     # full frames
     fulls = sorted(glob.glob(str(full_root / "*_rgb.jpg")))[:6] if full_root.is_dir() else []
     pairs = []
@@ -190,5 +189,4 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
     w = max(b.shape[1] for b in blocks)
     blocks = [np.pad(b, ((0, 2), (0, w - b.shape[1]), (0, 0)), constant_values=255) for b in blocks]
     sheet = np.concatenate(blocks, 0)
-    del head
     return _write_png(np.concatenate([_legend(sheet.shape[1]), sheet], 0), out_png)

@@ -19,7 +19,7 @@ from importlib import resources
 
 import numpy as np
 
-from shmp.data.labels import AFFORDANCES, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
+from shmp.data.labels import N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, lathe, plate, tube
 from shmp.errors import ConfigError
 
@@ -617,5 +617,3 @@ def build_tool(name: str, seed: int = 0) -> ToolModel:
         raise ConfigError(f"{name}: part labels {sorted(bad)} are not affordances of {cat} in tool_type.txt")
     return model
 
-
-assert len(AFFORDANCES) == N_AFFORDANCES

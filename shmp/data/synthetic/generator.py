@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import json
-import shutil
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
-
-import numpy as np
 
 from shmp.data.frame import Frame, FrameId, Intrinsics
 from shmp.data.io import atomic_write_bytes, write_frame
@@ -202,7 +199,13 @@ def _fixed_mat_timestamp():
         _mio5.time = real
 
 
-def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path) -> int:
+def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
+    if threads:  # one thread per worker process: the processes already fill the cores
+        import cv2
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        cv2.setNumThreads(threads)
     folder = out / ("tools" if kind == "tool" else "clutter") / name
     folder.mkdir(parents=True, exist_ok=True)
     with _fixed_mat_timestamp():
@@ -275,7 +278,7 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
             from joblib import Parallel, delayed
 
             par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
-            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out) for k, nm, _, fr in units):
+            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
                 bar.update(n)
     finally:
         bar.close()

@@ -1,0 +1,82 @@
+"""Geometry stage per 640x480 frame: numba kernels against their numpy twins.
+
+Times (min of runs) of depth clean-up, back-projection, normals (gated PCA
+and box covariance filtering), principal curvatures and raw feature maps on
+one synthetic frame (``shmp.data.synthetic.sample_frame``; a real crop
+resized to 640x480 when the generator is absent), with the numpy twins of
+the kernels as the peers measured in the same run (the curvature twin, a
+per-pixel Python loop, is timed on a 64x64 crop and scaled by area).
+
+Usage: ``python bench/bench_geometry.py``
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from shmp import _geometry_kernels as gk
+from shmp import geometry as g
+from shmp.data.frame import Frame, Intrinsics
+from shmp.data.io import read_frame
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def frame640():
+    try:
+        from shmp.data.synthetic import sample_frame
+
+        return sample_frame("mug_03", seed=0)
+    except ImportError:
+        import cv2
+
+        fr = read_frame(sorted((REPO / "shmp/data/real_sample/tools/mug_03").glob("*_rgb.jpg"))[0])
+        return Frame(cv2.resize(fr.rgb, (640, 480)),
+                     cv2.resize(fr.depth, (640, 480), interpolation=cv2.INTER_NEAREST), Intrinsics.primesense())
+
+
+def best(f, repeats=3):
+    f()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f()
+        ts.append(time.perf_counter() - t0)
+    return min(ts)
+
+
+def main():
+    fr = frame640()
+    filled, _ = g.clean_depth(fr.depth)
+    p = g.backproject(filled, fr.intrinsics)
+    n = g.surface_normals(p)
+    crop = (slice(200, 264), slice(280, 344))
+    pc, nc = np.ascontiguousarray(p[crop]), np.ascontiguousarray(n[crop])
+    area = p.shape[0] * p.shape[1] / (64 * 64)
+    rows = [
+        ("clean_depth (fill + smooth)", best(lambda: g.clean_depth(fr.depth)),
+         best(lambda: gk.smooth_depth_np(gk.fill_holes_np(fr.depth, 8, 0.02), 2, 1.0, 0.02), 1)),
+        ("backproject", best(lambda: g.backproject(filled, fr.intrinsics)), None),
+        ("surface_normals pca 11x11", best(lambda: g.surface_normals(p)),
+         best(lambda: gk.normals_pca_np(p, 5, 0.01, 3), 1)),
+        ("surface_normals box 11x11", best(lambda: g.surface_normals(p, method="box")),
+         best(lambda: g._normals_box(p, 11, 3, use_numba=False), 1)),
+        ("principal_curvatures 11x11", best(lambda: g.principal_curvatures(p, n), 2),
+         area * best(lambda: gk.curvatures_quadric_np(pc, nc, 5, 0.01, 6), 1)),
+        ("raw_feature_maps (all 5 kinds)", best(lambda: g.raw_feature_maps(fr), 1), None),
+    ]
+    print(f"frame {fr.name} 640x480, numba threads {numba.get_num_threads()}\n")
+    print("| stage | shmp ms | numpy twin ms | speed-up |")
+    print("| --- | ---: | ---: | ---: |")
+    for name, ours, twin in rows:
+        t = "" if twin is None else f"{twin * 1e3:.0f}"
+        r = "" if twin is None else f"{twin / ours:.1f}x"
+        print(f"| {name} | {ours * 1e3:.1f} | {t} | {r} |")
+
+
+if __name__ == "__main__":
+    main()
