@@ -73,7 +73,6 @@ MATERIALS = {
     "felt": (0.02, 4.0, 0.0, "felt"),
     "matte": (0.02, 6.0, 0.0, "plain"),
 }
-MATERIAL_IDS = {m: i for i, m in enumerate(MATERIALS)}
 
 
 def role_label_ranks(role: str) -> tuple[int, np.ndarray]:
