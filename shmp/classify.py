@@ -92,7 +92,10 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     Parameters
     ----------
     C : float
-        SVM regularisation (liblinear ``C``; larger fits harder).
+        SVM regularisation (liblinear ``C``; larger fits harder). The default
+        0.1 on standardised features trains in a dozen Newton steps and fits
+        the training superpixels almost as well as ``C = 1`` (which needs
+        hundreds); the thesis does not state its value.
     class_weight : "balanced", dict or None
         Per-class weights; ``"balanced"`` (default) weighs each class by
         ``n_samples / (n_classes * count)`` so rare affordances count as much
@@ -148,7 +151,7 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
        (temperature scaling).
     """
 
-    def __init__(self, C: float = 1.0, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
+    def __init__(self, C: float = 0.1, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
                  max_iter: int = 2000, random_state=None):
         self.C = C
         self.class_weight = class_weight

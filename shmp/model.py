@@ -212,7 +212,7 @@ class SHMP(BaseEstimator):
         Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125); the CRF's
         ``||s_i - s_j||`` uses the same ones.
     C : float
-        SVM regularisation.
+        SVM regularisation (see :class:`~shmp.classify.SuperpixelClassifier`).
     class_weight : "balanced", dict or None
         SVM class weights (balanced by default, for the rare affordances).
     calibration : {"softmax", "none"}
@@ -252,7 +252,7 @@ class SHMP(BaseEstimator):
 
     def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, hmp_preset: str = "thesis",
                  n_segments: int = 300, slic_alpha: float = 1.0, slic_beta: float = 0.05, slic_gamma: float = 0.125,
-                 C: float = 1.0, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
+                 C: float = 0.1, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
                  sample_weight: str = "purity", dict_frames: int | None = 50, n_jobs: int = 1,
                  progress: bool = True, random_state=0):
         self.features = features

@@ -347,3 +347,14 @@ def test_cli_inspect_and_help(real_sample_dir):
         assert r.returncode == 0 and "usage: shmp " + cmd in r.stdout, (cmd, r.stderr[-500:])
     r = subprocess.run([sys.executable, "-m", "shmp", "inspect", "/nonexistent/ds"], capture_output=True, text=True)
     assert r.returncode == 2 and "dataset folder not found" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_same_labels_same_bytes(tmp_path):
+    import time as _time
+
+    f = make_frame()
+    a = write_frame(f, tmp_path / "a")
+    _time.sleep(1.1)
+    b = write_frame(f, tmp_path / "b")
+    for kind in ("label", "rank", "depth", "rgb"):
+        assert a[kind].read_bytes() == b[kind].read_bytes(), kind

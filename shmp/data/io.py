@@ -215,12 +215,19 @@ def atomic_write_bytes(path, data: bytes) -> None:
         raise
 
 
+#: The 116-byte descriptive text of our MAT v5 headers. scipy writes the
+#: current time there; a fixed text makes the same labels give the same bytes.
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, written by shmp".ljust(116, b" ")
+
+
 def _mat_bytes(array: np.ndarray) -> bytes:
+    """MAT v5 bytes of ``{"gt_label": array}`` with a fixed header text."""
     import io
 
     bio = io.BytesIO()
     scipy.io.savemat(bio, {"gt_label": array}, format="5", do_compression=True)
-    return bio.getvalue()
+    data = bio.getvalue()
+    return _MAT_HEADER + data[116:]
 
 
 def write_frame(frame: Frame, folder, stem: str | None = None, jpeg_quality: int = 90) -> dict:

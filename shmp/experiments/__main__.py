@@ -20,7 +20,7 @@ def synthetic_root(preset: str, base="data_synth") -> Path:
         from shmp.data.synthetic import generate
 
         print(f"generating the synthetic '{preset}' dataset in {root} ...", flush=True)
-        generate(preset, root, seed=0, progress=True)
+        generate(preset, root, seed=0, progress=True, jobs=2)
     return root
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 from dataclasses import asdict, dataclass
 from importlib import resources
@@ -177,28 +176,6 @@ def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int
     return render_tool_frame(tool, view, 300, seed, size)
 
 
-@contextlib.contextmanager
-def _fixed_mat_timestamp():
-    """Pin the creation time that scipy writes into MAT headers (same seed, same bytes)."""
-    from scipy.io.matlab import _mio5
-
-    real = _mio5.time
-
-    class _T:
-        @staticmethod
-        def asctime(*a):
-            return "Thu Jan  1 00:00:00 1970"
-
-        def __getattr__(self, k):
-            return getattr(real, k)
-
-    _mio5.time = _T()
-    try:
-        yield
-    finally:
-        _mio5.time = real
-
-
 def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
     if threads:  # one thread per worker process: the processes already fill the cores
         import cv2
@@ -208,13 +185,12 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
         cv2.setNumThreads(threads)
     folder = out / ("tools" if kind == "tool" else "clutter") / name
     folder.mkdir(parents=True, exist_ok=True)
-    with _fixed_mat_timestamp():
-        for i, fn in enumerate(frames):
-            if kind == "tool":
-                fr = render_tool_frame(name, i, len(frames), seed, p.size)
-            else:
-                fr = render_clutter_frame(int(name.split("_")[1]) - 1, i, len(frames), seed, p.size)
-            write_frame(fr, folder, jpeg_quality=JPEG_QUALITY)
+    for i, fn in enumerate(frames):
+        if kind == "tool":
+            fr = render_tool_frame(name, i, len(frames), seed, p.size)
+        else:
+            fr = render_clutter_frame(int(name.split("_")[1]) - 1, i, len(frames), seed, p.size)
+        write_frame(fr, folder, jpeg_quality=JPEG_QUALITY)
     return len(frames)
 
 
