@@ -13,6 +13,7 @@ the pure-numpy ICM of :mod:`shmp.crf` for the CRF stage.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 import warnings
@@ -36,7 +37,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"))
     ap.add_argument("--frames", type=int, default=3, help="test frames timed")
-    ap.add_argument("--train", type=int, default=8, help="training frames")
+    ap.add_argument("--train", type=int, default=4, help="training frames")
+    ap.add_argument("--patches", type=int, default=3000, help="dictionary training samples per layer and kind")
     args = ap.parse_args(argv)
 
     from skimage.segmentation import slic as sk_slic
@@ -44,7 +46,8 @@ def main(argv=None):
     from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
     from shmp.data.synthetic import sample_frame
     from shmp.geometry import backproject, clean_depth, raw_feature_maps, rgb_to_lab, surface_normals
-    from shmp.model import SHMP
+    from shmp.hmp import HMPEncoder, get_preset
+    from shmp.model import SHMP, resolve_features
     from shmp.superpixels import region_adjacency, rgbd_slic
 
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
@@ -54,7 +57,23 @@ def main(argv=None):
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = SHMP(hmp_preset=args.preset, crf_weight=0.1, progress=False, random_state=0).fit(train)
+        # Dictionaries learned briefly (few samples, 2 K-SVD iterations) with the preset's
+        # architecture: inference cost depends on the architecture only, and the bench
+        # stays within about two minutes.
+        cfg = get_preset(args.preset)
+        fast = {f"layer{i}": dataclasses.replace(getattr(cfg, f"layer{i}"),
+                                                 n_samples=min(getattr(cfg, f"layer{i}").n_samples, args.patches),
+                                                 n_iter=2)
+                for i in (1, 2, 3) if getattr(cfg, f"layer{i}", None) is not None}
+        cfg = dataclasses.replace(cfg, crops_per_frame=1, **fast)
+        model = SHMP(hmp_preset=args.preset, crf_weight=0.1, progress=False, random_state=0)
+        kinds = resolve_features(model.features)
+        maps = []
+        for f in train:
+            p = backproject(clean_depth(f.depth)[0], f.intrinsics)
+            maps.append(raw_feature_maps(f, kinds, points=p, normals=surface_normals(p)))
+        enc = HMPEncoder(kinds=kinds, config=cfg, random_state=0).fit(maps)
+        model.fit_features(model.extract_all(train, encoder=enc), encoder=enc)
     t_train = time.perf_counter() - t0
     enc, clf = model.encoder_, model.classifier_
 
@@ -96,7 +115,7 @@ def main(argv=None):
     total = np.median(rows["total (predict_frame)"])
     print(f"S-HMP inference, 640x480, preset {args.preset!r}, {X.shape[1]} features, "
           f"{len(np.unique(seg))} superpixels; {os.cpu_count()} logical cores; "
-          f"training on {args.train} frames took {t_train:.1f} s\n")
+          f"training on {args.train} frames took {t_train:.1f} s (dictionaries learned briefly)\n")
     print("| stage | median s/frame | share of total | ratio to peer |")
     print("| --- | ---: | ---: | ---: |")
     peer = {"RGB-D SLIC + graph": "peer: skimage slic (RGB)", "CRF (alpha-expansion)": "peer: ICM (numpy)"}

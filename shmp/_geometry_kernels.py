@@ -21,6 +21,10 @@ __all__ = [
     "smallest_eigvec_sym3",
     "curvatures_quadric_nb",
     "curvatures_quadric_np",
+    "curvatures_weingarten_nb",
+    "curvatures_weingarten_np",
+    "nearest_valid_nb",
+    "nearest_valid_np",
     "normals_from_moments_nb",
     "srgb_linear_np",
     "lab_from_linear_nb",
@@ -259,6 +263,12 @@ def smallest_eigvec_sym3(c00, c01, c02, c11, c12, c22):
     return x * s, y * s, z * s
 
 
+# --------------------------------------------------------------------------
+# windowed sums by shift-and-accumulate (vectorised over a row)
+# --------------------------------------------------------------------------
+_BLOCK = 128  # centre pixels per block: the block's accumulators stay in L1
+
+
 @njit(cache=True, parallel=True)
 def normals_pca_nb(points, half, range_tol, min_points):
     """PCA normals over a ``(2 half + 1)^2`` window with range gating.
@@ -266,64 +276,128 @@ def normals_pca_nb(points, half, range_tol, min_points):
     Only neighbours whose range ``|q|`` lies within ``range_tol`` times the
     centre's range of it are used, and at least ``min_points`` of them
     (the centre included). The normal is the eigenvector of the smallest
-    eigenvalue of their covariance, flipped to face the camera
-    (``n . p < 0``). Pixels without a point or with too few neighbours get
-    NaN.
+    eigenvalue of their covariance (:func:`smallest_eigvec_sym3`), flipped
+    to face the camera (``n . p < 0``). Pixels without a point or with too
+    few neighbours get NaN.
+
+    The gated sums of ``q - p`` and of their products are accumulated
+    offset by offset over blocks of a row (float32, branch-free: LLVM
+    vectorises the loop over the block's centre pixels), rows in parallel;
+    the covariance and its eigenvector are then formed in float64.
     """
     h, w = points.shape[:2]
     out = np.full((h, w, 3), np.nan, dtype=np.float32)
+    planes = np.zeros((4, h + 2 * half, w + 2 * half), dtype=np.float32)
+    for v in prange(h + 2 * half):
+        for u in range(w + 2 * half):
+            planes[3, v, u] = -1.0
     for v in prange(h):
         for u in range(w):
-            px = points[v, u, 0]
-            if np.isnan(px):
-                continue
-            py = points[v, u, 1]
-            pz = points[v, u, 2]
-            rc = np.sqrt(px * px + py * py + pz * pz)
-            tol = range_tol * rc
-            lo2 = (rc - tol) * (rc - tol)
-            hi2 = (rc + tol) * (rc + tol)
-            n = 0
-            sx = sy = sz = 0.0
-            sxx = sxy = sxz = syy = syz = szz = 0.0
-            for vv in range(max(0, v - half), min(h, v + half + 1)):
-                for uu in range(max(0, u - half), min(w, u + half + 1)):
-                    qx = points[vv, uu, 0]
-                    if np.isnan(qx):
-                        continue
-                    qy = points[vv, uu, 1]
-                    qz = points[vv, uu, 2]
-                    rq2 = qx * qx + qy * qy + qz * qz
-                    if rq2 < lo2 or rq2 > hi2:  # |rq - rc| > tol without a sqrt
-                        continue
-                    dx = qx - px
-                    dy = qy - py
-                    dz = qz - pz
-                    n += 1
-                    sx += dx
-                    sy += dy
-                    sz += dz
-                    sxx += dx * dx
-                    sxy += dx * dy
-                    sxz += dx * dz
-                    syy += dy * dy
-                    syz += dy * dz
-                    szz += dz * dz
+            x = points[v, u, 0]
+            y = points[v, u, 1]
+            z = points[v, u, 2]
+            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
+                planes[0, v + half, u + half] = x
+                planes[1, v + half, u + half] = y
+                planes[2, v + half, u + half] = z
+                planes[3, v + half, u + half] = x * x + y * y + z * z
+    PX = planes[0]
+    PY = planes[1]
+    PZ = planes[2]
+    PR = planes[3]
+    nb = (w + _BLOCK - 1) // _BLOCK
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for job in prange(h * nb):
+        v = job // nb
+        u0 = (job % nb) * _BLOCK
+        u1 = min(w, u0 + _BLOCK)
+        m = u1 - u0
+        acc = np.zeros((10, _BLOCK), dtype=np.float32)
+        cx = PX[v + half, u0 + half:u1 + half]
+        cy = PY[v + half, u0 + half:u1 + half]
+        cz = PZ[v + half, u0 + half:u1 + half]
+        lo2 = np.empty(_BLOCK, dtype=np.float32)
+        hi2 = np.empty(_BLOCK, dtype=np.float32)
+        for i in range(m):
+            r2 = PR[v + half, u0 + half + i]
+            if r2 < 0:
+                lo2[i] = np.float32(1.0)  # an empty gate: lo > hi
+                hi2[i] = np.float32(0.0)
+            else:
+                rc = np.sqrt(r2)
+                tol = range_tol * rc
+                lo2[i] = (rc - tol) * (rc - tol)
+                hi2[i] = (rc + tol) * (rc + tol)
+        a_n = acc[0]
+        a_x = acc[1]
+        a_y = acc[2]
+        a_z = acc[3]
+        a_xx = acc[4]
+        a_xy = acc[5]
+        a_xz = acc[6]
+        a_yy = acc[7]
+        a_yz = acc[8]
+        a_zz = acc[9]
+        win = 2 * half + 1
+        for dv in range(0, win, 2):
+            two = dv + 1 < win  # rows dv and dv + 1 in one pass: half the accumulator traffic
+            dv2 = dv + 1 if two else dv
+            g2s = one if two else zero
+            for du in range(win):
+                qx = PX[v + dv, u0 + du:u1 + du]
+                qy = PY[v + dv, u0 + du:u1 + du]
+                qz = PZ[v + dv, u0 + du:u1 + du]
+                qr = PR[v + dv, u0 + du:u1 + du]
+                sx = PX[v + dv2, u0 + du:u1 + du]
+                sy = PY[v + dv2, u0 + du:u1 + du]
+                sz = PZ[v + dv2, u0 + du:u1 + du]
+                sr = PR[v + dv2, u0 + du:u1 + du]
+                for i in range(m):
+                    lo = lo2[i]
+                    hi = hi2[i]
+                    r2 = qr[i]
+                    g = one if (r2 >= lo) & (r2 <= hi) else zero
+                    r2 = sr[i]
+                    g2 = g2s if (r2 >= lo) & (r2 <= hi) else zero
+                    dx = (qx[i] - cx[i]) * g
+                    dy = (qy[i] - cy[i]) * g
+                    dz = (qz[i] - cz[i]) * g
+                    ex = (sx[i] - cx[i]) * g2
+                    ey = (sy[i] - cy[i]) * g2
+                    ez = (sz[i] - cz[i]) * g2
+                    a_n[i] += g + g2
+                    a_x[i] += dx + ex
+                    a_y[i] += dy + ey
+                    a_z[i] += dz + ez
+                    a_xx[i] += dx * dx + ex * ex
+                    a_xy[i] += dx * dy + ex * ey
+                    a_xz[i] += dx * dz + ex * ez
+                    a_yy[i] += dy * dy + ey * ey
+                    a_yz[i] += dy * dz + ey * ez
+                    a_zz[i] += dz * dz + ez * ez
+        for i in range(m):
+            n = a_n[i]
             if n < min_points:
                 continue
-            mx = sx / n
-            my = sy / n
-            mz = sz / n
+            fn = np.float64(n)
+            mx = np.float64(a_x[i]) / fn
+            my = np.float64(a_y[i]) / fn
+            mz = np.float64(a_z[i]) / fn
             nx, ny, nz = smallest_eigvec_sym3(
-                sxx / n - mx * mx, sxy / n - mx * my, sxz / n - mx * mz,
-                syy / n - my * my, syz / n - my * mz, szz / n - mz * mz)
+                np.float64(a_xx[i]) / fn - mx * mx, np.float64(a_xy[i]) / fn - mx * my,
+                np.float64(a_xz[i]) / fn - mx * mz, np.float64(a_yy[i]) / fn - my * my,
+                np.float64(a_yz[i]) / fn - my * mz, np.float64(a_zz[i]) / fn - mz * mz)
             if np.isnan(nx):
                 continue
+            px = cx[i]
+            py = cy[i]
+            pz = cz[i]
             if nx * px + ny * py + nz * pz > 0.0:
                 nx, ny, nz = -nx, -ny, -nz
-            out[v, u, 0] = nx
-            out[v, u, 1] = ny
-            out[v, u, 2] = nz
+            out[v, u0 + i, 0] = nx
+            out[v, u0 + i, 1] = ny
+            out[v, u0 + i, 2] = nz
     return out
 
 
@@ -605,6 +679,381 @@ def curvatures_quadric_np(points, normals, half, range_tol, min_points):
             ev = np.linalg.eigvals(-np.linalg.solve(I, II)).real
             k1[v, u], k2[v, u] = ev.max(), ev.min()
     return k1, k2
+
+
+# --------------------------------------------------------------------------
+# principal curvatures from the normal field (fast default)
+# --------------------------------------------------------------------------
+@njit(cache=True)
+def _principal_from_sums(n, sp, sn, spp, spn, nx, ny, nz):
+    """(k1, k2) from the gated window sums of :func:`curvatures_weingarten_nb`.
+
+    ``sp``, ``sn`` (3,) are the sums of ``dp = q - p`` and ``dn = n_q - n_p``,
+    ``spp`` (6,) of ``dp dp^T`` (xx, xy, xz, yy, yz, zz) and ``spn`` (9,) of
+    ``dp dn^T`` (row-major). The centred covariances are projected on the
+    tangent frame ``(t1, t2)`` of the centre normal, ``W`` minimising
+    ``sum |dn_t - W dp_t|^2`` is ``B^T A^{-1}`` (``A`` the covariance of
+    ``dp_t``, ``B`` the cross-covariance of ``dp_t`` and ``dn_t``), and the
+    curvatures are the eigenvalues of its symmetric part. NaN when the
+    tangent positions are (nearly) collinear.
+    """
+    t1x, t1y, t1z, t2x, t2y, t2z = _tangent_basis(nx, ny, nz)
+    fn = np.float64(n)
+    m0 = sp[0] / fn
+    m1 = sp[1] / fn
+    m2 = sp[2] / fn
+    q0 = sn[0] / fn
+    q1 = sn[1] / fn
+    q2 = sn[2] / fn
+    c00 = spp[0] / fn - m0 * m0
+    c01 = spp[1] / fn - m0 * m1
+    c02 = spp[2] / fn - m0 * m2
+    c11 = spp[3] / fn - m1 * m1
+    c12 = spp[4] / fn - m1 * m2
+    c22 = spp[5] / fn - m2 * m2
+    # Cpp t1, Cpp t2
+    u0 = c00 * t1x + c01 * t1y + c02 * t1z
+    u1 = c01 * t1x + c11 * t1y + c12 * t1z
+    u2 = c02 * t1x + c12 * t1y + c22 * t1z
+    w0 = c00 * t2x + c01 * t2y + c02 * t2z
+    w1 = c01 * t2x + c11 * t2y + c12 * t2z
+    w2 = c02 * t2x + c12 * t2y + c22 * t2z
+    a00 = t1x * u0 + t1y * u1 + t1z * u2
+    a01 = t1x * w0 + t1y * w1 + t1z * w2
+    a11 = t2x * w0 + t2y * w1 + t2z * w2
+    det = a00 * a11 - a01 * a01
+    tr = a00 + a11
+    if not (det > 1e-6 * tr * tr):
+        return np.nan, np.nan
+    # cross-covariance D = Cpn (3x3), B_ij = t_i^T D t_j
+    d00 = spn[0] / fn - m0 * q0
+    d01 = spn[1] / fn - m0 * q1
+    d02 = spn[2] / fn - m0 * q2
+    d10 = spn[3] / fn - m1 * q0
+    d11 = spn[4] / fn - m1 * q1
+    d12 = spn[5] / fn - m1 * q2
+    d20 = spn[6] / fn - m2 * q0
+    d21 = spn[7] / fn - m2 * q1
+    d22 = spn[8] / fn - m2 * q2
+    e0 = d00 * t1x + d01 * t1y + d02 * t1z  # D t1
+    e1 = d10 * t1x + d11 * t1y + d12 * t1z
+    e2 = d20 * t1x + d21 * t1y + d22 * t1z
+    f0 = d00 * t2x + d01 * t2y + d02 * t2z  # D t2
+    f1 = d10 * t2x + d11 * t2y + d12 * t2z
+    f2 = d20 * t2x + d21 * t2y + d22 * t2z
+    b00 = t1x * e0 + t1y * e1 + t1z * e2
+    b01 = t1x * f0 + t1y * f1 + t1z * f2
+    b10 = t2x * e0 + t2y * e1 + t2z * e2
+    b11 = t2x * f0 + t2y * f1 + t2z * f2
+    i00 = a11 / det
+    i01 = -a01 / det
+    i11 = a00 / det
+    w00 = b00 * i00 + b10 * i01
+    w01 = b00 * i01 + b10 * i11
+    w10 = b01 * i00 + b11 * i01
+    w11 = b01 * i01 + b11 * i11
+    hm = 0.5 * (w00 + w11)
+    hd = 0.5 * (w00 - w11)
+    s = 0.5 * (w01 + w10)
+    r = np.sqrt(hd * hd + s * s)
+    return hm + r, hm - r
+
+
+@njit(cache=True, parallel=True)
+def curvatures_weingarten_nb(points, normals, half, range_tol, min_points, step):
+    """Principal curvatures from a least-squares fit of the normal field.
+
+    For each pixel with a point and a normal, the gated neighbours (range
+    gate as in :func:`normals_pca_nb`) that have a normal give the pairs
+    ``(dp, dn) = (q - p, n_q - n_p)``; the 2x2 map ``W`` with
+    ``dn_t ~ W dp_t`` in the centre's tangent frame (the Weingarten map,
+    ``dn = W dp`` on a smooth surface) is fitted by least squares and
+    ``(k1, k2)`` are the eigenvalues of its symmetric part
+    (:func:`_principal_from_sums`). With camera-facing normals a sphere
+    seen from outside has ``n = (p - c) / r``, so ``dn = dp / r``: positive
+    curvature, the convention of :func:`curvatures_quadric_nb`.
+
+    Only every ``step``-th row and column of the window is read (offsets
+    ``-half, -half + step, ...``; ``step = 2`` on an 11x11 window reads the
+    36 offsets +-1, +-3, +-5): a linear fit needs the window's extent, not
+    every pixel, and the PCA normals are already smooth at that scale.
+
+    The 22 window sums (count, ``dp``, ``dn``, ``dp dp^T``, ``dp dn^T``)
+    are accumulated offset by offset over blocks of a row in float32,
+    branch-free and vectorised, rows in parallel; the solve is float64.
+    """
+    h, w = points.shape[:2]
+    k1 = np.full((h, w), np.nan, dtype=np.float32)
+    k2 = np.full((h, w), np.nan, dtype=np.float32)
+    hp = h + 2 * half
+    wp = w + 2 * half
+    planes = np.zeros((7, hp, wp), dtype=np.float32)
+    for v in prange(hp):
+        for u in range(wp):
+            planes[6, v, u] = -1.0
+    for v in prange(h):
+        for u in range(w):
+            x = points[v, u, 0]
+            y = points[v, u, 1]
+            z = points[v, u, 2]
+            a = normals[v, u, 0]
+            b = normals[v, u, 1]
+            c = normals[v, u, 2]
+            if (np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and np.isfinite(a)
+                    and np.isfinite(b) and np.isfinite(c)):
+                planes[0, v + half, u + half] = x
+                planes[1, v + half, u + half] = y
+                planes[2, v + half, u + half] = z
+                planes[3, v + half, u + half] = a
+                planes[4, v + half, u + half] = b
+                planes[5, v + half, u + half] = c
+                planes[6, v + half, u + half] = x * x + y * y + z * z
+    PX = planes[0]
+    PY = planes[1]
+    PZ = planes[2]
+    NX = planes[3]
+    NY = planes[4]
+    NZ = planes[5]
+    PR = planes[6]
+    nb = (w + _BLOCK - 1) // _BLOCK
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    win = 2 * half + 1
+    for job in prange(h * nb):
+        v = job // nb
+        u0 = (job % nb) * _BLOCK
+        u1 = min(w, u0 + _BLOCK)
+        m = u1 - u0
+        acc = np.zeros((22, _BLOCK), dtype=np.float32)
+        cx = PX[v + half, u0 + half:u1 + half]
+        cy = PY[v + half, u0 + half:u1 + half]
+        cz = PZ[v + half, u0 + half:u1 + half]
+        cnx = NX[v + half, u0 + half:u1 + half]
+        cny = NY[v + half, u0 + half:u1 + half]
+        cnz = NZ[v + half, u0 + half:u1 + half]
+        lo2 = np.empty(_BLOCK, dtype=np.float32)
+        hi2 = np.empty(_BLOCK, dtype=np.float32)
+        for i in range(m):
+            r2 = PR[v + half, u0 + half + i]
+            if r2 < 0:
+                lo2[i] = one
+                hi2[i] = zero
+            else:
+                rc = np.sqrt(r2)
+                tol = range_tol * rc
+                lo2[i] = (rc - tol) * (rc - tol)
+                hi2[i] = (rc + tol) * (rc + tol)
+        a_n = acc[0]
+        a_px = acc[1]
+        a_py = acc[2]
+        a_pz = acc[3]
+        a_nx = acc[4]
+        a_ny = acc[5]
+        a_nz = acc[6]
+        a_xx = acc[7]
+        a_xy = acc[8]
+        a_xz = acc[9]
+        a_yy = acc[10]
+        a_yz = acc[11]
+        a_zz = acc[12]
+        b_xx = acc[13]
+        b_xy = acc[14]
+        b_xz = acc[15]
+        b_yx = acc[16]
+        b_yy = acc[17]
+        b_yz = acc[18]
+        b_zx = acc[19]
+        b_zy = acc[20]
+        b_zz = acc[21]
+        for dv in range(0, win, step):
+            for du in range(0, win, step):
+                qx = PX[v + dv, u0 + du:u1 + du]
+                qy = PY[v + dv, u0 + du:u1 + du]
+                qz = PZ[v + dv, u0 + du:u1 + du]
+                ux = NX[v + dv, u0 + du:u1 + du]
+                uy = NY[v + dv, u0 + du:u1 + du]
+                uz = NZ[v + dv, u0 + du:u1 + du]
+                qr = PR[v + dv, u0 + du:u1 + du]
+                for i in range(m):
+                    r2 = qr[i]
+                    g = one if (r2 >= lo2[i]) & (r2 <= hi2[i]) else zero
+                    dx = (qx[i] - cx[i]) * g
+                    dy = (qy[i] - cy[i]) * g
+                    dz = (qz[i] - cz[i]) * g
+                    ex = (ux[i] - cnx[i]) * g
+                    ey = (uy[i] - cny[i]) * g
+                    ez = (uz[i] - cnz[i]) * g
+                    a_n[i] += g
+                    a_px[i] += dx
+                    a_py[i] += dy
+                    a_pz[i] += dz
+                    a_nx[i] += ex
+                    a_ny[i] += ey
+                    a_nz[i] += ez
+                    a_xx[i] += dx * dx
+                    a_xy[i] += dx * dy
+                    a_xz[i] += dx * dz
+                    a_yy[i] += dy * dy
+                    a_yz[i] += dy * dz
+                    a_zz[i] += dz * dz
+                    b_xx[i] += dx * ex
+                    b_xy[i] += dx * ey
+                    b_xz[i] += dx * ez
+                    b_yx[i] += dy * ex
+                    b_yy[i] += dy * ey
+                    b_yz[i] += dy * ez
+                    b_zx[i] += dz * ex
+                    b_zy[i] += dz * ey
+                    b_zz[i] += dz * ez
+        sp = np.empty(3)
+        sn = np.empty(3)
+        spp = np.empty(6)
+        spn = np.empty(9)
+        for i in range(m):
+            n = a_n[i]
+            if n < min_points:
+                continue
+            for j in range(3):
+                sp[j] = acc[1 + j, i]
+                sn[j] = acc[4 + j, i]
+            for j in range(6):
+                spp[j] = acc[7 + j, i]
+            for j in range(9):
+                spn[j] = acc[13 + j, i]
+            c1, c2 = _principal_from_sums(n, sp, sn, spp, spn, np.float64(cnx[i]), np.float64(cny[i]),
+                                          np.float64(cnz[i]))
+            k1[v, u0 + i] = c1
+            k2[v, u0 + i] = c2
+    return k1, k2
+
+
+def curvatures_weingarten_np(points, normals, half, range_tol, min_points, step):
+    """Numpy twin of :func:`curvatures_weingarten_nb` (float64, shifted copies).
+
+    The window sums are accumulated over shifted copies of the maps and the
+    2x2 least-squares problem of each pixel is solved with ``np.linalg``
+    (``W^T = A^{-1} B``, eigenvalues of ``(W + W^T) / 2`` by ``eigvalsh``).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    nr = np.asarray(normals, dtype=np.float64)
+    h, w = p.shape[:2]
+    ok_c = np.all(np.isfinite(p), axis=2) & np.all(np.isfinite(nr), axis=2)
+    pv = np.where(ok_c[..., None], p, np.nan)
+    rc = np.linalg.norm(pv, axis=2)
+    cnt = np.zeros((h, w))
+    sp = np.zeros((h, w, 3))
+    sn = np.zeros((h, w, 3))
+    spp = np.zeros((h, w, 3, 3))
+    spn = np.zeros((h, w, 3, 3))
+    for dv in range(-half, half + 1, step):
+        for du in range(-half, half + 1, step):
+            q = _shifted(pv, dv, du)
+            nq = _shifted(nr, dv, du)
+            rq = np.linalg.norm(q, axis=2)
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(rq) & ok_c & (np.abs(rq - rc) <= range_tol * rc)
+            dp = np.where(ok[..., None], q - p, 0.0)
+            dn = np.where(ok[..., None], nq - nr, 0.0)
+            cnt += ok
+            sp += dp
+            sn += dn
+            spp += dp[..., :, None] * dp[..., None, :]
+            spn += dp[..., :, None] * dn[..., None, :]
+    k1 = np.full((h, w), np.nan, dtype=np.float32)
+    k2 = np.full((h, w), np.nan, dtype=np.float32)
+    sel = ok_c & (cnt >= min_points)
+    if not sel.any():
+        return k1, k2
+    c = cnt[sel][:, None]
+    mp = sp[sel] / c
+    mn = sn[sel] / c
+    cpp = spp[sel] / c[..., None] - mp[:, :, None] * mp[:, None, :]
+    cpn = spn[sel] / c[..., None] - mp[:, :, None] * mn[:, None, :]
+    t1, t2 = _tangent_basis_np(nr[sel])
+    T = np.stack([t1, t2], axis=2)  # (N, 3, 2)
+    A = np.einsum("nik,nij,njl->nkl", T, cpp, T)
+    B = np.einsum("nik,nij,njl->nkl", T, cpn, T)
+    det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] ** 2
+    tr = A[:, 0, 0] + A[:, 1, 1]
+    good = det > 1e-6 * tr * tr
+    Wt = np.linalg.solve(np.where(good[:, None, None], A, np.eye(2)), B)  # W^T = A^-1 B
+    ev = np.linalg.eigvalsh(0.5 * (Wt + np.swapaxes(Wt, 1, 2)))
+    ev[~good] = np.nan
+    k1[sel] = ev[:, 1]
+    k2[sel] = ev[:, 0]
+    return k1, k2
+
+
+# --------------------------------------------------------------------------
+# nearest valid pixel (exact Euclidean, for filling maps)
+# --------------------------------------------------------------------------
+@njit(cache=True, parallel=True)
+def nearest_valid_nb(valid):
+    """Row and column of the nearest ``valid`` pixel of every pixel (exact Euclidean).
+
+    Felzenszwalb & Huttenlocher's separable squared distance transform
+    with the arg-min carried along: per column the nearest valid row, then
+    per row the lower envelope of the parabolas ``(u - q)^2 + g(q)^2``.
+    Valid pixels map to themselves; ties go to the first parabola of the
+    envelope (so the index may differ from scipy's on exact ties, not the
+    distance). ``valid`` must hold at least one True.
+    """
+    h, w = valid.shape
+    nr = np.full((h, w), -1, dtype=np.int32)
+    for u in prange(w):
+        last = -1
+        for v in range(h):
+            if valid[v, u]:
+                last = v
+            nr[v, u] = last
+        nxt = -1
+        for v in range(h - 1, -1, -1):
+            if valid[v, u]:
+                nxt = v
+            if nxt >= 0 and (nr[v, u] < 0 or nxt - v < v - nr[v, u]):
+                nr[v, u] = nxt
+    iv = np.empty((h, w), dtype=np.int32)
+    iu = np.empty((h, w), dtype=np.int32)
+    for v in prange(h):
+        f = np.empty(w)
+        loc = np.empty(w, dtype=np.int64)
+        z = np.empty(w + 1)
+        k = -1
+        for q in range(w):
+            if nr[v, q] < 0:
+                continue
+            d = np.float64(v - nr[v, q])
+            f[q] = d * d + q * q
+            if k < 0:
+                k = 0
+                loc[0] = q
+                z[0] = -np.inf
+                z[1] = np.inf
+                continue
+            s = (f[q] - f[loc[k]]) / (2.0 * (q - loc[k]))
+            while s <= z[k]:
+                k -= 1
+                s = (f[q] - f[loc[k]]) / (2.0 * (q - loc[k]))
+            k += 1
+            loc[k] = q
+            z[k] = s
+            z[k + 1] = np.inf
+        k = 0
+        for x in range(w):
+            while z[k + 1] < x:
+                k += 1
+            q = loc[k]
+            iv[v, x] = nr[v, q]
+            iu[v, x] = q
+    return iv, iu
+
+
+def nearest_valid_np(valid):
+    """Numpy / scipy twin of :func:`nearest_valid_nb` (``distance_transform_edt`` indices)."""
+    from scipy import ndimage
+
+    idx = ndimage.distance_transform_edt(~np.asarray(valid, bool), return_distances=False, return_indices=True)
+    return idx[0].astype(np.int32), idx[1].astype(np.int32)
 
 
 # --------------------------------------------------------------------------

@@ -84,6 +84,8 @@ def add_train_arguments(parser) -> None:
                         help="CRF weight w, or cv to choose it by tool-grouped cross-validation (default)")
     parser.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"),
                         help="HMP architecture preset (default: demo)")
+    parser.add_argument("--patches", type=int, default=None, metavar="N",
+                        help="layer-1 patches per feature kind for dictionary learning (default: the preset's)")
     parser.add_argument("--n-segments", type=int, default=300, help="superpixels per frame (default 300)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--jobs", type=int, default=1, help="processes for feature extraction (default 1)")
@@ -120,6 +122,7 @@ def run_train(args) -> int:
     progress = not getattr(args, "quiet", False)
     model = SHMP(features=args.features if args.features in ("all", "appearance", "geometry") else list(features),
                  crf=not args.no_crf, crf_weight=crf_weight, hmp_preset=args.preset,
+                 hmp_patches=getattr(args, "patches", None),
                  n_segments=int(args.n_segments), n_jobs=int(args.jobs), progress=progress,
                  random_state=int(args.seed))
     t0 = time.perf_counter()

@@ -299,17 +299,32 @@ def _normals_box(p, window, min_points, use_numba=True):
     return out
 
 
-def principal_curvatures(points, normals, window=11, range_tol=0.01, min_points=6):
-    """Principal curvatures (1/metre) by a quadric fit in the local tangent frame.
+def principal_curvatures(points, normals, window=11, range_tol=0.01, min_points=6, method="weingarten",
+                         step=2):
+    """Principal curvatures (1/metre) of the surface at every pixel.
 
     Thesis section 3.3.3: "the principal curvatures (kappa_1, kappa_2),
     kappa_1 > kappa_2 characterize how the surface bends in different
     directions". For each pixel the gated neighbours (as in
-    :func:`surface_normals`) are expressed in the frame ``(t1, t2, n)``
-    of the pixel's normal, the height ``h = (q - p) . n`` is fitted by
-    least squares with ``h = A a^2 + B ab + C b^2 + D a + E b + F``, and
-    ``(k1, k2)`` are the eigenvalues of ``-I^{-1} II`` (first and second
-    fundamental forms of that Monge patch at the pixel).
+    :func:`surface_normals`) are expressed in the tangent frame
+    ``(t1, t2)`` of the pixel's normal ``n``, and
+
+    * ``method="weingarten"`` (default, fast): the 2x2 Weingarten map
+      ``W`` with ``dn_t ~ W dp_t`` (``dp = q - p``, ``dn = n_q - n_p``
+      projected on the tangent plane; neighbours need a normal) is fitted
+      by least squares from window sums, and ``(k1, k2)`` are the
+      eigenvalues of its symmetric part;
+    * ``method="quadric"`` (the accurate reference, about 20 times
+      slower): the height ``h = (q - p) . n`` is fitted by least squares
+      with ``h = A a^2 + B ab + C b^2 + D a + E b + F``, and ``(k1, k2)``
+      are the eigenvalues of ``-I^{-1} II`` (first and second fundamental
+      forms of that Monge patch at the pixel).
+
+    Both pass the same analytic tests (plane, sphere, bowl, cylinder, with
+    noise and holes) and agree within a few percent on smooth surfaces
+    (tested). The Weingarten fit differentiates the PCA normals, which
+    already average a window, so it is smoother than the quadric on noisy
+    depth and its support is about ``window + normal window`` pixels.
 
     Sign convention: positive where the surface bends away from the
     viewer (convex: a sphere of radius r seen from outside gives
@@ -327,13 +342,22 @@ def principal_curvatures(points, normals, window=11, range_tol=0.01, min_points=
     range_tol : float, default 0.01
         Relative range gate, as for normals.
     min_points : int, default 6
-        Fewest gated neighbours for a fit (6 unknowns).
+        Fewest gated neighbours for a fit (6 unknowns of the quadric).
+    method : {"weingarten", "quadric"}, default "weingarten"
+        The normal-field fit or the quadric fit above (numba kernels
+        :func:`shmp._geometry_kernels.curvatures_weingarten_nb` and
+        :func:`shmp._geometry_kernels.curvatures_quadric_nb`).
+    step : int, default 2
+        ``method="weingarten"`` only: the fit reads every ``step``-th row
+        and column of the window (offsets ``-h, -h + step, ...`` with
+        ``h = window // 2``; 36 of the 121 pixels of an 11x11 window), about
+        three times faster than ``step=1`` at the same extent; 1 reads all.
 
     Returns
     -------
     k1, k2 : ndarray of float32, shape (H, W)
         ``k1 >= k2``; NaN where the point or normal is missing or the fit
-        is degenerate.
+        is degenerate (collinear neighbours).
 
     Raises
     ------
@@ -351,6 +375,12 @@ def principal_curvatures(points, normals, window=11, range_tol=0.01, min_points=
         raise ConfigError(f"range_tol must be positive, got {range_tol!r}")
     if not isinstance(min_points, (int, np.integer)) or min_points < 6:
         raise ConfigError(f"min_points must be an integer >= 6, got {min_points!r}")
+    if method not in ("weingarten", "quadric"):
+        raise ConfigError(f"method must be 'weingarten' or 'quadric', got {method!r}")
+    if not isinstance(step, (int, np.integer)) or not 1 <= step <= half:
+        raise ConfigError(f"step must be an integer in [1, window // 2], got {step!r}")
+    if method == "weingarten":
+        return _gk.curvatures_weingarten_nb(p, n, half, float(range_tol), int(min_points), int(step))
     return _gk.curvatures_quadric_nb(p, n, half, float(range_tol), int(min_points))
 
 
@@ -529,8 +559,8 @@ def _fill_nearest(a, fallback):
         out = np.empty_like(a)
         out[...] = np.asarray(fallback, dtype=a.dtype)
         return out
-    idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
-    return a[idx[0], idx[1]]
+    iv, iu = _gk.nearest_valid_nb(~bad)  # exact Euclidean nearest (scipy's EDT indices, 10x faster)
+    return a[iv, iu]
 
 
 def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=None,

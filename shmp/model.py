@@ -39,7 +39,6 @@ from tqdm.auto import tqdm
 from shmp.classify import SuperpixelClassifier, segment_targets
 from shmp.crf import DEFAULT_WEIGHT_GRID, alpha_expansion, pairwise_weights, select_crf_weight
 from shmp.data.frame import Frame
-from shmp.data.labels import N_CLASSES
 from shmp.errors import ConfigError, DataError, ModelFileError
 
 __all__ = ["FEATURE_SETS", "resolve_features", "FrameFeatures", "Prediction", "SHMP"]
@@ -206,6 +205,9 @@ class SHMP(BaseEstimator):
         Candidates for ``"cv"`` (default :data:`shmp.crf.DEFAULT_WEIGHT_GRID`).
     hmp_preset : {"thesis", "demo", "tiny"}
         Architecture of the HMP encoder (:class:`shmp.hmp.HMPEncoder`).
+    hmp_patches : int or None
+        Layer-1 training patches per kind for dictionary learning (default:
+        the preset's; fewer trains faster with the same architecture).
     n_segments : int
         Target number of superpixels per frame (thesis: about 300).
     slic_alpha, slic_beta, slic_gamma : float
@@ -251,7 +253,8 @@ class SHMP(BaseEstimator):
     """
 
     def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, hmp_preset: str = "thesis",
-                 n_segments: int = 300, slic_alpha: float = 1.0, slic_beta: float = 0.05, slic_gamma: float = 0.125,
+                 hmp_patches: int | None = None, n_segments: int = 300, slic_alpha: float = 1.0,
+                 slic_beta: float = 0.05, slic_gamma: float = 0.125,
                  C: float = 0.1, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
                  sample_weight: str = "purity", dict_frames: int | None = 50, n_jobs: int = 1,
                  progress: bool = True, random_state=0):
@@ -260,6 +263,7 @@ class SHMP(BaseEstimator):
         self.crf_weight = crf_weight
         self.crf_grid = crf_grid
         self.hmp_preset = hmp_preset
+        self.hmp_patches = hmp_patches
         self.n_segments = n_segments
         self.slic_alpha = slic_alpha
         self.slic_beta = slic_beta
@@ -367,7 +371,7 @@ class SHMP(BaseEstimator):
             f = frames[int(i)]
             points, normals, _ = self._geometry(f)
             maps_list.append(self._maps(f, kinds, points, normals))
-        enc = HMPEncoder(kinds=kinds, preset=self.hmp_preset, random_state=enc_seed)
+        enc = HMPEncoder(kinds=kinds, preset=self.hmp_preset, n_patches=self.hmp_patches, random_state=enc_seed)
         _set_progress(enc, self.progress)
         self.encoder_ = enc.fit(maps_list)
         return self

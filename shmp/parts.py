@@ -75,7 +75,11 @@ class Part:
         return self.axes[0]
 
     def to_dict(self, include_mask: bool = False) -> dict:
-        """JSON-ready dict (NaN written as None); the mask as RLE-free bbox."""
+        """JSON-ready dict (NaN written as None).
+
+        The mask is summarised by ``bbox`` (the label PNG holds it pixel by
+        pixel); ``include_mask=True`` adds its pixel rows and columns.
+        """
 
         def fl(a):
             a = np.asarray(a, dtype=float)
@@ -98,7 +102,8 @@ class Part:
             "confidence": fl(self.confidence),
         }
         if include_mask:
-            d["mask_rows"], d["mask_cols"] = (np.nonzero(self.mask)[0].tolist(), np.nonzero(self.mask)[1].tolist())
+            rows, cols = np.nonzero(self.mask)
+            d["mask_rows"], d["mask_cols"] = rows.tolist(), cols.tolist()
         return d
 
 

@@ -20,6 +20,8 @@ from shmp.errors import ConfigError, FrameError, ShmpError
 
 W, H = 96, 80
 K = Intrinsics.primesense(W, H)
+#: curvature methods: the fast normal-field fit (default) and the quadric reference
+METHODS = ("weingarten", "quadric")
 
 
 def rays(intr=K, w=W, h=H):
@@ -217,12 +219,13 @@ def test_normals_box_matches_pca_on_smooth_surfaces():
 # curvature, shape index, curvedness
 # --------------------------------------------------------------------------
 @pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
-def test_curvature_plane(noise, holes):
+@pytest.mark.parametrize("method", METHODS)
+def test_curvature_plane(noise, holes, method):
     rng = np.random.default_rng(6)
     depth, _ = render_plane((0.1, -0.5, -1.0), -0.8)
     p, n = geometry_of(degrade(depth, rng, noise, holes), noise)
     # 0.5 mm noise: a 15 px window (about 2 cm here); noise-free: the default 11
-    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11, method=method)
     ok = np.isfinite(k1)
     assert ok.mean() > 0.9
     assert np.all(k1[ok] >= k2[ok])
@@ -233,12 +236,13 @@ def test_curvature_plane(noise, holes):
 
 
 @pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
-def test_curvature_sphere_convex(noise, holes):
+@pytest.mark.parametrize("method", METHODS)
+def test_curvature_sphere_convex(noise, holes, method):
     rng = np.random.default_rng(7)
     r = 0.1
     d = render_sphere((0.0, 0.0, 0.75), r)
     p, n = geometry_of(degrade(d, rng, noise, holes), noise)
-    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11, method=method)
     ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
     # noise spreads k1 up and k2 down (they are sorted); their mean stays unbiased
     rel = 0.03 if noise == 0 else 0.2
@@ -249,11 +253,12 @@ def test_curvature_sphere_convex(noise, holes):
     np.testing.assert_allclose(np.median(g.curvedness(k1[ok], k2[ok])), 1 / r, rtol=rel)
 
 
-def test_curvature_bowl_concave():
+@pytest.mark.parametrize("method", METHODS)
+def test_curvature_bowl_concave(method):
     r = 0.3
     d = render_sphere((0.0, 0.0, 0.6), r, inside=True)  # far side: the inside of a bowl
     p, n = geometry_of(d, 0)
-    k1, k2 = g.principal_curvatures(p, n)
+    k1, k2 = g.principal_curvatures(p, n, method=method)
     ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
     np.testing.assert_allclose(np.median(k1[ok]), -1 / r, rtol=0.03)
     np.testing.assert_allclose(np.median(k2[ok]), -1 / r, rtol=0.03)
@@ -261,12 +266,13 @@ def test_curvature_bowl_concave():
 
 
 @pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
-def test_curvature_cylinder(noise, holes):
+@pytest.mark.parametrize("method", METHODS)
+def test_curvature_cylinder(noise, holes, method):
     rng = np.random.default_rng(8)
     r = 0.1
     d = render_cylinder(0.0, 0.75, r)
     p, n = geometry_of(degrade(d, rng, noise, holes), noise)
-    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11)
+    k1, k2 = g.principal_curvatures(p, n, window=15 if noise else 11, method=method)
     ok = interior(np.isfinite(d), 8) & np.isfinite(k1)
     rel = 0.03 if noise == 0 else 0.05
     assert abs(np.median(k1[ok]) * r - 1) < rel
@@ -282,13 +288,66 @@ def test_curvature_kernel_matches_twin():
     n = g.surface_normals(p, window=7)
     sl = (slice(30, 46), slice(40, 60))
     ps, ns = np.ascontiguousarray(p[sl]), np.ascontiguousarray(n[sl])
-    a1, a2 = g.principal_curvatures(ps, ns, window=7)
+    a1, a2 = g.principal_curvatures(ps, ns, window=7, method="quadric")
     b1, b2 = gk.curvatures_quadric_np(ps, ns, 3, 0.01, 6)
     assert np.array_equal(np.isfinite(a1), np.isfinite(b1))
     ok = np.isfinite(a1)
     assert ok.sum() > 100
     np.testing.assert_allclose(a1[ok], b1[ok], rtol=1e-3, atol=1e-3)
     np.testing.assert_allclose(a2[ok], b2[ok], rtol=1e-3, atol=1e-3)
+
+
+def test_curvature_weingarten_kernel_matches_twin():
+    rng = np.random.default_rng(12)
+    d = degrade(render_sphere((0.0, 0.0, 0.7), 0.1), rng, 0.0005, 0.05)
+    d[20:24, 30:36] = np.nan  # a hole the window must skip
+    p = g.backproject(d, K)
+    n = g.surface_normals(p, window=7)
+    n[40:43, 50:52] = np.nan  # points without a normal are left out of the fit
+    for step in (1, 2):
+        a1, a2 = g.principal_curvatures(p, n, window=7, step=step)
+        b1, b2 = gk.curvatures_weingarten_np(p, n, 3, 0.01, 6, step)
+        _compare_weingarten(a1, a2, b1, b2)
+
+
+def _compare_weingarten(a1, a2, b1, b2):
+    assert np.array_equal(np.isfinite(a1), np.isfinite(b1))
+    ok = np.isfinite(a1)
+    assert ok.sum() > 1000
+    assert np.all(a1[ok] >= a2[ok])
+    # float32 window sums against float64: 1/m against curvatures of about 10 1/m
+    np.testing.assert_allclose(a1[ok], b1[ok], rtol=1e-3, atol=2e-2)
+    np.testing.assert_allclose(a2[ok], b2[ok], rtol=1e-3, atol=2e-2)
+
+
+def render_saddle(z0, ra, rb):
+    """Depth of ``Z = z0 + X^2 / (2 ra) - Y^2 / (2 rb)`` (solved along each ray)."""
+    d = rays()
+    a = d[..., 0] ** 2 / (2 * ra) - d[..., 1] ** 2 / (2 * rb)
+    # a t^2 - t + z0 = 0, the root near z0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(np.abs(a) > 1e-12, (1 - np.sqrt(1 - 4 * a * z0)) / (2 * a), z0)
+    return t.astype(np.float32)
+
+
+def test_curvature_fast_matches_quadric_on_smooth_surfaces():
+    """Weingarten fit against the quadric fit on smooth noise-free surfaces."""
+    surfaces = (render_sphere((0.02, -0.01, 0.7), 0.12), render_cylinder(0.01, 0.8, 0.15),
+                render_saddle(0.8, 0.2, 0.3), render_sphere((0.0, 0.0, 0.55), 0.25, inside=True))
+    for d in surfaces:
+        p, n = geometry_of(d, 0)
+        f1, f2 = g.principal_curvatures(p, n)
+        q1, q2 = g.principal_curvatures(p, n, method="quadric")
+        # the fast fit reads normals up to 5 + 5 px away: compare where both
+        # windows are whole (nearer the border the truncated normal windows
+        # bias it by up to about 6 % of the curvature scale)
+        ok = interior(np.isfinite(d), 11) & np.isfinite(f1) & np.isfinite(q1)
+        assert ok.mean() > 0.5
+        scale = np.median(np.abs(q1[ok]) + np.abs(q2[ok]))  # about 2 / r
+        # every pixel within 2 % of the curvature scale, the median within 0.5 %
+        for f, q in ((f1, q1), (f2, q2)):
+            err = np.abs(f[ok] - q[ok]) / scale
+            assert np.median(err) < 0.005 and err.max() < 0.02
 
 
 def test_shape_index_and_curvedness_closed_forms():

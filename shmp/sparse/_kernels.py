@@ -13,6 +13,7 @@ the signal dtype.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit, prange
 from scipy.linalg import solve_triangular
@@ -34,47 +35,56 @@ def _eps(dtype):
 
 
 # --------------------------------------------------------------------------- OMP
+#: below this many multiply-adds a call runs on one thread: waking the numba
+#: thread pool (and waiting for it at the barrier on a loaded machine) costs
+#: more than it saves
+SERIAL_WORK = 4_000_000
+#: signals per block of the parallel loops (blocks are handed out dynamically)
+_BLOCK = 256
+
+
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
-def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, sel, I,
+def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, gamma, I,
              idx_out, coef_out):
     """Batch-OMP for one signal (Rubinstein et al. 2008, Algorithm 3).
 
     ``a0`` = D x (the correlations), ``G`` = D D^T. No residual vector is
-    formed: the correlations are updated as alpha = alpha0 - G_I gamma_I and the
-    squared residual norm, where a tolerance asks for it, as
-    ||x||^2 - gamma_I . alpha0_I.
+    formed. With ``L`` the Cholesky factor of ``G_II`` (grown one row per
+    atom), ``u = L^-1 alpha0_I`` (grown one entry per atom) and
+    ``W = G_:I L^-T`` (grown one row per atom), the correlations of the
+    residual are ``alpha = alpha0 - W u``: each new atom costs one row of
+    ``W`` and one rank-1 update of ``alpha``; the coefficients
+    ``gamma = L^-T u`` are solved once at the end (and per step only when a
+    residual tolerance asks for ``||x||^2 - gamma . alpha0_I``).
     """
     K = a0.shape[0]
-    for j in range(I.shape[0]):
-        if I[j] >= 0:
-            sel[I[j]] = False
-        I[j] = -1
     for k in range(K):
         alpha[k] = a0[k]
     n = 0
+    thr = eps * xnorm2
+    if tol >= 0.0 and xnorm2 <= tol:
+        T = 0
     while n < T:
-        if tol >= 0.0:
-            res2 = xnorm2
-            for j in range(n):
-                res2 -= gamma[j] * a0[I[j]]
-            if res2 <= tol:
-                break
-        # atom selection: largest |correlation| among unselected atoms (the
-        # selected ones hold alpha = 0 exactly). Two vectorisable passes: the
-        # maximum, then its first position.
+        # atom selection: largest |correlation| (selected atoms hold alpha = 0)
         best = abs(alpha[0])
         for k in range(1, K):
             v = abs(alpha[k])
             if v > best:
                 best = v
-        if float(best) * float(best) <= eps * xnorm2:
+        if not float(best) * float(best) > thr:
             break  # residual ~ 0 (or zero signal)
         lam = -1
         for k in range(K):
             if abs(alpha[k]) == best:
                 lam = k
                 break
-        if lam < 0 or sel[lam]:
+        if lam < 0:
+            break
+        dup = False
+        for j in range(n):
+            if I[j] == lam:
+                dup = True
+        if dup:
             break
         # progressive Cholesky: solve L w = G[I, lam], pivot = G[lam,lam] - |w|^2
         glam = G[lam]
@@ -83,41 +93,64 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, s
             s = float(glam[I[j]])
             for m in range(j):
                 s -= L[j, m] * L[n, m]
-            s /= L[j, j]
+            s *= invd[j]
             L[n, j] = s
             w2 += s * s
-        piv = float(glam[lam]) - w2
-        if piv <= piv_tol * float(glam[lam]):
+        gll = float(glam[lam])
+        piv = gll - w2
+        if not piv > piv_tol * gll:
             break  # new atom linearly dependent on the selected ones
-        L[n, n] = np.sqrt(piv)
-        sel[lam] = True
+        d = np.sqrt(piv)
+        L[n, n] = d
+        invd[n] = 1.0 / d
+        s = float(a0[lam])
+        for m in range(n):
+            s -= L[n, m] * rhs[m]
+        rhs[n] = s * invd[n]
         I[n] = lam
         n += 1
-        # gamma = (L L^T)^-1 alpha0_I by two triangular solves
-        for j in range(n):
-            s = float(a0[I[j]])
-            for m in range(j):
-                s -= L[j, m] * rhs[m]
-            rhs[j] = s / L[j, j]
-        for j in range(n - 1, -1, -1):
-            s = rhs[j]
-            for m in range(j + 1, n):
-                s -= L[m, j] * gamma[m]
-            gamma[j] = s / L[j, j]
         if n == T:
             break
-        # alpha = alpha0 - G_I gamma (G symmetric: rows of G, contiguous)
+        if tol >= 0.0:
+            for j in range(n - 1, -1, -1):
+                s = rhs[j]
+                for m in range(j + 1, n):
+                    s -= L[m, j] * gamma[m]
+                gamma[j] = s * invd[j]
+            res2 = xnorm2
+            for j in range(n):
+                res2 -= gamma[j] * float(a0[I[j]])
+            if res2 <= tol:
+                break
+        # new row of W and rank-1 update of the correlations, in the signal
+        # dtype (Lc holds the float64 scalars cast to it)
+        r = n - 1
+        for j in range(r):
+            Lc[j] = L[r, j]
+        Lc[r] = invd[r]
+        Lc[r + 1] = rhs[r]
+        sc = Lc[r]
+        u = Lc[r + 1]
+        wr = W[r]
         for k in range(K):
-            alpha[k] = a0[k]
-        for j in range(n):
-            gam_t[j] = gamma[j]
-        for j in range(n):
-            g = gam_t[j]
-            row = G[I[j]]
+            wr[k] = glam[k]
+        for j in range(r):
+            c = Lc[j]
+            wj = W[j]
             for k in range(K):
-                alpha[k] -= g * row[k]
+                wr[k] -= c * wj[k]
+        for k in range(K):
+            v = wr[k] * sc
+            wr[k] = v
+            alpha[k] -= u * v
         for j in range(n):
             alpha[I[j]] = 0.0
+    # gamma = L^-T u
+    for j in range(n - 1, -1, -1):
+        s = rhs[j]
+        for m in range(j + 1, n):
+            s -= L[m, j] * gamma[m]
+        gamma[j] = s * invd[j]
     for j in range(n):
         idx_out[j] = I[j]
         coef_out[j] = gamma[j]
@@ -127,95 +160,151 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, L, gamma, gam_t, rhs, s
     return n
 
 
-@njit(cache=True, parallel=True, nogil=True)
-def _omp_gram_compact_nb(alpha0, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
-    n_sig, K = alpha0.shape
-    n_chunks = min(n_sig, 64)
-    for c in prange(n_chunks):
-        lo = (n_sig * c) // n_chunks
-        hi = (n_sig * (c + 1)) // n_chunks
-        alpha = np.empty(K, dtype=alpha0.dtype)
-        L = np.zeros((T, T), dtype=np.float64)
-        gamma = np.zeros(T, dtype=np.float64)
-        gam_t = np.zeros(T, dtype=alpha0.dtype)
-        rhs = np.zeros(T, dtype=np.float64)
-        sel = np.zeros(K, dtype=np.bool_)
-        I = np.full(T, -1, dtype=np.int32)
-        for i in range(lo, hi):
-            _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, L,
-                     gamma, gam_t, rhs, sel, I, idx_out[i], coef_out[i])
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _workspace(K, T, dtype):
+    """Per-thread buffers of :func:`_omp_one`."""
+    alpha = np.empty(K, dtype=dtype)
+    W = np.empty((max(T, 1), K), dtype=dtype)
+    Lc = np.empty(max(T, 1) + 2, dtype=dtype)
+    L = np.zeros((max(T, 1), max(T, 1)), dtype=np.float64)
+    invd = np.zeros(max(T, 1), dtype=np.float64)
+    rhs = np.zeros(max(T, 1), dtype=np.float64)
+    gamma = np.zeros(max(T, 1), dtype=np.float64)
+    I = np.full(max(T, 1), -1, dtype=np.int32)
+    return alpha, W, Lc, L, invd, rhs, gamma, I
 
 
-@njit(cache=True, parallel=True, nogil=True, fastmath=True)
-def _omp_direct_compact_nb(X, DT, G, T, tol, eps, piv_tol, idx_out, coef_out):
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _correlate(x, DT, a0):
+    """a0 = D x and ||x||^2 (float64) for one short signal; DT is (p, K)."""
+    K = DT.shape[1]
+    for k in range(K):
+        a0[k] = 0.0
+    xn = 0.0
+    for f in range(x.shape[0]):
+        v = x[f]
+        xn += float(v) * float(v)
+        row = DT[f]
+        for k in range(K):
+            a0[k] += v * row[k]
+    return xn
+
+
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _sq_norm(x):
+    s = 0.0
+    for f in range(x.shape[0]):
+        s += float(x[f]) * float(x[f])
+    return s
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _gram_block(lo, hi, alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
+    alpha, W, Lc, L, invd, rhs, gamma, I = _workspace(alpha0.shape[1], T, alpha0.dtype)
+    for i in range(lo, hi):
+        if X.shape[0]:
+            xnorm2[i] = _sq_norm(X[i])
+        _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs,
+                 gamma, I, idx_out[i], coef_out[i])
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def _omp_gram_compact_par(alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
+    n_sig = alpha0.shape[0]
+    for b in prange((n_sig + _BLOCK - 1) // _BLOCK):
+        _gram_block(b * _BLOCK, min(n_sig, (b + 1) * _BLOCK), alpha0, X, G, xnorm2, T, tol,
+                    eps, piv_tol, idx_out, coef_out)
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _omp_gram_compact_ser(alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
+    _gram_block(0, alpha0.shape[0], alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out,
+                coef_out)
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _direct_block(lo, hi, X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out):
+    K = DT.shape[1]
+    a0 = np.empty(K, dtype=X.dtype)
+    alpha, W, Lc, L, invd, rhs, gamma, I = _workspace(K, T, X.dtype)
+    for i in range(lo, hi):
+        xn = _correlate(X[i], DT, a0)
+        xnorm2[i] = xn
+        _omp_one(a0, G, xn, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, gamma, I,
+                 idx_out[i], coef_out[i])
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def _omp_direct_compact_par(X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out):
     """Batch-OMP computing alpha0 = D x and ||x||^2 in the kernel (small n_features).
 
     For short signals (layer-1 patches, 25-75 values) the product X D^T is
     memory-bound; computing each signal's correlations just before coding it
     keeps them in cache and avoids writing and re-reading an (n, K) array.
     """
-    n_sig, p = X.shape
-    K = DT.shape[1]
-    n_chunks = min(n_sig, 64)
-    for c in prange(n_chunks):
-        lo = (n_sig * c) // n_chunks
-        hi = (n_sig * (c + 1)) // n_chunks
-        a0 = np.empty(K, dtype=X.dtype)
-        alpha = np.empty(K, dtype=X.dtype)
-        L = np.zeros((T, T), dtype=np.float64)
-        gamma = np.zeros(T, dtype=np.float64)
-        gam_t = np.zeros(T, dtype=X.dtype)
-        rhs = np.zeros(T, dtype=np.float64)
-        sel = np.zeros(K, dtype=np.bool_)
-        I = np.full(T, -1, dtype=np.int32)
-        for i in range(lo, hi):
-            x = X[i]
-            for k in range(K):
-                a0[k] = 0.0
-            xn = 0.0
-            for f in range(p):
-                v = x[f]
-                xn += float(v) * float(v)
-                row = DT[f]
-                for k in range(K):
-                    a0[k] += v * row[k]
-            _omp_one(a0, G, xn, T, tol, eps, piv_tol, alpha, L,
-                     gamma, gam_t, rhs, sel, I, idx_out[i], coef_out[i])
+    n_sig = X.shape[0]
+    for b in prange((n_sig + _BLOCK - 1) // _BLOCK):
+        _direct_block(b * _BLOCK, min(n_sig, (b + 1) * _BLOCK), X, DT, G, T, tol, eps, piv_tol,
+                      xnorm2, idx_out, coef_out)
 
 
-def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None):
+@njit(cache=True, nogil=True, fastmath=True)
+def _omp_direct_compact_ser(X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out):
+    _direct_block(0, X.shape[0], X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out)
+
+
+def omp_work(n_signals, n_features, n_atoms, n_nonzero):
+    """Rough multiply-add count of coding ``n_signals`` (chooses serial/parallel)."""
+    return n_signals * (n_features * n_atoms + n_nonzero * (n_nonzero + 4) * n_atoms)
+
+
+def _run(par, ser, work, *args):
+    if work < SERIAL_WORK or numba.get_num_threads() == 1:
+        ser(*args)
+    else:
+        with numba.parallel_chunksize(1):
+            par(*args)
+
+
+def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=False):
     """Batch-OMP of the rows of ``X`` on ``D`` (correlations formed in the kernel).
 
     Same result as ``omp_gram_compact(X @ D.T, G, ||X||^2, ...)``; meant for
-    signals of a few dozen features.
+    signals of a few dozen features. With ``return_norms`` also returns the
+    squared norms of the rows (float64), computed on the way.
     """
-    n = X.shape[0]
+    n, p = X.shape
     T = int(n_nonzero)
     eps = _eps(X.dtype)
     piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
     idx = np.empty((n, T), dtype=np.int32)
     coef = np.empty((n, T), dtype=X.dtype)
+    xnorm2 = np.zeros(n, dtype=np.float64)
     if n == 0 or T == 0:
         idx.fill(-1)
         coef.fill(0)
-        return idx, coef
-    _omp_direct_compact_nb(X, np.ascontiguousarray(D.T), G, T,
-                           -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
-    return idx, coef
+    else:
+        _run(_omp_direct_compact_par, _omp_direct_compact_ser, omp_work(n, p, D.shape[0], T),
+             X, np.ascontiguousarray(D.T), G, T, -1.0 if tol is None else float(tol), eps,
+             piv_tol, xnorm2, idx, coef)
+    return (idx, coef, xnorm2) if return_norms else (idx, coef)
 
 
-def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
+def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None, X=None):
     """Batch-OMP from correlations ``alpha0 = X D^T`` and Gram ``G = D D^T``.
 
     Parameters
     ----------
     alpha0 : ndarray (n, K), float32 or float64, C-contiguous
     G : ndarray (K, K), same dtype
-    xnorm2 : ndarray (n,) float64, squared norms of the signals
+    xnorm2 : ndarray (n,) float64, squared norms of the signals (with ``X``
+        given: an output array the kernel fills with them)
     n_nonzero : int, at most this many atoms per signal (T)
     tol : float or None, stop once the squared residual norm is <= tol
     piv_tol : float or None, relative Cholesky pivot under which a new atom
         counts as linearly dependent (default ``100 * eps`` of the dtype)
+    X : ndarray (n, p), optional, the signals: their squared norms are then
+        computed in the kernel into ``xnorm2``
 
     Returns
     -------
@@ -232,8 +321,13 @@ def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
         idx.fill(-1)
         coef.fill(0)
         return idx, coef
-    _omp_gram_compact_nb(alpha0, G, np.ascontiguousarray(xnorm2, dtype=np.float64), T,
-                         -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
+    if X is None:
+        Xa = np.empty((0, 1), dtype=alpha0.dtype)
+        xnorm2 = np.ascontiguousarray(xnorm2, dtype=np.float64)
+    else:
+        Xa = X
+    _run(_omp_gram_compact_par, _omp_gram_compact_ser, omp_work(n, 0, K, T),
+         alpha0, Xa, G, xnorm2, T, -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
     return idx, coef
 
 

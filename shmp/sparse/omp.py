@@ -60,8 +60,10 @@ def _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol):
         raise ConfigError(f"X must be numeric, got dtype {X.dtype}")
     X = np.ascontiguousarray(X, dtype=dtype)
     D = np.ascontiguousarray(dictionary, dtype=dtype)
-    if not (np.isfinite(X).all() and np.isfinite(D).all()):
+    if not np.isfinite(D).all():
         raise ConfigError("X and dictionary must be finite (no NaN or inf)")
+    # X is checked through its squared row norms, which the kernels compute
+    # anyway (float64: a finite float32/float64 row has a finite norm)
     n_atoms = D.shape[0]
     max_t = min(n_atoms, X.shape[1])
     if n_nonzero_coefs is None:
@@ -97,26 +99,42 @@ def batch_omp_compact(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_
     encoder use: it costs ``T`` instead of ``n_atoms`` numbers per signal.
     """
     X, D, G, T = _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol)
-    return _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs, piv_tol=piv_tol)
+    idx, coef, xnorm2 = _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs,
+                                                   piv_tol=piv_tol, return_norms=True)
+    _check_norms(xnorm2)
+    return idx, coef
 
 
-def _batch_omp_compact_checked(X, D, G, T, *, tol=None, n_jobs=None, piv_tol=None):
-    """Batch-OMP on validated, contiguous arrays of one dtype (no checks)."""
+def _check_norms(xnorm2):
+    if not np.isfinite(xnorm2).all():
+        raise ConfigError("X and dictionary must be finite (no NaN or inf)")
+
+
+def _batch_omp_compact_checked(X, D, G, T, *, tol=None, n_jobs=None, piv_tol=None,
+                               return_norms=False):
+    """Batch-OMP on validated, contiguous arrays of one dtype (no checks).
+
+    Short signals get their correlations in the kernel; longer ones by one
+    BLAS product per chunk (chunks keep the correlations in cache between the
+    product and the kernel). With ``return_norms`` also returns the squared
+    row norms of X (float64).
+    """
     n, p = X.shape
+    K = D.shape[0]
     with _numba_threads(n_jobs):
         if p <= _DIRECT_MAX_FEATURES:
-            return _kernels.omp_direct_compact(X, D, G, T, tol=tol, piv_tol=piv_tol)
+            return _kernels.omp_direct_compact(X, D, G, T, tol=tol, piv_tol=piv_tol,
+                                               return_norms=return_norms)
         idx = np.empty((n, T), dtype=np.int32)
         coef = np.empty((n, T), dtype=X.dtype)
-        # chunks keep alpha0 in cache between the BLAS product and the kernel
-        step = max(1, _CHUNK_BYTES // (4 * D.shape[0]))
+        xnorm2 = np.empty(n, dtype=np.float64)
+        step = max(1, _CHUNK_BYTES // (X.itemsize * K))
         for lo in range(0, n, step):
             Xc = X[lo:lo + step]
             alpha0 = Xc @ D.T  # alpha0 = D^T x for all signals: one BLAS product
-            xnorm2 = np.einsum("ij,ij->i", Xc, Xc, dtype=np.float64)
             idx[lo:lo + step], coef[lo:lo + step] = _kernels.omp_gram_compact(
-                alpha0, G, xnorm2, T, tol=tol, piv_tol=piv_tol)
-        return idx, coef
+                alpha0, G, xnorm2[lo:lo + step], T, tol=tol, piv_tol=piv_tol, X=Xc)
+        return (idx, coef, xnorm2) if return_norms else (idx, coef)
 
 
 def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=None):
@@ -196,6 +214,8 @@ def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=Non
     ([3, 6], [2.0, -0.5])
     """
     X, D, G, T = _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol)
-    idx, coef = _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs)
+    idx, coef, xnorm2 = _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs,
+                                                   return_norms=True)
+    _check_norms(xnorm2)
     with _numba_threads(n_jobs):
         return _kernels.compact_to_dense(idx, coef, D.shape[0])
