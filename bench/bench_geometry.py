@@ -1,7 +1,8 @@
 """Geometry stage per 640x480 frame: numba kernels against their numpy twins.
 
 Times (min of runs) of depth clean-up, back-projection, normals (gated PCA
-and box covariance filtering), principal curvatures and raw feature maps on
+and box covariance filtering), principal curvatures (fast Weingarten fit and
+the accurate quadric fit), the nearest-pixel fill and raw feature maps on
 one synthetic frame (``shmp.data.synthetic.sample_frame``; a real crop
 resized to 640x480 when the generator is absent), with the numpy twins of
 the kernels as the peers measured in the same run (the curvature twin, a
@@ -49,6 +50,13 @@ def best(f, repeats=3):
     return min(ts)
 
 
+def _per_frame(fr):
+    filled, _ = g.clean_depth(fr.depth)
+    p = g.backproject(filled, fr.intrinsics)
+    n = g.surface_normals(p)
+    return g.raw_feature_maps(fr, points=p, normals=n)
+
+
 def main():
     fr = frame640()
     filled, _ = g.clean_depth(fr.depth)
@@ -65,11 +73,24 @@ def main():
          best(lambda: gk.normals_pca_np(p, 5, 0.01, 3), 1)),
         ("surface_normals box 11x11", best(lambda: g.surface_normals(p, method="box")),
          best(lambda: g._normals_box(p, 11, 3, use_numba=False), 1)),
-        ("principal_curvatures 11x11", best(lambda: g.principal_curvatures(p, n), 2),
+        ("principal_curvatures 11x11 weingarten (default)", best(lambda: g.principal_curvatures(p, n), 2),
+         best(lambda: gk.curvatures_weingarten_np(p, n, 5, 0.01, 6, 2), 1)),
+        ("principal_curvatures 11x11 weingarten step=1", best(lambda: g.principal_curvatures(p, n, step=1), 2),
+         best(lambda: gk.curvatures_weingarten_np(p, n, 5, 0.01, 6, 1), 1)),
+        ("principal_curvatures 11x11 quadric", best(lambda: g.principal_curvatures(p, n, method="quadric"), 1),
          area * best(lambda: gk.curvatures_quadric_np(pc, nc, 5, 0.01, 6), 1)),
-        ("raw_feature_maps (all 5 kinds)", best(lambda: g.raw_feature_maps(fr), 1), None),
+        ("nearest-pixel fill index (EDT)", best(lambda: gk.nearest_valid_nb(np.isfinite(n[..., 0]))),
+         best(lambda: gk.nearest_valid_np(np.isfinite(n[..., 0])), 1)),
+        ("raw_feature_maps (all 5 kinds, from the frame)", best(lambda: g.raw_feature_maps(fr), 1), None),
+        ("raw_feature_maps (all 5 kinds, points + normals given)",
+         best(lambda: g.raw_feature_maps(fr, points=p, normals=n), 2), None),
+        ("geometry per frame: clean + backproject + normals + raw maps (given)",
+         best(lambda: _per_frame(fr), 2), None),
     ]
-    print(f"frame {fr.name} 640x480, numba threads {numba.get_num_threads()}\n")
+    import os
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"frame {fr.name} 640x480, numba threads {numba.get_num_threads()}, load average {load:.2f}\n")
     print("| stage | shmp ms | numpy twin ms | speed-up |")
     print("| --- | ---: | ---: | ---: |")
     for name, ours, twin in rows:

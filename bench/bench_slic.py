@@ -165,6 +165,11 @@ def timing(frame, repeats=5):
         t0 = time.perf_counter()
         rgbd_slic(frame.rgb, p, n, n_threads=1)
         t_one.append(time.perf_counter() - t0)
+    t_five = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        rgbd_slic(frame.rgb, p, n, n_iter=5)
+        t_five.append(time.perf_counter() - t0)
     t_sk = []
     for _ in range(max(2, repeats // 2)):
         t0 = time.perf_counter()
@@ -177,11 +182,13 @@ def timing(frame, repeats=5):
         t_rgb.append(time.perf_counter() - t0)
     ours, sk = min(t_ours), min(t_sk)
     print(f"\n### Time per 640x480 frame (min of runs; numba threads: {numba.get_num_threads()}, "
-          f"{os.cpu_count()} logical cores)\n")
+          f"{os.cpu_count()} logical cores, load average {os.getloadavg()[0]:.2f})\n")
     print("| method | ms | ratio to skimage 9ch |")
     print("| --- | ---: | ---: |")
     print(f"| rgbd_slic ({numba.get_num_threads()} threads) | {ours * 1e3:.1f} | {ours / sk:.3f} |")
     print(f"| rgbd_slic (1 thread) | {min(t_one) * 1e3:.1f} | {min(t_one) / sk:.3f} |")
+    print(f"| rgbd_slic (n_iter=5, {numba.get_num_threads()} threads) | {min(t_five) * 1e3:.1f} | "
+          f"{min(t_five) / sk:.3f} |")
     print(f"| skimage slic, 9-channel stack | {sk * 1e3:.1f} | 1.000 |")
     print(f"| skimage slic, RGB | {min(t_rgb) * 1e3:.1f} | {min(t_rgb) / sk:.3f} |")
     print(f"\ngoal: rgbd_slic <= 40 ms on 2 cores -> {'met' if ours <= 0.040 else 'not met'} "

@@ -104,6 +104,7 @@ def assign_nb(feat, cen, S, inv_g2, labels, acc):
     zero = np.float32(0.0)
     for v in prange(h):
         best = np.full(w, _BIG, dtype=np.float32)  # finite: fastmath assumes no inf
+        dist = np.empty(w, dtype=np.float32)
         lab = labels[v]
         L = feat[0, v]
         A = feat[1, v]
@@ -150,6 +151,7 @@ def assign_nb(feat, cen, S, inv_g2, labels, acc):
             bs = best[u0:u1 + 1]
             ls = lab[u0:u1 + 1]
             fu0 = np.float32(u0) - cu
+            ds = dist[:n]
             for i in range(n):
                 e0 = Ls[i] - cl
                 e1 = As[i] - ca
@@ -168,7 +170,11 @@ def assign_nb(feat, cen, S, inv_g2, labels, acc):
                 ax = abs(x)
                 r = np.sqrt(one - ax) * (_A0 + ax * (_A1 + ax * (_A2 + ax * _A3)))
                 r = np.float32(_PI - r) if x < zero else r
-                d += (NOs[i] * cno) * (r * r * inv_g2)
+                ds[i] = d + (NOs[i] * cno) * (r * r * inv_g2)
+            # the select in a loop of its own: three streams, so the distance
+            # loop above keeps a single store stream and vectorises cleanly
+            for i in range(n):
+                d = ds[i]
                 b = bs[i]
                 better = d < b
                 bs[i] = d if better else b
@@ -178,25 +184,56 @@ def assign_nb(feat, cen, S, inv_g2, labels, acc):
 
 @njit(cache=True, inline="always")
 def _accumulate_row(feat, lab, v, a):
+    """Add row ``v`` to the per-centre sums, branch-free: the point and
+    normal channels are 0 where their flag is 0 (:func:`features_nb`)."""
     w = lab.shape[0]
-    for u in range(w):
+    L = feat[0, v]
+    A = feat[1, v]
+    B = feat[2, v]
+    X = feat[3, v]
+    Y = feat[4, v]
+    Z = feat[5, v]
+    NX = feat[6, v]
+    NY = feat[7, v]
+    NZ = feat[8, v]
+    PT = feat[9, v]
+    NO = feat[10, v]
+    fv = np.float64(v)
+    # runs of one label are summed in registers and flushed when the label
+    # changes (segments cross a row in runs of tens of pixels)
+    u = 0
+    while u < w:
         k = lab[u]
-        a[k, 0] += 1.0
-        a[k, 1] += feat[0, v, u]
-        a[k, 2] += feat[1, v, u]
-        a[k, 3] += feat[2, v, u]
-        if feat[9, v, u] > 0:
-            a[k, 4] += 1.0
-            a[k, 5] += feat[3, v, u]
-            a[k, 6] += feat[4, v, u]
-            a[k, 7] += feat[5, v, u]
-        if feat[10, v, u] > 0:
-            a[k, 8] += 1.0
-            a[k, 9] += feat[6, v, u]
-            a[k, 10] += feat[7, v, u]
-            a[k, 11] += feat[8, v, u]
-        a[k, 12] += u
-        a[k, 13] += v
+        s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = s11 = 0.0
+        u_start = u
+        while u < w and lab[u] == k:
+            s1 += L[u]
+            s2 += A[u]
+            s3 += B[u]
+            s4 += PT[u]
+            s5 += X[u]
+            s6 += Y[u]
+            s7 += Z[u]
+            s8 += NO[u]
+            s9 += NX[u]
+            s10 += NY[u]
+            s11 += NZ[u]
+            u += 1
+        cnt = np.float64(u - u_start)
+        a[k, 0] += cnt
+        a[k, 1] += s1
+        a[k, 2] += s2
+        a[k, 3] += s3
+        a[k, 4] += s4
+        a[k, 5] += s5
+        a[k, 6] += s6
+        a[k, 7] += s7
+        a[k, 8] += s8
+        a[k, 9] += s9
+        a[k, 10] += s10
+        a[k, 11] += s11
+        a[k, 12] += cnt * (u_start + u - 1) / 2.0  # sum of u_start..u-1
+        a[k, 13] += cnt * fv
 
 
 def assign_np(feat, cen, S, inv_g2, labels):

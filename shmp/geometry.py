@@ -550,17 +550,30 @@ def rgb_to_lab(rgb):
 # --------------------------------------------------------------------------
 # raw feature maps for HMP
 # --------------------------------------------------------------------------
-def _fill_nearest(a, fallback):
-    """Replace NaN pixels of an HxWxC map by the nearest finite pixel's value."""
-    bad = ~np.all(np.isfinite(a), axis=2)
+def _fill_nearest(a, fallback, cache=None):
+    """Replace NaN pixels of an HxWxC map by the nearest finite pixel's value.
+
+    ``cache`` (a list) keeps ``(bad mask, nearest indices)`` pairs so that
+    maps with the same missing pixels share one distance transform.
+    """
+    bad = np.isnan(a).any(axis=2) if a.shape[2] > 1 else np.isnan(a[..., 0])
     if not bad.any():
         return a
     if bad.all():
         out = np.empty_like(a)
         out[...] = np.asarray(fallback, dtype=a.dtype)
         return out
-    iv, iu = _gk.nearest_valid_nb(~bad)  # exact Euclidean nearest (scipy's EDT indices, 10x faster)
-    return a[iv, iu]
+    for mask, idx in (cache or ()):
+        if np.array_equal(mask, bad):
+            iv, iu = idx
+            break
+    else:
+        iv, iu = _gk.nearest_valid_nb(~bad)  # exact Euclidean nearest, as scipy's EDT indices
+        if cache is not None:
+            cache.append((bad, (iv, iu)))
+    out = a.copy()
+    out[bad] = a[iv[bad], iu[bad]]
+    return out
 
 
 def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=None,
@@ -575,7 +588,9 @@ def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=Non
     points, normals : ndarray of float32, shape (H, W, 3), optional
         Precomputed :func:`backproject` of the cleaned depth and
         :func:`surface_normals` (e.g. shared with superpixels); computed
-        here when omitted.
+        here when omitted. With ``points`` given the depth is not cleaned
+        again: the ``depth`` map is ``points[..., 2]`` (which is the
+        cleaned depth :func:`backproject` was given).
     normal_window, curvature_window : int, default 11
     curvature_scale : float, default :data:`CURVATURE_SCALE` (0.01 m)
 
@@ -601,9 +616,17 @@ def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=Non
     Raises
     ------
     FrameError
-        If ``frame`` is not a :class:`~shmp.data.frame.Frame`.
+        If ``frame`` is not a :class:`~shmp.data.frame.Frame`, or
+        ``points`` / ``normals`` do not match it.
     ConfigError
         If a kind is unknown.
+
+    Notes
+    -----
+    Every geometric quantity is computed once: the cleaned depth, points
+    and normals are shared by the maps (and may be shared with the
+    superpixels through ``points`` / ``normals``), and maps with the same
+    missing pixels share one nearest-pixel transform.
     """
     if not isinstance(frame, Frame):
         raise FrameError(None, f"raw_feature_maps needs a Frame, got {type(frame).__name__}")
@@ -619,19 +642,29 @@ def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=Non
         out["gray"] = rgb_to_gray(frame.rgb)[..., None]
     if not need_geo:
         return {k: out[k] for k in kinds}
-    filled = None
-    if "depth" in kinds or points is None:
-        filled, _ = clean_depth(frame.depth)
-    if "depth" in kinds:
-        out["depth"] = _fill_nearest(filled[..., None], 0.0)
     if points is None:
+        filled, _ = clean_depth(frame.depth)
         points = backproject(filled, frame.intrinsics)
+    else:
+        points = _check_points(points)
+        if points.shape[:2] != frame.shape:
+            raise FrameError(None, f"points {points.shape} do not match the frame {frame.shape}")
+        filled = points[..., 2]  # backproject keeps Z = the cleaned depth
+    if normals is not None:
+        normals = _check_points(normals, "normals")
+        if normals.shape != points.shape:
+            raise FrameError(None, f"normals {normals.shape} do not match points {points.shape}")
+    cache = []
+    if "depth" in kinds:
+        out["depth"] = _fill_nearest(filled[..., None], 0.0, cache)
     if ("normal" in kinds or "curvature" in kinds) and normals is None:
         normals = surface_normals(points, window=normal_window)
     if "normal" in kinds:
-        out["normal"] = _fill_nearest(np.asarray(normals, dtype=np.float32), (0.0, 0.0, -1.0))
+        out["normal"] = _fill_nearest(normals, (0.0, 0.0, -1.0), cache)
     if "curvature" in kinds:
         k1, k2 = principal_curvatures(points, normals, window=curvature_window)
-        c = np.stack([np.tanh(k1 * curvature_scale), np.tanh(k2 * curvature_scale)], axis=2)
-        out["curvature"] = _fill_nearest(c.astype(np.float32), 0.0)
+        c = np.empty(k1.shape + (2,), dtype=np.float32)
+        c[..., 0] = np.tanh(k1 * np.float32(curvature_scale))
+        c[..., 1] = np.tanh(k2 * np.float32(curvature_scale))
+        out["curvature"] = _fill_nearest(c, 0.0, cache)
     return {k: np.ascontiguousarray(out[k], dtype=np.float32) for k in kinds}

@@ -428,7 +428,13 @@ def region_adjacency(labels, points=None, lab=None, normals=None):
     diff = a != b
     i = np.minimum(a[diff], b[diff])
     j = np.maximum(a[diff], b[diff])
-    key, counts = np.unique(i * n + j, return_counts=True)
+    key = i * n + j
+    if n * n <= 4 * key.size + 4096:  # a dense count is O(N); sorting is O(N log N)
+        dense = np.bincount(key, minlength=n * n)
+        key = np.flatnonzero(dense)
+        counts = dense[key]
+    else:
+        key, counts = np.unique(key, return_counts=True)
     edges = np.stack([key // n, key % n], axis=1).astype(np.int32) if n else np.zeros((0, 2), np.int32)
     flat = lb.ravel()
     n_pixels = np.bincount(flat, minlength=n).astype(np.int64)

@@ -67,9 +67,9 @@ def test_binary_problem_matches_sklearn_and_sigmoid():
     rng = np.random.default_rng(3)
     X, y = _blobs(rng, 50, [[0.0], [2.0]])
     y = np.where(y == 1, 2, 0)
-    clf = SuperpixelClassifier(random_state=0).fit(X, y)
+    clf = SuperpixelClassifier(C=1.0, random_state=0).fit(X, y)
     Xs = StandardScaler().fit_transform(X)
-    ref = LinearSVC(class_weight="balanced", dual="auto", max_iter=2000, tol=1e-4,
+    ref = LinearSVC(C=1.0, class_weight="balanced", dual="auto", max_iter=2000, tol=1e-4,
                     random_state=0).fit(Xs, y)  # primal solver (n > d)
     d = ref.decision_function(Xs)
     P = clf.predict_proba(X)

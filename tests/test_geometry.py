@@ -411,6 +411,11 @@ def test_raw_feature_maps_on_real_frame(real_sample_dir):
     sub = g.raw_feature_maps(frame, kinds=("gray", "normal"))
     assert tuple(sub) == ("gray", "normal")
     np.testing.assert_array_equal(sub["normal"], maps["normal"])
+    # geometry given once (as the pipeline shares it with the superpixels): same maps
+    p = g.backproject(filled, frame.intrinsics)
+    given = g.raw_feature_maps(frame, points=p, normals=g.surface_normals(p))
+    for kind in g.RAW_FEATURE_KINDS:
+        np.testing.assert_array_equal(given[kind], maps[kind])
 
 
 def test_bad_input_raises():
@@ -428,6 +433,28 @@ def test_bad_input_raises():
         g.raw_feature_maps(np.zeros((4, 4)))
     with pytest.raises(ConfigError):
         g.raw_feature_maps(Frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), K), kinds=("hha",))
+    p = g.backproject(np.ones((8, 8), np.float32), K)
+    n = g.surface_normals(p, window=3)
+    with pytest.raises(ConfigError):
+        g.principal_curvatures(p, n, method="monge")
+    with pytest.raises(ConfigError):
+        g.principal_curvatures(p, n, window=5, step=3)
+    with pytest.raises(FrameError):
+        g.raw_feature_maps(Frame(np.zeros((4, 4, 3), np.uint8), np.ones((4, 4), np.float32), K), points=p)
+
+
+def test_nearest_valid_kernel_matches_scipy_edt():
+    rng = np.random.default_rng(13)
+    for density in (0.01, 0.3, 0.95):
+        valid = rng.random((37, 53)) < density
+        valid[5:20, 10:40] = False  # a wide hole
+        valid[0, 0] = True
+        iv, iu = gk.nearest_valid_nb(valid)
+        jv, ju = gk.nearest_valid_np(valid)
+        assert np.all(valid[iv, iu])
+        vv, uu = np.mgrid[:37, :53]
+        # the same (exact Euclidean) distance; the pixel itself may differ on ties
+        np.testing.assert_array_equal((iv - vv) ** 2 + (iu - uu) ** 2, (jv - vv) ** 2 + (ju - uu) ** 2)
 
 
 def test_normals_box_kernel_matches_eigh():

@@ -44,6 +44,56 @@ _BLOCK = 256
 
 
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _argmax_abs(a):
+    """(max |a_k|, first k attaining it), by four independent chains."""
+    K = a.shape[0]
+    b0 = abs(a[0])
+    b1 = b0
+    b2 = b0
+    b3 = b0
+    i0 = 0
+    i1 = 0
+    i2 = 0
+    i3 = 0
+    k = 1
+    while k + 4 <= K:
+        v0 = abs(a[k])
+        v1 = abs(a[k + 1])
+        v2 = abs(a[k + 2])
+        v3 = abs(a[k + 3])
+        if v0 > b0:
+            b0 = v0
+            i0 = k
+        if v1 > b1:
+            b1 = v1
+            i1 = k + 1
+        if v2 > b2:
+            b2 = v2
+            i2 = k + 2
+        if v3 > b3:
+            b3 = v3
+            i3 = k + 3
+        k += 4
+    while k < K:
+        v0 = abs(a[k])
+        if v0 > b0:
+            b0 = v0
+            i0 = k
+        k += 1
+    # merge: largest value, ties to the smallest index
+    if b1 > b0 or (b1 == b0 and i1 < i0):
+        b0 = b1
+        i0 = i1
+    if b2 > b0 or (b2 == b0 and i2 < i0):
+        b0 = b2
+        i0 = i2
+    if b3 > b0 or (b3 == b0 and i3 < i0):
+        b0 = b3
+        i0 = i3
+    return b0, i0
+
+
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
 def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, gamma, I,
              idx_out, coef_out):
     """Batch-OMP for one signal (Rubinstein et al. 2008, Algorithm 3).
@@ -66,20 +116,9 @@ def _omp_one(a0, G, xnorm2, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, ga
         T = 0
     while n < T:
         # atom selection: largest |correlation| (selected atoms hold alpha = 0)
-        best = abs(alpha[0])
-        for k in range(1, K):
-            v = abs(alpha[k])
-            if v > best:
-                best = v
+        best, lam = _argmax_abs(alpha)
         if not float(best) * float(best) > thr:
             break  # residual ~ 0 (or zero signal)
-        lam = -1
-        for k in range(K):
-            if abs(alpha[k]) == best:
-                lam = k
-                break
-        if lam < 0:
-            break
         dup = False
         for j in range(n):
             if I[j] == lam:
@@ -176,18 +215,26 @@ def _workspace(K, T, dtype):
 
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
 def _correlate(x, DT, a0):
-    """a0 = D x and ||x||^2 (float64) for one short signal; DT is (p, K)."""
-    K = DT.shape[1]
-    for k in range(K):
+    """a0 = D x and ||x||^2 (float64) for one short signal; DT is (p, Kp), Kp >= K."""
+    Kp = DT.shape[1]
+    for k in range(Kp):
         a0[k] = 0.0
     xn = 0.0
     for f in range(x.shape[0]):
         v = x[f]
         xn += float(v) * float(v)
         row = DT[f]
-        for k in range(K):
+        for k in range(Kp):
             a0[k] += v * row[k]
     return xn
+
+
+def padded_dt(D):
+    """``D.T`` as a C-contiguous (p, Kp) array, Kp = K rounded up to 8 (zero columns)."""
+    K, p = D.shape
+    DT = np.zeros((p, -(-K // 8) * 8), dtype=D.dtype)
+    DT[:, :K] = D.T
+    return DT
 
 
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
@@ -216,19 +263,14 @@ def _omp_gram_compact_par(alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, c
                     eps, piv_tol, idx_out, coef_out)
 
 
-@njit(cache=True, nogil=True, fastmath=True)
-def _omp_gram_compact_ser(alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, coef_out):
-    _gram_block(0, alpha0.shape[0], alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out,
-                coef_out)
-
-
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _direct_block(lo, hi, X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out):
-    K = DT.shape[1]
-    a0 = np.empty(K, dtype=X.dtype)
+    K = G.shape[0]
+    a0p = np.zeros(DT.shape[1], dtype=X.dtype)
+    a0 = a0p[:K]
     alpha, W, Lc, L, invd, rhs, gamma, I = _workspace(K, T, X.dtype)
     for i in range(lo, hi):
-        xn = _correlate(X[i], DT, a0)
+        xn = _correlate(X[i], DT, a0p)
         xnorm2[i] = xn
         _omp_one(a0, G, xn, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, gamma, I,
                  idx_out[i], coef_out[i])
@@ -248,22 +290,28 @@ def _omp_direct_compact_par(X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coe
                       xnorm2, idx_out, coef_out)
 
 
-@njit(cache=True, nogil=True, fastmath=True)
-def _omp_direct_compact_ser(X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out):
-    _direct_block(0, X.shape[0], X, DT, G, T, tol, eps, piv_tol, xnorm2, idx_out, coef_out)
-
-
 def omp_work(n_signals, n_features, n_atoms, n_nonzero):
     """Rough multiply-add count of coding ``n_signals`` (chooses serial/parallel)."""
     return n_signals * (n_features * n_atoms + n_nonzero * (n_nonzero + 4) * n_atoms)
 
 
-def _run(par, ser, work, *args):
-    if work < SERIAL_WORK or numba.get_num_threads() == 1:
-        ser(*args)
+def _run(kernel, work, *args):
+    """Run a parallel kernel, on one thread when ``work`` is small.
+
+    (A parfor kernel on one thread beats a plain serial one: its outlined
+    loop body gets no-alias arguments.) Blocks are handed out dynamically so a
+    thread slowed by other load does not hold the others back.
+    """
+    if work < SERIAL_WORK:
+        old = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            kernel(*args)
+        finally:
+            numba.set_num_threads(old)
     else:
         with numba.parallel_chunksize(1):
-            par(*args)
+            kernel(*args)
 
 
 def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=False):
@@ -284,8 +332,8 @@ def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=
         idx.fill(-1)
         coef.fill(0)
     else:
-        _run(_omp_direct_compact_par, _omp_direct_compact_ser, omp_work(n, p, D.shape[0], T),
-             X, np.ascontiguousarray(D.T), G, T, -1.0 if tol is None else float(tol), eps,
+        _run(_omp_direct_compact_par, omp_work(n, p, D.shape[0], T),
+             X, padded_dt(D), G, T, -1.0 if tol is None else float(tol), eps,
              piv_tol, xnorm2, idx, coef)
     return (idx, coef, xnorm2) if return_norms else (idx, coef)
 
@@ -326,7 +374,7 @@ def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None, X=Non
         xnorm2 = np.ascontiguousarray(xnorm2, dtype=np.float64)
     else:
         Xa = X
-    _run(_omp_gram_compact_par, _omp_gram_compact_ser, omp_work(n, 0, K, T),
+    _run(_omp_gram_compact_par, omp_work(n, 0, K, T),
          alpha0, Xa, G, xnorm2, T, -1.0 if tol is None else float(tol), eps, piv_tol, idx, coef)
     return idx, coef
 
