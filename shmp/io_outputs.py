@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import LABEL_NAMES, N_CLASSES
+from shmp.data.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
 from shmp.errors import ShmpError
 
 __all__ = [
@@ -41,29 +41,6 @@ __all__ = [
     "read_ply",
     "write_parts_json",
 ]
-
-try:  # one colour table for the whole project, if the report module defines it
-    from shmp.experiments.report import LABEL_COLORS as _COLORS  # type: ignore
-except Exception:  # noqa: BLE001 - module absent or not importable yet
-    _COLORS = None
-
-if _COLORS is None:
-    #: RGB colour of each label id (background black), used by every figure.
-    LABEL_COLORS = np.array(
-        [
-            [0, 0, 0],        # background
-            [230, 25, 75],    # grasp: red
-            [255, 225, 25],   # cut: yellow
-            [60, 180, 75],    # scoop: green
-            [0, 130, 200],    # contain: blue
-            [245, 130, 48],   # pound: orange
-            [145, 30, 180],   # support: purple
-            [70, 240, 240],   # wrap-grasp: cyan
-        ],
-        dtype=np.uint8,
-    )
-else:
-    LABEL_COLORS = np.asarray(_COLORS, dtype=np.uint8).reshape(N_CLASSES, 3)
 
 #: Output file name suffixes per frame stem.
 OUTPUT_SUFFIXES = {
@@ -96,7 +73,8 @@ def colorize_labels(labels) -> np.ndarray:
     return LABEL_COLORS[_check_labels(labels)]
 
 
-def overlay_labels(rgb, labels, alpha: float = 0.55, legend: bool = True) -> np.ndarray:
+def overlay_labels(rgb, labels, alpha: float = 0.55, legend: bool = True,
+                   dim_background: float = 0.0) -> np.ndarray:
     """Blend the label colours over ``rgb``; background pixels keep the image.
 
     Parameters
@@ -108,6 +86,9 @@ def overlay_labels(rgb, labels, alpha: float = 0.55, legend: bool = True) -> np.
     legend : bool
         Draw a legend box (colour swatch and name of each label present) in
         the top-left corner when the image is at least 96 px wide.
+    dim_background : float
+        Fraction by which background pixels are darkened (0 keeps them), so
+        the labelled parts stand out.
 
     Returns
     -------
@@ -117,9 +98,12 @@ def overlay_labels(rgb, labels, alpha: float = 0.55, legend: bool = True) -> np.
     rgb = np.asarray(rgb)
     if rgb.dtype != np.uint8 or rgb.shape != labels.shape + (3,):
         raise ValueError(f"rgb must be uint8 of shape {labels.shape + (3,)}, got {rgb.dtype} {rgb.shape}")
+    if not (0 <= alpha <= 1 and 0 <= dim_background <= 1):
+        raise ValueError("alpha and dim_background must lie in [0, 1]")
     out = rgb.astype(np.float32)
     fg = labels > 0
     out[fg] = (1 - alpha) * out[fg] + alpha * LABEL_COLORS[labels[fg]]
+    out[~fg] *= 1 - dim_background
     out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
     present = [int(k) for k in np.unique(labels) if k > 0]
     h, w = labels.shape

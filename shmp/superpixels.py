@@ -374,10 +374,9 @@ class RegionGraph:
 
 
 def _segment_mean(lab_flat, n, values):
-    v = np.asarray(values, dtype=np.float64).reshape(len(lab_flat), -1)
-    ok = np.all(np.isfinite(v), axis=1)
-    cnt = np.bincount(lab_flat[ok], minlength=n).astype(np.float64)
-    out = np.stack([np.bincount(lab_flat[ok], v[ok, c], minlength=n) for c in range(v.shape[1])], axis=1)
+    v = np.asarray(values)
+    v = np.ascontiguousarray(v.reshape(len(lab_flat), -1), dtype=v.dtype if v.dtype == np.float32 else np.float64)
+    cnt, out = _sk.segment_sums_nb(lab_flat, v, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = out / cnt[:, None]
     out[cnt == 0] = np.nan

@@ -16,7 +16,7 @@ from shmp.data.dataset import UMDDataset
 from shmp.data.inspect import format_summary, summarize
 from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
 from shmp.data.splits import category_affordances, load_split, tool_names
-from shmp.errors import ConfigError, DataError, FrameError, ShmpError
+from shmp.errors import ConfigError, DataError, FrameError
 
 
 # --------------------------------------------------------------------------- helpers

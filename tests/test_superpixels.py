@@ -177,3 +177,15 @@ def test_bad_input_raises():
         sp.rgbd_slic(rgb, p, n, beta=-1)
     with pytest.raises(FrameError):
         sp.region_adjacency(np.zeros((3, 3), np.float32))
+
+
+def test_segment_sums_kernel_matches_bincount():
+    rng = np.random.default_rng(3)
+    lab = rng.integers(0, 17, 500)
+    vals = rng.normal(size=(500, 3)).astype(np.float32)
+    vals[rng.random(500) < 0.1, rng.integers(0, 3)] = np.nan  # rows with a NaN are left out
+    for v in (vals, vals.astype(np.float64)):
+        c1, s1 = sk.segment_sums_nb(lab, v, 20)
+        c2, s2 = sk.segment_sums_np(lab, v, 20)
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_allclose(s1, s2, rtol=1e-12, atol=1e-12)

@@ -19,7 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 

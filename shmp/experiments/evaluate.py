@@ -18,7 +18,6 @@ import numpy as np
 
 from shmp.data.dataset import UMDDataset
 from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import AFFORDANCES
 from shmp.errors import DataError, FrameError
 from shmp.experiments.protocol import Evaluation
 

@@ -31,7 +31,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import AFFORDANCES, BACKGROUND, LABEL_NAMES, N_CLASSES
+from shmp.data.labels import AFFORDANCES, BACKGROUND, LABEL_COLORS, LABEL_NAMES, N_CLASSES
+from shmp.io_outputs import colorize_labels
+from shmp.io_outputs import overlay_labels as _overlay
 from shmp.errors import ConfigError
 
 __all__ = [
@@ -54,21 +56,6 @@ __all__ = [
     "write_markdown",
     "write_csv",
 ]
-
-_COLOR_BY_NAME = {
-    # chosen to stand out on the blue boards of the UMD captures
-    "background": (0, 0, 0),
-    "grasp": (230, 25, 75),        # red
-    "cut": (255, 215, 0),          # yellow
-    "scoop": (60, 190, 75),        # green
-    "contain": (240, 50, 230),     # magenta
-    "pound": (245, 130, 48),       # orange
-    "support": (165, 105, 45),     # brown
-    "wrap-grasp": (70, 230, 240),  # cyan
-}
-#: RGB colour (uint8) of each label id, shape (8, 3); background black.
-LABEL_COLORS: np.ndarray = np.array([_COLOR_BY_NAME[n] for n in LABEL_NAMES], dtype=np.uint8)
-LABEL_COLORS.setflags(write=False)
 
 #: Raw features the thesis calls "Appearance" and "Geometry" (section 2.7.2).
 APPEARANCE_FEATURES: tuple[str, ...] = ("rgb", "gray", "grayscale", "appearance")
@@ -110,40 +97,16 @@ def _check_label_map(labels, name="labels") -> np.ndarray:
     return labels
 
 
-def colorize_labels(labels) -> np.ndarray:
-    """An (H, W, 3) uint8 image of a label map in :data:`LABEL_COLORS`."""
-    return LABEL_COLORS[_check_label_map(labels)]
-
-
 def overlay_labels(rgb, labels, alpha: float = 0.6, dim_background: float = 0.35) -> np.ndarray:
-    """Blend label colours over an RGB image.
+    """Label colours over an RGB image, background dimmed, no legend (for figures).
 
-    Parameters
-    ----------
-    rgb : ndarray of uint8, shape (H, W, 3)
-    labels : ndarray of int, shape (H, W)
-        Label ids; background pixels keep the image colour.
-    alpha : float, default 0.6
-        Opacity of the label colours.
-    dim_background : float, default 0.35
-        Fraction by which background pixels are darkened (0 keeps them), so
-        the labelled parts stand out.
-
-    Returns
-    -------
-    ndarray of uint8, shape (H, W, 3)
+    :func:`shmp.io_outputs.overlay_labels` with the figure defaults.
     """
-    rgb = np.asarray(rgb)
-    labels = _check_label_map(labels)
-    if rgb.shape != labels.shape + (3,) or rgb.dtype != np.uint8:
-        raise ConfigError(f"rgb must be uint8 of shape {labels.shape + (3,)}, got {rgb.dtype} {rgb.shape}")
-    if not (0 <= alpha <= 1 and 0 <= dim_background <= 1):
-        raise ConfigError("alpha and dim_background must lie in [0, 1]")
-    img = rgb.astype(np.float32)
-    fg = labels != BACKGROUND
-    col = LABEL_COLORS[labels].astype(np.float32)
-    out = np.where(fg[..., None], (1 - alpha) * img + alpha * col, (1 - dim_background) * img)
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    _check_label_map(labels)
+    try:
+        return _overlay(rgb, labels, alpha=alpha, legend=False, dim_background=dim_background)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _legend_handles(ids):

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,7 @@ from tqdm.auto import tqdm
 
 from shmp.data.dataset import UMDDataset
 from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import AFFORDANCES, LABEL_NAMES
+from shmp.data.labels import AFFORDANCES
 from shmp.errors import ConfigError, DataError, FrameError
 from shmp.experiments.cache import ArrayStore, config_key, default_cache_dir, frame_key
 from shmp.experiments.protocol import Evaluation

@@ -251,8 +251,8 @@ def _gram_block(lo, hi, alpha0, X, G, xnorm2, T, tol, eps, piv_tol, idx_out, coe
     for i in range(lo, hi):
         if X.shape[0]:
             xnorm2[i] = _sq_norm(X[i])
-        _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs,
-                 gamma, I, idx_out[i], coef_out[i])
+        _omp_one(alpha0[i], G, xnorm2[i], T, tol, eps, piv_tol, alpha, W, Lc, L, invd,
+                 rhs, gamma, I, idx_out[i], coef_out[i])
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
