@@ -45,5 +45,10 @@ bench: venv
 	$(PY) -m pip install -q spams-bin || echo "spams-bin not installable here: benchmarks run without it"
 	$(PY) bench/run_all.py
 
+# the model shipped in shmp/models/ (same data and seed, same bytes)
+default-model: data_synth/demo/manifest.json
+	$(SHMP) train --data data_synth/demo --split category_split --features all --preset demo \
+	    --seed 0 --jobs $(JOBS) --out shmp/models/default.npz
+
 clean:
 	rm -rf demo experiments/runs .cache

@@ -357,7 +357,9 @@ def _task(model_path, item, out_dir, intrinsics, proba_dtype):
 # ---------------------------------------------------------------------------
 def add_predict_arguments(parser) -> None:
     """Options of ``shmp predict``."""
-    parser.add_argument("--model", required=True, metavar="MODEL", help="model file from shmp train")
+    parser.add_argument("--model", default=None, metavar="MODEL",
+                        help="model file from shmp train (default: the model shipped with shmp, "
+                             "trained on the synthetic demo data)")
     parser.add_argument("--input", required=True, nargs="+", metavar="PATH",
                         help="UMD dataset folders, folders of RGB-D pairs, or RGB files")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -374,8 +376,10 @@ def run_predict(args) -> int:
     """Batch inference; see the module docstring for inputs, outputs and exit codes."""
     from tqdm.auto import tqdm
 
-    from shmp.model import SHMP
+    from shmp.model import SHMP, default_model_path
 
+    if args.model is None:
+        args.model = str(default_model_path())
     if not Path(args.model).is_file():
         SHMP.load(args.model)  # raises ModelFileError naming the file (exit 2 via the CLI)
     model_path = str(Path(args.model).resolve())

@@ -187,6 +187,20 @@ def _data_manifest(frames) -> dict:
     return m
 
 
+#: The model shipped with shmp (``make default-model``): All + CRF, demo
+#: HMP preset, trained on the training tools of ``category_split`` of the
+#: synthetic demo dataset (seed 0).
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "default.npz"
+
+
+def default_model_path() -> Path:
+    """Path of the shipped default model; :class:`ModelFileError` if it is absent."""
+    if not DEFAULT_MODEL.is_file():
+        raise ModelFileError(DEFAULT_MODEL, "the default model is not installed; build it with "
+                                            "`make default-model` or pass --model")
+    return DEFAULT_MODEL
+
+
 class SHMP(BaseEstimator):
     """Superpixel hierarchical matching pursuit for tool-part affordances.
 
