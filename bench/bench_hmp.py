@@ -8,7 +8,9 @@ on what the atoms learned. The raw maps come from a real 640x480 RGB capture
 (``shmp/data/samples_rgb``) with a synthetic depth (a tilted plane with a
 bump), through :func:`shmp.geometry.raw_feature_maps`; superpixels are a
 regular grid of about 300 cells (the thesis's average). Peak memory is the
-tracemalloc peak of Python/numpy allocations during ``encode``. The budget
+tracemalloc peak of Python/numpy allocations during ``encode`` (the kernels'
+per-thread block buffers, at most a few MB each, are not traced). The tiny
+preset row codes the same maps resized to 160x120. The budget
 line compares with the whole S-HMP inference goal of 1 s per frame on 2 cores.
 """
 
@@ -77,19 +79,23 @@ def main():
     print("| preset | kinds | features | encode time (s) | CPU time, both cores (s) | peak memory (MB) "
           "| share of 1 s/frame |")
     print("|---|---|---:|---:|---:|---:|---:|")
-    for preset in ("demo", "thesis"):
+    small = {k: np.ascontiguousarray(cv2.resize(v, (160, 120), interpolation=cv2.INTER_AREA).reshape(120, 160, -1))
+             for k, v in maps.items()}
+    seg_small = ((np.arange(120)[:, None] * 15 // 120) * 20 + (np.arange(160)[None, :] * 20 // 160)).astype(np.int64)
+    cases = [("tiny", "160x120", small, seg_small)] + [(p, f"{W}x{H}", maps, seg) for p in ("demo", "thesis")]
+    for preset, size, mp, sg in cases:
         for kinds in (ALL, EVERY):
             enc = _encoder(preset, kinds, channels)
-            small = {k: v[:64, :64] for k, v in maps.items()}
-            enc.encode(small, seg[:64, :64])  # compile
+            enc.encode({k: v[:64, :64] for k, v in mp.items()}, sg[:64, :64])  # compile
+            enc.encode(mp, sg)  # warm up
             tracemalloc.start()
             t, c = time.perf_counter(), time.process_time()
-            X = enc.encode(maps, seg)
+            X = enc.encode(mp, sg)
             dt, cpu = time.perf_counter() - t, time.process_time() - c
             peak = tracemalloc.get_traced_memory()[1] / 2**20
             tracemalloc.stop()
             name = "All (gray, depth, normal, curvature)" if kinds == ALL else "every kind (5)"
-            print(f"| {preset} | {name} | {X.shape[1]:,} | {dt:.2f} | {cpu:.2f} | {peak:.0f} | {dt:.0%} |")
+            print(f"| {preset} ({size}) | {name} | {X.shape[1]:,} | {dt:.3f} | {cpu:.3f} | {peak:.0f} | {dt:.0%} |")
     print("\nS-HMP inference also runs geometry, SLIC, the SVM and the CRF; a 1 s/frame total "
           "leaves this stage roughly 0.5 s.")
 

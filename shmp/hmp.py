@@ -62,8 +62,10 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from sklearn.base import BaseEstimator, TransformerMixin
@@ -72,6 +74,7 @@ from tqdm.auto import tqdm
 
 from . import _hmp_kernels
 from .errors import ConfigError, ModelFileError
+from .sparse import _kernels as _sparse_kernels
 from .sparse.ksvd import Reservoir, ksvd
 from .sparse.omp import _batch_omp_compact_checked, _numba_threads
 
@@ -79,8 +82,6 @@ __all__ = ["LayerConfig", "HMPConfig", "PRESETS", "get_preset", "HMPEncoder"]
 
 _STATE_FORMAT = "shmp.hmp.HMPEncoder"
 _STATE_VERSION = 1
-#: positions coded per band (bounds memory of patches and correlations)
-_BAND_POSITIONS = 16384
 
 
 # --------------------------------------------------------------------------- config
@@ -226,9 +227,9 @@ PRESETS: dict[str, HMPConfig] = {
         upper_crop=128, crops_per_frame=4,
     ),
     "demo": HMPConfig(
-        layer1=LayerConfig(5, 24, 3, pool_size=2, stride=2, n_atoms_multi=48, n_samples=200_000, n_iter=8),
-        layer2=LayerConfig(4, 128, 4, pool_size=2, stride=2, n_samples=20_000, n_iter=8),
-        layer3=LayerConfig(3, 128, 4, pool_size=None, n_samples=10_000, n_iter=8),
+        layer1=LayerConfig(5, 24, 3, pool_size=2, stride=2, n_atoms_multi=48, n_samples=200_000, n_iter=5),
+        layer2=LayerConfig(4, 128, 4, pool_size=2, stride=2, n_samples=20_000, n_iter=5),
+        layer3=LayerConfig(3, 128, 4, pool_size=None, n_samples=10_000, n_iter=5),
         upper_crop=128, crops_per_frame=3,
     ),
     "tiny": HMPConfig(
@@ -278,43 +279,43 @@ def _windows(inp, s, st):
 
 
 class _Dict:
-    """A dictionary ready for coding: atoms, Gram, sparsity."""
+    """A dictionary ready for coding: atoms, Gram, sparsity, padded transpose."""
 
-    __slots__ = ("D", "G", "T")
+    __slots__ = ("D", "G", "T", "DT")
 
     def __init__(self, D, T):
         self.D = np.ascontiguousarray(D, dtype=np.float32)
         self.G = self.D @ self.D.T
         self.T = int(min(T, self.D.shape[0]))
+        self.DT = np.ascontiguousarray(self.D.T)
 
 
 def _code_layer(inp, s, st, dic: _Dict, first, min_norm, q, seg_grid, n_seg, extra, n_jobs):
     """Code every patch of ``inp`` and max-pool |codes| into cells and segments.
 
+    One kernel pass over the whole position grid cuts, preprocesses and codes
+    the patches block by block (:func:`shmp._hmp_kernels.code_patches`; only
+    the compact codes of the grid are held), then one pass pools them.
+
     Returns (pooled (ph//q, pw//q, K) float32 or None, seg_out (n_seg, K) or None).
     """
-    h, w, C = inp.shape
+    h, w = inp.shape[:2]
     K = dic.D.shape[0]
     ph, pw = _positions(h, w, s, st)
     pooled = np.zeros((ph // q, pw // q, K) if q else (0, 0, K), dtype=np.float32)
     seg_out = np.zeros((n_seg, K) if seg_grid is not None else (0, K), dtype=np.float32)
     if ph == 0 or pw == 0:
         return (pooled if q else None), (seg_out if seg_grid is not None else None)
-    win = _windows(inp, s, st)
-    nb = max(1, _BAND_POSITIONS // pw)
-    if q:
-        nb = max(q, (nb // q) * q)
-    empty_seg = np.empty(0, dtype=np.int32)
-    for r0 in range(0, ph, nb):
-        band = win[r0:r0 + nb]
-        X = _preprocess(band.reshape((-1,) + band.shape[2:]), first, min_norm)
-        idx, coef = _batch_omp_compact_checked(X, dic.D, dic.G, dic.T, n_jobs=n_jobs)
-        segb = (np.ascontiguousarray(seg_grid[r0:r0 + nb].ravel()) if seg_grid is not None
-                else empty_seg)
-        _hmp_kernels.pool_band(idx, coef, r0, pw, q or 0, pooled, segb, seg_out)
+    inp = np.ascontiguousarray(inp, dtype=np.float32)
+    with _numba_threads(n_jobs):
+        idx, coef = _hmp_kernels.code_patches(inp, s, st, 0, ph, pw, first, min_norm,
+                                              dic.DT, dic.G, dic.T)
+        segb = (np.ascontiguousarray(seg_grid.ravel()) if seg_grid is not None
+                else np.empty(0, dtype=np.int32))
+        _hmp_kernels.pool_band(idx, coef, 0, pw, q or 0, pooled, segb, seg_out)
     if seg_grid is not None and extra is not None and len(extra[0]):
         pos, segs = extra
-        X = _preprocess(win[pos // pw, pos % pw], first, min_norm)
+        X = _preprocess(_windows(inp, s, st)[pos // pw, pos % pw], first, min_norm)
         idx, coef = _batch_omp_compact_checked(X, dic.D, dic.G, dic.T, n_jobs=n_jobs)
         dummy = np.zeros((0, 0, K), dtype=np.float32)
         _hmp_kernels.pool_band(idx, coef, 0, max(1, len(pos)), 0, dummy,
@@ -344,14 +345,7 @@ def _segment_grid(labels, n_seg, origin, step, ph, pw, centroids):
 
 
 def _centroids(labels, n_seg):
-    H, W = labels.shape
-    flat = labels.ravel()
-    cnt = np.bincount(flat, minlength=n_seg).astype(np.float64)
-    yy, xx = np.divmod(np.arange(H * W, dtype=np.float64), W)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cy = np.bincount(flat, weights=yy, minlength=n_seg) / cnt
-        cx = np.bincount(flat, weights=xx, minlength=n_seg) / cnt
-    return np.nan_to_num(cy), np.nan_to_num(cx), cnt > 0
+    return _hmp_kernels.centroids(labels, n_seg)
 
 
 def _geometry(cfg: HMPConfig):
@@ -561,7 +555,8 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
                 maps = _as_maps(item, kinds)
                 arrays = {k: _get_map(maps, k, channels[k]) for k in kinds}
                 self._offer_frame(arrays, li, reservoirs, crop_rng)
-            for i, k in enumerate(kinds):
+            samples = {}
+            for k in kinds:
                 res = reservoirs[k]
                 if res.seen == 0:
                     raise ConfigError(
@@ -569,12 +564,16 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
                         f"layer's receptive field")
                 S = res.sample()
                 S = S[np.einsum("ij,ij->i", S, S) > 0]
-                if S.shape[0] == 0:
-                    S = res.sample()  # all flat: learn from zeros (random atoms)
+                samples[k] = S if S.shape[0] else res.sample()  # all flat: learn from zeros
+
+            def learn(k, n_jobs, li=li, L=L, seed=int(seed_ksvd), samples=samples):
                 n_atoms = L.atoms_for(channels[k]) if li == 0 else L.n_atoms
-                D, _ = ksvd(S, n_atoms, L.n_nonzero_coefs, n_iter=L.n_iter,
-                            random_state=int(seed_ksvd) + i, n_jobs=self.n_jobs)
-                self.dictionaries_[(k, li + 1)] = np.ascontiguousarray(D, dtype=np.float32)
+                D, _ = ksvd(samples[k], n_atoms, L.n_nonzero_coefs, n_iter=L.n_iter,
+                            random_state=seed + kinds.index(k), n_jobs=n_jobs)
+                return np.ascontiguousarray(D, dtype=np.float32)
+
+            for k, D in zip(kinds, self._per_kind(learn, kinds)):
+                self.dictionaries_[(k, li + 1)] = D
         self._finish()
         return self
 
@@ -593,19 +592,48 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
                      for _ in range(cfg.crops_per_frame)]
         dicts = self._coders() if li else None
         for (y0, x0, h, w) in boxes:
-            for k in self.kinds_:
+            def offer(k, n_jobs, y0=y0, x0=x0, h=h, w=w):
                 inp = arrays[k][y0:y0 + h, x0:x0 + w]
                 for lj in range(li):  # lower layers, pooled
                     Lj = layers[lj]
                     inp, _ = _code_layer(inp, Lj.patch_size, Lj.stride, dicts[(k, lj + 1)], lj == 0,
-                                         cfg.min_norm, Lj.pool_size, None, 0, None, self.n_jobs)
+                                         cfg.min_norm, Lj.pool_size, None, 0, None, n_jobs)
                 ph, pw = _positions(inp.shape[0], inp.shape[1], L.patch_size, L.stride)
                 if ph == 0 or pw == 0:
-                    continue
+                    return
                 win = _windows(inp, L.patch_size, L.stride)
                 reservoirs[k].offer_lazy(
-                    ph * pw, lambda ii, win=win, pw=pw: _preprocess(win[ii // pw, ii % pw], li == 0,
-                                                                    cfg.min_norm))
+                    ph * pw, lambda ii: _preprocess(win[ii // pw, ii % pw], li == 0, cfg.min_norm))
+
+            self._per_kind(offer, self.kinds_)
+
+    def _per_kind(self, fn, kinds):
+        """``[fn(k, n_jobs) for k in kinds]``, the kinds spread over threads.
+
+        Each kind's work is independent and seeded on its own, so the result
+        does not depend on the schedule. With several numba threads and kinds,
+        one kind per thread on one core each (``n_jobs=1``, BLAS held to one
+        thread): a frame's layers are too small to share the cores well.
+        """
+        with _numba_threads(self.n_jobs):
+            n_workers = min(numba.get_num_threads(), len(kinds))
+        try:  # numba's workqueue layer must not be entered from two threads at once
+            if numba.threading_layer() == "workqueue":
+                n_workers = 1
+        except ValueError:  # no parallel kernel has run yet: the layer is not chosen
+            pass
+        if n_workers <= 1:
+            return [fn(k, self.n_jobs) for k in kinds]
+
+        def run(k):
+            with _numba_threads(1):
+                return fn(k, 1)
+
+        cost = {k: self.channels_.get(k, 1) + 1 for k in kinds}
+        order = sorted(range(len(kinds)), key=lambda i: -cost[kinds[i]])
+        with _sparse_kernels.blas_single_thread(), ThreadPoolExecutor(n_workers) as ex:
+            futures = {i: ex.submit(run, kinds[i]) for i in order}
+            return [futures[i].result() for i in range(len(kinds))]
 
     def _coders(self):
         cfg = self.config_
@@ -674,24 +702,37 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
         geo = _geometry(cfg)
         layers = cfg.layers()
         dicts = self._coders()
-        out = np.zeros((n_seg, self.n_features_out_), dtype=np.float32)
+        inputs = {}
         for k in self.kinds_:
             inp = _get_map(maps, k, self.channels_[k])
             if inp.shape[:2] != seg.shape:
                 raise ConfigError(f"map {k!r} is {inp.shape[:2]} but segments are {seg.shape}")
+            inputs[k] = inp
+        # every kind's maps have the frame's size: one set of layer grids for all
+        grids = []
+        h, w = seg.shape
+        for li, L in enumerate(layers):
+            ph, pw = _positions(h, w, L.patch_size, L.stride)
+            (o, t), _ = geo[li]
+            grids.append(_segment_grid(seg, n_seg, o, t, ph, pw, cents))
+            if L.pool_size:
+                h, w = ph // L.pool_size, pw // L.pool_size
+        out = np.zeros((n_seg, self.n_features_out_), dtype=np.float32)
+
+        def encode_kind(k, n_jobs):
+            inp = inputs[k]
             for li, L in enumerate(layers):
-                ph, pw = _positions(inp.shape[0], inp.shape[1], L.patch_size, L.stride)
-                (o, t), _ = geo[li]
-                grid, extra = _segment_grid(seg, n_seg, o, t, ph, pw, cents)
-                top = li == len(layers) - 1
-                q = None if top else L.pool_size
-                pooled, seg_out = _code_layer(inp, L.patch_size, L.stride, dicts[(k, li + 1)], li == 0,
-                                              cfg.min_norm, q, grid, n_seg, extra, self.n_jobs)
-                path = "P2" if li == 2 else "P1"
-                out[:, self.feature_slices_[(k, path, li + 1)]] = seg_out
+                grid, extra = grids[li]
+                q = None if li == len(layers) - 1 else L.pool_size
+                pooled, seg_out = _code_layer(inp, L.patch_size, L.stride, dicts[(k, li + 1)],
+                                              li == 0, cfg.min_norm, q, grid, n_seg, extra,
+                                              n_jobs)
+                out[:, self.feature_slices_[(k, "P2" if li == 2 else "P1", li + 1)]] = seg_out
                 if pooled is None:
                     break
                 inp = pooled
+
+        self._per_kind(encode_kind, self.kinds_)
         return out
 
     def transform(self, maps_list, segments_list=None):

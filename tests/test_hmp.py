@@ -201,3 +201,29 @@ def test_bad_input_raises(fitted):
         HMPEncoder(preset="tiny").encode(frames[0], _segments())
     with pytest.raises(ConfigError):
         LayerConfig(0, 5, 2)
+
+
+@pytest.mark.parametrize("C,s,st,first", [(1, 5, 2, True), (3, 5, 1, True), (6, 3, 2, False)])
+def test_patch_kernels_match_numpy_twins(C, s, st, first):
+    rng = np.random.default_rng(C)
+    inp = rng.standard_normal((23, 19, C)).astype(np.float32)
+    ph, pw = (23 - s) // st + 1, (19 - s) // st + 1
+    X = _hmp_kernels.extract_patches(inp, s, st, 1, ph, pw, first, 0.1)
+    ref = _hmp_kernels.extract_patches_numpy(inp, s, st, 1, ph, pw, first, 0.1)
+    np.testing.assert_allclose(X, ref, atol=1e-6)
+    D = rng.standard_normal((10, C * s * s)).astype(np.float32)
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    idx, coef = _hmp_kernels.code_patches(inp, s, st, 1, ph, pw, first, 0.1,
+                                          np.ascontiguousarray(D.T), D @ D.T, 3)
+    dense = np.zeros((idx.shape[0], 10), np.float32)
+    for i in range(idx.shape[0]):
+        ok = idx[i] >= 0
+        dense[i, idx[i, ok]] = coef[i, ok]
+    np.testing.assert_allclose(dense, batch_omp(ref, D, 3), atol=1e-4)
+
+
+def test_centroids_kernel_matches_numpy_twin():
+    seg = _segments(3)
+    n = seg.max() + 3  # two labels that do not occur
+    for a, b in zip(_hmp_kernels.centroids(seg, n), _hmp_kernels.centroids_numpy(seg, n)):
+        np.testing.assert_allclose(a, b)

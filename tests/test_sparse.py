@@ -257,3 +257,17 @@ def test_reservoir_is_uniform_and_bounded():
         counts[s[:, 0].astype(int)] += 1
     # each row kept with probability 0.1: 6 expected of 60 draws, early and late alike
     assert abs(counts[:500].mean() - 6) < 1.0 and abs(counts[500:].mean() - 6) < 1.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_blas_block_kernel_matches_numpy_twin(dtype):
+    rng = np.random.default_rng(7)
+    D = _dict(rng, 40, 90, dtype)
+    X = rng.standard_normal((700, 90)).astype(dtype)
+    X[5] = 0.0
+    i1, c1, xn = _kernels.omp_blas_compact(X, D, D @ D.T, 5, return_norms=True)
+    i2, c2 = _kernels.omp_gram_compact_numpy(X @ D.T, D @ D.T, np.sum(X.astype(np.float64) ** 2, 1), 5)
+    same = np.all(i1 == i2, axis=1)
+    assert same.mean() > 0.98 and np.all(i1[5] == -1)
+    np.testing.assert_allclose(c1[same], c2[same], atol=1e-4 if dtype == np.float32 else 1e-10)
+    np.testing.assert_allclose(xn, np.sum(X.astype(np.float64) ** 2, 1), rtol=1e-6)

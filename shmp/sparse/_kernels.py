@@ -13,6 +13,8 @@ the signal dtype.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numba
 import numpy as np
 from numba import njit, prange
@@ -22,6 +24,8 @@ __all__ = [
     "omp_gram_compact",
     "omp_gram_compact_numpy",
     "omp_direct_compact",
+    "omp_blas_compact",
+    "blas_single_thread",
     "compact_to_dense",
     "residual_sq_norms",
     "residual_sq_norms_numpy",
@@ -338,6 +342,91 @@ def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=
     return (idx, coef, xnorm2) if return_norms else (idx, coef)
 
 
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def _omp_blas_par(X, DT, G, T, tol, eps, piv_tol, B, xnorm2, idx_out, coef_out):
+    """Batch-OMP by blocks of ``B`` signals: one (single-threaded) BLAS product each.
+
+    Each block's correlations ``X_b D^T`` are computed into a block-local
+    buffer by ``np.dot`` (BLAS sgemm/dgemm) and coded while still in cache;
+    the blocks run on the numba threads, so the BLAS library must be held to
+    one thread of its own meanwhile (see :func:`blas_single_thread`).
+    """
+    n_sig = X.shape[0]
+    K = G.shape[0]
+    for b in prange((n_sig + B - 1) // B):
+        lo = b * B
+        hi = min(n_sig, lo + B)
+        A = np.empty((hi - lo, K), dtype=X.dtype)
+        np.dot(X[lo:hi], DT, A)
+        alpha, W, Lc, L, invd, rhs, gamma, I = _workspace(K, T, X.dtype)
+        for i in range(lo, hi):
+            xn = _sq_norm(X[i])
+            xnorm2[i] = xn
+            _omp_one(A[i - lo], G, xn, T, tol, eps, piv_tol, alpha, W, Lc, L, invd, rhs, gamma,
+                     I, idx_out[i], coef_out[i])
+
+
+_BLAS_CONTROLLER = None
+
+
+@contextmanager
+def blas_single_thread():
+    """Hold the BLAS libraries to one thread each (threadpoolctl) inside the block."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from scipy.linalg.blas import sgemm
+        from threadpoolctl import ThreadpoolController
+
+        # OpenBLAS runs single-threaded products about 2x slower until it has
+        # run one threaded product (its buffers and thread server start then):
+        # do one in numpy's BLAS and one in scipy's (numba's np.dot uses it).
+        a = np.ones((256, 256), dtype=np.float32)
+        a @ a
+        sgemm(1.0, a, a)
+        _BLAS_CONTROLLER = ThreadpoolController()
+    with _BLAS_CONTROLLER.limit(limits=1, user_api="blas"):
+        yield
+
+
+def block_rows(n_signals, n_atoms, itemsize=4):
+    """Signals per block of the BLAS-block kernels.
+
+    About 8 MB of correlations per block (large blocks keep the per-thread
+    BLAS product efficient), 256 to 4096 rows, and at least four blocks per
+    thread where the signals allow it (dynamic load balance).
+    """
+    B = (8 << 20) // max(1, n_atoms * itemsize)
+    B = min(B, -(-n_signals // (4 * numba.get_num_threads())))
+    return int(min(4096, max(256, B)))
+
+
+def omp_blas_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=False):
+    """Batch-OMP of the rows of ``X`` on ``D``, correlations by one BLAS product per block.
+
+    Same result as ``omp_gram_compact(X @ D.T, G, ||X||^2, ...)`` (to the
+    rounding of the products) without ever holding all the correlations:
+    blocks of signals are correlated and coded on the numba threads, BLAS held
+    to one thread. With ``return_norms`` also returns the squared row norms
+    (float64).
+    """
+    n, p = X.shape
+    T = int(n_nonzero)
+    eps = _eps(X.dtype)
+    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
+    idx = np.empty((n, T), dtype=np.int32)
+    coef = np.empty((n, T), dtype=X.dtype)
+    xnorm2 = np.zeros(n, dtype=np.float64)
+    if n == 0 or T == 0:
+        idx.fill(-1)
+        coef.fill(0)
+    else:
+        with blas_single_thread():
+            _run(_omp_blas_par, omp_work(n, p, D.shape[0], T), X, np.ascontiguousarray(D.T), G,
+                 T, -1.0 if tol is None else float(tol), eps, piv_tol,
+                 block_rows(n, D.shape[0], X.itemsize), xnorm2, idx, coef)
+    return (idx, coef, xnorm2) if return_norms else (idx, coef)
+
+
 def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None, X=None):
     """Batch-OMP from correlations ``alpha0 = X D^T`` and Gram ``G = D D^T``.
 
@@ -475,19 +564,44 @@ def residual_sq_norms_numpy(X, D, idx, coef):
 
 
 # ------------------------------------------------------------- K-SVD atom update
-@njit(cache=True)
-def _ksvd_update_atoms_nb(X, D, idx, coef, order, starts, users, slots, unused):
+@njit(cache=True, parallel=True, fastmath=True)
+def _residuals_nb(X, D, idx, coef, R):
+    """R = X - Gamma D, row by row (float64 arithmetic, stored in R's dtype)."""
+    n, p = X.shape
+    T = idx.shape[1]
+    for i in prange(n):
+        for f in range(p):
+            r = float(X[i, f])
+            for t in range(T):
+                k = idx[i, t]
+                if k >= 0:
+                    r -= float(coef[i, t]) * D[k, f]
+            R[i, f] = r
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _row_sq_norms_nb(R, out):
+    for i in prange(R.shape[0]):
+        s = 0.0
+        for f in range(R.shape[1]):
+            s += float(R[i, f]) * float(R[i, f])
+        out[i] = s
+
+
+@njit(cache=True, fastmath=True)
+def _ksvd_update_atoms_nb(R, D, coef, order, starts, users, slots, unused):
     """Approximate K-SVD dictionary update, atoms in sequence (Gauss-Seidel).
 
     For atom j with users I and coefficients g (Rubinstein et al. 2008,
-    Algorithm 5):  d = E_I^T g / ||E_I^T g||,  g = E_I d, where
-    E_I = X_I - Gamma_I D + g d_j^T is never formed: each user's residual is
-    recomputed from its compact code.
+    Algorithm 5):  d = E_I^T g / ||E_I^T g||,  g = E_I d, with
+    E_I = X_I - Gamma_I D + g d_j^T = R_I + g d_j^T read off the residual
+    matrix R = X - Gamma D, which is then updated to R_I = E_I - g d^T: each
+    user costs O(n_features) instead of O(T n_features).
     """
-    n, p = X.shape
-    T = idx.shape[1]
-    e = np.empty(p, dtype=np.float64)
+    p = D.shape[1]
     d = np.empty(p, dtype=np.float64)
+    dj = np.empty(p, dtype=np.float64)
+    e = np.empty(p, dtype=np.float64)
     n_unused = 0
     for oj in range(order.shape[0]):
         j = order[oj]
@@ -499,20 +613,13 @@ def _ksvd_update_atoms_nb(X, D, idx, coef, order, starts, users, slots, unused):
             continue
         for f in range(p):
             d[f] = 0.0
-        # pass 1: d = sum_i g_i e_i, with e_i = x_i - sum_{t: k != j} c_t d_k
+            dj[f] = D[j, f]
+        # pass 1: d = sum_i g_i e_i with e_i = r_i + g_i d_j
         for u in range(lo, hi):
             i = users[u]
-            for f in range(p):
-                e[f] = X[i, f]
-            for t in range(T):
-                k = idx[i, t]
-                if k >= 0 and k != j:
-                    c = float(coef[i, t])
-                    for f in range(p):
-                        e[f] -= c * D[k, f]
             g = float(coef[i, slots[u]])
             for f in range(p):
-                d[f] += g * e[f]
+                d[f] += g * (R[i, f] + g * dj[f])
         nrm = 0.0
         for f in range(p):
             nrm += d[f] * d[f]
@@ -522,47 +629,69 @@ def _ksvd_update_atoms_nb(X, D, idx, coef, order, starts, users, slots, unused):
             n_unused += 1
             continue
         for f in range(p):
-            D[j, f] = d[f] / nrm
-        # pass 2: g_i = e_i . d
+            d[f] /= nrm
+            D[j, f] = d[f]
+        # pass 2: g_i = e_i . d, then r_i = e_i - g_i d
         for u in range(lo, hi):
             i = users[u]
-            for f in range(p):
-                e[f] = X[i, f]
-            for t in range(T):
-                k = idx[i, t]
-                if k >= 0 and k != j:
-                    c = float(coef[i, t])
-                    for f in range(p):
-                        e[f] -= c * D[k, f]
+            g = float(coef[i, slots[u]])
             s = 0.0
             for f in range(p):
-                s += e[f] * D[j, f]
+                e[f] = R[i, f] + g * dj[f]
+                s += e[f] * d[f]
+            for f in range(p):
+                R[i, f] = e[f] - s * d[f]
             coef[i, slots[u]] = s
     return n_unused
 
 
+@njit(cache=True)
+def _atom_users_nb(idx, starts, users, slots):
+    n, T = idx.shape
+    fill = starts[:-1].copy()
+    for i in range(n):  # rows in order: each atom's users come out sorted (stable)
+        for t in range(T):
+            k = idx[i, t]
+            if k >= 0:
+                u = fill[k]
+                users[u] = i
+                slots[u] = t
+                fill[k] = u + 1
+
+
 def _atom_users(idx, n_atoms):
-    """CSR lists of the signals using each atom: (starts, users, slots)."""
-    rows, slots = np.nonzero(idx >= 0)
-    atoms = idx[rows, slots]
-    order = np.argsort(atoms, kind="stable")
-    counts = np.bincount(atoms, minlength=n_atoms)
+    """CSR lists of the signals using each atom: (starts, users, slots), by a counting sort."""
+    flat = idx.ravel()
+    counts = np.bincount(flat[flat >= 0], minlength=n_atoms)
     starts = np.zeros(n_atoms + 1, dtype=np.int64)
     np.cumsum(counts, out=starts[1:])
-    return starts, rows[order].astype(np.int64), slots[order].astype(np.int64)
+    users = np.empty(starts[-1], dtype=np.int64)
+    slots = np.empty(starts[-1], dtype=np.int64)
+    _atom_users_nb(np.ascontiguousarray(idx), starts, users, slots)
+    return starts, users, slots
 
 
-def ksvd_update_atoms(X, D, idx, coef, order):
+def ksvd_update_atoms(X, D, idx, coef, order, return_r2=False):
     """Update ``D`` (float64, in place) and ``coef`` (in place) atom by atom.
 
     Returns the array of atoms that had no user (or a zero update), in the
-    order visited; they are left unchanged for the caller to replace.
+    order visited; they are left unchanged for the caller to replace. With
+    ``return_r2`` also the squared residual norms ``||x_i - gamma_i D||^2``
+    (float64) after the update. The residual matrix (n, n_features), in the
+    dtype of X, is held during the call.
     """
     starts, users, slots = _atom_users(idx, D.shape[0])
     unused = np.empty(D.shape[0], dtype=np.int64)
-    k = _ksvd_update_atoms_nb(X, D, idx, coef, np.ascontiguousarray(order, dtype=np.int64),
+    R = np.empty(X.shape, dtype=X.dtype)
+    _residuals_nb(X, D, idx, coef, R)
+    k = _ksvd_update_atoms_nb(R, D, coef, np.ascontiguousarray(order, dtype=np.int64),
                               starts, users, slots, unused)
-    return unused[:k].copy()
+    unused = unused[:k].copy()
+    if not return_r2:
+        return unused
+    r2 = np.empty(X.shape[0], dtype=np.float64)
+    _row_sq_norms_nb(R, r2)
+    return unused, r2
 
 
 def ksvd_update_atoms_numpy(X, D, idx, coef, order):

@@ -109,11 +109,12 @@ def _init_dictionary(X, n_atoms, rng):
     return D
 
 
-def _replace_atoms(X, D, bad, r2, rng):
+def _replace_atoms(X, D, bad, r2, rng, norms2=None):
     """Replace atoms ``bad`` by the worst-represented signals (largest r2), normalised."""
     if bad.size == 0:
         return 0
-    norms2 = np.einsum("ij,ij->i", X, X, dtype=np.float64)
+    if norms2 is None:
+        norms2 = np.einsum("ij,ij->i", X, X, dtype=np.float64)
     cand = np.flatnonzero(norms2 > 0)
     m = min(bad.size, cand.size)
     if m:
@@ -141,14 +142,15 @@ def _ksvd_iteration(X, D, T, dup_tol, rng, n_jobs):
     """
     Dc = D.astype(X.dtype)
     G = Dc @ Dc.T
-    idx, coef = _batch_omp_compact_checked(X, Dc, G, T, n_jobs=n_jobs)
+    idx, coef, norms2 = _batch_omp_compact_checked(X, Dc, G, T, n_jobs=n_jobs,
+                                                   return_norms=True)
     with _numba_threads(n_jobs):
-        unused = _kernels.ksvd_update_atoms(X, D, idx, coef, rng.permutation(D.shape[0]))
-        r2 = _kernels.residual_sq_norms(X, D, idx, coef)
-    total = float(np.einsum("ij,ij->", X, X, dtype=np.float64))
+        unused, r2 = _kernels.ksvd_update_atoms(X, D, idx, coef, rng.permutation(D.shape[0]),
+                                                return_r2=True)
+    total = float(norms2.sum())
     err = float(np.sqrt(r2.sum() / total)) if total > 0 else 0.0
     bad = np.union1d(unused, _duplicates(D, dup_tol)).astype(np.int64)
-    n_rep = _replace_atoms(X, D, bad, r2, rng)
+    n_rep = _replace_atoms(X, D, bad, r2, rng, norms2)
     return err, n_rep
 
 

@@ -19,11 +19,6 @@ from . import _kernels
 
 __all__ = ["batch_omp", "batch_omp_compact"]
 
-#: signals this short get their correlations computed inside the kernel
-_DIRECT_MAX_FEATURES = 80
-#: bytes of correlations per chunk on the BLAS path
-_CHUNK_BYTES = 64 << 20
-
 
 @contextmanager
 def _numba_threads(n_jobs):
@@ -114,27 +109,14 @@ def _batch_omp_compact_checked(X, D, G, T, *, tol=None, n_jobs=None, piv_tol=Non
                                return_norms=False):
     """Batch-OMP on validated, contiguous arrays of one dtype (no checks).
 
-    Short signals get their correlations in the kernel; longer ones by one
-    BLAS product per chunk (chunks keep the correlations in cache between the
-    product and the kernel). With ``return_norms`` also returns the squared
-    row norms of X (float64).
+    Blocks of signals are correlated by one BLAS product each and coded
+    while their correlations are in cache, on the numba threads (BLAS held to
+    one thread meanwhile: the two thread pools never compete). With
+    ``return_norms`` also returns the squared row norms of X (float64).
     """
-    n, p = X.shape
-    K = D.shape[0]
     with _numba_threads(n_jobs):
-        if p <= _DIRECT_MAX_FEATURES:
-            return _kernels.omp_direct_compact(X, D, G, T, tol=tol, piv_tol=piv_tol,
-                                               return_norms=return_norms)
-        idx = np.empty((n, T), dtype=np.int32)
-        coef = np.empty((n, T), dtype=X.dtype)
-        xnorm2 = np.empty(n, dtype=np.float64)
-        step = max(1, _CHUNK_BYTES // (X.itemsize * K))
-        for lo in range(0, n, step):
-            Xc = X[lo:lo + step]
-            alpha0 = Xc @ D.T  # alpha0 = D^T x for all signals: one BLAS product
-            idx[lo:lo + step], coef[lo:lo + step] = _kernels.omp_gram_compact(
-                alpha0, G, xnorm2[lo:lo + step], T, tol=tol, piv_tol=piv_tol, X=Xc)
-        return (idx, coef, xnorm2) if return_norms else (idx, coef)
+        return _kernels.omp_blas_compact(X, D, G, T, tol=tol, piv_tol=piv_tol,
+                                         return_norms=return_norms)
 
 
 def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=None):
