@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 from shmp.classify import SuperpixelClassifier, segment_targets
 from shmp.crf import DEFAULT_WEIGHT_GRID, alpha_expansion, pairwise_weights, select_crf_weight
 from shmp.data.frame import Frame
+from shmp.data.labels import BACKGROUND
 from shmp.errors import ConfigError, DataError, ModelFileError
 
 __all__ = ["FEATURE_SETS", "resolve_features", "FrameFeatures", "Prediction", "SHMP"]
@@ -240,6 +241,12 @@ class SHMP(BaseEstimator):
         Weight of each training superpixel: the fraction of its pixels that
         carry its majority label (default), its pixel count times that
         fraction (closer to pixel accuracy), or 1.
+    background_ratio : float or None
+        At most this many background superpixels per affordance superpixel
+        enter the SVM (drawn at random, seeded); None keeps all. Background
+        covers most of a UMD frame, so this shrinks training several-fold;
+        the class weights already balance the classes, so the decision
+        function hardly changes.
     dict_frames : int or None
         Training frames (evenly spaced) whose raw maps are given to
         :meth:`HMPEncoder.fit` for dictionary learning; None uses all
@@ -269,9 +276,9 @@ class SHMP(BaseEstimator):
     def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, hmp_preset: str = "thesis",
                  hmp_patches: int | None = None, n_segments: int = 300, slic_alpha: float = 1.0,
                  slic_beta: float = 0.05, slic_gamma: float = 0.125,
-                 C: float = 0.1, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
-                 sample_weight: str = "purity", dict_frames: int | None = 50, n_jobs: int = 1,
-                 progress: bool = True, random_state=0):
+                 C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
+                 sample_weight: str = "purity", background_ratio: float | None = 4.0,
+                 dict_frames: int | None = 50, n_jobs: int = 1, progress: bool = True, random_state=0):
         self.features = features
         self.crf = crf
         self.crf_weight = crf_weight
@@ -287,6 +294,7 @@ class SHMP(BaseEstimator):
         self.calibration = calibration
         self.cv = cv
         self.sample_weight = sample_weight
+        self.background_ratio = background_ratio
         self.dict_frames = dict_frames
         self.n_jobs = n_jobs
         self.progress = progress
@@ -303,6 +311,9 @@ class SHMP(BaseEstimator):
             raise ConfigError(f"crf_weight must be 'cv' or a number >= 0, got {cw!r}")
         if not (isinstance(self.n_segments, (int, np.integer)) and self.n_segments >= 1):
             raise ConfigError(f"n_segments must be a positive int, got {self.n_segments!r}")
+        br = self.background_ratio
+        if br is not None and not (isinstance(br, (int, float)) and not isinstance(br, bool) and br > 0):
+            raise ConfigError(f"background_ratio must be a positive number or None, got {br!r}")
         if self.sample_weight not in ("purity", "pixels", "none"):
             raise ConfigError(f"sample_weight must be 'purity', 'pixels' or 'none', got {self.sample_weight!r}")
         if not (isinstance(self.cv, (int, np.integer)) and self.cv >= 2):
@@ -505,7 +516,16 @@ class SHMP(BaseEstimator):
         y = np.concatenate(ys)
         sw = np.concatenate(ws)
         groups = np.concatenate(gs).astype(str)
-        self.classifier_ = self._new_classifier(svm_seed).fit(X, y, groups=groups, sample_weight=sw)
+        sw = self._drop_background(y, sw, svm_seed)
+        frame_groups = np.array([f.group if f.group is not None else f.name for f in feats], dtype=str)
+        ug = np.unique(frame_groups)
+        # With the CRF weight chosen by grouped CV, the fold SVMs' held-out
+        # decision values also calibrate the final SVM: one fit per fold.
+        share = self.crf and self.crf_weight == "cv" and len(ug) >= 2
+        clf = self._new_classifier(svm_seed)
+        if share:
+            clf.set_params(calibration="none")
+        self.classifier_ = clf.fit(X, y, groups=groups, sample_weight=sw)
 
         self.crf_scores_ = None
         self.crf_grid_ = None
@@ -514,19 +534,32 @@ class SHMP(BaseEstimator):
         elif self.crf_weight != "cv":
             self.crf_weight_ = float(self.crf_weight)
         else:
-            frame_groups = np.array([f.group if f.group is not None else f.name for f in feats], dtype=str)
-            ug = np.unique(frame_groups)
             U = [None] * len(feats)
-            if len(ug) >= 2:
+            if share:
                 k = min(int(self.cv), len(ug))
                 bounds = np.cumsum([0] + [len(a) for a in ys])
+                main = self.classifier_
+                dec = np.full((len(y), len(main.classes_)), -1e3)
+                seen = np.zeros(len(y), dtype=bool)
+                folds = []
                 for tr, te in tqdm(list(GroupKFold(n_splits=k).split(np.zeros(len(feats)), groups=frame_groups)),
                                    desc="CRF weight (held-out unaries)", unit="fold", disable=not self.progress):
                     rows = np.concatenate([np.arange(bounds[i], bounds[i + 1]) for i in tr])
-                    clf = self._new_classifier(svm_seed).fit(X[rows], y[rows], groups=groups[rows],
-                                                             sample_weight=sw[rows])
+                    fold = self._new_classifier(svm_seed).set_params(calibration="none")
+                    fold.fit(X[rows], y[rows], groups=groups[rows], sample_weight=sw[rows])
+                    cols = np.searchsorted(main.classes_, fold.classes_)
                     for i in te:
-                        U[i] = clf.unaries(Xs[i])
+                        sl = slice(bounds[i], bounds[i + 1])
+                        dec[sl, cols] = fold.decision_function(Xs[i])
+                        seen[sl] = np.isin(y[sl], fold.classes_)
+                    folds.append((fold, te))
+                if self.calibration == "softmax":
+                    main.calibrate(dec, y, sw, seen)
+                    main.set_params(calibration="softmax")
+                for fold, te in folds:
+                    fold.temperature_ = main.temperature_
+                    for i in te:
+                        U[i] = fold.unaries(Xs[i])
             else:
                 warnings.warn("one tool only: the CRF weight is chosen on in-sample unaries", stacklevel=2)
                 U = [self.classifier_.unaries(x) for x in Xs]
@@ -540,6 +573,21 @@ class SHMP(BaseEstimator):
         if not hasattr(self, "data_manifest_"):
             self.data_manifest_ = {"n_frames": len(feats)}
         return self
+
+    def _drop_background(self, y, sw, seed) -> np.ndarray:
+        """Zero the weight of background superpixels beyond ``background_ratio`` per affordance one."""
+        if self.background_ratio is None:
+            return sw
+        bg = np.flatnonzero((y == BACKGROUND) & (sw > 0))
+        n_fg = int(np.count_nonzero((y != BACKGROUND) & (sw > 0)))
+        keep = int(np.ceil(float(self.background_ratio) * max(n_fg, 1)))
+        if len(bg) <= keep:
+            return sw
+        rng = np.random.default_rng(seed)
+        drop = rng.choice(bg, size=len(bg) - keep, replace=False)
+        sw = sw.copy()
+        sw[drop] = 0.0
+        return sw
 
     # -------------------------------------------------------------- inference
     def predict_features(self, ff: FrameFeatures):

@@ -100,6 +100,7 @@ def test_cache_keys_follow_content(tiny_dataset, tmp_path):
 
 def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_path):
     """The 10-fold protocol (two folds here) with the thesis's two dictionary groups."""
+
     cfg = ExperimentConfig(name="known2", settings={"known": ["fold:1", "fold:2"]},
                            models=(ModelSpec("Geometry", "geometry", False),), dictionaries="two-groups",
                            protocol="full", overlays=0)

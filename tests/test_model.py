@@ -269,3 +269,15 @@ def test_predict_parts_geometry(fitted, tiny_split):
         if len(pts):
             assert np.allclose(p.centroid, pts.mean(0), atol=1e-5)
         assert 0 <= p.confidence <= 1
+
+
+def test_background_ratio_limits_background_superpixels():
+    from shmp.model import SHMP
+
+    y = np.array([0] * 50 + [1] * 5 + [2] * 5)
+    sw = np.ones(len(y))
+    out = SHMP(background_ratio=2.0)._drop_background(y, sw, seed=0)
+    assert (out[y > 0] == 1).all()
+    assert int((out[y == 0] > 0).sum()) == 20
+    np.testing.assert_array_equal(out, SHMP(background_ratio=2.0)._drop_background(y, sw, seed=0))
+    assert (SHMP(background_ratio=None)._drop_background(y, sw, seed=0) == sw).all()

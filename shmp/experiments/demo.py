@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     from shmp.experiments.cache import ArrayStore, default_cache_dir
     from shmp.experiments.runner import (SIZE_PRESETS, FeatureBank, ModelSpec, load_config, run_experiment,
                                          train_model)
-    from shmp.model import resolve_features
+    from shmp.geometry import RAW_FEATURE_KINDS
 
     t0 = time.perf_counter()
     out = Path(args.out)
@@ -83,11 +83,8 @@ def main(argv=None) -> int:
     bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
                             "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(default_cache_dir()),
                        n_jobs=args.jobs)
-    union = []
-    for m in cfg.models:
-        union += [k for k in resolve_features(m.features) if k not in union]
     model = train_model(ds, "category_split", ModelSpec("All + CRF", "all", True), args.preset, bank,
-                        seed=args.seed, kinds=union)
+                        seed=args.seed, kinds=RAW_FEATURE_KINDS)
     model_path = out / "model.npz"
     model.save(model_path)
     print(f"saved {model_path} (CRF weight w = {model.crf_weight_:g})")

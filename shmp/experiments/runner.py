@@ -339,6 +339,7 @@ def _shows_new_category(examples, rec) -> bool:
 def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePreset, bank: FeatureBank,
               seed: int = 0):
     """Train on the training tools of ``split`` and score its test tools."""
+    from shmp.geometry import RAW_FEATURE_KINDS
     from shmp.model import resolve_features
 
     train, test = ds.split(split)
@@ -347,11 +348,12 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
     if len(train) == 0 or len(test) == 0:
         raise DataError(ds.given_root, f"split {split}: {len(train)} training and {len(test)} test frames "
                                        "with labels; both sides need frames")
-    kinds = []
+    # One encoder codes every raw kind, whatever the models use: its dictionaries
+    # and features are then shared (cached) by every experiment on the same
+    # training tools, and each model selects its columns.
+    kinds = list(RAW_FEATURE_KINDS)
     for m in cfg.models:
-        for k in resolve_features(m.features):
-            if k not in kinds:
-                kinds.append(k)
+        resolve_features(m.features)  # fail early on an unknown kind
     encoders, ftrain, ftest = {}, {}, {}
     if cfg.dictionaries == "per-split":
         enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
@@ -553,8 +555,9 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
                 kinds=None):
     """A fitted :class:`~shmp.model.SHMP` for the training side of ``split``, from the bank's cache.
 
-    ``kinds`` (default: the spec's) are the kinds the encoder codes; pass the
-    union used by an experiment to reuse its cached dictionaries and features.
+    ``kinds`` (default: the spec's) are the kinds the encoder codes; pass
+    ``RAW_FEATURE_KINDS`` to reuse the dictionaries and features cached by
+    the experiments.
     """
     from shmp.model import SHMP, resolve_features
 
