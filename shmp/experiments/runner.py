@@ -91,7 +91,7 @@ class ExperimentConfig:
     description: str = ""
     tables: tuple = ("accuracy",)
     protocol: str = "authors"
-    dictionaries: str = "per-split"
+    dictionaries: object = "per-split"  # or {setting: mode}
     overlays: int = 4
 
     def __post_init__(self):
@@ -99,8 +99,16 @@ class ExperimentConfig:
             raise ConfigError(f"experiment {self.name!r} has no settings")
         if not self.models:
             raise ConfigError(f"experiment {self.name!r} has no models")
-        if self.dictionaries not in ("per-split", "two-groups"):
-            raise ConfigError(f"dictionaries must be 'per-split' or 'two-groups', got {self.dictionaries!r}")
+        modes = self.dictionaries.values() if isinstance(self.dictionaries, dict) else [self.dictionaries]
+        if any(m not in ("per-split", "two-groups") for m in modes):
+            raise ConfigError(f"dictionaries must be 'per-split' or 'two-groups' (or a dict of them per setting), "
+                              f"got {self.dictionaries!r}")
+
+    def dictionaries_for(self, setting: str) -> str:
+        """How the dictionaries of ``setting`` are learned."""
+        if isinstance(self.dictionaries, dict):
+            return self.dictionaries.get(setting, "per-split")
+        return self.dictionaries
         bad = [t for t in self.tables if t not in ("accuracy", "metrics", "features")]
         if bad:
             raise ConfigError(f"unknown table kind(s) {bad}")
@@ -337,7 +345,7 @@ def _shows_new_category(examples, rec) -> bool:
 
 
 def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePreset, bank: FeatureBank,
-              seed: int = 0):
+              seed: int = 0, dictionaries: str = "per-split"):
     """Train on the training tools of ``split`` and score its test tools."""
     from shmp.geometry import RAW_FEATURE_KINDS
     from shmp.model import resolve_features
@@ -355,7 +363,7 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
     for m in cfg.models:
         resolve_features(m.features)  # fail early on an unknown kind
     encoders, ftrain, ftest = {}, {}, {}
-    if cfg.dictionaries == "per-split":
+    if dictionaries == "per-split":
         enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
         encoders[key] = enc
         ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
@@ -418,7 +426,7 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
         for split in splits:
             if progress:
                 print(f"[{cfg.name}] {setting}: {split}", flush=True)
-            evals, ex, info = run_split(ds, split, cfg, sp, bank, seed)
+            evals, ex, info = run_split(ds, split, cfg, sp, bank, seed, cfg.dictionaries_for(setting))
             for name, ev in evals.items():
                 results.setdefault(setting, {}).setdefault(name, []).append((info, ev))
             for name, e in ex.items():
