@@ -259,6 +259,13 @@ class UMDDataset:
             f.intrinsics = self.intrinsics_for(w, h)
         return f
 
+    def load_labelled(self, record: FrameRecord) -> Frame:
+        """:meth:`load`, refusing a frame without ground truth (FrameError)."""
+        frame = self.load(record)
+        if frame.labels is None:
+            raise FrameError(record.path("label"), "no ground-truth labels")
+        return frame
+
     def __getitem__(self, i) -> Frame:
         if isinstance(i, slice):
             return self._derive(self.records[i])

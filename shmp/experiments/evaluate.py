@@ -45,9 +45,7 @@ def _task(model_path, root, records, protocol, keep: int):
         warnings.simplefilter("ignore")
         for rec in records:
             try:
-                frame = ds.load(rec)
-                if frame.labels is None:
-                    raise FrameError(rec.path("label"), "no ground-truth labels")
+                frame = ds.load_labelled(rec)
                 pred = model.predict_frame(frame)
             except FrameError as e:
                 bad.append((rec.stem, str(e)))

@@ -163,9 +163,7 @@ def _task_extract(base_params, enc_state, root, records, n_threads):
         warnings.simplefilter("ignore")
         for rec in records:
             try:
-                frame = ds.load(rec)
-                if frame.labels is None:
-                    raise FrameError(rec.path("label"), "no ground-truth labels")
+                frame = ds.load_labelled(rec)
                 ff = model._extract(frame, enc)[0]
                 ff.group = rec.tool
                 ff.name = rec.stem
