@@ -270,6 +270,66 @@ _BLOCK = 128  # centre pixels per block: the block's accumulators stay in L1
 
 
 @njit(cache=True, parallel=True)
+def _padded_planes(points, normals, half, with_normals):
+    """Coordinate planes padded by ``half``, squared range last (-1: no point).
+
+    Planes are x, y, z (and the normal's three components when
+    ``with_normals``) followed by ``|p|^2``; a pixel missing any of them
+    keeps zeros and range -1, so the range gate of :func:`_range_gate`
+    rejects it without a branch in the kernels' inner loops.
+    """
+    h, w = points.shape[:2]
+    hp = h + 2 * half
+    wp = w + 2 * half
+    last = 6 if with_normals else 3
+    planes = np.zeros((last + 1, hp, wp), dtype=np.float32)
+    for v in prange(hp):
+        for u in range(wp):
+            planes[last, v, u] = -1.0
+    for v in prange(h):
+        for u in range(w):
+            x = points[v, u, 0]
+            y = points[v, u, 1]
+            z = points[v, u, 2]
+            ok = np.isfinite(x) and np.isfinite(y) and np.isfinite(z)
+            if with_normals:
+                ok = (ok and np.isfinite(normals[v, u, 0]) and np.isfinite(normals[v, u, 1])
+                      and np.isfinite(normals[v, u, 2]))
+            if not ok:
+                continue
+            planes[0, v + half, u + half] = x
+            planes[1, v + half, u + half] = y
+            planes[2, v + half, u + half] = z
+            if with_normals:
+                planes[3, v + half, u + half] = normals[v, u, 0]
+                planes[4, v + half, u + half] = normals[v, u, 1]
+                planes[5, v + half, u + half] = normals[v, u, 2]
+            planes[last, v + half, u + half] = x * x + y * y + z * z
+    return planes
+
+
+@njit(cache=True)
+def _range_gate(centre_r2, range_tol, lo2, hi2):
+    """Squared-range bounds ``[(r - tol r)^2, (r + tol r)^2]`` of a block's centres.
+
+    ``centre_r2`` are the centres' squared ranges (-1: no point, which gets
+    the empty gate ``lo > hi``). A neighbour ``q`` passes when
+    ``lo <= |q|^2 <= hi``, i.e. ``| |q| - |p| | <= range_tol |p|`` without
+    a square root in the inner loop.
+    """
+    for i in range(centre_r2.shape[0]):
+        r2 = centre_r2[i]
+        if r2 < 0:
+            lo2[i] = np.float32(1.0)
+            hi2[i] = np.float32(0.0)
+        else:
+            rc = np.sqrt(r2)
+            tol = range_tol * rc
+            lo2[i] = (rc - tol) * (rc - tol)
+            hi2[i] = (rc + tol) * (rc + tol)
+
+
+@njit(cache=True, parallel=True)
 def normals_pca_nb(points, half, range_tol, min_points):
     """PCA normals over a ``(2 half + 1)^2`` window with range gating.
 
@@ -287,20 +347,7 @@ def normals_pca_nb(points, half, range_tol, min_points):
     """
     h, w = points.shape[:2]
     out = np.full((h, w, 3), np.nan, dtype=np.float32)
-    planes = np.zeros((4, h + 2 * half, w + 2 * half), dtype=np.float32)
-    for v in prange(h + 2 * half):
-        for u in range(w + 2 * half):
-            planes[3, v, u] = -1.0
-    for v in prange(h):
-        for u in range(w):
-            x = points[v, u, 0]
-            y = points[v, u, 1]
-            z = points[v, u, 2]
-            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
-                planes[0, v + half, u + half] = x
-                planes[1, v + half, u + half] = y
-                planes[2, v + half, u + half] = z
-                planes[3, v + half, u + half] = x * x + y * y + z * z
+    planes = _padded_planes(points, points, half, False)
     PX = planes[0]
     PY = planes[1]
     PZ = planes[2]
@@ -319,16 +366,7 @@ def normals_pca_nb(points, half, range_tol, min_points):
         cz = PZ[v + half, u0 + half:u1 + half]
         lo2 = np.empty(_BLOCK, dtype=np.float32)
         hi2 = np.empty(_BLOCK, dtype=np.float32)
-        for i in range(m):
-            r2 = PR[v + half, u0 + half + i]
-            if r2 < 0:
-                lo2[i] = np.float32(1.0)  # an empty gate: lo > hi
-                hi2[i] = np.float32(0.0)
-            else:
-                rc = np.sqrt(r2)
-                tol = range_tol * rc
-                lo2[i] = (rc - tol) * (rc - tol)
-                hi2[i] = (rc + tol) * (rc + tol)
+        _range_gate(PR[v + half, u0 + half:u1 + half], range_tol, lo2, hi2)
         a_n = acc[0]
         a_x = acc[1]
         a_y = acc[2]
@@ -785,29 +823,7 @@ def curvatures_weingarten_nb(points, normals, half, range_tol, min_points, step)
     h, w = points.shape[:2]
     k1 = np.full((h, w), np.nan, dtype=np.float32)
     k2 = np.full((h, w), np.nan, dtype=np.float32)
-    hp = h + 2 * half
-    wp = w + 2 * half
-    planes = np.zeros((7, hp, wp), dtype=np.float32)
-    for v in prange(hp):
-        for u in range(wp):
-            planes[6, v, u] = -1.0
-    for v in prange(h):
-        for u in range(w):
-            x = points[v, u, 0]
-            y = points[v, u, 1]
-            z = points[v, u, 2]
-            a = normals[v, u, 0]
-            b = normals[v, u, 1]
-            c = normals[v, u, 2]
-            if (np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and np.isfinite(a)
-                    and np.isfinite(b) and np.isfinite(c)):
-                planes[0, v + half, u + half] = x
-                planes[1, v + half, u + half] = y
-                planes[2, v + half, u + half] = z
-                planes[3, v + half, u + half] = a
-                planes[4, v + half, u + half] = b
-                planes[5, v + half, u + half] = c
-                planes[6, v + half, u + half] = x * x + y * y + z * z
+    planes = _padded_planes(points, normals, half, True)
     PX = planes[0]
     PY = planes[1]
     PZ = planes[2]
@@ -833,16 +849,7 @@ def curvatures_weingarten_nb(points, normals, half, range_tol, min_points, step)
         cnz = NZ[v + half, u0 + half:u1 + half]
         lo2 = np.empty(_BLOCK, dtype=np.float32)
         hi2 = np.empty(_BLOCK, dtype=np.float32)
-        for i in range(m):
-            r2 = PR[v + half, u0 + half + i]
-            if r2 < 0:
-                lo2[i] = one
-                hi2[i] = zero
-            else:
-                rc = np.sqrt(r2)
-                tol = range_tol * rc
-                lo2[i] = (rc - tol) * (rc - tol)
-                hi2[i] = (rc + tol) * (rc + tol)
+        _range_gate(PR[v + half, u0 + half:u1 + half], range_tol, lo2, hi2)
         a_n = acc[0]
         a_px = acc[1]
         a_py = acc[2]

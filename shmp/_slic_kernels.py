@@ -394,6 +394,27 @@ def enforce_connectivity_py(labels, min_size):
     return out
 
 
+@njit(cache=True, inline="always")
+def _geometry_channels(feat, v, u, points, normals, inv_beta):
+    """Write the point (3-5), normal (6-8) and validity (9, 10) channels of pixel (v, u)."""
+    x = points[v, u, 0]
+    y = points[v, u, 1]
+    z = points[v, u, 2]
+    if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
+        feat[3, v, u] = x * inv_beta
+        feat[4, v, u] = y * inv_beta
+        feat[5, v, u] = z * inv_beta
+        feat[9, v, u] = 1.0
+        a = normals[v, u, 0]
+        b = normals[v, u, 1]
+        c = normals[v, u, 2]
+        if np.isfinite(a) and np.isfinite(b) and np.isfinite(c):
+            feat[6, v, u] = a
+            feat[7, v, u] = b
+            feat[8, v, u] = c
+            feat[10, v, u] = 1.0
+
+
 @njit(cache=True, parallel=True)
 def features_nb(lab, points, normals, inv_alpha, inv_beta):
     """Channel planes ``feat`` (11, H, W) of the module docstring from Lab, points, normals."""
@@ -404,22 +425,7 @@ def features_nb(lab, points, normals, inv_alpha, inv_beta):
             feat[0, v, u] = lab[v, u, 0] * inv_alpha
             feat[1, v, u] = lab[v, u, 1] * inv_alpha
             feat[2, v, u] = lab[v, u, 2] * inv_alpha
-            x = points[v, u, 0]
-            y = points[v, u, 1]
-            z = points[v, u, 2]
-            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
-                feat[3, v, u] = x * inv_beta
-                feat[4, v, u] = y * inv_beta
-                feat[5, v, u] = z * inv_beta
-                feat[9, v, u] = 1.0
-                a = normals[v, u, 0]
-                b = normals[v, u, 1]
-                c = normals[v, u, 2]
-                if np.isfinite(a) and np.isfinite(b) and np.isfinite(c):
-                    feat[6, v, u] = a
-                    feat[7, v, u] = b
-                    feat[8, v, u] = c
-                    feat[10, v, u] = 1.0
+            _geometry_channels(feat, v, u, points, normals, inv_beta)
     return feat
 
 
@@ -459,22 +465,7 @@ def features_rgb_nb(rgb, lin_lut, M, points, normals, inv_alpha, inv_beta):
             feat[0, v, u] = np.float32(116.0 * fy - 16.0) * inv_alpha
             feat[1, v, u] = np.float32(500.0 * (fx - fy)) * inv_alpha
             feat[2, v, u] = np.float32(200.0 * (fy - fz)) * inv_alpha
-            x = points[v, u, 0]
-            y = points[v, u, 1]
-            z = points[v, u, 2]
-            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z):
-                feat[3, v, u] = x * inv_beta
-                feat[4, v, u] = y * inv_beta
-                feat[5, v, u] = z * inv_beta
-                feat[9, v, u] = 1.0
-                a = normals[v, u, 0]
-                b2 = normals[v, u, 1]
-                c = normals[v, u, 2]
-                if np.isfinite(a) and np.isfinite(b2) and np.isfinite(c):
-                    feat[6, v, u] = a
-                    feat[7, v, u] = b2
-                    feat[8, v, u] = c
-                    feat[10, v, u] = 1.0
+            _geometry_channels(feat, v, u, points, normals, inv_beta)
     return feat
 
 

@@ -26,16 +26,15 @@ REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) -> Path | None:
     """Tile the ``*_overlay.png`` files of a predict run into one figure."""
     import cv2
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+
+    from shmp.experiments.report import new_figure, save_figure
 
     files = sorted(pred_dir.glob("*_overlay.png"))[:max_n]
     if not files:
         return None
     cols = min(4, len(files))
     rows = (len(files) + cols - 1) // cols
-    fig = Figure(figsize=(3.2 * cols, 2.9 * rows), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((3.2 * cols, 2.9 * rows))
     for i, f in enumerate(files):
         ax = fig.add_subplot(rows, cols, i + 1)
         img = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB)
@@ -43,8 +42,7 @@ def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) ->
         ax.set_title(f.name.replace("_overlay.png", ""), fontsize=8)
         ax.axis("off")
     fig.suptitle(title)
-    fig.savefig(out_png, dpi=110)
-    return out_png
+    return save_figure(fig, out_png, dpi=110)
 
 
 def main(argv=None) -> int:

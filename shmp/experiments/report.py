@@ -48,6 +48,7 @@ __all__ = [
     "plot_affordance_accuracy",
     "plot_metric_bars",
     "plot_confusion",
+    "new_figure",
     "save_figure",
     "markdown_table",
     "mean_std",
@@ -143,8 +144,7 @@ def plot_overlay(rgb, labels, gt_labels=None, path=None, title: str | None = Non
     h, w = np.asarray(labels).shape
     ids = sorted(k for k in ids if k != BACKGROUND)
     panel_w = 3.2
-    fig = Figure(figsize=(panel_w * len(panels), panel_w * h / w + 0.9), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((panel_w * len(panels), panel_w * h / w + 0.9))
     axes = fig.subplots(1, len(panels))
     for ax, (name, im) in zip(np.atleast_1d(axes), panels):
         ax.imshow(im, interpolation="nearest")
@@ -220,8 +220,7 @@ def plot_feature_accuracy(accuracy: Mapping[str, Mapping[str, float]], path=None
     n = len(settings)
     width = 0.8 / n
     x = np.arange(len(features))
-    fig = Figure(figsize=(max(5.0, 1.1 * len(features) + 1.5), 3.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((max(5.0, 1.1 * len(features) + 1.5), 3.6))
     ax = fig.subplots()
     for j, s in enumerate(settings):
         vals = [_as_percent(accuracy[s].get(f)) for f in features]
@@ -281,8 +280,7 @@ def plot_affordance_accuracy(accuracy: Mapping[str, Mapping[str, float]], path=N
     n = len(features)
     width = 0.84 / n
     x = np.arange(len(affordances))
-    fig = Figure(figsize=(max(6.5, 1.25 * len(affordances) + 1.5), 3.8), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((max(6.5, 1.25 * len(affordances) + 1.5), 3.8))
     ax = fig.subplots()
     for i, f in enumerate(features):
         ax.bar(x + (i - (n - 1) / 2) * width, table[i], width * 0.92, color=colors[i], label=str(f),
@@ -321,8 +319,7 @@ def plot_metric_bars(metrics: Mapping, path=None, title: str | None = None,
     pretty = {"fw": "$F^w_\\beta$", "rw": "$R^w_\\beta$", "tau": "Kendall $\\bar\\tau$", "accuracy": "accuracy"}
     affs = list(AFFORDANCES) + ["mean"]
     palette = ["#2a6f97", "#e07a1f", "#6a994e", "#8d6cab", "#bc4749"]
-    fig = Figure(figsize=(7.5, 2.3 * len(names) + 0.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((7.5, 2.3 * len(names) + 0.6))
     axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
     x = np.arange(len(affs))
     n = len(runs)
@@ -394,8 +391,7 @@ def plot_confusion(cm, path=None, labels: Sequence[str] | None = None, include_b
     with np.errstate(invalid="ignore", divide="ignore"):
         norm = np.where(rows > 0, cm / np.where(rows > 0, rows, 1), np.nan)
     c = len(names)
-    fig = Figure(figsize=(0.62 * c + 2.2, 0.58 * c + 1.4), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((0.62 * c + 2.2, 0.58 * c + 1.4))
     ax = fig.subplots()
     im = ax.imshow(np.ma.masked_invalid(norm), cmap=_CONFUSION_CMAP, vmin=0, vmax=1)
     for i in range(c):
@@ -420,6 +416,13 @@ def plot_confusion(cm, path=None, labels: Sequence[str] | None = None, include_b
         ax.set_title(title, fontsize=11)
     if path is not None:
         save_figure(fig, path)
+    return fig
+
+
+def new_figure(figsize) -> Figure:
+    """A constrained-layout figure on the Agg canvas (no pyplot, no global state)."""
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
     return fig
 
 

@@ -318,6 +318,24 @@ def _run(kernel, work, *args):
             kernel(*args)
 
 
+def _compact_setup(n, n_nonzero, dtype, piv_tol):
+    """``(T, eps, piv_tol, idx, coef)`` of the compact drivers.
+
+    ``idx`` (n, T) int32 and ``coef`` (n, T) of ``dtype`` are left
+    uninitialised for the kernels to fill, or already hold the empty codes
+    (-1, 0) when there is nothing to code (``n == 0`` or ``T == 0``).
+    """
+    T = int(n_nonzero)
+    eps = _eps(dtype)
+    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
+    idx = np.empty((n, T), dtype=np.int32)
+    coef = np.empty((n, T), dtype=dtype)
+    if n == 0 or T == 0:
+        idx.fill(-1)
+        coef.fill(0)
+    return T, eps, piv_tol, idx, coef
+
+
 def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=False):
     """Batch-OMP of the rows of ``X`` on ``D`` (correlations formed in the kernel).
 
@@ -326,16 +344,9 @@ def omp_direct_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=
     squared norms of the rows (float64), computed on the way.
     """
     n, p = X.shape
-    T = int(n_nonzero)
-    eps = _eps(X.dtype)
-    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
-    idx = np.empty((n, T), dtype=np.int32)
-    coef = np.empty((n, T), dtype=X.dtype)
+    T, eps, piv_tol, idx, coef = _compact_setup(n, n_nonzero, X.dtype, piv_tol)
     xnorm2 = np.zeros(n, dtype=np.float64)
-    if n == 0 or T == 0:
-        idx.fill(-1)
-        coef.fill(0)
-    else:
+    if n and T:
         _run(_omp_direct_compact_par, omp_work(n, p, D.shape[0], T),
              X, padded_dt(D), G, T, -1.0 if tol is None else float(tol), eps,
              piv_tol, xnorm2, idx, coef)
@@ -410,16 +421,9 @@ def omp_blas_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=Fa
     (float64).
     """
     n, p = X.shape
-    T = int(n_nonzero)
-    eps = _eps(X.dtype)
-    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
-    idx = np.empty((n, T), dtype=np.int32)
-    coef = np.empty((n, T), dtype=X.dtype)
+    T, eps, piv_tol, idx, coef = _compact_setup(n, n_nonzero, X.dtype, piv_tol)
     xnorm2 = np.zeros(n, dtype=np.float64)
-    if n == 0 or T == 0:
-        idx.fill(-1)
-        coef.fill(0)
-    else:
+    if n and T:
         with blas_single_thread():
             _run(_omp_blas_par, omp_work(n, p, D.shape[0], T), X, np.ascontiguousarray(D.T), G,
                  T, -1.0 if tol is None else float(tol), eps, piv_tol,
@@ -449,14 +453,8 @@ def omp_gram_compact(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None, X=Non
     coef : ndarray (n, T) of the dtype of ``alpha0``
     """
     n, K = alpha0.shape
-    T = int(n_nonzero)
-    eps = _eps(alpha0.dtype)
-    piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)
-    idx = np.empty((n, T), dtype=np.int32)
-    coef = np.empty((n, T), dtype=alpha0.dtype)
+    T, eps, piv_tol, idx, coef = _compact_setup(n, n_nonzero, alpha0.dtype, piv_tol)
     if n == 0 or T == 0:
-        idx.fill(-1)
-        coef.fill(0)
         return idx, coef
     if X is None:
         Xa = np.empty((0, 1), dtype=alpha0.dtype)
