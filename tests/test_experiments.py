@@ -13,7 +13,8 @@ import pytest
 
 from shmp.data.dataset import UMDDataset
 from shmp.experiments.cache import ArrayStore, config_key, frame_key
-from shmp.experiments.runner import ExperimentConfig, ModelSpec, _groups_of_tools, run_experiment, train_model
+from shmp.experiments.runner import (ExperimentConfig, ModelSpec, _groups_of_tools, _two_group_plan, run_experiment,
+                                     train_model)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -111,6 +112,28 @@ def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_pat
     accs = [ps["mean"]["class_accuracy"] for ps in g["per_split"]]
     assert g["class_accuracy_mean"] == pytest.approx(np.mean(accs))
     assert "±" in (tmp_path / "report.md").read_text()
+    from shmp.experiments.runner import SIZE_PRESETS
+
+    for ps in g["per_split"]:  # each SVM learns from the whole training side of the fold
+        train = UMDDataset(tiny_dataset).split(ps["split"])[0].subsample(per_tool=SIZE_PRESETS["tiny"].train_per_tool)
+        assert ps["n_train"] == len(train.records)
+        assert ps["n_train_per_svm"] == [len(train.records)] * 2
+
+
+def test_two_group_plan_never_codes_a_test_tool_with_its_own_dictionaries(tiny_dataset):
+    """Each test tool is scored with the dictionaries of the other group only."""
+    from shmp.data.dataset import UMDDataset
+
+    ds = UMDDataset(tiny_dataset)
+    for split in ("fold:1", "fold:2", "category_split"):
+        _, test = ds.split(split)
+        plan = _two_group_plan(ds.tools, test.records, seed=0)
+        scored = [r.stem for _, recs in plan for r in recs]
+        assert sorted(scored) == sorted(r.stem for r in test.records)  # every test frame, once
+        assert len(plan) == 2  # test tools fall in both groups: two dictionary sets
+        for dict_tools, recs in plan:
+            assert not set(dict_tools) & {r.tool for r in recs}
+            assert set(dict_tools) < set(ds.tools)
 
 
 def test_two_dictionary_groups():

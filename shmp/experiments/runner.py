@@ -10,8 +10,9 @@ An experiment is a small JSON config (``experiments/<name>.json``)::
 
 For every split of every setting the runner learns HMP dictionaries on the
 training tools only (or, with ``"dictionaries": "two-groups"``, the thesis's
-two dictionary groups: each frame coded by the dictionaries of the group it
-is not in), extracts superpixels and pooled features of every frame once
+two dictionary groups: a test tool is scored by an SVM trained on every
+training frame coded by the dictionaries of the group the test tool is not
+in), extracts superpixels and pooled features of every frame once
 (cached on disk, see :mod:`shmp.experiments.cache`), fits one SVM per feature
 set, and scores the test tools with :class:`~shmp.experiments.protocol.Evaluation`.
 Models that differ only by the CRF share one SVM.
@@ -297,6 +298,22 @@ def _groups_of_tools(tools, seed: int):
     return a, b
 
 
+def _two_group_plan(tools, test_records, seed: int):
+    """``[(dictionary tools, test records scored with them), ...]`` of the two-groups mode.
+
+    Each test record goes with the dictionaries learned on the group of
+    tools (:func:`_groups_of_tools`) that does not hold its tool; a group
+    with no test record to score is left out.
+    """
+    ga, gb = _groups_of_tools(tools, seed)
+    plan = []
+    for mine, other in ((ga, gb), (gb, ga)):
+        scored = [r for r in test_records if r.tool in mine]
+        if scored:
+            plan.append((sorted(other), scored))
+    return plan
+
+
 def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_records, seed, encoders):
     """One SVM per distinct feature set; scores with and without the CRF as the specs ask."""
     from shmp.model import SHMP
@@ -367,14 +384,20 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
         ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
         ftest[key] = bank.features(test.records, enc, key, desc=f"{split} test features")
     else:
-        ga, gb = _groups_of_tools(ds.tools, seed)
-        for mine, other in ((ga, gb), (gb, ga)):
-            enc, key = bank.encoder(ds.select(other), kinds, seed, label="group")
+        # Thesis section 2.7.1: two dictionary groups; a test tool is scored
+        # with the dictionaries of the group it is not in. The SVM that scores
+        # the test tools of group A learns from *every* training frame coded
+        # by group B's dictionaries (one feature space per SVM, and the whole
+        # training side, as with per-split dictionaries); group B's
+        # dictionaries never saw a tool of A.
+        for dict_tools, scored in _two_group_plan(ds.tools, test.records, seed):
+            enc, key = bank.encoder(ds.select(dict_tools), kinds, seed, label="group")
             encoders[key] = enc
-            ftrain[key] = bank.features([r for r in train.records if r.tool in mine], enc, key, desc="train features")
-            ftest[key] = bank.features([r for r in test.records if r.tool in mine], enc, key, desc="test features")
+            ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
+            ftest[key] = bank.features(scored, enc, key, desc=f"{split} test features")
     evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, test.records, seed, encoders)
-    info = {"split": split, "n_train": sum(len(v) for v in ftrain.values()),
+    info = {"split": split, "n_train": len({stem for v in ftrain.values() for stem in v}),
+            "n_train_per_svm": [len(v) for v in ftrain.values()],
             "n_test": sum(len(v) for v in ftest.values()), "train_tools": len(train.tools),
             "test_tools": len(test.tools)}
     return evals, examples, info
