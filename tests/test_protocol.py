@@ -412,6 +412,20 @@ def test_plots_write_pngs(tmp_path):
     rgb = rng.integers(0, 255, (30, 40, 3), dtype=np.uint8)
     lab = rng.integers(0, N_CLASSES, (30, 40)).astype(np.uint8)
     report.plot_overlay(rgb, lab, lab, path=tmp_path / "ov.png", title="x")
+    # a small tool in a large frame: the panels show the region around its labels
+    big = np.zeros((240, 320), dtype=np.uint8)
+    big[100:120, 150:190] = 1
+    pred = np.zeros_like(big)
+    pred[110:130, 160:200] = 2
+    rows, cols = report.label_box(big, pred, margin=0.25, min_margin=4)
+    assert (rows.start, rows.stop, cols.start, cols.stop) == (100 - 12, 130 + 12, 150 - 12, 200 + 12)
+    assert report.label_box(np.zeros((5, 6), np.uint8)) == (slice(0, 5), slice(0, 6))
+    rgb_big = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    fig = report.plot_overlay(rgb_big, pred, big)
+    shapes = {ax.images[0].get_array().shape[:2] for ax in fig.axes}
+    assert shapes == {(30 + 2 * 16, 50 + 2 * 16)}  # default margin: max(16 px, 25 % of 50 px)
+    full = report.plot_overlay(rgb_big, pred, big, crop=False)
+    assert {ax.images[0].get_array().shape[:2] for ax in full.axes} == {(240, 320)}
     ev = Evaluation("full")
     for f in _small_frames(rng):
         ev.add(*f)
