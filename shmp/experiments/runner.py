@@ -235,7 +235,10 @@ class FeatureBank:
             enc_state = encoder.get_state()
             params = {**self.base_params, "progress": False, "n_jobs": 1}
             n_jobs = max(1, min(int(self.n_jobs), len(todo)))
-            chunks = [todo[i::n_jobs * 4] for i in range(min(len(todo), n_jobs * 4))]
+            # small tasks: each result is cached as soon as it returns (an
+            # interrupted run loses little) and a worker never holds many frames
+            size = max(1, min(4, -(-len(todo) // (4 * n_jobs))))
+            chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
             bar = tqdm(total=len(todo), desc=desc, unit="frame", disable=not self.progress)
             if n_jobs == 1:
                 results = (_task_extract(params, enc_state, self.dataset.given_root, [r], 0) for r in todo)
