@@ -193,3 +193,12 @@ def test_feature_ablation_notebook(tiny_dataset, cache_dir, tmp_path):
     m = json.loads((tmp_path / "nb" / "metrics.json").read_text())
     assert set(m["settings"]) == {"known", "novel"}
     assert {"rgb", "gray", "depth", "normal", "curvature"} <= set(m["settings"]["known"])
+
+
+def test_cache_keys_change_with_the_cache_version(monkeypatch):
+    """Raising CACHE_VERSION (a code change that alters features) retires every entry."""
+    from shmp.experiments import cache
+
+    before = config_key("features", {"x": 1})
+    monkeypatch.setattr(cache, "CACHE_VERSION", cache.CACHE_VERSION + 1)
+    assert config_key("features", {"x": 1}) != before

@@ -9,7 +9,9 @@ Two kinds of entries, both plain ``.npz`` (never pickle), written atomically:
   configuration.
 
 A key is a SHA-1 over what determines the result, so a changed frame, a
-different seed or another preset can never pick up a stale entry.
+different seed or another preset can never pick up a stale entry. Every key
+also holds the shmp version and :data:`CACHE_VERSION`, which is raised
+whenever a change to the code alters cached dictionaries or features.
 """
 
 from __future__ import annotations
@@ -24,7 +26,10 @@ import numpy as np
 
 from shmp.data.io import atomic_write_bytes
 
-__all__ = ["default_cache_dir", "file_digest", "frame_key", "config_key", "ArrayStore"]
+__all__ = ["CACHE_VERSION", "default_cache_dir", "file_digest", "frame_key", "config_key", "ArrayStore"]
+
+#: Raised whenever the code's dictionaries or features change for the same inputs.
+CACHE_VERSION = 2
 
 
 def default_cache_dir() -> Path:
@@ -53,8 +58,11 @@ def frame_key(record) -> str:
 
 
 def config_key(*parts) -> str:
-    """SHA-1 of JSON-serialisable parts (sorted keys)."""
-    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+    """SHA-1 of JSON-serialisable parts (sorted keys), the shmp and cache versions included."""
+    from shmp import __version__
+
+    stamp = {"shmp": __version__, "cache": CACHE_VERSION}
+    return hashlib.sha1(json.dumps([stamp, *parts], sort_keys=True, default=str).encode()).hexdigest()
 
 
 class ArrayStore:
