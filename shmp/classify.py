@@ -22,6 +22,7 @@ from sklearn.svm import LinearSVC
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
+from shmp._parallel import fit_on_rows
 from shmp.data.labels import N_CLASSES
 from shmp.errors import ConfigError, ModelFileError
 
@@ -110,6 +111,10 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
         liblinear iterations.
     random_state : int, RandomState or None
         Seeds liblinear's coordinate order and the folds.
+    n_jobs : int or None
+        Worker processes for the calibration folds' SVMs and the final SVM,
+        which are independent fits; None or 1: one after the other in this
+        process, -1: all cores. The result does not depend on it.
 
     Attributes
     ----------
@@ -154,13 +159,14 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     """
 
     def __init__(self, C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
-                 max_iter: int = 500, random_state=None):
+                 max_iter: int = 500, random_state=None, n_jobs=None):
         self.C = C
         self.class_weight = class_weight
         self.calibration = calibration
         self.cv = cv
         self.max_iter = max_iter
         self.random_state = random_state
+        self.n_jobs = n_jobs
 
     # ------------------------------------------------------------------ fitting
     def _validate_params(self):
@@ -172,6 +178,8 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
             raise ConfigError(f"cv must be an int >= 2, got {self.cv!r}")
         if not (self.class_weight is None or self.class_weight == "balanced" or isinstance(self.class_weight, dict)):
             raise ConfigError(f"class_weight must be 'balanced', a dict or None, got {self.class_weight!r}")
+        if not (self.n_jobs is None or (isinstance(self.n_jobs, (int, np.integer)) and self.n_jobs != 0)):
+            raise ConfigError(f"n_jobs must be None or a non-zero int, got {self.n_jobs!r}")
 
     @staticmethod
     def _check_X(X, n_features=None) -> np.ndarray:
@@ -265,10 +273,13 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
             return self
 
         self.temperature_ = 1.0
-        if self.calibration == "softmax":
-            self.temperature_ = self._fit_temperature(Xs, y, sw, groups, seed)
-
-        svm = self._svm(seed).fit(Xs, y, sample_weight=sw)
+        folds = self._calibration_folds(Xs, y, groups, seed) if self.calibration == "softmax" else []
+        # the folds' SVMs and the final one are independent: fitted together
+        rows = [tr for tr, _ in folds] + [None]
+        svms = fit_on_rows([self._svm(seed) for _ in rows], rows, Xs, y, n_jobs=self.n_jobs, sample_weight=sw)
+        svm = svms[-1]
+        if folds:
+            self.temperature_ = self._temperature_from_folds(folds, svms[:-1], Xs, y, sw)
         if len(self.classes_) == 2:
             w = svm.coef_.ravel()
             self.coef_ = np.stack([-w / 2.0, w / 2.0])
@@ -278,8 +289,11 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
             self.intercept_ = svm.intercept_.copy()
         return self
 
-    def _fit_temperature(self, Xs, y, sw, groups, seed) -> float:
-        """Temperature minimising held-out NLL (see class Notes)."""
+    def _calibration_folds(self, Xs, y, groups, seed) -> list:
+        """``[(train rows, held-out rows), ...]`` of the temperature fit (see class Notes).
+
+        Folds whose training side holds fewer than two classes are left out.
+        """
         classes = self.classes_
         n_splits = self.cv
         if groups is not None:
@@ -292,17 +306,17 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
             splitter = StratifiedKFold(n_splits, shuffle=True, random_state=seed) if n_splits >= 2 else None
             split_args = (Xs, y)
         if splitter is None:
-            return 1.0
-        dec = np.zeros((len(y), len(classes)))
+            return []
+        return [(tr, te) for tr, te in splitter.split(*split_args) if len(np.unique(y[tr])) >= 2]
+
+    def _temperature_from_folds(self, folds, svms, Xs, y, sw) -> float:
+        """Temperature minimising the NLL of the folds' held-out decision values."""
+        dec = np.zeros((len(y), len(self.classes_)))
         usable = np.zeros(len(y), dtype=bool)
-        for tr, te in splitter.split(*split_args):
-            seen = np.unique(y[tr])
-            if len(seen) < 2:
-                continue
-            svm = self._svm(seed).fit(Xs[tr], y[tr], sample_weight=sw[tr])
-            dec[te] = self._full_decision(svm, Xs[te], classes)
+        for (tr, te), svm in zip(folds, svms):
+            dec[te] = self._full_decision(svm, Xs[te], self.classes_)
             # a held-out sample of a class its fold never saw says nothing about T
-            usable[te] = np.isin(y[te], seen)
+            usable[te] = np.isin(y[te], svm.classes_)
         return self._temperature_from_decisions(dec, y, sw, usable)
 
     def _temperature_from_decisions(self, dec, y, sw, usable=None) -> float:

@@ -36,6 +36,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 from tqdm.auto import tqdm
 
+from shmp._parallel import fit_on_rows
 from shmp.classify import SuperpixelClassifier, segment_targets
 from shmp.crf import DEFAULT_WEIGHT_GRID, alpha_expansion, pairwise_weights, select_crf_weight
 from shmp.data.frame import Frame
@@ -252,7 +253,9 @@ class SHMP(BaseEstimator):
         :meth:`HMPEncoder.fit` for dictionary learning; None uses all
         (memory grows with it).
     n_jobs : int
-        Processes for per-frame feature extraction (joblib/loky).
+        Processes for per-frame feature extraction (joblib/loky), and for
+        the independent SVM fits of training (the final SVM and its
+        cross-validation folds). Results do not depend on it.
     progress : bool
         Show a tqdm bar per training stage.
     random_state : int or None
@@ -462,9 +465,9 @@ class SHMP(BaseEstimator):
                     cols.append(np.arange(encoder_n_features(encoder))[sl])
         return np.concatenate(cols).astype(np.int64)
 
-    def _new_classifier(self, seed):
+    def _new_classifier(self, seed, n_jobs=None):
         return SuperpixelClassifier(C=self.C, class_weight=self.class_weight, calibration=self.calibration,
-                                    cv=int(self.cv), random_state=seed)
+                                    cv=int(self.cv), random_state=seed, n_jobs=n_jobs)
 
     def fit_features(self, features, encoder=None):
         """Train the SVM (and choose the CRF weight) from extracted features.
@@ -522,10 +525,18 @@ class SHMP(BaseEstimator):
         # With the CRF weight chosen by grouped CV, the fold SVMs' held-out
         # decision values also calibrate the final SVM: one fit per fold.
         share = self.crf and self.crf_weight == "cv" and len(ug) >= 2
-        clf = self._new_classifier(svm_seed)
         if share:
-            clf.set_params(calibration="none")
-        self.classifier_ = clf.fit(X, y, groups=groups, sample_weight=sw)
+            # the final SVM and the CV folds' SVMs are independent fits: together
+            k = min(int(self.cv), len(ug))
+            bounds = np.cumsum([0] + [len(a) for a in ys])
+            splits = list(GroupKFold(n_splits=k).split(np.zeros(len(feats)), groups=frame_groups))
+            rows = [None] + [np.concatenate([np.arange(bounds[i], bounds[i + 1]) for i in tr]) for tr, _ in splits]
+            fitted = fit_on_rows([self._new_classifier(svm_seed).set_params(calibration="none") for _ in rows],
+                                 rows, X, y, n_jobs=self.n_jobs, groups=groups, sample_weight=sw)
+            self.classifier_ = fitted[0]
+        else:
+            self.classifier_ = self._new_classifier(svm_seed, n_jobs=self.n_jobs).fit(
+                X, y, groups=groups, sample_weight=sw)
 
         self.crf_scores_ = None
         self.crf_grid_ = None
@@ -536,17 +547,11 @@ class SHMP(BaseEstimator):
         else:
             U = [None] * len(feats)
             if share:
-                k = min(int(self.cv), len(ug))
-                bounds = np.cumsum([0] + [len(a) for a in ys])
                 main = self.classifier_
                 dec = np.full((len(y), len(main.classes_)), -1e3)
                 seen = np.zeros(len(y), dtype=bool)
                 folds = []
-                for tr, te in tqdm(list(GroupKFold(n_splits=k).split(np.zeros(len(feats)), groups=frame_groups)),
-                                   desc="CRF weight (held-out unaries)", unit="fold", disable=not self.progress):
-                    rows = np.concatenate([np.arange(bounds[i], bounds[i + 1]) for i in tr])
-                    fold = self._new_classifier(svm_seed).set_params(calibration="none")
-                    fold.fit(X[rows], y[rows], groups=groups[rows], sample_weight=sw[rows])
+                for (tr, te), fold in zip(splits, fitted[1:]):
                     cols = np.searchsorted(main.classes_, fold.classes_)
                     for i in te:
                         sl = slice(bounds[i], bounds[i + 1])

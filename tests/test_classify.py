@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
@@ -121,6 +122,23 @@ def test_state_roundtrip_and_determinism():
     json.dumps(meta)
     c = SuperpixelClassifier.from_state(arrays, json.loads(json.dumps(meta)))
     assert np.array_equal(c.predict_proba(X), a.predict_proba(X))
+
+
+def test_parallel_fits_give_the_same_classifier():
+    """n_jobs fits the folds' and the final SVM in parallel processes; the result is the same."""
+    rng = np.random.default_rng(7)
+    X, y = _blobs(rng, 40, [[0, 0, 0, 0], [1.5, 1.5, 0, 0], [0, 0, 1.5, 1.5], [1, 0, 1, 0]])
+    groups = np.arange(len(y)) % 5
+    a = SuperpixelClassifier(random_state=2, cv=4).fit(X, y, groups=groups)
+    b = SuperpixelClassifier(random_state=2, cv=4, n_jobs=2).fit(X, y, groups=groups)
+    assert a.temperature_ != 1.0
+    assert np.array_equal(a.coef_, b.coef_) and np.array_equal(a.intercept_, b.intercept_)
+    assert a.temperature_ == b.temperature_
+    with pytest.raises(ConfigError, match="n_jobs"):
+        SuperpixelClassifier(n_jobs=0).fit(X, y)
+    # a worker's warning reaches the caller, as in a serial fit
+    with pytest.warns(ConvergenceWarning):
+        SuperpixelClassifier(random_state=2, cv=4, max_iter=1, n_jobs=2).fit(X, y, groups=groups)
 
 
 def test_bad_input():

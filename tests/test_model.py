@@ -239,6 +239,20 @@ def test_same_seed_same_model_bytes(fitted, tiny_split, tmp_path):
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
 
 
+def test_threaded_svm_fits_give_the_same_model(fitted, tiny_split):
+    """The final SVM and the CRF-CV fold SVMs fitted in parallel: same SVM, temperature and CRF weight."""
+    from shmp.model import SHMP
+
+    train, _ = tiny_split
+    feats = fitted.extract_all(list(train))
+    models = [SHMP(**{**fitted.get_params(), "n_jobs": n}).fit_features(feats, encoder=fitted.encoder_)
+              for n in (1, 2)]
+    a, b = (m.classifier_ for m in models)
+    assert np.array_equal(a.coef_, b.coef_) and a.temperature_ == b.temperature_
+    assert models[0].crf_weight_ == models[1].crf_weight_
+    assert np.array_equal(models[0].crf_scores_, models[1].crf_scores_)
+
+
 def test_fit_features_reuses_cached_features_and_subsets_kinds(fitted, tiny_split):
     from shmp.model import SHMP, FrameFeatures
 

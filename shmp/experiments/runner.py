@@ -317,7 +317,7 @@ def _two_group_plan(tools, test_records, seed: int):
     return plan
 
 
-def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_records, seed, encoders):
+def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_records, seed, encoders, n_jobs=1):
     """One SVM per distinct feature set; scores with and without the CRF as the specs ask."""
     from shmp.model import SHMP
 
@@ -336,7 +336,7 @@ def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_recor
             if not tr:
                 continue
             model = SHMP(**{**base_params, "features": feats, "crf": use_crf, "random_state": seed,
-                            "progress": False})
+                            "progress": False, "n_jobs": n_jobs})
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 models[ek] = model.fit_features(tr, encoder=enc)
@@ -398,7 +398,8 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
             encoders[key] = enc
             ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
             ftest[key] = bank.features(scored, enc, key, desc=f"{split} test features")
-    evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, test.records, seed, encoders)
+    evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, test.records, seed, encoders,
+                                     n_jobs=bank.n_jobs)
     info = {"split": split, "n_train": len({stem for v in ftrain.values() for stem in v}),
             "n_train_per_svm": [len(v) for v in ftrain.values()],
             "n_test": sum(len(v) for v in ftest.values()), "train_tools": len(train.tools),
