@@ -18,6 +18,7 @@ from numba import njit, prange
 
 from .sparse._kernels import (
     _BLOCK,
+    _compact_setup,
     _omp_one,
     _run,
     _sq_norm,
@@ -232,18 +233,13 @@ def code_patches(inp, s, st, r0, r1, pw, first, min_norm, DT, G, T):
     coef : ndarray ((r1 - r0) * pw, T) float32
     """
     m = (r1 - r0) * pw
-    T = int(T)
-    idx = np.empty((m, T), dtype=np.int32)
-    coef = np.empty((m, T), dtype=np.float32)
+    T, eps, piv_tol, idx, coef = _compact_setup(m, T, np.float32, None)
     if m == 0 or T == 0:
-        idx.fill(-1)
-        coef.fill(0)
         return idx, coef
-    eps = float(np.finfo(np.float32).eps)
     K = G.shape[0]
     with blas_single_thread():
         _run(_code_patches_nb, omp_work(m, DT.shape[0], K, T), inp, int(s), int(st), int(r0),
-             int(pw), bool(first), float(min_norm), DT, G, T, eps, 100.0 * eps,
+             int(pw), bool(first), float(min_norm), DT, G, T, eps, piv_tol,
              block_rows(m, max(K, DT.shape[0])), idx, coef)
     return idx, coef
 

@@ -344,10 +344,6 @@ def _segment_grid(labels, n_seg, origin, step, ph, pw, centroids):
     return grid, (i * pw + j, miss.astype(np.int32))
 
 
-def _centroids(labels, n_seg):
-    return _hmp_kernels.centroids(labels, n_seg)
-
-
 def _geometry(cfg: HMPConfig):
     """(origin, step) in pixels of each layer's positions and pooled cells.
 
@@ -698,7 +694,7 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
             raise ConfigError("segments must be non-empty with labels >= 0")
         seg = seg.astype(np.int64, copy=False)
         n_seg = int(seg.max()) + 1
-        cents = _centroids(seg, n_seg)
+        cents = _hmp_kernels.centroids(seg, n_seg)
         geo = _geometry(cfg)
         layers = cfg.layers()
         dicts = self._coders()

@@ -550,14 +550,13 @@ class SHMP(BaseEstimator):
                 main = self.classifier_
                 dec = np.full((len(y), len(main.classes_)), -1e3)
                 seen = np.zeros(len(y), dtype=bool)
-                folds = []
-                for (tr, te), fold in zip(splits, fitted[1:]):
+                folds = [(fold, te) for (_, te), fold in zip(splits, fitted[1:])]
+                for fold, te in folds:
                     cols = np.searchsorted(main.classes_, fold.classes_)
                     for i in te:
                         sl = slice(bounds[i], bounds[i + 1])
                         dec[sl, cols] = fold.decision_function(Xs[i])
                         seen[sl] = np.isin(y[sl], fold.classes_)
-                    folds.append((fold, te))
                 if self.calibration == "softmax":
                     main.calibrate(dec, y, sw, seen)
                     main.set_params(calibration="softmax")

@@ -38,7 +38,7 @@ from shmp.metrics import (
     weighted_fmeasure,
 )
 
-__all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "imresize", "prepare", "Evaluation"]
+__all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "imresize", "label_box", "prepare", "Evaluation"]
 
 
 @dataclass(frozen=True)
@@ -222,6 +222,38 @@ def imresize(a, scale: float, method: str = "nearest") -> np.ndarray:
 # Applying a protocol to a frame
 # --------------------------------------------------------------------------
 
+def label_box(*label_maps, margin: float = 0.0, min_margin: int = 0):
+    """Row and column slices around the labelled pixels of the maps, grown by a margin.
+
+    With no margin, the bounding box of the ``authors`` protocol's last crop;
+    :func:`shmp.experiments.report.plot_overlay` adds one around the tool.
+
+    Parameters
+    ----------
+    *label_maps : ndarray of int, shape (H, W)
+    margin : float
+        Added on every side, as a fraction of the box's larger side.
+    min_margin : int
+        At least this many pixels on every side.
+
+    Returns
+    -------
+    (slice, slice)
+        The whole image when no map has a labelled (non-background) pixel.
+    """
+    h, w = np.asarray(label_maps[0]).shape
+    fg = np.zeros((h, w), dtype=bool)
+    for m in label_maps:
+        fg |= np.asarray(m) != BACKGROUND
+    if not fg.any():
+        return slice(0, h), slice(0, w)
+    rows = np.flatnonzero(fg.any(axis=1))
+    cols = np.flatnonzero(fg.any(axis=0))
+    pad = max(int(min_margin), int(round(margin * max(rows[-1] - rows[0] + 1, cols[-1] - cols[0] + 1))))
+    return (slice(max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)),
+            slice(max(0, cols[0] - pad), min(w, cols[-1] + 1 + pad)))
+
+
 @dataclass(frozen=True)
 class _Window:
     """The crop/resize plan of one frame, shared by all its arrays."""
@@ -261,12 +293,8 @@ def _window(protocol: Protocol, labels: np.ndarray) -> _Window:
     w = _Window(crop, scale, None)
     if not protocol.crop_to_labels:
         return w
-    lab = w.labels(labels)
-    rows = np.flatnonzero((lab != BACKGROUND).any(axis=1))
-    cols = np.flatnonzero((lab != BACKGROUND).any(axis=0))
-    if rows.size == 0:  # nothing labelled: keep the (cropped, resized) frame
-        return w
-    return _Window(crop, w.scale, (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)))
+    # nothing labelled: the box is the whole (cropped, resized) frame
+    return _Window(crop, w.scale, label_box(w.labels(labels)))
 
 
 def _check_frame_arrays(prob_maps, labels, ranks, pred_labels=None):

@@ -35,6 +35,7 @@ from shmp.data.labels import AFFORDANCES, BACKGROUND, LABEL_COLORS, LABEL_NAMES,
 from shmp.io_outputs import colorize_labels
 from shmp.io_outputs import overlay_labels as _overlay
 from shmp.errors import ConfigError
+from shmp.experiments.protocol import label_box
 
 __all__ = [
     "LABEL_COLORS",
@@ -115,35 +116,6 @@ def _legend_handles(ids):
     return [Patch(facecolor=LABEL_COLORS[k] / 255.0, edgecolor="0.3", label=LABEL_NAMES[k]) for k in ids]
 
 
-def label_box(*label_maps, margin: float = 0.25, min_margin: int = 16):
-    """Row and column slices around the labelled pixels of the maps, grown by a margin.
-
-    Parameters
-    ----------
-    *label_maps : ndarray of int, shape (H, W)
-    margin : float
-        Added on every side, as a fraction of the box's larger side.
-    min_margin : int
-        At least this many pixels on every side.
-
-    Returns
-    -------
-    (slice, slice)
-        The whole image when no map has a labelled (non-background) pixel.
-    """
-    h, w = np.asarray(label_maps[0]).shape
-    fg = np.zeros((h, w), dtype=bool)
-    for m in label_maps:
-        fg |= np.asarray(m) != BACKGROUND
-    if not fg.any():
-        return slice(0, h), slice(0, w)
-    rows = np.flatnonzero(fg.any(axis=1))
-    cols = np.flatnonzero(fg.any(axis=0))
-    pad = max(int(min_margin), int(round(margin * max(rows[-1] - rows[0] + 1, cols[-1] - cols[0] + 1))))
-    return (slice(max(0, rows[0] - pad), min(h, rows[-1] + 1 + pad)),
-            slice(max(0, cols[0] - pad), min(w, cols[-1] + 1 + pad)))
-
-
 def plot_overlay(rgb, labels, gt_labels=None, path=None, title: str | None = None, alpha: float = 0.6,
                  crop: bool = True) -> Figure:
     """Show predicted labels over the RGB image, beside the ground truth.
@@ -161,8 +133,9 @@ def plot_overlay(rgb, labels, gt_labels=None, path=None, title: str | None = Non
     alpha : float, default 0.6
     crop : bool, default True
         Show only the region around the labelled pixels of the prediction
-        and the ground truth (:func:`label_box`): tools fill a small part
-        of a UMD frame.
+        and the ground truth (:func:`~shmp.experiments.protocol.label_box`,
+        a margin of 25 % of the box and at least 16 px): tools fill a small
+        part of a UMD frame.
 
     Returns
     -------
@@ -177,7 +150,7 @@ def plot_overlay(rgb, labels, gt_labels=None, path=None, title: str | None = Non
         ids |= set(np.unique(_check_label_map(gt_labels, "gt_labels")).tolist())
     panels.append(("prediction", overlay_labels(rgb, labels, alpha)))
     if crop:
-        box = label_box(labels, *([] if gt_labels is None else [gt_labels]))
+        box = label_box(labels, *([] if gt_labels is None else [gt_labels]), margin=0.25, min_margin=16)
         panels = [(name, im[box]) for name, im in panels]
     h, w = panels[0][1].shape[:2]
     ids = sorted(k for k in ids if k != BACKGROUND)

@@ -527,18 +527,24 @@ def compact_to_dense(idx, coef, n_atoms):
 
 
 # ------------------------------------------------------------------- residuals
+@njit(cache=True, inline="always")
+def _residual_entry(X, D, idx, coef, i, f):
+    """``x_if - sum_t coef_it D[idx_it, f]`` in float64 (compact code, -1 padded)."""
+    r = float(X[i, f])
+    for t in range(idx.shape[1]):
+        k = idx[i, t]
+        if k >= 0:
+            r -= float(coef[i, t]) * float(D[k, f])
+    return r
+
+
 @njit(cache=True, parallel=True)
 def _residual_sq_norms_nb(X, D, idx, coef, out):
     n, p = X.shape
-    T = idx.shape[1]
     for i in prange(n):
         s = 0.0
         for f in range(p):
-            r = float(X[i, f])
-            for t in range(T):
-                k = idx[i, t]
-                if k >= 0:
-                    r -= float(coef[i, t]) * float(D[k, f])
+            r = _residual_entry(X, D, idx, coef, i, f)
             s += r * r
         out[i] = s
 
@@ -566,15 +572,9 @@ def residual_sq_norms_numpy(X, D, idx, coef):
 def _residuals_nb(X, D, idx, coef, R):
     """R = X - Gamma D, row by row (float64 arithmetic, stored in R's dtype)."""
     n, p = X.shape
-    T = idx.shape[1]
     for i in prange(n):
         for f in range(p):
-            r = float(X[i, f])
-            for t in range(T):
-                k = idx[i, t]
-                if k >= 0:
-                    r -= float(coef[i, t]) * D[k, f]
-            R[i, f] = r
+            R[i, f] = _residual_entry(X, D, idx, coef, i, f)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
