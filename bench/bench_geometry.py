@@ -19,8 +19,12 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from shmp import _geometry_kernels as gk
 from shmp import geometry as g
+from shmp.geometry import _curvature_kernels as ck
+from shmp.geometry import _depth_kernels as dk
+from shmp.geometry import _normal_kernels as nk
+from shmp.geometry import _quadric_kernels as qk
+from shmp.geometry.normals import _box_moments
 from shmp.data.frame import Frame, Intrinsics
 from shmp.data.io import read_frame
 
@@ -67,20 +71,20 @@ def main():
     area = p.shape[0] * p.shape[1] / (64 * 64)
     rows = [
         ("clean_depth (fill + smooth)", best(lambda: g.clean_depth(fr.depth)),
-         best(lambda: gk.smooth_depth_np(gk.fill_holes_np(fr.depth, 8, 0.02), 2, 1.0, 0.02), 1)),
+         best(lambda: dk.smooth_depth_np(dk.fill_holes_np(fr.depth, 8, 0.02), 2, 1.0, 0.02), 1)),
         ("backproject", best(lambda: g.backproject(filled, fr.intrinsics)), None),
         ("surface_normals pca 11x11", best(lambda: g.surface_normals(p)),
-         best(lambda: gk.normals_pca_np(p, 5, 0.01, 3), 1)),
+         best(lambda: nk.normals_pca_np(p, 5, 0.01, 3), 1)),
         ("surface_normals box 11x11", best(lambda: g.surface_normals(p, method="box")),
-         best(lambda: g._normals_box(p, 11, 3, use_numba=False), 1)),
+         best(lambda: nk.normals_from_moments_np(*_box_moments(p, 11), p, 3), 1)),
         ("principal_curvatures 11x11 weingarten (default)", best(lambda: g.principal_curvatures(p, n), 2),
-         best(lambda: gk.curvatures_weingarten_np(p, n, 5, 0.01, 6, 2), 1)),
+         best(lambda: ck.curvatures_weingarten_np(p, n, 5, 0.01, 6, 2), 1)),
         ("principal_curvatures 11x11 weingarten step=1", best(lambda: g.principal_curvatures(p, n, step=1), 2),
-         best(lambda: gk.curvatures_weingarten_np(p, n, 5, 0.01, 6, 1), 1)),
+         best(lambda: ck.curvatures_weingarten_np(p, n, 5, 0.01, 6, 1), 1)),
         ("principal_curvatures 11x11 quadric", best(lambda: g.principal_curvatures(p, n, method="quadric"), 1),
-         area * best(lambda: gk.curvatures_quadric_np(pc, nc, 5, 0.01, 6), 1)),
-        ("nearest-pixel fill index (EDT)", best(lambda: gk.nearest_valid_nb(np.isfinite(n[..., 0]))),
-         best(lambda: gk.nearest_valid_np(np.isfinite(n[..., 0])), 1)),
+         area * best(lambda: qk.curvatures_quadric_np(pc, nc, 5, 0.01, 6), 1)),
+        ("nearest-pixel fill index (EDT)", best(lambda: dk.nearest_valid_nb(np.isfinite(n[..., 0]))),
+         best(lambda: dk.nearest_valid_np(np.isfinite(n[..., 0])), 1)),
         ("raw_feature_maps (all 5 kinds, from the frame)", best(lambda: g.raw_feature_maps(fr), 1), None),
         ("raw_feature_maps (all 5 kinds, points + normals given)",
          best(lambda: g.raw_feature_maps(fr, points=p, normals=n), 2), None),

@@ -1,8 +1,8 @@
-"""HMP encoding of one 640x480 frame: every raw kind, both paths, thesis and demo presets.
+"""HMP encoding of one 640x480 frame: every raw kind, both paths, thesis and demo architectures.
 
 Run: ``python bench/bench_hmp.py``.
 
-The encoder's dictionaries are random unit atoms of the preset's sizes (made
+The encoder's dictionaries are random unit atoms of the architecture's sizes (made
 through ``HMPEncoder.from_state``): encoding cost depends on the shapes, not
 on what the atoms learned. The raw maps come from a real 640x480 RGB capture
 (``shmp/data/samples_rgb``) with a synthetic depth (a tilted plane with a
@@ -10,7 +10,7 @@ bump), through :func:`shmp.geometry.raw_feature_maps`; superpixels are a
 regular grid of about 300 cells (the thesis's average). Peak memory is the
 tracemalloc peak of Python/numpy allocations during ``encode`` (the kernels'
 per-thread block buffers, at most a few MB each, are not traced). The tiny
-preset row codes the same maps resized to 160x120. The budget
+architecture row codes the same maps resized to 160x120. The budget
 line compares with the whole S-HMP inference goal of 1 s per frame on 2 cores.
 """
 
@@ -24,7 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shmp.hmp import HMPEncoder, get_preset
+from shmp.hmp import HMPEncoder, get_architecture
+from shmp.hmp.state import STATE_FORMAT, STATE_VERSION
 
 ROOT = Path(__file__).resolve().parents[1]
 ALL = ("gray", "depth", "normal", "curvature")
@@ -52,8 +53,8 @@ def _maps():
         return {k: rng.random((H, W, c), dtype=np.float32) for k, c in ch.items()}
 
 
-def _encoder(preset, kinds, channels):
-    cfg = get_preset(preset)
+def _encoder(architecture, kinds, channels):
+    cfg = get_architecture(architecture)
     rng = np.random.default_rng(0)
     arrays = {}
     for k in kinds:
@@ -64,9 +65,9 @@ def _encoder(preset, kinds, channels):
             arrays[f"D/{k}/L{li + 1}"] = D / np.linalg.norm(D, axis=1, keepdims=True)
             nxt = cfg.layers()[li + 1].patch_size ** 2 if li + 1 < cfg.n_layers else 0
             n_in = K * nxt
-    meta = {"format": "shmp.hmp.HMPEncoder", "version": 1, "config": cfg.to_dict(),
+    meta = {"format": STATE_FORMAT, "version": STATE_VERSION, "config": cfg.to_dict(),
             "kinds": list(kinds), "channels": {k: channels[k] for k in kinds},
-            "params": {"preset": preset}}
+            "params": {"preset": architecture}}
     return HMPEncoder.from_state(arrays, meta)
 
 
@@ -76,16 +77,16 @@ def main():
     channels = {k: v.shape[2] for k, v in maps.items()}
     seg = ((np.arange(H)[:, None] * 15 // H) * 20 + (np.arange(W)[None, :] * 20 // W)).astype(np.int64)
     print(f"\nframe {W}x{H}, {seg.max() + 1} superpixels\n")
-    print("| preset | kinds | features | encode time (s) | CPU time, both cores (s) | peak memory (MB) "
+    print("| architecture | kinds | features | encode time (s) | CPU time, both cores (s) | peak memory (MB) "
           "| share of 1 s/frame |")
     print("|---|---|---:|---:|---:|---:|---:|")
     small = {k: np.ascontiguousarray(cv2.resize(v, (160, 120), interpolation=cv2.INTER_AREA).reshape(120, 160, -1))
              for k, v in maps.items()}
     seg_small = ((np.arange(120)[:, None] * 15 // 120) * 20 + (np.arange(160)[None, :] * 20 // 160)).astype(np.int64)
     cases = [("tiny", "160x120", small, seg_small)] + [(p, f"{W}x{H}", maps, seg) for p in ("demo", "thesis")]
-    for preset, size, mp, sg in cases:
+    for arch, size, mp, sg in cases:
         for kinds in (ALL, EVERY):
-            enc = _encoder(preset, kinds, channels)
+            enc = _encoder(arch, kinds, channels)
             enc.encode({k: v[:64, :64] for k, v in mp.items()}, sg[:64, :64])  # compile
             enc.encode(mp, sg)  # warm up
             tracemalloc.start()
@@ -95,7 +96,7 @@ def main():
             peak = tracemalloc.get_traced_memory()[1] / 2**20
             tracemalloc.stop()
             name = "All (gray, depth, normal, curvature)" if kinds == ALL else "every kind (5)"
-            print(f"| {preset} ({size}) | {name} | {X.shape[1]:,} | {dt:.3f} | {cpu:.3f} | {peak:.0f} | {dt:.0%} |")
+            print(f"| {arch} ({size}) | {name} | {X.shape[1]:,} | {dt:.3f} | {cpu:.3f} | {peak:.0f} | {dt:.0%} |")
     print("\nS-HMP inference also runs geometry, SLIC, the SVM and the CRF; a 1 s/frame total "
           "leaves this stage roughly 0.5 s.")
 

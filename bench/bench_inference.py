@@ -43,11 +43,15 @@ def main(argv=None):
 
     from skimage.segmentation import slic as sk_slic
 
+    from sklearn.exceptions import ConvergenceWarning
+
+    from shmp.classify import unaries_from_proba
     from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
     from shmp.data.synthetic import sample_frame
     from shmp.geometry import backproject, clean_depth, raw_feature_maps, rgb_to_lab, surface_normals
     from shmp.hmp import HMPEncoder, get_preset
-    from shmp.model import SHMP, resolve_features
+    from shmp.features import resolve_features
+    from shmp.model import SHMP
     from shmp.superpixels import region_adjacency, rgbd_slic
 
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
@@ -56,7 +60,8 @@ def main(argv=None):
     test = [sample_frame(tools[i % len(tools)], seed=1, size=size, view=50 + i) for i in range(args.frames)]
     t0 = time.perf_counter()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        # few training frames: liblinear may stop before it converges
+        warnings.simplefilter("ignore", ConvergenceWarning)
         # Dictionaries learned briefly (few samples, 2 K-SVD iterations) with the preset's
         # architecture: inference cost depends on the architecture only, and the bench
         # stays within about two minutes.
@@ -101,7 +106,7 @@ def main(argv=None):
         rows["HMP encode + pool"].append(th)
         tv, P = _best(lambda: clf.predict_proba(X[:, model.columns_]), repeat=3)
         rows["SVM"].append(tv)
-        U = -np.log(np.maximum(P, 1e-6))
+        U = unaries_from_proba(P)
         W = pairwise_weights(graph)
         tc, _ = _best(lambda: alpha_expansion(U, graph.edges, W, model.crf_weight_), repeat=3)
         rows["CRF (alpha-expansion)"].append(tc)

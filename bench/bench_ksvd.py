@@ -23,8 +23,7 @@ import cv2
 import numpy as np
 from sklearn.decomposition import MiniBatchDictionaryLearning
 
-from shmp.sparse import KSVD, batch_omp_compact
-from shmp.sparse._kernels import residual_sq_norms
+from shmp.sparse import KSVD, batch_omp_compact, residual_sq_norms
 
 try:
     import spams

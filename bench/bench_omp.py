@@ -53,7 +53,7 @@ def _case(name, p, K, T, n, n_sklearn, n_spams, rng):
 
     def run_sklearn():
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
+            warnings.filterwarnings("ignore", "Orthogonal matching pursuit ended prematurely", RuntimeWarning)
             orthogonal_mp_gram(D64 @ D64.T, (Xs @ D64.T).T, n_nonzero_coefs=T)
 
     rows["sklearn orthogonal_mp_gram"] = _best(run_sklearn, repeat=1) * n / n_sklearn

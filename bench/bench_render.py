@@ -20,13 +20,11 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.ab
 def main(argv=None) -> int:
     import numpy as np
 
-    from shmp.data.frame import Intrinsics
-    from shmp.data.io import write_frame
-    from shmp.data.synthetic import Preset, generate, render_tool_frame
-    from shmp.data.synthetic import _kernels as K
-    from shmp.data.synthetic.render import _gather
+    from shmp.data import Intrinsics, write_frame
+    from shmp.data.synthetic import Preset, build_tool, generate, render_tool_frame, tool_names
+    from shmp.data.synthetic import _kernels as K  # the numba rasteriser and its numpy twin
+    from shmp.data.synthetic.render import scene_triangles
     from shmp.data.synthetic.scenes import turntable_scene
-    from shmp.data.synthetic.tools import build_tool, tool_names
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
@@ -59,9 +57,7 @@ def main(argv=None) -> int:
 
     # rasteriser alone: numba kernel vs its numpy twin (one scene, 640x480)
     scene = turntable_scene(build_tool("mug_03", 0), 0, 3, 0)
-    Vw, Nw, T, F, P = _gather(scene)
-    Vc = (Vw - scene.camera.position) @ scene.camera.R.T
-    A = np.concatenate([Nw @ scene.camera.R.T, T], 1).astype(np.float32)
+    Vc, A, F, P = scene_triangles(scene)
     intr = Intrinsics.primesense()
 
     def raster(fn):

@@ -41,6 +41,7 @@ from scipy import ndimage
 from skimage.segmentation import slic
 
 from shmp import geometry as g
+from shmp.color import rgb_to_lab
 from shmp.data.io import read_frame
 from shmp.superpixels import rgbd_slic
 
@@ -72,7 +73,7 @@ def geometry_of(frame):
 
 def nine_channel(frame, points, normals):
     """(xyz / beta, Lab / alpha, n / gamma), NaN filled from the nearest valid pixel."""
-    stack = np.concatenate([points / BETA, g.rgb_to_lab(frame.rgb) / ALPHA, normals / GAMMA], axis=2)
+    stack = np.concatenate([points / BETA, rgb_to_lab(frame.rgb) / ALPHA, normals / GAMMA], axis=2)
     bad = ~np.all(np.isfinite(stack), axis=2)
     if bad.any() and not bad.all():
         idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)

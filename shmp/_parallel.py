@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import warnings
 
+from shmp.errors import ConfigError
+
 __all__ = ["fit_on_rows"]
 
 
@@ -50,10 +52,16 @@ def fit_on_rows(estimators, rows, X, y, n_jobs=None, **row_kwargs) -> list:
     -------
     list
         The fitted estimators, in the order given.
+
+    Raises
+    ------
+    ConfigError
+        If ``estimators`` and ``rows`` differ in length.
     """
     estimators, rows = list(estimators), list(rows)
     if len(estimators) != len(rows):
-        raise ValueError("one row selection per estimator")
+        raise ConfigError(f"fit_on_rows needs one row selection per estimator, got {len(rows)} for "
+                          f"{len(estimators)} estimators")
     n = 1 if n_jobs is None else int(n_jobs)
     if n == 1 or len(estimators) <= 1:
         return [_fit_rows(e, r, X, y, row_kwargs) for e, r in zip(estimators, rows)]

@@ -26,7 +26,7 @@ from shmp._parallel import fit_on_rows
 from shmp.data.labels import N_CLASSES
 from shmp.errors import ConfigError, ModelFileError
 
-__all__ = ["P_MIN", "segment_targets", "softmax", "SuperpixelClassifier"]
+__all__ = ["P_MIN", "segment_targets", "softmax", "unaries_from_proba", "SuperpixelClassifier"]
 
 #: Probabilities are clipped to at least this before taking -log (unaries <= 13.8).
 P_MIN = 1e-6
@@ -58,25 +58,34 @@ def segment_targets(labels, segments, n_segments: int | None = None):
     -----
     Mixed segments (straddling a part boundary) keep their majority label;
     the caller weights each training sample by its purity (see
-    :meth:`shmp.model.SHMP.fit_features`) so a segment that is half handle
+    :func:`shmp.model.training.training_set`) so a segment that is half handle
     and half blade counts half. Unlabelled pixels are background (label 0)
     in the UMD ground truth, so a mostly unlabelled segment is background.
     """
     labels = np.asarray(labels)
     segments = np.asarray(segments)
     if labels.shape != segments.shape or labels.ndim != 2:
-        raise ValueError(f"labels {labels.shape} and segments {segments.shape} must be the same HxW")
+        raise ConfigError(f"labels {labels.shape} and segments {segments.shape} must be the same HxW")
     if segments.size and segments.min() < 0:
-        raise ValueError("segment ids must be >= 0")
+        raise ConfigError("segment ids must be >= 0")
     n = int(segments.max()) + 1 if n_segments is None else int(n_segments)
     if labels.size and labels.max() >= N_CLASSES:
-        raise ValueError(f"labels must lie in 0..{N_CLASSES - 1}")
+        raise ConfigError(f"labels must lie in 0..{N_CLASSES - 1}")
     counts = np.bincount(segments.ravel().astype(np.int64) * N_CLASSES + labels.ravel().astype(np.int64),
                          minlength=n * N_CLASSES).reshape(n, N_CLASSES)
     n_pixels = counts.sum(axis=1)
     y = counts.argmax(axis=1)
     purity = np.where(n_pixels > 0, counts[np.arange(n), y] / np.maximum(n_pixels, 1), 0.0)
     return y.astype(np.int64), purity, n_pixels.astype(np.int64)
+
+
+def unaries_from_proba(proba) -> np.ndarray:
+    """Unary potentials ``Phi(c_i|s_i) = -log P(c_i|s_i)`` of eq. 2.3.
+
+    Probabilities are clipped to at least :data:`P_MIN` first, so a label
+    of probability 0 costs ``-log P_MIN = 13.8`` rather than infinity.
+    """
+    return -np.log(np.maximum(proba, P_MIN))
 
 
 def softmax(z, axis: int = -1) -> np.ndarray:
@@ -185,11 +194,11 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     def _check_X(X, n_features=None) -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2:
-            raise ValueError(f"X must be 2-D (n_segments, n_features), got shape {X.shape}")
+            raise ConfigError(f"X must be 2-D (n_segments, n_features), got shape {X.shape}")
         if not np.all(np.isfinite(X)):
-            raise ValueError("X has NaN or inf values")
+            raise ConfigError("X has NaN or inf values")
         if n_features is not None and X.shape[1] != n_features:
-            raise ValueError(f"X has {X.shape[1]} features, the classifier was fitted with {n_features}")
+            raise ConfigError(f"X has {X.shape[1]} features, the classifier was fitted with {n_features}")
         return X
 
     def _svm(self, seed):
@@ -232,28 +241,26 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
         Raises
         ------
         ConfigError
-            Bad parameters.
-        ValueError
-            Bad shapes, NaN features or labels outside 0..7.
+            Bad parameters, bad shapes, NaN features or labels outside 0..7.
         """
         self._validate_params()
         X = self._check_X(X)
         y = np.asarray(y).astype(np.int64).ravel()
         if len(y) != len(X):
-            raise ValueError(f"X has {len(X)} rows but y has {len(y)}")
+            raise ConfigError(f"X has {len(X)} rows but y has {len(y)}")
         if len(y) == 0:
-            raise ValueError("no training samples")
+            raise ConfigError("no training samples")
         if y.min() < 0 or y.max() >= N_CLASSES:
-            raise ValueError(f"labels must lie in 0..{N_CLASSES - 1}")
+            raise ConfigError(f"labels must lie in 0..{N_CLASSES - 1}")
         sw = np.ones(len(y)) if sample_weight is None else np.asarray(sample_weight, dtype=np.float64).ravel()
         if len(sw) != len(y) or np.any(sw < 0) or not np.all(np.isfinite(sw)):
-            raise ValueError("sample_weight must be finite, >= 0 and one per sample")
+            raise ConfigError("sample_weight must be finite, >= 0 and one per sample")
         keep = sw > 0
         X, y, sw = X[keep], y[keep], sw[keep]
         if groups is not None:
             groups = np.asarray(groups).ravel()
             if len(groups) != len(keep):
-                raise ValueError("groups must have one entry per sample")
+                raise ConfigError("groups must have one entry per sample")
             groups = groups[keep]
         rng = check_random_state(self.random_state)
         seed = int(rng.randint(np.iinfo(np.int32).max))
@@ -395,8 +402,8 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
         return np.argmax(self.predict_proba(X), axis=1)
 
     def unaries(self, X) -> np.ndarray:
-        """Unary potentials ``Phi = -log max(P, 1e-6)``, shape (n, 8) (eq. 2.3)."""
-        return -np.log(np.maximum(self.predict_proba(X), P_MIN))
+        """Unary potentials ``Phi = -log max(P, P_MIN)``, shape (n, 8) (eq. 2.3; :func:`unaries_from_proba`)."""
+        return unaries_from_proba(self.predict_proba(X))
 
     # ------------------------------------------------------------ (de)serialise
     def get_state(self) -> tuple[dict, dict]:

@@ -20,6 +20,7 @@ starting from the unaries' argmin; :func:`icm_labels` and
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 from sklearn.model_selection import GroupKFold
@@ -135,17 +136,17 @@ def pairwise_weights(graph, alpha: float = 1.0, beta: float = 0.05, gamma: float
 def _check_problem(unaries, edges, weights):
     U = np.asarray(unaries, dtype=np.float64)
     if U.ndim != 2:
-        raise ValueError(f"unaries must be (n_segments, n_labels), got shape {U.shape}")
+        raise ConfigError(f"unaries must be (n_segments, n_labels), got shape {U.shape}")
     if not np.all(np.isfinite(U)):
-        raise ValueError("unaries must be finite")
+        raise ConfigError("unaries must be finite")
     E = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     W = np.asarray(weights, dtype=np.float64).ravel()
     if len(W) != len(E):
-        raise ValueError(f"{len(E)} edges but {len(W)} weights")
+        raise ConfigError(f"{len(E)} edges but {len(W)} weights")
     if len(E) and (E.min() < 0 or E.max() >= len(U)):
-        raise ValueError("edge endpoints out of range")
+        raise ConfigError("edge endpoints out of range")
     if np.any(W < 0) or not np.all(np.isfinite(W)):
-        raise ValueError("edge weights must be finite and >= 0")
+        raise ConfigError("edge weights must be finite and >= 0")
     return U, E, W
 
 
@@ -169,7 +170,7 @@ def energy(labels, unaries, edges, weights, w: float) -> float:
     U, E, W = _check_problem(unaries, edges, weights)
     c = np.asarray(labels, dtype=np.int64).ravel()
     if len(c) != len(U):
-        raise ValueError(f"{len(c)} labels for {len(U)} segments")
+        raise ConfigError(f"{len(c)} labels for {len(U)} segments")
     data = U[np.arange(len(U)), c].sum()
     smooth = W[c[E[:, 0]] != c[E[:, 1]]].sum() if len(E) else 0.0
     return float(data + w * smooth)
@@ -230,11 +231,11 @@ def alpha_expansion(unaries, edges, weights, w: float, init_labels=None, n_iter:
 
     U, E, W = _check_problem(unaries, edges, weights)
     if not (np.isfinite(w) and w >= 0):
-        raise ValueError(f"w must be finite and >= 0, got {w!r}")
+        raise ConfigError(f"w must be finite and >= 0, got {w!r}")
     n, L = U.shape
     init = np.argmin(U, axis=1) if init_labels is None else np.asarray(init_labels, dtype=np.int64).ravel()
     if len(init) != n or (n and (init.min() < 0 or init.max() >= L)):
-        raise ValueError("init_labels must hold one label in 0..L-1 per segment")
+        raise ConfigError("init_labels must hold one label in 0..L-1 per segment")
     if n == 0 or len(E) == 0 or w == 0 or L == 1:
         return np.argmin(U, axis=1).astype(np.int64) if n else np.zeros(0, np.int64)
     # gco wants i < j in every edge and no self-loops
@@ -330,7 +331,7 @@ def brute_force_labels(unaries, edges, weights, w: float) -> np.ndarray:
     U, E, W = _check_problem(unaries, edges, weights)
     n, L = U.shape
     if L**n > 200_000:
-        raise ValueError(f"{L}**{n} labellings is too many to enumerate")
+        raise ConfigError(f"{L}**{n} labellings is too many to enumerate")
     allc = np.array(list(itertools.product(range(L), repeat=n)), dtype=np.int64).reshape(-1, n)
     data = U[np.arange(n)[None, :], allc].sum(axis=1)
     smooth = ((allc[:, E[:, 0]] != allc[:, E[:, 1]]) * W[None, :]).sum(axis=1) if len(E) else 0.0
@@ -347,7 +348,7 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
     unaries : list of ndarray, shape (n_f, 8)
         Per training frame, the unaries of its segments. They should be
         *held-out* unaries (from an SVM that did not see the frame's tool, as
-        :meth:`shmp.model.SHMP.fit_features` computes them); unaries of the
+        :func:`shmp.model.training.calibrate_on_folds` computes them); unaries of the
         SVM's own training data are over-confident and favour ``w = 0``.
     graphs : list of RegionGraph
     segments : list of ndarray of int, shape (H, W)
@@ -388,9 +389,9 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
 
     n = len(unaries)
     if not (len(graphs) == len(segments) == len(labels) == len(groups) == n):
-        raise ValueError("unaries, graphs, segments, labels and groups must have one entry per frame")
+        raise ConfigError("unaries, graphs, segments, labels and groups must have one entry per frame")
     if n == 0:
-        raise ValueError("no frames to select the CRF weight on")
+        raise ConfigError("no frames to select the CRF weight on")
     grid = sorted(float(g) for g in grid)
     if not grid or any(not np.isfinite(g) or g < 0 for g in grid):
         raise ConfigError(f"grid must hold finite weights >= 0, got {grid}")
@@ -413,12 +414,10 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
             cms[g, fold_of[i]] += confusion_matrix(c[seg], gt, n_classes=L)
     scores = np.array([[class_accuracy_from_confusion(cms[g, f], include_background=include_background)
                         for f in range(len(folds))] for g in range(len(grid))])
-    with np.errstate(invalid="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(scores, axis=1)
+    # a weight whose every fold score is NaN (no class present) gets -inf, silently
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Mean of empty slice", category=RuntimeWarning)
+        mean = np.nanmean(scores, axis=1)
     mean = np.where(np.isnan(mean), -np.inf, mean)
     best = int(np.flatnonzero(mean >= mean.max() - 1e-12)[0])
     return grid[best], scores

@@ -8,8 +8,12 @@ correlation ``tau_k`` between predicted affordance scores and the human
 rankings.
 
 All functions take arrays for one image and return plain floats (or small
-arrays); :class:`shmp.experiments.protocol.Evaluation` accumulates them over a
-test set under one of the evaluation protocols.
+arrays); :class:`shmp.evaluation.Evaluation` accumulates them over a test set
+under one of the evaluation protocols (:mod:`shmp.evaluation`).
+
+One module on purpose, a little over 500 lines: the four measures are one
+topic and share their input checks (and F^w and R^w the port of ``WFb.m``);
+most of the length is the numpydoc with the thesis's equations.
 """
 
 from __future__ import annotations
@@ -77,6 +81,13 @@ def _check_unit_map(pred, name="pred") -> np.ndarray:
             hint = " (divide 8-bit maps by 255)" if hi <= 255 and hi > 1 else ""
             raise ConfigError(f"{name} must lie in [0, 1], got values in [{lo:g}, {hi:g}]{hint}")
     return p
+
+
+def _check_beta(beta) -> float:
+    beta = float(beta)
+    if not (np.isfinite(beta) and beta > 0):
+        raise ConfigError(f"beta must be a positive number, got {beta!r}")
+    return beta
 
 
 def _wfb(fg: np.ndarray, gt: np.ndarray, beta2: float) -> float:
@@ -175,9 +186,7 @@ def weighted_fmeasure(pred, gt, beta: float = 1.0) -> float:
     pred, gt = _check_2d_pair(pred, gt)
     if gt.dtype != bool:
         raise ConfigError(f"gt must be a boolean mask (e.g. labels == k), got dtype {gt.dtype}")
-    beta = float(beta)
-    if not (np.isfinite(beta) and beta > 0):
-        raise ConfigError(f"beta must be a positive number, got {beta!r}")
+    beta = _check_beta(beta)
     fg = _check_unit_map(pred)
     if not gt.any():
         return float("nan")
@@ -245,9 +254,7 @@ def rank_weighted_fmeasure(pred, ranks, beta: float = 1.0) -> float:
     """
     pred, ranks = _check_2d_pair(pred, ranks, gt_name="ranks")
     ranks = _check_rank_values(ranks)
-    beta = float(beta)
-    if not (np.isfinite(beta) and beta > 0):
-        raise ConfigError(f"beta must be a positive number, got {beta!r}")
+    beta = _check_beta(beta)
     fg = _check_unit_map(pred)
     w = rank_weights(MAX_RANK)
     total = 0.0
@@ -532,7 +539,7 @@ def class_accuracy(pred_labels, gt_labels, include_background: bool = False, lab
     -----
     Over a test set, pool the pixels first (add :func:`confusion_matrix`
     over the images and call :func:`class_accuracy_from_confusion`), which
-    is what :class:`shmp.experiments.protocol.Evaluation` does.
+    is what :class:`shmp.evaluation.Evaluation` does.
 
     References
     ----------

@@ -1,4 +1,4 @@
-"""Per-frame outputs, parts geometry, input discovery, and `shmp train` / `shmp predict`."""
+"""Per-frame outputs, parts geometry, input discovery, and `shmp train` / `shmp predict` / `shmp evaluate`."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from shmp.data.frame import Intrinsics
-from shmp.io_outputs import LABEL_COLORS, overlay_labels, write_label_png, write_ply, write_proba_npz
-from shmp.parts import extract_parts
+from shmp.data import Intrinsics
+from shmp.data.discover import discover_inputs
+from shmp.outputs import (LABEL_COLORS, OUTPUT_SUFFIXES, extract_parts, overlay_labels, write_label_png, write_ply,
+                          write_proba_npz)
 
 
 def _parse_ply(path):
@@ -110,8 +111,6 @@ def test_parts_of_a_tilted_plane():
 
 
 def test_discover_inputs_naming(tmp_path):
-    from shmp.batch import discover_inputs
-
     (tmp_path / "a").mkdir()
     for name in ["x_rgb.jpg", "x_depth.png", "y.png", "y_depth.png", "lonely.jpg", "x_label.png"]:
         (tmp_path / "a" / name).write_bytes(b"0")
@@ -178,7 +177,6 @@ def _broken_folder(tiny_dataset, dst):
 
 def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, capsys):
     from shmp.cli import main
-    from shmp.io_outputs import OUTPUT_SUFFIXES
 
     good = _broken_folder(tiny_dataset, tmp_path / "in")
     out = tmp_path / "out"
@@ -244,3 +242,31 @@ def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):
                str(tmp_path / "o")])
     assert rc == 2
     assert "bad.npz" in capsys.readouterr().err
+
+
+def test_evaluate_cli_matches_the_library(model_file, tiny_dataset, tmp_path):
+    from shmp.cli import main
+    from shmp.experiments.evaluate import evaluate_model
+
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--model", str(model_file), "--data", str(tiny_dataset), "--split", "category_split",
+               "--out", str(out), "--max-frames", "4", "--overlays", "1", "--no-progress"])
+    assert rc == 0
+    d = json.loads((out / "metrics.json").read_text())
+    assert d["n_frames"] == 4 and d["split"] == "category_split" and d["bad_frames"] == []
+    assert (out / "report.md").is_file() and (out / "per_frame.csv").is_file()
+    assert len(list(out.glob("overlay_*.png"))) == 1
+    ev, examples, bad = evaluate_model(model_file, tiny_dataset, "category_split", max_frames=4, progress=False)
+    assert ev.to_dict()["mean"] == d["mean"] and examples == [] and bad == []
+
+
+def test_evaluate_reissues_worker_warnings_once(model_file, tiny_dataset, tmp_path):
+    from shmp.experiments.evaluate import evaluate_model
+
+    root = tmp_path / "no_intrinsics"
+    shutil.copytree(tiny_dataset, root)
+    (root / "intrinsics.json").unlink()  # 160x120 frames: each task's dataset warns about the default
+    with pytest.warns(UserWarning, match="no intrinsics.json") as caught:
+        ev, _, _ = evaluate_model(model_file, root, "category_split", max_frames=3, progress=False)
+    assert ev.to_dict()["n_frames"] == 3
+    assert sum("no intrinsics.json" in str(w.message) for w in caught) == 1

@@ -8,7 +8,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
-from shmp.classify import P_MIN, SuperpixelClassifier, segment_targets
+from shmp.classify import P_MIN, SuperpixelClassifier, segment_targets, unaries_from_proba
 from shmp.errors import ConfigError
 
 
@@ -143,12 +143,21 @@ def test_parallel_fits_give_the_same_classifier():
 
 def test_bad_input():
     X = np.zeros((4, 2))
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="labels"):
         SuperpixelClassifier().fit(X, [0, 1, 2, 9])
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="NaN"):
         SuperpixelClassifier().fit(np.full((4, 2), np.nan), [0, 1, 0, 1])
     with pytest.raises(ConfigError):
         SuperpixelClassifier(C=-1).fit(X, [0, 1, 0, 1])
     clf = SuperpixelClassifier().fit(np.eye(4)[:, :2], [0, 1, 0, 1])
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError, match="features"):
         clf.predict_proba(np.zeros((2, 3)))
+    with pytest.raises(ValueError):  # ConfigError is a ValueError for callers that catch those
+        segment_targets(np.zeros((2, 2), np.uint8), np.zeros((3, 2), int))
+
+
+def test_unaries_are_minus_log_clipped_probabilities():
+    P = np.array([[0.5, 0.5, 0.0], [1.0, 1e-9, 0.2]])
+    U = unaries_from_proba(P)
+    assert U[0, 2] == -np.log(P_MIN) and U[1, 1] == -np.log(P_MIN) and U[1, 0] == 0.0
+    np.testing.assert_array_equal(U[:, :1], -np.log(P[:, :1]))

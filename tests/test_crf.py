@@ -165,3 +165,23 @@ def test_select_crf_weight_prefers_smoothing_on_noisy_unaries():
     assert best == 0.5
     # w = 0 reproduces the argmin labelling's accuracy
     assert np.all(scores[1] >= scores[0] - 1e-12)
+
+
+def test_bad_problems_are_config_errors():
+    from shmp.errors import ConfigError
+
+    U = np.zeros((3, 2))
+    E = np.array([[0, 1], [1, 2]])
+    with pytest.raises(ConfigError, match="weights"):
+        alpha_expansion(U, E, np.ones(3), 1.0)
+    with pytest.raises(ConfigError, match="out of range"):
+        alpha_expansion(U, np.array([[0, 5]]), np.ones(1), 1.0)
+    with pytest.raises(ConfigError, match="w must be"):
+        alpha_expansion(U, E, np.ones(2), -1.0)
+    with pytest.raises(ConfigError, match="finite"):
+        energy([0, 0, 0], np.full((3, 2), np.inf), E, np.ones(2), 1.0)
+    with pytest.raises(ConfigError, match="no frames"):
+        select_crf_weight([], [], [], [], [])
+    with pytest.raises(ConfigError, match="grid"):
+        select_crf_weight([U], [SimpleNamespace(edges=E)], [np.zeros((1, 3), int)], [np.zeros((1, 3), np.uint8)],
+                          ["a"], grid=(-1.0,))

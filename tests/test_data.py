@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-from shmp.data import Frame, FrameId, Intrinsics, read_frame, write_frame
-from shmp.data.dataset import UMDDataset
+from shmp.data import Frame, FrameId, Intrinsics, UMDDataset, category_of, read_frame, write_frame
+from shmp.data.frame import split_stem
 from shmp.data.inspect import format_summary, summarize
 from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
 from shmp.data.splits import category_affordances, load_split, tool_names
@@ -30,7 +30,7 @@ def make_frame(h=48, w=64, seed=0, tool="mug_03", frame=1, holes=True) -> Frame:
         depth[rng.random((h, w)) < 0.05] = np.nan
     labels = rng.integers(0, 8, (h, w)).astype(np.uint8)
     ranks = np.where(labels[..., None] > 0, rng.integers(1, 10, (h, w, N_AFFORDANCES)), 0).astype(np.uint8)
-    return Frame(rgb, depth, Intrinsics.primesense(w, h), labels, ranks, FrameId(tool, "mug", frame))
+    return Frame(rgb, depth, Intrinsics.primesense(w, h), labels, ranks, FrameId(tool, frame))
 
 
 def write_tool(root, tool, frames, **kw):
@@ -56,8 +56,32 @@ def test_primesense_intrinsics_zero_based():
     assert Intrinsics.primesense().cropped(10, 20).cx == 309.0
     s = Intrinsics.primesense().scaled(0.25)
     assert s.fx == pytest.approx(142.575) and s.cx == pytest.approx(79.375)
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigError):
         Intrinsics(0, 1, 0, 0)
+
+
+# --------------------------------------------------------------------------- identity and public faces
+def test_category_of_frame_ids_and_stems():
+    assert category_of("mug_03") == "mug" and category_of("scene_01") == "clutter" and category_of("saw") == "saw"
+    assert FrameId("knife_02", 7).category == "knife" and FrameId("knife_02", 7).stem == "knife_02_00000007"
+    assert FrameId("scene_02", 1).category == "clutter"
+    f = make_frame(tool="turner_04")
+    assert f.category == "turner"
+    f.id = None
+    assert f.category is None
+    assert split_stem("mug_03_00000001") == ("mug_03", 1)
+    assert split_stem("photo") == ("photo", 0) and split_stem("123") == ("123", 123)
+
+
+def test_public_faces_and_old_paths():
+    import shmp.data
+    import shmp.data.dataset
+    import shmp.data.io
+
+    assert shmp.data.UMDDataset is shmp.data.dataset.UMDDataset  # the old path keeps working
+    assert shmp.data.category_of is shmp.data.io.category_of
+    for name in shmp.data.__all__:
+        assert hasattr(shmp.data, name), name
 
 
 # --------------------------------------------------------------------------- frame validation
@@ -191,6 +215,8 @@ def test_scan_lists_bad_frames_and_goes_on(tmp_path):
     ds = UMDDataset(root)
     good, bad = ds.scan()
     assert len(good) == 3 and len(bad) == 1
+    only = ds.with_records(good)
+    assert len(only) == 3 and only.root == ds.root and len(list(only)) == 3
     assert bad[0][0].stem == "mug_03_00000004" and "depth.png" in bad[0][1]
     skipped = []
     with pytest.warns(UserWarning, match="skipping bad frame"):
@@ -242,7 +268,7 @@ def test_official_splits():
     assert (len(cs.train), len(cs.test)) == (54, 51) and not set(cs.train) & set(cs.test)
     ns = load_split("novel_split")
     assert (len(ns.train), len(ns.test)) == (76, 29)
-    cat = lambda t: t.rsplit("_", 1)[0]
+    cat = category_of
     assert not {cat(t) for t in ns.train} & {cat(t) for t in ns.test}
     tested = []
     for k in range(1, 11):
@@ -347,6 +373,15 @@ def test_cli_inspect_and_help(real_sample_dir):
         assert r.returncode == 0 and "usage: shmp " + cmd in r.stdout, (cmd, r.stderr[-500:])
     r = subprocess.run([sys.executable, "-m", "shmp", "inspect", "/nonexistent/ds"], capture_output=True, text=True)
     assert r.returncode == 2 and "dataset folder not found" in r.stderr and "Traceback" not in r.stderr
+    # `shmp --help` imports no command module and none of the heavy libraries
+    code = ("import sys, contextlib, io\n"
+            "from shmp.cli import COMMANDS, main\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+            "    main(['--help'])\n"
+            "heavy = ('numba', 'sklearn', 'scipy', 'cv2', 'joblib', 'matplotlib')\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in heavy or m in dict(COMMANDS.values())))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]", r.stdout
 
 
 def test_same_labels_same_bytes(tmp_path):

@@ -11,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shmp.data.dataset import UMDDataset
+from shmp.data import UMDDataset
+from shmp.errors import ConfigError
 from shmp.experiments.cache import ArrayStore, config_key, frame_key
-from shmp.experiments.runner import (ExperimentConfig, ModelSpec, _groups_of_tools, _two_group_plan, run_experiment,
-                                     train_model)
+from shmp.experiments.config import SIZE_PRESETS, ExperimentConfig, ModelSpec, load_config
+from shmp.experiments.plan import dictionary_groups, two_group_plan
+from shmp.experiments.runner import run_experiment, train_model
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -77,7 +79,7 @@ def test_rerun_uses_the_cache(known_novel, tiny_dataset, cache_dir, tmp_path, mo
     def boom(*a, **k):
         raise AssertionError("recomputed features although they are cached")
 
-    monkeypatch.setattr(shmp.model.SHMP, "_extract", boom)
+    monkeypatch.setattr(shmp.model.SHMP, "extract", boom)
     monkeypatch.setattr(shmp.model.SHMP, "fit_encoder", boom)
     again = run_experiment(cfg, tiny_dataset, tmp_path, preset="tiny", n_jobs=1, cache_dir=cache_dir, progress=False)
     # same seed, same data: identical numbers
@@ -112,8 +114,6 @@ def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_pat
     accs = [ps["mean"]["class_accuracy"] for ps in g["per_split"]]
     assert g["class_accuracy_mean"] == pytest.approx(np.mean(accs))
     assert "±" in (tmp_path / "report.md").read_text()
-    from shmp.experiments.runner import SIZE_PRESETS
-
     for ps in g["per_split"]:  # each SVM learns from the whole training side of the fold
         train = UMDDataset(tiny_dataset).split(ps["split"])[0].subsample(per_tool=SIZE_PRESETS["tiny"].train_per_tool)
         assert ps["n_train"] == len(train.records)
@@ -122,12 +122,10 @@ def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_pat
 
 def test_two_group_plan_never_codes_a_test_tool_with_its_own_dictionaries(tiny_dataset):
     """Each test tool is scored with the dictionaries of the other group only."""
-    from shmp.data.dataset import UMDDataset
-
     ds = UMDDataset(tiny_dataset)
     for split in ("fold:1", "fold:2", "category_split"):
         _, test = ds.split(split)
-        plan = _two_group_plan(ds.tools, test.records, seed=0)
+        plan = two_group_plan(ds.tools, test.records, seed=0)
         scored = [r.stem for _, recs in plan for r in recs]
         assert sorted(scored) == sorted(r.stem for r in test.records)  # every test frame, once
         assert len(plan) == 2  # test tools fall in both groups: two dictionary sets
@@ -138,22 +136,19 @@ def test_two_group_plan_never_codes_a_test_tool_with_its_own_dictionaries(tiny_d
 
 def test_two_dictionary_groups():
     tools = [f"{c}_{i:02d}" for c in ("mug", "knife", "bowl") for i in range(1, 6)]
-    a, b = _groups_of_tools(tools, seed=0)
+    a, b = dictionary_groups(tools, seed=0)
     assert a | b == set(tools) and not a & b
     for c in ("mug", "knife", "bowl"):
         na = sum(t.startswith(c) for t in a)
         assert abs(na - (5 - na)) <= 1  # every category on both sides
-    assert _groups_of_tools(tools, seed=0) == (a, b)
+    assert dictionary_groups(tools, seed=0) == (a, b)
 
 
 def test_train_save_evaluate_cli(known_novel, tiny_dataset, cache_dir, tmp_path):
-    from shmp.experiments.cache import ArrayStore
-    from shmp.experiments.runner import SIZE_PRESETS, FeatureBank
+    from shmp.experiments.bank import FeatureBank
 
-    sp = SIZE_PRESETS["tiny"]
     ds = UMDDataset(tiny_dataset)
-    bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
-                            "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(cache_dir), progress=False)
+    bank = FeatureBank(ds, SIZE_PRESETS["tiny"].model_params(), ArrayStore(cache_dir), progress=False)
     model = train_model(ds, "novel_split", ModelSpec("All + CRF", "all", True), "tiny", bank,
                         kinds=("rgb", "gray", "depth", "normal", "curvature"))
     path = tmp_path / "m.npz"
@@ -202,3 +197,35 @@ def test_cache_keys_change_with_the_cache_version(monkeypatch):
     before = config_key("features", {"x": 1})
     monkeypatch.setattr(cache, "CACHE_VERSION", cache.CACHE_VERSION + 1)
     assert config_key("features", {"x": 1}) != before
+
+
+def _config(**options):
+    d = {"name": "x", "settings": {"known": ["category_split"]}, "models": [{"name": "All", "features": "all"}]}
+    d.update(options)
+    return d
+
+
+@pytest.mark.parametrize("options, option", [
+    ({"tables": ["accuracy", "metrix"]}, "tables"),  # a typo in a table kind
+    ({"tabels": ["accuracy"]}, "tabels"),  # a typo in an option's name
+    ({"dictionaries": "two-group"}, "dictionaries"),
+    ({"protocol": "author"}, "protocol"),
+    ({"models": [{"name": "All", "features": "al"}]}, "features"),
+    ({"models": [{"name": "All"}, {"name": "All", "crf": True}]}, "models"),
+    ({"overlays": -1}, "overlays"),
+])
+def test_config_typos_are_refused_naming_the_file_and_option(tmp_path, options, option):
+    """Every option is checked once, when the config is made; load_config names the file."""
+    p = tmp_path / "typo.json"
+    p.write_text(json.dumps(_config(**options)))
+    with pytest.raises(ConfigError, match=option) as e:
+        load_config(p)
+    assert str(p) in str(e.value)
+    with pytest.raises(ConfigError, match=option):
+        ExperimentConfig.from_dict(_config(**options))
+
+
+def test_shipped_configs_load():
+    for p in sorted((REPO / "experiments").glob("*.json")):
+        cfg = load_config(p)
+        assert cfg.name == p.stem and all(t in ("accuracy", "metrics", "features") for t in cfg.tables)

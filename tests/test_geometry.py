@@ -3,7 +3,8 @@
 Depth maps of a plane, a sphere, a cylinder and a bowl (the inside of a
 sphere) are made by ray casting through ``Intrinsics.primesense(w, h)``;
 normals and curvatures are compared with their closed forms at stated
-tolerances, and each numba kernel with its numpy twin.
+tolerances, and each numba kernel with its numpy twin. The colour
+conversions the package re-exports are tested in ``test_color.py``.
 """
 
 from __future__ import annotations
@@ -12,8 +13,13 @@ import numpy as np
 import pytest
 import skimage.color
 
-from shmp import _geometry_kernels as gk
+from shmp import color, features
 from shmp import geometry as g
+from shmp.geometry import _curvature_kernels as ck
+from shmp.geometry import _depth_kernels as dk
+from shmp.geometry import _normal_kernels as nk
+from shmp.geometry import _quadric_kernels as qk
+from shmp.geometry.normals import _box_moments
 from shmp.data.frame import Frame, Intrinsics
 from shmp.data.io import read_frame
 from shmp.errors import ConfigError, FrameError, ShmpError
@@ -111,8 +117,8 @@ def test_clean_depth_fill_twin_and_mask():
     d = degrade(d, rng, holes=0.2)
     d[10:14, 20:40] = np.nan  # a 4-row hole: filled along columns only
     d[40:70, 50:90] = np.nan  # too wide to fill
-    nb = gk.fill_holes_nb(d, 5, 0.02)
-    np_ = gk.fill_holes_np(d, 5, 0.02)
+    nb = dk.fill_holes_nb(d, 5, 0.02)
+    np_ = dk.fill_holes_np(d, 5, 0.02)
     np.testing.assert_allclose(nb, np_, rtol=1e-6, equal_nan=True)
     filled, measured = g.clean_depth(d, max_gap=5, smooth_sigma=0)
     np.testing.assert_array_equal(measured, np.isfinite(d))
@@ -143,8 +149,8 @@ def test_smooth_twin_and_noise_reduction():
     rng = np.random.default_rng(2)
     truth, _ = render_plane((0.0, -0.5, -1.0), -0.8)
     d = degrade(truth, rng, noise=0.002, holes=0.05)
-    nb = gk.smooth_depth_nb(d, 2, 1.0, 0.02)
-    np_ = gk.smooth_depth_np(d, 2, 1.0, 0.02)
+    nb = dk.smooth_depth_nb(d, 2, 1.0, 0.02)
+    np_ = dk.smooth_depth_np(d, 2, 1.0, 0.02)
     np.testing.assert_allclose(nb, np_, rtol=1e-5, atol=1e-7, equal_nan=True)
     ok = np.isfinite(nb)
     assert np.std((nb - truth)[ok]) < 0.5 * np.std((d - truth)[ok])
@@ -158,7 +164,7 @@ def test_eigvec_closed_form_matches_eigh():
     for _ in range(200):
         a = rng.normal(size=(3, 3))
         c = a @ a.T * rng.uniform(1e-6, 1)
-        x = np.array(gk.smallest_eigvec_sym3(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2]))
+        x = np.array(nk.smallest_eigvec_sym3(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2]))
         e = np.linalg.eigh(c)[1][:, 0]
         assert abs(abs(x @ e) - 1) < 1e-6
 
@@ -185,7 +191,7 @@ def test_normals_kernel_matches_twin():
     d = degrade(render_sphere((0.01, 0.0, 0.7), 0.08), rng, 0.001, 0.05)
     p = g.backproject(d, K)
     nb = g.surface_normals(p, window=7)
-    np_ = gk.normals_pca_np(p, 3, 0.01, 3)
+    np_ = nk.normals_pca_np(p, 3, 0.01, 3)
     both = np.isfinite(nb[..., 0]) & np.isfinite(np_[..., 0])
     assert np.array_equal(np.isfinite(nb[..., 0]), np.isfinite(np_[..., 0]))
     assert angle_deg(nb[both], np_[both]).max() < 0.05
@@ -289,7 +295,7 @@ def test_curvature_kernel_matches_twin():
     sl = (slice(30, 46), slice(40, 60))
     ps, ns = np.ascontiguousarray(p[sl]), np.ascontiguousarray(n[sl])
     a1, a2 = g.principal_curvatures(ps, ns, window=7, method="quadric")
-    b1, b2 = gk.curvatures_quadric_np(ps, ns, 3, 0.01, 6)
+    b1, b2 = qk.curvatures_quadric_np(ps, ns, 3, 0.01, 6)
     assert np.array_equal(np.isfinite(a1), np.isfinite(b1))
     ok = np.isfinite(a1)
     assert ok.sum() > 100
@@ -306,7 +312,7 @@ def test_curvature_weingarten_kernel_matches_twin():
     n[40:43, 50:52] = np.nan  # points without a normal are left out of the fit
     for step in (1, 2):
         a1, a2 = g.principal_curvatures(p, n, window=7, step=step)
-        b1, b2 = gk.curvatures_weingarten_np(p, n, 3, 0.01, 6, step)
+        b1, b2 = ck.curvatures_weingarten_np(p, n, 3, 0.01, 6, step)
         _compare_weingarten(a1, a2, b1, b2)
 
 
@@ -378,16 +384,11 @@ def test_hog_depth_orientation_bins():
         np.testing.assert_allclose(inner[..., b], 1.0, atol=1e-3)
 
 
-def test_appearance_matches_skimage():
-    rng = np.random.default_rng(10)
-    rgb = rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)
-    np.testing.assert_allclose(g.rgb_to_lab(rgb), skimage.color.rgb2lab(rgb), atol=1e-3)
-    f = rgb.astype(np.float32) / 255
-    np.testing.assert_allclose(g.rgb_to_lab(f), skimage.color.rgb2lab(f), atol=1e-3)
-    np.testing.assert_allclose(g.rgb_to_gray(rgb), skimage.color.rgb2gray(rgb), atol=1e-6)
-    lin = gk.srgb_linear_np(rgb / 255.0)
-    np.testing.assert_allclose(gk.lab_from_linear_nb(gk.srgb_linear_np(np.arange(256) / 255.0), rgb, gk.LAB_MATRIX),
-                               gk.lab_from_linear_np(lin), atol=1e-4)
+def test_reexports_are_the_shared_homes():
+    """Feature kinds come from shmp.features and colour from shmp.color, not copies."""
+    assert g.RAW_FEATURE_KINDS is features.RAW_FEATURE_KINDS
+    assert g.RAW_FEATURE_CHANNELS is features.RAW_FEATURE_CHANNELS
+    assert g.rgb_to_lab is color.rgb_to_lab and g.rgb_to_gray is color.rgb_to_gray
 
 
 def test_raw_feature_maps_on_real_frame(real_sample_dir):
@@ -449,8 +450,8 @@ def test_nearest_valid_kernel_matches_scipy_edt():
         valid = rng.random((37, 53)) < density
         valid[5:20, 10:40] = False  # a wide hole
         valid[0, 0] = True
-        iv, iu = gk.nearest_valid_nb(valid)
-        jv, ju = gk.nearest_valid_np(valid)
+        iv, iu = dk.nearest_valid_nb(valid)
+        jv, ju = dk.nearest_valid_np(valid)
         assert np.all(valid[iv, iu])
         vv, uu = np.mgrid[:37, :53]
         # the same (exact Euclidean) distance; the pixel itself may differ on ties
@@ -460,8 +461,9 @@ def test_nearest_valid_kernel_matches_scipy_edt():
 def test_normals_box_kernel_matches_eigh():
     rng = np.random.default_rng(11)
     p = g.backproject(degrade(render_sphere((0.0, 0.0, 0.7), 0.1), rng, 0.001, 0.05), K)
-    a = g._normals_box(p, 5, 3, use_numba=True)
-    b = g._normals_box(p, 5, 3, use_numba=False)
+    a = g.surface_normals(p, window=5, min_points=3, method="box")
+    np.testing.assert_array_equal(a, nk.normals_from_moments_nb(*_box_moments(p, 5), p, 3.0))
+    b = nk.normals_from_moments_np(*_box_moments(p, 5), p, 3)
     assert np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
     ok = np.isfinite(a[..., 0])
     assert ok.sum() > 1000 and angle_deg(a[ok], b[ok]).max() < 0.05

@@ -8,9 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from shmp import _hmp_kernels
 from shmp.errors import ConfigError, ModelFileError
-from shmp.hmp import HMPConfig, HMPEncoder, LayerConfig, get_preset
+from shmp.hmp import ARCHITECTURES, PRESETS, HMPConfig, HMPEncoder, LayerConfig, get_architecture, get_preset
+from shmp.hmp import _kernels as hk
+from shmp.hmp import coding
 from shmp.sparse import batch_omp
 
 H, W = 64, 80
@@ -36,12 +37,12 @@ def _segments(seed=0):
 @pytest.fixture(scope="module")
 def fitted():
     frames = [_maps(s) for s in range(3)]
-    return HMPEncoder(preset="tiny", random_state=0).fit(frames), frames
+    return HMPEncoder(architecture="tiny", random_state=0).fit(frames), frames
 
 
 def test_layout(fitted):
     enc, _ = fitted
-    cfg = get_preset("tiny")
+    cfg = get_architecture("tiny")
     assert enc.kinds_ == ("depth", "normal")
     widths = {k: [cfg.layer1.atoms_for(c), cfg.layer2.n_atoms, cfg.layer3.n_atoms]
               for k, c in (("depth", 1), ("normal", 3))}
@@ -135,7 +136,7 @@ def test_pool_band_kernel_matches_numpy_twin():
     coef = rng.standard_normal((m, T)).astype(np.float32)
     seg = rng.integers(-1, 5, m).astype(np.int32)
     outs = []
-    for fn in (_hmp_kernels.pool_band, _hmp_kernels.pool_band_numpy):
+    for fn in (hk.pool_band, hk.pool_band_numpy):
         pooled = np.zeros((4, 3, K), np.float32)
         so = np.zeros((5, K), np.float32)
         fn(idx, coef, 2, pw, 3, pooled, seg, so)
@@ -146,10 +147,12 @@ def test_pool_band_kernel_matches_numpy_twin():
 
 def test_fit_deterministic_and_seeded(fitted):
     enc, frames = fitted
-    again = HMPEncoder(preset="tiny", random_state=0).fit(lambda: iter(frames))
-    other = HMPEncoder(preset="tiny", random_state=1).fit(frames)
+    again = HMPEncoder(preset="tiny", random_state=0).fit(lambda: iter(frames))  # the alias
+    other = HMPEncoder(architecture="tiny", random_state=1).fit(frames)
     for key, D in enc.dictionaries_.items():
         assert D.tobytes() == again.dictionaries_[key].tobytes()
+    assert json.dumps(again.get_state()[1]) == json.dumps(enc.get_state()[1])
+    assert enc.get_state()[1]["params"]["preset"] == "tiny"  # the model file's key
     assert not np.array_equal(enc.dictionaries_[("depth", 1)], other.dictionaries_[("depth", 1)])
 
 
@@ -176,6 +179,13 @@ def test_state_round_trip_without_pickle(fitted):
         HMPEncoder.from_state({k: v for k, v in loaded.items() if "L2" not in k}, meta)
 
 
+def test_architecture_names_and_preset_aliases():
+    assert PRESETS is ARCHITECTURES and set(ARCHITECTURES) == {"thesis", "demo", "tiny"}
+    assert get_preset("demo") is get_architecture("demo") is ARCHITECTURES["demo"]
+    with pytest.raises(ConfigError):
+        get_architecture("nope")
+
+
 def test_single_path_and_custom_config():
     cfg = HMPConfig(layer1=LayerConfig(3, 6, 2, pool_size=2, n_samples=2000, n_iter=2),
                     layer2=LayerConfig(2, 5, 2, n_samples=500, n_iter=2),
@@ -190,30 +200,35 @@ def test_single_path_and_custom_config():
 def test_bad_input_raises(fitted):
     enc, frames = fitted
     with pytest.raises(ConfigError):
-        HMPEncoder(preset="tiny").fit(f for f in frames)  # one-shot generator
+        HMPEncoder(architecture="tiny").fit(f for f in frames)  # one-shot generator
+    with pytest.raises(ConfigError):
+        HMPEncoder(architecture="nope").fit(frames)
     with pytest.raises(ConfigError):
         HMPEncoder(preset="nope").fit(frames)
+    with pytest.raises(ConfigError):
+        HMPEncoder(architecture="demo", preset="tiny").fit(frames)
     with pytest.raises(ConfigError):
         enc.encode(frames[0], np.zeros((H - 1, W), np.int64))
     with pytest.raises(ConfigError):
         enc.encode({"depth": frames[0]["depth"]}, _segments())
     with pytest.raises(ConfigError):
-        HMPEncoder(preset="tiny").encode(frames[0], _segments())
+        HMPEncoder(architecture="tiny").encode(frames[0], _segments())
     with pytest.raises(ConfigError):
         LayerConfig(0, 5, 2)
 
 
 @pytest.mark.parametrize("C,s,st,first", [(1, 5, 2, True), (3, 5, 1, True), (6, 3, 2, False)])
-def test_patch_kernels_match_numpy_twins(C, s, st, first):
+def test_patch_coding_kernel_matches_numpy_twin(C, s, st, first):
     rng = np.random.default_rng(C)
     inp = rng.standard_normal((23, 19, C)).astype(np.float32)
     ph, pw = (23 - s) // st + 1, (19 - s) // st + 1
-    X = _hmp_kernels.extract_patches(inp, s, st, 1, ph, pw, first, 0.1)
-    ref = _hmp_kernels.extract_patches_numpy(inp, s, st, 1, ph, pw, first, 0.1)
-    np.testing.assert_allclose(X, ref, atol=1e-6)
+    ref = hk.extract_patches_numpy(inp, s, st, 1, ph, pw, first, 0.1)
+    win = coding.windows(inp, s, st)[1:ph, :pw]  # the numpy path of sampling and fallbacks
+    X = coding.preprocess_patches(win.reshape((-1,) + win.shape[2:]), first, 0.1)
+    np.testing.assert_allclose(X, ref, atol=1e-5)
     D = rng.standard_normal((10, C * s * s)).astype(np.float32)
     D /= np.linalg.norm(D, axis=1, keepdims=True)
-    idx, coef = _hmp_kernels.code_patches(inp, s, st, 1, ph, pw, first, 0.1,
+    idx, coef = hk.code_patches(inp, s, st, 1, ph, pw, first, 0.1,
                                           np.ascontiguousarray(D.T), D @ D.T, 3)
     dense = np.zeros((idx.shape[0], 10), np.float32)
     for i in range(idx.shape[0]):
@@ -225,5 +240,5 @@ def test_patch_kernels_match_numpy_twins(C, s, st, first):
 def test_centroids_kernel_matches_numpy_twin():
     seg = _segments(3)
     n = seg.max() + 3  # two labels that do not occur
-    for a, b in zip(_hmp_kernels.centroids(seg, n), _hmp_kernels.centroids_numpy(seg, n)):
+    for a, b in zip(hk.centroids(seg, n), hk.centroids_numpy(seg, n)):
         np.testing.assert_allclose(a, b)

@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from shmp._modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
+from shmp.model.file import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
 from shmp.errors import ConfigError, ModelFileError
 
 
@@ -130,6 +130,34 @@ def test_save_refuses_object_arrays(tmp_path):
 # ---------------------------------------------------------------------------
 # the estimator
 # ---------------------------------------------------------------------------
+def test_public_names():
+    import shmp
+    import shmp.features
+    from shmp.model import SHMP, FrameFeatures, default_model_path, extract_frame_features, resolve_features
+
+    assert shmp.SHMP is SHMP and "SHMP" in dir(shmp)
+    assert resolve_features is shmp.features.resolve_features
+    assert callable(extract_frame_features) and FrameFeatures.__module__ == "shmp.model.frame_features"
+    assert default_model_path().name == "default.npz"
+
+
+def test_import_shmp_is_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, shmp; heavy = [m for m in ('shmp.model', 'sklearn', 'numba') if m in sys.modules]; "
+            "assert not heavy, heavy; from shmp import SHMP; assert 'shmp.model' in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_shipped_default_model_loads():
+    from shmp.model import SHMP, default_model_path
+
+    m = SHMP.load(default_model_path())
+    assert m.model_meta_["model"] == "SHMP" and m.kinds_ == ("gray", "depth", "normal", "curvature")
+    assert m.classifier_.n_features_in_ == len(m.columns_) and m.crf_weight_ >= 0
+
+
 def test_resolve_features():
     from shmp.model import resolve_features
 
@@ -192,10 +220,11 @@ def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
     # every pixel of a superpixel has the same label and probabilities
     assert np.array_equal(pred.labels, pred.segment_labels[pred.segments].astype(np.uint8))
     # the CRF labelling never has a higher energy than the SVM's argmax
+    from shmp.classify import unaries_from_proba
     from shmp.crf import energy, pairwise_weights
 
     ff = fitted.extract(frame)
-    U = -np.log(np.maximum(pred.segment_proba, 1e-6))
+    U = unaries_from_proba(pred.segment_proba)
     wts = pairwise_weights(ff.graph)
     e_crf = energy(pred.segment_labels, U, ff.graph.edges, wts, fitted.crf_weight_)
     e_svm = energy(U.argmin(1), U, ff.graph.edges, wts, fitted.crf_weight_)
@@ -285,13 +314,47 @@ def test_predict_parts_geometry(fitted, tiny_split):
         assert 0 <= p.confidence <= 1
 
 
+def test_extract_frame_features_is_what_the_model_extracts(fitted, tiny_split):
+    from shmp.model import extract_frame_features
+
+    _, test = tiny_split
+    frame = test[0]
+    a = fitted.extract(frame)
+    b = extract_frame_features(frame, fitted.encoder_, n_segments=fitted.n_segments)
+    assert np.array_equal(a.X, b.X) and np.array_equal(a.segments, b.segments)
+    assert a.group == b.group == frame.id.tool and a.name == b.name == frame.name
+    c = fitted.extract(frame, encoder=fitted.encoder_)
+    assert np.array_equal(a.X, c.X)
+
+
 def test_background_ratio_limits_background_superpixels():
-    from shmp.model import SHMP
+    from shmp.model.training import drop_background
 
     y = np.array([0] * 50 + [1] * 5 + [2] * 5)
     sw = np.ones(len(y))
-    out = SHMP(background_ratio=2.0)._drop_background(y, sw, seed=0)
+    out = drop_background(y, sw, 2.0, seed=0)
     assert (out[y > 0] == 1).all()
     assert int((out[y == 0] > 0).sum()) == 20
-    np.testing.assert_array_equal(out, SHMP(background_ratio=2.0)._drop_background(y, sw, seed=0))
-    assert (SHMP(background_ratio=None)._drop_background(y, sw, seed=0) == sw).all()
+    np.testing.assert_array_equal(out, drop_background(y, sw, 2.0, seed=0))
+    assert drop_background(y, sw, None, seed=0) is sw
+
+
+def test_training_set_and_grouped_folds():
+    from types import SimpleNamespace
+
+    from shmp.model.training import grouped_folds, training_set
+
+    seg = np.array([[0, 0, 1, 1], [0, 0, 1, 2]])
+    lab = np.array([[1, 1, 0, 0], [1, 3, 0, 0]], dtype=np.uint8)
+    feats = [SimpleNamespace(X=np.arange(9, dtype=np.float32).reshape(3, 3) + 10 * i, segments=seg, labels=lab,
+                             group=g, name=f"f{i}") for i, g in enumerate(["a", "b", "a"])]
+    ts = training_set(feats, np.array([0, 2]), "purity")
+    assert ts.X.shape == (9, 2) and np.array_equal(ts.X[3:6], feats[1].X[:, [0, 2]])
+    np.testing.assert_array_equal(ts.y, [1, 0, 0] * 3)
+    np.testing.assert_allclose(ts.sample_weight[:3], [0.75, 1.0, 1.0])
+    assert list(ts.groups[:4]) == ["a", "a", "a", "b"] and list(ts.frame_groups) == ["a", "b", "a"]
+    np.testing.assert_array_equal(ts.rows([0, 2]), [0, 1, 2, 6, 7, 8])
+    folds = grouped_folds(ts.frame_groups, n_splits=5)  # reduced to the 2 groups
+    assert len(folds) == 2
+    for tr, te in folds:
+        assert not set(ts.frame_groups[tr]) & set(ts.frame_groups[te])

@@ -10,13 +10,14 @@ from sklearn import metrics as skm
 
 from shmp.data.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
 from shmp.errors import ConfigError
-from shmp.experiments.protocol import (
+from shmp.evaluation import (
     AUTHORS,
     FULL,
     Evaluation,
     Protocol,
     get_protocol,
     imresize,
+    label_box,
     prepare,
 )
 from shmp.metrics import kendall_tau, rank_weighted_fmeasure, weighted_fmeasure
@@ -333,17 +334,18 @@ def test_evaluation_on_tiny_preset(tiny_root):
 
 
 # ----------------------------------------------------------------- report helpers
-# (shmp.experiments.report: tested here beside the Evaluation whose output it formats)
+# (shmp.experiments.plots and .tables: tested here beside the Evaluation whose output they format)
 
 def test_label_colors_are_distinct_and_cover_all_labels():
-    from shmp.experiments.report import LABEL_COLORS
+    from shmp.data.labels import LABEL_COLORS
 
     assert LABEL_COLORS.shape == (N_CLASSES, 3) and LABEL_COLORS.dtype == np.uint8
     assert len({tuple(c) for c in LABEL_COLORS}) == N_CLASSES
 
 
 def test_overlay_labels_blends_and_dims():
-    from shmp.experiments.report import LABEL_COLORS, overlay_labels
+    from shmp.data.labels import LABEL_COLORS
+    from shmp.experiments.plots import overlay_labels
 
     rgb = np.full((4, 5, 3), 200, np.uint8)
     lab = np.zeros((4, 5), np.uint8)
@@ -356,7 +358,7 @@ def test_overlay_labels_blends_and_dims():
 
 
 def test_markdown_helpers():
-    from shmp.experiments.report import accuracy_table, markdown_table, mean_std, metrics_table
+    from shmp.experiments.tables import accuracy_table, markdown_table, mean_std, metrics_table
 
     t = markdown_table([["a", 0.5, np.nan], ["bb", 1, None]], ["name", "x", "y"])
     lines = t.strip().split("\n")
@@ -386,7 +388,7 @@ def test_markdown_helpers():
 def test_write_csv_round_trip(tmp_path):
     import csv
 
-    from shmp.experiments.report import write_csv
+    from shmp.experiments.tables import write_csv
 
     p = write_csv(tmp_path / "r.csv", [{"tool": "mug_01", "fw": 0.5}, {"tool": "cup_02", "fw": np.nan, "x": 3}])
     with open(p, newline="") as f:
@@ -397,7 +399,7 @@ def test_write_csv_round_trip(tmp_path):
 def test_plots_write_pngs(tmp_path):
     from matplotlib.image import imread
 
-    from shmp.experiments import report
+    from shmp.experiments import plots as report
     from shmp.metrics import confusion_matrix
 
     rng = np.random.default_rng(0)
@@ -417,9 +419,9 @@ def test_plots_write_pngs(tmp_path):
     big[100:120, 150:190] = 1
     pred = np.zeros_like(big)
     pred[110:130, 160:200] = 2
-    rows, cols = report.label_box(big, pred, margin=0.25, min_margin=4)
+    rows, cols = label_box(big, pred, margin=0.25, min_margin=4)
     assert (rows.start, rows.stop, cols.start, cols.stop) == (100 - 12, 130 + 12, 150 - 12, 200 + 12)
-    assert report.label_box(np.zeros((5, 6), np.uint8)) == (slice(0, 5), slice(0, 6))
+    assert label_box(np.zeros((5, 6), np.uint8)) == (slice(0, 5), slice(0, 6))
     rgb_big = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
     fig = report.plot_overlay(rgb_big, pred, big)
     shapes = {ax.images[0].get_array().shape[:2] for ax in fig.axes}
@@ -435,4 +437,4 @@ def test_plots_write_pngs(tmp_path):
         assert im.ndim == 3 and im.shape[0] > 100 and im.shape[1] > 100
     # appearance blue-green, geometry orange-yellow (Fig. 2.4)
     cols = report.feature_colors(feats + ["All"])
-    assert cols[0] != cols[1] and cols[2:5] == list(report._GEOMETRY_SHADES[:3])
+    assert cols[0] != cols[1] and cols[2:5] == list(report._FAMILY_SHADES["geometry"][:3])

@@ -9,8 +9,8 @@ import pytest
 from sklearn.linear_model import orthogonal_mp_gram
 
 from shmp.errors import ConfigError
-from shmp.sparse import KSVD, Reservoir, batch_omp, batch_omp_compact, ksvd
-from shmp.sparse import _kernels
+from shmp.sparse import KSVD, Reservoir, batch_omp, batch_omp_compact, ksvd, residual_sq_norms
+from shmp.sparse import _ksvd_kernels, _omp_kernels
 
 
 def _dict(rng, k, p, dtype=np.float64):
@@ -22,7 +22,7 @@ def _dict(rng, k, p, dtype=np.float64):
 def _sklearn_codes(X, D, T, tol=None):
     X64, D64 = X.astype(np.float64), D.astype(np.float64)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.filterwarnings("ignore", "Orthogonal matching pursuit ended prematurely", RuntimeWarning)
         return orthogonal_mp_gram(D64 @ D64.T, (X64 @ D64.T).T, n_nonzero_coefs=T, tol=tol,
                                   norms_squared=np.sum(X64**2, axis=1)).T
 
@@ -62,27 +62,6 @@ def test_tol_matches_sklearn():
     np.testing.assert_allclose(codes, ref, atol=1e-10)
     res2 = np.sum((X - codes @ D) ** 2, axis=1)
     assert np.all(res2 <= tol + 1e-9)
-
-
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_numba_kernel_matches_numpy_twin(dtype):
-    rng = np.random.default_rng(4)
-    D = _dict(rng, 30, 12, dtype)
-    X = rng.standard_normal((80, 12)).astype(dtype)
-    X[5] = 0.0
-    G = D @ D.T
-    a0 = X @ D.T
-    xn = np.einsum("ij,ij->i", X, X, dtype=np.float64)
-    i1, c1 = _kernels.omp_gram_compact(a0, G, xn, 6)
-    i2, c2 = _kernels.omp_gram_compact_numpy(a0, G, xn, 6)
-    i3, c3 = _kernels.omp_direct_compact(X, D, G, 6)
-    np.testing.assert_array_equal(i1, i2)
-    np.testing.assert_array_equal(i1, i3)
-    atol = 1e-4 if dtype == np.float32 else 1e-10
-    np.testing.assert_allclose(c1, c2, atol=atol)
-    np.testing.assert_allclose(c1, c3, atol=atol)
-    np.testing.assert_allclose(_kernels.compact_to_dense(i1, c1, 30),
-                               batch_omp(X, D, 6), atol=atol)
 
 
 def test_zero_signals_give_zero_codes():
@@ -139,7 +118,7 @@ def test_precomputed_gram_and_compact_form():
     idx, coef = batch_omp_compact(X, D, 3, gram=D @ D.T)
     dense = batch_omp(X, D, 3)
     assert idx.shape == (20, 3) and idx.dtype == np.int32
-    np.testing.assert_allclose(_kernels.compact_to_dense(idx, coef, 16), dense)
+    np.testing.assert_allclose(_omp_kernels.compact_to_dense(idx, coef, 16), dense)
     # selection order: the first atom has the largest |correlation|
     np.testing.assert_array_equal(idx[:, 0], np.argmax(np.abs(X @ D.T), axis=1))
 
@@ -218,13 +197,15 @@ def test_ksvd_atom_update_matches_numpy_twin():
     coef[7] = 0
     order = np.random.default_rng(1).permutation(32)
     D1, c1, D2, c2 = D.copy(), coef.copy(), D.copy(), coef.copy()
-    u1 = _kernels.ksvd_update_atoms(X, D1, idx, c1, order)
-    u2 = _kernels.ksvd_update_atoms_numpy(X, D2, idx, c2, order)
+    u1 = _ksvd_kernels.ksvd_update_atoms(X, D1, idx, c1, order)
+    u2 = _ksvd_kernels.ksvd_update_atoms_numpy(X, D2, idx, c2, order)
     np.testing.assert_array_equal(u1, u2)
     np.testing.assert_allclose(D1, D2, atol=1e-12)
     np.testing.assert_allclose(c1, c2, atol=1e-12)
-    np.testing.assert_allclose(_kernels.residual_sq_norms(X, D1, idx, c1),
-                               _kernels.residual_sq_norms_numpy(X, D1, idx, c1), atol=1e-10)
+    np.testing.assert_allclose(residual_sq_norms(X, D1, idx, c1),
+                               _omp_kernels.residual_sq_norms_numpy(X, D1, idx, c1), atol=1e-10)
+    with pytest.raises(ConfigError):
+        residual_sq_norms(X[:, :5], D1, idx, c1)
 
 
 def test_ksvd_estimator_streams():
@@ -259,15 +240,18 @@ def test_reservoir_is_uniform_and_bounded():
     assert abs(counts[:500].mean() - 6) < 1.0 and abs(counts[500:].mean() - 6) < 1.0
 
 
+@pytest.mark.parametrize("p,k,T", [(90, 40, 5), (12, 30, 6)])  # long and short signals
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_blas_block_kernel_matches_numpy_twin(dtype):
+def test_blas_block_kernel_matches_numpy_twin(dtype, p, k, T):
     rng = np.random.default_rng(7)
-    D = _dict(rng, 40, 90, dtype)
-    X = rng.standard_normal((700, 90)).astype(dtype)
+    D = _dict(rng, k, p, dtype)
+    X = rng.standard_normal((700, p)).astype(dtype)
     X[5] = 0.0
-    i1, c1, xn = _kernels.omp_blas_compact(X, D, D @ D.T, 5, return_norms=True)
-    i2, c2 = _kernels.omp_gram_compact_numpy(X @ D.T, D @ D.T, np.sum(X.astype(np.float64) ** 2, 1), 5)
+    i1, c1, xn = _omp_kernels.omp_blas_compact(X, D, D @ D.T, T, return_norms=True)
+    i2, c2 = _omp_kernels.omp_compact_numpy(X @ D.T, D @ D.T, np.sum(X.astype(np.float64) ** 2, 1), T)
     same = np.all(i1 == i2, axis=1)
     assert same.mean() > 0.98 and np.all(i1[5] == -1)
     np.testing.assert_allclose(c1[same], c2[same], atol=1e-4 if dtype == np.float32 else 1e-10)
     np.testing.assert_allclose(xn, np.sum(X.astype(np.float64) ** 2, 1), rtol=1e-6)
+    np.testing.assert_allclose(_omp_kernels.compact_to_dense(i1, c1, k), batch_omp(X, D, T),
+                               atol=1e-4 if dtype == np.float32 else 1e-10)

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from shmp import _slic_kernels as sk
 from shmp import geometry as g
 from shmp import superpixels as sp
+from shmp.color import rgb_to_lab
+from shmp.superpixels import _kernels as sk
+from shmp.superpixels import slic
 from shmp.data.frame import Intrinsics
 from shmp.data.io import read_frame
 from shmp.errors import ConfigError, FrameError
@@ -50,7 +52,8 @@ def real_frame(real_sample_dir, tool="mug_03"):
     return fr, points, g.surface_normals(points)
 
 
-def test_acos_approx():
+def test_acos_approx_twin():
+    """The arccos that assign_nb inlines (through its twin, which assign_np uses)."""
     x = np.linspace(-1, 1, 20001, dtype=np.float32)
     assert np.max(np.abs(sk.acos_approx_np(x) - np.arccos(x.astype(np.float64)))) < 1e-4
 
@@ -61,12 +64,13 @@ def test_assign_kernel_matches_twin(real_sample_dir):
     p[10:30, 10:50] = np.nan  # pixels without depth use the image-plane rule
     n[40:60, 60:90] = np.nan  # and pixels without a normal drop the normal term
     feat = sp.slic_features(fr.rgb, p, n, 1.0, 0.05)
-    ref = sk.features_np(g.rgb_to_lab(fr.rgb), p, n, np.float32(1.0), np.float32(20.0))
-    np.testing.assert_allclose(feat, ref, rtol=1e-6, atol=1e-4)
-    np.testing.assert_array_equal(sp.slic_features(fr.rgb, p, n, 1.0, 0.05, lab=g.rgb_to_lab(fr.rgb)), ref)
-    vs, us, S, labels = sp._grid_centres(feat, 60, 0.125)
+    ref = sk.features_np(rgb_to_lab(fr.rgb), p, n, np.float32(1.0), np.float32(20.0))
+    # the fused kernel's CIELAB is shmp.color's, to the bit
+    np.testing.assert_array_equal(feat, ref)
+    np.testing.assert_array_equal(sp.slic_features(fr.rgb, p, n, 1.0, 0.05, lab=rgb_to_lab(fr.rgb)), ref)
+    vs, us, S, labels = slic._grid_centres(feat, 60, 0.125)
     mpp = (np.float32(1 / 570.3), np.float32(1 / 570.3), np.float32(18.0))
-    cen = sp._centres_from_pixels(feat, vs, us, mpp)
+    cen = slic._centres_from_pixels(feat, vs, us, mpp)
     inv_g2 = np.float32(64.0)
     for _ in range(3):  # a few iterations so that centres have moved off the grid
         lab_np = sk.assign_np(feat, cen, np.float32(S), inv_g2, labels)
@@ -75,7 +79,7 @@ def test_assign_kernel_matches_twin(real_sample_dir):
         # fastmath rounding may flip exact near-ties only
         assert np.mean(labels == lab_np) > 0.999
         np.testing.assert_allclose(acc.sum(0), sk.accumulate_np(feat, labels, len(cen)), rtol=1e-9, atol=1e-6)
-        cen = sp._centres_from_sums(acc.sum(0), cen, mpp)
+        cen = slic._centres_from_sums(acc.sum(0), cen, mpp)
 
 
 def test_connectivity_kernel_matches_twin():
@@ -106,6 +110,9 @@ def test_segments_contiguous_count_and_deterministic(real_sample_dir):
     assert sizes[1:].min() >= int(0.25 * labels.size / (1.2 * 150))
     np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150))
     np.testing.assert_array_equal(labels, sp.rgbd_slic(fr.rgb, p, n, n_segments=150, n_threads=1))
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ConfigError, match="n_threads"):
+            sp.rgbd_slic(fr.rgb, p, n, n_segments=150, n_threads=bad)
 
 
 def test_crease_splits_on_normals():

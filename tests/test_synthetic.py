@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shmp.data import Intrinsics, read_frame
+from shmp.data import Intrinsics, category_of, read_frame
 from shmp.data.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
 from shmp.data.synthetic import Preset, generate, plan, render_tool_frame, sample_frame
 from shmp.data.synthetic import _kernels as K
@@ -45,7 +45,7 @@ def test_tool_names_and_categories_match_the_meta_files():
     rows = _meta_rows("tool_categories.txt")
     assert tool_names() == tuple(r[1] for r in rows)
     assert len(tool_names()) == 105
-    cats = sorted({r[1].rsplit("_", 1)[0] for r in rows})
+    cats = sorted({category_of(r[1]) for r in rows})
     assert list(categories()) == cats and len(cats) == 17
     # tool_type.txt rows are in alphabetical category order, 0-padded
     tt = _meta_rows("tool_type.txt")
@@ -70,7 +70,7 @@ def test_role_ranks_label_is_the_rank_one_affordance():
 def test_every_tool_model_carries_exactly_its_category_affordances():
     for cat in categories():
         seen = set()
-        for t in [n for n in tool_names() if n.startswith(cat + "_")]:
+        for t in [n for n in tool_names() if category_of(n) == cat]:
             m = build_tool(t, 0)
             labels = {p.label for p in m.parts} - {0}
             assert labels <= set(category_affordances()[cat]), t
@@ -225,11 +225,11 @@ def test_every_category_in_every_preset_plan():
     for name in ("tiny", "demo", "umd"):
         units = plan(name)
         tools = [u[1] for u in units if u[0] == "tool"]
-        assert {t.rsplit("_", 1)[0] for t in tools} == set(categories()), name
+        assert {category_of(t) for t in tools} == set(categories()), name
         for u in units:
             assert all(f % 3 == 1 for f in u[3])
         for cat in categories():  # both sides of the category split
-            assert {cat_side[t] for t in tools if t.startswith(cat + "_")} == {1, 2}, (name, cat)
+            assert {cat_side[t] for t in tools if category_of(t) == cat} == {1, 2}, (name, cat)
         assert {nov_side[t] for t in tools} == {1, 2}
     demo = plan("demo")
     assert sorted(u[1] for u in demo if u[0] == "tool") == sorted(tool_names())
@@ -249,7 +249,7 @@ def test_tiny_dataset_layout_and_manifest(tiny_dataset):
     intr = Intrinsics.from_json(root / "intrinsics.json")
     assert intr == Intrinsics.primesense().scaled(0.25)
     tools = sorted(p.name for p in (root / "tools").iterdir())
-    assert {t.rsplit("_", 1)[0] for t in tools} == set(categories())
+    assert {category_of(t) for t in tools} == set(categories())
     n = 0
     for t in tools:
         stems = sorted({p.name[: -len("_rgb.jpg")] for p in (root / "tools" / t).glob("*_rgb.jpg")})
@@ -291,12 +291,24 @@ def test_generated_frames_read_back_unchanged(tiny_dataset):
         assert np.abs(disk.rgb.astype(int) - mem.rgb).mean() < 4  # JPEG quality 90
 
 
-def test_cli_regenerates_identical_bytes(tiny_dataset, tmp_path):
+def test_cli_regenerates_identical_bytes_and_writes_the_sheets(tiny_dataset, tmp_path):
     from shmp.cli import main
 
     out = tmp_path / "again"
-    assert main(["generate", "--preset", "tiny", "--out", str(out), "--seed", "0", "--no-sheets", "--quiet"]) == 0
+    assert main(["generate", "--preset", "tiny", "--out", str(out), "--seed", "0", "--quiet"]) == 0
     assert _hashes(out) == _hashes(tiny_dataset)
+    assert (out / "contact_sheet.png").is_file() and (out / "comparison.png").is_file()
+    assert not (tiny_dataset / "contact_sheet.png").exists()  # generate() alone writes no sheets
+
+
+def test_generator_does_not_import_its_consumers():
+    import subprocess
+    import sys
+
+    code = ("import sys, shmp.data.synthetic\n"
+            "print(sorted(m for m in sys.modules if m.endswith(('.sheets', '.calibration'))))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]", r.stdout
 
 
 def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path):

@@ -1,15 +1,41 @@
-"""Data stage: the frame type, the UMD reader/writer, splits and the synthetic generator."""
+"""Data stage: RGB-D frames in, from files in the UMD layout or from the synthetic generator.
 
-from shmp.data.frame import Frame, FrameId, Intrinsics
+- :mod:`shmp.data.frame`: :class:`Frame` (RGB, depth in metres, labels,
+  ranks), :class:`FrameId` (tool, :func:`category_of`, frame number) and
+  :class:`Intrinsics` (0-based principal point);
+- :mod:`shmp.data.labels`: the label table (ids, names, colours);
+- :mod:`shmp.data.io`: one frame's files (JPEG, uint16 PNG, MAT v5), read
+  and written, and atomic writes;
+- :mod:`shmp.data.splits`: the official splits (``category_split``,
+  ``novel_split``, ``fold:K``, ``all``) and tool metadata;
+- :mod:`shmp.data.dataset`: :class:`UMDDataset`, a dataset folder listed
+  lazily and read one frame at a time;
+- :mod:`shmp.data.inspect`: statistics of a dataset (``shmp inspect``);
+- :mod:`shmp.data.discover`: RGB-D inputs of ``shmp predict`` in plain folders;
+- :mod:`shmp.data.synthetic`: the synthetic dataset (``shmp generate``).
+"""
+
+from shmp.data.dataset import FrameRecord, UMDDataset
+from shmp.data.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.data.io import read_frame, write_frame
 from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
+from shmp.data.splits import SPLIT_NAMES, Split, category_affordances, categories, load_split, tool_names
 
 __all__ = [
     "Frame",
     "FrameId",
     "Intrinsics",
+    "category_of",
     "read_frame",
     "write_frame",
+    "UMDDataset",
+    "FrameRecord",
+    "Split",
+    "SPLIT_NAMES",
+    "load_split",
+    "tool_names",
+    "categories",
+    "category_affordances",
     "LABEL_NAMES",
     "AFFORDANCES",
     "N_CLASSES",

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
 
-from shmp.data.frame import Frame, Intrinsics
-from shmp.data.io import SUFFIXES, category_of, read_frame
+from shmp.data.frame import Frame, Intrinsics, category_of
+from shmp.data.io import SUFFIXES, read_frame
 from shmp.data.splits import Split, load_split
 from shmp.errors import ConfigError, DataError, FrameError
 
@@ -57,10 +57,6 @@ class FrameRecord:
 
     def path(self, kind: str) -> Path:
         return self.folder / f"{self.stem}{SUFFIXES[kind]}"
-
-    @property
-    def has_labels(self) -> bool:
-        return self.path("label").is_file()
 
 
 def find_dataset_root(root) -> Path:
@@ -109,7 +105,7 @@ class UMDDataset:
     """
 
     def __init__(self, root, frames: str = "labelled", label_rule: Callable[[int], bool] | None = None,
-                 include_clutter: bool = True, intrinsics: Intrinsics | None = None, *, _records=None):
+                 include_clutter: bool = True, intrinsics: Intrinsics | None = None):
         if frames not in ("labelled", "all"):
             raise ConfigError(f"frames must be 'labelled' or 'all', got {frames!r}")
         self.given_root = Path(root)
@@ -121,7 +117,7 @@ class UMDDataset:
         self._intrinsics_override = intrinsics
         self._intrinsics_file = self._read_intrinsics_file()
         self._warned_centre = False
-        self.records = list(_records) if _records is not None else self._list()
+        self.records = self._list()
 
     # ------------------------------------------------------------------ listing
     def _read_manifest(self) -> dict:
@@ -171,13 +167,18 @@ class UMDDataset:
                     out.append(rec)
         return out
 
-    def _derive(self, records) -> "UMDDataset":
+    # ---------------------------------------------------------------- selection
+    def with_records(self, records) -> "UMDDataset":
+        """The same dataset (root, manifest, intrinsics) holding only ``records``.
+
+        Every selection (:meth:`select`, :meth:`subsample`, :meth:`split`,
+        slicing) goes through here; no folder is listed again.
+        """
         new = object.__new__(UMDDataset)
         new.__dict__.update(self.__dict__)
         new.records = list(records)
         return new
 
-    # ---------------------------------------------------------------- selection
     def __len__(self) -> int:
         return len(self.records)
 
@@ -202,7 +203,7 @@ class UMDDataset:
         if categories is not None:
             keep = set(categories)
             recs = [r for r in recs if r.category in keep]
-        return self._derive(recs)
+        return self.with_records(recs)
 
     def subsample(self, per_tool: int | None = None, step: int = 1) -> "UMDDataset":
         """Every ``step``-th frame of each tool, at most ``per_tool`` of them."""
@@ -213,7 +214,7 @@ class UMDDataset:
             counts[r.tool] = i + 1
             if i % step == 0 and (per_tool is None or i // step < per_tool):
                 out.append(r)
-        return self._derive(out)
+        return self.with_records(out)
 
     def split(self, split) -> tuple["UMDDataset", "UMDDataset"]:
         """Train and test sides of ``split`` (a :class:`Split` or its name).
@@ -226,7 +227,7 @@ class UMDDataset:
         if not isinstance(split, Split):
             raise ConfigError(f"split must be a name or a Split, got {type(split).__name__}")
         if split.name == "all":
-            return self._derive(self.records), self._derive(self.records)
+            return self.with_records(self.records), self.with_records(self.records)
         return self.select(split.train), self.select(split.test)
 
     # ------------------------------------------------------------------ reading
@@ -268,7 +269,7 @@ class UMDDataset:
 
     def __getitem__(self, i) -> Frame:
         if isinstance(i, slice):
-            return self._derive(self.records[i])
+            return self.with_records(self.records[i])
         return self.load(self.records[i])
 
     def __iter__(self) -> Iterator[Frame]:

@@ -1,4 +1,4 @@
-"""The RGB-D frame type and camera intrinsics."""
+"""The RGB-D frame type, its identity (tool, category, frame number) and camera intrinsics."""
 
 from __future__ import annotations
 
@@ -10,9 +10,30 @@ from pathlib import Path
 import numpy as np
 
 from shmp.data.labels import N_AFFORDANCES, N_CLASSES
-from shmp.errors import DataError, FrameError
+from shmp.errors import ConfigError, DataError, FrameError
 
-__all__ = ["Intrinsics", "FrameId", "Frame"]
+__all__ = ["Intrinsics", "FrameId", "Frame", "category_of", "split_stem"]
+
+
+def category_of(tool: str) -> str:
+    """Category of a tool name: ``"mug_03" -> "mug"``; scenes (``"scene_01"``) are ``"clutter"``.
+
+    The one place shmp parses tool names; a name without ``_`` is its own category.
+    """
+    if tool.startswith("scene_"):
+        return "clutter"
+    return tool.rsplit("_", 1)[0] if "_" in tool else tool
+
+
+def split_stem(stem: str) -> tuple[str, int]:
+    """Tool and frame number of a frame stem: ``"mug_03_00000001" -> ("mug_03", 1)``.
+
+    A stem without a numeric ``_<frame>`` suffix is its own tool, frame 0.
+    """
+    t, _, f = stem.rpartition("_")
+    if not f.isdigit():
+        return stem, 0
+    return (t or stem), int(f)
 
 
 @dataclass(frozen=True)
@@ -46,9 +67,9 @@ class Intrinsics:
         for name in ("fx", "fy", "cx", "cy"):
             v = getattr(self, name)
             if not np.isfinite(v):
-                raise ValueError(f"Intrinsics.{name} must be finite, got {v!r}")
+                raise ConfigError(f"Intrinsics.{name} must be finite, got {v!r}")
         if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+            raise ConfigError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
 
     @classmethod
     def primesense(cls, width: int = 640, height: int = 480) -> "Intrinsics":
@@ -99,8 +120,6 @@ class FrameId:
     ----------
     tool : str
         Tool or scene name, e.g. ``"mug_03"`` or ``"scene_01"``.
-    category : str
-        Tool category (``tool.rsplit('_', 1)[0]``), ``"clutter"`` for scenes.
     frame : int
         Frame number in the file names.
     paths : dict
@@ -108,9 +127,13 @@ class FrameId:
     """
 
     tool: str
-    category: str
     frame: int
     paths: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def category(self) -> str:
+        """Tool category (:func:`category_of` of the tool): ``"mug"``; ``"clutter"`` for scenes."""
+        return category_of(self.tool)
 
     @property
     def stem(self) -> str:
@@ -153,6 +176,11 @@ class Frame:
     @property
     def name(self) -> str:
         return self.id.stem if self.id is not None else "<frame>"
+
+    @property
+    def category(self) -> str | None:
+        """Tool category of the frame (``"mug"``, ``"clutter"`` for scenes); None without an id."""
+        return self.id.category if self.id is not None else None
 
     def validate(self, where=None) -> None:
         """Check dtypes, shapes and label values; raise :class:`FrameError`."""

@@ -1,13 +1,13 @@
-"""``shmp inspect DIR``: summarise any dataset in the UMD layout.
+"""What a dataset in the UMD layout holds: the statistics behind ``shmp inspect``.
 
 Tools and frames per category, labelled pixels per affordance, depth range
-and hole fraction, and every bad frame with its reason.
+and hole fraction, and every bad frame with its reason. The command itself
+is :mod:`shmp.cli.inspect`.
 """
 
 from __future__ import annotations
 
-import json
-import sys
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +15,7 @@ import numpy as np
 from shmp.data.dataset import UMDDataset
 from shmp.data.labels import LABEL_NAMES, N_CLASSES
 
-__all__ = ["DatasetSummary", "summarize", "format_summary", "add_arguments", "run"]
+__all__ = ["DatasetSummary", "summarize", "format_summary"]
 
 
 @dataclass
@@ -37,6 +37,7 @@ class DatasetSummary:
     hole_fractions: list = field(default_factory=list)
     bad: list = field(default_factory=list)
     intrinsics: dict | None = None
+    notes: list = field(default_factory=list)  # warnings raised while reading, once each
 
     def to_dict(self) -> dict:
         holes = np.asarray(self.hole_fractions, float)
@@ -83,8 +84,6 @@ def summarize(root, frames: str = "all", max_frames: int | None = None, progress
     max_frames : int, optional
         Read at most this many frames, evenly spread (listing counts all).
     """
-    import warnings
-
     from tqdm.auto import tqdm
 
     ds = UMDDataset(root, frames=frames, include_clutter=include_clutter)
@@ -141,7 +140,7 @@ def format_summary(s: DatasetSummary) -> str:
     if s.intrinsics:
         i = s.intrinsics
         lines.append(f"intrinsics: fx={i['fx']:.1f} fy={i['fy']:.1f} cx={i['cx']:.1f} cy={i['cy']:.1f} (0-based)")
-    for note in getattr(s, "notes", []):
+    for note in s.notes:
         lines.append(f"note: {note}")
     lines.append("")
     lines.append(f"{'category':<12} {'tools':>5} {'frames':>7} {'labelled':>8}  tools")
@@ -167,30 +166,3 @@ def format_summary(s: DatasetSummary) -> str:
         for stem, reason in s.bad:
             lines.append(f"  {stem}: {reason}")
     return "\n".join(lines)
-
-
-def add_arguments(p) -> None:
-    p.add_argument("root", metavar="DIR", help="dataset folder (tools/, clutter/, optionally under part-affordance-tools/)")
-    p.add_argument("--frames", choices=("all", "labelled"), default="all",
-                   help="list every frame (default) or only frames with reference labels")
-    p.add_argument("--max-frames", type=int, default=None, metavar="N",
-                   help="read at most N frames, evenly spread (listing still counts all)")
-    p.add_argument("--no-clutter", action="store_true", help="skip clutter/ scenes")
-    p.add_argument("--json", metavar="FILE", help="also write the summary as JSON ('-' for stdout only)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run(args) -> int:
-    s = summarize(args.root, frames=args.frames, max_frames=args.max_frames,
-                  progress=not args.no_progress and sys.stderr.isatty(), include_clutter=not args.no_clutter)
-    if args.json == "-":
-        print(json.dumps(s.to_dict(), indent=2))
-        return 0
-    print(format_summary(s))
-    if args.json:
-        from pathlib import Path
-
-        from shmp.data.io import atomic_write_bytes
-
-        atomic_write_bytes(Path(args.json), json.dumps(s.to_dict(), indent=2).encode())
-    return 0

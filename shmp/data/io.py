@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 import scipy.io
 
-from shmp.data.frame import Frame, FrameId, Intrinsics
+from shmp.data.frame import Frame, FrameId, Intrinsics, category_of, split_stem  # category_of: re-exported
 from shmp.data.labels import N_AFFORDANCES, N_CLASSES
-from shmp.errors import FrameError
+from shmp.errors import ConfigError, FrameError
 
 __all__ = [
     "read_rgb",
@@ -39,13 +39,6 @@ SUFFIXES = {
     "label": "_label.mat",
     "rank": "_label_rank.mat",
 }
-
-
-def category_of(tool: str) -> str:
-    """Category of a tool name: ``"mug_03" -> "mug"``; scenes are ``"clutter"``."""
-    if tool.startswith("scene_"):
-        return "clutter"
-    return tool.rsplit("_", 1)[0] if "_" in tool else tool
 
 
 def frame_paths(folder, stem: str) -> dict:
@@ -177,11 +170,9 @@ def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
     if not depth_path.exists():
         raise FrameError(rgb_path, f"partner depth file missing: {depth_path.name}")
     if tool is None or frame is None:
-        t, _, f = stem.rpartition("_")
-        if tool is None:
-            tool = t if f.isdigit() and t else stem
-        if frame is None:
-            frame = int(f) if f.isdigit() else 0
+        t, f = split_stem(stem)
+        tool = t if tool is None else tool
+        frame = f if frame is None else frame
     rgb = read_rgb(rgb_path)
     depth = read_depth(depth_path)
     if rgb.shape[:2] != depth.shape:
@@ -193,8 +184,7 @@ def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
         ranks = read_label_mat(rank_path, depth.shape, ranks=True)
     if intrinsics is None:
         intrinsics = Intrinsics.primesense(depth.shape[1], depth.shape[0])
-    fid = FrameId(tool, category_of(tool), int(frame),
-                  {"rgb": rgb_path, "depth": depth_path, "label": label_path, "rank": rank_path})
+    fid = FrameId(tool, int(frame), {"rgb": rgb_path, "depth": depth_path, "label": label_path, "rank": rank_path})
     return Frame(rgb, depth, intrinsics, labels, ranks, fid)
 
 
@@ -249,7 +239,7 @@ def write_frame(frame: Frame, folder, stem: str | None = None, jpeg_quality: int
     frame.validate()
     if stem is None:
         if frame.id is None:
-            raise ValueError("write_frame needs a stem or a frame with an id")
+            raise ConfigError("write_frame needs a stem or a frame with an id")
         stem = frame.id.stem
     paths = frame_paths(folder, stem)
     ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),

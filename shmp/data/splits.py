@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from shmp.data.frame import category_of
 from shmp.data.labels import N_AFFORDANCES
 from shmp.errors import ConfigError, DataError
 
@@ -58,11 +59,6 @@ class Split:
     name: str
     train: tuple[str, ...]
     test: tuple[str, ...]
-
-    def side(self, which: str) -> tuple[str, ...]:
-        if which not in ("train", "test"):
-            raise ConfigError(f"split side must be 'train' or 'test', got {which!r}")
-        return self.train if which == "train" else self.test
 
 
 def meta_path(filename: str, root=None) -> Path:
@@ -135,8 +131,6 @@ def tool_names(root=None) -> tuple[str, ...]:
 
 def categories(root=None) -> dict[str, int]:
     """Category name -> 1-based category id (alphabetical, as ``tool_categories.txt``)."""
-    from shmp.data.io import category_of
-
     out: dict[str, int] = {}
     for cid, tool in read_two_column(meta_path("tool_categories.txt", root)):
         out.setdefault(category_of(tool), cid)
@@ -146,7 +140,8 @@ def categories(root=None) -> dict[str, int]:
 def category_affordances(root=None) -> dict[str, tuple[int, ...]]:
     """Category name -> affordance ids its tools carry (``tool_type.txt``)."""
     path = meta_path("tool_type.txt", root)
-    cats = sorted(categories(root), key=lambda c: categories(root)[c])
+    cat_ids = categories(root)
+    cats = sorted(cat_ids, key=cat_ids.get)
     rows = _lines(path)
     if len(rows) != len(cats):
         raise DataError(path, f"{len(rows)} rows but tool_categories.txt has {len(cats)} categories")

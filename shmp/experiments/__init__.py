@@ -1,12 +1,34 @@
-"""Experiments: evaluation protocols, runners, caching and reports.
+"""Experiments: the thesis's tables and figures, from a small JSON config to a report.
 
-- :mod:`shmp.experiments.protocol`: the ``authors`` and ``full`` evaluation
-  protocols and the :class:`~shmp.experiments.protocol.Evaluation`
-  accumulator that turns per-frame predictions into ``metrics.json``;
-- :mod:`shmp.experiments.report`: plots (bar charts in the layout of the
-  thesis figures, confusion matrices, label overlays) and Markdown tables.
+An experiment trains models (feature sets, with or without the CRF) on the
+training tools of some splits and scores them on the test tools, at the size
+of a *preset* (``tiny``, ``demo``, ``umd``: in this package "preset" means
+only that, :class:`~shmp.experiments.config.SizePreset`).
+
+- :mod:`shmp.experiments.config`: the config schema (:class:`ExperimentConfig`,
+  :class:`ModelSpec`, :func:`load_config`) and the presets (:data:`SIZE_PRESETS`);
+- :mod:`shmp.experiments.plan`: split planning, the thesis's two dictionary
+  groups;
+- :mod:`shmp.experiments.cache` and :mod:`shmp.experiments.bank`: the on-disk
+  cache and the :class:`FeatureBank` of dictionaries and per-frame features;
+- :mod:`shmp.experiments.runner`: :func:`run_experiment`, :func:`run_split`,
+  :func:`train_model`;
+- :mod:`shmp.experiments.report`: ``metrics.json``, ``results.csv`` and
+  ``report.md``, with the figures of :mod:`shmp.experiments.plots` and the
+  tables of :mod:`shmp.experiments.tables`;
+- :mod:`shmp.experiments.demo`: ``make demo``.
+
+The scoring itself (protocols, the :class:`~shmp.evaluation.Evaluation`
+accumulator) is :mod:`shmp.evaluation`; its names are re-exported here, where
+they were first.
 """
 
-from shmp.experiments.protocol import PROTOCOLS, Evaluation, Protocol, get_protocol, prepare
+from shmp.evaluation import PROTOCOLS, Evaluation, Protocol, get_protocol, prepare
+from shmp.experiments.bank import FeatureBank
+from shmp.experiments.config import SIZE_PRESETS, ExperimentConfig, ModelSpec, SizePreset, load_config
+from shmp.experiments.runner import run_experiment, run_split, train_model
 
-__all__ = ["Protocol", "PROTOCOLS", "get_protocol", "prepare", "Evaluation"]
+__all__ = ["ExperimentConfig", "ModelSpec", "SizePreset", "SIZE_PRESETS", "load_config", "FeatureBank",
+           "run_experiment", "run_split", "train_model",
+           # re-exported from shmp.evaluation
+           "Protocol", "PROTOCOLS", "get_protocol", "prepare", "Evaluation"]

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from shmp.errors import ShmpError
+from shmp.experiments.config import SIZE_PRESETS
 
 
 def synthetic_root(preset: str, base="data_synth") -> Path:
@@ -28,14 +29,16 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m shmp.experiments", description=__doc__)
     p.add_argument("experiment", help="config name in experiments/ (known, novel, features, table22, table33) or a JSON path")
     p.add_argument("--data", default=None, help="dataset root (default: the synthetic dataset of --preset)")
-    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "umd"), help="size of every stage")
+    p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS),
+                   help="the experiment's preset: size of every stage, and the synthetic dataset used without --data")
     p.add_argument("--out", default=None, help="output folder (default experiments/runs/<name>)")
     p.add_argument("--jobs", type=int, default=2, help="worker processes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="feature cache folder (default $SHMP_CACHE or .cache/shmp)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from shmp.experiments.runner import load_config, run_experiment
+    from shmp.experiments.config import load_config
+    from shmp.experiments.runner import run_experiment
 
     try:
         cfg = load_config(args.experiment)

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from shmp.experiments.config import SIZE_PRESETS
 
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
@@ -27,7 +28,7 @@ def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) ->
     """Tile the ``*_overlay.png`` files of a predict run into one figure."""
     import cv2
 
-    from shmp.experiments.report import new_figure, save_figure
+    from shmp.experiments.plots import new_figure, save_figure
 
     files = sorted(pred_dir.glob("*_overlay.png"))[:max_n]
     if not files:
@@ -50,19 +51,21 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="demo")
     p.add_argument("--data", default=None, help="dataset root (default: synthetic demo data, generated if absent)")
-    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "umd"))
+    p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS),
+                   help="the experiment's preset: size of every stage (default: demo)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 16 shipped)")
     args = p.parse_args(argv)
 
     from shmp.cli import main as shmp_main
-    from shmp.data.dataset import UMDDataset
+    from shmp.data import UMDDataset
     from shmp.experiments.__main__ import synthetic_root
+    from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore, default_cache_dir
-    from shmp.experiments.runner import (SIZE_PRESETS, FeatureBank, ModelSpec, load_config, run_experiment,
-                                         train_model)
-    from shmp.geometry import RAW_FEATURE_KINDS
+    from shmp.experiments.config import ModelSpec, load_config
+    from shmp.experiments.runner import run_experiment, train_model
+    from shmp.features import RAW_FEATURE_KINDS
 
     t0 = time.perf_counter()
     out = Path(args.out)
@@ -77,10 +80,7 @@ def main(argv=None) -> int:
 
     print("\n== model file (All + CRF, category_split training tools)", flush=True)
     ds = UMDDataset(data)
-    sp = SIZE_PRESETS[args.preset]
-    bank = FeatureBank(ds, {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments,
-                            "dict_frames": sp.dict_frames, "n_jobs": 1}, ArrayStore(default_cache_dir()),
-                       n_jobs=args.jobs)
+    bank = FeatureBank(ds, SIZE_PRESETS[args.preset].model_params(), ArrayStore(default_cache_dir()), n_jobs=args.jobs)
     model = train_model(ds, "category_split", ModelSpec("All + CRF", "all", True), args.preset, bank,
                         seed=args.seed, kinds=RAW_FEATURE_KINDS)
     model_path = out / "model.npz"

@@ -1,620 +1,156 @@
-"""Plots and Markdown tables for the experiment reports.
+"""The report of an experiment: ``metrics.json``, ``results.csv``, ``report.md`` and its figures.
 
-Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg
-canvas, never through :mod:`matplotlib.pyplot`, so importing this module
-changes no global matplotlib state and works without a display.
+:func:`write_report` writes what :func:`~shmp.experiments.runner.run_experiment`
+found: Table 2.2 (average class accuracy, mean ± std over splits) when the
+config asks for the ``accuracy`` or ``features`` table, Table 3.3 (F^w, R^w,
+tau per affordance) for ``metrics``, and for every setting a confusion matrix
+and example overlays of its last model.
 
-- :func:`plot_feature_accuracy`: Fig. 2.3 of the thesis, mean affordance
-  accuracy per raw feature, known against novel categories;
-- :func:`plot_affordance_accuracy`: Fig. 2.4, accuracy per affordance with
-  one bar per raw feature (appearance blue-green, geometry orange-yellow);
-- :func:`plot_metric_bars`: Table 3.3 as bars (F^w, R^w, tau per affordance);
-- :func:`plot_confusion`: row-normalised confusion matrix;
-- :func:`overlay_labels` / :func:`plot_overlay`: label maps over the RGB
-  image, in the fixed colours :data:`LABEL_COLORS`;
-- :func:`markdown_table`, :func:`metrics_table`, :func:`accuracy_table`,
-  :func:`mean_std`, :func:`write_markdown`, :func:`write_csv`.
+The figures come from :mod:`shmp.experiments.plots` and the tables from
+:mod:`shmp.experiments.tables`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import math
-from collections.abc import Mapping, Sequence
+import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.colors import LinearSegmentedColormap
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import AFFORDANCES, BACKGROUND, LABEL_COLORS, LABEL_NAMES, N_CLASSES
-from shmp.io_outputs import colorize_labels
-from shmp.io_outputs import overlay_labels as _overlay
-from shmp.errors import ConfigError
-from shmp.experiments.protocol import label_box
+from shmp.data.labels import AFFORDANCES
+from shmp.experiments.plots import (plot_affordance_accuracy, plot_confusion, plot_feature_accuracy, plot_metric_bars,
+                                    plot_overlay, save_figure)
+from shmp.experiments.tables import accuracy_table, markdown_table, metrics_table, write_csv, write_markdown
 
-__all__ = [
-    "LABEL_COLORS",
-    "APPEARANCE_FEATURES",
-    "GEOMETRY_FEATURES",
-    "feature_colors",
-    "colorize_labels",
-    "overlay_labels",
-    "label_box",
-    "plot_overlay",
-    "plot_feature_accuracy",
-    "plot_affordance_accuracy",
-    "plot_metric_bars",
-    "plot_confusion",
-    "new_figure",
-    "save_figure",
-    "markdown_table",
-    "mean_std",
-    "metrics_table",
-    "accuracy_table",
-    "write_markdown",
-    "write_csv",
-]
-
-#: Raw features the thesis calls "Appearance" and "Geometry" (section 2.7.2).
-APPEARANCE_FEATURES: tuple[str, ...] = ("rgb", "gray", "grayscale", "appearance")
-GEOMETRY_FEATURES: tuple[str, ...] = ("depth", "normal", "normals", "curvature", "geometry")
-
-_APPEARANCE_SHADES = ("#1b7f8c", "#3fb8a4", "#7fd6c2", "#0b5d70")
-_GEOMETRY_SHADES = ("#e8710a", "#f3a712", "#f9d14b", "#c94f0c", "#fbe29a")
-_OTHER_SHADES = ("#6b6b9a", "#9a6b8f", "#7a7a7a", "#4d6b8a")
+__all__ = ["write_report"]
 
 
-def feature_colors(features: Sequence[str]) -> list[str]:
-    """Bar colours of Fig. 2.4: blue-green shades for appearance features,
-    orange-yellow for geometry, muted others (e.g. ``All``)."""
-    out, na, ng, no = [], 0, 0, 0
-    for f in features:
-        key = str(f).strip().lower()
-        if key in APPEARANCE_FEATURES:
-            out.append(_APPEARANCE_SHADES[na % len(_APPEARANCE_SHADES)])
-            na += 1
-        elif key in GEOMETRY_FEATURES:
-            out.append(_GEOMETRY_SHADES[ng % len(_GEOMETRY_SHADES)])
-            ng += 1
-        else:
-            out.append(_OTHER_SHADES[no % len(_OTHER_SHADES)])
-            no += 1
-    return out
-
-
-# --------------------------------------------------------------------------
-# Label images
-# --------------------------------------------------------------------------
-
-def _check_label_map(labels, name="labels") -> np.ndarray:
-    labels = np.asarray(labels)
-    if labels.ndim != 2 or labels.dtype == bool or not np.issubdtype(labels.dtype, np.integer):
-        raise ConfigError(f"{name} must be an (H, W) integer label map, got {labels.dtype} {labels.shape}")
-    if labels.size and (labels.min() < 0 or labels.max() >= N_CLASSES):
-        raise ConfigError(f"{name} must lie in 0..{N_CLASSES - 1}, got values in [{labels.min()}, {labels.max()}]")
-    return labels
-
-
-def overlay_labels(rgb, labels, alpha: float = 0.6, dim_background: float = 0.35) -> np.ndarray:
-    """Label colours over an RGB image, background dimmed, no legend (for figures).
-
-    :func:`shmp.io_outputs.overlay_labels` with the figure defaults.
-    """
-    _check_label_map(labels)
-    try:
-        return _overlay(rgb, labels, alpha=alpha, legend=False, dim_background=dim_background)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
-def _legend_handles(ids):
-    return [Patch(facecolor=LABEL_COLORS[k] / 255.0, edgecolor="0.3", label=LABEL_NAMES[k]) for k in ids]
-
-
-def plot_overlay(rgb, labels, gt_labels=None, path=None, title: str | None = None, alpha: float = 0.6,
-                 crop: bool = True) -> Figure:
-    """Show predicted labels over the RGB image, beside the ground truth.
+def write_report(cfg, metrics: dict, examples: dict, ds, out: Path) -> None:
+    """Write ``metrics.json``, ``results.csv``, ``report.md`` and the PNGs of an experiment.
 
     Parameters
     ----------
-    rgb : ndarray of uint8, shape (H, W, 3)
-    labels : ndarray of int, shape (H, W)
-        Predicted label ids.
-    gt_labels : ndarray of int, shape (H, W), optional
-        Ground truth, drawn in a second panel.
-    path : path-like, optional
-        Where to save the PNG.
-    title : str, optional
-    alpha : float, default 0.6
-    crop : bool, default True
-        Show only the region around the labelled pixels of the prediction
-        and the ground truth (:func:`~shmp.experiments.protocol.label_box`,
-        a margin of 25 % of the box and at least 16 px): tools fill a small
-        part of a UMD frame.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Panels: the image, [ground truth,] prediction; a legend lists the
-        labels that appear.
-    """
-    panels = [("image", np.asarray(rgb))]
-    ids = set(np.unique(_check_label_map(labels)).tolist())
-    if gt_labels is not None:
-        panels.append(("ground truth", overlay_labels(rgb, gt_labels, alpha)))
-        ids |= set(np.unique(_check_label_map(gt_labels, "gt_labels")).tolist())
-    panels.append(("prediction", overlay_labels(rgb, labels, alpha)))
-    if crop:
-        box = label_box(labels, *([] if gt_labels is None else [gt_labels]), margin=0.25, min_margin=16)
-        panels = [(name, im[box]) for name, im in panels]
-    h, w = panels[0][1].shape[:2]
-    ids = sorted(k for k in ids if k != BACKGROUND)
-    panel_w = 3.2
-    fig = new_figure((panel_w * len(panels), panel_w * h / w + 0.9))
-    axes = fig.subplots(1, len(panels))
-    for ax, (name, im) in zip(np.atleast_1d(axes), panels):
-        ax.imshow(im, interpolation="nearest")
-        ax.set_title(name, fontsize=10)
-        ax.set_axis_off()
-    if ids:
-        fig.legend(handles=_legend_handles(ids), loc="outside lower center", ncol=min(len(ids), 7),
-                   fontsize=8, frameon=False, handlelength=1.2, columnspacing=1.0)
-    if title:
-        fig.suptitle(title, fontsize=11)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
-
-
-# --------------------------------------------------------------------------
-# Bar charts in the layout of the thesis figures
-# --------------------------------------------------------------------------
-
-def _style_axes(ax, ylabel, ylim=(0, 100)):
-    ax.set_ylabel(ylabel)
-    if ylim is not None:
-        ax.set_ylim(*ylim)
-    ax.grid(axis="y", color="0.88", linewidth=0.8)
-    ax.set_axisbelow(True)
-    for side in ("top", "right"):
-        ax.spines[side].set_visible(False)
-
-
-def _as_percent(v):
-    v = float(v) if v is not None else float("nan")
-    return 100.0 * v
-
-
-def _label_bars(ax, bars, values, fmt="{:.1f}", fontsize=7, errors=None):
-    errors = [0.0] * len(values) if errors is None else errors
-    for b, v, e in zip(bars, values, errors):
-        if math.isfinite(v):
-            top = max(b.get_height(), 0.0) + (e if e is not None and math.isfinite(e) else 0.0)
-            ax.annotate(fmt.format(v), (b.get_x() + b.get_width() / 2, top),
-                        xytext=(0, 2), textcoords="offset points", ha="center", va="bottom",
-                        fontsize=fontsize, color="0.25")
-
-
-def plot_feature_accuracy(accuracy: Mapping[str, Mapping[str, float]], path=None,
-                          title: str | None = "Average affordance accuracy per raw feature",
-                          errors: Mapping[str, Mapping[str, float]] | None = None) -> Figure:
-    """Fig. 2.3: mean affordance accuracy of each raw feature, per setting.
-
-    Parameters
-    ----------
-    accuracy : mapping ``setting -> {feature: accuracy}``
-        Accuracies in [0, 1] (plotted as %), e.g.
-        ``{"known": {"rgb": 0.61, ...}, "novel": {...}}``. The features'
-        order is that of the first setting.
-    path : path-like, optional
-        Where to save the PNG.
-    title : str or None
-    errors : mapping like ``accuracy``, optional
-        Standard deviations (in [0, 1]) drawn as error bars.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    if not accuracy:
-        raise ConfigError("accuracy must name at least one setting")
-    settings = list(accuracy)
-    features = list(next(iter(accuracy.values())))
-    if not features:
-        raise ConfigError("accuracy must hold at least one feature")
-    setting_colors = ["#2a6f97", "#e07a1f", "#6a994e", "#8d6cab"]
-    n = len(settings)
-    width = 0.8 / n
-    x = np.arange(len(features))
-    fig = new_figure((max(5.0, 1.1 * len(features) + 1.5), 3.6))
-    ax = fig.subplots()
-    for j, s in enumerate(settings):
-        vals = [_as_percent(accuracy[s].get(f)) for f in features]
-        err = None
-        if errors is not None and s in errors:
-            err = [_as_percent(errors[s].get(f, float("nan"))) for f in features]
-        bars = ax.bar(x + (j - (n - 1) / 2) * width, vals, width * 0.92, yerr=err,
-                      color=setting_colors[j % len(setting_colors)], label=f"{s} category",
-                      error_kw=dict(ecolor="0.3", capsize=2, linewidth=0.8))
-        _label_bars(ax, bars, vals, errors=err)
-    ax.set_xticks(x, [str(f) for f in features])
-    _style_axes(ax, "average accuracy (%)")
-    ax.legend(frameon=False, fontsize=9, loc="upper left", ncol=n)
-    if title:
-        ax.set_title(title, fontsize=11)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
-
-
-def plot_affordance_accuracy(accuracy: Mapping[str, Mapping[str, float]], path=None,
-                             title: str | None = "Accuracy per affordance and raw feature (known categories)",
-                             affordances: Sequence[str] = AFFORDANCES) -> Figure:
-    """Fig. 2.4: per-affordance accuracy, one bar per raw feature.
-
-    Parameters
-    ----------
-    accuracy : mapping ``feature -> {affordance: accuracy}``
-        Accuracies in [0, 1] (plotted as %). A feature's value may also be a
-        sequence of 7 accuracies in affordance order.
-    path : path-like, optional
-    title : str or None
-    affordances : sequence of str
-        Affordances on the x axis (default all seven).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Appearance features in blue-green, geometry features in
-        orange-yellow, as the thesis's figure.
-    """
-    if not accuracy:
-        raise ConfigError("accuracy must name at least one feature")
-    features = list(accuracy)
-    affordances = list(affordances)
-    table = np.full((len(features), len(affordances)), np.nan)
-    for i, f in enumerate(features):
-        v = accuracy[f]
-        if isinstance(v, Mapping):
-            table[i] = [_as_percent(v.get(a, float("nan"))) for a in affordances]
-        else:
-            v = np.asarray(v, dtype=np.float64).ravel()
-            if v.size != len(affordances):
-                raise ConfigError(f"feature {f!r}: need {len(affordances)} accuracies, got {v.size}")
-            table[i] = 100.0 * v
-    colors = feature_colors(features)
-    n = len(features)
-    width = 0.84 / n
-    x = np.arange(len(affordances))
-    fig = new_figure((max(6.5, 1.25 * len(affordances) + 1.5), 3.8))
-    ax = fig.subplots()
-    for i, f in enumerate(features):
-        ax.bar(x + (i - (n - 1) / 2) * width, table[i], width * 0.92, color=colors[i], label=str(f),
-               edgecolor="white", linewidth=0.3)
-    ax.set_xticks(x, affordances)
-    _style_axes(ax, "accuracy (%)")
-    ax.legend(frameon=False, fontsize=8, ncol=n, loc="lower center", bbox_to_anchor=(0.5, 1.0))
-    if title:
-        ax.set_title(title, fontsize=11, pad=22)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
-
-
-def plot_metric_bars(metrics: Mapping, path=None, title: str | None = None,
-                     names: Sequence[str] = ("fw", "rw", "tau")) -> Figure:
-    """Table 3.3 as bars: F^w, R^w and tau per affordance.
-
-    Parameters
-    ----------
+    cfg : ExperimentConfig
     metrics : dict
-        Either one ``Evaluation.to_dict()`` result, or a mapping
-        ``method -> to_dict()`` (one colour per method, one panel per metric).
-    path : path-like, optional
-    title : str or None
-    names : sequence of str
-        Metric keys, one panel each.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
+        What :func:`~shmp.experiments.runner.run_experiment` returns.
+    examples : dict
+        ``{(setting, model name): [(record, predicted labels), ...]}`` for the
+        overlays (at most ``cfg.overlays`` of each are drawn).
+    ds : UMDDataset
+        The dataset, to read the examples' RGB images and ground truth.
+    out : Path
+        The output folder (exists).
     """
-    runs = {"": metrics} if "affordances" in metrics else dict(metrics)
-    if not runs:
-        raise ConfigError("metrics is empty")
-    pretty = {"fw": "$F^w_\\beta$", "rw": "$R^w_\\beta$", "tau": "Kendall $\\bar\\tau$", "accuracy": "accuracy"}
-    affs = list(AFFORDANCES) + ["mean"]
-    palette = ["#2a6f97", "#e07a1f", "#6a994e", "#8d6cab", "#bc4749"]
-    fig = new_figure((7.5, 2.3 * len(names) + 0.6))
-    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
-    x = np.arange(len(affs))
-    n = len(runs)
-    width = 0.8 / n
-    for ax, m in zip(axes, names):
-        lo = 0.0
-        for j, (label, d) in enumerate(runs.items()):
-            per = d.get("affordances", {})
-            vals = [per.get(a, {}).get(m) for a in AFFORDANCES] + [d.get("mean", {}).get(m)]
-            vals = [float("nan") if v is None else float(v) for v in vals]
-            base = palette[j % len(palette)]
-            bars = ax.bar(x + (j - (n - 1) / 2) * width, vals, width * 0.92, color=base, label=label or None)
-            bars[-1].set_hatch("///")  # the mean over affordances
-            bars[-1].set_edgecolor("white")
-            if n == 1:
-                _label_bars(ax, bars, vals, fmt="{:.2f}")
-            lowest = min([v for v in vals if math.isfinite(v)] + [0.0])
-            if lowest < 0:
-                lo = -1.0
-        _style_axes(ax, pretty.get(m, m), ylim=(lo, 1.08))
-        ax.axvline(len(AFFORDANCES) - 0.5, color="0.6", linewidth=0.8, linestyle=":")
-        if lo < 0:
-            ax.axhline(0, color="0.4", linewidth=0.6)
-    axes[-1].set_xticks(x, affs)
-    if n > 1:
-        axes[0].legend(frameon=False, fontsize=8, ncol=n, loc="lower center", bbox_to_anchor=(0.5, 1.0))
-    if title:
-        fig.suptitle(title, fontsize=11)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    atomic_write_bytes(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default).encode())
+    write_csv(out / "results.csv", _result_rows(metrics))
+
+    lines = [f"# {cfg.name}", ""]
+    if cfg.description:
+        lines += [cfg.description, ""]
+    man = metrics["manifest"] or {}
+    lines += [f"Data: `{metrics['data']}`" + (f" (synthetic, preset {man.get('preset')}, seed {man.get('seed')})"
+                                               if man.get("generator") or man.get("preset") else ""),
+              f"Size preset: `{metrics['preset']}`; protocol: `{metrics['protocol']}`; dictionaries: "
+              f"`{metrics['dictionaries']}`; wall time {metrics['seconds']:.0f} s.", ""]
+    if "accuracy" in cfg.tables or "features" in cfg.tables:
+        lines += _accuracy_section(metrics, out)
+    if "metrics" in cfg.tables:
+        lines += _metrics_section(metrics, out)
+    lines += _examples_section(cfg, metrics, examples, ds, out)
+    if metrics["bad_frames"]:
+        lines += ["## Frames left out", ""] + [f"- `{b['frame']}`: {b['reason']}" for b in metrics["bad_frames"]] + [""]
+    write_markdown(out / "report.md", "\n".join(lines))
 
 
-_CONFUSION_CMAP = LinearSegmentedColormap.from_list("shmp_blues", ["#ffffff", "#c6dbef", "#4292c6", "#08306b"])
-
-
-def plot_confusion(cm, path=None, labels: Sequence[str] | None = None, include_background: bool = True,
-                   title: str | None = "Confusion matrix (row-normalised)") -> Figure:
-    """Heat map of a row-normalised confusion matrix.
-
-    Parameters
-    ----------
-    cm : array_like, shape (C, C)
-        Pixel counts, rows ground truth (:func:`shmp.metrics.confusion_matrix`).
-    path : path-like, optional
-    labels : sequence of str, optional
-        Class names; default :data:`shmp.data.labels.LABEL_NAMES`.
-    include_background : bool, default True
-        Keep the background row and column.
-    title : str or None
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Each cell shows the percentage of the row's pixels; rows without
-        ground-truth pixels are blank.
-    """
-    cm = np.asarray(cm, dtype=np.float64)
-    if cm.ndim != 2 or cm.shape[0] != cm.shape[1]:
-        raise ConfigError(f"cm must be square, got shape {cm.shape}")
-    names = list(LABEL_NAMES if labels is None else labels)
-    if len(names) != cm.shape[0]:
-        raise ConfigError(f"need {cm.shape[0]} label names, got {len(names)}")
-    if not include_background and cm.shape[0] == N_CLASSES:
-        keep = [k for k in range(N_CLASSES) if k != BACKGROUND]
-        cm = cm[np.ix_(keep, keep)]
-        names = [names[k] for k in keep]
-    rows = cm.sum(axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        norm = np.where(rows > 0, cm / np.where(rows > 0, rows, 1), np.nan)
-    c = len(names)
-    fig = new_figure((0.62 * c + 2.2, 0.58 * c + 1.4))
-    ax = fig.subplots()
-    im = ax.imshow(np.ma.masked_invalid(norm), cmap=_CONFUSION_CMAP, vmin=0, vmax=1)
-    for i in range(c):
-        for j in range(c):
-            v = norm[i, j]
-            if math.isfinite(v) and v >= 0.005:
-                ax.text(j, i, f"{100 * v:.0f}", ha="center", va="center", fontsize=8,
-                        color="white" if v > 0.55 else "0.15")
-    ax.set_xticks(range(c), names, rotation=40, ha="right", fontsize=9)
-    ax.set_yticks(range(c), names, fontsize=9)
-    ax.set_xlabel("predicted")
-    ax.set_ylabel("ground truth")
-    ax.set_xticks(np.arange(c + 1) - 0.5, minor=True)
-    ax.set_yticks(np.arange(c + 1) - 0.5, minor=True)
-    ax.grid(which="minor", color="white", linewidth=1.0)
-    ax.tick_params(which="minor", length=0)
-    for s in ax.spines.values():
-        s.set_visible(False)
-    cb = fig.colorbar(im, ax=ax, shrink=0.8, format=lambda v, _: f"{100 * v:.0f}%")
-    cb.outline.set_visible(False)
-    if title:
-        ax.set_title(title, fontsize=11)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
-
-
-def new_figure(figsize) -> Figure:
-    """A constrained-layout figure on the Agg canvas (no pyplot, no global state)."""
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def save_figure(fig: Figure, path, dpi: int = 150) -> Path:
-    """Save a figure as PNG (atomically) and return the path."""
-    path = Path(path)
-    bio = io.BytesIO()
-    fig.savefig(bio, format="png", dpi=dpi, facecolor="white")
-    atomic_write_bytes(path, bio.getvalue())
-    return path
-
-
-# --------------------------------------------------------------------------
-# Markdown and CSV
-# --------------------------------------------------------------------------
-
-def _fmt_cell(v, floatfmt):
-    if v is None:
-        return "-"
-    if isinstance(v, (float, np.floating)):
-        return "-" if not math.isfinite(float(v)) else format(float(v), floatfmt)
-    if isinstance(v, (np.integer,)):
-        return str(int(v))
-    return str(v).replace("|", "\\|")
-
-
-def markdown_table(rows: Sequence[Sequence], headers: Sequence[str], floatfmt: str = ".3f",
-                   align: Sequence[str] | None = None) -> str:
-    """A GitHub-flavoured Markdown table.
-
-    Parameters
-    ----------
-    rows : sequence of sequences
-        Cell values; floats are formatted with ``floatfmt``, NaN and None
-        print as ``-``.
-    headers : sequence of str
-    floatfmt : str, default '.3f'
-    align : sequence of {'l', 'r', 'c'}, optional
-        Per column; default left for the first column, right for the others.
-
-    Returns
-    -------
-    str
-        The table, ending in a newline.
-    """
-    headers = [str(h) for h in headers]
-    ncol = len(headers)
-    body = []
-    for r in rows:
-        r = list(r)
-        if len(r) != ncol:
-            raise ConfigError(f"row {r!r} has {len(r)} cells, the header {ncol}")
-        body.append([_fmt_cell(v, floatfmt) for v in r])
-    if align is None:
-        align = ["l"] + ["r"] * (ncol - 1)
-    if len(align) != ncol or any(a not in "lrc" for a in align):
-        raise ConfigError(f"align must give one of 'l', 'r', 'c' per column, got {align!r}")
-    widths = [max([len(headers[j])] + [len(b[j]) for b in body] + [3]) for j in range(ncol)]
-
-    def line(cells):
-        out = []
-        for j, c in enumerate(cells):
-            out.append(c.rjust(widths[j]) if align[j] == "r" else
-                       c.center(widths[j]) if align[j] == "c" else c.ljust(widths[j]))
-        return "| " + " | ".join(out) + " |"
-
-    rule = []
-    for j in range(ncol):
-        d = "-" * widths[j]
-        rule.append(":" + d[1:] if align[j] == "l" else d[:-1] + ":" if align[j] == "r" else ":" + d[2:] + ":")
-    return "\n".join([line(headers), "| " + " | ".join(rule) + " |"] + [line(b) for b in body]) + "\n"
-
-
-def mean_std(values, scale: float = 100.0, fmt: str = ".1f") -> str:
-    """``"mean ± std"`` of the finite values (scaled, e.g. to %), ``"-"`` if none.
-
-    The standard deviation is the population one (ddof=0) over folds; a
-    single value prints without ``±``.
-    """
-    v = np.asarray([np.nan if x is None else x for x in np.ravel(values)], dtype=np.float64) * scale
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return "-"
-    if v.size == 1:
-        return format(float(v[0]), fmt)
-    return f"{format(float(v.mean()), fmt)} ± {format(float(v.std()), fmt)}"
-
-
-def metrics_table(metrics: Mapping, names: Sequence[str] = ("fw", "rw", "tau"), floatfmt: str = ".3f") -> str:
-    """Table 3.3: one row per affordance plus the mean, ``(F^w, R^w, tau)`` per method.
-
-    Parameters
-    ----------
-    metrics : dict
-        One ``Evaluation.to_dict()`` result, or ``method -> to_dict()``.
-    names : sequence of str
-        Metric keys shown in each method's cell, in order.
-    floatfmt : str
-
-    Returns
-    -------
-    str
-        Markdown; each method's cell reads ``0.557, 0.082, 0.751``.
-    """
-    runs = {"S-HMP": metrics} if "affordances" in metrics else dict(metrics)
-    pretty = {"fw": "F^w", "rw": "R^w", "tau": "tau", "accuracy": "acc"}
-    headers = ["Affordance"] + [f"{m} ({', '.join(pretty.get(n, n) for n in names)})" for m in runs]
-
-    def cell(d):
-        vals = [d.get(n) for n in names]
-        return ", ".join(_fmt_cell(float("nan") if v is None else float(v), floatfmt) for v in vals)
-
+def _result_rows(metrics: dict) -> list[dict]:
+    """One CSV row per setting, model and split: accuracy, F^w, R^w and tau per affordance."""
     rows = []
-    for a in AFFORDANCES:
-        rows.append([a] + [cell(r.get("affordances", {}).get(a, {})) for r in runs.values()])
-    rows.append(["Mean"] + [cell(r.get("mean", {})) for r in runs.values()])
-    return markdown_table(rows, headers)
+    for setting, models in metrics["settings"].items():
+        for name, m in models.items():
+            for ps in m["per_split"]:
+                row = {"setting": setting, "model": name, "split": ps["split"], "n_test": ps["n_test"],
+                       "class_accuracy": ps["mean"]["class_accuracy"]}
+                for a in AFFORDANCES:
+                    aff = ps["affordances"][a]
+                    row[f"acc_{a}"] = aff["accuracy"]
+                    row[f"fw_{a}"] = aff["fw"]
+                    row[f"rw_{a}"] = aff["rw"]
+                    row[f"tau_{a}"] = aff["tau"]
+                rows.append(row)
+    return rows
 
 
-def accuracy_table(results: Mapping[str, Mapping[str, object]], scale: float = 100.0, fmt: str = ".1f") -> str:
-    """Table 2.2: average class accuracy per setting and feature set.
-
-    Parameters
-    ----------
-    results : mapping ``setting -> {column: value or sequence over folds}``
-        E.g. ``{"Known": {"Appearance": [0.73, ...], "Geometry": [...],
-        "All": [...], "All + CRF": [...]}, "Novel": {...}}``. Sequences print
-        as mean ± std (in %).
-    scale, fmt : as :func:`mean_std`.
-
-    Returns
-    -------
-    str
-        Markdown with one row per setting and one column per feature set
-        (the union of all settings' columns, in first-seen order).
-    """
-    columns: list[str] = []
-    for cols in results.values():
-        for c in cols:
-            if c not in columns:
-                columns.append(c)
-    rows = []
-    for setting, cols in results.items():
-        rows.append([setting] + [mean_std(cols[c], scale, fmt) if c in cols else "-" for c in columns])
-    return markdown_table(rows, ["Setting"] + columns)
+def _accuracy_section(metrics: dict, out: Path) -> list[str]:
+    """Table 2.2 and its figures (Fig. 2.3 and 2.4 layouts)."""
+    acc = {setting: {name: [ps["mean"]["class_accuracy"] for ps in m["per_split"]] for name, m in models.items()}
+           for setting, models in metrics["settings"].items()}
+    lines = ["## Average class accuracy (%)", "",
+             "Mean over affordances of per-class pixel accuracy (background excluded), "
+             "mean ± std over splits where there are several (as Table 2.2).", "",
+             accuracy_table(acc), ""]
+    fig_acc = {s: {n: float(np.nanmean(v)) for n, v in d.items()} for s, d in acc.items()}
+    err = {s: {n: (float(np.nanstd(v)) if len(v) > 1 else 0.0) for n, v in d.items()} for s, d in acc.items()}
+    save_figure(plot_feature_accuracy(fig_acc, errors=err, title="Average class accuracy"), out / "accuracy.png")
+    lines += ["![accuracy](accuracy.png)", ""]
+    first = next(iter(metrics["settings"]))
+    per_aff = {n: m["affordance_accuracy_mean"] for n, m in metrics["settings"][first].items()}
+    save_figure(plot_affordance_accuracy(
+        {n: {a: (np.nan if v is None else v) for a, v in d.items()} for n, d in per_aff.items()},
+        title=f"Accuracy per affordance ({first})"), out / "affordance_accuracy.png")
+    lines += [f"## Accuracy per affordance ({first})", "", "![per affordance](affordance_accuracy.png)", ""]
+    hdr = ["Model"] + list(AFFORDANCES)
+    tab = [[n] + [("-" if d[a] is None else f"{100 * d[a]:.1f}") for a in AFFORDANCES] for n, d in per_aff.items()]
+    return lines + [markdown_table(tab, hdr), ""]
 
 
-def write_markdown(path, text: str) -> Path:
-    """Write a Markdown report atomically (UTF-8)."""
-    path = Path(path)
-    atomic_write_bytes(path, text.encode("utf-8"))
-    return path
+def _metrics_section(metrics: dict, out: Path) -> list[str]:
+    """Table 3.3 and its bars, per setting."""
+    lines = []
+    for setting, models in metrics["settings"].items():
+        pooled = {name: m["pooled"] for name, m in models.items()}
+        lines += [f"## F^w, R^w and Kendall tau per affordance ({setting})", "",
+                  "Weighted F-measure (eq. 3.3), rank-weighted F-measure (eq. 3.4) and Kendall tau-b, "
+                  "pooled over the test frames of all splits (as Table 3.3).", "",
+                  metrics_table(pooled), ""]
+        for name, m in pooled.items():
+            png = f"metrics_{_slug(setting)}_{_slug(name)}.png"
+            save_figure(plot_metric_bars(m, title=f"{name} ({setting})"), out / png)
+            lines += [f"![{name} {setting}]({png})", ""]
+    return lines
 
 
-def write_csv(path, rows: Sequence[Mapping], fieldnames: Sequence[str] | None = None) -> Path:
-    """Write dict rows as CSV atomically; NaN and None become empty cells.
+def _examples_section(cfg, metrics: dict, examples: dict, ds, out: Path) -> list[str]:
+    """Confusion matrices and example overlays of the last model of each setting."""
+    lines = []
+    for setting, models in metrics["settings"].items():
+        name = list(models)[-1]
+        cm = np.asarray(models[name]["pooled"]["confusion"])
+        png = f"confusion_{_slug(setting)}.png"
+        save_figure(plot_confusion(cm, title=f"{name}, {setting}: confusion (row-normalised)"), out / png)
+        lines += [f"## Confusion matrix: {name}, {setting}", "", f"![confusion]({png})", ""]
+        ex = examples.get((setting, name), [])[: cfg.overlays]
+        if ex:
+            lines += [f"## Example predictions: {name}, {setting}", ""]
+            for rec, lab in ex:
+                frame = ds.load(rec)
+                png = f"overlay_{_slug(setting)}_{rec.stem}.png"
+                save_figure(plot_overlay(frame.rgb, lab, frame.labels, title=rec.stem), out / png)
+                lines += [f"![{rec.stem}]({png})", ""]
+    return lines
 
-    ``fieldnames`` defaults to the keys of all rows in first-seen order.
-    """
-    rows = list(rows)
-    if fieldnames is None:
-        fieldnames = []
-        for r in rows:
-            for k in r:
-                if k not in fieldnames:
-                    fieldnames.append(k)
-    sio = io.StringIO()
-    w = csv.DictWriter(sio, fieldnames=list(fieldnames), lineterminator="\n", extrasaction="ignore")
-    w.writeheader()
-    for r in rows:
-        clean = {}
-        for k in fieldnames:
-            v = r.get(k)
-            if isinstance(v, (float, np.floating)) and not math.isfinite(float(v)):
-                v = ""
-            elif v is None:
-                v = ""
-            elif isinstance(v, (np.integer, np.floating)):
-                v = v.item()
-            clean[k] = v
-        w.writerow(clean)
-    path = Path(path)
-    atomic_write_bytes(path, sio.getvalue().encode("utf-8"))
-    return path
+
+def _slug(s: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in s.lower()).strip("_")
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return None if not np.isfinite(o) else float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o).__name__)  # json.dumps's protocol for a value it cannot write

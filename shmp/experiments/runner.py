@@ -1,25 +1,17 @@
 """The thesis's experiments: splits x models -> metrics, tables and plots.
 
-An experiment is a small JSON config (``experiments/<name>.json``)::
+For every split of every setting of an :class:`~shmp.experiments.config.ExperimentConfig`
+the runner plans the split (:func:`~shmp.experiments.plan.plan_split`: the
+training and test frames, and which dictionaries code which test frames),
+learns the HMP dictionaries on training tools only and extracts every
+frame's superpixels and pooled features once (:class:`~shmp.experiments.bank.FeatureBank`,
+cached on disk), fits one SVM per feature set, and scores the test tools
+with :class:`~shmp.evaluation.Evaluation`. Models that differ only by the
+CRF share one SVM. :func:`~shmp.experiments.report.write_report` then writes
+``metrics.json``, ``results.csv`` and ``report.md``.
 
-    {"name": "table22",
-     "settings": {"known": ["fold:1", ..., "fold:10"], "novel": ["novel_split"]},
-     "models": [{"name": "Appearance", "features": "appearance", "crf": false},
-                {"name": "All + CRF", "features": "all", "crf": true}],
-     "tables": ["accuracy"]}
-
-For every split of every setting the runner learns HMP dictionaries on the
-training tools only (or, with ``"dictionaries": "two-groups"``, the thesis's
-two dictionary groups: a test tool is scored by an SVM trained on every
-training frame coded by the dictionaries of the group the test tool is not
-in), extracts superpixels and pooled features of every frame once
-(cached on disk, see :mod:`shmp.experiments.cache`), fits one SVM per feature
-set, and scores the test tools with :class:`~shmp.experiments.protocol.Evaluation`.
-Models that differ only by the CRF share one SVM.
-
-Work is spread over frames with joblib; ``joblib.parallel_config(backend="dask")``
-hands it to a Dask cluster unchanged, since every task is a pure function of
-(dataset root, record, configuration).
+The size of every stage is the experiment's preset
+(:data:`~shmp.experiments.config.SIZE_PRESETS`).
 """
 
 from __future__ import annotations
@@ -27,294 +19,41 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
-from shmp.data.dataset import UMDDataset
-from shmp.data.io import atomic_write_bytes
+from shmp.data import UMDDataset
 from shmp.data.labels import AFFORDANCES
-from shmp.errors import ConfigError, DataError, FrameError
-from shmp.experiments.cache import ArrayStore, config_key, default_cache_dir, frame_key
-from shmp.experiments.protocol import Evaluation
+from shmp.evaluation import Evaluation
+from shmp.experiments.bank import FeatureBank
+from shmp.experiments.cache import ArrayStore, default_cache_dir
+from shmp.experiments.config import (
+    ExperimentConfig,
+    ModelSpec,
+    SizePreset,
+    get_size_preset,
+    load_config,
+)
+from shmp.experiments.plan import plan_split
+from shmp.features import RAW_FEATURE_KINDS, resolve_features
 
-__all__ = ["ModelSpec", "ExperimentConfig", "SizePreset", "SIZE_PRESETS", "FeatureBank", "run_experiment",
-           "load_config"]
+__all__ = ["run_experiment", "run_split", "train_model"]
 
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """One column of a results table: a feature set, with or without the CRF."""
-
-    name: str
-    features: object = "all"
-    crf: bool = False
-
-
-@dataclass(frozen=True)
-class SizePreset:
-    """How big each stage runs (``PRESET=`` of the Make targets).
-
-    Attributes
-    ----------
-    hmp_preset : str
-        :class:`~shmp.hmp.HMPEncoder` preset (``tiny``, ``demo``, ``thesis``).
-    n_segments : int
-        Superpixels per frame (the thesis: about 300).
-    train_per_tool, test_per_tool : int or None
-        At most this many frames per tool on each side (evenly spread).
-    dict_frames : int
-        Frames sampled for dictionary learning.
-    """
-
-    name: str
-    hmp_preset: str
-    n_segments: int
-    train_per_tool: int | None
-    test_per_tool: int | None
-    dict_frames: int
+#: liblinear stops at :class:`~shmp.classify.SuperpixelClassifier`'s
+#: ``max_iter`` and says so; an experiment fits one SVM (and its calibration
+#: and CRF folds) per feature set and split, so the warning would repeat for
+#: each of them and drown the progress lines.
+_LIBLINEAR_WARNING = "Liblinear failed to converge"
 
 
-SIZE_PRESETS = {
-    "tiny": SizePreset("tiny", "tiny", 60, None, None, 40),
-    "demo": SizePreset("demo", "demo", 300, None, None, 60),
-    "umd": SizePreset("umd", "thesis", 300, None, None, 400),
-}
+def _fit_features(model, features, encoder):
+    """``model.fit_features`` without liblinear's convergence warnings."""
+    from sklearn.exceptions import ConvergenceWarning
 
-
-@dataclass(frozen=True)
-class ExperimentConfig:
-    name: str
-    settings: dict
-    models: tuple
-    description: str = ""
-    tables: tuple = ("accuracy",)
-    protocol: str = "authors"
-    dictionaries: object = "per-split"  # or {setting: mode}
-    overlays: int = 4
-
-    def __post_init__(self):
-        if not self.settings:
-            raise ConfigError(f"experiment {self.name!r} has no settings")
-        if not self.models:
-            raise ConfigError(f"experiment {self.name!r} has no models")
-        modes = self.dictionaries.values() if isinstance(self.dictionaries, dict) else [self.dictionaries]
-        if any(m not in ("per-split", "two-groups") for m in modes):
-            raise ConfigError(f"dictionaries must be 'per-split' or 'two-groups' (or a dict of them per setting), "
-                              f"got {self.dictionaries!r}")
-
-    def dictionaries_for(self, setting: str) -> str:
-        """How the dictionaries of ``setting`` are learned."""
-        if isinstance(self.dictionaries, dict):
-            return self.dictionaries.get(setting, "per-split")
-        return self.dictionaries
-        bad = [t for t in self.tables if t not in ("accuracy", "metrics", "features")]
-        if bad:
-            raise ConfigError(f"unknown table kind(s) {bad}")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ExperimentConfig":
-        try:
-            models = tuple(ModelSpec(m["name"], m.get("features", "all"), bool(m.get("crf", False)))
-                           for m in d["models"])
-            return cls(name=d["name"], settings={k: list(v) for k, v in d["settings"].items()}, models=models,
-                       description=d.get("description", ""), tables=tuple(d.get("tables", ("accuracy",))),
-                       protocol=d.get("protocol", "authors"), dictionaries=d.get("dictionaries", "per-split"),
-                       overlays=int(d.get("overlays", 4)))
-        except (KeyError, TypeError) as e:
-            raise ConfigError(f"experiment config is missing or mistypes {e}") from None
-
-
-def load_config(path_or_name) -> ExperimentConfig:
-    """An experiment config from a JSON path or a name in ``experiments/``."""
-    p = Path(path_or_name)
-    if not p.suffix:
-        cands = [Path.cwd() / "experiments" / f"{path_or_name}.json",
-                 Path(__file__).resolve().parents[2] / "experiments" / f"{path_or_name}.json"]
-        p = next((c for c in cands if c.is_file()), cands[-1])
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise DataError(p, "experiment config not found") from None
-    except ValueError as e:
-        raise DataError(p, f"not valid JSON: {e}") from None
-    return ExperimentConfig.from_dict(d)
-
-
-# --------------------------------------------------------------------------- features with a cache
-def _task_extract(base_params, enc_state, root, records, n_threads):
-    """Extract FrameFeatures for some records (a joblib/Dask task; pure)."""
-    from shmp.hmp import HMPEncoder
-    from shmp.model import SHMP
-
-    if n_threads:
-        try:
-            import numba
-
-            numba.set_num_threads(n_threads)
-        except Exception:  # noqa: BLE001 - threading layer may refuse; correctness is unaffected
-            pass
-    ds = UMDDataset(root, frames="all")
-    model = SHMP(**base_params)
-    enc = HMPEncoder.from_state(*enc_state)
-    out = []
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for rec in records:
-            try:
-                frame = ds.load_labelled(rec)
-                ff = model._extract(frame, enc)[0]
-                ff.group = rec.tool
-                ff.name = rec.stem
-                arrays = ff.to_arrays()
-                if frame.ranks is not None:
-                    arrays["ranks"] = frame.ranks
-                out.append((rec, arrays, None))
-            except FrameError as e:
-                out.append((rec, None, str(e)))
-    return out
-
-
-class FeatureBank:
-    """Per-frame features of one encoder, computed once and kept on disk.
-
-    Parameters
-    ----------
-    dataset : UMDDataset
-    base_params : dict
-        :class:`~shmp.model.SHMP` parameters for segmentation and coding.
-    store : ArrayStore
-    n_jobs : int
-    progress : bool
-    """
-
-    def __init__(self, dataset: UMDDataset, base_params: dict, store: ArrayStore, n_jobs: int = 1,
-                 progress: bool = True):
-        self.dataset = dataset
-        self.base_params = dict(base_params)
-        self.store = store
-        self.n_jobs = n_jobs
-        self.progress = progress
-        self.bad: dict[str, str] = {}
-
-    # encoders --------------------------------------------------------------
-    def encoder(self, train: UMDDataset, kinds, seed: int, label: str = ""):
-        """HMP dictionaries learned from ``train`` only (cached)."""
-        from shmp.hmp import HMPEncoder
-        from shmp.model import SHMP
-
-        keys = sorted(frame_key(r) for r in train.records)
-        key = config_key("encoder", keys, list(kinds), self.base_params.get("hmp_preset"),
-                         self.base_params.get("dict_frames"), seed)
-        hit = self.store.load("encoders", key)
-        if hit is not None:
-            return HMPEncoder.from_state(*hit), key
-        model = SHMP(**{**self.base_params, "features": list(kinds), "random_state": seed,
-                        "progress": self.progress})
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model.fit_encoder(_good_frames(train, self.bad))
-        arrays, meta = model.encoder_.get_state()
-        self.store.save("encoders", key, arrays, meta)
-        if self.progress:
-            print(f"  dictionaries {label}: learned from {len(train)} frames in {time.perf_counter() - t0:.0f} s")
-        return model.encoder_, key
-
-    # features --------------------------------------------------------------
-    def features(self, records, encoder, enc_key: str, desc: str = "features"):
-        """``{stem: (FrameFeatures, ranks)}`` for the records (bad frames left out)."""
-        from shmp.model import FrameFeatures
-
-        seg_cfg = {k: self.base_params.get(k) for k in ("n_segments", "slic_alpha", "slic_beta", "slic_gamma")}
-        keys = {r.stem: config_key("features", frame_key(r), enc_key, seg_cfg) for r in records}
-        todo = [r for r in records if not self.store.has("features", keys[r.stem]) and r.stem not in self.bad]
-        if todo:
-            enc_state = encoder.get_state()
-            params = {**self.base_params, "progress": False, "n_jobs": 1}
-            n_jobs = max(1, min(int(self.n_jobs), len(todo)))
-            # small tasks: each result is cached as soon as it returns (an
-            # interrupted run loses little) and a worker never holds many frames
-            size = max(1, min(4, -(-len(todo) // (4 * n_jobs))))
-            chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
-            bar = tqdm(total=len(todo), desc=desc, unit="frame", disable=not self.progress)
-            if n_jobs == 1:
-                results = (_task_extract(params, enc_state, self.dataset.given_root, [r], 0) for r in todo)
-            else:
-                from joblib import Parallel, delayed
-
-                results = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-                    delayed(_task_extract)(params, enc_state, self.dataset.given_root, c, 1) for c in chunks)
-            for batch in results:
-                for rec, arrays, err in batch:
-                    if err is not None:
-                        self.bad[rec.stem] = err
-                    else:
-                        self.store.save("features", keys[rec.stem], arrays, {"frame": rec.stem})
-                    bar.update(1)
-            bar.close()
-        out = {}
-        for r in records:
-            if r.stem in self.bad:
-                continue
-            hit = self.store.load("features", keys[r.stem])
-            if hit is None:
-                self.bad[r.stem] = "features could not be computed"
-                continue
-            arrays, _ = hit
-            ranks = arrays.pop("ranks", None)
-            out[r.stem] = (FrameFeatures.from_arrays(arrays, group=r.tool, name=r.stem), ranks)
-        return out
-
-
-def _good_frames(ds: UMDDataset, bad: dict):
-    """A lazy sequence over the readable frames of ``ds`` (bad ones recorded)."""
-    good = []
-    for r in ds.records:
-        if r.stem in bad:
-            continue
-        try:
-            ds.load(r)
-            good.append(r)
-        except FrameError as e:
-            bad[r.stem] = str(e)
-    return ds._derive(good)
-
-
-# --------------------------------------------------------------------------- one split
-def _groups_of_tools(tools, seed: int):
-    """The thesis's two dictionary groups: tools of each category dealt alternately."""
-    from shmp.data.io import category_of
-
-    rng = np.random.default_rng(seed)
-    by_cat: dict[str, list[str]] = {}
-    for t in sorted(tools):
-        by_cat.setdefault(category_of(t), []).append(t)
-    a, b = set(), set()
-    for cat in sorted(by_cat):
-        ts = list(by_cat[cat])
-        rng.shuffle(ts)
-        for i, t in enumerate(ts):
-            (a if i % 2 == 0 else b).add(t)
-    return a, b
-
-
-def _two_group_plan(tools, test_records, seed: int):
-    """``[(dictionary tools, test records scored with them), ...]`` of the two-groups mode.
-
-    Each test record goes with the dictionaries learned on the group of
-    tools (:func:`_groups_of_tools`) that does not hold its tool; a group
-    with no test record to score is left out.
-    """
-    ga, gb = _groups_of_tools(tools, seed)
-    plan = []
-    for mine, other in ((ga, gb), (gb, ga)):
-        scored = [r for r in test_records if r.tool in mine]
-        if scored:
-            plan.append((sorted(other), scored))
-    return plan
+        warnings.filterwarnings("ignore", message=_LIBLINEAR_WARNING, category=ConvergenceWarning)
+        return model.fit_features(features, encoder=encoder)
 
 
 def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_records, seed, encoders, n_jobs=1):
@@ -337,9 +76,7 @@ def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_recor
                 continue
             model = SHMP(**{**base_params, "features": feats, "crf": use_crf, "random_state": seed,
                             "progress": False, "n_jobs": n_jobs})
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                models[ek] = model.fit_features(tr, encoder=enc)
+            models[ek] = _fit_features(model, tr, enc)
         for ek, fdict in ftest.items():
             model = models.get(ek)
             if model is None:
@@ -364,50 +101,41 @@ def _shows_new_category(examples, rec) -> bool:
 
 def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePreset, bank: FeatureBank,
               seed: int = 0, dictionaries: str = "per-split"):
-    """Train on the training tools of ``split`` and score its test tools."""
-    from shmp.geometry import RAW_FEATURE_KINDS
-    from shmp.model import resolve_features
+    """Train on the training tools of ``split`` and score its test tools.
 
-    train, test = ds.split(split)
-    train = train.subsample(per_tool=preset.train_per_tool)
-    test = test.subsample(per_tool=preset.test_per_tool)
-    if len(train) == 0 or len(test) == 0:
-        raise DataError(ds.given_root, f"split {split}: {len(train)} training and {len(test)} test frames "
-                                       "with labels; both sides need frames")
+    Returns
+    -------
+    evals : dict
+        ``{model name: Evaluation}``.
+    examples : dict
+        ``{model name: [(record, predicted labels), ...]}`` for the overlays.
+    info : dict
+        The split's name and frame and tool counts.
+    """
+    plan = plan_split(ds, split, preset, dictionaries, seed)
     # One encoder codes every raw kind, whatever the models use: its dictionaries
     # and features are then shared (cached) by every experiment on the same
     # training tools, and each model selects its columns.
     kinds = list(RAW_FEATURE_KINDS)
-    for m in cfg.models:
-        resolve_features(m.features)  # fail early on an unknown kind
     encoders, ftrain, ftest = {}, {}, {}
-    if dictionaries == "per-split":
-        enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
+    for d in plan.dictionaries:
+        # two groups: the SVM that scores the test tools of group A learns from
+        # *every* training frame coded by group B's dictionaries (one feature
+        # space per SVM, and the whole training side, as with per-split
+        # dictionaries); group B's dictionaries never saw a tool of A.
+        enc, key = bank.encoder(d.train, kinds, seed, label=d.label)
         encoders[key] = enc
-        ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
-        ftest[key] = bank.features(test.records, enc, key, desc=f"{split} test features")
-    else:
-        # Thesis section 2.7.1: two dictionary groups; a test tool is scored
-        # with the dictionaries of the group it is not in. The SVM that scores
-        # the test tools of group A learns from *every* training frame coded
-        # by group B's dictionaries (one feature space per SVM, and the whole
-        # training side, as with per-split dictionaries); group B's
-        # dictionaries never saw a tool of A.
-        for dict_tools, scored in _two_group_plan(ds.tools, test.records, seed):
-            enc, key = bank.encoder(ds.select(dict_tools), kinds, seed, label="group")
-            encoders[key] = enc
-            ftrain[key] = bank.features(train.records, enc, key, desc=f"{split} train features")
-            ftest[key] = bank.features(scored, enc, key, desc=f"{split} test features")
-    evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, test.records, seed, encoders,
+        ftrain[key] = bank.features(plan.train.records, enc, key, desc=f"{split} train features")
+        ftest[key] = bank.features(d.scored, enc, key, desc=f"{split} test features")
+    evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, plan.test.records, seed, encoders,
                                      n_jobs=bank.n_jobs)
     info = {"split": split, "n_train": len({stem for v in ftrain.values() for stem in v}),
             "n_train_per_svm": [len(v) for v in ftrain.values()],
-            "n_test": sum(len(v) for v in ftest.values()), "train_tools": len(train.tools),
-            "test_tools": len(test.tools)}
+            "n_test": sum(len(v) for v in ftest.values()), "train_tools": len(plan.train.tools),
+            "test_tools": len(plan.test.tools)}
     return evals, examples, info
 
 
-# --------------------------------------------------------------------------- whole experiment
 def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, seed: int = 0, cache_dir=None,
                    progress: bool = True) -> dict:
     """Run an experiment and write its report.
@@ -415,13 +143,13 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     Parameters
     ----------
     config : ExperimentConfig or str
-        A config or its name/path (see :func:`load_config`).
+        A config or its name/path (see :func:`~shmp.experiments.config.load_config`).
     data : path-like
         Dataset root in the UMD layout.
     out : path-like
         Output folder: ``metrics.json``, ``results.csv``, ``report.md``, PNGs.
     preset : {"tiny", "demo", "umd"}
-        Size of every stage (:data:`SIZE_PRESETS`).
+        The experiment's preset: the size of every stage (:data:`SIZE_PRESETS`).
     n_jobs : int
         Worker processes for feature extraction.
     seed : int
@@ -433,17 +161,15 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     dict
         The content of ``metrics.json``.
     """
+    from shmp.experiments.report import write_report
+
     cfg = config if isinstance(config, ExperimentConfig) else load_config(config)
-    if preset not in SIZE_PRESETS:
-        raise ConfigError(f"unknown preset {preset!r}; use one of {sorted(SIZE_PRESETS)}")
-    sp = SIZE_PRESETS[preset]
+    sp = get_size_preset(preset)
     ds = UMDDataset(data)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     store = ArrayStore(cache_dir or default_cache_dir())
-    base_params = {"hmp_preset": sp.hmp_preset, "n_segments": sp.n_segments, "dict_frames": sp.dict_frames,
-                   "n_jobs": 1}
-    bank = FeatureBank(ds, base_params, store, n_jobs=n_jobs, progress=progress)
+    bank = FeatureBank(ds, sp.model_params(), store, n_jobs=n_jobs, progress=progress)
     t0 = time.perf_counter()
     results: dict = {}
     examples: dict = {}
@@ -456,8 +182,8 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
                 results.setdefault(setting, {}).setdefault(name, []).append((info, ev))
             for name, e in ex.items():
                 examples.setdefault((setting, name), []).extend(e)
-    metrics = _summarise(cfg, results, ds, preset, seed, time.perf_counter() - t0, bank.bad)
-    _write_outputs(cfg, metrics, results, examples, ds, out)
+    metrics = _summarise(cfg, results, ds, sp.name, seed, time.perf_counter() - t0, bank.bad)
+    write_report(cfg, metrics, examples, ds, out)
     return metrics
 
 
@@ -479,109 +205,14 @@ def _summarise(cfg, results, ds, preset, seed, seconds, bad) -> dict:
                 "class_accuracy_std": float(np.nanstd(accs)) if len(accs) > 1 else None,
                 "per_split": [{**info, **ev.to_dict()} for info, ev in runs],
                 "pooled": pooled.to_dict(),
-                "affordance_accuracy_mean": {a: _nanmean(v) for a, v in per_aff.items()},
+                "affordance_accuracy_mean": {a: _nanmean_or_none(v) for a, v in per_aff.items()},
             }
     return out
 
 
-def _nanmean(v):
+def _nanmean_or_none(v):
     v = np.asarray([np.nan if x is None else x for x in v], float)
     return float(np.nanmean(v)) if np.isfinite(v).any() else None
-
-
-def _write_outputs(cfg, metrics, results, examples, ds, out: Path) -> None:
-    from shmp.experiments import report
-
-    atomic_write_bytes(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default).encode())
-    rows = []
-    for setting, models in metrics["settings"].items():
-        for name, m in models.items():
-            for ps in m["per_split"]:
-                row = {"setting": setting, "model": name, "split": ps["split"], "n_test": ps["n_test"],
-                       "class_accuracy": ps["mean"]["class_accuracy"]}
-                for a in AFFORDANCES:
-                    aff = ps["affordances"][a]
-                    row[f"acc_{a}"] = aff["accuracy"]
-                    row[f"fw_{a}"] = aff["fw"]
-                    row[f"rw_{a}"] = aff["rw"]
-                    row[f"tau_{a}"] = aff["tau"]
-                rows.append(row)
-    report.write_csv(out / "results.csv", rows)
-
-    lines = [f"# {cfg.name}", ""]
-    if cfg.description:
-        lines += [cfg.description, ""]
-    man = metrics["manifest"] or {}
-    lines += [f"Data: `{metrics['data']}`" + (f" (synthetic, preset {man.get('preset')}, seed {man.get('seed')})"
-                                               if man.get("generator") or man.get("preset") else ""),
-              f"Size preset: `{metrics['preset']}`; protocol: `{metrics['protocol']}`; dictionaries: "
-              f"`{metrics['dictionaries']}`; wall time {metrics['seconds']:.0f} s.", ""]
-    acc = {setting: {name: [ps["mean"]["class_accuracy"] for ps in m["per_split"]] for name, m in models.items()}
-           for setting, models in metrics["settings"].items()}
-    if "accuracy" in cfg.tables or "features" in cfg.tables:
-        lines += ["## Average class accuracy (%)", "",
-                  "Mean over affordances of per-class pixel accuracy (background excluded), "
-                  "mean ± std over splits where there are several (as Table 2.2).", "",
-                  report.accuracy_table(acc), ""]
-        fig_acc = {s: {n: float(np.nanmean(v)) for n, v in d.items()} for s, d in acc.items()}
-        err = {s: {n: (float(np.nanstd(v)) if len(v) > 1 else 0.0) for n, v in d.items()} for s, d in acc.items()}
-        report.save_figure(report.plot_feature_accuracy(fig_acc, errors=err, title="Average class accuracy"),
-                           out / "accuracy.png")
-        lines += ["![accuracy](accuracy.png)", ""]
-        first = next(iter(metrics["settings"]))
-        per_aff = {n: m["affordance_accuracy_mean"] for n, m in metrics["settings"][first].items()}
-        report.save_figure(report.plot_affordance_accuracy(
-            {n: {a: (np.nan if v is None else v) for a, v in d.items()} for n, d in per_aff.items()},
-            title=f"Accuracy per affordance ({first})"), out / "affordance_accuracy.png")
-        lines += [f"## Accuracy per affordance ({first})", "", "![per affordance](affordance_accuracy.png)", ""]
-        hdr = ["Model"] + list(AFFORDANCES)
-        tab = [[n] + [("-" if d[a] is None else f"{100 * d[a]:.1f}") for a in AFFORDANCES] for n, d in per_aff.items()]
-        lines += [report.markdown_table(tab, hdr), ""]
-    if "metrics" in cfg.tables:
-        for setting, models in metrics["settings"].items():
-            pooled = {name: m["pooled"] for name, m in models.items()}
-            lines += [f"## F^w, R^w and Kendall tau per affordance ({setting})", "",
-                      "Weighted F-measure (eq. 3.3), rank-weighted F-measure (eq. 3.4) and Kendall tau-b, "
-                      "pooled over the test frames of all splits (as Table 3.3).", "",
-                      report.metrics_table(pooled), ""]
-            for name, m in pooled.items():
-                png = f"metrics_{_slug(setting)}_{_slug(name)}.png"
-                report.save_figure(report.plot_metric_bars(m, title=f"{name} ({setting})"), out / png)
-                lines += [f"![{name} {setting}]({png})", ""]
-    # confusion matrices and example overlays of the last model of each setting
-    for setting, models in metrics["settings"].items():
-        name = list(models)[-1]
-        cm = np.asarray(models[name]["pooled"]["confusion"])
-        png = f"confusion_{_slug(setting)}.png"
-        report.save_figure(report.plot_confusion(cm, title=f"{name}, {setting}: confusion (row-normalised)"), out / png)
-        lines += [f"## Confusion matrix: {name}, {setting}", "", f"![confusion]({png})", ""]
-        ex = examples.get((setting, name), [])[: cfg.overlays]
-        if ex:
-            lines += [f"## Example predictions: {name}, {setting}", ""]
-            for rec, lab in ex:
-                frame = ds.load(rec)
-                png = f"overlay_{_slug(setting)}_{rec.stem}.png"
-                report.save_figure(report.plot_overlay(frame.rgb, lab, frame.labels, title=rec.stem), out / png)
-                lines += [f"![{rec.stem}]({png})", ""]
-    if metrics["bad_frames"]:
-        lines += ["## Frames left out", ""] + [f"- `{b['frame']}`: {b['reason']}" for b in metrics["bad_frames"]] + [""]
-    report.write_markdown(out / "report.md", "\n".join(lines))
-
-
-def _slug(s: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in s.lower()).strip("_")
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return None if not np.isfinite(o) else float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o).__name__)
 
 
 def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: FeatureBank, seed: int = 0,
@@ -592,9 +223,9 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
     ``RAW_FEATURE_KINDS`` to reuse the dictionaries and features cached by
     the experiments.
     """
-    from shmp.model import SHMP, resolve_features
+    from shmp.model import SHMP
 
-    sp = SIZE_PRESETS[preset]
+    sp = get_size_preset(preset)
     train, _ = ds.split(split)
     train = train.subsample(per_tool=sp.train_per_tool)
     kinds = list(resolve_features(spec.features) if kinds is None else kinds)
@@ -603,8 +234,5 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
     model = SHMP(**{**bank.base_params, "features": spec.features, "crf": spec.crf, "random_state": seed,
                     "progress": False})
     model.data_manifest_ = {"dataset": ds.given_root.name, "split": split, "tools": sorted(train.tools),
-                            "n_frames": len(feats), "manifest": ds.manifest, "preset": preset}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit_features([ff for ff, _ in feats.values()], encoder=enc)
-    return model
+                            "n_frames": len(feats), "manifest": ds.manifest, "preset": sp.name}
+    return _fit_features(model, [ff for ff, _ in feats.values()], enc)

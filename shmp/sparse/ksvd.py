@@ -16,9 +16,10 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
 from tqdm.auto import tqdm
 
+from .._runtime import numba_threads
 from ..errors import ConfigError
-from . import _kernels
-from .omp import _batch_omp_compact_checked, _numba_threads, batch_omp
+from . import _ksvd_kernels
+from .omp import _batch_omp_compact_checked, batch_omp
 
 __all__ = ["ksvd", "KSVD", "Reservoir"]
 
@@ -144,9 +145,9 @@ def _ksvd_iteration(X, D, T, dup_tol, rng, n_jobs):
     G = Dc @ Dc.T
     idx, coef, norms2 = _batch_omp_compact_checked(X, Dc, G, T, n_jobs=n_jobs,
                                                    return_norms=True)
-    with _numba_threads(n_jobs):
-        unused, r2 = _kernels.ksvd_update_atoms(X, D, idx, coef, rng.permutation(D.shape[0]),
-                                                return_r2=True)
+    with numba_threads(n_jobs):
+        unused, r2 = _ksvd_kernels.ksvd_update_atoms(X, D, idx, coef, rng.permutation(D.shape[0]),
+                                                     return_r2=True)
     total = float(norms2.sum())
     err = float(np.sqrt(r2.sum() / total)) if total > 0 else 0.0
     bad = np.union1d(unused, _duplicates(D, dup_tol)).astype(np.int64)

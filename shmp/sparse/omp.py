@@ -9,31 +9,13 @@ residual vector.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
-import numba
 import numpy as np
 
+from .._runtime import numba_threads
 from ..errors import ConfigError
-from . import _kernels
+from . import _omp_kernels
 
-__all__ = ["batch_omp", "batch_omp_compact"]
-
-
-@contextmanager
-def _numba_threads(n_jobs):
-    """Run numba kernels with ``n_jobs`` threads (None: all, -1: all)."""
-    if n_jobs is None or n_jobs == -1:
-        yield
-        return
-    if not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
-        raise ConfigError(f"n_jobs must be None, -1 or a positive integer, got {n_jobs!r}")
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(int(n_jobs), numba.config.NUMBA_NUM_THREADS))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
+__all__ = ["batch_omp", "batch_omp_compact", "residual_sq_norms"]
 
 
 def _check_inputs(X, dictionary, n_nonzero_coefs, gram, tol):
@@ -114,9 +96,9 @@ def _batch_omp_compact_checked(X, D, G, T, *, tol=None, n_jobs=None, piv_tol=Non
     one thread meanwhile: the two thread pools never compete). With
     ``return_norms`` also returns the squared row norms of X (float64).
     """
-    with _numba_threads(n_jobs):
-        return _kernels.omp_blas_compact(X, D, G, T, tol=tol, piv_tol=piv_tol,
-                                         return_norms=return_norms)
+    with numba_threads(n_jobs):
+        return _omp_kernels.omp_blas_compact(X, D, G, T, tol=tol, piv_tol=piv_tol,
+                                             return_norms=return_norms)
 
 
 def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=None):
@@ -199,5 +181,45 @@ def batch_omp(X, dictionary, n_nonzero_coefs, *, gram=None, tol=None, n_jobs=Non
     idx, coef, xnorm2 = _batch_omp_compact_checked(X, D, G, T, tol=tol, n_jobs=n_jobs,
                                                    return_norms=True)
     _check_norms(xnorm2)
-    with _numba_threads(n_jobs):
-        return _kernels.compact_to_dense(idx, coef, D.shape[0])
+    with numba_threads(n_jobs):
+        return _omp_kernels.compact_to_dense(idx, coef, D.shape[0])
+
+
+def residual_sq_norms(X, dictionary, idx, coef):
+    """Squared residual norms of compact codes, ``||x_i - sum_t coef_it d_(idx_it)||^2``.
+
+    The coding error of :func:`batch_omp_compact`'s output, without forming
+    dense codes (float64 arithmetic).
+
+    Parameters
+    ----------
+    X : array_like of shape (n_samples, n_features)
+        The signals that were coded.
+    dictionary : array_like of shape (n_atoms, n_features)
+        The atoms they were coded on.
+    idx, coef : ndarray of shape (n_samples, T)
+        Compact codes: atom indices (``-1`` padded) and coefficients.
+
+    Returns
+    -------
+    r2 : ndarray of shape (n_samples,), float64
+
+    Raises
+    ------
+    ConfigError
+        Shapes that disagree.
+    """
+    X = np.asarray(X)
+    D = np.asarray(dictionary)
+    idx = np.asarray(idx)
+    coef = np.asarray(coef)
+    if X.ndim != 2 or D.ndim != 2 or D.shape[1] != X.shape[1]:
+        raise ConfigError(f"X {X.shape} and dictionary {D.shape} must be 2-D with the same n_features")
+    if idx.ndim != 2 or idx.shape != coef.shape or idx.shape[0] != X.shape[0]:
+        raise ConfigError(f"idx {idx.shape} and coef {coef.shape} must be (n_samples, T) with "
+                          f"n_samples = {X.shape[0]}")
+    if idx.size and idx.max() >= D.shape[0]:
+        raise ConfigError(f"idx refers to atom {int(idx.max())} of a dictionary of {D.shape[0]}")
+    return _omp_kernels.residual_sq_norms(np.ascontiguousarray(X), np.ascontiguousarray(D),
+                                          np.ascontiguousarray(idx, dtype=np.int32),
+                                          np.ascontiguousarray(coef))

@@ -4,6 +4,15 @@
 unchanged; ``sample_frame(tool, seed, size)`` renders one labelled frame in
 memory. See ``docs/synthetic_calibration.md`` for how the sensor model was
 matched to the real Primesense samples.
+
+Modules, bottom up: :mod:`~.mesh` (triangle meshes), :mod:`~.catalog` (tool
+names, part roles, materials), :mod:`~.builders` (the shapes of the 17
+categories), :mod:`~.tools` (:func:`build_tool`), :mod:`~.render` and its
+numba :mod:`~._kernels` (z-buffer, shading), :mod:`~.sensor` (Primesense
+depth model), :mod:`~.scenes` (turntable and clutter), :mod:`~.generator`
+(presets, :func:`generate`); on top, consumers of a written dataset:
+:mod:`~.calibration` (depth statistics against the real samples) and
+:mod:`~.sheets` (QA contact sheets).
 """
 
 from shmp.data.synthetic.generator import (

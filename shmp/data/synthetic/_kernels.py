@@ -23,6 +23,34 @@ _FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
 _EPS = 1e-9
 
 
+@njit(inline="always", fastmath=_FM)
+def _pixel_range(c0, c1, c2, lo, hi):  # pragma: no cover - numba
+    """First and last pixel index in ``lo .. hi - 1`` whose centre lies within ``[min c, max c]``."""
+    first = int(np.ceil(min(c0, min(c1, c2))))
+    last = int(np.floor(max(c0, max(c1, c2))))
+    if first < lo:
+        first = lo
+    if last > hi - 1:
+        last = hi - 1
+    return first, last
+
+
+@njit(inline="always", fastmath=_FM)
+def _half_plane_span(a, b, lo, hi):  # pragma: no cover - numba
+    """``[lo, hi]`` cut to where ``a u + b >= 0`` (one edge of a triangle, along a row).
+
+    ``a == 0`` leaves the span whole when ``b >= 0`` and empties it
+    (``hi = -inf``) when ``b < 0``.
+    """
+    if a > 0:
+        lo = max(lo, -b / a)
+    elif a < 0:
+        hi = min(hi, -b / a)
+    elif b < 0:
+        hi = -np.inf
+    return lo, hi
+
+
 @njit(cache=True, nogil=True, fastmath=_FM)
 def _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf):  # pragma: no cover - numba
     H, W = zbuf.shape
@@ -39,23 +67,13 @@ def _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf):  # pragm
         v0 = Vp[i0]
         v1 = Vp[i1]
         v2 = Vp[i2]
-        vmin = int(np.ceil(min(v0, min(v1, v2))))
-        vmax = int(np.floor(max(v0, max(v1, v2))))
-        if vmin < r0:
-            vmin = r0
-        if vmax > r1 - 1:
-            vmax = r1 - 1
+        vmin, vmax = _pixel_range(v0, v1, v2, r0, r1)
         if vmin > vmax:
             continue
         u0 = U[i0]
         u1 = U[i1]
         u2 = U[i2]
-        umin = int(np.ceil(min(u0, min(u1, u2))))
-        umax = int(np.floor(max(u0, max(u1, u2))))
-        if umin < 0:
-            umin = 0
-        if umax > W - 1:
-            umax = W - 1
+        umin, umax = _pixel_range(u0, u1, u2, 0, W)
         if umin > umax:
             continue
         area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
@@ -73,27 +91,10 @@ def _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf):  # pragm
             b0 = (u1 * (v2 - v) - u2 * (v1 - v)) * inv_area
             b1 = (u2 * (v0 - v) - u0 * (v2 - v)) * inv_area
             b2 = 1.0 - b0 - b1
-            lo = float(umin)
-            hi = float(umax)
-            if a0 > 0:
-                lo = max(lo, -b0 / a0)
-            elif a0 < 0:
-                hi = min(hi, -b0 / a0)
-            elif b0 < 0:
-                continue
-            if a1 > 0:
-                lo = max(lo, -b1 / a1)
-            elif a1 < 0:
-                hi = min(hi, -b1 / a1)
-            elif b1 < 0:
-                continue
-            if a2 > 0:
-                lo = max(lo, -b2 / a2)
-            elif a2 < 0:
-                hi = min(hi, -b2 / a2)
-            elif b2 < 0:
-                continue
-            if lo > hi + 1.0:
+            lo, hi = _half_plane_span(a0, b0, float(umin), float(umax))
+            lo, hi = _half_plane_span(a1, b1, lo, hi)
+            lo, hi = _half_plane_span(a2, b2, lo, hi)
+            if lo > hi + 1.0:  # also the empty span of an edge parallel to the rows
                 continue
             ulo = max(umin, int(np.floor(lo)) - 1)
             uhi = min(umax, int(np.ceil(hi)) + 1)
@@ -345,7 +346,6 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
                 continue
             rx = (u - cx) / fx
             z = zbuf[v, u]
-            px, py, pz = rx * z, ry * z, z
             rn = np.sqrt(rx * rx + ry * ry + 1.0)
             vx, vy, vz = -rx / rn, -ry / rn, -1.0 / rn
             nx, ny, nz = abuf[v, u, 0], abuf[v, u, 1], abuf[v, u, 2]

@@ -11,15 +11,20 @@ from __future__ import annotations
 
 import argparse
 import glob
+from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from shmp.data.frame import Frame
+from shmp.data.io import read_frame
+from shmp.data.synthetic.generator import render_tool_frame
 from shmp.errors import FrameError
 
-__all__ = ["object_crop", "flat_noise_mm", "depth_statistics", "summarise", "real_statistics", "main"]
+__all__ = ["object_crop", "flat_noise_mm", "depth_statistics", "summarise", "real_statistics",
+           "generated_statistics", "main"]
 
 
 def object_crop(frame: Frame, factor: float = 1.3) -> Frame:
@@ -81,8 +86,6 @@ def depth_statistics(frame: Frame) -> dict:
         few gaps), ``tool_pixels`` and ``part_pixels`` (median pixels per
         labelled affordance region).
     """
-    import cv2
-
     d = frame.depth
     valid = np.isfinite(d)
     lab = frame.labels if frame.labels is not None else np.zeros(d.shape, np.uint8)
@@ -113,8 +116,6 @@ def depth_statistics(frame: Frame) -> dict:
 
 def real_statistics(real_root) -> list[dict]:
     """:func:`depth_statistics` of every real frame under ``real_root/tools``."""
-    from shmp.data.io import read_frame
-
     out = []
     for p in sorted(glob.glob(str(Path(real_root) / "tools" / "*" / "*_rgb.jpg"))):
         f = read_frame(p)
@@ -135,8 +136,6 @@ def summarise(rows: list[dict], keys=None) -> dict:
 
 def generated_statistics(tools, seed: int = 0, views=(0, 1), size=(640, 480)) -> list[dict]:
     """:func:`depth_statistics` of object crops of generated turntable frames."""
-    from shmp.data.synthetic.generator import render_tool_frame
-
     rows = []
     for t in tools:
         for v in views:
@@ -147,8 +146,6 @@ def generated_statistics(tools, seed: int = 0, views=(0, 1), size=(640, 480)) ->
 
 def main(argv=None) -> int:
     """Print the Markdown calibration table (real samples vs generated crops)."""
-    from importlib import resources
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--real", default=str(resources.files("shmp.data").joinpath("real_sample")))
     ap.add_argument("--seed", type=int, default=0)

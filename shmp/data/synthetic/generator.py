@@ -1,16 +1,22 @@
-"""Write a synthetic dataset in the UMD layout: presets, frame plan, parallel generation."""
+"""Write a synthetic dataset in the UMD layout: presets, frame plan, parallel generation.
+
+The QA sheets (:mod:`~shmp.data.synthetic.sheets`) are consumers of a
+generated dataset, written by ``shmp generate`` after :func:`generate`.
+"""
 
 from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 
-from shmp.data.frame import Frame, FrameId, Intrinsics
+from shmp._runtime import limit_process_threads
+from shmp.data.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.data.io import atomic_write_bytes, write_frame
+from shmp.data.splits import load_split, meta_path
 from shmp.data.synthetic.render import render_scene
-from shmp.data.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, rng_for, scene_name, turntable_scene
+from shmp.data.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
+from shmp.data.synthetic.seeding import rng_for
 from shmp.data.synthetic.sensor import SensorModel
 from shmp.data.synthetic.tools import build_tool, categories, tool_names
 from shmp.errors import ConfigError, DataError
@@ -51,23 +57,14 @@ class Preset:
     n_scenes: int = N_CLUTTER_SCENES
 
 
-def _split_sides(name: str) -> dict:
-    sides = {}
-    for line in resources.files("shmp.data").joinpath("umd_meta", name).read_text().splitlines():
-        p = line.split()
-        if len(p) == 2:
-            sides[p[1]] = int(p[0])
-    return sides
-
-
 def _tiny_tools() -> tuple:
-    """One training and one test tool of every category (category_split.txt)."""
-    sides = _split_sides("category_split.txt")
+    """One training and one test tool of every category (the shipped ``category_split.txt``)."""
+    split = load_split("category_split")
     out = []
     for cat in categories():
-        pool = [t for t in tool_names() if t.rsplit("_", 1)[0] == cat]
-        for side in (1, 2):
-            out.append(next(t for t in pool if sides.get(t) == side))
+        pool = [t for t in tool_names() if category_of(t) == cat]
+        for side in (split.train, split.test):
+            out.append(next(t for t in pool if t in side))
     return tuple(out)
 
 
@@ -114,7 +111,7 @@ def plan(preset) -> list[tuple]:
     p = _preset(preset)
     tools = p.tools if p.tools is not None else tool_names()
     frames = [frame_number(i) for i in range(p.views_per_tool)]
-    out = [("tool", t, t.rsplit("_", 1)[0], frames) for t in tools]
+    out = [("tool", t, category_of(t), frames) for t in tools]
     if p.clutter_frames:
         cf = [frame_number(i) for i in range(p.clutter_frames)]
         out += [("clutter", scene_name(k), "clutter", cf) for k in range(p.n_scenes)]
@@ -138,7 +135,7 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     model = build_tool(tool, seed)
     scene = turntable_scene(model, view, n_views, seed)
     fn = frame_number(view)
-    fid = FrameId(tool, model.category, fn)
+    fid = FrameId(tool, fn)
     return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn), sensor, fid)
 
 
@@ -150,7 +147,7 @@ def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: 
     sc = clutter_scene(scene, index, n_frames, seed)
     fn = frame_number(index)
     name = scene_name(scene)
-    fid = FrameId(name, "clutter", fn)
+    fid = FrameId(name, fn)
     return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn), sensor, fid)
 
 
@@ -170,32 +167,26 @@ def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int
     -------
     Frame
     """
-    if tool.startswith("scene_"):
-        k = int(tool.split("_")[1]) - 1
-        return render_clutter_frame(k, view, 150, seed, size)
+    if category_of(tool) == "clutter":
+        return render_clutter_frame(scene_index(tool), view, 150, seed, size)
     return render_tool_frame(tool, view, 300, seed, size)
 
 
 def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
-    if threads:  # one thread per worker process: the processes already fill the cores
-        import cv2
-        import numba
-
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        cv2.setNumThreads(threads)
+    """Render and write the frames of one tool or scene; ``threads``: the worker's thread limit (0: leave)."""
+    limit_process_threads(threads)  # one thread per worker process: the processes already fill the cores
     folder = out / ("tools" if kind == "tool" else "clutter") / name
     folder.mkdir(parents=True, exist_ok=True)
     for i, fn in enumerate(frames):
         if kind == "tool":
             fr = render_tool_frame(name, i, len(frames), seed, p.size)
         else:
-            fr = render_clutter_frame(int(name.split("_")[1]) - 1, i, len(frames), seed, p.size)
+            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size)
         write_frame(fr, folder, jpeg_quality=JPEG_QUALITY)
     return len(frames)
 
 
-def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
-             sheets: bool = False) -> Path:
+def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -213,9 +204,6 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         Show a tqdm progress bar over tools.
     jobs : int
         Worker processes (joblib); 1 renders in this process.
-    sheets : bool
-        Also write ``contact_sheet.png`` (and ``comparison.png`` against the
-        bundled real samples) into the root.
 
     Returns
     -------
@@ -227,6 +215,10 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     ------
     ConfigError
         Unknown preset, negative seed or ``jobs < 1``.
+
+    See Also
+    --------
+    shmp.data.synthetic.sheets.write_sheets : the QA sheets of the written dataset.
     """
     p = _preset(preset)
     if out is None:
@@ -259,14 +251,9 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     finally:
         bar.close()
     for name in META_FILES:
-        atomic_write_bytes(out / name, resources.files("shmp.data").joinpath("umd_meta", name).read_bytes())
+        atomic_write_bytes(out / name, meta_path(name).read_bytes())
     intr = intrinsics_for(p.size)
     atomic_write_bytes(out / "intrinsics.json", (json.dumps(intr.to_dict(), indent=2) + "\n").encode())
-    if sheets:
-        from shmp.data.synthetic.sheets import comparison_sheet, contact_sheet, default_real_roots
-
-        contact_sheet(out, out / "contact_sheet.png")
-        comparison_sheet(out, default_real_roots(), out / "comparison.png")
     info = {
         "generator": "shmp.data.synthetic",
         "generator_version": GENERATOR_VERSION,

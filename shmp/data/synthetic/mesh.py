@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Mesh", "grid", "tube", "lathe", "plate", "box", "concat", "rot_z", "transform"]
+__all__ = ["Mesh", "grid", "tube", "lathe", "plate", "box", "concat", "rot_z"]
 
 
 @dataclass
@@ -33,10 +33,6 @@ class Mesh:
     N: np.ndarray
     F: np.ndarray
     P: np.ndarray
-
-    @property
-    def n_faces(self) -> int:
-        return int(self.F.shape[0])
 
 
 def _vertex_normals(V, F):
@@ -241,11 +237,6 @@ def box(size, centre=(0.0, 0.0, 0.0), part=0) -> Mesh:
 
 
 def rot_z(a):
+    """Rotation by ``a`` radians about the z axis (3x3)."""
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def transform(m: Mesh, R, t) -> Mesh:
-    """Rigidly move a mesh: ``x -> R x + t``."""
-    R = np.asarray(R, np.float64)
-    return Mesh(m.V @ R.T + np.asarray(t, np.float64), m.N @ R.T, m.F, m.P)

@@ -18,12 +18,12 @@ import numpy as np
 from shmp.data.frame import Frame, FrameId, Intrinsics
 from shmp.data.labels import N_AFFORDANCES
 from shmp.data.synthetic._kernels import rasterize, shade
+from shmp.data.synthetic.catalog import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, tube
 from shmp.data.synthetic.sensor import GAMMA_LUT, SensorModel, colour_blur, primesense_depth
-from shmp.data.synthetic.tools import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.errors import ConfigError
 
-__all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "ZNEAR"]
+__all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR"]
 
 #: Triangles with a vertex closer than this (m) are dropped; the background
 #: is tessellated so that such triangles are never in view.
@@ -208,18 +208,35 @@ def _gather(scene: Scene):
             np.concatenate(Ps).astype(np.int32))
 
 
-def rasterize_scene(scene: Scene, intrinsics: Intrinsics, size):
-    """Z-buffer the scene: camera z (inf = nothing), normals and texture coords (H, W, 6), part ids."""
-    W, H = size
+def scene_triangles(scene: Scene):
+    """The scene's triangles in camera coordinates, as the rasteriser takes them.
+
+    Returns
+    -------
+    V : ndarray of float64, shape (n, 3)
+        Vertices in the camera frame (m), C-contiguous.
+    A : ndarray of float32, shape (n, 6)
+        Per-vertex attributes: camera-frame normal and object-local coordinates.
+    F : ndarray of int32, shape (m, 3)
+        Vertex indices of each triangle, tools first, then board and room.
+    P : ndarray of int32, shape (m,)
+        Global part id of each triangle (an index into the part table).
+    """
     Vw, Nw, T, F, P = _gather(scene)
     R, C = scene.camera.R, scene.camera.position
     Vc = (Vw - C) @ R.T
     A = np.concatenate([Nw @ R.T, T], 1).astype(np.float32)
+    return np.ascontiguousarray(Vc), A, F, P
+
+
+def rasterize_scene(scene: Scene, intrinsics: Intrinsics, size):
+    """Z-buffer the scene: camera z (inf = nothing), normals and texture coords (H, W, 6), part ids."""
+    W, H = size
+    V, A, F, P = scene_triangles(scene)
     zbuf = np.full((H, W), np.inf, np.float32)
     abuf = np.zeros((H, W, 6), np.float32)
     pbuf = np.full((H, W), -1, np.int32)
-    rasterize(np.ascontiguousarray(Vc), A, F, P, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
-              ZNEAR, zbuf, abuf, pbuf)
+    rasterize(V, A, F, P, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, ZNEAR, zbuf, abuf, pbuf)
     return zbuf, abuf, pbuf
 
 

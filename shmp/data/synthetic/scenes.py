@@ -7,35 +7,35 @@ and roll. Clutter: several tools on the table, touching and occluding each
 other, seen by a camera that moves along an arc.
 
 Every random draw comes from a generator seeded by ``(seed, names...)``
-(:func:`rng_for`), never from the order of rendering, so that frames can be
-rendered in any order and in parallel with the same bytes.
+(:func:`~shmp.data.synthetic.seeding.rng_for`), never from the order of
+rendering, so that frames can be rendered in any order and in parallel with
+the same bytes.
 """
 
 from __future__ import annotations
 
-import zlib
-
 import numpy as np
 
+from shmp.data.frame import category_of
 from shmp.data.synthetic.mesh import rot_z
 from shmp.data.synthetic.render import Placement, Scene, look_at
+from shmp.data.synthetic.seeding import rng_for
 from shmp.data.synthetic.tools import ToolModel, build_tool, categories, tool_names
 
-__all__ = ["rng_for", "turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name"]
+__all__ = ["turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name", "scene_index"]
 
 N_CLUTTER_SCENES = 3
 BOARD_SIZE = (0.50, 0.38, 0.05)
 
 
-def rng_for(seed: int, *names) -> np.random.Generator:
-    """A generator seeded by the dataset seed and a path of names/numbers (order-free)."""
-    words = [int(seed) & 0xFFFFFFFF] + [zlib.crc32(str(n).encode()) for n in names]
-    return np.random.default_rng(np.random.SeedSequence(words))
-
-
 def scene_name(k: int) -> str:
-    """``scene_01`` .. ``scene_03``."""
+    """``scene_01`` .. ``scene_03`` for the 0-based scene ``k``."""
     return f"scene_{k + 1:02d}"
+
+
+def scene_index(name: str) -> int:
+    """The 0-based scene of a clutter scene name: ``"scene_02" -> 1`` (inverse of :func:`scene_name`)."""
+    return int(name.split("_")[1]) - 1
 
 
 def _lights(rng):
@@ -94,7 +94,7 @@ def clutter_tools(k: int, seed: int = 0) -> list[str]:
     names = tool_names()
     out = []
     for c in sorted(chosen):
-        pool = [t for t in names if t.rsplit("_", 1)[0] == cats[c]]
+        pool = [t for t in names if category_of(t) == cats[c]]
         out.append(pool[int(rng.integers(len(pool)))])
     return out
 

@@ -3,7 +3,10 @@
 :func:`contact_sheet` tiles RGB, depth and labels of one frame per category
 of a dataset; :func:`comparison_sheet` puts generated frames beside the real
 ones (full frames from ``samples_rgb/`` and labelled crops from
-``real_sample/``).
+``real_sample/``); :func:`write_sheets` writes both into a dataset root
+(``shmp generate`` does, after :func:`~shmp.data.synthetic.generate`).
+The sheets read a written dataset: they consume the generator, never the
+other way round.
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from shmp.data.frame import category_of, split_stem
 from shmp.data.io import atomic_write_bytes, read_frame
 from shmp.data.labels import LABEL_NAMES, N_CLASSES
-from shmp.errors import DataError
+from shmp.data.synthetic.calibration import object_crop
+from shmp.errors import DataError, FrameError
 
-__all__ = ["contact_sheet", "comparison_sheet", "default_real_roots", "depth_image", "label_image"]
+__all__ = ["contact_sheet", "comparison_sheet", "write_sheets", "default_real_roots", "depth_image", "label_image"]
 
 #: One BGR colour per label id (background black).
 _PALETTE = np.array([(0, 0, 0), (0, 200, 255), (60, 220, 60), (200, 230, 40), (255, 160, 30), (200, 40, 90),
@@ -78,7 +83,7 @@ def _write_png(img, out_png) -> Path:
 def _first_per_category(root: Path) -> dict:
     found = {}
     for p in sorted(glob.glob(str(root / "tools" / "*" / "*_rgb.jpg"))):
-        cat = Path(p).parent.name.rsplit("_", 1)[0]
+        cat = category_of(Path(p).parent.name)
         found.setdefault(cat, p)
     return found
 
@@ -146,8 +151,6 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
     size : int
         Tile height (px).
     """
-    from shmp.data.synthetic.calibration import object_crop
-
     root, real_root = Path(root), Path(real_root)
     crops_root = real_root if (real_root / "tools").is_dir() else real_root / "real_sample"
     full_root = real_root / "samples_rgb"
@@ -159,7 +162,7 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
     fulls = sorted(glob.glob(str(full_root / "*_rgb.jpg")))[:6] if full_root.is_dir() else []
     pairs = []
     for p in fulls:
-        cat = Path(p).name.rsplit("_", 2)[0].rsplit("_", 1)[0]
+        cat = category_of(split_stem(Path(p).name[: -len("_rgb.jpg")])[0])
         if cat in firsts:
             real = cv2.resize(cv2.imread(p), (240, 180), interpolation=cv2.INTER_AREA)
             gen = cv2.resize(cv2.cvtColor(read_frame(firsts[cat]).rgb, cv2.COLOR_RGB2BGR), (240, 180),
@@ -179,7 +182,7 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
         gf = read_frame(firsts[cat])
         try:
             gf = object_crop(gf)
-        except Exception:
+        except FrameError:  # no labelled pixel to crop around
             continue
         row = np.concatenate([_caption(_triple(rf, size), f"real {rf.id.tool}"), np.full((size, 6, 3), 255, np.uint8),
                               _caption(_triple(gf, size), f"generated {gf.id.tool}")], 1)
@@ -190,3 +193,24 @@ def comparison_sheet(root, real_root, out_png, size: int = 150) -> Path:
     blocks = [np.pad(b, ((0, 2), (0, w - b.shape[1]), (0, 0)), constant_values=255) for b in blocks]
     sheet = np.concatenate(blocks, 0)
     return _write_png(np.concatenate([_legend(sheet.shape[1]), sheet], 0), out_png)
+
+
+def write_sheets(root, real_root=None) -> list[Path]:
+    """Write ``contact_sheet.png`` and ``comparison.png`` into a dataset root.
+
+    Parameters
+    ----------
+    root : path-like
+        A written dataset (:func:`shmp.data.synthetic.generate`).
+    real_root : path-like, optional
+        The real frames to compare with; default :func:`default_real_roots`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The two sheets.
+    """
+    root = Path(root)
+    real_root = default_real_roots() if real_root is None else real_root
+    return [contact_sheet(root, root / "contact_sheet.png"),
+            comparison_sheet(root, real_root, root / "comparison.png")]

@@ -1,0 +1,3 @@
+from shmp.cli import main
+
+raise SystemExit(main())

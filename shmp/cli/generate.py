@@ -1,0 +1,45 @@
+"""``shmp generate``: write a synthetic RGB-D tool dataset in the UMD layout.
+
+The dataset is :func:`shmp.data.synthetic.generate`; the QA sheets
+(``contact_sheet.png``, ``comparison.png`` against the bundled real samples)
+are :func:`shmp.data.synthetic.sheets.write_sheets`, run on the finished
+dataset unless ``--no-sheets``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from shmp.cli.options import add_jobs, add_quiet
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``shmp generate``."""
+    from shmp.data.synthetic.generator import PRESETS
+
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
+                        help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
+                             "3 clutter scenes at 640x480; umd: the size of the real dataset")
+    parser.add_argument("--out", required=True, help="dataset root to write")
+    parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
+    add_jobs(parser)
+    parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
+    add_quiet(parser)
+
+
+def run(args) -> int:
+    """Write the dataset, then its QA sheets."""
+    from shmp.data.synthetic.generator import generate
+
+    t0 = time.perf_counter()
+    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=args.jobs)
+    if not args.no_sheets:
+        from shmp.data.synthetic.sheets import write_sheets
+
+        write_sheets(out)
+    if not args.quiet:
+        print(f"wrote {args.preset} dataset to {out} in {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,261 @@
+"""The configuration of an experiment: its JSON schema and the size presets.
+
+An experiment is a small JSON config (``experiments/<name>.json``)::
+
+    {"name": "table22",
+     "settings": {"known": ["fold:1", ..., "fold:10"], "novel": ["novel_split"]},
+     "models": [{"name": "Appearance", "features": "appearance", "crf": false},
+                {"name": "All + CRF", "features": "all", "crf": true}],
+     "tables": ["accuracy"]}
+
+read by :func:`load_config` into an :class:`ExperimentConfig`, which checks
+every option once, when it is made. How big every stage runs is the
+experiment's *preset* (:class:`SizePreset`, ``PRESET=`` of the Make targets,
+``--preset`` of ``python -m shmp.experiments``); in :mod:`shmp.experiments`
+"preset" means only that.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from numbers import Integral
+from pathlib import Path
+
+from shmp.errors import ConfigError, DataError
+from shmp.evaluation import get_protocol
+from shmp.features import resolve_features
+
+__all__ = ["ModelSpec", "ExperimentConfig", "SizePreset", "SIZE_PRESETS", "get_size_preset", "load_config",
+           "TABLE_KINDS", "DICTIONARY_MODES"]
+
+#: What a report can show: Table 2.2's average class accuracy (``accuracy``;
+#: ``features`` is the same table for the per-feature runs of Fig. 2.3 and
+#: 2.4) and Table 3.3's F^w, R^w and tau (``metrics``).
+TABLE_KINDS = ("accuracy", "metrics", "features")
+#: How a setting's dictionaries are learned: on each split's training tools,
+#: or the thesis's two dictionary groups (:mod:`shmp.experiments.plan`).
+DICTIONARY_MODES = ("per-split", "two-groups")
+
+_CONFIG_KEYS = ("name", "description", "settings", "models", "tables", "protocol", "dictionaries", "overlays")
+_MODEL_KEYS = ("name", "features", "crf")
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One column of a results table: a feature set, with or without the CRF.
+
+    Parameters
+    ----------
+    name : str
+        Column name in the tables and ``metrics.json``.
+    features : str or list of str
+        A feature set or raw kinds (:func:`shmp.features.resolve_features`).
+    crf : bool
+        Label with the CRF (else the arg-max of the SVM).
+
+    Raises
+    ------
+    ConfigError
+        On an unknown feature set or kind.
+    """
+
+    name: str
+    features: object = "all"
+    crf: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigError(f"a model's name must be a non-empty string, got {self.name!r}")
+        try:
+            resolve_features(self.features)
+        except ConfigError as e:
+            raise ConfigError(f"model {self.name!r}: option 'features': {e}") from None
+
+
+@dataclass(frozen=True)
+class SizePreset:
+    """An experiment's preset: how big every stage runs (``PRESET=`` of the Make targets).
+
+    A preset names a synthetic dataset size (``shmp generate --preset``) and
+    fixes, for the experiments on it, the HMP architecture, the number of
+    superpixels and the frames used on each side.
+
+    Attributes
+    ----------
+    name : str
+        ``tiny``, ``demo`` or ``umd``; also the synthetic dataset of that size.
+    architecture : str
+        Named HMP architecture of :class:`~shmp.hmp.HMPEncoder` (``tiny``,
+        ``demo``, ``thesis``); ``hmp_preset`` is an alias.
+    n_segments : int
+        Superpixels per frame (the thesis: about 300).
+    train_per_tool, test_per_tool : int or None
+        At most this many frames per tool on each side (evenly spread).
+    dict_frames : int
+        Frames sampled for dictionary learning.
+    """
+
+    name: str
+    architecture: str
+    n_segments: int
+    train_per_tool: int | None
+    test_per_tool: int | None
+    dict_frames: int
+
+    @property
+    def hmp_preset(self) -> str:
+        """Alias of :attr:`architecture` (its former name)."""
+        return self.architecture
+
+    def model_params(self) -> dict:
+        """The :class:`~shmp.model.SHMP` parameters of segmentation and coding at this size.
+
+        One worker per model (``n_jobs=1``): the experiments spread frames
+        over processes instead.
+        """
+        return {"hmp_preset": self.architecture, "n_segments": self.n_segments, "dict_frames": self.dict_frames,
+                "n_jobs": 1}
+
+
+#: The presets, by name.
+SIZE_PRESETS = {
+    "tiny": SizePreset("tiny", "tiny", 60, None, None, 40),
+    "demo": SizePreset("demo", "demo", 300, None, None, 60),
+    "umd": SizePreset("umd", "thesis", 300, None, None, 400),
+}
+
+
+def get_size_preset(preset) -> SizePreset:
+    """A :class:`SizePreset` from its name (or itself); ConfigError for an unknown name."""
+    if isinstance(preset, SizePreset):
+        return preset
+    try:
+        return SIZE_PRESETS[preset]
+    except (KeyError, TypeError):
+        raise ConfigError(f"unknown preset {preset!r}; use one of {sorted(SIZE_PRESETS)}") from None
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Settings x models of one experiment, and what its report shows.
+
+    Parameters
+    ----------
+    name : str
+        The experiment's name (its output folder under ``experiments/runs/``).
+    settings : dict
+        ``setting -> [split, ...]``: e.g. ``{"known": ["fold:1", ...]}``;
+        a split is anything :meth:`shmp.data.UMDDataset.split` takes.
+    models : tuple of ModelSpec
+        The columns of the tables, distinct names.
+    description : str
+    tables : tuple of str
+        Kinds from :data:`TABLE_KINDS`.
+    protocol : str
+        Evaluation protocol (:data:`shmp.evaluation.PROTOCOLS`).
+    dictionaries : str or dict
+        A mode from :data:`DICTIONARY_MODES`, or ``{setting: mode}``
+        (settings not named: ``per-split``).
+    overlays : int
+        Example overlays per setting in the report.
+
+    Raises
+    ------
+    ConfigError
+        On any invalid option, named in the message. Every option is checked
+        here, once; :func:`load_config` adds the file's name.
+    """
+
+    name: str
+    settings: dict
+    models: tuple
+    description: str = ""
+    tables: tuple = ("accuracy",)
+    protocol: str = "authors"
+    dictionaries: object = "per-split"  # or {setting: mode}
+    overlays: int = 4
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigError(f"option 'name' must be a non-empty string, got {self.name!r}")
+        if not self.settings:
+            raise ConfigError(f"experiment {self.name!r} has no settings")
+        if not isinstance(self.settings, dict) or not all(isinstance(v, (list, tuple)) and v
+                                                          for v in self.settings.values()):
+            raise ConfigError(f"option 'settings' must map each setting to a non-empty list of splits, "
+                              f"got {self.settings!r}")
+        if not self.models:
+            raise ConfigError(f"experiment {self.name!r} has no models")
+        names = [m.name for m in self.models]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"option 'models': names must be distinct, {dup} repeated")
+        bad = [t for t in self.tables if t not in TABLE_KINDS]
+        if bad:
+            raise ConfigError(f"option 'tables': unknown table kind(s) {bad}; use {list(TABLE_KINDS)}")
+        modes = self.dictionaries.values() if isinstance(self.dictionaries, dict) else [self.dictionaries]
+        if any(m not in DICTIONARY_MODES for m in modes):
+            raise ConfigError(f"option 'dictionaries' must be 'per-split' or 'two-groups' (or a dict of them per "
+                              f"setting), got {self.dictionaries!r}")
+        try:
+            get_protocol(self.protocol)
+        except ConfigError as e:
+            raise ConfigError(f"option 'protocol': {e}") from None
+        if isinstance(self.overlays, bool) or not isinstance(self.overlays, Integral) or self.overlays < 0:
+            raise ConfigError(f"option 'overlays' must be a non-negative integer, got {self.overlays!r}")
+
+    def dictionaries_for(self, setting: str) -> str:
+        """How the dictionaries of ``setting`` are learned (a mode of :data:`DICTIONARY_MODES`)."""
+        if isinstance(self.dictionaries, dict):
+            return self.dictionaries.get(setting, "per-split")
+        return self.dictionaries
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ExperimentConfig":
+        """A config from its JSON form; ConfigError on an unknown, missing or mistyped option."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"an experiment config is a JSON object, got {type(d).__name__}")
+        unknown = sorted(set(d) - set(_CONFIG_KEYS))
+        if unknown:
+            raise ConfigError(f"unknown option(s) {unknown}; known: {list(_CONFIG_KEYS)}")
+        try:
+            models = []
+            for m in d["models"]:
+                extra = sorted(set(m) - set(_MODEL_KEYS))
+                if extra:
+                    raise ConfigError(f"option 'models': unknown key(s) {extra}; known: {list(_MODEL_KEYS)}")
+                models.append(ModelSpec(m["name"], m.get("features", "all"), bool(m.get("crf", False))))
+            return cls(name=d["name"], settings={k: list(v) for k, v in d["settings"].items()}, models=tuple(models),
+                       description=d.get("description", ""), tables=tuple(d.get("tables", ("accuracy",))),
+                       protocol=d.get("protocol", "authors"), dictionaries=d.get("dictionaries", "per-split"),
+                       overlays=int(d.get("overlays", 4)))
+        except (KeyError, TypeError, AttributeError) as e:
+            raise ConfigError(f"experiment config is missing or mistypes {e}") from None
+
+
+def load_config(path_or_name) -> ExperimentConfig:
+    """An experiment config from a JSON path or a name in ``experiments/``.
+
+    Raises
+    ------
+    DataError
+        If the file is missing or not JSON.
+    ConfigError
+        If an option is invalid; the message starts with the file's path.
+    """
+    p = Path(path_or_name)
+    if not p.suffix:
+        cands = [Path.cwd() / "experiments" / f"{path_or_name}.json",
+                 Path(__file__).resolve().parents[2] / "experiments" / f"{path_or_name}.json"]
+        p = next((c for c in cands if c.is_file()), cands[-1])
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise DataError(p, "experiment config not found") from None
+    except ValueError as e:
+        raise DataError(p, f"not valid JSON: {e}") from None
+    try:
+        return ExperimentConfig.from_dict(d)
+    except ConfigError as e:
+        raise ConfigError(f"{p}: {e}") from None

@@ -1,0 +1,194 @@
+"""Markdown tables and CSV files of the experiment reports.
+
+- :func:`markdown_table`: a GitHub-flavoured table of any rows;
+- :func:`accuracy_table`: Table 2.2, average class accuracy per setting and
+  feature set (mean ± std over folds, :func:`mean_std`);
+- :func:`metrics_table`: Table 3.3, F^w, R^w and tau per affordance;
+- :func:`write_markdown`, :func:`write_csv`: atomic writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from shmp.data.io import atomic_write_bytes
+from shmp.data.labels import AFFORDANCES
+from shmp.errors import ConfigError
+
+__all__ = ["markdown_table", "mean_std", "metrics_table", "accuracy_table", "write_markdown", "write_csv"]
+
+
+def _fmt_cell(v, floatfmt):
+    if v is None:
+        return "-"
+    if isinstance(v, (float, np.floating)):
+        return "-" if not math.isfinite(float(v)) else format(float(v), floatfmt)
+    if isinstance(v, (np.integer,)):
+        return str(int(v))
+    return str(v).replace("|", "\\|")
+
+
+def markdown_table(rows: Sequence[Sequence], headers: Sequence[str], floatfmt: str = ".3f",
+                   align: Sequence[str] | None = None) -> str:
+    """A GitHub-flavoured Markdown table.
+
+    Parameters
+    ----------
+    rows : sequence of sequences
+        Cell values; floats are formatted with ``floatfmt``, NaN and None
+        print as ``-``.
+    headers : sequence of str
+    floatfmt : str, default '.3f'
+    align : sequence of {'l', 'r', 'c'}, optional
+        Per column; default left for the first column, right for the others.
+
+    Returns
+    -------
+    str
+        The table, ending in a newline.
+    """
+    headers = [str(h) for h in headers]
+    ncol = len(headers)
+    body = []
+    for r in rows:
+        r = list(r)
+        if len(r) != ncol:
+            raise ConfigError(f"row {r!r} has {len(r)} cells, the header {ncol}")
+        body.append([_fmt_cell(v, floatfmt) for v in r])
+    if align is None:
+        align = ["l"] + ["r"] * (ncol - 1)
+    if len(align) != ncol or any(a not in "lrc" for a in align):
+        raise ConfigError(f"align must give one of 'l', 'r', 'c' per column, got {align!r}")
+    widths = [max([len(headers[j])] + [len(b[j]) for b in body] + [3]) for j in range(ncol)]
+
+    def line(cells):
+        out = []
+        for j, c in enumerate(cells):
+            out.append(c.rjust(widths[j]) if align[j] == "r" else
+                       c.center(widths[j]) if align[j] == "c" else c.ljust(widths[j]))
+        return "| " + " | ".join(out) + " |"
+
+    rule = []
+    for j in range(ncol):
+        d = "-" * widths[j]
+        rule.append(":" + d[1:] if align[j] == "l" else d[:-1] + ":" if align[j] == "r" else ":" + d[2:] + ":")
+    return "\n".join([line(headers), "| " + " | ".join(rule) + " |"] + [line(b) for b in body]) + "\n"
+
+
+def mean_std(values, scale: float = 100.0, fmt: str = ".1f") -> str:
+    """``"mean ± std"`` of the finite values (scaled, e.g. to %), ``"-"`` if none.
+
+    The standard deviation is the population one (ddof=0) over folds; a
+    single value prints without ``±``.
+    """
+    v = np.asarray([np.nan if x is None else x for x in np.ravel(values)], dtype=np.float64) * scale
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "-"
+    if v.size == 1:
+        return format(float(v[0]), fmt)
+    return f"{format(float(v.mean()), fmt)} ± {format(float(v.std()), fmt)}"
+
+
+def metrics_table(metrics: Mapping, names: Sequence[str] = ("fw", "rw", "tau"), floatfmt: str = ".3f") -> str:
+    """Table 3.3: one row per affordance plus the mean, ``(F^w, R^w, tau)`` per method.
+
+    Parameters
+    ----------
+    metrics : dict
+        One ``Evaluation.to_dict()`` result, or ``method -> to_dict()``.
+    names : sequence of str
+        Metric keys shown in each method's cell, in order.
+    floatfmt : str
+
+    Returns
+    -------
+    str
+        Markdown; each method's cell reads ``0.557, 0.082, 0.751``.
+    """
+    runs = {"S-HMP": metrics} if "affordances" in metrics else dict(metrics)
+    pretty = {"fw": "F^w", "rw": "R^w", "tau": "tau", "accuracy": "acc"}
+    headers = ["Affordance"] + [f"{m} ({', '.join(pretty.get(n, n) for n in names)})" for m in runs]
+
+    def cell(d):
+        vals = [d.get(n) for n in names]
+        return ", ".join(_fmt_cell(float("nan") if v is None else float(v), floatfmt) for v in vals)
+
+    rows = []
+    for a in AFFORDANCES:
+        rows.append([a] + [cell(r.get("affordances", {}).get(a, {})) for r in runs.values()])
+    rows.append(["Mean"] + [cell(r.get("mean", {})) for r in runs.values()])
+    return markdown_table(rows, headers)
+
+
+def accuracy_table(results: Mapping[str, Mapping[str, object]], scale: float = 100.0, fmt: str = ".1f") -> str:
+    """Table 2.2: average class accuracy per setting and feature set.
+
+    Parameters
+    ----------
+    results : mapping ``setting -> {column: value or sequence over folds}``
+        E.g. ``{"Known": {"Appearance": [0.73, ...], "Geometry": [...],
+        "All": [...], "All + CRF": [...]}, "Novel": {...}}``. Sequences print
+        as mean ± std (in %).
+    scale, fmt : as :func:`mean_std`.
+
+    Returns
+    -------
+    str
+        Markdown with one row per setting and one column per feature set
+        (the union of all settings' columns, in first-seen order).
+    """
+    columns: list[str] = []
+    for cols in results.values():
+        for c in cols:
+            if c not in columns:
+                columns.append(c)
+    rows = []
+    for setting, cols in results.items():
+        rows.append([setting] + [mean_std(cols[c], scale, fmt) if c in cols else "-" for c in columns])
+    return markdown_table(rows, ["Setting"] + columns)
+
+
+def write_markdown(path, text: str) -> Path:
+    """Write a Markdown report atomically (UTF-8)."""
+    path = Path(path)
+    atomic_write_bytes(path, text.encode("utf-8"))
+    return path
+
+
+def write_csv(path, rows: Sequence[Mapping], fieldnames: Sequence[str] | None = None) -> Path:
+    """Write dict rows as CSV atomically; NaN and None become empty cells.
+
+    ``fieldnames`` defaults to the keys of all rows in first-seen order.
+    """
+    rows = list(rows)
+    if fieldnames is None:
+        fieldnames = []
+        for r in rows:
+            for k in r:
+                if k not in fieldnames:
+                    fieldnames.append(k)
+    sio = io.StringIO()
+    w = csv.DictWriter(sio, fieldnames=list(fieldnames), lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        clean = {}
+        for k in fieldnames:
+            v = r.get(k)
+            if isinstance(v, (float, np.floating)) and not math.isfinite(float(v)):
+                v = ""
+            elif v is None:
+                v = ""
+            elif isinstance(v, (np.integer, np.floating)):
+                v = v.item()
+            clean[k] = v
+        w.writerow(clean)
+    path = Path(path)
+    atomic_write_bytes(path, sio.getvalue().encode("utf-8"))
+    return path

@@ -1,0 +1,251 @@
+"""Coding a frame: each layer's patches by Batch-OMP, paths P1 and P2, pooling per superpixel.
+
+Thesis sections 2.4 and 2.7.1. A layer's input is cut into patches at
+"valid" positions (no padding), preprocessed (layer 1: channel means removed;
+upper layers: contrast-normalised), coded on the layer's dictionary and the
+absolute codes max-pooled into non-overlapping cells (the next layer's input)
+and over the positions of each superpixel (the output features). Layers 1
+and 2 form path P1; P2 adds layer 3 on the pooled layer-2 codes.
+
+Each layer's positions have a receptive-field centre in pixel coordinates,
+``origin + step * i`` (:func:`layer_geometry`); a superpixel label image is
+mapped to a layer's grid by the label at the rounded centre
+(:func:`segment_grid`), and a segment that covers no position of a coarse
+layer takes the position nearest its centroid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from shmp._runtime import numba_threads
+from shmp.sparse import batch_omp_compact
+
+from . import _kernels
+from .config import HMPConfig
+
+__all__ = [
+    "Coder",
+    "make_coders",
+    "preprocess_patches",
+    "grid_shape",
+    "windows",
+    "code_layer",
+    "segment_grid",
+    "layer_geometry",
+    "layer_grids",
+    "block_key",
+    "output_layout",
+    "select_columns",
+    "encode_frame",
+]
+
+
+def preprocess_patches(patches, first: bool, min_norm: float):
+    """Flatten (m, C, s, s) patches to float32 rows.
+
+    Layer 1: remove each channel's patch mean (thesis 2.7.1, "normalize the
+    brightness of patches by subtracting their mean"). Upper layers: contrast
+    normalisation ``x / max(||x||, min_norm)`` (Bo et al. 2013).
+    """
+    p = np.asarray(patches, dtype=np.float32)
+    m = p.shape[0]
+    if first:
+        p = p - p.mean(axis=(2, 3), keepdims=True, dtype=np.float32)
+        return np.ascontiguousarray(p.reshape(m, -1))
+    X = np.ascontiguousarray(p.reshape(m, -1))
+    nrm = np.sqrt(np.einsum("ij,ij->i", X, X))
+    X /= np.maximum(nrm, np.float32(min_norm))[:, None]
+    return X
+
+
+def grid_shape(h, w, s, st):
+    """(rows, cols) of the valid positions of patches of side ``s`` at stride ``st``."""
+    ph = (h - s) // st + 1 if h >= s else 0
+    pw = (w - s) // st + 1 if w >= s else 0
+    return ph, pw
+
+
+def windows(inp, s, st):
+    """View (ph, pw, C, s, s) of the patches of ``inp`` (h, w, C)."""
+    return sliding_window_view(inp, (s, s), axis=(0, 1))[::st, ::st]
+
+
+class Coder:
+    """A dictionary ready for coding: atoms, Gram, sparsity, transpose."""
+
+    __slots__ = ("D", "G", "T", "DT")
+
+    def __init__(self, D, T):
+        self.D = np.ascontiguousarray(D, dtype=np.float32)
+        self.G = self.D @ self.D.T
+        self.T = int(min(T, self.D.shape[0]))
+        self.DT = np.ascontiguousarray(self.D.T)
+
+
+def make_coders(dictionaries, cfg: HMPConfig):
+    """``{(kind, layer): Coder}`` of fitted dictionaries, at each layer's sparsity."""
+    layers = cfg.layers()
+    return {key: Coder(D, layers[key[1] - 1].n_nonzero_coefs) for key, D in dictionaries.items()}
+
+
+def code_layer(inp, s, st, dic: Coder, first, min_norm, q, seg_grid, n_seg, extra, n_jobs):
+    """Code every patch of ``inp`` and max-pool |codes| into cells and segments.
+
+    One kernel pass over the whole position grid cuts, preprocesses and codes
+    the patches block by block (:func:`shmp.hmp._kernels.code_patches`; only
+    the compact codes of the grid are held), then one pass pools them into
+    cells of ``q`` x ``q`` positions (``q`` None: no cells) and into the
+    segments of ``seg_grid`` (None: no segments); the fallback positions
+    ``extra`` (:func:`segment_grid`) are coded on their own.
+
+    Returns (pooled (ph//q, pw//q, K) float32 or None, seg_out (n_seg, K) or None).
+    """
+    h, w = inp.shape[:2]
+    K = dic.D.shape[0]
+    ph, pw = grid_shape(h, w, s, st)
+    pooled = np.zeros((ph // q, pw // q, K) if q else (0, 0, K), dtype=np.float32)
+    seg_out = np.zeros((n_seg, K) if seg_grid is not None else (0, K), dtype=np.float32)
+    if ph == 0 or pw == 0:
+        return (pooled if q else None), (seg_out if seg_grid is not None else None)
+    inp = np.ascontiguousarray(inp, dtype=np.float32)
+    with numba_threads(n_jobs):
+        idx, coef = _kernels.code_patches(inp, s, st, 0, ph, pw, first, min_norm, dic.DT, dic.G, dic.T)
+        segb = (np.ascontiguousarray(seg_grid.ravel()) if seg_grid is not None
+                else np.empty(0, dtype=np.int32))
+        _kernels.pool_band(idx, coef, 0, pw, q or 0, pooled, segb, seg_out)
+    if seg_grid is not None and extra is not None and len(extra[0]):
+        pos, segs = extra
+        X = preprocess_patches(windows(inp, s, st)[pos // pw, pos % pw], first, min_norm)
+        idx, coef = batch_omp_compact(X, dic.D, dic.T, gram=dic.G, n_jobs=n_jobs)
+        dummy = np.zeros((0, 0, K), dtype=np.float32)
+        _kernels.pool_band(idx, coef, 0, max(1, len(pos)), 0, dummy,
+                           np.ascontiguousarray(segs, dtype=np.int32), seg_out)
+    return (pooled if q else None), (seg_out if seg_grid is not None else None)
+
+
+def segment_grid(labels, n_seg, origin, step, ph, pw, centroids):
+    """Labels of a layer's positions (by receptive-field centre) and fallbacks.
+
+    Returns (seg_grid (ph, pw) int32, (positions, segments) of the segments
+    that hit no position: the position nearest each one's centroid).
+    """
+    H, W = labels.shape
+    rows = np.clip(np.floor(origin + step * np.arange(ph) + 0.5).astype(np.int64), 0, H - 1)
+    cols = np.clip(np.floor(origin + step * np.arange(pw) + 0.5).astype(np.int64), 0, W - 1)
+    grid = np.ascontiguousarray(labels[np.ix_(rows, cols)], dtype=np.int32)
+    hit = np.zeros(n_seg, dtype=bool)
+    hit[grid.ravel()] = True
+    cy, cx, present = centroids
+    miss = np.flatnonzero(present & ~hit)
+    if miss.size == 0 or ph == 0 or pw == 0:
+        return grid, (np.empty(0, np.int64), np.empty(0, np.int32))
+    i = np.clip(np.floor((cy[miss] - origin) / step + 0.5).astype(np.int64), 0, ph - 1)
+    j = np.clip(np.floor((cx[miss] - origin) / step + 0.5).astype(np.int64), 0, pw - 1)
+    return grid, (i * pw + j, miss.astype(np.int32))
+
+
+def layer_geometry(cfg: HMPConfig):
+    """(origin, step) in pixels of each layer's positions and pooled cells.
+
+    A grid of centres ``o + t*i``: patches of side s at stride st on it have
+    centres ``o + t*(s-1)/2 + t*st*i``; pooling cells of q positions
+    ``o + t*(q-1)/2 + t*q*i``.
+    """
+    out = []
+    o, t = 0.0, 1.0
+    for L in cfg.layers():
+        o, t = o + t * (L.patch_size - 1) / 2.0, t * L.stride
+        pos = (o, t)
+        if L.pool_size:
+            po, pt = o + t * (L.pool_size - 1) / 2.0, t * L.pool_size
+        else:
+            po, pt = None, None
+        out.append((pos, (po, pt)))
+        o, t = (po, pt) if po is not None else (o, t)
+    return out
+
+
+def layer_grids(seg, n_seg, cfg: HMPConfig):
+    """:func:`segment_grid` of every layer for a frame of the size of ``seg``.
+
+    Every kind's maps have the frame's size, so one set of grids serves all.
+    """
+    cents = _kernels.centroids(seg, n_seg)
+    geo = layer_geometry(cfg)
+    grids = []
+    h, w = seg.shape
+    for li, L in enumerate(cfg.layers()):
+        ph, pw = grid_shape(h, w, L.patch_size, L.stride)
+        (o, t), _ = geo[li]
+        grids.append(segment_grid(seg, n_seg, o, t, ph, pw, cents))
+        if L.pool_size:
+            h, w = ph // L.pool_size, pw // L.pool_size
+    return grids
+
+
+def block_key(kind, layer):
+    """Key ``(kind, path, layer)`` of a layer's output block: layers 1 and 2 are
+    P1's (P2 shares them), layer 3 is P2's top."""
+    return (kind, "P2" if layer == 3 else "P1", layer)
+
+
+def output_layout(kinds, dictionaries, paths):
+    """(feature_slices, feature_names, n_features) of the output columns.
+
+    Per kind, in order: the layer-1, layer-2 and (with P2) layer-3 blocks,
+    one column per atom, named ``"kind/path/L<layer>/<atom>"``.
+    """
+    slices, names = {}, []
+    start = 0
+    layers = (1, 2, 3) if "P2" in paths else (1, 2)
+    for k in kinds:
+        for layer in layers:
+            key = block_key(k, layer)
+            n = dictionaries[(k, layer)].shape[0]
+            slices[key] = slice(start, start + n)
+            names.extend(f"{k}/{key[1]}/L{layer}/{a}" for a in range(n))
+            start += n
+    return slices, names, start
+
+
+def select_columns(slices, kinds=None, paths=None, layers=None):
+    """Output columns (int64) of the blocks of ``slices`` with the chosen kinds,
+    paths and layers (None: all)."""
+    sel = []
+    for (k, p, l), sl in slices.items():
+        if ((kinds is None or k in kinds) and (paths is None or p in paths)
+                and (layers is None or l in layers)):
+            sel.append(np.arange(sl.start, sl.stop))
+    return np.concatenate(sel) if sel else np.empty(0, dtype=np.int64)
+
+
+def encode_frame(inputs, seg, n_seg, cfg: HMPConfig, coders, slices, n_features, run_per_kind):
+    """Pooled codes of every kind of one frame: an (n_seg, n_features) float32 array.
+
+    ``inputs``: kind -> (H, W, C) float32 map; ``seg``: (H, W) labels
+    ``< n_seg``; ``coders``: :func:`make_coders`; ``slices``: the layout of
+    :func:`output_layout`; ``run_per_kind(fn, kinds)`` runs ``fn(kind,
+    n_jobs)`` for every kind (:func:`shmp.hmp.parallel.per_kind`). Each kind
+    runs its layers in sequence, each layer coding the previous one's pooled
+    codes.
+    """
+    layers = cfg.layers()
+    grids = layer_grids(seg, n_seg, cfg)
+    out = np.zeros((n_seg, n_features), dtype=np.float32)
+
+    def encode_kind(k, n_jobs):
+        inp = inputs[k]
+        for li, L in enumerate(layers):
+            grid, extra = grids[li]
+            q = None if li == len(layers) - 1 else L.pool_size
+            pooled, seg_out = code_layer(inp, L.patch_size, L.stride, coders[(k, li + 1)], li == 0,
+                                         cfg.min_norm, q, grid, n_seg, extra, n_jobs)
+            out[:, slices[block_key(k, li + 1)]] = seg_out
+            if pooled is None:
+                break
+            inp = pooled
+
+    run_per_kind(encode_kind, tuple(inputs))
+    return out

@@ -1,0 +1,35 @@
+"""The S-HMP model: geometry, superpixels, HMP, SVM and CRF in one estimator.
+
+Thesis chapter 2 (Fig. 2.1): "An RGB-D image is segmented into superpixels,
+where each segment serves as a candidate part surface. For each superpixel,
+hierarchical sparse codes are extracted from geometric features such as
+depth, surface normal, and curvature information. Superpixels' codes are
+pooled and then classified using a linear SVM, and the final labeling is
+refined using a CRF."
+
+* :mod:`~shmp.model.estimator`: :class:`SHMP`, the scikit-learn style
+  estimator (parameters, ``fit``, ``predict``, ``predict_proba``,
+  ``predict_parts``, ``save`` / ``load``).
+* :mod:`~shmp.model.frame_features`: per-frame extraction
+  (:func:`extract_frame_features`) into a cacheable :class:`FrameFeatures`.
+* :mod:`~shmp.model.training`: the training steps as plain functions
+  (superpixel targets, background subsampling, grouped folds, calibration,
+  CRF-weight selection, dictionary learning).
+* :mod:`~shmp.model.file`: the no-pickle model file and the shipped default
+  model (:func:`default_model_path`).
+"""
+
+from shmp.features import resolve_features
+from shmp.model.estimator import SHMP, Prediction
+from shmp.model.file import DEFAULT_MODEL, default_model_path
+from shmp.model.frame_features import FrameFeatures, extract_frame_features
+
+__all__ = [
+    "SHMP",
+    "Prediction",
+    "FrameFeatures",
+    "extract_frame_features",
+    "default_model_path",
+    "DEFAULT_MODEL",
+    "resolve_features",
+]

@@ -1,0 +1,379 @@
+"""The S-HMP estimator: geometry, superpixels, HMP, SVM and CRF in one object.
+
+:class:`SHMP` follows scikit-learn: ``__init__`` stores parameters, ``fit``
+learns (``encoder_``, ``classifier_``, ``crf_weight_``), ``predict`` /
+``predict_proba`` / ``predict_parts`` work on one :class:`~shmp.data.Frame`,
+:meth:`SHMP.save` / :meth:`SHMP.load` use the no-pickle model file of
+:mod:`shmp.model.file`. The training steps are the plain functions of
+:mod:`shmp.model.training`; per-frame extraction is
+:mod:`shmp.model.frame_features`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils import check_random_state
+from sklearn.utils.validation import check_is_fitted
+
+from shmp.classify import SuperpixelClassifier, unaries_from_proba
+from shmp.crf import alpha_expansion
+from shmp.data.frame import Frame
+from shmp.errors import ConfigError, DataError
+from shmp.features import resolve_features
+from shmp.model import training
+from shmp.model.file import read_shmp, write_shmp
+from shmp.model.frame_features import FrameFeatures, _features_and_geometry, extract_frames
+
+__all__ = ["Prediction", "SHMP"]
+
+
+@dataclass(eq=False)
+class Prediction:
+    """Everything :meth:`SHMP.predict_frame` computes for one frame."""
+
+    labels: np.ndarray          # uint8 (H, W), after the CRF when enabled
+    proba: np.ndarray           # float32 (H, W, 8), the SVM's calibrated probabilities
+    segments: np.ndarray        # int32 (H, W)
+    segment_labels: np.ndarray  # int64 (n,)
+    segment_proba: np.ndarray   # float64 (n, 8)
+    points: np.ndarray          # float32 (H, W, 3), metres, NaN missing
+    normals: np.ndarray         # float32 (H, W, 3)
+
+
+def _as_sequence(frames):
+    if hasattr(frames, "__len__") and hasattr(frames, "__getitem__"):
+        return frames
+    return list(frames)
+
+
+def _check_params(est):
+    """The raw kinds of an :class:`SHMP`'s ``features``; :class:`ConfigError` for a bad parameter."""
+    kinds = resolve_features(est.features)
+    cw, br, df = est.crf_weight, est.background_ratio, est.dict_frames
+    checks = [
+        ("crf", isinstance(est.crf, (bool, np.bool_)), "True or False"),
+        ("crf_weight", cw == "cv" or (isinstance(cw, (int, float, np.floating)) and not isinstance(cw, bool)
+                                      and np.isfinite(cw) and cw >= 0), "'cv' or a number >= 0"),
+        ("n_segments", isinstance(est.n_segments, (int, np.integer)) and est.n_segments >= 1, "a positive int"),
+        ("background_ratio", br is None or (isinstance(br, (int, float)) and not isinstance(br, bool) and br > 0),
+         "a positive number or None"),
+        ("sample_weight", est.sample_weight in ("purity", "pixels", "none"), "'purity', 'pixels' or 'none'"),
+        ("cv", isinstance(est.cv, (int, np.integer)) and est.cv >= 2, "an int >= 2"),
+        ("dict_frames", df is None or (isinstance(df, (int, np.integer)) and df >= 1), "a positive int or None"),
+        ("n_jobs", isinstance(est.n_jobs, (int, np.integer)) and est.n_jobs != 0, "a non-zero int"),
+    ]
+    for name, ok, what in checks:
+        if not ok:
+            raise ConfigError(f"{name} must be {what}, got {getattr(est, name)!r}")
+    return kinds
+
+
+class SHMP(BaseEstimator):
+    """Superpixel hierarchical matching pursuit for tool-part affordances.
+
+    Parameters
+    ----------
+    features : str or sequence of str
+        Raw features to code: ``"all"`` (gray, depth, normal, curvature),
+        ``"appearance"`` (rgb, gray), ``"geometry"`` (depth, normal,
+        curvature) or any list of kinds (see :func:`shmp.features.resolve_features`).
+    crf : bool
+        Refine the SVM labels with the CRF of eq. 2.3.
+    crf_weight : "cv" or float
+        The CRF weight ``w``: chosen by cross-validation on the training data
+        grouped by tool (:func:`shmp.crf.select_crf_weight`), or fixed.
+    crf_grid : sequence of float or None
+        Candidates for ``"cv"`` (default :data:`shmp.crf.DEFAULT_WEIGHT_GRID`).
+    hmp_preset : {"thesis", "demo", "tiny"}
+        Architecture of the HMP encoder (:class:`shmp.hmp.HMPEncoder`).
+    hmp_patches : int or None
+        Layer-1 training patches per kind for dictionary learning (default:
+        the preset's; fewer trains faster with the same architecture).
+    n_segments : int
+        Target number of superpixels per frame (thesis: about 300).
+    slic_alpha, slic_beta, slic_gamma : float
+        Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125); the CRF's
+        ``||s_i - s_j||`` uses the same ones.
+    C : float
+        SVM regularisation (see :class:`~shmp.classify.SuperpixelClassifier`).
+    class_weight : "balanced", dict or None
+        SVM class weights (balanced by default, for the rare affordances).
+    calibration : {"softmax", "none"}
+        See :class:`shmp.classify.SuperpixelClassifier`.
+    cv : int
+        Folds (grouped by tool) for the probability calibration and for the
+        held-out unaries on which ``w`` is chosen.
+    sample_weight : {"purity", "pixels", "none"}
+        Weight of each training superpixel: the fraction of its pixels that
+        carry its majority label (default), its pixel count times that
+        fraction (closer to pixel accuracy), or 1.
+    background_ratio : float or None
+        At most this many background superpixels per affordance superpixel
+        enter the SVM (drawn at random, seeded); None keeps all. Background
+        covers most of a UMD frame, so this shrinks training several-fold;
+        the class weights already balance the classes, so the decision
+        function hardly changes.
+    dict_frames : int or None
+        Training frames (evenly spaced) whose raw maps are given to
+        :meth:`HMPEncoder.fit` for dictionary learning; None uses all
+        (memory grows with it).
+    n_jobs : int
+        Processes for per-frame feature extraction (joblib/loky), and for
+        the independent SVM fits of training (the final SVM and its
+        cross-validation folds). Results do not depend on it.
+    progress : bool
+        Show a tqdm bar per training stage.
+    random_state : int or None
+        Seeds the HMP dictionaries and the SVM; same data and seed give the
+        same predictions and the same model file bytes.
+
+    Attributes
+    ----------
+    kinds_ : tuple of str
+    encoder_ : HMPEncoder
+    columns_ : ndarray of int64
+        Columns of the encoder's output that the classifier uses.
+    classifier_ : SuperpixelClassifier
+    crf_weight_ : float
+        The CRF weight used at prediction (0 when ``crf=False``).
+    crf_scores_ : ndarray or None
+        Cross-validation scores (grid x folds) when ``crf_weight="cv"``.
+    crf_grid_ : ndarray or None
+        The sorted candidate weights (rows of ``crf_scores_``).
+    data_manifest_ : dict
+
+    Notes
+    -----
+    Training runs in stages that can be reused apart: :meth:`fit_encoder`
+    learns the HMP dictionaries, :meth:`extract` turns a frame into a
+    :class:`~shmp.model.FrameFeatures`, and :meth:`fit_features` trains the
+    SVM and chooses the CRF weight from such features, so an experiment can
+    cache features and train one SVM per feature kind
+    (``SHMP(features=["depth"]).fit_features(cached, encoder=shared)``)
+    without recomputing HMP.
+
+    The class is longer than 250 lines only for this documentation of its
+    twenty parameters; its steps are functions of :mod:`shmp.model.training`,
+    :mod:`shmp.model.frame_features` and :mod:`shmp.model.file`.
+    """
+
+    def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, hmp_preset: str = "thesis",
+                 hmp_patches: int | None = None, n_segments: int = 300, slic_alpha: float = 1.0,
+                 slic_beta: float = 0.05, slic_gamma: float = 0.125,
+                 C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
+                 sample_weight: str = "purity", background_ratio: float | None = 4.0,
+                 dict_frames: int | None = 50, n_jobs: int = 1, progress: bool = True, random_state=0):
+        self.features = features
+        self.crf = crf
+        self.crf_weight = crf_weight
+        self.crf_grid = crf_grid
+        self.hmp_preset = hmp_preset
+        self.hmp_patches = hmp_patches
+        self.n_segments = n_segments
+        self.slic_alpha = slic_alpha
+        self.slic_beta = slic_beta
+        self.slic_gamma = slic_gamma
+        self.C = C
+        self.class_weight = class_weight
+        self.calibration = calibration
+        self.cv = cv
+        self.sample_weight = sample_weight
+        self.background_ratio = background_ratio
+        self.dict_frames = dict_frames
+        self.n_jobs = n_jobs
+        self.progress = progress
+        self.random_state = random_state
+
+    # ---------------------------------------------------------------- params
+    def _validate(self):
+        """Check the parameters (:class:`ConfigError` naming the bad one); the raw kinds."""
+        return _check_params(self)
+
+    def _seeds(self):
+        """``(encoder seed, SVM seed)`` drawn from ``random_state``."""
+        rng = check_random_state(self.random_state)
+        return int(rng.randint(2**31 - 1)), int(rng.randint(2**31 - 1))
+
+    def _segmentation(self) -> dict:
+        return {"n_segments": self.n_segments, "slic_alpha": self.slic_alpha, "slic_beta": self.slic_beta,
+                "slic_gamma": self.slic_gamma}
+
+    # ------------------------------------------------------------- per frame
+    def extract(self, frame: Frame, encoder=None) -> FrameFeatures:
+        """Superpixels, region graph and pooled HMP features of one frame.
+
+        ``encoder`` defaults to the fitted ``encoder_``; see
+        :func:`shmp.model.frame_features.extract_frame_features`.
+        """
+        if encoder is None:
+            check_is_fitted(self, "encoder_")
+            encoder = self.encoder_
+        return self._extract(frame, encoder)[0]
+
+    def _extract(self, frame: Frame, encoder, i: int = 0):
+        """``(FrameFeatures, points, normals)`` of one frame."""
+        return _features_and_geometry(frame, encoder, i, **self._segmentation())
+
+    def extract_all(self, frames, encoder=None) -> list[FrameFeatures]:
+        """:meth:`extract` over frames (joblib over ``n_jobs``), with a progress bar."""
+        encoder = self.encoder_ if encoder is None else encoder
+        return extract_frames(_as_sequence(frames), encoder, n_jobs=self.n_jobs, progress=self.progress,
+                              **self._segmentation())
+
+    # --------------------------------------------------------------- training
+    def fit_encoder(self, frames, kinds=None):
+        """Learn the HMP dictionaries (sets ``encoder_``) from training frames.
+
+        Parameters
+        ----------
+        frames : sequence of Frame
+        kinds : sequence of str, optional
+            Kinds to learn (default this model's); pass all five to share one
+            encoder among ablation models.
+        """
+        model_kinds = self._validate()
+        kinds = model_kinds if kinds is None else resolve_features(kinds)
+        frames = _as_sequence(frames)
+        if len(frames) == 0:
+            raise DataError(None, "no training frames")
+        enc_seed, _ = self._seeds()
+        self.encoder_ = training.fit_encoder(frames, kinds, preset=self.hmp_preset, n_patches=self.hmp_patches,
+                                             dict_frames=self.dict_frames, seed=enc_seed, progress=self.progress)
+        return self
+
+    def fit(self, frames, y=None, *, manifest: dict | None = None):
+        """Learn dictionaries, SVM and CRF weight from labelled frames.
+
+        Parameters
+        ----------
+        frames : iterable of Frame
+            E.g. the training side of :meth:`UMDDataset.split`. Every frame
+            needs ground-truth labels; ``frame.id.tool`` groups the folds.
+        y : None
+            Ignored (labels come with the frames).
+        manifest : dict, optional
+            Extra data description stored in the model file (e.g. the split).
+
+        Returns
+        -------
+        self
+        """
+        self._validate()
+        frames = _as_sequence(frames)
+        base = training.data_manifest(frames)
+        base.update(manifest or {})
+        self.fit_encoder(frames)
+        self.fit_features(self.extract_all(frames))
+        self.data_manifest_ = base
+        return self
+
+    def _new_classifier(self, seed, n_jobs=None):
+        return SuperpixelClassifier(C=self.C, class_weight=self.class_weight, calibration=self.calibration,
+                                    cv=int(self.cv), random_state=seed, n_jobs=n_jobs)
+
+    def fit_features(self, features, encoder=None):
+        """Train the SVM (and choose the CRF weight) from extracted features.
+
+        Parameters
+        ----------
+        features : list of FrameFeatures
+            With ground-truth labels; e.g. from :meth:`extract_all` or a cache.
+        encoder : HMPEncoder, optional
+            The encoder that made ``features`` (default ``encoder_``). When it
+            codes more kinds than this model's ``features``, only their
+            columns (``columns_``) are used.
+
+        Returns
+        -------
+        self
+
+        Notes
+        -----
+        The steps of :func:`shmp.model.training.fit_classifier_and_crf`:
+        superpixel targets and weights, background subsampling, grouped
+        folds whose held-out decision values calibrate the SVM, and the CRF
+        weight that maximises average class accuracy on held-out unaries.
+        """
+        kinds = self._validate()
+        if encoder is not None:
+            self.encoder_ = encoder
+        check_is_fitted(self, "encoder_")
+        feats = list(features)
+        if not feats:
+            raise DataError(None, "no training frames")
+        for f in feats:
+            if f.labels is None:
+                raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
+        self.kinds_ = kinds
+        self.columns_ = training.encoder_columns(self.encoder_, kinds)
+        _, svm_seed = self._seeds()
+        self.classifier_, self.crf_weight_, self.crf_scores_, self.crf_grid_ = training.fit_classifier_and_crf(
+            feats, self.columns_, partial(self._new_classifier, svm_seed), seed=svm_seed,
+            sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
+            crf_weight=self.crf_weight, crf_grid=self.crf_grid, cv=self.cv, calibration=self.calibration,
+            n_jobs=self.n_jobs)
+        if not hasattr(self, "data_manifest_"):
+            self.data_manifest_ = {"n_frames": len(feats)}
+        return self
+
+    # -------------------------------------------------------------- inference
+    def predict_features(self, ff: FrameFeatures):
+        """Segment probabilities and labels from extracted features: ``(P, c)``."""
+        check_is_fitted(self, "classifier_")
+        P = self.classifier_.predict_proba(np.asarray(ff.X)[:, self.columns_])
+        U = unaries_from_proba(P)
+        if self.crf and self.crf_weight_ > 0:
+            c = alpha_expansion(U, np.asarray(ff.graph.edges), ff.weights, self.crf_weight_)
+        else:
+            c = np.argmin(U, axis=1)
+        return P, c
+
+    def predict_frame(self, frame: Frame) -> Prediction:
+        """Labels, probabilities, superpixels and 3D points of one frame."""
+        check_is_fitted(self, "classifier_")
+        ff, points, normals = self._extract(frame, self.encoder_)
+        P, c = self.predict_features(ff)
+        seg = ff.segments
+        return Prediction(c[seg].astype(np.uint8), P[seg].astype(np.float32), seg, c, P,
+                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
+
+    def predict(self, frame: Frame) -> np.ndarray:
+        """Pixel labels (uint8 HxW, 0..7): SVM then, with ``crf``, the CRF."""
+        return self.predict_frame(frame).labels
+
+    def predict_proba(self, frame: Frame) -> np.ndarray:
+        """Calibrated SVM probabilities per pixel, float32 HxWx8 (before the CRF)."""
+        return self.predict_frame(frame).proba
+
+    def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):
+        """Parts a robot can act on (:func:`shmp.outputs.extract_parts`)."""
+        from shmp.outputs.parts import extract_parts
+
+        pred = self.predict_frame(frame) if prediction is None else prediction
+        return extract_parts(pred.labels, pred.points, pred.normals, pred.proba, frame.intrinsics,
+                             min_pixels=min_pixels)
+
+    # ------------------------------------------------------------ model files
+    def save(self, path) -> str:
+        """Write the fitted model to a no-pickle ``.npz`` model file.
+
+        Returns the file's SHA-256 content hash. The layout is described in
+        :mod:`shmp.model.file`.
+        """
+        check_is_fitted(self, "classifier_")
+        return write_shmp(self, path)
+
+    @classmethod
+    def load(cls, path) -> "SHMP":
+        """Read a model file written by :meth:`save` (verified, no pickle).
+
+        Raises
+        ------
+        ModelFileError
+            Missing, altered, not a model file, or of another format version.
+        """
+        return read_shmp(cls, path)

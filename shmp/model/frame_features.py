@@ -1,0 +1,209 @@
+"""Per-frame extraction: geometry, superpixels, region graph and pooled HMP features.
+
+Thesis chapter 2 (Fig. 2.1): "An RGB-D image is segmented into superpixels,
+where each segment serves as a candidate part surface. For each superpixel,
+hierarchical sparse codes are extracted from geometric features such as
+depth, surface normal, and curvature information."
+
+:func:`extract_frame_features` does this for one frame with a fitted HMP
+encoder and returns a :class:`FrameFeatures`: everything the SVM and the CRF
+need, as plain arrays an experiment can cache on disk
+(:meth:`FrameFeatures.to_arrays` / :meth:`FrameFeatures.from_arrays`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from shmp.crf import pairwise_weights
+from shmp.data.frame import Frame
+from shmp.errors import DataError
+
+__all__ = ["FrameFeatures", "frame_group", "frame_geometry", "segment_frame", "extract_frame_features",
+           "extract_frames"]
+
+
+@dataclass(eq=False)
+class FrameFeatures:
+    """Everything the SVM and CRF need from one frame (cacheable).
+
+    Attributes
+    ----------
+    X : ndarray of float32, shape (n_segments, n_features)
+        Pooled HMP features (all kinds of the encoder that made them).
+    segments : ndarray of int32, shape (H, W)
+    graph : RegionGraph
+    labels : ndarray of uint8, shape (H, W), or None
+        Ground truth.
+    group : str or None
+        The tool, for grouped folds.
+    name : str
+    """
+
+    X: np.ndarray
+    segments: np.ndarray
+    graph: object
+    labels: np.ndarray | None = None
+    group: str | None = None
+    name: str = ""
+    _weights: np.ndarray | None = field(default=None, repr=False)
+
+    def to_arrays(self) -> dict:
+        """Plain arrays (for ``np.savez``; rebuild with :meth:`from_arrays`)."""
+        g = self.graph
+        out = {"X": self.X, "segments": self.segments,
+               "graph_n_segments": np.int64(len(np.asarray(g.n_pixels))),
+               "graph_edges": np.asarray(g.edges), "graph_boundary_length": np.asarray(g.boundary_length),
+               "graph_n_pixels": np.asarray(g.n_pixels), "graph_centroid": np.asarray(g.centroid),
+               "graph_mean_lab": np.asarray(g.mean_lab), "graph_mean_normal": np.asarray(g.mean_normal)}
+        if self.labels is not None:
+            out["labels"] = self.labels
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays, group=None, name="") -> "FrameFeatures":
+        """Rebuild from :meth:`to_arrays` output (e.g. read back from a cache)."""
+        from shmp.superpixels import RegionGraph
+
+        kw = {k[len("graph_"):]: np.asarray(arrays[k]) for k in arrays if k.startswith("graph_")}
+        kw["n_segments"] = int(kw["n_segments"])
+        labels = np.asarray(arrays["labels"]) if "labels" in arrays else None
+        return cls(np.asarray(arrays["X"]), np.asarray(arrays["segments"]), RegionGraph(**kw), labels, group, name)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Edge weights of eq. 2.4 (computed once)."""
+        if self._weights is None:
+            self._weights = pairwise_weights(self.graph)
+        return self._weights
+
+
+def frame_group(frame: Frame, index: int = 0) -> str:
+    """The group of a frame for grouped folds: its tool, or ``frame<index>`` without an id."""
+    return frame.id.tool if frame.id is not None else f"frame{index}"
+
+
+def frame_geometry(frame: Frame):
+    """3D points, surface normals and CIELAB colour of a frame: ``(points, normals, lab)``.
+
+    The depth is cleaned first (:func:`shmp.geometry.clean_depth`); points
+    are in metres in the camera frame, NaN where depth is missing.
+
+    Raises
+    ------
+    DataError
+        If ``frame`` is not a :class:`~shmp.data.Frame`.
+    """
+    from shmp.color import rgb_to_lab
+    from shmp.geometry import backproject, clean_depth, surface_normals
+
+    if not isinstance(frame, Frame):
+        raise DataError(None, f"expected a shmp.data.Frame, got {type(frame).__name__}")
+    filled, _ = clean_depth(frame.depth)
+    points = backproject(filled, frame.intrinsics)
+    normals = surface_normals(points)
+    lab = rgb_to_lab(frame.rgb)
+    return points, normals, lab
+
+
+def segment_frame(frame: Frame, n_segments: int = 300, slic_alpha: float = 1.0, slic_beta: float = 0.05,
+                  slic_gamma: float = 0.125):
+    """Superpixels of a frame (section 2.3): ``(segments, graph, points, normals)``.
+
+    Parameters
+    ----------
+    frame : Frame
+    n_segments : int
+        Target number of superpixels (thesis: about 300).
+    slic_alpha, slic_beta, slic_gamma : float
+        Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125).
+
+    Returns
+    -------
+    segments : ndarray of int32, shape (H, W)
+    graph : RegionGraph
+        The region adjacency graph with the terms of eq. 2.4.
+    points, normals : ndarray, shape (H, W, 3)
+        As :func:`frame_geometry`.
+    """
+    from shmp.superpixels import region_adjacency, rgbd_slic
+
+    points, normals, lab = frame_geometry(frame)
+    segments = rgbd_slic(frame.rgb, points, normals, n_segments=int(n_segments), alpha=float(slic_alpha),
+                         beta=float(slic_beta), gamma=float(slic_gamma), intrinsics=frame.intrinsics, lab=lab)
+    segments = np.ascontiguousarray(segments, dtype=np.int32)
+    graph = region_adjacency(segments, points, lab, normals)
+    return segments, graph, points, normals
+
+
+def _features_and_geometry(frame: Frame, encoder, index: int = 0, **segmentation):
+    """:func:`extract_frame_features` plus the frame's points and normals (for predictions)."""
+    from shmp.geometry import raw_feature_maps
+
+    segments, graph, points, normals = segment_frame(frame, **segmentation)
+    maps = raw_feature_maps(frame, tuple(encoder.kinds_), points=points, normals=normals)
+    X = np.asarray(encoder.encode(maps, segments), dtype=np.float32)
+    ff = FrameFeatures(X, segments, graph, frame.labels, frame_group(frame, index), frame.name)
+    return ff, points, normals
+
+
+def extract_frame_features(frame: Frame, encoder, *, n_segments: int = 300, slic_alpha: float = 1.0,
+                           slic_beta: float = 0.05, slic_gamma: float = 0.125, index: int = 0) -> FrameFeatures:
+    """Superpixels, region graph and pooled HMP features of one frame.
+
+    Parameters
+    ----------
+    frame : Frame
+    encoder : HMPEncoder
+        Fitted; codes every kind in its ``kinds_``.
+    n_segments, slic_alpha, slic_beta, slic_gamma
+        Superpixel parameters (:func:`segment_frame`), as the
+        :class:`~shmp.model.SHMP` parameters of the same names.
+    index : int
+        The frame's position, naming its group when it has no tool id.
+
+    Returns
+    -------
+    FrameFeatures
+        With the frame's ground truth (if any), its tool as ``group`` and its
+        name.
+    """
+    return _features_and_geometry(frame, encoder, index, n_segments=n_segments, slic_alpha=slic_alpha,
+                                  slic_beta=slic_beta, slic_gamma=slic_gamma)[0]
+
+
+def _extract_task(frame, encoder, index, segmentation):
+    return _features_and_geometry(frame, encoder, index, **segmentation)[0]
+
+
+def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, **segmentation) -> list:
+    """:func:`extract_frame_features` over a sequence of frames, with a progress bar.
+
+    Parameters
+    ----------
+    frames : sequence of Frame
+    encoder : HMPEncoder
+    n_jobs : int
+        Worker processes (joblib/loky); 1 extracts here, one frame after the
+        other. The result does not depend on it.
+    progress : bool
+    **segmentation
+        ``n_segments``, ``slic_alpha``, ``slic_beta``, ``slic_gamma``.
+
+    Returns
+    -------
+    list of FrameFeatures
+        In the order of ``frames``; frame ``i`` without a tool id is in group
+        ``frame<i>``.
+    """
+    n = len(frames)
+    bar = {"total": n, "desc": "superpixels + HMP features", "unit": "frame", "disable": not progress}
+    if n_jobs == 1 or n <= 1:
+        return [_extract_task(frames[i], encoder, i, segmentation) for i in tqdm(range(n), **bar)]
+    from joblib import Parallel, delayed
+
+    par = Parallel(n_jobs=int(n_jobs), backend="loky", return_as="generator")
+    return list(tqdm(par(delayed(_extract_task)(frames[i], encoder, i, segmentation) for i in range(n)), **bar))

@@ -1,0 +1,337 @@
+"""RGB-D SLIC superpixels (eq. 2.1 of the thesis, section 2.3).
+
+:func:`rgbd_slic` over-segments an RGB-D frame into about ``n_segments``
+compact segments that follow colour, depth and normal boundaries;
+:func:`slic_features` builds the per-pixel channel planes its kernels read.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from shmp._runtime import check_n_jobs, numba_threads
+from shmp.color import LAB_MATRIX, SRGB_LINEAR_LUT, rgb_to_lab
+from shmp.data.frame import Intrinsics
+from shmp.errors import ConfigError, FrameError
+from shmp.superpixels import _kernels as _sk
+
+__all__ = ["rgbd_slic", "slic_features"]
+
+_PRIMESENSE_F = Intrinsics.primesense().fx  # 570.3 px, when the points give none
+
+
+def _desc(a):
+    """``"float32 array of shape (4, 4, 3)"`` or the type name, for error messages."""
+    if isinstance(a, np.ndarray):
+        return f"{a.dtype} array of shape {a.shape}"
+    return type(a).__name__
+
+
+def _pixel_focal(points, intrinsics):
+    """(fx, fy) in pixels: from ``intrinsics``, else read off the points themselves.
+
+    ``X / Z = (u - cx) / fx`` is linear in ``u`` with slope ``1 / fx`` on
+    every surface, so the median difference of ``X / Z`` between horizontal
+    neighbours recovers ``fx`` exactly (likewise ``fy``). Without any
+    neighbouring pair, the Primesense 570.3 px.
+    """
+    if intrinsics is not None:
+        return float(intrinsics.fx), float(intrinsics.fy)
+    step = max(1, min(points.shape[:2]) // 64)  # a subsample of rows / columns suffices
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = points[::step, :, 0] / points[::step, :, 2]
+        s = points[:, ::step, 1] / points[:, ::step, 2]
+        dx = np.diff(r, axis=1)
+        dy = np.diff(s, axis=0)
+    dx = dx[np.isfinite(dx)]
+    dy = dy[np.isfinite(dy)]
+    fx = 1.0 / np.median(dx) if dx.size and np.median(dx) > 0 else _PRIMESENSE_F
+    fy = 1.0 / np.median(dy) if dy.size and np.median(dy) > 0 else _PRIMESENSE_F
+    return float(fx), float(fy)
+
+
+def slic_features(rgb, points, normals, alpha=1.0, beta=0.05, lab=None):
+    """Per-pixel channel planes of eq. 2.1, float32 (11, H, W).
+
+    ``[L, a, b] / alpha, [x, y, z] / beta, [nx, ny, nz], has_point,
+    has_normal``: the point (normal) channels are 0 and the flag 0.0 where
+    ``points`` (``normals`` or ``points``) is not finite. ``lab`` may pass
+    a precomputed :func:`shmp.color.rgb_to_lab` of ``rgb``; without it a
+    uint8 ``rgb`` is converted inside the feature kernel (the same Lab
+    values, bit for bit).
+    """
+    inv_a, inv_b = np.float32(1.0 / alpha), np.float32(1.0 / beta)
+    if lab is None and isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8:
+        return _sk.features_rgb_nb(np.ascontiguousarray(rgb), SRGB_LINEAR_LUT, LAB_MATRIX,
+                                   np.ascontiguousarray(points, dtype=np.float32),
+                                   np.ascontiguousarray(normals, dtype=np.float32), inv_a, inv_b)
+    if lab is None:
+        lab = rgb_to_lab(rgb)
+    return _sk.features_nb(np.ascontiguousarray(lab, dtype=np.float32),
+                           np.ascontiguousarray(points, dtype=np.float32),
+                           np.ascontiguousarray(normals, dtype=np.float32),
+                           inv_a, inv_b)
+
+
+def _grid_centres(feat, n_segments, gamma):
+    """Regular grid seeds moved to the lowest-gradient pixel of their 3x3 neighbourhood.
+
+    The gradient is ``|f(u+1) - f(u-1)|^2 + |f(v+1) - f(v-1)|^2`` of the
+    scaled vector ``(c / alpha, x / beta, n / gamma)``, parts missing on
+    either side left out. Returns seed rows, columns, the grid step ``S``
+    and the initial labels (the grid cell of each pixel).
+    """
+    h, w = feat.shape[1:]
+    step0 = np.sqrt(h * w / n_segments)
+    ny = max(1, int(round(h / step0)))
+    nx = max(1, int(round(w / step0)))
+    sy, sx = h / ny, w / nx
+    vs = np.minimum((np.arange(ny) + 0.5) * sy, h - 1).astype(np.int64)
+    us = np.minimum((np.arange(nx) + 0.5) * sx, w - 1).astype(np.int64)
+    V, U = np.meshgrid(vs, us, indexing="ij")
+    V = V.ravel()
+    U = U.ravel()
+    scale = np.ones(_sk.N_FEAT)
+    scale[6:9] = 1.0 / gamma
+
+    def grad(cv, cu, dv, du):
+        a = feat[:, np.clip(cv + dv, 0, h - 1), np.clip(cu + du, 0, w - 1)].astype(np.float64)
+        b = feat[:, np.clip(cv - dv, 0, h - 1), np.clip(cu - du, 0, w - 1)].astype(np.float64)
+        e = (a - b) * scale[:, None]
+        g = np.sum(e[0:3] ** 2, axis=0)
+        g += np.where(a[9] * b[9] > 0, np.sum(e[3:6] ** 2, axis=0), 0.0)
+        g += np.where(a[10] * b[10] > 0, np.sum(e[6:9] ** 2, axis=0), 0.0)
+        return g
+
+    best_v, best_u = V.copy(), U.copy()
+    best_g = np.full(V.shape, np.inf)
+    for dv in (-1, 0, 1):
+        for du in (-1, 0, 1):
+            cv = np.clip(V + dv, 0, h - 1)
+            cu = np.clip(U + du, 0, w - 1)
+            g = grad(cv, cu, 0, 1) + grad(cv, cu, 1, 0)
+            better = g < best_g
+            best_g[better] = g[better]
+            best_v[better] = cv[better]
+            best_u[better] = cu[better]
+    step = float(max(sy, sx))
+    init_labels = (np.minimum((np.arange(h) / sy).astype(np.int64), ny - 1)[:, None] * nx
+                   + np.minimum((np.arange(w) / sx).astype(np.int64), nx - 1)[None, :]).astype(np.int32)
+    return best_v, best_u, step, init_labels
+
+
+def _set_pixel_size(cen, mpp):
+    """Columns 13, 14: ``z_k / (f beta)``, the median depth standing in for a centre without points."""
+    zz = np.where(cen[:, 11] > 0, cen[:, 5], mpp[2])
+    cen[:, 13] = zz * mpp[0]
+    cen[:, 14] = zz * mpp[1]
+
+
+def _centres_from_pixels(feat, vs, us, mpp):
+    cen = np.zeros((len(vs), _sk.N_CEN), dtype=np.float32)
+    f = feat[:, vs, us].T
+    cen[:, 0:9] = f[:, 0:9]
+    cen[:, 9] = us
+    cen[:, 10] = vs
+    cen[:, 11] = f[:, 9]
+    cen[:, 12] = f[:, 10]
+    _set_pixel_size(cen, mpp)
+    return cen
+
+
+def _centres_from_sums(acc, cen_old, mpp):
+    """Update step: each centre becomes the mean of its pixels (NaN-aware)."""
+    cen = cen_old.copy()
+    cnt = acc[:, 0]
+    live = cnt > 0
+    c = cnt[live][:, None]
+    cen[live, 0:3] = acc[live, 1:4] / c
+    cen[live, 9] = acc[live, 12] / cnt[live]
+    cen[live, 10] = acc[live, 13] / cnt[live]
+    npt = acc[:, 4]
+    has = live & (npt > 0)
+    cen[has, 3:6] = acc[has, 5:8] / npt[has][:, None]
+    cen[has, 11] = 1.0
+    cen[live & ~has, 3:6] = 0.0
+    cen[live & ~has, 11] = 0.0
+    nsum = acc[:, 9:12]
+    nn = np.linalg.norm(nsum, axis=1)
+    hasn = live & (acc[:, 8] > 0) & (nn > 0)
+    cen[hasn, 6:9] = nsum[hasn] / nn[hasn][:, None]
+    cen[hasn, 12] = 1.0
+    cen[live & ~hasn, 6:9] = 0.0
+    cen[live & ~hasn, 12] = 0.0
+    _set_pixel_size(cen, mpp)
+    return cen
+
+
+def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=0.125,
+              n_iter=10, enforce_connectivity=True, min_size_factor=0.25, *,
+              intrinsics=None, lab=None, n_threads=None):
+    """RGB-D SLIC superpixels: SLIC on 3D position, CIELAB colour and normal (eq. 2.1).
+
+    Each pixel is ``f = (x, c, n)`` (3D position in metres, CIELAB colour,
+    unit normal) and clusters are formed with the distance of eq. 2.1 of
+    the thesis,
+
+    ``D = sqrt((d_c / alpha)^2 + (d_s / beta)^2 + (d_n / gamma)^2)``,
+
+    ``d_c`` the Euclidean colour distance, ``d_s`` the Euclidean 3D
+    distance and ``d_n`` the angle between normals (thesis section 2.3,
+    after Achanta et al.'s SLIC).
+
+    Parameters
+    ----------
+    rgb : ndarray, shape (H, W, 3)
+        uint8, or float in [0, 1]; converted to CIELAB (L in 0..100).
+    points : ndarray of float, shape (H, W, 3)
+        Camera-frame points in metres (:func:`shmp.geometry.backproject`),
+        NaN where depth is missing.
+    normals : ndarray of float, shape (H, W, 3)
+        Unit normals (:func:`shmp.geometry.surface_normals`), NaN where
+        unknown.
+    n_segments : int, default 300
+        Approximate number of segments (the seed grid is the closest to
+        ``n_segments`` square cells of side ``S = sqrt(H W / n_segments)``).
+    alpha : float, default 1.0
+        Colour scale in CIELAB units (L 0..100, a and b about -128..127):
+        a colour difference of ``alpha`` costs as much as ``beta`` metres or
+        ``gamma`` radians.
+    beta : float, default 0.05
+        Spatial scale in metres (5 cm).
+    gamma : float, default 0.125
+        Normal-angle scale in radians (0.125 rad = 7.2 degrees).
+    n_iter : int, default 10
+        Fixed number of assignment / update iterations.
+    enforce_connectivity : bool, default True
+        Relabel 4-connected components and merge those smaller than
+        ``min_size_factor * H W / K`` pixels into a neighbouring segment.
+    min_size_factor : float, default 0.25
+    intrinsics : Intrinsics, optional
+        Only used for the pixel size in metres of pixels without depth
+        (below); read off ``points`` when omitted.
+    lab : ndarray of float32, shape (H, W, 3), optional
+        Precomputed CIELAB of ``rgb``.
+    n_threads : int, optional
+        Numba threads for the kernels during the call (None or -1: all
+        numba threads; more than ``NUMBA_NUM_THREADS`` is capped there);
+        the previous setting is restored afterwards.
+
+    Returns
+    -------
+    labels : ndarray of int32, shape (H, W)
+        Segment ids ``0..n-1``, contiguous; every segment 4-connected when
+        ``enforce_connectivity``. Deterministic.
+
+    Raises
+    ------
+    FrameError
+        If the arrays have the wrong shapes or dtypes.
+    ConfigError
+        If a parameter is out of range (``n_threads`` included).
+
+    Notes
+    -----
+    Algorithm (Achanta et al. 2012, adapted as in section 2.3):
+
+    1. Seeds on a regular grid of step ``S``, each moved to the pixel of its
+       3x3 neighbourhood with the lowest gradient of the scaled feature
+       vector ``(c / alpha, x / beta, n / gamma)``.
+    2. ``n_iter`` times: every pixel joins the centre minimising ``D`` among
+       the centres whose ``2S x 2S`` window (``|u - u_k| <= S``,
+       ``|v - v_k| <= S``) holds it, then each centre becomes the mean of
+       its pixels (colour, 3D position over pixels with depth, normal
+       renormalised, image position). The numba kernel is parallel over
+       rows: each row scans the centres whose window covers it, with a
+       vectorised loop over the window's columns, and adds its pixels to
+       per-thread sums for the update.
+    3. Connectivity enforcement.
+
+    Pixels without depth are still segmented: when the pixel or the centre
+    has no 3D point, ``d_s`` is the image-plane distance to the centre's
+    mean pixel position converted to metres at the centre's depth
+    (``sqrt(((u - u_k) z_k / fx)^2 + ((v - v_k) z_k / fy)^2)``; a centre
+    with no depth at all uses the median depth of the frame), and when
+    either lacks a normal the normal term is dropped. ``d_n`` uses a
+    polynomial arccos (error < 1e-4 rad).
+
+    Units: colour in CIELAB units (L 0..100), position in metres, angle in
+    radians. ``alpha = 1`` makes one Lab unit (about a just-noticeable
+    difference) weigh as much as 5 cm of 3D distance or 7.2 degrees of
+    normal angle. At 1 m a 640x480 frame with 300 segments has ``S`` = 32
+    px = 5.6 cm, so inside a window the spatial term is at most about 1.3,
+    while colour contrasts of tens of Lab units and normal changes of tens
+    of degrees dominate: segments snap to colour and crease edges, and on
+    flat, noisy or textured areas they turn irregular (they follow the
+    sensor's colour noise), so connectivity enforcement merges fragments and
+    a frame ends with 0.8-0.9 ``n_segments``. ``alpha`` about 10 gives
+    compact segments close to skimage's default look while still following
+    depth and normal edges (see ``bench/bench_slic.py``).
+
+    References
+    ----------
+    .. [1] A. Myers, C. L. Teo, C. Fermuller, Y. Aloimonos, "Affordance
+       detection of tool parts from geometric features", ICRA 2015; thesis
+       section 2.3, eq. 2.1 and section 2.7.1 (alpha = 1, beta = 0.05,
+       gamma = 0.125, about 300 segments).
+    .. [2] R. Achanta et al., "SLIC superpixels compared to state-of-the-art
+       superpixel methods", TPAMI 34(11), 2012.
+    """
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise FrameError(None, f"rgb must be an HxWx3 array, got {_desc(rgb)}")
+    h, w = rgb.shape[:2]
+    for name, a in (("points", points), ("normals", normals)):
+        if not isinstance(a, np.ndarray) or a.shape != (h, w, 3) or not np.issubdtype(a.dtype, np.floating):
+            raise FrameError(None, f"{name} must be a float array of shape {(h, w, 3)}, got {_desc(a)}")
+    if lab is not None and (not isinstance(lab, np.ndarray) or lab.shape != (h, w, 3)):
+        raise FrameError(None, f"lab must be an array of shape {(h, w, 3)}, got {_desc(lab)}")
+    if not isinstance(n_segments, (int, np.integer)) or n_segments < 1:
+        raise ConfigError(f"n_segments must be a positive integer, got {n_segments!r}")
+    for name, val in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
+        if not (np.isfinite(val) and val > 0):
+            raise ConfigError(f"{name} must be a positive number, got {val!r}")
+    if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
+        raise ConfigError(f"n_iter must be a non-negative integer, got {n_iter!r}")
+    if not (0 <= min_size_factor < 1):
+        raise ConfigError(f"min_size_factor must lie in [0, 1), got {min_size_factor!r}")
+    if intrinsics is not None and not isinstance(intrinsics, Intrinsics):
+        raise ConfigError(f"intrinsics must be an Intrinsics, got {type(intrinsics).__name__}")
+    n_threads = check_n_jobs(n_threads, "n_threads")
+    if h * w == 0:
+        raise FrameError(None, "empty image")
+    n_segments = int(min(n_segments, h * w))
+
+    pts = np.asarray(points, dtype=np.float32)
+    nrm = np.asarray(normals, dtype=np.float32)
+    feat = slic_features(rgb, pts, nrm, alpha, beta, lab=None if lab is None else np.asarray(lab, np.float32))
+    fx, fy = _pixel_focal(pts, intrinsics)
+    z = pts[..., 2]
+    zfin = z[np.isfinite(z)]
+    zmed = float(np.median(zfin)) if zfin.size else 1.0
+    # centre z is stored / beta, so z_k / (f beta) = (z_k / beta) / f
+    mpp = (np.float32(1.0 / fx), np.float32(1.0 / fy), np.float32(zmed / beta))
+
+    vs, us, S, labels = _grid_centres(feat, n_segments, gamma)
+    cen = _centres_from_pixels(feat, vs, us, mpp)
+    k = len(cen)
+    inv_g2 = np.float32(1.0 / (gamma * gamma))
+
+    with numba_threads(n_threads):
+        acc = np.zeros((numba.get_num_threads(), k, _sk.N_ACC))
+        for _ in range(n_iter):
+            acc[...] = 0.0
+            _sk.assign_nb(feat, cen, np.float32(S), inv_g2, labels, acc)
+            cen = _centres_from_sums(acc.sum(axis=0), cen, mpp)
+        if enforce_connectivity:
+            min_size = int(min_size_factor * h * w / k)
+            labels = _sk.enforce_connectivity_nb(labels, max(min_size, 1))
+        else:
+            labels = _relabel(labels)
+    return labels.astype(np.int32, copy=False)
+
+
+def _relabel(labels):
+    """Map the used ids of ``labels`` to ``0..n-1`` keeping their order."""
+    _, inv = np.unique(labels, return_inverse=True)
+    return inv.reshape(labels.shape).astype(np.int32)
