@@ -11,7 +11,7 @@ JOBS   ?= 2
 SEED   ?= 0
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: venv demo test bench known novel features table22 table33 clean data default-model
+.PHONY: venv demo test bench known novel features table22 table33 real clean data default-model
 
 $(VENV)/.installed: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
@@ -52,3 +52,9 @@ default-model: data_synth/demo/manifest.json
 
 clean:
 	rm -rf demo experiments/runs .cache
+
+# real frames of unseen tools: synthetic + the shipped real frames, each scored by models that never saw its tool
+REAL ?=
+real: venv
+	$(PY) -m shmp.experiments.real --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
+	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))

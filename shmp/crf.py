@@ -36,6 +36,8 @@ __all__ = [
     "alpha_expansion",
     "icm_labels",
     "brute_force_labels",
+    "crf_marginals",
+    "brute_force_marginals",
     "select_crf_weight",
 ]
 
@@ -322,12 +324,8 @@ def icm_labels(unaries, edges, weights, w: float, init_labels=None, max_iter: in
     return c
 
 
-def brute_force_labels(unaries, edges, weights, w: float) -> np.ndarray:
-    """The exact minimiser of eq. 2.3 by enumerating all L**n labellings.
-
-    Only for tiny graphs (``L**n <= 2e5``); ties go to the first labelling in
-    lexicographic order.
-    """
+def _all_energies(unaries, edges, weights, w):
+    """Every labelling of a tiny graph and its energy (eq. 2.3): ``(labellings, energies)``."""
     U, E, W = _check_problem(unaries, edges, weights)
     n, L = U.shape
     if L**n > 200_000:
@@ -335,7 +333,108 @@ def brute_force_labels(unaries, edges, weights, w: float) -> np.ndarray:
     allc = np.array(list(itertools.product(range(L), repeat=n)), dtype=np.int64).reshape(-1, n)
     data = U[np.arange(n)[None, :], allc].sum(axis=1)
     smooth = ((allc[:, E[:, 0]] != allc[:, E[:, 1]]) * W[None, :]).sum(axis=1) if len(E) else 0.0
-    return allc[int(np.argmin(data + w * smooth))]
+    return allc, data + w * smooth
+
+
+def brute_force_labels(unaries, edges, weights, w: float) -> np.ndarray:
+    """The exact minimiser of eq. 2.3 by enumerating all L**n labellings.
+
+    Only for tiny graphs (``L**n <= 2e5``); ties go to the first labelling in
+    lexicographic order.
+    """
+    allc, e = _all_energies(unaries, edges, weights, w)
+    return allc[int(np.argmin(e))]
+
+
+def crf_marginals(unaries, edges, weights, w: float, n_iter: int = 20, damping: float = 0.5,
+                  init=None) -> np.ndarray:
+    """Per-segment label marginals of the CRF of eq. 2.3, by mean-field inference.
+
+    The CRF's Gibbs distribution is ``p(c) ~ exp(-E(c))`` with
+    ``E(c) = sum_i U[i, c_i] + w sum_(i,j) W_ij [c_i != c_j]`` (eq. 2.3 with
+    the pairwise term of eq. 2.4). Alpha-expansion finds its minimiser (the
+    labels); this approximates its marginals ``Q_i(l) ~ p(c_i = l)`` with the
+    fully factorised (mean-field) distribution, whose fixed point is
+
+    ``Q_i(l) ~ exp(-U[i, l] + w sum_j W_ij Q_j(l))``
+
+    (the Potts term ``[c_i != c_j] = 1 - [c_i = c_j]``, constants dropped).
+    Starting from ``init`` (default ``softmax(-U)``, the SVM's
+    probabilities), every segment is updated at once and the update is damped
+    (``Q <- damping Q + (1 - damping) Q_new``) so it cannot oscillate.
+
+    These are the probability maps of "All + CRF": a segment whose neighbours
+    (across long shared boundaries of similar appearance and geometry) agree
+    with its own best label grows more confident, one that disagrees with
+    them less; with ``w = 0`` they equal the SVM's probabilities.
+
+    Parameters
+    ----------
+    unaries : ndarray, shape (n, L)
+        ``-log P`` (:func:`shmp.classify.unaries_from_proba`).
+    edges : ndarray of int, shape (E, 2)
+    weights : ndarray, shape (E,)
+        :func:`pairwise_weights`.
+    w : float
+        The CRF weight (``>= 0``).
+    n_iter : int, default 20
+    damping : float in [0, 1), default 0.5
+    init : ndarray, shape (n, L), optional
+        Starting marginals (rows summing to one).
+
+    Returns
+    -------
+    ndarray of float64, shape (n, L)
+        Rows sum to one.
+
+    References
+    ----------
+    .. [1] Thesis, section 2.5, eqs. 2.3 and 2.4.
+    .. [2] D. Koller, N. Friedman. *Probabilistic Graphical Models*, MIT Press
+       2009, section 11.5 (mean-field approximation).
+    """
+    U, E, W = _check_problem(unaries, edges, weights)
+    if not (np.isfinite(w) and w >= 0):
+        raise ConfigError(f"w must be a finite number >= 0, got {w!r}")
+    if not (0 <= damping < 1):
+        raise ConfigError(f"damping must lie in [0, 1), got {damping!r}")
+    if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
+        raise ConfigError(f"n_iter must be a non-negative integer, got {n_iter!r}")
+    n, L = U.shape
+
+    def normalised(logits):
+        z = logits - logits.max(axis=1, keepdims=True)
+        q = np.exp(z)
+        return q / q.sum(axis=1, keepdims=True)
+
+    Q = normalised(-U) if init is None else np.asarray(init, dtype=np.float64)
+    if Q.shape != (n, L):
+        raise ConfigError(f"init must have shape {(n, L)}, got {Q.shape}")
+    if w == 0 or len(E) == 0:
+        return Q
+    from scipy.sparse import coo_matrix
+
+    A = coo_matrix((np.concatenate([W, W]) * float(w), (np.concatenate([E[:, 0], E[:, 1]]),
+                                                        np.concatenate([E[:, 1], E[:, 0]]))), shape=(n, n)).tocsr()
+    for _ in range(int(n_iter)):
+        Q = damping * Q + (1.0 - damping) * normalised(-U + A @ Q)
+    return Q
+
+
+def brute_force_marginals(unaries, edges, weights, w: float) -> np.ndarray:
+    """The exact marginals of ``p(c) ~ exp(-E(c))`` (eq. 2.3) by enumeration.
+
+    Only for tiny graphs (``L**n <= 2e5``); the reference of
+    :func:`crf_marginals` in the tests.
+    """
+    allc, e = _all_energies(unaries, edges, weights, w)
+    n, L = np.shape(unaries)
+    p = np.exp(-(e - e.min()))
+    p /= p.sum()
+    out = np.zeros((n, L))
+    for i in range(n):
+        np.add.at(out[i], allc[:, i], p)
+    return out
 
 
 def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WEIGHT_GRID, n_splits: int = 3,

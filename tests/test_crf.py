@@ -17,6 +17,7 @@ from shmp.crf import (
     segment_distance,
     select_crf_weight,
 )
+from shmp.errors import ConfigError
 
 
 def _random_problem(rng, n, L, p_edge=0.5):
@@ -185,3 +186,70 @@ def test_bad_problems_are_config_errors():
     with pytest.raises(ConfigError, match="grid"):
         select_crf_weight([U], [SimpleNamespace(edges=E)], [np.zeros((1, 3), int)], [np.zeros((1, 3), np.uint8)],
                           ["a"], grid=(-1.0,))
+
+
+# ---------------------------------------------------------------- marginals
+def _chain(n=5, L=3, seed=0):
+    rng = np.random.default_rng(seed)
+    U = rng.random((n, L)) * 3
+    E = np.array([[i, i + 1] for i in range(n - 1)] + [[0, n - 1]])
+    W = rng.random(len(E)) + 0.2
+    return U, E, W
+
+
+def test_marginals_without_coupling_are_the_svm_probabilities():
+    from shmp.crf import brute_force_marginals, crf_marginals
+
+    U, E, W = _chain()
+    P = np.exp(-U) / np.exp(-U).sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(crf_marginals(U, E, W, 0.0), P)
+    np.testing.assert_allclose(brute_force_marginals(U, E, W, 0.0), P)
+
+
+@pytest.mark.parametrize("w", [0.05, 0.2])
+def test_mean_field_is_close_to_exact_marginals_at_weak_coupling(w):
+    from shmp.crf import brute_force_marginals, crf_marginals
+
+    U, E, W = _chain(seed=1)
+    q = crf_marginals(U, E, W, w, n_iter=200)
+    exact = brute_force_marginals(U, E, W, w)
+    np.testing.assert_allclose(q, exact, atol=0.1 * w)   # mean-field error grows with the coupling
+
+
+def test_mean_field_reaches_its_fixed_point():
+    from shmp.crf import crf_marginals
+
+    U, E, W = _chain(n=6, seed=2)
+    w = 0.7
+    Q = crf_marginals(U, E, W, w, n_iter=300)
+    A = np.zeros((len(U), len(U)))
+    A[E[:, 0], E[:, 1]] = W
+    A[E[:, 1], E[:, 0]] = W
+    logits = -U + w * A @ Q
+    new = np.exp(logits - logits.max(axis=1, keepdims=True))
+    np.testing.assert_allclose(Q, new / new.sum(axis=1, keepdims=True), atol=1e-8)
+    np.testing.assert_allclose(Q.sum(axis=1), 1.0)
+
+
+def test_strong_coupling_sharpens_towards_the_neighbours_consensus():
+    from shmp.crf import crf_marginals
+
+    # four segments lean to label 0, one is unsure between 0 and 1
+    P = np.array([[0.7, 0.3], [0.7, 0.3], [0.7, 0.3], [0.7, 0.3], [0.45, 0.55]])
+    U = -np.log(P)
+    E = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 0]])
+    Q = crf_marginals(U, E, np.ones(len(E)), 2.0)
+    assert np.all(Q[:, 0] > P[:, 0])
+    assert Q[4, 0] > 0.5
+
+
+def test_marginals_reject_bad_arguments():
+    from shmp.crf import crf_marginals
+
+    U, E, W = _chain()
+    with pytest.raises(ConfigError, match="w must"):
+        crf_marginals(U, E, W, -1.0)
+    with pytest.raises(ConfigError, match="damping"):
+        crf_marginals(U, E, W, 1.0, damping=1.0)
+    with pytest.raises(ConfigError, match="init"):
+        crf_marginals(U, E, W, 1.0, init=np.ones((2, 2)))

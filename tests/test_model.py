@@ -199,9 +199,117 @@ def fitted(tiny_split):
     from shmp.model import SHMP
 
     train, _ = tiny_split
-    m = SHMP(hmp_preset="tiny", n_segments=60, crf=True, crf_weight="cv", cv=2, progress=False, random_state=0)
+    # 60 superpixels on the 160x120 tiny frames
+    m = SHMP(hmp_preset="tiny", n_segments=60, segment_reference=(120, 160), crf=True, crf_weight="cv", cv=2,
+             progress=False, random_state=0)
     m.fit(train, manifest={"split": "test"})
     return m
+
+
+def _crop(frame, x0, y0, x1, y1):
+    from shmp.data import Frame
+
+    return Frame(frame.rgb[y0:y1, x0:x1].copy(), frame.depth[y0:y1, x0:x1].copy(), frame.intrinsics.cropped(x0, y0),
+                 frame.labels[y0:y1, x0:x1].copy(), None, frame.id)
+
+
+def _crop_agreement(model, ds, tools):
+    """Per tool: fraction of tool pixels where a crop around the tool is labelled as the full frame."""
+    out = []
+    for tool in tools:
+        fr = ds.load_labelled(ds.select([tool]).records[0])
+        h, w = fr.labels.shape
+        ys, xs = np.nonzero(fr.labels)
+        y0, y1 = max(0, ys.min() - 12), min(h, ys.max() + 13)
+        x0, x1 = max(0, xs.min() - 12), min(w, xs.max() + 13)
+        full = model.predict(fr)[y0:y1, x0:x1]
+        crop = model.predict(_crop(fr, x0, y0, x1, y1))
+        out.append(float((full == crop)[fr.labels[y0:y1, x0:x1] > 0].mean()))
+    return np.array(out)
+
+
+def test_crop_is_labelled_like_the_same_region_of_the_full_frame(fitted, tiny_dataset):
+    """A native crop with shifted intrinsics gets superpixels of the full frame's size, hence its labels."""
+    from shmp.data import UMDDataset
+
+    ds = UMDDataset(tiny_dataset, include_clutter=False)
+    tools = ds.tools[12:20]                       # never seen in training
+    scaled = _crop_agreement(fitted, ds, tools)
+    per_frame = _crop_agreement(clone_fitted(fitted, segment_reference=None), ds, tools)
+    assert scaled.mean() >= 0.75, scaled
+    assert scaled.mean() > per_frame.mean() + 0.1, (scaled, per_frame)
+
+
+def clone_fitted(model, **params):
+    """The fitted ``model`` with other (inference-time) parameters."""
+    import copy
+
+    m = copy.copy(model)
+    return m.set_params(**params)
+
+
+def test_segment_count_follows_the_frame_size(fitted, tiny_split):
+    _, test = tiny_split
+    fr = test[0]
+    full = fitted.extract(fr)
+    crop = fitted.extract(_crop(fr, 0, 0, 80, 60))           # a quarter of the frame
+    n_full, n_crop = full.segments.max() + 1, crop.segments.max() + 1
+    assert 0.15 < n_crop / n_full < 0.4                        # about a quarter (SLIC merges a few)
+
+
+def test_crf_marginals_are_the_scored_maps(fitted, tiny_split):
+    from shmp.crf import crf_marginals
+    from shmp.classify import unaries_from_proba
+
+    _, test = tiny_split
+    ff = fitted.extract(test[0])
+    P, c = fitted.predict_features(ff)
+    P_svm = fitted.classifier_.predict_proba(np.asarray(ff.X)[:, fitted.columns_])
+    assert fitted.crf_weight_ > 0
+    expect = crf_marginals(unaries_from_proba(P_svm), np.asarray(ff.graph.edges), ff.weights, fitted.crf_weight_,
+                           init=P_svm)
+    np.testing.assert_allclose(P, expect)
+    np.testing.assert_allclose(P.sum(axis=1), 1.0)
+    P_off, c_off = clone_fitted(fitted, crf_proba=False).predict_features(ff)
+    np.testing.assert_array_equal(c, c_off)                    # the labels are the CRF's either way
+    np.testing.assert_allclose(P_off, P_svm)
+
+
+def test_frame_weight_scales_superpixel_weights(tiny_split):
+    from shmp.model.training import training_set
+
+    train, _ = tiny_split
+    from shmp.model import SHMP
+
+    m = SHMP(hmp_preset="tiny", n_segments=60, segment_reference=(120, 160), progress=False, random_state=0)
+    m.fit_encoder([train[0], train[1]])
+    feats = m.extract_all([train[0], train[1]])
+    cols = np.arange(feats[0].X.shape[1])
+    base = training_set(feats, cols)
+    weighted = training_set(feats, cols, frame_weight=[1.0, 3.0])
+    b = base.bounds
+    np.testing.assert_allclose(weighted.sample_weight[:b[1]], base.sample_weight[:b[1]])
+    np.testing.assert_allclose(weighted.sample_weight[b[1]:], 3.0 * base.sample_weight[b[1]:])
+    with pytest.raises(ConfigError, match="frame_weight"):
+        training_set(feats, cols, frame_weight=[1.0])
+    with pytest.raises(ConfigError, match="frame_weight"):
+        training_set(feats, cols, frame_weight=[1.0, -1.0])
+
+
+def test_model_files_without_new_parameters_load_as_they_were_written(fitted, tmp_path):
+    """Files written before segment_reference / crf_proba existed keep their behaviour."""
+    from shmp.model import SHMP
+
+    path = tmp_path / "m.npz"
+    fitted.save(path)
+    again = SHMP.load(path)
+    assert again.segment_reference == (120, 160) and again.crf_proba is True
+    arrays, meta = load_model(path)
+    for key in ("segment_reference", "crf_proba"):
+        del meta["params"][key]
+    save_model(tmp_path / "old.npz", arrays, meta)
+    old = SHMP.load(tmp_path / "old.npz")
+    assert old.segment_reference is None and old.crf_proba is False
 
 
 def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
@@ -320,7 +428,8 @@ def test_extract_frame_features_is_what_the_model_extracts(fitted, tiny_split):
     _, test = tiny_split
     frame = test[0]
     a = fitted.extract(frame)
-    b = extract_frame_features(frame, fitted.encoder_, n_segments=fitted.n_segments)
+    b = extract_frame_features(frame, fitted.encoder_, n_segments=fitted.n_segments,
+                               segment_reference=fitted.segment_reference)
     assert np.array_equal(a.X, b.X) and np.array_equal(a.segments, b.segments)
     assert a.group == b.group == frame.id.tool and a.name == b.name == frame.name
     c = fitted.extract(frame, encoder=fitted.encoder_)

@@ -196,3 +196,16 @@ def test_segment_sums_kernel_matches_bincount():
         c2, s2 = sk.segment_sums_np(lab, v, 20)
         np.testing.assert_array_equal(c1, c2)
         np.testing.assert_allclose(s1, s2, rtol=1e-12, atol=1e-12)
+
+
+def test_segment_count_keeps_the_reference_superpixel_size():
+    assert sp.segments_for_shape((480, 640)) == 300
+    assert sp.segments_for_shape((240, 320)) == 75           # a quarter of the area, a quarter of the segments
+    assert sp.segments_for_shape((120, 120, 3), 300) == 14   # round(300 * 14400 / 307200)
+    assert sp.segments_for_shape((5, 5)) == 1                # never zero
+    assert sp.segments_for_shape((120, 160), 60, reference_shape=(120, 160)) == 60
+    assert sp.segments_for_shape((120, 120), 300, reference_shape=None) == 300
+    with pytest.raises(ConfigError, match="n_segments"):
+        sp.segments_for_shape((480, 640), 0)
+    with pytest.raises(ConfigError, match="reference_shape"):
+        sp.segments_for_shape((480, 640), 300, reference_shape=(480,))

@@ -117,7 +117,11 @@ class FeatureBank:
         """``{stem: (FrameFeatures, ranks)}`` for the records (bad frames left out)."""
         from shmp.model import FrameFeatures
 
-        seg_cfg = {k: self.base_params.get(k) for k in ("n_segments", "slic_alpha", "slic_beta", "slic_gamma")}
+        from shmp.model import SHMP
+
+        defaults = SHMP().get_params()
+        seg_cfg = {k: self.base_params.get(k, defaults[k])
+                   for k in ("n_segments", "slic_alpha", "slic_beta", "slic_gamma", "segment_reference")}
         keys = {r.stem: config_key("features", frame_key(r), enc_key, seg_cfg) for r in records}
         todo = [r for r in records if not self.store.has("features", keys[r.stem]) and r.stem not in self.bad]
         if todo:

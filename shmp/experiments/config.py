@@ -89,11 +89,16 @@ class SizePreset:
         Named HMP architecture of :class:`~shmp.hmp.HMPEncoder` (``tiny``,
         ``demo``, ``thesis``); ``hmp_preset`` is an alias.
     n_segments : int
-        Superpixels per frame (the thesis: about 300).
+        Superpixels of a frame of ``segment_reference`` size (the thesis:
+        about 300 for 640x480); frames of other sizes get superpixels of the
+        same size in pixels.
     train_per_tool, test_per_tool : int or None
         At most this many frames per tool on each side (evenly spread).
     dict_frames : int
         Frames sampled for dictionary learning.
+    segment_reference : tuple (H, W)
+        The frame size ``n_segments`` refers to: the preset's synthetic
+        frame size.
     """
 
     name: str
@@ -102,6 +107,7 @@ class SizePreset:
     train_per_tool: int | None
     test_per_tool: int | None
     dict_frames: int
+    segment_reference: tuple = (480, 640)
 
     @property
     def hmp_preset(self) -> str:
@@ -115,12 +121,12 @@ class SizePreset:
         over processes instead.
         """
         return {"hmp_preset": self.architecture, "n_segments": self.n_segments, "dict_frames": self.dict_frames,
-                "n_jobs": 1}
+                "segment_reference": tuple(self.segment_reference), "n_jobs": 1}
 
 
 #: The presets, by name.
 SIZE_PRESETS = {
-    "tiny": SizePreset("tiny", "tiny", 60, None, None, 40),
+    "tiny": SizePreset("tiny", "tiny", 60, None, None, 40, (120, 160)),
     "demo": SizePreset("demo", "demo", 300, None, None, 60),
     "umd": SizePreset("umd", "thesis", 300, None, None, 400),
 }

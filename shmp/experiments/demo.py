@@ -5,7 +5,7 @@
    the ``category_split`` training tools and scored on its test tools, and
    the same for ``novel_split`` (Table 2.2 and Table 3.3 layouts);
 3. saves the All + CRF model of the category split (``demo/model.npz``);
-4. predicts the test frames and the 16 real UMD frames shipped with shmp
+4. predicts the test frames and the 47 real UMD frames shipped with shmp
    (``demo/predictions/``, ``demo/real/``) through ``shmp predict``;
 5. writes ``demo/report.md`` with the tables, plots and overlays and prints
    where it is and its headline numbers.
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
                    help="the experiment's preset: size of every stage (default: demo)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 16 shipped)")
+    p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 47 shipped)")
     args = p.parse_args(argv)
 
     from shmp.cli import main as shmp_main
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     grid_syn = _overlay_grid(out / "predictions", out / "predictions.png",
                              "S-HMP (All + CRF) on synthetic test tools, one per category")
     grid_real = _overlay_grid(out / "real", out / "real.png",
-                              "The same model on the 16 real UMD frames (trained on synthetic data only)") if real_ok else None
+                              "The same model on the 47 real UMD frames (trained on synthetic data only)") if real_ok else None
 
     # ---------------------------------------------------------------- report
     exp = (out / "experiment" / "report.md").read_text()
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
         lines += ["## Predictions on synthetic test tools", "", f"![synthetic]({grid_syn.name})", ""]
     if grid_real:
         lines += ["## Predictions on real UMD frames", "",
-                  "The 16 real frames of the UMD dataset shipped with shmp (square crops; principal point "
+                  "The 47 real frames of the UMD dataset shipped with shmp (square crops; principal point "
                   "assumed at the crop centre), labelled by the model trained on synthetic data only.", "",
                   f"![real]({grid_real.name})", ""]
     lines += ["---", "", exp.replace("# demo", "# Experiment", 1)]

@@ -20,7 +20,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
 from shmp.classify import SuperpixelClassifier, unaries_from_proba
-from shmp.crf import alpha_expansion
+from shmp.crf import alpha_expansion, crf_marginals
 from shmp.data.frame import Frame
 from shmp.errors import ConfigError, DataError
 from shmp.features import resolve_features
@@ -50,6 +50,14 @@ def _as_sequence(frames):
     return list(frames)
 
 
+def _is_shape(shape) -> bool:
+    try:
+        h, w = shape
+    except (TypeError, ValueError):
+        return False
+    return all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1 for v in (h, w))
+
+
 def _check_params(est):
     """The raw kinds of an :class:`SHMP`'s ``features``; :class:`ConfigError` for a bad parameter."""
     kinds = resolve_features(est.features)
@@ -59,6 +67,9 @@ def _check_params(est):
         ("crf_weight", cw == "cv" or (isinstance(cw, (int, float, np.floating)) and not isinstance(cw, bool)
                                       and np.isfinite(cw) and cw >= 0), "'cv' or a number >= 0"),
         ("n_segments", isinstance(est.n_segments, (int, np.integer)) and est.n_segments >= 1, "a positive int"),
+        ("segment_reference", est.segment_reference is None or _is_shape(est.segment_reference),
+         "None or a frame size (H, W)"),
+        ("crf_proba", isinstance(est.crf_proba, (bool, np.bool_)), "True or False"),
         ("background_ratio", br is None or (isinstance(br, (int, float)) and not isinstance(br, bool) and br > 0),
          "a positive number or None"),
         ("sample_weight", est.sample_weight in ("purity", "pixels", "none"), "'purity', 'pixels' or 'none'"),
@@ -88,13 +99,28 @@ class SHMP(BaseEstimator):
         grouped by tool (:func:`shmp.crf.select_crf_weight`), or fixed.
     crf_grid : sequence of float or None
         Candidates for ``"cv"`` (default :data:`shmp.crf.DEFAULT_WEIGHT_GRID`).
+    crf_proba : bool, default True
+        With the CRF, the probability maps (:meth:`predict_proba`, the maps
+        that F^w, R^w and tau score) are the CRF's marginals
+        (:func:`shmp.crf.crf_marginals`, mean-field on the energy whose
+        minimiser gives the labels), so "All + CRF" is scored on what the CRF
+        produces; False keeps the SVM's calibrated probabilities (model
+        files written before this parameter existed load with False).
     hmp_preset : {"thesis", "demo", "tiny"}
         Architecture of the HMP encoder (:class:`shmp.hmp.HMPEncoder`).
     hmp_patches : int or None
         Layer-1 training patches per kind for dictionary learning (default:
         the preset's; fewer trains faster with the same architecture).
     n_segments : int
-        Target number of superpixels per frame (thesis: about 300).
+        Target number of superpixels of a frame of ``segment_reference``
+        size (thesis: about 300 for its 640x480 frames).
+    segment_reference : tuple (H, W) or None, default (480, 640)
+        Frames of any other size get superpixels of the same size in pixels
+        (:func:`shmp.superpixels.segments_for_shape`): HMP's patches and
+        pooling grids are in pixels, so a native-resolution crop around a
+        tool is segmented, coded and labelled like the same region of the
+        full frame. None gives every frame ``n_segments`` (model files
+        written before this parameter existed load with None).
     slic_alpha, slic_beta, slic_gamma : float
         Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125); the CRF's
         ``||s_i - s_j||`` uses the same ones.
@@ -161,8 +187,9 @@ class SHMP(BaseEstimator):
     :mod:`shmp.model.frame_features` and :mod:`shmp.model.file`.
     """
 
-    def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, hmp_preset: str = "thesis",
-                 hmp_patches: int | None = None, n_segments: int = 300, slic_alpha: float = 1.0,
+    def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, crf_proba: bool = True,
+                 hmp_preset: str = "thesis", hmp_patches: int | None = None, n_segments: int = 300,
+                 segment_reference=(480, 640), slic_alpha: float = 1.0,
                  slic_beta: float = 0.05, slic_gamma: float = 0.125,
                  C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
                  sample_weight: str = "purity", background_ratio: float | None = 4.0,
@@ -171,9 +198,11 @@ class SHMP(BaseEstimator):
         self.crf = crf
         self.crf_weight = crf_weight
         self.crf_grid = crf_grid
+        self.crf_proba = crf_proba
         self.hmp_preset = hmp_preset
         self.hmp_patches = hmp_patches
         self.n_segments = n_segments
+        self.segment_reference = segment_reference
         self.slic_alpha = slic_alpha
         self.slic_beta = slic_beta
         self.slic_gamma = slic_gamma
@@ -199,8 +228,9 @@ class SHMP(BaseEstimator):
         return int(rng.randint(2**31 - 1)), int(rng.randint(2**31 - 1))
 
     def _segmentation(self) -> dict:
+        ref = self.segment_reference
         return {"n_segments": self.n_segments, "slic_alpha": self.slic_alpha, "slic_beta": self.slic_beta,
-                "slic_gamma": self.slic_gamma}
+                "slic_gamma": self.slic_gamma, "segment_reference": None if ref is None else tuple(ref)}
 
     # ------------------------------------------------------------- per frame
     def extract(self, frame: Frame, encoder=None) -> FrameFeatures:
@@ -245,7 +275,7 @@ class SHMP(BaseEstimator):
                                              dict_frames=self.dict_frames, seed=enc_seed, progress=self.progress)
         return self
 
-    def fit(self, frames, y=None, *, manifest: dict | None = None):
+    def fit(self, frames, y=None, *, frame_weight=None, manifest: dict | None = None):
         """Learn dictionaries, SVM and CRF weight from labelled frames.
 
         Parameters
@@ -255,6 +285,9 @@ class SHMP(BaseEstimator):
             needs ground-truth labels; ``frame.id.tool`` groups the folds.
         y : None
             Ignored (labels come with the frames).
+        frame_weight : array-like of float, shape (n_frames,), optional
+            Multiplies the SVM weight of every superpixel of a frame (e.g. a
+            few real frames among many synthetic ones); None: all 1.
         manifest : dict, optional
             Extra data description stored in the model file (e.g. the split).
 
@@ -267,7 +300,7 @@ class SHMP(BaseEstimator):
         base = training.data_manifest(frames)
         base.update(manifest or {})
         self.fit_encoder(frames)
-        self.fit_features(self.extract_all(frames))
+        self.fit_features(self.extract_all(frames), frame_weight=frame_weight)
         self.data_manifest_ = base
         return self
 
@@ -275,7 +308,7 @@ class SHMP(BaseEstimator):
         return SuperpixelClassifier(C=self.C, class_weight=self.class_weight, calibration=self.calibration,
                                     cv=int(self.cv), random_state=seed, n_jobs=n_jobs)
 
-    def fit_features(self, features, encoder=None):
+    def fit_features(self, features, encoder=None, *, frame_weight=None):
         """Train the SVM (and choose the CRF weight) from extracted features.
 
         Parameters
@@ -286,6 +319,8 @@ class SHMP(BaseEstimator):
             The encoder that made ``features`` (default ``encoder_``). When it
             codes more kinds than this model's ``features``, only their
             columns (``columns_``) are used.
+        frame_weight : array-like of float, shape (n_frames,), optional
+            As in :meth:`fit`.
 
         Returns
         -------
@@ -315,19 +350,27 @@ class SHMP(BaseEstimator):
             feats, self.columns_, partial(self._new_classifier, svm_seed), seed=svm_seed,
             sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
             crf_weight=self.crf_weight, crf_grid=self.crf_grid, cv=self.cv, calibration=self.calibration,
-            n_jobs=self.n_jobs)
+            n_jobs=self.n_jobs, frame_weight=frame_weight)
         if not hasattr(self, "data_manifest_"):
             self.data_manifest_ = {"n_frames": len(feats)}
         return self
 
     # -------------------------------------------------------------- inference
     def predict_features(self, ff: FrameFeatures):
-        """Segment probabilities and labels from extracted features: ``(P, c)``."""
+        """Segment probabilities and labels from extracted features: ``(P, c)``.
+
+        ``c`` are the SVM's labels or, with the CRF, the minimiser of eq. 2.3
+        (alpha-expansion); ``P`` the calibrated SVM probabilities or, with the
+        CRF and ``crf_proba``, the CRF's marginals.
+        """
         check_is_fitted(self, "classifier_")
         P = self.classifier_.predict_proba(np.asarray(ff.X)[:, self.columns_])
         U = unaries_from_proba(P)
         if self.crf and self.crf_weight_ > 0:
-            c = alpha_expansion(U, np.asarray(ff.graph.edges), ff.weights, self.crf_weight_)
+            edges = np.asarray(ff.graph.edges)
+            c = alpha_expansion(U, edges, ff.weights, self.crf_weight_)
+            if self.crf_proba:
+                P = crf_marginals(U, edges, ff.weights, self.crf_weight_, init=P)
         else:
             c = np.argmin(U, axis=1)
         return P, c
@@ -346,7 +389,7 @@ class SHMP(BaseEstimator):
         return self.predict_frame(frame).labels
 
     def predict_proba(self, frame: Frame) -> np.ndarray:
-        """Calibrated SVM probabilities per pixel, float32 HxWx8 (before the CRF)."""
+        """Probability maps, float32 HxWx8: the SVM's, or the CRF's marginals (``crf_proba``)."""
         return self.predict_frame(frame).proba
 
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):

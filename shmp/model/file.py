@@ -278,6 +278,8 @@ def _json_params(model) -> dict:
         p["class_weight"] = {str(int(k)): float(v) for k, v in cw.items()}
     if not isinstance(p["random_state"], (int, type(None))):
         p["random_state"] = None
+    if p.get("segment_reference") is not None:
+        p["segment_reference"] = [int(v) for v in p["segment_reference"]]
     return p
 
 
@@ -321,6 +323,11 @@ def read_shmp(cls, path):
         params = dict(meta["params"])
         if isinstance(params.get("class_weight"), dict):  # JSON object keys are strings
             params["class_weight"] = {int(k): v for k, v in params["class_weight"].items()}
+        # files written before these parameters existed: what those models did
+        params.setdefault("segment_reference", None)
+        params.setdefault("crf_proba", False)
+        if params["segment_reference"] is not None:
+            params["segment_reference"] = tuple(params["segment_reference"])
         model = cls(**params)
         enc = {k[4:]: v for k, v in arrays.items() if k.startswith("hmp/")}
         svm = {k[4:]: v for k, v in arrays.items() if k.startswith("svm/")}

@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 from shmp.crf import pairwise_weights
 from shmp.data.frame import Frame
 from shmp.errors import DataError
+from shmp.superpixels.slic import REFERENCE_SHAPE
 
 __all__ = ["FrameFeatures", "frame_group", "frame_geometry", "segment_frame", "extract_frame_features",
            "extract_frames"]
@@ -110,16 +111,22 @@ def frame_geometry(frame: Frame):
 
 
 def segment_frame(frame: Frame, n_segments: int = 300, slic_alpha: float = 1.0, slic_beta: float = 0.05,
-                  slic_gamma: float = 0.125):
+                  slic_gamma: float = 0.125, segment_reference=REFERENCE_SHAPE):
     """Superpixels of a frame (section 2.3): ``(segments, graph, points, normals)``.
 
     Parameters
     ----------
     frame : Frame
     n_segments : int
-        Target number of superpixels (thesis: about 300).
+        Target number of superpixels of a frame of ``segment_reference``
+        size (thesis: about 300 for 640x480).
     slic_alpha, slic_beta, slic_gamma : float
         Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125).
+    segment_reference : tuple (H, W) or None, default (480, 640)
+        Frames of other sizes get superpixels of the same size in pixels
+        (:func:`shmp.superpixels.segments_for_shape`), so a crop is
+        segmented like the same region of the full frame; None gives every
+        frame ``n_segments``.
 
     Returns
     -------
@@ -129,10 +136,11 @@ def segment_frame(frame: Frame, n_segments: int = 300, slic_alpha: float = 1.0, 
     points, normals : ndarray, shape (H, W, 3)
         As :func:`frame_geometry`.
     """
-    from shmp.superpixels import region_adjacency, rgbd_slic
+    from shmp.superpixels import region_adjacency, rgbd_slic, segments_for_shape
 
     points, normals, lab = frame_geometry(frame)
-    segments = rgbd_slic(frame.rgb, points, normals, n_segments=int(n_segments), alpha=float(slic_alpha),
+    n = segments_for_shape(frame.rgb.shape, n_segments, segment_reference)
+    segments = rgbd_slic(frame.rgb, points, normals, n_segments=n, alpha=float(slic_alpha),
                          beta=float(slic_beta), gamma=float(slic_gamma), intrinsics=frame.intrinsics, lab=lab)
     segments = np.ascontiguousarray(segments, dtype=np.int32)
     graph = region_adjacency(segments, points, lab, normals)
@@ -151,7 +159,8 @@ def _features_and_geometry(frame: Frame, encoder, index: int = 0, **segmentation
 
 
 def extract_frame_features(frame: Frame, encoder, *, n_segments: int = 300, slic_alpha: float = 1.0,
-                           slic_beta: float = 0.05, slic_gamma: float = 0.125, index: int = 0) -> FrameFeatures:
+                           slic_beta: float = 0.05, slic_gamma: float = 0.125, segment_reference=REFERENCE_SHAPE,
+                           index: int = 0) -> FrameFeatures:
     """Superpixels, region graph and pooled HMP features of one frame.
 
     Parameters
@@ -159,7 +168,7 @@ def extract_frame_features(frame: Frame, encoder, *, n_segments: int = 300, slic
     frame : Frame
     encoder : HMPEncoder
         Fitted; codes every kind in its ``kinds_``.
-    n_segments, slic_alpha, slic_beta, slic_gamma
+    n_segments, slic_alpha, slic_beta, slic_gamma, segment_reference
         Superpixel parameters (:func:`segment_frame`), as the
         :class:`~shmp.model.SHMP` parameters of the same names.
     index : int
@@ -172,7 +181,8 @@ def extract_frame_features(frame: Frame, encoder, *, n_segments: int = 300, slic
         name.
     """
     return _features_and_geometry(frame, encoder, index, n_segments=n_segments, slic_alpha=slic_alpha,
-                                  slic_beta=slic_beta, slic_gamma=slic_gamma)[0]
+                                  slic_beta=slic_beta, slic_gamma=slic_gamma,
+                                  segment_reference=segment_reference)[0]
 
 
 def _extract_task(frame, encoder, index, segmentation):
@@ -191,7 +201,8 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
         other. The result does not depend on it.
     progress : bool
     **segmentation
-        ``n_segments``, ``slic_alpha``, ``slic_beta``, ``slic_gamma``.
+        ``n_segments``, ``slic_alpha``, ``slic_beta``, ``slic_gamma``,
+        ``segment_reference``.
 
     Returns
     -------

@@ -86,7 +86,7 @@ def fit_encoder(frames, kinds, *, preset, n_patches, dict_frames, seed, progress
 
 
 def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
-                           crf_weight, crf_grid, cv, calibration, n_jobs):
+                           crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight=None):
     """Steps 1 to 6: the SVM of the superpixels and the CRF weight.
 
     Parameters
@@ -102,6 +102,9 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
         Seeds the background draw.
     sample_weight, background_ratio, crf, crf_weight, crf_grid, cv, calibration, n_jobs
         As the :class:`~shmp.model.SHMP` parameters.
+    frame_weight : array-like of float, shape (n_frames,), optional
+        Multiplies the weights of every superpixel of a frame (e.g. real
+        frames weighed above synthetic ones); see :func:`training_set`.
 
     Returns
     -------
@@ -117,7 +120,7 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
         When every frame is of one tool: the CRF weight is then chosen on
         the unaries of the SVM's own training data.
     """
-    ts = training_set(features, columns, sample_weight)
+    ts = training_set(features, columns, sample_weight, frame_weight=frame_weight)
     ts.sample_weight = drop_background(ts.y, ts.sample_weight, background_ratio, seed)
     # with the CRF weight chosen by grouped CV, the fold SVMs' held-out
     # decision values also calibrate the final SVM: one fit per fold
@@ -171,7 +174,7 @@ class TrainingSet:
         return np.concatenate([np.arange(self.bounds[i], self.bounds[i + 1]) for i in frames])
 
 
-def training_set(features, columns, sample_weight: str = "purity") -> TrainingSet:
+def training_set(features, columns, sample_weight: str = "purity", frame_weight=None) -> TrainingSet:
     """Targets and weights of the superpixels of labelled frames.
 
     Parameters
@@ -184,15 +187,27 @@ def training_set(features, columns, sample_weight: str = "purity") -> TrainingSe
         Each superpixel's weight: the fraction of its pixels that carry its
         majority label, its pixel count times that fraction, or 1 (0 for an
         empty segment id); see :func:`shmp.classify.segment_targets`.
+    frame_weight : array-like of float, shape (n_frames,), optional
+        Multiplies every superpixel weight of a frame (finite, ``>= 0``);
+        None weighs every frame 1.
 
     Returns
     -------
     TrainingSet
+
+    Raises
+    ------
+    ConfigError
+        If ``frame_weight`` has the wrong length or a negative or non-finite
+        entry.
     """
+    fw = check_frame_weight(frame_weight, len(features))
     Xs, ys, ws, gs = [], [], [], []
-    for f in features:
+    for f, fwi in zip(features, fw):
         y, purity, npx = segment_targets(f.labels, f.segments, len(f.X))
         w = {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight]
+        if fwi != 1.0:
+            w = w * fwi
         Xs.append(np.asarray(f.X)[:, columns])
         ys.append(y)
         ws.append(w)
@@ -200,6 +215,18 @@ def training_set(features, columns, sample_weight: str = "purity") -> TrainingSe
     frame_groups = np.array([_group(f) for f in features], dtype=str)
     return TrainingSet(np.concatenate(Xs), np.concatenate(ys), np.concatenate(ws), np.concatenate(gs).astype(str),
                        Xs, np.cumsum([0] + [len(a) for a in ys]), frame_groups)
+
+
+def check_frame_weight(frame_weight, n_frames: int) -> np.ndarray:
+    """``frame_weight`` as float64 of length ``n_frames`` (ones for None); ConfigError if invalid."""
+    if frame_weight is None:
+        return np.ones(n_frames)
+    fw = np.asarray(frame_weight, dtype=np.float64).ravel()
+    if len(fw) != n_frames:
+        raise ConfigError(f"frame_weight has {len(fw)} entries for {n_frames} frames")
+    if not np.all(np.isfinite(fw)) or np.any(fw < 0):
+        raise ConfigError("frame_weight must be finite and >= 0")
+    return fw
 
 
 def _group(f) -> str:
@@ -353,7 +380,15 @@ def encoder_columns(encoder, kinds) -> np.ndarray:
 
 
 def data_manifest(frames) -> dict:
-    """What a model was trained on, for the model file."""
+    """What a model was trained on, for the model file.
+
+    ``frames.describe()`` when the frames have it (:class:`~shmp.data.UMDDataset`,
+    :class:`~shmp.data.MultiDataset`: the datasets, their weights and
+    augmentation); otherwise the frame count and what the frames tell.
+    """
+    describe = getattr(frames, "describe", None)
+    if callable(describe):
+        return dict(describe())
     m = {"n_frames": int(len(frames))}
     root = getattr(frames, "root", None)
     if root is not None:

@@ -16,7 +16,61 @@ from shmp.data.frame import Intrinsics
 from shmp.errors import ConfigError, FrameError
 from shmp.superpixels import _kernels as _sk
 
-__all__ = ["rgbd_slic", "slic_features"]
+__all__ = ["rgbd_slic", "slic_features", "segments_for_shape", "REFERENCE_SHAPE"]
+
+#: The frame size (H, W) of the UMD frames, at which the thesis's "about 300
+#: segments" holds.
+REFERENCE_SHAPE = (480, 640)
+
+
+def segments_for_shape(shape, n_segments: int = 300, reference_shape=REFERENCE_SHAPE) -> int:
+    """Segment count that gives a frame of ``shape`` the superpixel size of the reference frame.
+
+    The thesis segments 640x480 frames into about 300 superpixels (section
+    2.7.1), cells of about ``S = sqrt(640 * 480 / 300) = 32`` pixels. HMP's
+    patches and pooling grids are in pixels, so a superpixel's pooled codes
+    mean the same thing only at the same superpixel size in pixels: a
+    120x160 crop of a frame must get about ``300 * 120 * 160 / (640 * 480)``
+    = 19 segments, not 300. This returns
+    ``round(n_segments * H * W / (H_ref * W_ref))``, at least 1.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(H, W)`` (or ``(H, W, C)``) of the frame.
+    n_segments : int, default 300
+        Segments of a frame of ``reference_shape``.
+    reference_shape : tuple of int or None, default (480, 640)
+        None returns ``n_segments`` unchanged (one count for every size).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ConfigError
+        For a non-positive ``n_segments`` or a malformed ``reference_shape``.
+
+    Examples
+    --------
+    >>> segments_for_shape((480, 640))
+    300
+    >>> segments_for_shape((120, 160))
+    19
+    """
+    if not isinstance(n_segments, (int, np.integer)) or isinstance(n_segments, bool) or n_segments < 1:
+        raise ConfigError(f"n_segments must be a positive integer, got {n_segments!r}")
+    if reference_shape is None:
+        return int(n_segments)
+    try:
+        rh, rw = (int(v) for v in reference_shape)
+    except (TypeError, ValueError):
+        raise ConfigError(f"reference_shape must be (H, W) or None, got {reference_shape!r}") from None
+    if rh < 1 or rw < 1:
+        raise ConfigError(f"reference_shape must be positive, got {reference_shape!r}")
+    h, w = int(shape[0]), int(shape[1])
+    return max(1, int(round(int(n_segments) * h * w / (rh * rw))))
 
 _PRIMESENSE_F = Intrinsics.primesense().fx  # 570.3 px, when the points give none
 
