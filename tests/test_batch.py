@@ -156,6 +156,58 @@ def test_train_cli_writes_a_loadable_model(model_file, tiny_dataset):
     assert meta["params"]["hmp_preset"] == "tiny"
 
 
+def _real_copy(tiny_dataset, dst, tools=("mug_03", "knife_02", "mug_01")):
+    """Some tools of the tiny preset as a second, 'real' dataset (no manifest.json)."""
+    for t in tools:
+        shutil.copytree(tiny_dataset / "tools" / t, dst / "tools" / t)
+    shutil.copy(tiny_dataset / "intrinsics.json", dst / "intrinsics.json")
+    return dst
+
+
+def test_train_cli_on_two_datasets_with_weights_and_augmentation(tiny_dataset, tmp_path):
+    from shmp.cli import main
+    from shmp.data.splits import load_split
+    from shmp.model import SHMP
+
+    real = _real_copy(tiny_dataset, tmp_path / "real")
+    out = tmp_path / "both.npz"
+    rc = main(["train", "--data", str(tiny_dataset), "--data", str(real), "--data-weight", "1", "--data-weight", "2.5",
+               "--augment", "1", "--split", "category_split", "--out", str(out), "--preset", "tiny",
+               "--n-segments", "60", "--max-frames-per-tool", "1", "--crf-weight", "0.1", "--quiet"])
+    assert rc == 0
+    data = SHMP.load(out).model_meta_["data"]
+    train_tools = set(load_split("category_split", tiny_dataset).train)
+    synthetic, copy = data["datasets"]
+    assert (synthetic["data_root"], synthetic["weight"], synthetic["augment"], synthetic["synthetic"]) == (
+        tiny_dataset.name, 1.0, 0, True)
+    assert (copy["data_root"], copy["weight"], copy["augment"], copy["synthetic"]) == ("real", 2.5, 1, False)
+    assert copy["tools"] == ["knife_02", "mug_03"] and set(synthetic["tools"]) <= train_tools
+    assert synthetic["n_frames"] == len(synthetic["tools"]) and copy["n_frames"] == 2
+    assert data["n_frames"] == synthetic["n_frames"] + 2 * 2
+    assert set(data["tools"]) == set(synthetic["tools"]) | set(copy["tools"])
+    assert data["split"] == "category_split" and "data_root" not in data
+
+
+@pytest.mark.parametrize("extra, option", [
+    (["--data-weight", "1"], "--data-weight"),
+    (["--data-weight", "1", "--data-weight", "-2"], "--data-weight"),
+    (["--data-weight", "1", "--data-weight", "inf"], "--data-weight"),
+    (["--augment", "-1"], "--augment"),
+    (["--split", "random"], "--split"),
+    (["--split", "fold:12"], "--split"),
+])
+def test_train_cli_bad_options_exit_2(tiny_dataset, tmp_path, capsys, extra, option):
+    from shmp.cli import main
+
+    real = _real_copy(tiny_dataset, tmp_path / "real", tools=("mug_03",))
+    argv = ["train", "--data", str(tiny_dataset), "--data", str(real), "--split", "category_split",
+            "--out", str(tmp_path / "m.npz"), "--quiet"] + extra
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert option in err and "Traceback" not in err
+    assert not (tmp_path / "m.npz").exists()
+
+
 def _broken_folder(tiny_dataset, dst):
     """Three good frames and three broken ones in a plain folder."""
     src = sorted((tiny_dataset / "tools").glob("*/*_rgb.jpg"))[:4]

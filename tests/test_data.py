@@ -229,7 +229,9 @@ def test_scan_lists_bad_frames_and_goes_on(tmp_path):
 # --------------------------------------------------------------------------- real samples
 def test_real_samples_load(real_sample_dir):
     ds = UMDDataset(real_sample_dir)
-    assert len(ds) == 16 and len(set(r.category for r in ds.records)) == 16
+    # one frame per category_split training tool
+    assert len(ds) == len(ds.tools) == 47 and set(ds.tools) <= set(load_split("category_split").train)
+    assert len(set(r.category for r in ds.records)) == 16
     with pytest.warns(UserWarning, match="principal point at the image centre"):
         frames = list(ds)
     for f in frames:
@@ -359,7 +361,7 @@ def test_inspect_summary(tmp_path, real_sample_dir):
     text = format_summary(s)
     assert "mug_03_00000004" in text and "truncated JPEG" in text
     real = summarize(real_sample_dir).to_dict()
-    assert real["frames"] == 16 and real["frames_read"] == 16 and len(real["categories"]) == 16
+    assert real["frames"] == 47 and real["frames_read"] == 47 and len(real["categories"]) == 16
     assert 0.5 < real["depth_m"]["min"] < real["depth_m"]["max"] < 1.5
 
 
@@ -367,7 +369,7 @@ def test_cli_inspect_and_help(real_sample_dir):
     out = subprocess.run([sys.executable, "-m", "shmp", "inspect", str(real_sample_dir), "--json", "-"],
                          capture_output=True, text=True, check=True)
     d = json.loads(out.stdout)
-    assert d["frames"] == 16 and d["bad_frames"] == []
+    assert d["frames"] == 47 and d["bad_frames"] == []
     for cmd in ["generate", "inspect", "train", "predict", "evaluate"]:
         r = subprocess.run([sys.executable, "-m", "shmp", cmd, "--help"], capture_output=True, text=True)
         assert r.returncode == 0 and "usage: shmp " + cmd in r.stdout, (cmd, r.stderr[-500:])
@@ -393,3 +395,121 @@ def test_same_labels_same_bytes(tmp_path):
     b = write_frame(f, tmp_path / "b")
     for kind in ("label", "rank", "depth", "rgb"):
         assert a[kind].read_bytes() == b[kind].read_bytes(), kind
+
+
+# --------------------------------------------------------------------------- several datasets
+def _two_datasets(tmp_path):
+    """A 'synthetic' dataset (manifest names a generator) and a 'real' one sharing tool names."""
+    from shmp.data import MultiDataset
+
+    cs = load_split("category_split")
+    assert {"mug_03", "knife_02", "hammer_02"} <= set(cs.train) and "mug_01" in cs.test
+    roots = tmp_path / "synthetic", tmp_path / "real"
+    for tool, frames in (("mug_03", [1, 4]), ("knife_02", [1, 4]), ("mug_01", [1])):
+        write_tool(roots[0], tool, frames)
+    (roots[0] / "manifest.json").write_text(json.dumps({"generator": "test", "all_frames_labelled": True}))
+    for tool, frames in (("mug_03", [7]), ("hammer_02", [1]), ("mug_01", [4])):
+        write_tool(roots[1], tool, frames, h=40, w=40)  # another frame size
+    for r, (w, h) in zip(roots, ((64, 48), (40, 40))):
+        (r / "intrinsics.json").write_text(json.dumps(Intrinsics.primesense(w, h).to_dict()))
+    return MultiDataset([UMDDataset(r) for r in roots], weights=[1.0, 4.0]), roots
+
+
+def test_multi_dataset_splits_every_dataset_by_tool_name(tmp_path):
+    from types import SimpleNamespace
+
+    from shmp.model.training import training_set
+
+    data, _ = _two_datasets(tmp_path)
+    assert [d.synthetic for d in data.datasets] == [True, False]
+    train, test = data.split("category_split")
+    assert [sorted(d.tools) for d in train.datasets] == [["knife_02", "mug_03"], ["hammer_02", "mug_03"]]
+    assert [d.tools for d in test.datasets] == [("mug_01",), ("mug_01",)]
+    assert len(train) == 4 + 2 and train.tools == ("knife_02", "mug_03", "hammer_02")
+    np.testing.assert_array_equal(train.frame_weight, [1, 1, 1, 1, 4, 4])
+    frames = list(train)
+    assert [f.id.tool for f in frames] == list(train.groups)
+    assert {f.shape for f in frames} == {(48, 64), (40, 40)}
+    # the dataset's weight multiplies the sample weight of every superpixel of its frames
+    seg = np.array([[0, 0, 1, 1], [0, 0, 1, 2]])
+    lab = np.array([[1, 1, 0, 0], [1, 3, 0, 0]], dtype=np.uint8)
+    feats = [SimpleNamespace(X=np.zeros((3, 2), np.float32), segments=seg, labels=lab, group=g, name=str(i))
+             for i, g in enumerate(train.groups)]
+    plain = training_set(feats, np.array([0, 1]), "purity").sample_weight.reshape(len(feats), 3)
+    weighted = training_set(feats, np.array([0, 1]), "purity", frame_weight=train.frame_weight)
+    np.testing.assert_allclose(weighted.sample_weight.reshape(len(feats), 3), plain * train.frame_weight[:, None])
+    # "all" keeps every frame of every dataset
+    assert len(data.split("all")[0]) == len(data) == 5 + 3
+
+
+def test_multi_dataset_augments_real_frames_in_their_tool_group(tmp_path):
+    from shmp.data import MultiDataset
+    from shmp.model.training import grouped_folds
+
+    data, roots = _two_datasets(tmp_path)
+    train, _ = data.split("category_split")
+    aug = train.augmented(2, seed=5)
+    assert aug.augment == (0, 2) and len(aug) == 4 + 2 * 3  # synthetic frames are not augmented
+    assert [aug.source(i)[2] for i in range(4, 10)] == [0, 1, 2, 0, 1, 2]
+    np.testing.assert_array_equal(aug.frame_weight, [1] * 4 + [4] * 6)
+    assert list(aug.groups[4:]) == ["hammer_02"] * 3 + ["mug_03"] * 3
+    frames = list(aug)
+    assert [f.id.tool for f in frames] == list(aug.groups)
+    assert not np.array_equal(frames[4].rgb, frames[5].rgb) or frames[4].shape != frames[5].shape
+    # the same seed gives the same copies, whatever else is selected
+    again = MultiDataset([UMDDataset(r) for r in roots], [1.0, 4.0]).select(tools=["mug_03"]).augmented(2, seed=5)
+    f1, f2 = again[-1], frames[-1]
+    assert f1.shape == f2.shape and np.array_equal(f1.rgb, f2.rgb) and np.array_equal(f1.labels, f2.labels)
+    other = train.augmented(2, seed=6)[-1]
+    assert other.shape != f2.shape or not np.array_equal(other.rgb, f2.rgb)
+    assert train.augmented([1, 0]).augment == (1, 0)
+    # the test side of a split never holds copies
+    assert aug.split("all")[1].augment == (0, 0)
+    # grouped CV: a real frame, its copies and the synthetic frames of the same tool share a fold side
+    for tr, te in grouped_folds(aug.groups, 2):
+        assert not set(aug.groups[tr]) & set(aug.groups[te])
+        assert ("mug_03" in aug.groups[tr]) != ("mug_03" in aug.groups[te])
+
+
+def test_multi_dataset_describes_datasets_and_weights(tmp_path):
+    from shmp.data import MultiDataset
+    from shmp.model.training import data_manifest
+
+    data, roots = _two_datasets(tmp_path)
+    one = UMDDataset(roots[0])
+    assert MultiDataset([one]).describe() == one.describe() == data_manifest(one)
+    assert one.describe() == {"n_frames": 5, "dataset": "synthetic", "tools": ["knife_02", "mug_01", "mug_03"],
+                              "manifest": one.manifest}
+    train = data.split("category_split")[0].augmented(1)
+    d = data_manifest(train)
+    json.dumps(d)
+    assert d["n_frames"] == len(train) == 4 + 2 * 2
+    assert d["tools"] == ["hammer_02", "knife_02", "mug_03"]
+    assert [(e["dataset"], e["weight"], e["augment"], e["n_frames"], e["synthetic"]) for e in d["datasets"]] == [
+        ("synthetic", 1.0, 0, 4, True), ("real", 4.0, 1, 2, False)]
+    assert d["augmentation"]["seed"] == 0 and d["augmentation"]["rotation"] == 30.0
+    assert "augmentation" not in data_manifest(data)
+
+
+def test_multi_dataset_bad_input(tmp_path):
+    from shmp.data import MultiDataset
+    from shmp.data.multi import check_augment, check_weights
+
+    data, roots = _two_datasets(tmp_path)
+    for bad in ([-1.0, 1.0], [0.0, 1.0], [float("nan"), 1.0], ["x", 1.0]):
+        with pytest.raises(ConfigError, match="--data-weight must be a positive number"):
+            check_weights(bad, 2, "--data-weight")
+    with pytest.raises(ConfigError, match="--data-weight: 1 weight"):
+        check_weights([1.0], 2, "--data-weight")
+    with pytest.raises(ConfigError, match="weights"):
+        MultiDataset(data.datasets, weights=[1.0])
+    with pytest.raises(ConfigError, match="--augment"):
+        check_augment(-1, data.datasets, "--augment")
+    with pytest.raises(ConfigError, match="--augment"):
+        check_augment([1], data.datasets, "--augment")
+    with pytest.raises(ConfigError, match="unknown split"):
+        data.split("random")
+    # a dataset whose own split file disagrees with the first one's
+    (roots[1] / "category_split.txt").write_text("2 mug_03\n1 mug_01\n1 hammer_02\n")
+    with pytest.raises(DataError, match="category_split.txt.*one split applies to every dataset"):
+        MultiDataset([UMDDataset(r) for r in roots]).split("category_split")

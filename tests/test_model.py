@@ -467,3 +467,29 @@ def test_training_set_and_grouped_folds():
     assert len(folds) == 2
     for tr, te in folds:
         assert not set(ts.frame_groups[tr]) & set(ts.frame_groups[te])
+
+
+def test_calibration_and_crf_lower_the_held_out_nll(fitted, tiny_dataset):
+    """Pixel NLL of the true label on tools never seen in training: T = 1 > calibrated T > CRF marginals."""
+    from shmp.classify import segment_targets, softmax
+    from shmp.data import UMDDataset
+
+    ds = UMDDataset(tiny_dataset, include_clutter=False)
+    clf = fitted.classifier_
+    nll = {"raw": 0.0, "calibrated": 0.0, "crf": 0.0}
+    n = 0
+    for tool in ds.tools[12:20]:
+        ff = fitted.extract(ds.load_labelled(ds.select([tool]).records[0]))
+        y, _, npx = segment_targets(ff.labels, ff.segments, len(ff.X))
+        seen = np.isin(y, clf.classes_)
+        d = clf.decision_function(np.asarray(ff.X)[:, fitted.columns_])
+        col = np.searchsorted(clf.classes_, y)
+        for key, T in (("raw", 1.0), ("calibrated", clf.temperature_)):
+            p = softmax(d / T, axis=1)[np.arange(len(y)), col]
+            nll[key] += float(-(npx * np.log(np.maximum(p, 1e-6)))[seen].sum())
+        P, _ = fitted.predict_features(ff)
+        nll["crf"] += float(-(npx * np.log(np.maximum(P[np.arange(len(y)), y], 1e-6)))[seen].sum())
+        n += int(npx[seen].sum())
+    nll = {k: v / n for k, v in nll.items()}
+    assert nll["calibrated"] < 0.8 * nll["raw"], nll
+    assert nll["crf"] < nll["calibrated"], nll

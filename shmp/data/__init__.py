@@ -10,15 +10,23 @@
   ``novel_split``, ``fold:K``, ``all``) and tool metadata;
 - :mod:`shmp.data.dataset`: :class:`UMDDataset`, a dataset folder listed
   lazily and read one frame at a time;
+- :mod:`shmp.data.multi`: :class:`MultiDataset`, the frames of several
+  datasets in one sequence (one split by tool name, a weight per dataset,
+  augmented copies);
+- :mod:`shmp.data.augment`: rotations, flips, scale and colour jitter of a
+  frame with labels, depth and intrinsics kept consistent
+  (:class:`Augmentation`);
 - :mod:`shmp.data.inspect`: statistics of a dataset (``shmp inspect``);
 - :mod:`shmp.data.discover`: RGB-D inputs of ``shmp predict`` in plain folders;
 - :mod:`shmp.data.synthetic`: the synthetic dataset (``shmp generate``).
 """
 
+from shmp.data.augment import Augmentation
 from shmp.data.dataset import FrameRecord, UMDDataset
 from shmp.data.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.data.io import read_frame, write_frame
 from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
+from shmp.data.multi import MultiDataset
 from shmp.data.splits import SPLIT_NAMES, Split, category_affordances, categories, load_split, tool_names
 
 __all__ = [
@@ -30,6 +38,8 @@ __all__ = [
     "write_frame",
     "UMDDataset",
     "FrameRecord",
+    "MultiDataset",
+    "Augmentation",
     "Split",
     "SPLIT_NAMES",
     "load_split",

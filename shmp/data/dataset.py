@@ -141,6 +141,11 @@ class UMDDataset:
     def all_frames_labelled(self) -> bool:
         return bool(self.manifest.get("all_frames_labelled", False))
 
+    @property
+    def synthetic(self) -> bool:
+        """Whether the frames were rendered: ``manifest.json`` names a ``generator`` (``shmp generate`` does)."""
+        return bool(self.manifest.get("generator"))
+
     def _list(self) -> list[FrameRecord]:
         groups = [("tools", False)] + ([("clutter", True)] if self.include_clutter else [])
         out = []
@@ -229,6 +234,17 @@ class UMDDataset:
         if split.name == "all":
             return self.with_records(self.records), self.with_records(self.records)
         return self.select(split.train), self.select(split.test)
+
+    def describe(self) -> dict:
+        """What the frames are, for a model file's data manifest.
+
+        ``n_frames``, ``dataset`` (the folder name), ``tools`` (sorted) and,
+        when the folder has one, its ``manifest``.
+        """
+        m = {"n_frames": len(self), "dataset": self.root.name, "tools": sorted({r.tool for r in self.records})}
+        if self.manifest:
+            m["manifest"] = self.manifest
+        return m
 
     # ------------------------------------------------------------------ reading
     def intrinsics_for(self, width: int, height: int) -> Intrinsics:
