@@ -92,9 +92,44 @@ class _Reliability:
                 "confidence": (self.conf / n).tolist()}
 
 
+def augmented_dataset(real, n_copies: int, seed: int, folder):
+    """``n_copies`` augmented copies of every real frame, written once in the UMD layout.
+
+    Copies (:func:`shmp.data.augment.augment_frame`) keep their source's tool
+    name, so a held-out tool's copies are held out with it; frame numbers
+    ``1_000_000 * k + frame`` keep the stems apart. The folder is reused
+    when its ``manifest.json`` says it holds the same copies.
+
+    Returns
+    -------
+    UMDDataset
+    """
+    from shmp.data import UMDDataset
+    from shmp.data.augment import Augmentation, augment_frame
+    from shmp.data.frame import FrameId
+    from shmp.data.io import atomic_write_bytes, write_frame
+    from shmp.experiments.cache import file_digest
+
+    folder = Path(folder)
+    src = UMDDataset(real, frames="labelled")
+    want = {"source": str(Path(real).resolve()), "copies": int(n_copies), "seed": int(seed),
+            "augmentation": Augmentation().to_dict(),
+            "frames": sorted(file_digest(p) for r in src.records for p in (r.paths.get("rgb"), r.paths.get("depth"))
+                             if p is not None)}
+    man = folder / "manifest.json"
+    if not (man.is_file() and json.loads(man.read_text()).get("augmented") == want):
+        for rec in src.records:
+            frame = src.load_labelled(rec)
+            for k, copy in enumerate(augment_frame(frame, n_copies, seed=[int(seed), rec.frame])):
+                copy.id = FrameId(rec.tool, 1_000_000 * (k + 1) + rec.frame)
+                write_frame(copy, folder / "tools" / rec.tool)
+        atomic_write_bytes(man, json.dumps({"augmented": want}).encode())
+    return UMDDataset(folder, frames="all")
+
+
 def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
-             modes=MODES, real_weight: float = 1.0, n_jobs: int = 2, seed: int = 0, cache_dir=None,
-             progress: bool = True, model_params: dict | None = None) -> dict:
+             modes=MODES, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
+             cache_dir=None, progress: bool = True, model_params: dict | None = None) -> dict:
     """Score every real frame with models that never saw its tool; write the report.
 
     Parameters
@@ -112,9 +147,14 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         leave-one-tool-out.
     modes : sequence of {"synthetic", "real", "both"}
         Training sets to compare.
-    real_weight : float
+    real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
-        synthetic frame's.
+        synthetic frame's; ``"balanced"`` (default, fixed before any real
+        frame was scored) gives the real frames of a fold, copies included,
+        the same total weight as its synthetic frames.
+    augment : int
+        Augmented copies of each real training frame (in ``real`` and
+        ``both``; see :func:`augmented_dataset`). Copies are never scored.
     n_jobs, seed, cache_dir, progress
         As :func:`shmp.experiments.runner.run_experiment`.
     model_params : dict, optional
@@ -152,6 +192,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     encoder, enc_key = syn_bank.encoder(syn, kinds, seed, label="synthetic (all tools)")
     syn_feats = syn_bank.features(syn.records, encoder, enc_key, desc="synthetic features")
     real_feats = real_bank.features(rl.records, encoder, enc_key, desc="real features")
+    aug_rec, aug_feats = [], {}
+    if augment:
+        aug = augmented_dataset(real, int(augment), seed, store.root / "augmented" / f"{Path(real).name}-{augment}")
+        aug_feats = FeatureBank(aug, params, store, n_jobs=n_jobs, progress=progress).features(
+            aug.records, encoder, enc_key, desc="augmented real features")
+        aug_rec = [r for r in aug.records if r.stem in aug_feats]
     syn_rec = [r for r in syn.records if r.stem in syn_feats]
     real_rec = [r for r in rl.records if r.stem in real_feats]
     groups = tool_folds([r.tool for r in real_rec], folds)
@@ -164,15 +210,13 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         calib = {n: _Reliability(bins) for n in names}
         for k, held in enumerate(groups):
             held = set(held)
-            train, weights = [], []
-            if mode in ("synthetic", "both"):
-                tr = [syn_feats[r.stem][0] for r in syn_rec if r.tool not in held]
-                train += tr
-                weights += [1.0] * len(tr)
-            if mode in ("real", "both"):
-                tr = [real_feats[r.stem][0] for r in real_rec if r.tool not in held]
-                train += tr
-                weights += [float(real_weight)] * len(tr)
+            syn_tr = [syn_feats[r.stem][0] for r in syn_rec if r.tool not in held] if mode != "real" else []
+            real_tr = ([real_feats[r.stem][0] for r in real_rec if r.tool not in held]
+                       + [aug_feats[r.stem][0] for r in aug_rec if r.tool not in held]) if mode != "synthetic" else []
+            rw = (len(syn_tr) / len(real_tr) if real_tr and syn_tr else 1.0) if real_weight == "balanced" \
+                else float(real_weight)
+            train = syn_tr + real_tr
+            weights = [1.0] * len(syn_tr) + [rw] * len(real_tr)
             # one SVM per fold: "All" is its calibrated output, "All + CRF" the CRF on top of it
             model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed, "n_jobs": n_jobs,
                             "progress": False})
@@ -191,7 +235,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                 if mode == modes[-1]:
                     examples[r.stem] = (r, c_crf[seg].astype(np.uint8))
             if progress:
-                print(f"  {mode:9s} fold {k + 1}/{len(groups)}: trained on {len(train)} frames, CRF weight "
+                print(f"  {mode:9s} fold {k + 1}/{len(groups)}: trained on {len(syn_tr)} synthetic + {len(real_tr)} "
+                      f"real frames (weight {rw:.3g}), CRF weight "
                       f"{model.crf_weight_:g} ({time.perf_counter() - t0:.0f} s)", flush=True)
         results[mode] = {}
         for n in names:
@@ -202,7 +247,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
             print(f"{mode:9s} {n:9s} F^w {s['fw']:.3f}  R^w {s['rw']:.3f}  tau {s['tau']:.3f}  "
                   f"acc {100 * s['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}", flush=True)
     meta = {"synthetic": str(synthetic), "real": str(real), "preset": preset, "folds": [sorted(g) for g in groups],
-            "n_real_frames": len(real_rec), "n_synthetic_frames": len(syn_rec), "real_weight": real_weight,
+            "n_real_frames": len(real_rec), "n_synthetic_frames": len(syn_rec), "real_weight": real_weight, "augment": int(augment),
             "model_params": {k: v for k, v in params.items() if k not in ("progress",)},
             "seconds": round(time.perf_counter() - t0, 1)}
     _write_report(Path(out), results, meta, examples, rl)
@@ -308,7 +353,10 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS))
     p.add_argument("--folds", type=int, default=6, help="groups of real tools (the number of tools: leave one out)")
     p.add_argument("--modes", default=",".join(MODES), help="training sets: synthetic, real, both")
-    p.add_argument("--real-weight", type=float, default=1.0, help="weight of a real frame in 'both'")
+    p.add_argument("--real-weight", default="balanced",
+                   help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "
+                        "the same in total; default)")
+    p.add_argument("--augment", type=int, default=0, metavar="N", help="augmented copies of each real training frame")
     p.add_argument("--out", default="experiments/runs/real")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
@@ -324,12 +372,13 @@ def main(argv=None) -> int:
         for kv in args.param:
             k, _, v = kv.partition("=")
             extra[k.strip()] = json.loads(v)
+        rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
         data = args.data or synthetic_root(args.preset)
         run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
-                 modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=args.real_weight,
+                 modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=rw, augment=args.augment,
                  n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
                  model_params=extra)
-    except (ShmpError, json.JSONDecodeError) as e:
+    except (ShmpError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"\nreport: {Path(args.out) / 'report.md'}")
