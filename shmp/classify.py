@@ -26,7 +26,7 @@ from shmp._parallel import fit_on_rows
 from shmp.data.labels import N_CLASSES
 from shmp.errors import ConfigError, ModelFileError
 
-__all__ = ["P_MIN", "segment_targets", "softmax", "unaries_from_proba", "SuperpixelClassifier"]
+__all__ = ["P_MIN", "segment_targets", "softmax", "unaries_from_proba", "fit_temperature", "SuperpixelClassifier"]
 
 #: Probabilities are clipped to at least this before taking -log (unaries <= 13.8).
 P_MIN = 1e-6
@@ -96,6 +96,55 @@ def softmax(z, axis: int = -1) -> np.ndarray:
     return e / e.sum(axis=axis, keepdims=True)
 
 
+def fit_temperature(decisions, y, sample_weight, classes, class_weight=None) -> float:
+    """The softmax temperature that minimises the weighted NLL of held-out decision values.
+
+    ``T = argmin_T - sum_i w_i log softmax(d_i / T)[y_i]`` over ``T`` in
+    ``[1e-3, 1e3]`` (bounded scalar search on ``log T``), with each held-out
+    sample weighted as the SVM weighs it: its sample weight times its class
+    weight (``"balanced"``: ``n / (n_classes * count)``), normalised to sum 1.
+
+    Parameters
+    ----------
+    decisions : ndarray, shape (n, len(classes))
+        Held-out decision values (columns in the order of ``classes``).
+    y : ndarray of int, shape (n,)
+        True labels, each in ``classes``.
+    sample_weight : ndarray, shape (n,)
+    classes : ndarray of int
+    class_weight : "balanced", dict or None
+
+    Returns
+    -------
+    float
+        1 when there is no sample.
+
+    References
+    ----------
+    .. [1] C. Guo et al. "On Calibration of Modern Neural Networks", ICML 2017.
+    """
+    if len(y) == 0:
+        return 1.0
+    dec, y, sw = np.asarray(decisions, dtype=np.float64), np.asarray(y), np.asarray(sample_weight, dtype=np.float64)
+    idx = np.searchsorted(classes, y)
+    if class_weight == "balanced":
+        cnt = np.bincount(idx, minlength=len(classes)).astype(np.float64)
+        cw = len(y) / (len(classes) * np.maximum(cnt, 1))
+        wts = sw * cw[idx]
+    elif isinstance(class_weight, dict):
+        wts = sw * np.array([float(class_weight.get(int(c), 1.0)) for c in classes])[idx]
+    else:
+        wts = sw
+    wts = wts / wts.sum()
+
+    def nll(logt):
+        p = softmax(dec / np.exp(logt), axis=1)[np.arange(len(y)), idx]
+        return -np.sum(wts * np.log(np.maximum(p, P_MIN)))
+
+    res = minimize_scalar(nll, bounds=(np.log(1e-3), np.log(1e3)), method="bounded", options={"xatol": 1e-4})
+    return float(np.exp(res.x))
+
+
 class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     """Linear SVM over pooled superpixel features with calibrated probabilities.
 
@@ -159,6 +208,11 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     :meth:`predict_proba`; :meth:`unaries` clips every probability to at
     least :data:`P_MIN` = 1e-6 before ``-log``, so unseen labels cost
     ``-log 1e-6 = 13.8`` and the CRF never picks them unless forced.
+
+    The class runs past 250 lines for these notes and its model-file state
+    (:meth:`get_state`, :meth:`from_state`); its numerical steps are the
+    module's functions (:func:`segment_targets`, :func:`fit_temperature`)
+    and scikit-learn's ``LinearSVC``.
 
     References
     ----------
@@ -328,31 +382,9 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
 
     def _temperature_from_decisions(self, dec, y, sw, usable=None) -> float:
         """The temperature minimising the weighted NLL of held-out decision values."""
-        classes = self.classes_
         if usable is None:
             usable = np.ones(len(y), dtype=bool)
-        if not usable.any():
-            return 1.0
-        dec, y, sw = dec[usable], y[usable], sw[usable]
-        idx = np.searchsorted(classes, y)
-        # weight held-out samples like the SVM weighs them (class weights x sample weights)
-        if self.class_weight == "balanced":
-            cnt = np.bincount(idx, minlength=len(classes)).astype(np.float64)
-            cw = len(y) / (len(classes) * np.maximum(cnt, 1))
-            wts = sw * cw[idx]
-        elif isinstance(self.class_weight, dict):
-            wts = sw * np.array([float(self.class_weight.get(int(c), 1.0)) for c in classes])[idx]
-        else:
-            wts = sw
-        wts = wts / wts.sum()
-
-        def nll(logt):
-            p = softmax(dec / np.exp(logt), axis=1)[np.arange(len(y)), idx]
-            return -np.sum(wts * np.log(np.maximum(p, P_MIN)))
-
-        res = minimize_scalar(nll, bounds=(np.log(1e-3), np.log(1e3)), method="bounded",
-                              options={"xatol": 1e-4})
-        return float(np.exp(res.x))
+        return fit_temperature(dec[usable], y[usable], sw[usable], self.classes_, self.class_weight)
 
     def calibrate(self, decisions, y, sample_weight=None, seen=None):
         """Set ``temperature_`` from held-out decision values (e.g. of grouped folds).
