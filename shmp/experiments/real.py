@@ -307,7 +307,12 @@ def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds)
     if examples:
         from shmp.outputs import overlay_labels
 
-        stems = sorted(examples)[:16]
+        # one frame of each category first, then the others
+        by_cat = {}
+        for stem in sorted(examples):
+            by_cat.setdefault(examples[stem][0].category, []).append(stem)
+        stems = [v[0] for v in by_cat.values()] + [x for v in by_cat.values() for x in v[1:]]
+        stems = stems[:16]
         cols = 4
         rows_n = (len(stems) + cols - 1) // cols
         fig = new_figure((3.4 * cols, 1.8 * rows_n))
