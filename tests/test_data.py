@@ -471,6 +471,17 @@ def test_multi_dataset_augments_real_frames_in_their_tool_group(tmp_path):
         assert ("mug_03" in aug.groups[tr]) != ("mug_03" in aug.groups[te])
 
 
+def test_balanced_weights_give_every_dataset_the_first_ones_total(tmp_path):
+    data, _ = _two_datasets(tmp_path)
+    train = data.split("category_split")[0].augmented(2)          # 4 synthetic, 2 real x 3
+    bal = train.balanced()
+    assert bal.augment == train.augment and len(bal) == len(train)
+    w = bal.frame_weight
+    n_syn = len(train.datasets[0])
+    np.testing.assert_allclose(w[:n_syn].sum(), w[n_syn:].sum())
+    np.testing.assert_allclose(w[:n_syn], 1.0)
+
+
 def test_multi_dataset_describes_datasets_and_weights(tmp_path):
     from shmp.data import MultiDataset
     from shmp.model.training import data_manifest

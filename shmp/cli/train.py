@@ -34,7 +34,8 @@ def add_arguments(parser) -> None:
                              "(e.g. the synthetic data, then a folder of real frames)")
     parser.add_argument("--data-weight", action="append", default=None, metavar="W",
                         help="weight (> 0) of the frames of each --data, once per --data in the same order: "
-                             "multiplies the SVM weight of their superpixels (default 1 each)")
+                             "multiplies the SVM weight of their superpixels (default 1 each); or, once, "
+                             "'balanced': every dataset weighs as much in total as the first")
     parser.add_argument("--augment", type=int, default=0, metavar="N",
                         help="N augmented copies (in-plane rotation, flip, scale, colour jitter) of every training "
                              "frame of each real dataset, i.e. one whose manifest.json names no generator "
@@ -100,6 +101,9 @@ def training_frames(args):
 
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    balanced = args.data_weight == ["balanced"]
+    if balanced:
+        args.data_weight = None
     if args.data_weight is not None and len(args.data_weight) != len(args.data):
         raise ConfigError(f"--data-weight given {len(args.data_weight)} time(s) for {len(args.data)} --data; "
                           "give one weight per --data, in the same order")
@@ -118,7 +122,8 @@ def training_frames(args):
     for path, ds in zip(args.data, train.datasets):
         if len(ds) == 0:
             raise DataError(path, f"no labelled frames on the training side of {args.split!r}")
-    return train.augmented(augment)
+    train = train.augmented(augment)
+    return train.balanced() if balanced else train
 
 
 def run(args) -> int:
@@ -137,7 +142,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
           f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)
-    if len(args.data) > 1 or args.data_weight is not None or any(train.augment):
+    if len(args.data) > 1 or any(w != 1 for w in train.weights) or any(train.augment):
         for path, ds, w, k in zip(args.data, train.datasets, train.weights, train.augment):
             copies = f", {k} augmented copies each" if k else ""
             print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",

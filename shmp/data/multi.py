@@ -232,6 +232,25 @@ class MultiDataset:
         """:meth:`UMDDataset.subsample` in every dataset (before augmentation)."""
         return self._with([ds.subsample(per_tool, step) for ds in self.datasets])
 
+    def balanced(self) -> "MultiDataset":
+        """The same frames, weighted so that every dataset weighs as much in total as the first.
+
+        Dataset ``i`` with ``n_i`` frames (augmented copies included) gets
+        the weight ``n_0 / n_i``: a few real frames beside many synthetic
+        ones then count as much as all of those together.
+
+        Raises
+        ------
+        ConfigError
+            If a dataset has no frames.
+        """
+        counts = [len(ds) * (1 + a) for ds, a in zip(self.datasets, self.augment)]
+        if min(counts) == 0:
+            raise ConfigError("balanced weights need frames in every dataset")
+        weights = [counts[0] / c for c in counts]
+        return MultiDataset(self.datasets, weights, augment=self.augment, seed=self.seed,
+                            augmentation=self.augmentation)
+
     def augmented(self, n, seed: int | None = None, augmentation: Augmentation | None = None) -> "MultiDataset":
         """The same frames with ``n`` augmented copies each (:func:`check_augment`).
 
