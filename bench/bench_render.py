@@ -1,7 +1,8 @@
 """Rendering throughput of the synthetic dataset generator (frames per second at 640x480).
 
-Measures ``render_tool_frame`` in memory (single process), the same with the
-frames written in the UMD format, and a small dataset written with 2 worker
+Measures ``render_tool_frame`` in memory (single process) at each domain
+randomisation level (``none`` is generator 1.0.0), the same with the frames
+written in the UMD format, and a small dataset written with 2 worker
 processes, plus the numpy twin of the rasteriser as the reference the numba
 kernel replaces. Run: ``python bench/bench_render.py [--frames N]``.
 """
@@ -21,7 +22,8 @@ def main(argv=None) -> int:
     import numpy as np
 
     from shmp.data import Intrinsics, write_frame
-    from shmp.data.synthetic import Preset, build_tool, generate, render_tool_frame, tool_names
+    from shmp.data.synthetic import (RANDOMIZATION_LEVELS, Preset, build_tool, frame_sensor, generate,
+                                     render_tool_frame, tool_names)
     from shmp.data.synthetic import _kernels as K  # the numba rasteriser and its numpy twin
     from shmp.data.synthetic.render import scene_triangles
     from shmp.data.synthetic.scenes import turntable_scene
@@ -31,20 +33,26 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     names = list(tool_names())
     tools = [names[(7 * i) % len(names)] for i in range(a.frames)]
-    render_tool_frame(tools[0], 0, 3, 0)  # numba compile / cache load
+    for level in RANDOMIZATION_LEVELS:
+        render_tool_frame(tools[0], 0, 3, 0, randomize=level)  # numba compile / cache load
     for t in set(tools):
         build_tool(t, 0)
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    for i, t in enumerate(tools):
-        render_tool_frame(t, i % 3, 3, 0)
-    render_s, render_cpu = time.perf_counter() - t0, time.process_time() - c0
+    rows = []
+    for level in RANDOMIZATION_LEVELS:
+        t0, c0 = time.perf_counter(), time.process_time()
+        for i, t in enumerate(tools):
+            render_tool_frame(t, i % 3, 3, 0, randomize=level)
+        rows.append((f"render in memory, 1 process, randomize={level}", a.frames, time.perf_counter() - t0,
+                     time.process_time() - c0))
 
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), time.process_time()
         for i, t in enumerate(tools):
-            write_frame(render_tool_frame(t, i % 3, 3, 0), tmp)
-        write_s, write_cpu = time.perf_counter() - t0, time.process_time() - c0
+            q = frame_sensor(t, 1 + 3 * (i % 3), 0).jpeg_quality
+            write_frame(render_tool_frame(t, i % 3, 3, 0), tmp, jpeg_quality=q)
+        rows.append(("render + write UMD files, 1 process, default", a.frames, time.perf_counter() - t0,
+                     time.process_time() - c0))
 
     n_tools = max(2, a.frames // 3)
     p = Preset("bench", (640, 480), 3, tuple(names[:: max(1, len(names) // n_tools)][:n_tools]), 0, 0)
@@ -83,9 +91,7 @@ def main(argv=None) -> int:
           f"{a.frames} turntable frames of different tools at 640x480\n")
     print("| what | frames | wall s | frames/s | vs target 20 fps | CPU ms / frame |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
-    for what, n, s, c in (("render in memory, 1 process", a.frames, render_s, render_cpu),
-                          ("render + write UMD files, 1 process", a.frames, write_s, write_cpu),
-                          ("generate() with jobs=2 (render + write)", n_par, par_s, None)):
+    for what, n, s, c in (*rows, ("generate() with jobs=2 (render + write), default", n_par, par_s, None)):
         cpu = f"{c / n * 1e3:.0f}" if c is not None else "-"
         print(f"| {what} | {n} | {s:.2f} | {n / s:.1f} | {n / s / 20:.2f}x | {cpu} |")
     print("\n(CPU ms / frame sums all threads of this process: 2 cores / that figure bounds the 2-core rate.)")

@@ -8,19 +8,25 @@ import json
 from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from shmp.data import Intrinsics, category_of, read_frame
 from shmp.data.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
-from shmp.data.synthetic import Preset, generate, plan, render_tool_frame, sample_frame
+from shmp.data.synthetic import (GENERATOR_VERSION, RANDOMIZATION_LEVELS, Preset, SensorModel, frame_sensor, generate,
+                                 plan, render_tool_frame, sample_frame)
 from shmp.data.synthetic import _kernels as K
-from shmp.data.synthetic.calibration import depth_statistics, object_crop, real_statistics, summarise
-from shmp.data.synthetic.render import _SCENE_PARTS, rasterize_scene
+from shmp.data.synthetic.calibration import (alignment_statistics, depth_statistics, flat_noise_mm,
+                                             generated_statistics, object_crop, real_statistics, sharpness, summarise)
+from shmp.data.synthetic.randomize import (kelvin_rgb, pattern_row, randomize_scene, randomize_sensor,
+                                           resolve_randomization)
+from shmp.data.synthetic.render import SCENE_PARTS, rasterize_scene
 from shmp.data.synthetic.scenes import turntable_scene
-from shmp.data.synthetic.sensor import depth_from_disparity, disparity_step
-from shmp.data.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_affordances,
-                                       role_label_ranks, tool_names)
+from shmp.data.synthetic.sensor import (colour_blur, depth_from_disparity, disparity_step, fatten_edges,
+                                        primesense_depth, register_shift, warp_edges)
+from shmp.data.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_affordances, role_label_ranks,
+                                       tool_names)
 from shmp.errors import ConfigError
 
 META = resources.files("shmp.data").joinpath("umd_meta")
@@ -155,20 +161,28 @@ def test_projector_shadow_matches_twin_and_band_width():
     assert s[0, 60 - int(width) + 1:60].all()
 
 
-def test_shade_matches_numpy_twin():
+@pytest.mark.parametrize("coloured", [False, True])
+def test_shade_matches_numpy_twin(coloured):
     rng = np.random.default_rng(3)
     H, W = 12, 16
     z = rng.uniform(0.5, 1.0, (H, W)).astype(np.float32)
     a = rng.standard_normal((H, W, 6)).astype(np.float32) * 0.1
-    p = rng.integers(-1, 5, (H, W)).astype(np.int32)
-    alb = rng.uniform(0, 1, (5, 3)).astype(np.float32)
-    ks = np.array([0.0, 0.5, 0.02, 0.9, 0.3], np.float32)
-    sh = np.array([4, 30, 5, 60, 10], np.float32)
-    tex = np.array([0, 1, 5, 3, 7], np.int32)
-    ph = np.arange(5) * 1.7
-    L = np.array([[0.3, -1.0, 0.2], [-0.5, -0.8, 0.6]])
+    p = rng.integers(-1, 6, (H, W)).astype(np.int32)
+    alb = rng.uniform(0, 1, (6, 3)).astype(np.float32)
+    ks = np.array([0.0, 0.5, 0.02, 0.9, 0.3, 0.25], np.float32)
+    sh = np.array([4, 30, 5, 60, 10, 20], np.float32)
+    tex = np.array([0, 1, 5, 3, 7, 0], np.int32)
+    pat = np.zeros((6, 9), np.float32)
+    if coloured:  # procedural patterns on four parts (grain, noise, stripes, stripes)
+        for i, kind in ((0, K.PATTERN_GRAIN), (1, K.PATTERN_NOISE), (4, K.PATTERN_STRIPES), (5, K.PATTERN_STRIPES)):
+            pat[i] = pattern_row(kind, rng.uniform(10, 80), rng.uniform(0.2, 0.9), rng.normal(size=3),
+                                 rng.uniform(0, 1, 3))
+    ph = np.arange(6) * 1.7
+    L = np.array([[0.3, -1.0, 0.2], [-0.5, -0.8, 0.6], [0.1, -0.3, 0.9]])
     L /= np.linalg.norm(L, axis=1, keepdims=True)
-    I = np.array([0.55, 0.35])
+    I = np.array([0.55, 0.35, 0.2])
+    lc = np.stack([kelvin_rgb(k) for k in (3000, 5000, 9000)]) if coloured else np.ones((3, 3))
+    amb = np.array([0.3, 0.35, 0.42]) if coloured else np.full(3, 0.38)
     noise = rng.standard_normal((H, W)).astype(np.float32)
     from shmp.data.synthetic.sensor import GAMMA_LUT
 
@@ -176,13 +190,15 @@ def test_shade_matches_numpy_twin():
     outs = []
     for fn in (K.shade, K.shade_numpy):
         o = [np.zeros((H, W, 3), np.uint8)] + [np.zeros((H, W), np.float32) for _ in range(3)]
-        fn(z, a, p, alb, ks, sh, tex, ph, L, I, 0.38, np.array([0.97, 1.0, 1.06]), 20.0, 20.0, 7.5, 5.5, 0.7,
-           noise, 0.1, 0.1, GAMMA_LUT, cnoise, *o)
+        fn(z, a, p, alb, ks, sh, tex, pat, ph, L, I, lc, amb, np.array([0.97, 1.0, 1.06]), 20.0, 20.0, 7.5, 5.5,
+           0.7, noise, 0.1, 0.1, GAMMA_LUT, cnoise, *o)
         outs.append(o)
     assert np.abs(outs[0][0].astype(int) - outs[1][0]).max() <= 1  # rounding of the 8-bit encoding
     assert (outs[0][0] > 0).mean() > 0.5
     for x, y in zip(outs[0][1:], outs[1][1:]):
         np.testing.assert_allclose(x, y, rtol=2e-4, atol=2e-4)
+    if coloured:  # the patterns and light colours change the picture
+        assert (outs[0][0][np.isin(p, [0, 1, 4, 5])] != 0).any()
 
 
 def test_disparity_quantisation_step():
@@ -203,7 +219,7 @@ def test_containers_are_concave_in_depth(tool):
     intr = Intrinsics.primesense().scaled(0.5)
     z, _, part = rasterize_scene(scene, intr, (320, 240))
     contain = [i for i, p in enumerate(model.parts) if p.label == label_id("contain")]
-    p0 = len(_SCENE_PARTS)  # scene parts come first in the part table
+    p0 = len(SCENE_PARTS)  # scene parts come first in the part table
     mask = np.isin(part, [p0 + i for i in contain])
     assert mask.sum() > 50
     v, u = np.nonzero(mask)
@@ -243,6 +259,7 @@ def test_tiny_dataset_layout_and_manifest(tiny_dataset):
     man = json.loads((root / "manifest.json").read_text())
     assert man["preset"] == "tiny" and man["seed"] == 0 and man["all_frames_labelled"] is True
     assert man["image_size"] == {"width": 160, "height": 120}
+    assert man["generator_version"] == "2.0.0" and man["randomization"] == "default"
     for name in ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
                  "tool_type.txt"):
         assert (root / name).read_bytes() == META.joinpath(name).read_bytes()
@@ -288,7 +305,12 @@ def test_generated_frames_read_back_unchanged(tiny_dataset):
         np.testing.assert_array_equal(disk.ranks, mem.ranks)
         mm = np.where(np.isfinite(mem.depth), np.rint(mem.depth * 1000) / 1000, np.nan)
         np.testing.assert_allclose(disk.depth, mm, atol=1e-6)
-        assert np.abs(disk.rgb.astype(int) - mem.rgb).mean() < 4  # JPEG quality 90
+        assert np.abs(disk.rgb.astype(int) - mem.rgb).mean() < 4  # JPEG quality 85 .. 98
+        # the JPEG on disk is the in-memory frame at the frame's drawn quality
+        q = frame_sensor(tool, 4, 0).jpeg_quality
+        assert 85 <= q <= 98
+        ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(mem.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, q])
+        assert ok and (tiny_dataset / "tools" / tool / f"{tool}_00000004_rgb.jpg").read_bytes() == jpg.tobytes()
 
 
 def test_cli_regenerates_identical_bytes_and_writes_the_sheets(tiny_dataset, tmp_path):
@@ -311,8 +333,9 @@ def test_generator_does_not_import_its_consumers():
     assert r.stdout.strip() == "[]", r.stdout
 
 
-def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path):
-    p = Preset("unit", (96, 72), 2, ("mug_02", "knife_03", "turner_04"), 1, 1)
+@pytest.mark.parametrize("level", ["default", "strong"])
+def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path, level):
+    p = Preset("unit", (96, 72), 2, ("mug_02", "knife_03", "turner_04"), 1, 1, randomize=level)
     a = generate(p, tmp_path / "a", seed=3, progress=False, jobs=1)
     b = generate(p, tmp_path / "b", seed=3, progress=False, jobs=2)
     c = generate(p, tmp_path / "c", seed=4, progress=False, jobs=1)
@@ -320,6 +343,9 @@ def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path):
     assert ha == hb and len(ha) == 5 + 2 + 4 * (3 * 2 + 1)
     frames = [k for k in ha if k.endswith(".png") and "depth" in k]
     assert all(ha[k] != hc[k] for k in frames)
+    man = json.loads((a / "manifest.json").read_text())
+    assert man["randomization"] == level and man["generator_version"] == GENERATOR_VERSION == "2.0.0"
+    assert man["randomization_definition"]["name"] == level
 
 
 def test_failed_generation_leaves_no_manifest_or_partial_files(tmp_path):
@@ -380,3 +406,153 @@ def test_sheets_are_written(tiny_dataset, tmp_path, real_sample_dir):
     out = comparison_sheet(tiny_dataset, real_sample_dir, tmp_path / "k.png", size=50)
     img = cv2.imread(str(out))
     assert img.shape[0] >= 22 + 16 * 50
+
+
+# --- domain randomisation ---------------------------------------------------------
+
+def test_randomization_levels_and_the_fixed_level():
+    assert set(RANDOMIZATION_LEVELS) == {"none", "default", "strong"}
+    none = resolve_randomization("none")
+    assert not none.active and resolve_randomization(None) is none
+    with pytest.raises(ConfigError):
+        resolve_randomization("wild")
+    with pytest.raises(ConfigError):
+        generate("tiny", "/nonexistent/never", progress=False, randomize="wild")
+    # "none" leaves the scenes and the sensor of generator 1.0.0 untouched
+    model = build_tool("mug_02", 0)
+    a, b = turntable_scene(model, 1, 3, 0), turntable_scene(model, 1, 3, 0, "none")
+    np.testing.assert_array_equal(a.camera.position, b.camera.position)
+    rng = np.random.default_rng(0)
+    assert randomize_scene(a, rng, none) is a
+    assert randomize_sensor(SensorModel(), rng, none) == SensorModel() == frame_sensor("mug_02", 4, 0, "none")
+    # an active level moves the camera and redraws the appearance, not the geometry
+    c = turntable_scene(model, 1, 3, 0, "default")
+    assert not np.allclose(a.camera.position, c.camera.position)
+    d = randomize_scene(c, rng, resolve_randomization("default"))
+    assert d.tools[0].model.mesh is model.mesh and d.tools[0].model.parts != model.parts
+    assert [p.role for p in d.tools[0].model.parts] == [p.role for p in model.parts]
+
+
+def test_randomized_sensor_draws_stay_in_their_ranges():
+    for level in ("default", "strong"):
+        rz = resolve_randomization(level)
+        sensors = [frame_sensor("knife_02", 1 + 3 * v, 0, level) for v in range(60)]
+        q = [s.jpeg_quality for s in sensors]
+        assert rz.jpeg[0] <= min(q) and max(q) <= rz.jpeg[1] and len(set(q)) > 5
+        shifts = np.array([s.registration_shift for s in sensors])
+        assert np.hypot(*shifts.T).max() <= rz.registration_max + 0.5 and len({tuple(x) for x in shifts}) > 2
+        assert all(rz.blur[0] <= s.colour_blur <= rz.blur[1] for s in sensors)
+        assert all(rz.edge_fattening[0] <= s.edge_fattening <= rz.edge_fattening[1] for s in sensors)
+        base = SensorModel().disparity_noise
+        assert all(rz.disparity_noise[0] * base <= s.disparity_noise <= rz.disparity_noise[1] * base for s in sensors)
+        # some frames are hole-filled (as most real UMD frames), others lose depth
+        assert any(s.dark_rate == 0 for s in sensors) and any(s.dark_rate > 0 for s in sensors)
+    assert frame_sensor("knife_02", 4, 0) == frame_sensor("knife_02", 4, 0)  # same seed, same sensor
+
+
+def test_randomization_spreads_appearance_across_frames():
+    keys = ("L_mean", "bg_L", "bg_b", "tool_L", "tool_chroma", "sharpness", "noise")
+    spread = {}
+    for level in ("none", "default", "strong"):
+        per_tool = []
+        for tool in ("mug_02", "knife_03"):  # the spread across the views of one tool, averaged over tools
+            rows = generated_statistics((tool,), 0, tuple(range(6)), (320, 240), 6, level, colour=True)
+            per_tool.append([np.std([r[k] for r in rows]) for k in keys])
+        spread[level] = dict(zip(keys, np.mean(per_tool, axis=0)))
+    for k in ("bg_L", "bg_b", "tool_L", "tool_chroma"):  # board and tool colours vary far more than turntable views
+        assert spread["default"][k] > 2 * spread["none"][k], (k, spread)
+    # and the strong level more again (lights, exposure, board colour)
+    assert sum(spread["strong"][k] > spread["default"][k] for k in ("L_mean", "bg_L", "bg_b", "tool_L")) >= 3, spread
+
+
+def test_colour_statistics_within_real_ranges(real_sample_dir):
+    real = summarise(real_statistics(real_sample_dir, colour=True))
+    tools = ("bowl_03", "hammer_01", "knife_05", "spoon_02", "turner_03", "mug_07", "cup_04", "trowel_03", "ladle_02",
+             "scissors_03", "shovel_02", "pot_01")
+    gen = summarise(generated_statistics(tools, 0, (5,), (640, 480), 300, "default", colour=True))
+    fixed = summarise(generated_statistics(tools, 0, (5,), (640, 480), 300, "none", colour=True))
+    # the generated median lies within the real range (widened by a tenth of it: 12 generated crops)
+    for k in ("L_mean", "tool_L", "bg_L", "bg_a", "bg_b", "colourfulness", "tool_chroma", "sharpness", "noise",
+              "blockiness", "depth_iou", "depth_area"):
+        lo, _, hi = real[k]
+        m = 0.1 * (hi - lo)
+        assert lo - m <= gen[k][1] <= hi + m, (k, gen[k], real[k])
+    # the randomised generator's centre is calibrated: the board and the tools look like the real ones
+    for k in ("L_mean", "tool_L", "bg_a", "bg_b", "colourfulness"):
+        assert abs(gen[k][1] - real[k][1]) < abs(fixed[k][1] - real[k][1]), (k, gen[k], fixed[k], real[k])
+
+
+def test_register_shift_moves_depth_content():
+    d = np.arange(48, dtype=np.float32).reshape(6, 8)
+    out = register_shift(d, 2, 1)
+    np.testing.assert_array_equal(out[1:, 2:], d[:-1, :-2])
+    assert np.isnan(out[0]).all() and np.isnan(out[:, :2]).all()
+    back = register_shift(d, -1, -2)
+    np.testing.assert_array_equal(back[:-2, :-1], d[2:, 1:])
+
+
+def test_registration_offset_shifts_depth_against_colour_by_the_set_amount():
+    # the same frame with and without a planted registration error: only the depth moves
+    a = render_tool_frame("mug_04", 0, 3, 0, (320, 240), sensor=SensorModel(), randomize="none")
+    b = render_tool_frame("mug_04", 0, 3, 0, (320, 240), sensor=SensorModel(registration_shift=(4, -2)),
+                          randomize="none")
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    # (4, -2) px of the 640x480 sensor are (2, -1) px at 320x240
+    np.testing.assert_array_equal(b.depth[:-1, 2:], a.depth[1:, :-2])
+    assert np.isnan(b.depth[-1]).all() and np.isnan(b.depth[:, :2]).all()
+    # the calibration's estimator finds a planted shift: a box 3 cm in front of a tilted board
+    H, W = 120, 120
+    vv = np.mgrid[:H, :W][0]
+    board = (0.7 + 0.001 * vv).astype(np.float32)
+    lab = np.zeros((H, W), np.uint8)
+    lab[45:75, 40:80] = 1
+    z = np.where(lab > 0, board - 0.03, board).astype(np.float32)
+    intr = Intrinsics(570.3, 570.3, 60.0, 60.0)
+    from shmp.data import Frame
+
+    for du, dv in ((0, 0), (2, 1), (-1, 2)):
+        f = Frame(np.zeros((H, W, 3), np.uint8), register_shift(z, du, dv), intr, lab)
+        st = alignment_statistics(f)
+        assert (st["reg_du"], st["reg_dv"]) == (du, dv) and st["depth_iou"] > 0.9
+
+
+def test_fatten_edges_grows_near_surfaces_only():
+    z = np.full((20, 30), 1.0, np.float32)
+    z[5:15, 10:20] = 0.7
+    z[:, 25:] = np.linspace(1.0, 1.01, 5, dtype=np.float32)[None, :]  # a smooth ramp
+    f = fatten_edges(z, 2)
+    near = f < 0.8
+    assert near[3:17, 8:22].all() and near.sum() == 14 * 14
+    np.testing.assert_array_equal(f[:, 25:], z[:, 25:])
+    # warping edges leaves smooth surfaces alone and keeps every depth a depth of the scene
+    w = warp_edges(z, np.random.default_rng(0), 1.5, 3.0)
+    assert set(np.unique(w)) <= set(np.unique(z))
+    np.testing.assert_array_equal(w[:, 27:], z[:, 27:])
+
+
+def test_depth_noise_grows_with_z_squared():
+    model = SensorModel(dark_rate=0.0, specular_rate=0.0, dropout=1e-9, grazing_cos=1e-3, shadow_fill=0.0)
+    noise = {}
+    for z0 in (0.6, 1.2):
+        z = np.full((120, 160), z0, np.float32)
+        ones = np.ones_like(z)
+        d = primesense_depth(z, ones, ones, np.zeros_like(z), np.zeros_like(z), 570.3, np.random.default_rng(1),
+                             model)
+        assert np.isfinite(d).all()
+        noise[z0] = flat_noise_mm(d, np.ones(z.shape, bool))
+    assert 3.0 < noise[1.2] / noise[0.6] < 5.3  # 4 = (1.2 / 0.6)^2
+
+
+def test_colour_blur_defocus_and_motion():
+    rng = np.random.default_rng(0)
+    img = (rng.random((64, 64, 3)) * 255).astype(np.uint8)
+    sharp = sharpness(img)
+    assert sharpness(colour_blur(img, SensorModel(colour_blur=0.0, defocus=2.0))) < 0.2 * sharp
+    # a horizontal motion blur smooths along rows, not along columns
+    stripes = np.zeros((64, 64, 3), np.uint8)
+    stripes[::4] = 255
+    m = colour_blur(stripes, SensorModel(colour_blur=0.0, motion_blur=6.0, motion_angle=0.0))
+    np.testing.assert_array_equal(m[:, 8:-8], stripes[:, 8:-8])
+    bars = stripes.transpose(1, 0, 2).copy()
+    assert colour_blur(bars, SensorModel(colour_blur=0.0, motion_blur=6.0, motion_angle=0.0)).std() < 0.6 * bars.std()

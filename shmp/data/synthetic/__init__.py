@@ -9,8 +9,9 @@ Modules, bottom up: :mod:`~.mesh` (triangle meshes), :mod:`~.catalog` (tool
 names, part roles, materials), :mod:`~.builders` (the shapes of the 17
 categories), :mod:`~.tools` (:func:`build_tool`), :mod:`~.render` and its
 numba :mod:`~._kernels` (z-buffer, shading), :mod:`~.sensor` (Primesense
-depth model), :mod:`~.scenes` (turntable and clutter), :mod:`~.generator`
-(presets, :func:`generate`); on top, consumers of a written dataset:
+depth model), :mod:`~.randomize` (domain randomisation: appearance, lights,
+pose and sensor per frame), :mod:`~.scenes` (turntable and clutter),
+:mod:`~.generator` (presets, :func:`generate`); on top, consumers of a written dataset:
 :mod:`~.calibration` (depth statistics against the real samples) and
 :mod:`~.sheets` (QA contact sheets).
 """
@@ -19,6 +20,7 @@ from shmp.data.synthetic.generator import (
     GENERATOR_VERSION,
     PRESETS,
     Preset,
+    frame_sensor,
     generate,
     intrinsics_for,
     plan,
@@ -26,6 +28,7 @@ from shmp.data.synthetic.generator import (
     render_tool_frame,
     sample_frame,
 )
+from shmp.data.synthetic.randomize import RANDOMIZATION_LEVELS, Randomization
 from shmp.data.synthetic.sensor import SensorModel
 from shmp.data.synthetic.tools import build_tool, tool_names
 
@@ -39,6 +42,9 @@ __all__ = [
     "render_tool_frame",
     "render_clutter_frame",
     "intrinsics_for",
+    "frame_sensor",
+    "Randomization",
+    "RANDOMIZATION_LEVELS",
     "SensorModel",
     "build_tool",
     "tool_names",

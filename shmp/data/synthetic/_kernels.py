@@ -14,6 +14,12 @@ __all__ = [
     "rasterize_numpy",
     "projector_shadow",
     "projector_shadow_numpy",
+    "shade",
+    "shade_numpy",
+    "PATTERN_NONE",
+    "PATTERN_GRAIN",
+    "PATTERN_NOISE",
+    "PATTERN_STRIPES",
 ]
 
 
@@ -302,6 +308,33 @@ def _texel(tex, x, y, z, ph, noise, bw, bd, r, g, b):  # pragma: no cover - numb
     return r, g, b
 
 
+#: Procedural overlay patterns (the ``pattern`` rows of :func:`shade`): none, wood grain, smooth noise, stripes.
+PATTERN_NONE, PATTERN_GRAIN, PATTERN_NOISE, PATTERN_STRIPES = 0, 1, 2, 3
+_TWO_PI = 2.0 * np.pi
+
+
+@njit(cache=True, nogil=True, fastmath=_FM)
+def _pattern(q, x, y, z, ph, r, g, b):  # pragma: no cover - numba
+    """Overlay pattern ``q = (kind, freq, contrast, dx, dy, dz, r2, g2, b2)`` on the texel ``r, g, b``."""
+    kind = q[0]
+    t = q[1] * (x * q[3] + y * q[4] + z * q[5])
+    if kind == PATTERN_GRAIN:
+        w = 0.5 + 0.5 * np.sin(_TWO_PI * (t + 0.6 * np.sin(_TWO_PI * 0.11 * q[1] * (x * q[5] + y * q[3] + z * q[4])
+                                                               + ph)))
+        s = 1.0 - q[2] * w * w
+        return r * s, g * s, b * s
+    if kind == PATTERN_NOISE:
+        n = (np.sin(_TWO_PI * t + ph)
+             + 0.6 * np.sin(_TWO_PI * 1.93 * q[1] * (x * q[4] + y * q[5] + z * q[3]) + 2.1 * ph)
+             + 0.35 * np.sin(_TWO_PI * 3.71 * q[1] * (x * q[5] + y * q[3] + z * q[4]) + 0.7)) / 1.95
+        s = 1.0 + q[2] * n
+        return r * s, g * s, b * s
+    if kind == PATTERN_STRIPES:
+        if np.sin(_TWO_PI * t + ph) > 0.0:
+            return r + q[2] * (q[6] - r), g + q[2] * (q[7] - g), b + q[2] * (q[8] - b)
+    return r, g, b
+
+
 @njit(cache=True, nogil=True)
 def _encode(lut, x, n):  # pragma: no cover - numba
     if x < 0.0:
@@ -317,18 +350,23 @@ def _encode(lut, x, n):  # pragma: no cover - numba
 
 
 @njit(cache=True, nogil=True, fastmath=_FM, parallel=True)
-def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
-          vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
-    """Per-pixel shading: texture, ambient + point lights (Lambert + Blinn-Phong), vignetting.
+def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, intensity, lcolour, ambient, tint, fx, fy,
+          cx, cy, vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):  # pragma: no cover - numba
+    """Per-pixel shading: texture, ambient + directional lights (Lambert + Blinn-Phong), vignetting.
 
-    ``lights`` are unit vectors towards directional lights, in the camera
-    frame, with strengths ``intensity``. Writes 8-bit RGB (``rgb``, H x W x 3:
-    linear radiance through the
-    camera response ``lut`` (4096 entries over [0, 1]) plus the luminance
-    noise ``cnoise`` in grey levels), |cos| between the normal and the
-    view ray (``ndv_out``), the specular strength (``spec_out``) and the
-    albedo luminance (``lum_out``). Normals are flipped to face the camera
-    (two-sided surfaces). Pixels without a surface (``pbuf < 0``) are black.
+    ``lights`` (k, 3) are unit vectors towards directional lights, in the
+    camera frame, with strengths ``intensity`` (k,) and colours ``lcolour``
+    (k, 3; 1 = white); ``ambient`` (3,) is the ambient light per channel and
+    ``tint`` (3,) the camera's white-balance gains times its exposure.
+    ``pattern`` (n_parts, 9) is each part's procedural overlay
+    ``(kind, freq, contrast, dx, dy, dz, r2, g2, b2)`` (kind 0: none; see
+    :data:`PATTERN_GRAIN` ..). Writes 8-bit RGB (``rgb``, H x W x 3: linear
+    radiance through the camera response ``lut`` (4096 entries over [0, 1])
+    plus the luminance noise ``cnoise`` in grey levels), |cos| between the
+    normal and the view ray (``ndv_out``), the (colourless) specular
+    strength (``spec_out``) and the albedo luminance (``lum_out``). Normals
+    are flipped to face the camera (two-sided surfaces). Pixels without a
+    surface (``pbuf < 0``) are black.
     """
     H, W = zbuf.shape
     nl = lights.shape[0]
@@ -356,29 +394,39 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, amb
             ndv = nx * vx + ny * vy + nz * vz
             if ndv < 0:
                 nx, ny, nz, ndv = -nx, -ny, -nz, -ndv
-            r, g, b = _texel(tex[p], abuf[v, u, 3], abuf[v, u, 4], abuf[v, u, 5], phase[p], noise[v, u], bw, bd,
-                             albedo[p, 0], albedo[p, 1], albedo[p, 2])
-            dif = ambient
+            x, y, zl = abuf[v, u, 3], abuf[v, u, 4], abuf[v, u, 5]
+            r, g, b = _texel(tex[p], x, y, zl, phase[p], noise[v, u], bw, bd, albedo[p, 0], albedo[p, 1], albedo[p, 2])
+            if pattern[p, 0] != PATTERN_NONE:
+                r, g, b = _pattern(pattern[p], x, y, zl, phase[p], r, g, b)
+            dr, dg, db = ambient[0], ambient[1], ambient[2]
             sp = 0.0
+            sr, sg, sb = 0.0, 0.0, 0.0
             shiny = ks[p] >= 0.03
             for k in range(nl):
                 # lights are directional in the camera frame (unit vectors towards the light)
                 lx, ly, lz = lights[k, 0], lights[k, 1], lights[k, 2]
                 ndl = nx * lx + ny * ly + nz * lz
                 if ndl > 0:
-                    dif += intensity[k] * ndl
+                    e = intensity[k] * ndl
+                    dr += e * lcolour[k, 0]
+                    dg += e * lcolour[k, 1]
+                    db += e * lcolour[k, 2]
                     if shiny:
                         hx, hy, hz = lx + vx, ly + vy, lz + vz
                         hn2 = hx * hx + hy * hy + hz * hz
                         if hn2 > 1e-12:
                             ndh = (nx * hx + ny * hy + nz * hz) / np.sqrt(hn2)
                             if ndh > 0:
-                                sp += intensity[k] * ndh ** shin[p]
+                                h = intensity[k] * ndh ** shin[p]
+                                sp += h
+                                sr += h * lcolour[k, 0]
+                                sg += h * lcolour[k, 1]
+                                sb += h * lcolour[k, 2]
             sp *= ks[p]
             vig = 1.0 - vignette * (rx * rx + ry * ry)
-            rgb[v, u, 0] = _encode(lut, (r * dif + sp) * tint[0] * vig, cnoise[v, u])
-            rgb[v, u, 1] = _encode(lut, (g * dif + sp) * tint[1] * vig, cnoise[v, u])
-            rgb[v, u, 2] = _encode(lut, (b * dif + sp) * tint[2] * vig, cnoise[v, u])
+            rgb[v, u, 0] = _encode(lut, (r * dr + sr * ks[p]) * tint[0] * vig, cnoise[v, u])
+            rgb[v, u, 1] = _encode(lut, (g * dg + sg * ks[p]) * tint[1] * vig, cnoise[v, u])
+            rgb[v, u, 2] = _encode(lut, (b * db + sb * ks[p]) * tint[2] * vig, cnoise[v, u])
             ndv_out[v, u] = ndv
             spec_out[v, u] = sp
             lum_out[v, u] = 0.3 * r + 0.5 * g + 0.2 * b
@@ -413,8 +461,30 @@ def _texel_numpy(tex, x, y, z, ph, noise, bw, bd, alb):
     return out
 
 
-def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensity, ambient, tint, fx, fy, cx, cy,
-                vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):
+def _pattern_numpy(q, x, y, z, ph, alb):
+    """Pure-numpy twin of :func:`_pattern`: ``q`` (..., 9) per pixel, ``alb`` (..., 3) texels."""
+    out = alb.copy()
+    kind = q[..., 0]
+    f = q[..., 1]
+    c = q[..., 2]
+    d = q[..., 3:6]
+    t = f * (x * d[..., 0] + y * d[..., 1] + z * d[..., 2])
+    w = 0.5 + 0.5 * np.sin(2 * np.pi * (t + 0.6 * np.sin(2 * np.pi * 0.11 * f * (x * d[..., 2] + y * d[..., 0]
+                                                                                 + z * d[..., 1]) + ph)))
+    m = kind == PATTERN_GRAIN
+    out[m] *= (1.0 - c * w * w)[m, None]
+    n = (np.sin(2 * np.pi * t + ph)
+         + 0.6 * np.sin(2 * np.pi * 1.93 * f * (x * d[..., 1] + y * d[..., 2] + z * d[..., 0]) + 2.1 * ph)
+         + 0.35 * np.sin(2 * np.pi * 3.71 * f * (x * d[..., 2] + y * d[..., 0] + z * d[..., 1]) + 0.7)) / 1.95
+    m = kind == PATTERN_NOISE
+    out[m] *= (1.0 + c * n)[m, None]
+    m = (kind == PATTERN_STRIPES) & (np.sin(2 * np.pi * t + ph) > 0)
+    out[m] += c[m, None] * (q[..., 6:9][m] - out[m])
+    return out
+
+
+def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, intensity, lcolour, ambient, tint, fx,
+                fy, cx, cy, vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):
     """Pure-numpy twin of :func:`shade`."""
     H, W = zbuf.shape
     hit = pbuf >= 0
@@ -432,20 +502,25 @@ def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, phase, lights, intensit
     ndv = np.abs(ndv)
     alb = _texel_numpy(tex[p], abuf[..., 3].astype(np.float64), abuf[..., 4].astype(np.float64),
                        abuf[..., 5].astype(np.float64), phase[p], noise, bw, bd, albedo[p].astype(np.float64))
-    dif = np.full((H, W), float(ambient))
+    alb = _pattern_numpy(np.asarray(pattern, np.float64)[p], abuf[..., 3].astype(np.float64),
+                         abuf[..., 4].astype(np.float64), abuf[..., 5].astype(np.float64), phase[p], alb)
+    dif = np.broadcast_to(np.asarray(ambient, np.float64), (H, W, 3)).copy()
     sp = np.zeros((H, W))
+    spc = np.zeros((H, W, 3))
     for k in range(lights.shape[0]):
         L = np.broadcast_to(lights[k][None, None, :], P.shape)
         ndl = (n * L).sum(-1)
         lit = ndl > 0
-        dif += np.where(lit, intensity[k] * ndl, 0)
+        dif += np.where(lit, intensity[k] * ndl, 0)[..., None] * np.asarray(lcolour[k])
         Hh = L + Vd
         hn = np.linalg.norm(Hh, axis=-1)
         ndh = (n * Hh).sum(-1) / np.maximum(hn, 1e-6)
-        sp += np.where(lit & (hn > 1e-6) & (ndh > 0) & (ks[p] >= 0.03), intensity[k] * np.maximum(ndh, 0) ** shin[p], 0)
+        h = np.where(lit & (hn > 1e-6) & (ndh > 0) & (ks[p] >= 0.03), intensity[k] * np.maximum(ndh, 0) ** shin[p], 0)
+        sp += h
+        spc += h[..., None] * np.asarray(lcolour[k])
     sp *= ks[p]
     vig = 1.0 - vignette * (rx ** 2 + ry ** 2)
-    out = (alb * dif[..., None] + sp[..., None]) * np.asarray(tint)[None, None, :] * vig[..., None]
+    out = (alb * dif + spc * ks[p][..., None]) * np.asarray(tint)[None, None, :] * vig[..., None]
     idx = (np.clip(out, 0, 1) * 4095.0 + 0.5).astype(np.int64)
     enc = np.clip(np.floor(lut[idx] + cnoise[..., None] + 0.5), 0, 255)
     rgb[:] = np.where(hit[..., None], enc, 0).astype(np.uint8)

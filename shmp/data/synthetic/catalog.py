@@ -104,12 +104,29 @@ def category_affordances() -> dict[str, tuple[int, ...]]:
 
 @dataclass
 class Part:
-    """One part of a tool: what it affords and what it is made of."""
+    """One part of a tool: what it affords and what it is made of.
+
+    Attributes
+    ----------
+    role : str
+        A key of :data:`ROLE_RANKS`.
+    material : str
+        A key of :data:`MATERIALS`.
+    albedo : (r, g, b)
+        Base colour in [0, 1].
+    texture : str or None
+        A key of :data:`TEXTURES`; None: the material's default.
+    pattern : tuple of 9 floats or None
+        A procedural overlay drawn on top of the texture (domain
+        randomisation): ``(kind, freq, contrast, dx, dy, dz, r2, g2, b2)``,
+        see :func:`shmp.data.synthetic.randomize.pattern_row`; None: none.
+    """
 
     role: str
     material: str
     albedo: tuple[float, float, float]
     texture: str | None = None
+    pattern: tuple | None = None
 
     @property
     def label(self) -> int:

@@ -7,13 +7,15 @@ generated dataset, written by ``shmp generate`` after :func:`generate`.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from shmp._runtime import limit_process_threads
 from shmp.data.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.data.io import atomic_write_bytes, write_frame
 from shmp.data.splits import load_split, meta_path
+from shmp.data.synthetic.randomize import (RANDOMIZATION_LEVELS, Randomization, randomize_scene, randomize_sensor,
+                                           resolve_randomization)
 from shmp.data.synthetic.render import render_scene
 from shmp.data.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
 from shmp.data.synthetic.seeding import rng_for
@@ -22,10 +24,14 @@ from shmp.data.synthetic.tools import build_tool, categories, tool_names
 from shmp.errors import ConfigError, DataError
 
 __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
-           "render_clutter_frame", "plan", "intrinsics_for", "frame_number", "META_FILES"]
+           "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
+           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
-#: Bumped whenever the bytes a seed produces change.
-GENERATOR_VERSION = "1.0.0"
+#: Bumped whenever the bytes a seed produces change. 2.0.0: domain randomisation
+#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0).
+GENERATOR_VERSION = "2.0.0"
+#: The randomisation level of the presets and of the in-memory renderers.
+DEFAULT_RANDOMIZATION = "default"
 META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
               "tool_type.txt")
 JPEG_QUALITY = 90
@@ -47,6 +53,10 @@ class Preset:
     clutter_frames : int
         Frames of each of the three clutter scenes (0: no clutter).
     n_scenes : int
+    randomize : str or Randomization
+        Domain randomisation: a level of :data:`RANDOMIZATION_LEVELS`
+        (``none``, ``default``, ``strong``) or a
+        :class:`~shmp.data.synthetic.randomize.Randomization`.
     """
 
     name: str
@@ -55,6 +65,7 @@ class Preset:
     tools: tuple | None
     clutter_frames: int
     n_scenes: int = N_CLUTTER_SCENES
+    randomize: str | Randomization = DEFAULT_RANDOMIZATION
 
 
 def _tiny_tools() -> tuple:
@@ -126,32 +137,70 @@ def _preset(preset) -> Preset:
     return PRESETS[preset]
 
 
+def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMIZATION,
+                 sensor: SensorModel = SensorModel()) -> SensorModel:
+    """The sensor of one frame: ``sensor`` itself, or drawn around it by an active randomisation.
+
+    Parameters
+    ----------
+    name : str
+        Tool or clutter scene name.
+    frame : int
+        Frame number (``1 + 3 view``).
+    seed : int
+    randomize : str or Randomization
+        A level of :data:`RANDOMIZATION_LEVELS` or a Randomization.
+    sensor : SensorModel
+        The base model.
+
+    Returns
+    -------
+    SensorModel
+        Its ``jpeg_quality`` is the quality the frame is written with.
+    """
+    rz = resolve_randomization(randomize)
+    return randomize_sensor(sensor, rng_for(seed, "dr-sensor", name, frame), rz)
+
+
 def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
-                      sensor: SensorModel = SensorModel()) -> Frame:
+                      sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
-    The frame number in its id is ``1 + 3 view``.
+    The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
+    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: the
+    scenes of generator 1.0.0). The RGB is before JPEG compression (at
+    :func:`frame_sensor`'s ``jpeg_quality`` when written).
     """
+    rz = resolve_randomization(randomize)
     model = build_tool(tool, seed)
-    scene = turntable_scene(model, view, n_views, seed)
     fn = frame_number(view)
+    scene = turntable_scene(model, view, n_views, seed, rz)
+    scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
     fid = FrameId(tool, fn)
-    return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn), sensor, fid)
+    return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
+                        frame_sensor(tool, fn, seed, rz, sensor), fid)
 
 
 def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
-                         sensor: SensorModel = SensorModel()) -> Frame:
-    """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory."""
+                         sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+    """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory.
+
+    ``randomize`` and the RGB as in :func:`render_tool_frame`.
+    """
     if not 0 <= scene < N_CLUTTER_SCENES:
         raise ConfigError(f"clutter scene must be 0..{N_CLUTTER_SCENES - 1}, got {scene}")
-    sc = clutter_scene(scene, index, n_frames, seed)
+    rz = resolve_randomization(randomize)
     fn = frame_number(index)
     name = scene_name(scene)
+    sc = clutter_scene(scene, index, n_frames, seed, rz)
+    sc = randomize_scene(sc, rng_for(seed, "dr-scene", name, fn), rz)
     fid = FrameId(name, fn)
-    return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn), sensor, fid)
+    return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn),
+                        frame_sensor(name, fn, seed, rz, sensor), fid)
 
 
-def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int = 0) -> Frame:
+def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int = 0,
+                 randomize=DEFAULT_RANDOMIZATION) -> Frame:
     """One synthetic labelled RGB-D frame in memory (for tests and benchmarks).
 
     Parameters
@@ -162,14 +211,16 @@ def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int
     size : (width, height)
     view : int
         0-based view index (turntable angle / camera position).
+    randomize : str or Randomization
+        Domain randomisation level (:data:`RANDOMIZATION_LEVELS`).
 
     Returns
     -------
     Frame
     """
     if category_of(tool) == "clutter":
-        return render_clutter_frame(scene_index(tool), view, 150, seed, size)
-    return render_tool_frame(tool, view, 300, seed, size)
+        return render_clutter_frame(scene_index(tool), view, 150, seed, size, randomize=randomize)
+    return render_tool_frame(tool, view, 300, seed, size, randomize=randomize)
 
 
 def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
@@ -177,16 +228,18 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
     limit_process_threads(threads)  # one thread per worker process: the processes already fill the cores
     folder = out / ("tools" if kind == "tool" else "clutter") / name
     folder.mkdir(parents=True, exist_ok=True)
+    rz = resolve_randomization(p.randomize)
     for i, fn in enumerate(frames):
         if kind == "tool":
-            fr = render_tool_frame(name, i, len(frames), seed, p.size)
+            fr = render_tool_frame(name, i, len(frames), seed, p.size, randomize=rz)
         else:
-            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size)
-        write_frame(fr, folder, jpeg_quality=JPEG_QUALITY)
+            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, randomize=rz)
+        write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz).jpeg_quality)
     return len(frames)
 
 
-def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1) -> Path:
+def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
+             randomize=None) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -204,6 +257,10 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         Show a tqdm progress bar over tools.
     jobs : int
         Worker processes (joblib); 1 renders in this process.
+    randomize : {"none", "default", "strong"}, Randomization or None
+        Domain randomisation (:mod:`~shmp.data.synthetic.randomize`); None:
+        the preset's (``default`` in every shipped preset). ``none`` renders
+        the fixed scenes of generator 1.0.0.
 
     Returns
     -------
@@ -214,13 +271,16 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     Raises
     ------
     ConfigError
-        Unknown preset, negative seed or ``jobs < 1``.
+        Unknown preset or randomisation level, negative seed or ``jobs < 1``.
 
     See Also
     --------
     shmp.data.synthetic.sheets.write_sheets : the QA sheets of the written dataset.
     """
     p = _preset(preset)
+    if randomize is not None:
+        p = replace(p, randomize=randomize)
+    rz = resolve_randomization(p.randomize)
     if out is None:
         raise ConfigError("generate needs an output folder (out=...)")
     if int(seed) < 0:
@@ -267,7 +327,11 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         "n_clutter_scenes": sum(1 for u in units if u[0] == "clutter"),
         "frames": {u[1]: len(u[3]) for u in units},
         "n_frames": sum(len(u[3]) for u in units),
-        "preset_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()},
+        "preset_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()
+                              if k != "randomize"},
+        "randomization": rz.name,
+        "randomization_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rz).items()},
+        "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,
     }
     atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
     return out

@@ -20,10 +20,11 @@ from shmp.data.labels import N_AFFORDANCES
 from shmp.data.synthetic._kernels import rasterize, shade
 from shmp.data.synthetic.catalog import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, tube
-from shmp.data.synthetic.sensor import GAMMA_LUT, SensorModel, colour_blur, primesense_depth
+from shmp.data.synthetic.sensor import GAMMA_LUT, SensorModel, colour_sensor, primesense_depth
 from shmp.errors import ConfigError
 
-__all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR"]
+__all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR",
+           "VIGNETTE", "PATTERN_WIDTH", "SCENE_PARTS"]
 
 #: Triangles with a vertex closer than this (m) are dropped; the background
 #: is tessellated so that such triangles are never in view.
@@ -70,6 +71,13 @@ class Scene:
 
     The table top is the plane z = 0 centred on the origin; the board (if
     any) is a box of ``board_size = (width, depth, height)`` at ``board_pose``.
+    ``lights`` holds ``(position, intensity)`` or ``(position, intensity,
+    (r, g, b))`` per light (world positions; colour 1 = white); ``ambient`` is
+    one level or one per channel; ``tint`` the camera's white-balance gains
+    and ``exposure`` its gain. ``palette`` and ``patterns`` override the
+    albedo and give a procedural overlay (a ``Part.pattern`` tuple) of the
+    background parts by name (:data:`SCENE_PARTS`); ``vignette`` is the
+    brightness fall-off towards the corners.
     """
 
     tools: list[Placement]
@@ -79,15 +87,18 @@ class Scene:
     table_radius: float = 0.45
     wall_distance: float = 0.8
     lights: tuple = (((0.35, -0.45, 1.6), 0.55), ((-0.8, 0.6, 1.9), 0.35))
-    ambient: float = 0.38
+    ambient: float | tuple = 0.38
     tint: tuple = (0.97, 1.0, 1.06)
     exposure: float = 0.8
     palette: dict = field(default_factory=dict)
+    patterns: dict = field(default_factory=dict)
+    vignette: float = VIGNETTE
 
 
 # --- background ---------------------------------------------------------------
 
-_SCENE_PARTS = ("table", "rim", "wall", "floor", "board_side", "board")
+#: The background parts, first in the part table (global part ids 0 .. 5).
+SCENE_PARTS = ("table", "rim", "wall", "floor", "board_side", "board")
 _SCENE_ALBEDO = {
     "table": (0.50, 0.50, 0.52), "rim": (0.55, 0.32, 0.13), "wall": (0.58, 0.56, 0.57),
     "floor": (0.10, 0.10, 0.11), "board_side": (0.32, 0.50, 0.80), "board": (0.06, 0.075, 0.27),
@@ -149,32 +160,52 @@ def _with_part(m: Mesh, p: int) -> Mesh:
 
 # --- the part table -----------------------------------------------------------
 
+#: Width of a ``Part.pattern`` row: ``(kind, freq, contrast, dx, dy, dz, r2, g2, b2)``.
+PATTERN_WIDTH = 9
+
+
 def _part_table(scene: Scene):
-    """Per-part arrays: albedo, specular, shininess, texture, dropout rate, label, ranks, object."""
+    """Per-part arrays: albedo, specular, shininess, texture, pattern, dropout rate, label, ranks, object."""
     rows = []
-    for name in _SCENE_PARTS:
+    for name in SCENE_PARTS:
         alb = scene.palette.get(name, _SCENE_ALBEDO[name])
-        rows.append((alb, _SCENE_MAT[name], _SCENE_TEX[name], "none", -1))
+        rows.append((alb, _SCENE_MAT[name], _SCENE_TEX[name], scene.patterns.get(name), "none", -1))
     for k, pl in enumerate(scene.tools):
         for part in pl.model.parts:
             tex = part.texture or MATERIALS[part.material][3]
-            rows.append((part.albedo, part.material, tex, part.role, k))
+            rows.append((part.albedo, part.material, tex, part.pattern, part.role, k))
     n = len(rows)
     albedo = np.zeros((n, 3), np.float32)
     ks = np.zeros(n, np.float32)
     shin = np.zeros(n, np.float32)
     tex = np.zeros(n, np.int32)
+    pattern = np.zeros((n, PATTERN_WIDTH), np.float32)
     fail = np.zeros(n, np.float32)
     label = np.zeros(n, np.uint8)
     ranks = np.zeros((n, N_AFFORDANCES), np.uint8)
     obj = np.zeros(n, np.int32)
-    for i, (alb, mat, tx, role, k) in enumerate(rows):
+    for i, (alb, mat, tx, pat, role, k) in enumerate(rows):
         albedo[i] = alb
         ks[i], shin[i], fail[i], _ = MATERIALS[mat]
         tex[i] = TEXTURES[tx]
+        if pat is not None:
+            pattern[i] = pat
         label[i], ranks[i] = role_label_ranks(role)
         obj[i] = k
-    return albedo, ks, shin, tex, fail, label, ranks, obj
+    return albedo, ks, shin, tex, pattern, fail, label, ranks, obj
+
+
+def _light_arrays(scene: Scene):
+    """Directions (camera frame, towards the light), intensities, colours (k, 3) and ambient (3,) of a scene."""
+    R, C = scene.camera.R, scene.camera.position
+    # lights are far compared with the tool: directional, towards the light from the camera's target
+    centre = C + 0.7 * R[2]
+    lights = np.array([R @ (np.asarray(li[0], np.float64) - centre) for li in scene.lights], np.float64)
+    lights /= np.linalg.norm(lights, axis=1, keepdims=True)
+    inten = np.array([li[1] for li in scene.lights], np.float64)
+    colour = np.array([li[2] if len(li) > 2 else (1.0, 1.0, 1.0) for li in scene.lights], np.float64)
+    ambient = np.broadcast_to(np.asarray(scene.ambient, np.float64), (3,)).copy()
+    return lights, inten, colour, ambient
 
 
 # --- rendering ------------------------------------------------------------------
@@ -196,7 +227,7 @@ def _gather(scene: Scene):
 
     I = np.eye(3)
     # front to back (tools, board, room) so that fewer pixels are written twice
-    poff = len(_SCENE_PARTS)
+    poff = len(SCENE_PARTS)
     for pl in scene.tools:
         put(pl.model.mesh, np.asarray(pl.R), np.asarray(pl.t), poff)
         poff += len(pl.model.parts)
@@ -267,15 +298,10 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     if W < 8 or H < 8:
         raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
     zbuf, abuf, pbuf = rasterize_scene(scene, intrinsics, (W, H))
-    albedo_t, ks_t, shin_t, tex_t, fail_t, label_t, ranks_t, obj_t = _part_table(scene)
+    albedo_t, ks_t, shin_t, tex_t, pattern_t, fail_t, label_t, ranks_t, obj_t = _part_table(scene)
     hit = pbuf >= 0
     part = np.where(hit, pbuf, 0)
-    R, C = scene.camera.R, scene.camera.position
-    # lights are far compared with the tool: directional, towards the light from the camera's target
-    centre = C + 0.7 * R[2]
-    lights = np.array([R @ (np.asarray(pos, np.float64) - centre) for pos, _ in scene.lights], np.float64)
-    lights /= np.linalg.norm(lights, axis=1, keepdims=True)
-    inten = np.array([i for _, i in scene.lights], np.float64)
+    lights, inten, lcolour, ambient = _light_arrays(scene)
     phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
     noise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.46)
     cnoise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.464 * sensor.colour_noise)
@@ -285,10 +311,10 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     lum = np.empty((H, W), np.float32)
     tint = np.asarray(scene.tint, np.float64) * scene.exposure
     bw, bd = scene.board_size[0] / 2, scene.board_size[1] / 2
-    shade(zbuf, abuf, pbuf, albedo_t, ks_t, shin_t, tex_t, phase, lights, inten, float(scene.ambient), tint,
-          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, VIGNETTE, noise, bw, bd, GAMMA_LUT, cnoise,
-          rgb, ndv, spec, lum)
-    rgb = colour_blur(rgb, sensor)
+    shade(zbuf, abuf, pbuf, albedo_t, ks_t, shin_t, tex_t, pattern_t, phase, lights, inten, lcolour, ambient, tint,
+          intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, float(scene.vignette), noise, bw, bd, GAMMA_LUT,
+          cnoise, rgb, ndv, spec, lum)
+    rgb = colour_sensor(rgb, rng, sensor, intrinsics.fx)
     # depth through the sensor model; the dark-surface term applies to tools only
     ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
     depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)

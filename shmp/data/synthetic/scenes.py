@@ -18,6 +18,7 @@ import numpy as np
 
 from shmp.data.frame import category_of
 from shmp.data.synthetic.mesh import rot_z
+from shmp.data.synthetic.randomize import Randomization, resolve_randomization
 from shmp.data.synthetic.render import Placement, Scene, look_at
 from shmp.data.synthetic.seeding import rng_for
 from shmp.data.synthetic.tools import ToolModel, build_tool, categories, tool_names
@@ -51,12 +52,26 @@ def _palette(rng):
             "wall": tuple(np.array([0.50, 0.48, 0.50]) * rng.uniform(0.9, 1.1))}
 
 
-def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) -> Scene:
+def _pose(rng, rz: Randomization):
+    """Camera elevation (rad), distance (m), roll (rad) and in-plane aim offset (m, 2) of one randomised view."""
+    el = np.deg2rad(rng.uniform(*rz.elevation))
+    d = rz.distance[0] + (rz.distance[1] - rz.distance[0]) * rng.beta(*rz.distance_beta)
+    roll = np.deg2rad(rng.normal(0, rz.roll))
+    aim = rng.uniform(-1, 1, 2) * rz.aim
+    return el, d, roll, aim
+
+
+def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, randomization=None) -> Scene:
     """The scene of view ``view`` (0-based) of ``n_views`` of a tool on the turntable.
 
     The session (camera distance and elevation, where the tool lies on the
     board, lights) depends on ``(seed, tool)``; the turntable angle and the
-    jitter on ``(seed, tool, view)``.
+    jitter on ``(seed, tool, view)``. An active ``randomization``
+    (:class:`~shmp.data.synthetic.randomize.Randomization`) draws the
+    camera's elevation, distance and roll per view from its wider ranges and
+    moves the aim point in the board plane (the tool lies off the image
+    centre); the scene's appearance is drawn by
+    :func:`~shmp.data.synthetic.randomize.randomize_scene`.
     """
     s = rng_for(seed, "session", model.name)
     el0 = np.deg2rad(40 + 20 * s.beta(1.3, 3.0))
@@ -79,7 +94,13 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0) ->
     target = centre + f.normal(0, 0.012, 3) + np.array([0.0, 0.0, 0.02])
     az = -np.pi / 2 + f.normal(0, 0.02)
     pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    cam = look_at(pos, target, roll=np.deg2rad(f.normal(0, 1.5)))
+    roll = np.deg2rad(f.normal(0, 1.5))
+    rz = resolve_randomization(randomization)
+    if rz.active:
+        el, d, roll, aim = _pose(rng_for(seed, "dr-pose", model.name, view), rz)
+        target = target + np.array([aim[0], aim[1], 0.0])
+        pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    cam = look_at(pos, target, roll=roll)
     tool = Placement(model, rot_z(phi + yaw0), centre)
     return Scene([tool], cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
                  palette=palette, exposure=exposure)
@@ -113,11 +134,12 @@ def _clutter_layout(k: int, seed: int):
     return placed
 
 
-def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0) -> Scene:
+def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None) -> Scene:
     """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
 
     The tools stay put on the table; the camera moves along an arc of about
-    80 degrees of azimuth while its elevation and distance swing.
+    80 degrees of azimuth while its elevation and distance swing. An active
+    ``randomization`` adds its roll spread and an in-plane aim offset.
     """
     placed = _clutter_layout(k, seed)
     s = rng_for(seed, "clutter-session", k)
@@ -130,6 +152,12 @@ def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0) -> Sce
     d = 0.8 + 0.12 * np.cos(2 * np.pi * t) + f.normal(0, 0.01)
     target = np.array([0.0, 0.0, 0.03]) + f.normal(0, 0.01, 3)
     pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    cam = look_at(pos, target, roll=np.deg2rad(f.normal(0, 1.5)))
+    roll = np.deg2rad(f.normal(0, 1.5))
+    rz = resolve_randomization(randomization)
+    if rz.active:
+        _, _, roll, aim = _pose(rng_for(seed, "dr-clutter-pose", k, frame_index), rz)
+        target = target + np.array([aim[0], aim[1], 0.0])
+        pos = pos + np.array([aim[0], aim[1], 0.0])
+    cam = look_at(pos, target, roll=roll)
     tools = [Placement(m, rot_z(yaw), np.array([p[0], p[1], 0.0])) for p, _, yaw, m in placed]
     return Scene(tools, cam, board_pose=None, lights=lights, palette=palette, exposure=0.8)
