@@ -1,19 +1,29 @@
-"""Independent estimator fits on row subsets of one data set, in worker processes.
+"""Work in worker processes: independent estimator fits, and pools that end with their parent.
 
-liblinear (scikit-learn's LinearSVC) seeds one process-wide random generator,
-so concurrent fits in threads would not be reproducible; each fit here runs
-alone in a process (joblib/loky), and the shared arrays reach the workers once,
-memory-mapped, with the rows sliced in the worker. Warnings raised in a
-worker are re-issued in the calling process.
+:func:`fit_on_rows`: liblinear (scikit-learn's LinearSVC) seeds one
+process-wide random generator, so concurrent fits in threads would not be
+reproducible; each fit here runs alone in a process (joblib/loky), and the
+shared arrays reach the workers once, memory-mapped, with the rows sliced in
+the worker. Warnings raised in a worker are re-issued in the calling process.
+
+:class:`WorkerPool`: the per-frame work of ``shmp predict`` and ``shmp
+evaluate``. Its workers end with the process that started them, whatever
+ends it (:func:`shmp._runtime.kill_with_parent` and
+:func:`shmp._runtime.watch_parent`); a worker that dies (killed, out of
+memory) fails only the task it was running, and the pool starts another.
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import warnings
+from collections import deque
 
-from shmp.errors import ConfigError
+from shmp._runtime import available_cores, kill_with_parent, limit_process_threads, watch_parent
+from shmp.errors import ConfigError, ShmpError
 
-__all__ = ["fit_on_rows"]
+__all__ = ["fit_on_rows", "WorkerPool"]
 
 
 def _fit_rows(estimator, rows, X, y, row_kwargs):
@@ -74,3 +84,199 @@ def fit_on_rows(estimators, rows, X, y, n_jobs=None, **row_kwargs) -> list:
         for message, category in caught:
             warnings.warn(message, category, stacklevel=2)
     return [est for est, _ in out]
+
+
+def _exit_reason(code) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (out of memory, or killed)" if -code == signal.SIGKILL else ""
+        return f"killed by {name}{hint}"
+    return f"exit status {code}"
+
+
+def _worker_main(conn, parent_pid: int, fn, threads: int) -> None:
+    """A :class:`WorkerPool` worker: run ``fn(*args)`` for each task received, until told to stop."""
+    kill_with_parent()
+    watch_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the parent decides
+    if threads:
+        from threadpoolctl import threadpool_limits
+
+        limit_process_threads(threads)
+        threadpool_limits(limits=threads)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        idx, args = msg
+        try:
+            out = (idx, True, fn(*args))
+        except ShmpError as e:
+            out = (idx, False, str(e))
+        except Exception as e:  # noqa: BLE001 - reported as this task's failure
+            out = (idx, False, f"{type(e).__name__}: {e}")
+        try:
+            conn.send(out)
+        except (OSError, ValueError):
+            return
+
+
+class WorkerPool:
+    """Worker processes that end with the process that started them.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (workers receive it by reference); a task
+        ``args`` runs ``fn(*args)`` in a worker.
+    n_jobs : int
+        Worker processes (at least 1).
+    threads : int or None
+        Threads per worker for numba, BLAS and OpenCV; default the cores
+        divided among the workers.
+
+    Notes
+    -----
+    Workers are started with the ``spawn`` method from the thread that
+    iterates :meth:`imap_unordered` and are asked to be killed by the kernel
+    when that thread ends, so the pool is used from one thread, inside a
+    ``with`` block. Leaving the block, normally or by an exception (a
+    signal in the parent), stops every worker.
+    """
+
+    def __init__(self, fn, n_jobs: int, threads: int | None = None):
+        if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
+            raise ConfigError(f"n_jobs must be a positive int, got {n_jobs!r}")
+        self.fn = fn
+        self.n_jobs = n_jobs
+        self.threads = max(1, available_cores() // n_jobs) if threads is None else int(threads)
+        self._workers: dict = {}  # connection -> [process, running task index or None]
+
+    def __enter__(self) -> "WorkerPool":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(graceful=exc_type is None)
+
+    def _spawn(self):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        mine, theirs = ctx.Pipe(duplex=True)
+        p = ctx.Process(target=_worker_main, args=(theirs, os.getpid(), self.fn, self.threads),
+                        name="shmp-worker", daemon=True)
+        p.start()
+        theirs.close()
+        self._workers[mine] = [p, None]
+        return mine
+
+    def _feed(self, conn, pending) -> bool:
+        """Send ``conn``'s worker the next task (or the stop message); False if it is gone."""
+        w = self._workers[conn]
+        task = pending.popleft() if pending else None
+        try:
+            conn.send(task)
+        except (OSError, ValueError):
+            if task is not None:
+                pending.appendleft(task)
+            return False
+        w[1] = None if task is None else task[0]
+        return True
+
+    def _drop(self, conn) -> None:
+        p, _ = self._workers.pop(conn)
+        conn.close()
+        p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
+            p.join(timeout=5)
+
+    def imap_unordered(self, tasks):
+        """Run every task; yield ``(index, ok, value)`` as each ends.
+
+        Parameters
+        ----------
+        tasks : iterable of tuple
+            The arguments of each call of ``fn``.
+
+        Yields
+        ------
+        index : int
+            Position of the task in ``tasks``.
+        ok : bool
+            False when ``fn`` raised or its worker died.
+        value
+            ``fn``'s result; else the error message (a :class:`ShmpError`'s
+            text, ``"Type: message"`` for another exception, or how the
+            worker died).
+        """
+        from multiprocessing.connection import wait
+
+        pending = deque(enumerate(tasks))
+        for _ in range(min(self.n_jobs, len(pending))):
+            self._spawn()
+        for conn in list(self._workers):
+            if not self._feed(conn, pending):
+                self._drop(conn)
+        while True:
+            busy = {c: w for c, w in self._workers.items() if w[1] is not None}
+            if not busy:
+                if pending:  # every worker died before taking its task
+                    self._feed(self._spawn(), pending)
+                    continue
+                return
+            by_sentinel = {w[0].sentinel: c for c, w in busy.items()}
+            for r in wait(list(busy) + list(by_sentinel)):
+                conn = by_sentinel.get(r, r)
+                if conn not in self._workers or self._workers[conn][1] is None:
+                    continue
+                p, idx = self._workers[conn]
+                msg = None
+                try:
+                    if conn.poll():
+                        msg = conn.recv()
+                except (EOFError, OSError):
+                    msg = None
+                if msg is not None:
+                    self._workers[conn][1] = None
+                    yield msg
+                    if not self._feed(conn, pending):
+                        self._drop(conn)
+                    continue
+                p.join(timeout=5)
+                if p.is_alive():  # readable but nothing came: not dead yet
+                    continue
+                reason = _exit_reason(p.exitcode)
+                self._drop(conn)
+                yield idx, False, f"worker process died ({reason})"
+                if pending:
+                    self._feed(self._spawn(), pending)
+
+    def close(self, graceful: bool = True) -> None:
+        """Stop every worker: idle ones are told to stop; the rest (or all, unless ``graceful``) are terminated."""
+        for conn, (p, idx) in list(self._workers.items()):
+            if graceful and idx is None:
+                try:
+                    conn.send(None)
+                except (OSError, ValueError):
+                    pass
+            else:
+                p.terminate()
+        for conn, (p, _) in list(self._workers.items()):
+            p.join(timeout=2 if graceful else 1)
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=2)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=2)
+            conn.close()
+        self._workers.clear()

@@ -229,24 +229,27 @@ def _broken_folder(tiny_dataset, dst):
 
 def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, capsys):
     from shmp.cli import main
+    from shmp.data.discover import output_name
 
     good = _broken_folder(tiny_dataset, tmp_path / "in")
+    names = {stem: output_name(tmp_path / "in" / f"{stem}_rgb.jpg") for stem in good}
     out = tmp_path / "out"
     rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in"), "--out", str(out),
                "--quiet"])
     assert rc == 1  # some inputs failed, the others are done
-    for stem in good:
-        for suf in OUTPUT_SUFFIXES.values():
-            assert (out / f"{stem}{suf}").is_file(), f"{stem}{suf}"
-        lab = cv2.imread(str(out / f"{stem}_label.png"), cv2.IMREAD_UNCHANGED)
-        v = _parse_ply(out / f"{stem}.ply")
+    for stem, name in names.items():
+        assert name.startswith(stem + "-")
+        for suf in list(OUTPUT_SUFFIXES.values()) + ["_record.json"]:
+            assert (out / f"{name}{suf}").is_file(), f"{name}{suf}"
+        lab = cv2.imread(str(out / f"{name}_label.png"), cv2.IMREAD_UNCHANGED)
+        v = _parse_ply(out / f"{name}.ply")
         assert len(v) > 0 and lab.max() < 8
         assert np.all((v["z"] > 0.3) & (v["z"] < 2.0))  # metres
         assert set(np.unique(v["label"])) <= set(np.unique(lab))
-        with np.load(out / f"{stem}_proba.npz", allow_pickle=False) as z:
+        with np.load(out / f"{name}_proba.npz", allow_pickle=False) as z:
             assert z["proba"].shape == lab.shape + (8,)
-        parts = json.loads((out / f"{stem}_parts.json").read_text())
-        assert parts["stem"] == stem and isinstance(parts["parts"], list)
+        parts = json.loads((out / f"{name}_parts.json").read_text())
+        assert parts["stem"] == stem and parts["name"] == name and isinstance(parts["parts"], list)
     errors = json.loads((out / "errors.json").read_text())
     bad = {e["stem"]: e["error"] for e in errors}
     assert set(bad) == {"trunc", "nodepth", "small"}
@@ -254,21 +257,24 @@ def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, ca
     assert "depth" in bad["nodepth"].lower()
     assert "10x10" in bad["small"]
     assert (out / "failures.txt").read_text().count("\n") == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["counts"] == {"labelled": 3, "up to date": 0, "failed": 3, "not run": 0}
     assert not list(out.glob(".*.part"))  # no temporary files left
 
     # a rerun skips the finished frames (their files are not rewritten)
-    mtimes = {p: p.stat().st_mtime_ns for p in out.glob(f"{good[0]}*")}
+    first = names[good[0]]
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob(f"{first}*")}
     rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in"), "--out", str(out),
                "--quiet"])
     assert rc == 1
-    assert {p: p.stat().st_mtime_ns for p in out.glob(f"{good[0]}*")} == mtimes
+    assert {p: p.stat().st_mtime_ns for p in out.glob(f"{first}*")} == mtimes
     assert "3 already done" in capsys.readouterr().err
     # --overwrite redoes them, with the same result
-    before = (out / f"{good[0]}_label.png").read_bytes()
+    before = (out / f"{first}_label.png").read_bytes()
     rc = main(["predict", "--model", str(model_file), "--input", str(tmp_path / "in" / f"{good[0]}_rgb.jpg"),
                "--out", str(out), "--overwrite", "--quiet"])
     assert rc == 0
-    assert (out / f"{good[0]}_label.png").read_bytes() == before
+    assert (out / f"{first}_label.png").read_bytes() == before
     assert json.loads((out / "errors.json").read_text()) == []
 
 

@@ -11,15 +11,30 @@ without importing numba or scikit-learn.
 - ``shmp predict``: :mod:`shmp.cli.predict` (batch inference);
 - ``shmp evaluate``: :mod:`shmp.cli.evaluate` (scores on the test side of a split).
 
-Exit codes: 0 all good, 1 some items failed (reported), 2 nothing usable
-(a :class:`~shmp.errors.ShmpError`: bad option or input), 130 interrupted.
+Exit status, the same for every command:
+
+- 0: all good;
+- 1: some items (frames) failed, the rest were done; the failures are
+  reported (``predict``: ``errors.json``, ``failures.txt``; ``evaluate``:
+  ``metrics.json`` and ``report.md``; ``train``: skipped frames in the
+  model's data manifest; ``inspect``: the bad frames of the summary);
+- 2: nothing usable: a bad option, model file, input or output folder (a
+  :class:`~shmp.errors.ShmpError`, or argparse's usage message), or every
+  item failed; the message names the file or option, never a traceback;
+- 130: interrupted (SIGINT, Ctrl-C); 143: terminated (SIGTERM); 141: the
+  reader of standard output went away (``shmp inspect DIR | head``), which
+  ends the command quietly. Whatever ends a command, its worker processes
+  end with it (:mod:`shmp._runtime`), and ``predict`` / ``evaluate`` still
+  write their reports of what was done.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import threading
 
 from shmp import __version__
 from shmp.errors import ShmpError
@@ -60,20 +75,94 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks run (reports, workers stopped)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _quiet_stdout() -> None:
+    """Point standard output at /dev/null, so the exit flush after a closed pipe says nothing."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _streams_tolerant() -> None:
+    """Print file names that are not UTF-8 (escaped) instead of failing on them."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
 def main(argv=None) -> int:
-    """Run ``shmp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    """Run ``shmp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code (see the module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     name = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only=name if name in COMMANDS else "")
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version (0) or a usage error (2), already printed
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     if args.command is None:
         parser.print_help()
         return 0
+    import signal
+
+    from shmp._runtime import PARENT_ENV, start_guardian
+    from shmp.data.io import MAX_PIXELS_ENV
+
+    _streams_tolerant()
+    saved_env = {k: os.environ.get(k) for k in (PARENT_ENV, MAX_PIXELS_ENV)}
+    os.environ[PARENT_ENV] = str(os.getpid())  # workers end with this process (shmp._runtime)
+    guardian = start_guardian()
+    normal_end = True
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.run(args) or 0)
+        rc = int(args.run(args) or 0)
+        sys.stdout.flush()
+        return rc
     except ShmpError as e:
         print(f"shmp {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except Terminated:
+        normal_end = False
+        print(f"shmp {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
+        normal_end = False
         print(f"shmp {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141
+    except MemoryError:
+        print(f"shmp {args.command}: error: out of memory (try --max-pixels, fewer --jobs, or smaller inputs)",
+              file=sys.stderr)
+        return 2
+    except OSError as e:  # e.g. a disk that filled up while writing results
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"shmp {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except BaseException:
+        normal_end = False
+        raise
+    finally:
+        if guardian is not None:  # after an interruption it cleans up once this process is gone
+            guardian.release(normal=normal_end)
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from shmp.cli.options import add_jobs, add_quiet
+from shmp.cli.options import add_jobs, add_quiet, resolve_jobs
 
 __all__ = ["add_arguments", "run"]
 
@@ -35,7 +35,8 @@ def run(args) -> int:
     from shmp.data.synthetic.generator import generate
 
     t0 = time.perf_counter()
-    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=args.jobs)
+    jobs = resolve_jobs(args.jobs, None, "shmp generate")
+    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs)
     if not args.no_sheets:
         from shmp.data.synthetic.sheets import write_sheets
 

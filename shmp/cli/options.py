@@ -1,19 +1,109 @@
-"""Options that several ``shmp`` commands share, spelled one way.
+"""Options that several ``shmp`` commands share, spelled and checked one way.
 
-``--jobs N`` (worker processes) and ``--quiet`` (no progress bar; also
-spelled ``--no-progress``) mean the same on every command.
+``--jobs N`` (worker processes), ``--quiet`` (no progress bar; also spelled
+``--no-progress``), ``--max-pixels N`` (the per-image pixel limit) and
+``--wait`` (queue behind another run writing the same output) mean the same
+on every command. Values are checked when the options are parsed, so a bad
+one ends the command with exit status 2 and a usage message, before any
+work.
 """
 
 from __future__ import annotations
 
-__all__ = ["add_jobs", "add_quiet"]
+import argparse
+import os
+import sys
+
+__all__ = ["add_jobs", "add_quiet", "add_max_pixels", "add_wait", "positive_int", "nonnegative_int",
+           "jobs_value", "resolve_jobs", "apply_max_pixels"]
+
+
+def positive_int(text) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def nonnegative_int(text) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        v = int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
+def jobs_value(text) -> int:
+    """argparse type of ``--jobs``: a positive integer, or -1 for every core."""
+    try:
+        v = int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1 or -1 (every core), got {text!r}") from None
+    if v == 0 or v < -1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 or -1 (every core), got {text!r}")
+    return v
+
+
+def _pixels(text) -> int:
+    try:
+        v = float(str(text).strip())
+    except ValueError:
+        v = float("nan")
+    if not v >= 1 or v != int(v) or v > 1e12:
+        raise argparse.ArgumentTypeError(f"must be a whole number of pixels >= 1 (e.g. 20000000 or 2e7), got {text!r}")
+    return int(v)
 
 
 def add_jobs(parser, help_text: str = "worker processes (default 1)") -> None:
-    """``--jobs N``: worker processes, default 1."""
-    parser.add_argument("--jobs", type=int, default=1, metavar="N", help=help_text)
+    """``--jobs N``: worker processes, default 1; -1 every core; more than the cores are capped."""
+    parser.add_argument("--jobs", type=jobs_value, default=1, metavar="N",
+                        help=f"{help_text}; -1: one per core; capped at the number of cores")
+
+
+def resolve_jobs(jobs: int, n_items: int | None = None, command: str = "shmp") -> int:
+    """``--jobs`` as a process count: -1 is every core; capped at the cores (with a note) and at ``n_items``."""
+    from shmp._runtime import available_cores
+
+    cores = available_cores()
+    n = cores if jobs == -1 else int(jobs)
+    if n > cores:
+        print(f"{command}: --jobs {n}: this machine has {cores} core(s); using {cores}", file=sys.stderr)
+        n = cores
+    if n_items is not None:
+        n = min(n, max(1, int(n_items)))
+    return max(1, n)
 
 
 def add_quiet(parser) -> None:
     """``--quiet`` / ``--no-progress``: no progress bar (``args.quiet``)."""
     parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true", help="no progress bar")
+
+
+def add_max_pixels(parser) -> None:
+    """``--max-pixels N``: refuse images with more pixels, read from their headers before decoding."""
+    from_env = os.environ.get("SHMP_MAX_PIXELS")
+    parser.add_argument("--max-pixels", type=_pixels, default=None, metavar="N",
+                        help="refuse images of more than N pixels, checked from the file header before decoding "
+                             f"(default {from_env or '20000000'}; also the SHMP_MAX_PIXELS environment variable)")
+
+
+def apply_max_pixels(args) -> None:
+    """Make ``--max-pixels`` the limit of this process and of its workers (``SHMP_MAX_PIXELS``)."""
+    if getattr(args, "max_pixels", None) is not None:
+        from shmp.data.io import MAX_PIXELS_ENV
+
+        os.environ[MAX_PIXELS_ENV] = str(int(args.max_pixels))
+
+
+def add_wait(parser) -> None:
+    """``--wait``: when another run holds the output's lock, wait for it instead of refusing."""
+    parser.add_argument("--wait", action="store_true",
+                        help="if another shmp run is writing to the same output, wait for it to end "
+                             "(default: refuse at once, exit status 2)")

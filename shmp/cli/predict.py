@@ -1,4 +1,4 @@
-"""``shmp predict``: batch inference over RGB-D frames.
+"""``shmp predict``: batch inference over RGB-D frames, safe to leave running.
 
 ``shmp predict --model MODEL --input PATH... --out DIR`` labels RGB-D frames.
 Accepted inputs are UMD dataset folders, plain folders of RGB-D pairs and
@@ -6,35 +6,70 @@ single RGB files (:mod:`shmp.data.discover` has the namings).
 Intrinsics: ``--intrinsics fx,fy,cx,cy`` or a JSON file with those keys
 (0-based principal point); default the Primesense constants (f = 570.3 px,
 principal point at the image centre for sizes other than 640x480), or a
-dataset's ``intrinsics.json`` when the input folder has one.
+dataset's ``intrinsics.json`` when the input folder has one. Intrinsics no
+camera has (``fx = 1e-300``, ``cx = -1e9``) are refused.
 
-For each frame it writes ``<stem>_label.png``, ``<stem>_overlay.png``,
-``<stem>_proba.npz``, ``<stem>.ply`` and ``<stem>_parts.json`` into the output
-folder (:mod:`shmp.outputs`), each atomically. Frames whose five outputs
-already exist are skipped unless ``--overwrite``. Frames run in parallel
-(joblib, loky, ``--jobs``). A bad input never stops the run: it is reported,
-and at the end the list of failures is printed and written to
-``errors.json`` (always written; ``[]`` when all went well) and
-``failures.txt`` (one ``input<TAB>reason`` line each, written only when
-something failed).
+Outputs. Each frame has an output name that depends on its RGB file alone
+(:func:`shmp.data.discover.output_name`: the stem and a hash of the file's
+absolute path, e.g. ``mug_01_00000001-3fa2b1c94e``), so no two inputs share
+outputs and a frame keeps its name in any batch. For a frame ``<name>`` the
+output folder gets ``<name>_label.png``, ``<name>_overlay.png``,
+``<name>_proba.npz``, ``<name>.ply`` and ``<name>_parts.json``
+(:mod:`shmp.outputs`), each written atomically (temporary file + rename),
+then ``<name>_record.json``: the model's content hash, the SHA-256 of the
+input files as they were decoded, the settings (intrinsics, probability
+dtype, shmp version) and the SHA-256 of each output
+(:mod:`shmp.outputs.batch`).
 
-Exit status: 0 when every input was labelled (or skipped as done), 1 when at
-least one input failed, 2 (from :func:`shmp.cli.main`) when nothing could run
-at all (unreadable model file, no inputs found).
+Reruns. A frame is skipped as up to date only when its record matches what
+this run would write (same model, same input bytes, same settings) and every
+output file matches its hash; a new model, new intrinsics, a changed input,
+or a missing or damaged output redoes it. ``--overwrite`` redoes every frame.
+
+Safety. ``--out`` is checked (a folder, created, writable) before any work,
+and locked: a second ``shmp`` run into the same folder refuses at once
+naming the pid holding it (exit status 2), or waits with ``--wait``. The
+temporary ``.part`` files of a killed run are removed under the lock. Each
+image's pixel count is read from its header before decoding and refused
+above ``--max-pixels`` (default 20 megapixels). A truncated JPEG (also one
+with an end-of-image marker appended), an all-zero depth image and the
+other bad inputs of :mod:`shmp.data.io` are refused with a named reason; a
+bad input never stops the run. Frames run in worker processes with
+``--jobs N`` (capped at the cores); the workers end with the command
+whatever ends it (SIGTERM, SIGKILL, Ctrl-C), and a worker that dies (e.g.
+killed for memory) fails only its frame.
+
+Reports, written at the end of every run, also an interrupted one, and every
+minute while it runs: ``summary.json`` (the model, the counts, and per input
+its output name, status ``labelled`` / ``up to date`` / ``failed`` /
+``not run`` and error), ``errors.json`` (the failures; ``[]`` when none) and
+``failures.txt`` (one ``input<TAB>reason`` line each; removed when nothing
+failed). They describe the latest run. Each is written on its own; one that
+cannot be written (disk full) is named on stderr, where the failure list
+is printed too.
+
+Exit status: 0 when every input was labelled or up to date; 1 when some
+failed and others were done (or a report could not be written); 2 when
+nothing usable came out: a bad option, model file or ``--out``, no inputs
+found, the lock held, or every input failed; 130 / 143 when interrupted by
+SIGINT / SIGTERM (after writing the reports).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import add_jobs, add_quiet
+from shmp.cli.options import add_jobs, add_max_pixels, add_quiet, add_wait, apply_max_pixels, resolve_jobs
 from shmp.errors import ConfigError, DataError, ShmpError
 
-__all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one"]
+__all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one", "OUTPUT_KINDS"]
+
+#: Output kinds of a frame, in the order they are written (the record comes after them).
+OUTPUT_KINDS = ("proba", "ply", "parts", "overlay", "label")
+_REPORT_EVERY_S = 60.0
 
 
 def add_arguments(parser) -> None:
@@ -44,13 +79,16 @@ def add_arguments(parser) -> None:
                              "trained on the synthetic demo data)")
     parser.add_argument("--input", required=True, nargs="+", metavar="PATH",
                         help="UMD dataset folders, folders of RGB-D pairs, or RGB files")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (locked while this runs)")
     parser.add_argument("--intrinsics", default=None, metavar="JSON|fx,fy,cx,cy",
                         help="camera intrinsics (0-based principal point); default Primesense")
     add_jobs(parser, "parallel processes (default 1)")
-    parser.add_argument("--overwrite", action="store_true", help="redo frames whose outputs exist")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="redo every frame (default: skip frames whose record and outputs are current)")
     parser.add_argument("--proba-dtype", default="float16", choices=("float16", "float32"),
                         help="dtype of the stored probabilities (default float16)")
+    add_max_pixels(parser)
+    add_wait(parser)
     add_quiet(parser)
 
 
@@ -60,34 +98,69 @@ def parse_intrinsics(text):
     Raises
     ------
     ConfigError
-        For a malformed value; :class:`~shmp.errors.DataError` for a bad JSON file.
+        For a malformed or implausible value (:meth:`~shmp.data.Intrinsics.check`),
+        an empty one, or a path that is not a file;
+        :class:`~shmp.errors.DataError` for a bad JSON file.
     """
     from shmp.data import Intrinsics
 
     if text is None:
         return None
+    if not str(text).strip():
+        raise ConfigError("--intrinsics is empty; give fx,fy,cx,cy or a JSON file")
     parts = [t.strip() for t in str(text).split(",")]
     if len(parts) == 4:
         try:
-            return Intrinsics(*(float(t) for t in parts))
-        except ValueError as e:
+            return Intrinsics(*(float(t) for t in parts)).check()
+        except ValueError as e:  # ConfigError is a ValueError too
             raise ConfigError(f"--intrinsics {text!r}: {e}") from None
     p = Path(text)
+    if p.is_dir():
+        raise ConfigError(f"--intrinsics {text!r} is a folder; give fx,fy,cx,cy or a JSON file")
     if not p.exists():
         raise ConfigError(f"--intrinsics must be fx,fy,cx,cy or an existing JSON file, got {text!r}")
     return Intrinsics.from_json(p)
 
 
-def output_paths(out_dir, stem) -> dict:
-    """The five output files of frame ``stem`` in ``out_dir``, by kind."""
+def output_paths(out_dir, name) -> dict:
+    """The five output files and the record of frame ``name`` in ``out_dir``, by kind."""
     from shmp.outputs import OUTPUT_SUFFIXES
+    from shmp.outputs.batch import RECORD_SUFFIX
 
     out_dir = Path(out_dir)
-    return {k: out_dir / f"{stem}{s}" for k, s in OUTPUT_SUFFIXES.items()}
+    paths = {k: out_dir / f"{name}{s}" for k, s in OUTPUT_SUFFIXES.items()}
+    paths["record"] = out_dir / f"{name}{RECORD_SUFFIX}"
+    return paths
+
+
+def _intrinsics_for(item, intrinsics, cache=None):
+    """``(Intrinsics or None, setting)``: what frame ``item`` is read with, and how its record names it."""
+    from shmp.data.discover import intrinsics_file
+    from shmp.data.frame import Intrinsics
+
+    if intrinsics is not None:
+        return intrinsics, {"source": "--intrinsics", **intrinsics.to_dict()}
+    f = intrinsics_file(item)
+    if f is None:
+        return None, {"source": "primesense default"}
+    key = str(f)
+    if cache is not None and key in cache:
+        k = cache[key]
+    else:
+        k = Intrinsics.from_json(f)
+        if cache is not None:
+            cache[key] = k
+    return k, {"source": str(f.resolve()), **k.to_dict()}
+
+
+def _settings(intr_setting, proba_dtype) -> dict:
+    from shmp import __version__
+
+    return {"intrinsics": intr_setting, "proba_dtype": str(proba_dtype), "shmp_version": __version__}
 
 
 def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") -> dict:
-    """Label one frame and write its five outputs; return their paths.
+    """Label one frame and write its five outputs (not its record).
 
     Parameters
     ----------
@@ -99,45 +172,72 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") ->
         Default: the input folder's ``intrinsics.json``, else Primesense.
     proba_dtype : {"float16", "float32"}
 
+    Returns
+    -------
+    dict
+        ``inputs`` (per input kind its path and the SHA-256 of the bytes
+        decoded), ``settings`` and ``outputs`` (per kind its file name and
+        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`.
+
     Raises
     ------
     FrameError, ShmpError
-        When the input cannot be read or processed.
+        When the input cannot be read or processed, or an output cannot be
+        written.
     """
     import numpy as np
 
+    from shmp._runtime import parent_gone
     from shmp.data import read_frame
-    from shmp.data.discover import folder_intrinsics
     from shmp.outputs import write_label_png, write_overlay_png, write_parts_json, write_ply, write_proba_npz
+    from shmp.outputs.batch import file_sha256
 
     if item.error is not None:
         raise DataError(item.rgb, item.error)
-    intr = intrinsics if intrinsics is not None else folder_intrinsics(item)
-    frame = read_frame(item.rgb, item.depth, intrinsics=intr, load_labels=False)
+    intr, intr_setting = _intrinsics_for(item, intrinsics)
+    digests: dict = {}
+    frame = read_frame(item.rgb, item.depth, intrinsics=intr, load_labels=False, digests=digests)
     pred = model.predict_frame(frame)
     parts = model.predict_parts(frame, prediction=pred)
-    paths = output_paths(out_dir, item.stem)
-    write_proba_npz(paths["proba"], pred.proba, dtype=np.dtype(proba_dtype))
-    write_ply(paths["ply"], pred.points, frame.rgb, pred.labels)
+    if parent_gone():  # an orphaned worker writes nothing
+        raise ShmpError("the shmp command that started this worker is gone")
+    paths = output_paths(out_dir, item.name)
     i = frame.intrinsics
-    write_parts_json(paths["parts"], parts, {
-        "input": str(item.rgb), "depth": str(item.depth), "stem": item.stem,
-        "image_size": [int(frame.shape[1]), int(frame.shape[0])],
-        "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
-        "crf_weight": float(model.crf_weight_) if model.crf else 0.0,
-    })
-    write_overlay_png(paths["overlay"], frame.rgb, pred.labels)
-    # the label PNG last: its presence marks a finished frame (with the others)
-    write_label_png(paths["label"], pred.labels)
-    return {k: str(v) for k, v in paths.items()}
+    writers = {
+        "proba": lambda p: write_proba_npz(p, pred.proba, dtype=np.dtype(proba_dtype)),
+        "ply": lambda p: write_ply(p, pred.points, frame.rgb, pred.labels),
+        "parts": lambda p: write_parts_json(p, parts, {
+            "input": str(item.rgb), "depth": str(item.depth), "stem": item.stem, "name": item.name,
+            "image_size": [int(frame.shape[1]), int(frame.shape[0])],
+            "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
+            "crf_weight": float(model.crf_weight_) if model.crf else 0.0,
+        }),
+        "overlay": lambda p: write_overlay_png(p, frame.rgb, pred.labels),
+        "label": lambda p: write_label_png(p, pred.labels),
+    }
+    outputs = {}
+    for kind in OUTPUT_KINDS:
+        writers[kind](paths[kind])
+        outputs[kind] = {"file": paths[kind].name, "sha256": file_sha256(paths[kind])}
+    inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
+              "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
+    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype), "outputs": outputs}
 
 
 _MODEL_CACHE: dict = {}
 
 
-def _get_model(model_path: str):
-    """The model of ``model_path``, loaded once per process (and again when the file changes)."""
-    key = (model_path, os.path.getmtime(model_path))
+def _get_model(model_path: str, sha256: str | None = None):
+    """The model of ``model_path``, loaded once per process (again when the file changes).
+
+    Raises
+    ------
+    ModelFileError
+        When the file is bad, or its content hash is not ``sha256``.
+    """
+    from shmp.errors import ModelFileError
+
+    key = (model_path, os.path.getmtime(model_path), os.path.getsize(model_path))
     m = _MODEL_CACHE.get(key)
     if m is None:
         from shmp.model import SHMP
@@ -146,90 +246,223 @@ def _get_model(model_path: str):
         m = SHMP.load(model_path)
         m.progress = False
         _MODEL_CACHE[key] = m
+    if sha256 is not None and m.model_meta_.get("content_sha256") != sha256:
+        raise ModelFileError(model_path, "the model file changed while this batch ran; rerun shmp predict")
     return m
 
 
-def _task(model_path, item, out_dir, intrinsics, proba_dtype):
-    """One frame, in this process or a worker: ``(item, error or None, seconds)``."""
+def _task(model_path, model_sha, item, out_dir, intrinsics, proba_dtype):
+    """One frame, in this process or a worker: what :func:`predict_one` returns, plus ``seconds``."""
     t0 = time.perf_counter()
     try:
-        predict_one(_get_model(model_path), item, out_dir, intrinsics, proba_dtype)
-        return item, None, time.perf_counter() - t0
+        out = predict_one(_get_model(model_path, model_sha), item, out_dir, intrinsics, proba_dtype)
+    except MemoryError:
+        raise ShmpError(f"{item.rgb}: out of memory (try a lower --max-pixels or fewer --jobs)") from None
+    out["seconds"] = round(time.perf_counter() - t0, 3)
+    return out
+
+
+class _Batch:
+    """The state of one run: each input's status, and the reports made of it."""
+
+    def __init__(self, out_dir: Path, items, model_path: str, model_sha: str):
+        self.out_dir = out_dir
+        self.items = list(items)
+        self.status = {i: "not run" for i in range(len(self.items))}
+        self.errors: dict = {}
+        self.model = {"path": model_path, "sha256": model_sha}
+        self.started = time.time()
+        self.state = "running"
+        self.report_problems: list = []
+
+    def set(self, i: int, status: str, error: str | None = None) -> None:
+        self.status[i] = status
+        if error is not None:
+            self.errors[i] = error
+
+    def count(self, status: str) -> int:
+        return sum(1 for s in self.status.values() if s == status)
+
+    def failures(self) -> list:
+        return [{"input": str(self.items[i].rgb), "stem": self.items[i].stem, "name": self.items[i].name,
+                 "error": self.errors[i]}
+                for i in sorted(self.errors, key=lambda i: str(self.items[i].rgb)) if self.status[i] == "failed"]
+
+    def summary(self) -> dict:
+        frames = []
+        for i, it in enumerate(self.items):
+            frames.append({"input": str(it.rgb), "depth": None if it.depth is None else str(it.depth),
+                           "name": it.name, "status": self.status[i], "error": self.errors.get(i)})
+        return {"command": "shmp predict", "state": self.state, "model": self.model,
+                "started": _iso(self.started), "updated": _iso(time.time()),
+                "seconds": round(time.time() - self.started, 1),
+                "counts": {s: self.count(s) for s in ("labelled", "up to date", "failed", "not run")},
+                "frames": frames}
+
+    def write(self) -> list:
+        from shmp.outputs.batch import write_reports
+
+        self.report_problems = write_reports(self.out_dir, self.summary(), self.failures())
+        return self.report_problems
+
+
+def _iso(t: float) -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t))
+
+
+def _plan(batch: _Batch, intrinsics, proba_dtype, overwrite: bool) -> list:
+    """Mark bad and up-to-date inputs; the indices of the frames to compute."""
+    from shmp.outputs.batch import file_sha256, read_record, record_problem
+
+    names: dict = {}
+    cache: dict = {}
+    todo = []
+    for i, it in enumerate(batch.items):
+        if it.error is not None:
+            batch.set(i, "failed", f"{it.rgb}: {it.error}")
+            continue
+        if it.name in names:  # two paths of one file are merged by discovery; this is a hash collision
+            batch.set(i, "failed", f"{it.rgb}: output name {it.name} is already taken by "
+                                   f"{batch.items[names[it.name]].rgb}; rename one of them")
+            continue
+        names[it.name] = i
+        if overwrite:
+            todo.append(i)
+            continue
+        paths = output_paths(batch.out_dir, it.name)
+        record = read_record(paths["record"])
+        if record is None:
+            todo.append(i)
+            continue
+        try:
+            _, setting = _intrinsics_for(it, intrinsics, cache)
+        except ShmpError:
+            todo.append(i)  # the frame reports it
+            continue
+        expected = {"model": {"sha256": batch.model["sha256"]},
+                    "inputs": {"rgb": {"path": str(it.rgb.resolve()), "sha256": file_sha256(it.rgb)},
+                               "depth": {"path": str(Path(it.depth).resolve()), "sha256": file_sha256(it.depth)}},
+                    "settings": _settings(setting, proba_dtype)}
+        if record_problem(record, expected, batch.out_dir, OUTPUT_KINDS) is None:
+            batch.set(i, "up to date")
+        else:
+            todo.append(i)
+    return todo
+
+
+def _finish_frame(batch: _Batch, i: int, out: dict) -> None:
+    """Write frame ``i``'s record (last: it marks the frame done) and mark it labelled."""
+    from shmp.outputs.batch import frame_record, write_json
+
+    it = batch.items[i]
+    rec = frame_record(it.name, {"sha256": batch.model["sha256"]}, out["inputs"], out["settings"], out["outputs"],
+                       model_path=batch.model["path"], seconds=out.get("seconds"), written=_iso(time.time()))
+    try:
+        write_json(output_paths(batch.out_dir, it.name)["record"], rec)
     except ShmpError as e:
-        return item, str(e), time.perf_counter() - t0
-    except Exception as e:  # noqa: BLE001 - a bad input must never stop the batch
-        return item, f"{item.rgb}: {type(e).__name__}: {e}", time.perf_counter() - t0
+        batch.set(i, "failed", str(e))
+        return
+    batch.set(i, "labelled")
 
 
-def _write_failures(out_dir: Path, failures) -> list[dict]:
-    """``errors.json`` (always) and ``failures.txt`` (when something failed); the error records."""
-    from shmp.data.io import atomic_write_bytes
+def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None:
+    from tqdm.auto import tqdm
 
-    errors = [{"input": str(it.rgb), "stem": it.stem, "error": msg} for it, msg in failures]
-    atomic_write_bytes(out_dir / "errors.json", (json.dumps(errors, indent=1) + "\n").encode("utf-8"))
-    fail_txt = out_dir / "failures.txt"
-    if failures:
-        atomic_write_bytes(fail_txt, "".join(f"{e['input']}\t{e['error']}\n" for e in errors).encode("utf-8"))
-    elif fail_txt.exists():
-        fail_txt.unlink()
-    return errors
+    sha = batch.model["sha256"]
+    bar = tqdm(total=len(todo), desc="shmp predict", unit="frame", disable=args.quiet)
+    last_report = time.monotonic()
+
+    def done(i, ok, value):
+        nonlocal last_report
+        if ok:
+            _finish_frame(batch, i, value)
+        else:
+            it = batch.items[i]
+            msg = value if str(it.rgb) in value else f"{it.rgb}: {value}"
+            batch.set(i, "failed", msg)
+            tqdm.write(f"shmp predict: failed {msg}", file=sys.stderr)
+        bar.update(1)
+        if time.monotonic() - last_report > _REPORT_EVERY_S:
+            batch.write()
+            last_report = time.monotonic()
+
+    try:
+        if jobs == 1:
+            for i in todo:
+                it = batch.items[i]
+                try:
+                    value, ok = _task(model_path, sha, it, batch.out_dir, intrinsics, args.proba_dtype), True
+                except ShmpError as e:
+                    value, ok = str(e), False
+                except Exception as e:  # noqa: BLE001 - a bad input must never stop the batch
+                    value, ok = f"{type(e).__name__}: {e}", False
+                done(i, ok, value)
+        else:
+            from shmp._parallel import WorkerPool
+
+            tasks = [(model_path, sha, batch.items[i], batch.out_dir, intrinsics, args.proba_dtype) for i in todo]
+            with WorkerPool(_task, jobs) as pool:
+                for k, ok, value in pool.imap_unordered(tasks):
+                    done(todo[k], ok, value)
+    finally:
+        bar.close()
 
 
 def run(args) -> int:
-    """Batch inference; see the module docstring for inputs, outputs and exit codes."""
-    from tqdm.auto import tqdm
-
+    """Batch inference; see the module docstring for inputs, outputs, reruns and exit codes."""
     from shmp.data.discover import discover_inputs
-    from shmp.model import SHMP, default_model_path
+    from shmp.model import default_model_path
+    from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
 
+    apply_max_pixels(args)
     if args.model is None:
         args.model = str(default_model_path())
-    if not Path(args.model).is_file():
-        SHMP.load(args.model)  # raises ModelFileError naming the file (exit 2 via the CLI)
     model_path = str(Path(args.model).resolve())
-    _get_model(model_path)  # refuse a bad model file up front; reused in-process with --jobs 1
-    intrinsics = parse_intrinsics(args.intrinsics)
-    jobs = int(args.jobs)
-    if jobs == 0:
-        raise ConfigError("--jobs must be non-zero")
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    items = discover_inputs(args.input, exclude=out_dir)
-    if not items:
-        raise DataError(None, f"no RGB images found in {' '.join(map(str, args.input))}")
-    todo, skipped, failures = [], 0, []
-    for it in items:
-        if it.error is not None:
-            failures.append((it, f"{it.rgb}: {it.error}"))
-            continue
-        if not args.overwrite and all(p.exists() for p in output_paths(out_dir, it.stem).values()):
-            skipped += 1
-            continue
-        todo.append(it)
-    done = 0
-    t0 = time.perf_counter()
-    if todo:
-        if jobs == 1 or len(todo) == 1:
-            results = (_task(model_path, it, out_dir, intrinsics, args.proba_dtype) for it in todo)
-        else:
-            from joblib import Parallel, delayed
+    model = _get_model(model_path) if Path(model_path).is_file() else None
+    if model is None:
+        from shmp.model import SHMP
 
-            results = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
-                delayed(_task)(model_path, it, out_dir, intrinsics, args.proba_dtype) for it in todo)
-        for item, err, _ in tqdm(results, total=len(todo), desc="shmp predict", unit="frame", disable=args.quiet):
-            if err is None:
-                done += 1
-            else:
-                failures.append((item, err))
-                tqdm.write(f"shmp predict: skipped {item.rgb}: {err}", file=sys.stderr)
-    failures.sort(key=lambda f: str(f[0].rgb))
-    errors = _write_failures(out_dir, failures)
-    dt = time.perf_counter() - t0
-    print(f"shmp predict: {done} labelled, {skipped} already done, {len(failures)} failed "
-          f"({dt:.1f} s) -> {out_dir}", file=sys.stderr)
+        SHMP.load(args.model)  # raises ModelFileError naming the file (exit 2)
+    model_sha = model.model_meta_["content_sha256"]
+    intrinsics = parse_intrinsics(args.intrinsics)
+    out_dir = prepare_output_dir(args.out)
+    t0 = time.perf_counter()
+    with OutputLock(out_dir, wait=args.wait, command="shmp predict"):
+        removed = remove_stale_parts(out_dir)
+        if removed:
+            print(f"shmp predict: removed {len(removed)} temporary file(s) of an earlier, killed run", file=sys.stderr)
+        items = discover_inputs(args.input, exclude=out_dir)
+        batch = _Batch(out_dir, items, model_path, model_sha)
+        try:
+            if not items:
+                raise DataError(None, f"no RGB images found in {' '.join(map(str, args.input))}")
+            todo = _plan(batch, intrinsics, args.proba_dtype, args.overwrite)
+            if todo:
+                _run_frames(batch, todo, args, model_path, intrinsics,
+                            resolve_jobs(args.jobs, len(todo), "shmp predict"))
+            batch.state = "complete"
+        except BaseException as e:
+            batch.state = "interrupted" if isinstance(e, KeyboardInterrupt) else f"stopped: {e}"
+            raise
+        finally:
+            problems = batch.write()
+            _print_report(batch, problems, time.perf_counter() - t0)
+    n_ok = batch.count("labelled") + batch.count("up to date")
+    if batch.count("failed") == 0 and not problems:
+        return 0
+    return 1 if n_ok else 2
+
+
+def _print_report(batch: _Batch, problems, seconds: float) -> None:
+    c = {s: batch.count(s) for s in ("labelled", "up to date", "failed", "not run")}
+    not_run = f", {c['not run']} not run" if c["not run"] else ""
+    print(f"shmp predict: {c['labelled']} labelled, {c['up to date']} already done, {c['failed']} failed"
+          f"{not_run} ({seconds:.1f} s) -> {batch.out_dir}", file=sys.stderr)
+    failures = batch.failures()
     if failures:
         print("shmp predict: failed inputs:", file=sys.stderr)
-        for e in errors:
-            print(f"  {e['input']}: {e['error']}", file=sys.stderr)
-        return 1
-    return 0
+        for f in failures:
+            print(f"  {f['error'] if f['error'].startswith(f['input']) else f['input'] + ': ' + f['error']}",
+                  file=sys.stderr)
+    for p in problems:
+        print(f"shmp predict: could not write the report {p}", file=sys.stderr)

@@ -12,6 +12,24 @@ once per ``--data`` in the same order, multiplies the SVM weight of every
 superpixel of that dataset's frames; ``--augment N`` adds N augmented copies
 (:mod:`shmp.data.augment`) of every training frame of each real dataset.
 The model file's data manifest lists the datasets with their weights.
+
+Before any training, ``--out`` is checked (not a folder; its folder created
+and writable) and locked (``.<file>.lock`` beside it: one ``shmp train`` per
+model file; ``--wait`` queues behind another), and every training frame is
+read once: a frame that cannot be read (corrupt or truncated file, all-zero
+depth, implausible intrinsics, bad labels, above ``--max-pixels``) is
+reported on stderr and skipped, and listed in the model's data manifest
+(``skipped_frames``). More than ``--max-bad-frames`` bad frames (default:
+10% of the training frames, at least 1) stop the command before it trains.
+Training frames whose labels are all background are refused: there would be
+nothing to learn; when every superpixel's majority label is one class (the
+parts are smaller than the superpixels) the model is written with a warning
+on stderr.
+
+Exit status: 0 when the model was written from every training frame; 1
+when it was written but some frames were skipped; 2 when nothing was
+written: a bad option, dataset or ``--out``, too many bad frames, only
+background labels.
 """
 
 from __future__ import annotations
@@ -21,10 +39,11 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import add_jobs, add_quiet
-from shmp.errors import ConfigError, DataError
+from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_wait, apply_max_pixels, nonnegative_int,
+                              positive_int, resolve_jobs)
+from shmp.errors import ConfigError, DataError, ShmpError
 
-__all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames"]
+__all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
 
 
 def add_arguments(parser) -> None:
@@ -54,15 +73,20 @@ def add_arguments(parser) -> None:
                         help="HMP architecture preset (default: demo)")
     parser.add_argument("--patches", type=int, default=None, metavar="N",
                         help="layer-1 patches per feature kind for dictionary learning (default: the preset's)")
-    parser.add_argument("--n-segments", type=int, default=300,
+    parser.add_argument("--n-segments", type=positive_int, default=300,
                         help="superpixels of a 640x480 frame (default 300); frames of other sizes get superpixels "
                              "of the same size in pixels")
     parser.add_argument("--segments-per-frame", action="store_true",
                         help="give every frame --n-segments superpixels, whatever its size")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     add_jobs(parser, "processes for feature extraction (default 1)")
-    parser.add_argument("--max-frames-per-tool", type=int, default=None, metavar="N",
-                        help="use at most N frames of each training tool")
+    parser.add_argument("--max-frames-per-tool", type=positive_int, default=None, metavar="N",
+                        help="use at most N frames (N >= 1) of each training tool")
+    parser.add_argument("--max-bad-frames", type=nonnegative_int, default=None, metavar="N",
+                        help="skip at most N training frames that cannot be read (each is reported); more stop "
+                             "the command before training (default: 10%% of the training frames, at least 1)")
+    add_max_pixels(parser)
+    add_wait(parser)
     add_quiet(parser)
 
 
@@ -92,15 +116,18 @@ def training_frames(args):
     ------
     ConfigError
         Naming the option: ``--data-weight`` (count or value), ``--augment``,
-        ``--split`` or ``--seed``.
+        ``--split``, ``--seed`` or ``--n-segments``.
     DataError
         A ``--data`` folder with no labelled frame on the training side.
     """
     from shmp.data import MultiDataset, UMDDataset
     from shmp.data.multi import check_augment, check_weights
+    from shmp.model.file import MAX_SEGMENTS
 
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    if not 1 <= args.n_segments <= MAX_SEGMENTS:
+        raise ConfigError(f"--n-segments must lie in 1..{MAX_SEGMENTS}, got {args.n_segments}")
     balanced = args.data_weight == ["balanced"]
     if balanced:
         args.data_weight = None
@@ -126,32 +153,118 @@ def training_frames(args):
     return train.balanced() if balanced else train
 
 
+def check_training_frames(train, max_bad=None, progress: bool = False):
+    """Read every training frame once; drop the bad ones, refuse too many or only background.
+
+    Parameters
+    ----------
+    train : MultiDataset
+        From :func:`training_frames`.
+    max_bad : int, optional
+        How many bad frames may be skipped (default 10% of the frames, at
+        least 1).
+    progress : bool
+
+    Returns
+    -------
+    train : MultiDataset
+        The same frames without the bad ones (weights, copies and seed kept).
+    bad : list of (stem, reason)
+
+    Raises
+    ------
+    DataError
+        More bad frames than ``max_bad``, no good frame left in a dataset,
+        or no affordance pixel in any good frame.
+    """
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    from shmp.data import MultiDataset
+
+    n = sum(len(ds) for ds in train.datasets)
+    limit = max(1, n // 10) if max_bad is None else int(max_bad)
+    bad, kept, labelled = [], [], 0
+    bar = tqdm(total=n, desc="check training frames", unit="frame", disable=not progress)
+    for ds in train.datasets:
+        good = []
+        for rec in ds.records:
+            try:
+                frame = ds.load_labelled(rec)
+            except ShmpError as e:
+                reason = str(e)
+            except MemoryError:
+                reason = f"{rec.path('rgb')}: out of memory (try a lower --max-pixels)"
+            else:
+                good.append(rec)
+                labelled += int(np.count_nonzero(frame.labels))
+                bar.update(1)
+                continue
+            bar.update(1)
+            bad.append((rec.stem, reason))
+            print(f"shmp train: skipped bad frame {rec.stem}: {reason}", file=sys.stderr)
+            if len(bad) > limit:
+                bar.close()
+                raise DataError(ds.given_root, f"more than {limit} of the {n} training frames are bad "
+                                               "(--max-bad-frames); nothing trained")
+        if not good:
+            bar.close()
+            raise DataError(ds.given_root, "no training frame of this dataset can be read; nothing trained")
+        kept.append(ds.with_records(good))
+    bar.close()
+    if labelled == 0:
+        raise DataError(None, f"every pixel of the {n - len(bad)} training frame(s) is labelled background: "
+                              "no affordance to learn; nothing trained")
+    if not bad:
+        return train, bad
+    return MultiDataset(kept, train.weights, augment=train.augment, seed=train.seed,
+                        augmentation=train.augmentation), bad
+
+
 def run(args) -> int:
-    """Train on the training side of ``args.split`` and save the model."""
+    """Train on the training side of ``args.split`` and save the model (exit status: module docstring)."""
     from shmp.features import FEATURE_SETS, resolve_features
     from shmp.model import SHMP
+    from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
 
+    apply_max_pixels(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
-    train = training_frames(args)
-    model = SHMP(features=args.features if args.features in FEATURE_SETS else list(features),
-                 crf=not args.no_crf, crf_weight=crf_weight, hmp_preset=args.preset, hmp_patches=args.patches,
-                 n_segments=int(args.n_segments), segment_reference=None if args.segments_per_frame else (480, 640),
-                 n_jobs=int(args.jobs), progress=not args.quiet,
-                 random_state=int(args.seed))
-    t0 = time.perf_counter()
-    print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
-          f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)
-    if len(args.data) > 1 or any(w != 1 for w in train.weights) or any(train.augment):
-        for path, ds, w, k in zip(args.data, train.datasets, train.weights, train.augment):
-            copies = f", {k} augmented copies each" if k else ""
-            print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",
+    out = check_output_file(args.out)
+    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
+        remove_stale_parts(out.parent, prefix=f"{out.name}.")
+        train = training_frames(args)
+        train, bad = check_training_frames(train, args.max_bad_frames, progress=not args.quiet)
+        model = SHMP(features=args.features if args.features in FEATURE_SETS else list(features),
+                     crf=not args.no_crf, crf_weight=crf_weight, hmp_preset=args.preset, hmp_patches=args.patches,
+                     n_segments=int(args.n_segments),
+                     segment_reference=None if args.segments_per_frame else (480, 640),
+                     n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
+                     random_state=int(args.seed))
+        t0 = time.perf_counter()
+        print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
+              f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)
+        if len(args.data) > 1 or args.data_weight is not None or any(train.augment):
+            for path, ds, w, k in zip(args.data, train.datasets, train.weights, train.augment):
+                copies = f", {k} augmented copies each" if k else ""
+                print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",
+                      file=sys.stderr)
+        extra = {"split": args.split}
+        if len(args.data) == 1:
+            extra["data_root"] = Path(args.data[0]).resolve().name
+        if bad:
+            extra["skipped_frames"] = [{"frame": s, "reason": r} for s, r in bad]
+        model.fit(train, frame_weight=train.frame_weight, manifest=extra)
+        if len(model.classifier_.classes_) < 2:
+            print("shmp train: warning: the majority label of every training superpixel is "
+                  f"{model.classifier_.classes_.tolist()}: the model gives every superpixel that label "
+                  "(superpixels too large for the labelled parts? try --segments-per-frame or more --n-segments)",
                   file=sys.stderr)
-    extra = {"split": args.split}
-    if len(args.data) == 1:
-        extra["data_root"] = Path(args.data[0]).resolve().name
-    model.fit(train, frame_weight=train.frame_weight, manifest=extra)
-    digest = model.save(args.out)
-    print(f"shmp train: wrote {args.out} (sha256 {digest[:16]}...) in {time.perf_counter() - t0:.1f} s; "
+        digest = model.save(out)
+    print(f"shmp train: wrote {out} (sha256 {digest[:16]}...) in {time.perf_counter() - t0:.1f} s; "
           f"CRF weight {model.crf_weight_:g}", file=sys.stderr)
+    if bad:
+        print(f"shmp train: {len(bad)} bad frame(s) skipped (listed above and in the model's data manifest)",
+              file=sys.stderr)
+        return 1
     return 0

@@ -96,20 +96,81 @@ class Intrinsics:
         """Intrinsics of the crop whose top-left pixel is (x0, y0)."""
         return Intrinsics(self.fx, self.fy, self.cx - x0, self.cy - y0)
 
+    def check(self, width: int | None = None, height: int | None = None, where=None) -> "Intrinsics":
+        """Refuse intrinsics no camera has; return ``self``.
+
+        Without a size: focal lengths in ``[1e-3, 1e7]`` px and a principal
+        point within ``1e7`` px of the origin. With the frame's ``width`` and
+        ``height`` (``S`` the larger): focal lengths in ``[0.01 S, 1000 S]``,
+        ``fx / fy`` in ``[0.1, 10]``, and the principal point at most two
+        frame sizes outside the frame (``-2 W <= cx <= 3 W``, likewise
+        ``cy``), which a crop of a larger frame keeps.
+
+        Parameters
+        ----------
+        width, height : int, optional
+            The frame's size in pixels.
+        where : path-like, optional
+            The file the frame came from, named in the error.
+
+        Raises
+        ------
+        ConfigError
+            Without ``where``; :class:`~shmp.errors.FrameError` naming
+            ``where`` otherwise.
+        """
+        desc = f"intrinsics fx={self.fx:g} fy={self.fy:g} cx={self.cx:g} cy={self.cy:g}"
+        problem = None
+        if not (1e-3 <= self.fx <= 1e7 and 1e-3 <= self.fy <= 1e7):
+            problem = "focal lengths must lie in 1e-3 .. 1e7 pixels"
+        elif not (abs(self.cx) <= 1e7 and abs(self.cy) <= 1e7):
+            problem = "the principal point is more than 1e7 pixels away"
+        elif width is not None and height is not None:
+            w, h = int(width), int(height)
+            size = max(w, h, 1)
+            if not (0.01 * size <= min(self.fx, self.fy) and max(self.fx, self.fy) <= 1000 * size):
+                problem = f"focal lengths must lie in 0.01 .. 1000 times the frame size ({size} px)"
+            elif not 0.1 <= self.fx / self.fy <= 10:
+                problem = "fx / fy must lie in 0.1 .. 10"
+            elif not (-2 * w <= self.cx <= 3 * w and -2 * h <= self.cy <= 3 * h):
+                problem = "the principal point lies more than two frame sizes outside the frame"
+            if problem is not None:
+                problem += f" for a {w}x{h} frame"
+        if problem is None:
+            return self
+        if where is None:
+            raise ConfigError(f"implausible {desc}: {problem}")
+        raise FrameError(where, f"implausible {desc}: {problem}")
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_json(cls, path) -> "Intrinsics":
-        """Read ``{"fx":..,"fy":..,"cx":..,"cy":..}`` (0-based principal point)."""
+        """Read ``{"fx":..,"fy":..,"cx":..,"cy":..}`` (0-based principal point).
+
+        Raises
+        ------
+        DataError
+            Naming the file: missing, a folder, unreadable, not such a JSON
+            object, or values that fail :meth:`check` (without a size).
+        """
         path = Path(path)
         try:
             d = json.loads(path.read_text())
-            return cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]))
+            k = cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]))
         except FileNotFoundError:
             raise DataError(path, "intrinsics file not found") from None
+        except IsADirectoryError:
+            raise DataError(path, "is a folder, not an intrinsics JSON file") from None
+        except OSError as e:
+            raise DataError(path, f"cannot read the intrinsics file: {e.strerror or e}") from None
         except (ValueError, KeyError, TypeError) as e:
             raise DataError(path, f"not a valid intrinsics JSON with fx, fy, cx, cy: {e}") from None
+        try:
+            return k.check()
+        except ConfigError as e:
+            raise DataError(path, str(e)) from None
 
 
 @dataclass(frozen=True)

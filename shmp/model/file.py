@@ -47,7 +47,7 @@ from shmp.data.io import atomic_write_bytes
 from shmp.errors import ConfigError, ModelFileError
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "save_model", "load_model", "content_hash", "write_shmp", "read_shmp",
-           "DEFAULT_MODEL", "default_model_path"]
+           "DEFAULT_MODEL", "default_model_path", "MAX_SEGMENTS"]
 
 #: Value of the ``format`` metadata field of every shmp model file.
 FORMAT_NAME = "shmp-model"
@@ -311,7 +311,11 @@ def read_shmp(cls, path):
     Raises
     ------
     ModelFileError
-        As :func:`load_model`, or when the content does not make an SHMP model.
+        As :func:`load_model`, or when the content does not make one working
+        SHMP model: parameters out of range (``n_segments`` above
+        :data:`MAX_SEGMENTS`, ...), a feature set or columns that do not
+        match the encoder, an SVM over another number of features or of
+        classes outside 0..7, or non-finite weights.
     """
     from shmp.classify import SuperpixelClassifier
     from shmp.hmp import HMPEncoder
@@ -346,4 +350,78 @@ def read_shmp(cls, path):
         raise ModelFileError(path, f"model content is inconsistent: {type(e).__name__}: {e}") from None
     if model.columns_.size and model.columns_.max() >= int(model.encoder_.n_features_out_):
         raise ModelFileError(path, "feature columns exceed the encoder's output")
+    _check_loaded(model, path)
     return model
+
+
+#: The most superpixels per frame a model may ask for (``n_segments``).
+MAX_SEGMENTS = 100_000
+_MAX_FRAME_SIDE = 100_000
+
+
+def _check_loaded(model, path) -> None:
+    """Refuse a model whose parameters, encoder and SVM do not make one working model.
+
+    The content hash only proves that the file is what its writer wrote; a
+    file written by hand (or by another program) with a valid hash can
+    still hold ``n_segments=1e9`` or an SVM over features the encoder does
+    not make. Raises :class:`ModelFileError` naming the file and the field.
+    """
+    from shmp.data.labels import N_CLASSES
+    from shmp.features import RAW_FEATURE_CHANNELS
+    from shmp.model.training import encoder_columns
+
+    def bad(problem):
+        return ModelFileError(path, f"invalid model: {problem}")
+
+    try:
+        kinds = model._validate()
+    except ConfigError as e:
+        raise bad(f"parameter {e}") from None
+    if model.n_segments > MAX_SEGMENTS:
+        raise bad(f"n_segments must be at most {MAX_SEGMENTS}, got {model.n_segments!r}")
+    ref = model.segment_reference
+    if ref is not None and max(ref) > _MAX_FRAME_SIDE:
+        raise bad(f"segment_reference {tuple(ref)} is not a frame size")
+    for name in ("slic_alpha", "slic_beta", "slic_gamma", "C"):
+        v = getattr(model, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0 or (
+                name == "C" and v == 0):
+            raise bad(f"parameter {name} must be a finite number {'> 0' if name == 'C' else '>= 0'}, got {v!r}")
+    if tuple(model.kinds_) != tuple(kinds):
+        raise bad(f"features {model.features!r} are the kinds {kinds}, but the file says kinds {model.kinds_}")
+    enc = model.encoder_
+    for k in enc.kinds_:
+        if RAW_FEATURE_CHANNELS.get(k) != int(enc.channels_.get(k, -1)):
+            raise bad(f"the encoder codes {k!r} with {enc.channels_.get(k)} channel(s); "
+                      f"{k!r} has {RAW_FEATURE_CHANNELS.get(k)}")
+    try:
+        cols = encoder_columns(enc, kinds)
+    except ConfigError as e:
+        raise bad(f"the feature set does not match the encoder: {e}") from None
+    if not np.array_equal(cols, model.columns_):
+        raise bad(f"the stored feature columns are not the encoder's columns of {kinds}")
+    clf = model.classifier_
+    classes = np.asarray(clf.classes_)
+    if (classes.ndim != 1 or len(classes) < 1 or np.any(np.diff(classes) <= 0) or classes.min() < 0
+            or classes.max() >= N_CLASSES):
+        raise bad(f"the SVM's classes {classes.tolist()} are not distinct labels in 0..{N_CLASSES - 1}")
+    if int(clf.n_features_in_) != len(model.columns_):
+        raise bad(f"the SVM takes {clf.n_features_in_} features, the encoder gives it {len(model.columns_)}")
+    for name in ("coef_", "intercept_", "mean_", "scale_"):
+        if not np.all(np.isfinite(getattr(clf, name))):
+            raise bad(f"the SVM's {name.rstrip('_')} has NaN or inf values")
+    if np.any(clf.scale_ <= 0):
+        raise bad("the SVM's feature scales must be positive")
+    t = clf.temperature_
+    if not (np.isfinite(t) and t > 0):
+        raise bad(f"the SVM's temperature must be a positive number, got {t!r}")
+    w = model.crf_weight_
+    if not (np.isfinite(w) and w >= 0):
+        raise bad(f"crf_weight must be a finite number >= 0, got {w!r}")
+    if (model.crf_scores_ is None) != (model.crf_grid_ is None):
+        raise bad("crf/scores and crf/grid come together")
+    if model.crf_grid_ is not None:
+        g, sc = np.asarray(model.crf_grid_), np.asarray(model.crf_scores_)
+        if g.ndim != 1 or sc.ndim != 2 or sc.shape[0] != len(g) or not np.all(np.isfinite(g)):
+            raise bad(f"crf/scores {sc.shape} and crf/grid {g.shape} do not match")
