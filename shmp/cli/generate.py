@@ -18,13 +18,16 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``shmp generate``."""
-    from shmp.data.synthetic.generator import PRESETS
+    from shmp.data.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS
 
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
                              "3 clutter scenes at 640x480; umd: the size of the real dataset")
     parser.add_argument("--out", required=True, help="dataset root to write")
     parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
+    parser.add_argument("--randomize", choices=list(RANDOMIZATION_LEVELS), default=None,
+                        help="domain randomisation of appearance, lights, camera pose and sensor: none (the fixed "
+                             "scenes of generator 1.0.0), default, strong (default: the preset's, 'default')")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)
@@ -36,7 +39,8 @@ def run(args) -> int:
 
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
-    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs)
+    out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
+                   randomize=args.randomize)
     if not args.no_sheets:
         from shmp.data.synthetic.sheets import write_sheets
 
