@@ -229,3 +229,13 @@ def test_shipped_configs_load():
     for p in sorted((REPO / "experiments").glob("*.json")):
         cfg = load_config(p)
         assert cfg.name == p.stem and all(t in ("accuracy", "metrics", "features") for t in cfg.tables)
+
+
+def test_all_plus_crf_is_scored_on_what_the_crf_produces(known_novel):
+    """"All" scores the SVM's maps, "All + CRF" the CRF's marginals: with w > 0 their F^w differ."""
+    _, metrics, _ = known_novel
+    for setting in ("known", "novel"):
+        s = metrics["settings"][setting]
+        a, c = s["All"]["per_split"][0], s["All + CRF"]["per_split"][0]
+        if c.get("crf_weight", 1.0) > 0:
+            assert a["mean"]["fw"] != c["mean"]["fw"]

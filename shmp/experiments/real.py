@@ -226,9 +226,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                     continue
                 ff, ranks = real_feats[r.stem]
                 seg = ff.segments
-                P_svm = model.classifier_.predict_proba(np.asarray(ff.X)[:, model.columns_])
                 P_crf, c_crf = model.predict_features(ff)
-                for n, (P, c) in zip(names, ((P_svm, P_svm.argmax(axis=1)), (P_crf, c_crf))):
+                for n, (P, c) in zip(names, (model.predict_features(ff, use_crf=False), (P_crf, c_crf))):
                     evs[n].add(c[seg].astype(np.uint8), P[seg].astype(np.float32), ff.labels, ranks, tool=r.tool,
                                category=r.category)
                     calib[n].add(P, seg, ff.labels)

@@ -82,14 +82,18 @@ def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_recor
             if model is None:
                 continue
             for stem, (ff, ranks) in fdict.items():
-                P, c_crf = model.predict_features(ff)
-                c_svm = np.argmax(P, axis=1)
+                # "All" scores the SVM's labels and probabilities, "All + CRF" what the CRF
+                # produces: its labels and (crf_proba) its marginals
+                out = {False: model.predict_features(ff, use_crf=False)}
+                if use_crf:
+                    out[True] = model.predict_features(ff)
                 seg = ff.segments
-                proba = P[seg].astype(np.float32)
                 rec = rec_by_stem[stem]
                 for s in specs:
-                    lab = (c_crf if s.crf else c_svm)[seg].astype(np.uint8)
-                    evals[s.name].add(lab, proba, ff.labels, ranks, tool=rec.tool, category=rec.category)
+                    P, c = out[bool(s.crf)]
+                    lab = c[seg].astype(np.uint8)
+                    evals[s.name].add(lab, P[seg].astype(np.float32), ff.labels, ranks, tool=rec.tool,
+                                      category=rec.category)
                     if len(examples.setdefault(s.name, [])) < cfg.overlays and _shows_new_category(examples[s.name], rec):
                         examples[s.name].append((rec, lab))
     return evals, examples

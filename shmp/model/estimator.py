@@ -356,17 +356,19 @@ class SHMP(BaseEstimator):
         return self
 
     # -------------------------------------------------------------- inference
-    def predict_features(self, ff: FrameFeatures):
+    def predict_features(self, ff: FrameFeatures, *, use_crf: bool = True):
         """Segment probabilities and labels from extracted features: ``(P, c)``.
 
         ``c`` are the SVM's labels or, with the CRF, the minimiser of eq. 2.3
         (alpha-expansion); ``P`` the calibrated SVM probabilities or, with the
-        CRF and ``crf_proba``, the CRF's marginals.
+        CRF and ``crf_proba``, the CRF's marginals. ``use_crf=False`` gives
+        the SVM's labels and probabilities of a model with a CRF (the "All"
+        beside its "All + CRF").
         """
         check_is_fitted(self, "classifier_")
         P = self.classifier_.predict_proba(np.asarray(ff.X)[:, self.columns_])
         U = unaries_from_proba(P)
-        if self.crf and self.crf_weight_ > 0:
+        if use_crf and self.crf and self.crf_weight_ > 0:
             edges = np.asarray(ff.graph.edges)
             c = alpha_expansion(U, edges, ff.weights, self.crf_weight_)
             if self.crf_proba:
