@@ -400,14 +400,10 @@ def crf_marginals(unaries, edges, weights, w: float, n_iter: int = 20, damping: 
         raise ConfigError(f"damping must lie in [0, 1), got {damping!r}")
     if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ConfigError(f"n_iter must be a non-negative integer, got {n_iter!r}")
+    from shmp.classify import softmax
+
     n, L = U.shape
-
-    def normalised(logits):
-        z = logits - logits.max(axis=1, keepdims=True)
-        q = np.exp(z)
-        return q / q.sum(axis=1, keepdims=True)
-
-    Q = normalised(-U) if init is None else np.asarray(init, dtype=np.float64)
+    Q = softmax(-U, axis=1) if init is None else np.asarray(init, dtype=np.float64)
     if Q.shape != (n, L):
         raise ConfigError(f"init must have shape {(n, L)}, got {Q.shape}")
     if w == 0 or len(E) == 0:
@@ -417,7 +413,7 @@ def crf_marginals(unaries, edges, weights, w: float, n_iter: int = 20, damping: 
     A = coo_matrix((np.concatenate([W, W]) * float(w), (np.concatenate([E[:, 0], E[:, 1]]),
                                                         np.concatenate([E[:, 1], E[:, 0]]))), shape=(n, n)).tocsr()
     for _ in range(int(n_iter)):
-        Q = damping * Q + (1.0 - damping) * normalised(-U + A @ Q)
+        Q = damping * Q + (1.0 - damping) * softmax(-U + A @ Q, axis=1)
     return Q
 
 

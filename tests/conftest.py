@@ -27,3 +27,16 @@ def tiny_dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny") / "tiny"
     generate("tiny", out, seed=0, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def model_file(tiny_dataset, tmp_path_factory) -> Path:
+    """A small All + CRF model file trained by ``shmp train`` on the tiny preset (read only)."""
+    from shmp.cli import main
+
+    out = tmp_path_factory.mktemp("model") / "tiny.npz"
+    rc = main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--out", str(out),
+               "--preset", "tiny", "--n-segments", "60", "--max-frames-per-tool", "1", "--crf-weight", "0.1",
+               "--quiet"])
+    assert rc == 0 and out.exists()
+    return out

@@ -131,18 +131,6 @@ def test_discover_inputs_naming(tmp_path):
 # ---------------------------------------------------------------------------
 # end to end on the tiny synthetic preset
 # ---------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def model_file(tiny_dataset, tmp_path_factory):
-    from shmp.cli import main
-
-    out = tmp_path_factory.mktemp("model") / "tiny.npz"
-    rc = main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--out", str(out),
-               "--preset", "tiny", "--n-segments", "60", "--max-frames-per-tool", "1", "--crf-weight", "0.1",
-               "--quiet"])
-    assert rc == 0 and out.exists()
-    return out
-
-
 def test_train_cli_writes_a_loadable_model(model_file, tiny_dataset):
     from shmp.data.splits import load_split
     from shmp.model import SHMP

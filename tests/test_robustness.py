@@ -55,16 +55,6 @@ def _plain_folder(tiny_dataset, dst, n):
     return dst
 
 
-@pytest.fixture(scope="module")
-def model_file(tiny_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("model") / "tiny.npz"
-    rc = main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--out", str(out),
-               "--preset", "tiny", "--n-segments", "60", "--max-frames-per-tool", "1", "--crf-weight", "0.1",
-               "--quiet"])
-    assert rc == 0 and out.exists()
-    return out
-
-
 def _predict(model_file, inputs, out, *extra):
     return main(["predict", "--model", str(model_file), "--input", *map(str, inputs), "--out", str(out), "--quiet",
                  *extra])

@@ -256,11 +256,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
 def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) -> None:
     from shmp.data.io import atomic_write_bytes
     from shmp.experiments.plots import new_figure, save_figure
+    from shmp.experiments.report import json_default
     from shmp.experiments.tables import markdown_table, write_markdown
 
     out.mkdir(parents=True, exist_ok=True)
     payload = {"meta": meta, "results": results, "thesis_table_3_3": THESIS_TABLE_33}
-    atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1, default=_json).encode())
+    atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1, default=json_default).encode())
     lines = ["# Real frames of unseen tools", "",
              f"{meta['n_real_frames']} real frames (`{meta['real']}`), each scored by models that never saw its "
              f"tool ({len(meta['folds'])} groups of tools); dictionaries learned on the synthetic data only "
@@ -335,16 +336,6 @@ def _cell(d: dict) -> str:
         return "-"
     acc = d.get("accuracy")
     return f"{d['fw']:.3f} / {d['rw']:.3f} / {'-' if acc is None else f'{100 * acc:.0f}'}"
-
-
-def _json(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return None if not np.isfinite(o) else float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 def main(argv=None) -> int:

@@ -23,7 +23,7 @@ from shmp.experiments.plots import (plot_affordance_accuracy, plot_confusion, pl
                                     plot_overlay, save_figure)
 from shmp.experiments.tables import accuracy_table, markdown_table, metrics_table, write_csv, write_markdown
 
-__all__ = ["write_report"]
+__all__ = ["write_report", "json_default"]
 
 
 def write_report(cfg, metrics: dict, examples: dict, ds, out: Path) -> None:
@@ -42,7 +42,7 @@ def write_report(cfg, metrics: dict, examples: dict, ds, out: Path) -> None:
     out : Path
         The output folder (exists).
     """
-    atomic_write_bytes(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default).encode())
+    atomic_write_bytes(out / "metrics.json", json.dumps(metrics, indent=2, default=json_default).encode())
     write_csv(out / "results.csv", _result_rows(metrics))
 
     lines = [f"# {cfg.name}", ""]
@@ -144,7 +144,8 @@ def _slug(s: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in s.lower()).strip("_")
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps`` ``default=`` for numpy values (NaN as null) and paths."""
     if isinstance(o, (np.integer,)):
         return int(o)
     if isinstance(o, (np.floating,)):
