@@ -348,13 +348,24 @@ def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path, level)
     assert man["randomization_definition"]["name"] == level
 
 
+def test_views_override_the_presets_views_per_tool(tmp_path):
+    p = Preset("unit", (64, 48), 2, ("mug_02", "knife_03"), 0, 0, randomize="none")
+    out = generate(p, tmp_path / "v", seed=0, progress=False, views=5)
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["frames"] == {"mug_02": 5, "knife_03": 5} and man["n_frames"] == 10
+    assert man["preset_definition"]["views_per_tool"] == 5
+    stems = sorted(f.name[: -len("_depth.png")] for f in (out / "tools" / "mug_02").glob("*_depth.png"))
+    assert stems == [f"mug_02_{1 + 3 * i:08d}" for i in range(5)]
+
+
 def test_failed_generation_leaves_no_manifest_or_partial_files(tmp_path):
     p = Preset("broken", (64, 48), 1, ("mug_02", "bogus_01"), 0, 0)
     with pytest.raises(ConfigError):
         generate(p, tmp_path / "x", progress=False)
     assert not (tmp_path / "x" / "manifest.json").exists()
     assert not list((tmp_path / "x").rglob("*.part"))
-    for bad in (dict(preset="huge"), dict(preset="tiny", jobs=0), dict(preset="tiny", seed=-1)):
+    for bad in (dict(preset="huge"), dict(preset="tiny", jobs=0), dict(preset="tiny", seed=-1),
+                dict(preset="tiny", views=0), dict(preset="tiny", views=2.5), dict(preset="tiny", views=True)):
         with pytest.raises(ConfigError):
             generate(out=tmp_path / "y", progress=False, **bad)
 

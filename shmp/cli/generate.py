@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--randomize", choices=list(RANDOMIZATION_LEVELS), default=None,
                         help="domain randomisation of appearance, lights, camera pose and sensor: none (the fixed "
                              "scenes of generator 1.0.0), default, strong (default: the preset's, 'default')")
+    parser.add_argument("--views", type=int, default=None, metavar="N",
+                        help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 umd)")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)
@@ -40,7 +42,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
-                   randomize=args.randomize)
+                   randomize=args.randomize, views=args.views)
     if not args.no_sheets:
         from shmp.data.synthetic.sheets import write_sheets
 

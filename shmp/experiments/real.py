@@ -262,6 +262,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     srf_times = {"fit": 0.0, "predict": 0.0, "frames": 0, "pixels": 0}
     for mode in modes:
         evs = {n: Evaluation("full") for n in names}
+        # the authors' protocol too: Table 3.3's figures were scored that way (cropped to the labels' box)
+        evs_authors = {n: Evaluation("authors") for n in names}
         calib = {n: _Reliability(bins) for n in names}
         srf_fit = 0.0
         for k, held in enumerate(groups):
@@ -287,7 +289,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                     seg = ff.segments
                     P_crf, c_crf = model.predict_features(ff)
                     for n, (P, c) in zip(names, (model.predict_features(ff, use_crf=False), (P_crf, c_crf))):
-                        evs[n].add(c[seg].astype(np.uint8), P[seg].astype(np.float32), ff.labels, ranks, tool=r.tool,
+                        for ev in (evs[n], evs_authors[n]):
+                            ev.add(c[seg].astype(np.uint8), P[seg].astype(np.float32), ff.labels, ranks, tool=r.tool,
                                    category=r.category)
                         calib[n].add(P, seg, ff.labels)
                     if mode == modes[-1]:
@@ -307,8 +310,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                     srf_times["predict"] += time.perf_counter() - ts
                     srf_times["frames"] += 1
                     srf_times["pixels"] += frame.labels.size
-                    evs[SRF_NAME].add(pred.labels, pred.proba, frame.labels, frame.ranks, tool=r.tool,
-                                      category=r.category)
+                    for ev in (evs[SRF_NAME], evs_authors[SRF_NAME]):
+                        ev.add(pred.labels, pred.proba, frame.labels, frame.ranks, tool=r.tool, category=r.category)
                     calib[SRF_NAME].add_pixels(pred.proba, frame.labels)
                     if mode == modes[-1] and not use_shmp:
                         examples[r.stem] = (r, pred.labels)
@@ -322,12 +325,14 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         for n in names:
             d = evs[n].to_dict()
             d["calibration"] = calib[n].to_dict()
+            d["authors_protocol"] = evs_authors[n].to_dict()
             if n == SRF_NAME:
                 d["fit_seconds"] = round(srf_fit, 1)
             results[mode][n] = d
             s = d["mean"]
             print(f"{mode:9s} {n:9s} F^w {s['fw']:.3f}  R^w {s['rw']:.3f}  tau {s['tau']:.3f}  "
-                  f"acc {100 * s['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}", flush=True)
+                  f"acc {100 * s['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}  "
+                  f"(authors' protocol F^w {d['authors_protocol']['mean']['fw']:.3f})", flush=True)
     meta = {"synthetic": str(synthetic), "real": str(real), "preset": preset, "folds": [sorted(g) for g in groups],
             "n_real_frames": len(real_rec), "n_synthetic_frames": len(syn_rec), "real_weight": real_weight,
             "augment": int(augment), "method": method,
@@ -419,12 +424,18 @@ def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds)
     for mode, models in results.items():
         for name, d in models.items():
             s = d["mean"]
+            au = d.get("authors_protocol", {}).get("mean", {})
             rows.append([mode, name, f"{s['fw']:.3f}", f"{s['rw']:.3f}", f"{s['tau']:.3f}",
-                         f"{100 * s['class_accuracy']:.1f}", f"{d['calibration']['nll_per_pixel']:.3f}"])
+                         f"{100 * s['class_accuracy']:.1f}", f"{d['calibration']['nll_per_pixel']:.3f}",
+                         "" if au.get("fw") is None else f"{au['fw']:.3f}"])
     for name, tab in thesis_rows:
         t = tab["mean"]
-        rows.append(["thesis (8,000 real frames)", name, f"{t[0]:.3f}", f"{t[1]:.3f}", f"{t[2]:.3f}", "", ""])
-    lines += [markdown_table(rows, ["training", "model", "F^w", "R^w", "tau", "accuracy %", "NLL / pixel"]), ""]
+        rows.append(["thesis (8,000 real frames)", name, "", f"{t[1]:.3f}", f"{t[2]:.3f}", "", "", f"{t[0]:.3f}"])
+    lines += [markdown_table(rows, ["training", "model", "F^w", "R^w", "tau", "accuracy %", "NLL / pixel",
+                                    "F^w, authors' protocol"]), "",
+              ("The last column scores the same maps as the authors' evaluation code does (cropped to the box of "
+               "the labelled pixels, half size; `shmp.evaluation.AUTHORS`), the protocol of the thesis's Table 3.3; "
+               "the other columns score whole frames."), ""]
     lines += ["## Per affordance (F^w / R^w / accuracy %; thesis F^w / R^w)", ""]
     hdr = ["training", "model"] + list(AFFORDANCES)
     rows = []
@@ -452,6 +463,16 @@ def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds)
     ax.legend(fontsize=7)
     save_figure(fig, out / "reliability.png")
     lines += ["![reliability](reliability.png)", ""]
+    # where the pixels of each affordance go: the last training set's best S-HMP model (or the SRF)
+    last = results[list(results)[-1]]
+    best = "All + CRF" if "All + CRF" in last else next(iter(last))
+    if last[best].get("confusion") is not None:
+        from shmp.experiments.plots import plot_confusion
+
+        plot_confusion(np.asarray(last[best]["confusion"]), out / "confusion.png",
+                       title=f"Real frames, {list(results)[-1]}, {best}: ground truth (rows) -> prediction")
+        lines += [f"Pixel confusion, {list(results)[-1]} training, {best} (rows: ground truth, normalised):", "",
+                  "![confusion](confusion.png)", ""]
     if examples:
         from shmp.outputs import overlay_labels
 
@@ -500,7 +521,8 @@ def main(argv=None) -> int:
     p.add_argument("--real-weight", default="balanced",
                    help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "
                         "the same in total; default)")
-    p.add_argument("--augment", type=int, default=0, metavar="N", help="augmented copies of each real training frame")
+    p.add_argument("--augment", type=int, default=4, metavar="N",
+                   help="augmented copies of each real training frame (default 4, as the shipped default model)")
     p.add_argument("--method", default="shmp", choices=METHODS,
                    help="shmp: S-HMP's All and All + CRF (default); srf: the structured random forest of section 3.4 "
                         "(features of section 3.3); both: all three, on the same frames")

@@ -7,6 +7,7 @@ generated dataset, written by ``shmp generate`` after :func:`generate`.
 from __future__ import annotations
 
 import json
+import operator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -239,7 +240,7 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
 
 
 def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
-             randomize=None) -> Path:
+             randomize=None, views: int | None = None) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -261,6 +262,11 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         Domain randomisation (:mod:`~shmp.data.synthetic.randomize`); None:
         the preset's (``default`` in every shipped preset). ``none`` renders
         the fixed scenes of generator 1.0.0.
+    views : int, optional
+        Turntable views of each tool, instead of the preset's
+        (``views_per_tool``): more training data at the same image size.
+        The views are spread over the turntable, so view ``i`` of a run with
+        ``views=n`` is not view ``i`` of the preset.
 
     Returns
     -------
@@ -271,7 +277,8 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     Raises
     ------
     ConfigError
-        Unknown preset or randomisation level, negative seed or ``jobs < 1``.
+        Unknown preset or randomisation level, negative seed, ``jobs < 1``
+        or ``views < 1``.
 
     See Also
     --------
@@ -280,6 +287,14 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     p = _preset(preset)
     if randomize is not None:
         p = replace(p, randomize=randomize)
+    if views is not None:
+        try:
+            n_views = operator.index(views)
+        except TypeError:
+            n_views = 0
+        if isinstance(views, bool) or n_views < 1:
+            raise ConfigError(f"views must be a positive integer, got {views!r}")
+        p = replace(p, views_per_tool=n_views)
     rz = resolve_randomization(p.randomize)
     if out is None:
         raise ConfigError("generate needs an output folder (out=...)")
