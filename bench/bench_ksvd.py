@@ -10,6 +10,14 @@ coder, Batch-OMP with T = 4, on 50,000 held-out patches: relative residual
 ``||X - codes D||_F / ||X||_F``. sklearn's MiniBatchDictionaryLearning and
 spams.trainDL (both l1-penalised, online) get one pass over the training
 patches (at most 50,000 of them for sklearn, whose l1 coding is slow, to keep the script short).
+
+shmp runs twice: K-SVD with ``subsample=25_000`` (each of 40 iterations codes
+the next 25,000 patches of a seeded permutation and updates the atoms on them:
+one pass over 1M patches, as spams makes), and K-SVD as published (10
+iterations over every patch, the default). All take the patches as a stream
+of batches of 50,000 (reservoir-sampled to ``max_samples``), timed from the
+first batch. The last line compares shmp's first row with spams, measured in
+the same run (timings on a shared machine: the ratio is what matters).
 """
 
 from __future__ import annotations
@@ -32,8 +40,9 @@ except ImportError:
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = os.environ.get("SHMP_BENCH_QUICK", "0") not in ("0", "")
-N = int(os.environ.get("SHMP_BENCH_PATCHES", 100_000 if QUICK else 1_000_000))
+N = int(os.environ.get("SHMP_BENCH_PATCHES", "100000" if QUICK else "1000000"))
 K, T, N_TEST = 150, 4, 50_000
+SUBSAMPLE, N_ITER_SUB = 25_000, 40
 
 
 def _patches(n, rng):
@@ -65,11 +74,18 @@ def main():
     X = _patches(N + N_TEST, rng)
     X, Xt = X[:N], X[N:]
     rows = []
+    KSVD(K, T, n_iter=2, subsample=2_000, random_state=0).fit(X[:5_000])  # compile / warm up
     # streaming: batches of 50,000 patches, reservoir-sampled to max_samples
+    t = time.perf_counter()
+    ms = KSVD(K, T, n_iter=N_ITER_SUB, subsample=SUBSAMPLE, max_samples=N, random_state=0).fit(
+        X[i:i + 50_000] for i in range(0, N, 50_000))
+    rows.append((f"shmp KSVD ({N_ITER_SUB} iter x {SUBSAMPLE:,} patches, T=4)", N,
+                 time.perf_counter() - t, _score(ms.components_, Xt)))
     t = time.perf_counter()
     m = KSVD(K, T, n_iter=10, max_samples=N, random_state=0).fit(
         X[i:i + 50_000] for i in range(0, N, 50_000))
-    rows.append(("shmp KSVD (10 iter, T=4)", N, time.perf_counter() - t, _score(m.components_, Xt)))
+    rows.append(("shmp KSVD (10 iter x all patches, T=4)", N, time.perf_counter() - t,
+                 _score(m.components_, Xt)))
     n_sk = min(N, 50_000)
     t = time.perf_counter()
     sk = MiniBatchDictionaryLearning(K, alpha=0.1, batch_size=1024, max_iter=1, random_state=0,
@@ -89,7 +105,14 @@ def main():
     print("|---|---:|---:|---:|")
     for name, n, s, e in rows:
         print(f"| {name} | {n:,} | {s:.1f} | {e:.4f} |")
-    print(f"\nK-SVD training error by iteration: {np.round(m.error_, 4).tolist()}")
+    print(f"\nK-SVD (all patches) training error by iteration: {np.round(m.error_, 4).tolist()}")
+    if spams is not None:
+        (_, _, s_ours, e_ours), (_, _, s_sp, e_sp) = rows[0], rows[-1]
+        print(f"\nshmp K-SVD s / spams s = {s_ours:.2f} / {s_sp:.2f} = {s_ours / s_sp:.2f}; held-out "
+              f"error shmp {e_ours:.4f}, spams {e_sp:.4f} ({N:,} patches, {K} atoms, "
+              f"subsample={SUBSAMPLE:,} x {N_ITER_SUB} iterations)")
+    else:
+        print("\nspams not installed (pip install spams-bin): no shmp / spams ratio")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,16 @@ import pytest
 from sklearn.linear_model import orthogonal_mp_gram
 
 from shmp.errors import ConfigError
-from shmp.sparse import KSVD, Reservoir, batch_omp, batch_omp_compact, ksvd, residual_sq_norms
-from shmp.sparse import _ksvd_kernels, _omp_kernels
+from shmp.sparse import (
+    KSVD,
+    Reservoir,
+    _ksvd_kernels,
+    _omp_kernels,
+    batch_omp,
+    batch_omp_compact,
+    ksvd,
+    residual_sq_norms,
+)
 
 
 def _dict(rng, k, p, dtype=np.float64):
@@ -255,3 +263,172 @@ def test_blas_block_kernel_matches_numpy_twin(dtype, p, k, T):
     np.testing.assert_allclose(xn, np.sum(X.astype(np.float64) ** 2, 1), rtol=1e-6)
     np.testing.assert_allclose(_omp_kernels.compact_to_dense(i1, c1, k), batch_omp(X, D, T),
                                atol=1e-4 if dtype == np.float32 else 1e-10)
+
+
+# ------------------------------------------- K-SVD kernels, mini-batches, stopping
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_code_residuals_matches_numpy_twin(dtype):
+    X, _ = _planted(11, n=900)
+    X = X.astype(dtype)
+    X[4] = 0.0
+    D = _dict(np.random.default_rng(3), 32, 16)
+    i1, c1, n1, R1 = _ksvd_kernels.code_residuals(X, D, 3)
+    i2, c2, n2, R2 = _ksvd_kernels.code_residuals_numpy(X, D, 3)
+    same = np.all(i1 == i2, axis=1)
+    assert same.mean() > 0.98 and np.all(i1[4] == -1)
+    atol = 1e-4 if dtype == np.float32 else 1e-10
+    np.testing.assert_allclose(c1[same], c2[same], atol=atol)
+    np.testing.assert_allclose(n1, n2, rtol=1e-6)
+    assert R1.dtype == dtype
+    np.testing.assert_allclose(R1[same], R2[same], atol=atol)
+    # R is the residual of the codes the kernel returned (float64 atoms)
+    ref = X.astype(np.float64) - _omp_kernels.compact_to_dense(i1, c1.astype(np.float64), 32) @ D
+    np.testing.assert_allclose(R1, ref, atol=1e-5 if dtype == np.float32 else 1e-12)
+
+
+def test_code_residuals_parallel_blocks_are_exact_and_deterministic():
+    # enough signals for the multi-threaded path (omp_work above SERIAL_WORK)
+    X, _ = _planted(18, n=12000)
+    X = X.astype(np.float32)
+    D = _dict(np.random.default_rng(8), 32, 16)
+    assert _omp_kernels.omp_work(len(X), 16, 32, 3) > _omp_kernels.SERIAL_WORK
+    i1, c1, _, R1 = _ksvd_kernels.code_residuals(X, D, 3)
+    ref = X.astype(np.float64) - _omp_kernels.compact_to_dense(i1, c1.astype(np.float64), 32) @ D
+    np.testing.assert_allclose(R1, ref, atol=1e-5)
+    i2, c2, _, R2 = _ksvd_kernels.code_residuals(X, D, 3)
+    assert i1.tobytes() == i2.tobytes() and c1.tobytes() == c2.tobytes() and R1.tobytes() == R2.tobytes()
+    a, _ = ksvd(X, 32, 3, n_iter=3, random_state=2)
+    b, _ = ksvd(X, 32, 3, n_iter=3, random_state=2)
+    assert a.tobytes() == b.tobytes()
+
+
+def test_update_atoms_returns_residual_norms():
+    X, _ = _planted(12, n=400)
+    D = _dict(np.random.default_rng(4), 32, 16)
+    idx, coef, _, R = _ksvd_kernels.code_residuals(X, D, 3)
+    order = np.random.default_rng(5).permutation(32)
+    D1, c1, D2, c2 = D.copy(), coef.copy(), D.copy(), coef.copy()
+    u1, r2 = _ksvd_kernels.update_atoms(R, D1, idx, c1, order)
+    u2 = _ksvd_kernels.ksvd_update_atoms_numpy(X, D2, idx, c2, order)
+    np.testing.assert_array_equal(u1, u2)
+    np.testing.assert_allclose(D1, D2, atol=1e-12)
+    np.testing.assert_allclose(c1, c2, atol=1e-12)
+    np.testing.assert_allclose(r2, _omp_kernels.residual_sq_norms_numpy(X, D1, idx, c1), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(R, X - _omp_kernels.compact_to_dense(idx, c1, 32) @ D1, atol=1e-12)
+
+
+def _exact_ksvd_update(X, D, idx, coef, order):
+    """K-SVD atom update by the SVD of E_I (Aharon et al. 2006), numpy."""
+    for j in order:
+        rows, slots = np.nonzero(idx == j)
+        if rows.size == 0:
+            continue
+        dense = _omp_kernels.compact_to_dense(idx[rows], coef[rows], D.shape[0])
+        E = X[rows] - dense @ D + np.outer(coef[rows, slots], D[j])
+        U, s, Vt = np.linalg.svd(E, full_matrices=False)
+        D[j] = Vt[0]
+        coef[rows, slots] = s[0] * U[:, 0]
+
+
+def test_approximate_update_close_to_exact_svd_update():
+    X, _ = _planted(13, n=2000, noise=0.05)
+    D0 = _dict(np.random.default_rng(6), 32, 16)
+    err = {}
+    for name in ("approx", "exact"):
+        D = D0.copy()
+        rng = np.random.default_rng(7)
+        for _ in range(8):
+            idx, coef = batch_omp_compact(X, D, 3)
+            order = rng.permutation(32)
+            if name == "approx":
+                _ksvd_kernels.ksvd_update_atoms(X, D, idx, coef, order)
+            else:
+                _exact_ksvd_update(X, D, idx, coef, order)
+            r2 = residual_sq_norms(X, D, idx, coef)
+        err[name] = np.sqrt(r2.sum() / np.sum(X**2))
+    # one power step per atom instead of an SVD: within 2 % of the exact update's error
+    assert err["approx"] <= 1.02 * err["exact"]
+    assert err["exact"] < 0.5 and err["approx"] < 0.5
+
+
+def test_ksvd_subsample_deterministic_and_full_when_large():
+    X, _ = _planted(14, n=1200)
+    X = X.astype(np.float32)
+    a, ea = ksvd(X, 32, 3, n_iter=6, subsample=300, random_state=3)
+    b, eb = ksvd(X, 32, 3, n_iter=6, subsample=300, random_state=3)
+    c, _ = ksvd(X, 32, 3, n_iter=6, subsample=300, random_state=4)
+    assert a.tobytes() == b.tobytes() and ea.tobytes() == eb.tobytes()
+    assert not np.array_equal(a, c)
+    full, ef = ksvd(X, 32, 3, n_iter=3, random_state=3)
+    same, es = ksvd(X, 32, 3, n_iter=3, subsample=len(X), random_state=3)
+    assert full.tobytes() == same.tobytes() and ef.tobytes() == es.tobytes()
+
+
+def test_batches_cover_every_row_once_per_epoch():
+    from shmp.sparse.ksvd import _Batches
+
+    b = _Batches(1000, 300, np.random.RandomState(0))
+    epoch = np.concatenate([b.next() for _ in range(3)])  # 900 rows, then a new permutation
+    assert len(np.unique(epoch)) == 900
+    nxt = b.next()
+    assert len(nxt) == 300 and len(np.unique(nxt)) == 300 and np.all(np.diff(nxt) > 0)
+
+
+def test_ksvd_subsample_recovers_planted_dictionary():
+    X, D0 = _planted(15, n=6000)
+    D, err = ksvd(X, 32, 3, n_iter=60, subsample=1000, random_state=0)
+    assert err.shape == (60,)
+    recovered = (np.abs(D @ D0.T).max(axis=0) > 0.99).mean()
+    assert recovered >= 0.85
+    # scored on all signals by the same coder, as good as full-batch K-SVD of equal cost
+    Dfull, _ = ksvd(X, 32, 3, n_iter=10, random_state=0)
+
+    def score(Dx):
+        idx, coef = batch_omp_compact(X, Dx, 3)
+        return np.sqrt(residual_sq_norms(X, Dx, idx, coef).sum() / np.sum(X**2))
+
+    assert score(D) <= 1.05 * score(Dfull)
+
+
+def test_ksvd_tol_stops_early():
+    X, _ = _planted(16, n=1500)
+    _, err = ksvd(X, 32, 3, n_iter=50, tol=0.05, random_state=0)
+    assert 2 <= err.shape[0] < 50
+    # stopped at the first iteration whose relative decrease fell below tol
+    dec = (err[:-1] - err[1:]) / err[:-1]
+    assert dec[-1] < 0.05 and np.all(dec[:-1] >= 0.05)
+    m = KSVD(32, 3, n_iter=50, tol=0.05, random_state=0).fit(X)
+    assert m.n_iter_ == m.error_.shape[0] < 50
+    _, err_sub = ksvd(X, 32, 3, n_iter=200, subsample=300, tol=0.01, random_state=0)
+    assert 10 <= err_sub.shape[0] < 200  # windows of 5 batches
+    with pytest.raises(ConfigError):
+        ksvd(X, 32, 3, subsample=0)
+    with pytest.raises(ConfigError):
+        ksvd(X, 32, 3, tol=-1.0)
+    with pytest.raises(ConfigError):
+        KSVD(32, 3, subsample=2.5).fit(X)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("K", [7, 75, 128, 150, 200, 1000])
+def test_argmax_abs_matches_numpy(dtype, K):
+    from numba import njit
+
+    f = njit(lambda a: _omp_kernels._argmax_abs(a))
+    rng = np.random.default_rng(K)
+    A = rng.standard_normal((60, K)).astype(dtype)
+    A[1, :] = 0.0  # all equal: the first index
+    A[2, [3, K - 1]] = 50.0  # a tie: the first index
+    A[3, K - 1] = -50.0  # the maximum in the tail of the last block
+    A[4, [K // 2, K - 1]] = [-60.0, 60.0]  # a tie between a block and the tail
+    for a in A:
+        best, k = f(a)
+        assert k == int(np.argmax(np.abs(a))) and best == np.abs(a).max()
+
+
+def test_batch_omp_many_atoms_matches_sklearn():
+    rng = np.random.default_rng(17)
+    D = _dict(rng, 300, 40)  # long correlation vectors: block argmax
+    X = rng.standard_normal((200, 40))
+    codes = batch_omp(X, D, 6)
+    np.testing.assert_allclose(codes, _sklearn_codes(X, D, 6), atol=1e-9)

@@ -19,25 +19,26 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 from scipy.linalg import solve_triangular
 
 from .._runtime import blas_single_thread
 
 __all__ = [
     "SERIAL_WORK",
-    "omp_block",
-    "sq_norm",
-    "omp_work",
-    "run_kernel",
-    "compact_setup",
     "block_rows",
-    "omp_blas_compact",
-    "omp_compact_numpy",
+    "compact_setup",
     "compact_to_dense",
+    "omp_blas_compact",
+    "omp_block",
+    "omp_compact_numpy",
+    "omp_work",
     "residual_entry",
     "residual_sq_norms",
     "residual_sq_norms_numpy",
+    "run_kernel",
+    "sq_norm",
 ]
 
 
@@ -53,7 +54,7 @@ SERIAL_WORK = 4_000_000
 
 
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
-def _argmax_abs(a):
+def _argmax_abs_chains(a):
     """(max |a_k|, first k attaining it), by four independent chains."""
     K = a.shape[0]
     b0 = abs(a[0])
@@ -100,6 +101,67 @@ def _argmax_abs(a):
         b0 = b3
         i0 = i3
     return b0, i0
+
+
+def _abs_bits(a):
+    """The bits of ``a`` as signed integers of its width, and the mask that clears the sign."""
+    raise NotImplementedError  # numba only (see the overload below)
+
+
+@overload(_abs_bits, inline="always")
+def _abs_bits_ov(a):
+    if a.dtype == types.float32:
+        return lambda a: (a.view(np.int32), np.int32(0x7FFFFFFF))
+    if a.dtype == types.float64:
+        return lambda a: (a.view(np.int64), np.int64(0x7FFFFFFFFFFFFFFF))
+    return None
+
+
+#: elements per block of :func:`_argmax_abs_blocked`
+_ARGMAX_BLOCK = 64
+
+
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _argmax_abs_blocked(a):
+    """(max |a_k|, first k attaining it), by block maxima of the magnitudes' bits.
+
+    For finite floats, ``|a|`` orders as its bit pattern with the sign bit
+    cleared, read as an integer; the integer maximum of each block of
+    :data:`_ARGMAX_BLOCK` elements is a SIMD reduction, and only the
+    winning block (the first one holding the maximum) is searched for the
+    index.
+    """
+    b, mask = _abs_bits(a)
+    K = b.shape[0]
+    nb = K // _ARGMAX_BLOCK
+    best = b[0] & mask
+    blk_best = 0
+    for blk in range(nb):
+        base = blk * _ARGMAX_BLOCK
+        m = b[base] & mask
+        for t in range(_ARGMAX_BLOCK):
+            v = b[base + t] & mask
+            m = v if v > m else m  # noqa: FURB136 (max() widens int32 lanes to int64)
+        if m > best:
+            best = m
+            blk_best = blk
+    k = blk_best * _ARGMAX_BLOCK
+    for j in range(nb * _ARGMAX_BLOCK, K):
+        v = b[j] & mask
+        if v > best:  # tail beats every block: strictly larger, so ties keep the earlier index
+            best = v
+            k = j
+    while (b[k] & mask) != best:
+        k += 1
+    return abs(a[k]), k
+
+
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _argmax_abs(a):
+    """(max |a_k|, first k attaining it): chains for short vectors, block maxima for long ones."""
+    if a.shape[0] >= 2 * _ARGMAX_BLOCK:
+        return _argmax_abs_blocked(a)
+    return _argmax_abs_chains(a)
 
 
 @njit(cache=True, nogil=True, fastmath=True, inline="always")
@@ -364,7 +426,7 @@ def omp_compact_numpy(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
     ``numpy.linalg.cholesky`` and the coefficients solved with scipy's
     triangular solver, so it shares no arithmetic code with the kernel.
     """
-    n, K = alpha0.shape
+    n = alpha0.shape[0]
     T = int(n_nonzero)
     eps = _eps(alpha0.dtype)
     piv_tol = 100.0 * eps if piv_tol is None else float(piv_tol)

@@ -4,7 +4,9 @@ Aharon, Elad and Bruckstein (2006) "K-SVD: an algorithm for designing
 overcomplete dictionaries for sparse representation"; the fast variant of
 Rubinstein, Zibulevsky and Elad (2008) (Batch-OMP sparse coding, one power
 iteration instead of an SVD per atom), as used by Bo et al.'s HMP code to
-learn the dictionaries of eq. 2.2 of the thesis.
+learn the dictionaries of eq. 2.2 of the thesis. Optionally each iteration
+codes and fits only a seeded random batch of the signals (``subsample``) and
+the iterations stop once the training error levels off (``tol``).
 """
 
 from __future__ import annotations
@@ -16,12 +18,12 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
 from tqdm.auto import tqdm
 
-from .._runtime import numba_threads
+from .._runtime import blas_single_thread, numba_threads
 from ..errors import ConfigError
 from . import _ksvd_kernels
-from .omp import _batch_omp_compact_checked, batch_omp
+from .omp import batch_omp
 
-__all__ = ["ksvd", "KSVD", "Reservoir"]
+__all__ = ["KSVD", "Reservoir", "ksvd"]
 
 
 class Reservoir:
@@ -141,18 +143,50 @@ def _ksvd_iteration(X, D, T, dup_tol, rng, n_jobs):
 
     Returns (relative residual norm after the atom update, atoms replaced).
     """
-    Dc = D.astype(X.dtype)
-    G = Dc @ Dc.T
-    idx, coef, norms2 = _batch_omp_compact_checked(X, Dc, G, T, n_jobs=n_jobs,
-                                                   return_norms=True)
-    with numba_threads(n_jobs):
-        unused, r2 = _ksvd_kernels.ksvd_update_atoms(X, D, idx, coef, rng.permutation(D.shape[0]),
-                                                     return_r2=True)
-    total = float(norms2.sum())
-    err = float(np.sqrt(r2.sum() / total)) if total > 0 else 0.0
-    bad = np.union1d(unused, _duplicates(D, dup_tol)).astype(np.int64)
-    n_rep = _replace_atoms(X, D, bad, r2, rng, norms2)
+    # every product here is small (the Gram matrix, the atoms' cosines) or runs per
+    # block on the numba threads: waking BLAS threads for them costs more than it saves
+    with numba_threads(n_jobs), blas_single_thread():
+        idx, coef, norms2, R = _ksvd_kernels.code_residuals(X, D, T)
+        unused, r2 = _ksvd_kernels.update_atoms(R, D, idx, coef, rng.permutation(D.shape[0]))
+        del R
+        total = float(norms2.sum())
+        err = float(np.sqrt(r2.sum() / total)) if total > 0 else 0.0
+        bad = np.union1d(unused, _duplicates(D, dup_tol)).astype(np.int64)
+        n_rep = _replace_atoms(X, D, bad, r2, rng, norms2)
     return err, n_rep
+
+
+class _Batches:
+    """The signals of successive mini-batch iterations: blocks of seeded permutations.
+
+    Each call returns ``m`` distinct row indices of ``n`` (sorted): the next
+    block of a random permutation of the rows; when fewer than ``m`` rows of
+    the permutation are left, a new permutation starts. So every row is used
+    once per ``n // m`` iterations.
+    """
+
+    def __init__(self, n, m, rng):
+        self.n, self.m = int(n), int(m)
+        self._rng = np.random.RandomState(rng.randint(0, 2**31 - 1))
+        self._perm = self._rng.permutation(self.n)
+        self._pos = 0
+
+    def next(self):
+        if self._pos + self.m > self.n:
+            self._perm = self._rng.permutation(self.n)
+            self._pos = 0
+        sel = np.sort(self._perm[self._pos:self._pos + self.m])
+        self._pos += self.m
+        return sel
+
+
+def _converged(errors, it, tol, window):
+    """Whether the mean error of the last ``window`` iterations fell by less than ``tol`` (relative)."""
+    if tol is None or it + 1 < 2 * window:
+        return False
+    cur = errors[it + 1 - window:it + 1].mean()
+    prev = errors[it + 1 - 2 * window:it + 1 - window].mean()
+    return bool(prev <= 0 or (prev - cur) < tol * prev)
 
 
 def _check_samples(X):
@@ -168,18 +202,22 @@ def _check_samples(X):
     return X
 
 
-def _check_params(n_atoms, n_nonzero_coefs, n_iter, dup_tol):
+def _check_params(n_atoms, n_nonzero_coefs, n_iter, dup_tol, subsample=None, tol=None):
     for name, v in (("n_atoms", n_atoms), ("n_nonzero_coefs", n_nonzero_coefs)):
         if not isinstance(v, (int, np.integer)) or v < 1:
             raise ConfigError(f"{name} must be a positive integer, got {v!r}")
+    if subsample is not None and (not isinstance(subsample, (int, np.integer)) or subsample < 1):
+        raise ConfigError(f"subsample must be None or a positive integer, got {subsample!r}")
+    if tol is not None and (not np.isscalar(tol) or not tol >= 0):
+        raise ConfigError(f"tol must be None or a non-negative float, got {tol!r}")
     if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ConfigError(f"n_iter must be a non-negative integer, got {n_iter!r}")
     if not 0.0 < dup_tol <= 1.0:
         raise ConfigError(f"dup_tol must be in (0, 1], got {dup_tol!r}")
 
 
-def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
-         random_state=None, progress=False, n_jobs=None):
+def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, subsample=None, tol=None, init=None,
+         dup_tol=0.99, random_state=None, progress=False, n_jobs=None):
     """Learn a dictionary by K-SVD with the approximate atom update.
 
     Alternates Batch-OMP sparse coding of every signal (at most
@@ -197,7 +235,20 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
     n_nonzero_coefs : int
         Sparsity T of every code.
     n_iter : int, default=10
-        Number of K-SVD iterations.
+        Largest number of K-SVD iterations.
+    subsample : int, optional
+        Signals coded and used by each iteration. None (default) or at least
+        n_samples: all of them, every iteration (K-SVD as published). Else
+        each iteration takes the next ``subsample`` rows of a seeded random
+        permutation of X (a new permutation once fewer are left), codes them
+        and updates the atoms on them alone: every signal is used once per
+        ``n_samples // subsample`` iterations, and an iteration costs
+        ``subsample / n_samples`` of a full one.
+    tol : float, optional
+        Early stopping: stop when the training error fell by less than
+        ``tol`` (relative) in one iteration; with ``subsample``, by the mean
+        error of the last 5 iterations against the 5 before (each error is
+        that of a different batch). None: run ``n_iter`` iterations.
     init : array_like of shape (n_atoms, n_features), optional
         Initial dictionary (rows normalised here). Default: distinct random
         non-zero signals of X, normalised.
@@ -206,7 +257,8 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
         this, or that no signal used, is replaced by the normalised signal with
         the largest residual that is not already taken.
     random_state : int, RandomState or None
-        Seed of the initialisation, the atom order and replacements.
+        Seed of the initialisation, the atom order, replacements and the
+        batches of ``subsample``: the same seed gives the same dictionary.
     progress : bool, default=False
         Show a tqdm bar over iterations.
     n_jobs : int, optional
@@ -216,9 +268,10 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
     -------
     dictionary : ndarray of shape (n_atoms, n_features)
         Unit-norm atoms, dtype of X.
-    errors : ndarray of shape (n_iter,)
+    errors : ndarray of shape (n_iterations_run,)
         Relative residual ``||X - Gamma D||_F / ||X||_F`` after each
-        iteration's atom update (before replacements).
+        iteration's atom update (before replacements); with ``subsample``,
+        over that iteration's batch.
 
     Raises
     ------
@@ -234,6 +287,16 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
     current codes; E_I is never formed. Atoms are visited in a random order
     each iteration and the updates are immediately used (Gauss-Seidel).
 
+    The sparse coding step (Batch-OMP, one GEMM of the correlations per block
+    of signals in X's dtype) forms the residual ``X - Gamma D`` of each block
+    while it is in cache; the atom update reads and updates that residual.
+    With ``subsample`` the iterations are those of K-SVD on successive random
+    batches (each atom update then starts from the dictionary the previous
+    batches left). On 1M mean-removed 5x5x3 patches and 150 atoms, 40
+    iterations of 25,000 signals (one pass over the patches) reach a lower
+    held-out error than 10 full iterations (ten passes) in a tenth of the
+    time (``bench/bench_ksvd.py``).
+
     References
     ----------
     .. [1] M. Aharon, M. Elad, A. Bruckstein, "K-SVD: An algorithm for
@@ -244,7 +307,7 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
        CS-2008-08, 2008.
     """
     X = _check_samples(X)
-    _check_params(n_atoms, n_nonzero_coefs, n_iter, dup_tol)
+    _check_params(n_atoms, n_nonzero_coefs, n_iter, dup_tol, subsample, tol)
     rng = check_random_state(random_state)
     if init is None:
         D = _init_dictionary(X, int(n_atoms), rng)
@@ -258,9 +321,18 @@ def ksvd(X, n_atoms, n_nonzero_coefs, *, n_iter=10, init=None, dup_tol=0.99,
         D /= nrm
     T = int(min(n_nonzero_coefs, n_atoms))
     errors = np.empty(int(n_iter))
+    batches = None
+    if subsample is not None and subsample < X.shape[0]:
+        batches = _Batches(X.shape[0], subsample, rng)
+    window = 1 if batches is None else 5
+    n_run = 0
     for it in tqdm(range(int(n_iter)), disable=not progress, desc="K-SVD", leave=False):
-        errors[it], _ = _ksvd_iteration(X, D, T, dup_tol, rng, n_jobs)
-    return D.astype(X.dtype), errors
+        Xb = X if batches is None else X[batches.next()]
+        errors[it], _ = _ksvd_iteration(Xb, D, T, dup_tol, rng, n_jobs)
+        n_run = it + 1
+        if _converged(errors, it, tol, window):
+            break
+    return D.astype(X.dtype), errors[:n_run].copy()
 
 
 class KSVD(TransformerMixin, BaseEstimator):
@@ -273,7 +345,13 @@ class KSVD(TransformerMixin, BaseEstimator):
     n_nonzero_coefs : int, default=4
         Sparsity of the codes (T).
     n_iter : int, default=10
-        K-SVD iterations in :meth:`fit`.
+        Largest number of K-SVD iterations in :meth:`fit`.
+    subsample : int, optional
+        Signals coded and used by each iteration of :meth:`fit` (a seeded
+        random batch, see :func:`ksvd`); None: all.
+    tol : float, optional
+        Early stopping on the relative decrease of the training error (see
+        :func:`ksvd`).
     max_samples : int, default=1_000_000
         Largest number of training signals held. A stream (an iterable of
         batches or a sampler) is reduced to a uniform sample of this many rows
@@ -296,7 +374,7 @@ class KSVD(TransformerMixin, BaseEstimator):
     error_ : ndarray
         Relative residual after each iteration (all fit/partial_fit calls).
     n_iter_ : int
-        Iterations run.
+        Iterations run (fewer than ``n_iter`` when ``tol`` stopped early).
     n_features_in_ : int
     n_samples_seen_ : int
         Rows the stream offered in the last :meth:`fit`.
@@ -316,10 +394,12 @@ class KSVD(TransformerMixin, BaseEstimator):
 
     def __init__(self, n_atoms=150, n_nonzero_coefs=4, n_iter=10, max_samples=1_000_000,
                  batch_size=65536, dup_tol=0.99, random_state=None, progress=False,
-                 n_jobs=None):
+                 n_jobs=None, subsample=None, tol=None):
         self.n_atoms = n_atoms
         self.n_nonzero_coefs = n_nonzero_coefs
         self.n_iter = n_iter
+        self.subsample = subsample
+        self.tol = tol
         self.max_samples = max_samples
         self.batch_size = batch_size
         self.dup_tol = dup_tol
@@ -356,17 +436,18 @@ class KSVD(TransformerMixin, BaseEstimator):
 
     def fit(self, X, y=None):
         """Learn the dictionary from an array, a stream of batches or a sampler."""
-        _check_params(self.n_atoms, self.n_nonzero_coefs, self.n_iter, self.dup_tol)
+        _check_params(self.n_atoms, self.n_nonzero_coefs, self.n_iter, self.dup_tol,
+                      self.subsample, self.tol)
         if not isinstance(self.max_samples, (int, np.integer)) or self.max_samples < 1:
             raise ConfigError(f"max_samples must be a positive integer, got {self.max_samples!r}")
         rng = check_random_state(self.random_state)
         S = self._collect(X, rng)
         D, err = ksvd(S, self.n_atoms, self.n_nonzero_coefs, n_iter=self.n_iter,
-                      dup_tol=self.dup_tol, random_state=rng, progress=self.progress,
-                      n_jobs=self.n_jobs)
+                      subsample=self.subsample, tol=self.tol, dup_tol=self.dup_tol,
+                      random_state=rng, progress=self.progress, n_jobs=self.n_jobs)
         self.components_ = D
         self.error_ = err
-        self.n_iter_ = int(self.n_iter)
+        self.n_iter_ = int(err.shape[0])
         self.n_features_in_ = S.shape[1]
         return self
 
