@@ -11,6 +11,8 @@ JOBS   ?= 2
 SEED   ?= 0
 # SCHEDULER=tcp://host:8786: run the experiments' parallel work on that Dask scheduler's workers
 SCHEDULER ?=
+# MEMORY=4GB: bound every SVM's training matrix (features read from the cache a frame at a time)
+MEMORY ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
 .PHONY: venv demo test bench known novel features table22 table33 table35 clutter real clean data default-model
@@ -38,7 +40,7 @@ data: data_synth/$(PRESET)/manifest.json
 EXPERIMENTS := known novel features table22 table33 table35 clutter
 $(EXPERIMENTS): venv
 	$(PY) -m shmp.experiments $@ --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
-	    $(if $(SCHEDULER),--scheduler $(SCHEDULER),) \
+	    $(if $(SCHEDULER),--scheduler $(SCHEDULER),) $(if $(MEMORY),--memory $(MEMORY),) \
 	    $(if $(DATA),--data $(DATA),) --out experiments/runs/$@$(if $(filter demo,$(PRESET)),,-$(PRESET))
 
 demo: venv

@@ -19,7 +19,20 @@ client and of each worker) is its own. Printed: frames/s, the ratio to
 ``local``, peak RSS in MB and cache bytes per frame. Needs ``dask`` and
 ``distributed`` (``pip install 'shmp[cluster]'``) for the cluster modes.
 
-Usage: ``python bench/bench_scale.py [--frames N] [--preset tiny|demo] [--modes local,cluster2]``.
+With ``--train`` it measures the whole bounded-memory pipeline instead, in
+modes ``local`` and ``cluster2`` (``--modes``): every frame extracted into a
+fresh compact cache, one All + CRF model trained from the cache a frame at a
+time with the ``--memory`` budget (:class:`shmp.model.SHMP`'s ``memory``;
+the CRF weight chosen by grouped cross-validation on held-out unaries) on
+the tools of four frames in five, and the other tools' frames scored. Printed
+per mode: seconds and frames/s of extraction, training and scoring, the peak
+RSS of the process (``ru_maxrss``, and of each worker), the peak of Python's
+traced allocations during training (``tracemalloc``: numpy's arrays
+included), cache bytes per frame, the training rows kept and the budget's
+limit, and the test frames' average class accuracy.
+
+Usage: ``python bench/bench_scale.py [--frames N] [--preset tiny|demo] [--modes local,cluster2]
+[--train --memory 4GB]``; ``SHMP_BENCH_FRAMES=N`` sets the default of ``--frames``.
 The issue's scale: ``--frames 1000 --preset demo`` (hours on 2 cores).
 """
 
@@ -36,6 +49,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache" / "numba"))
 
@@ -102,7 +117,7 @@ def run_mode(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path) -
             out["startup_s"] = round(time.perf_counter() - t0, 1)
             bank = FeatureBank(ds, params, ArrayStore(store), n_jobs=jobs, progress=False)
             t0 = time.perf_counter()
-            bank.features(recs, enc, key)
+            bank.features(recs, enc, key, lazy=True)  # written, not read back
             dt = time.perf_counter() - t0
         else:
             import distributed
@@ -119,7 +134,7 @@ def run_mode(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path) -
                 out["startup_s"] = round(time.perf_counter() - t0, 1)
                 bank = FeatureBank(ds, params, ArrayStore(store), progress=False)
                 t0 = time.perf_counter()
-                bank.features(recs, enc, key)
+                bank.features(recs, enc, key, lazy=True)  # written, not read back
                 dt = time.perf_counter() - t0
                 out["worker_rss_mb"] = sorted(
                     round(v / 1024.0) for v in client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss).values())
@@ -130,9 +145,101 @@ def run_mode(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path) -
     return out
 
 
+def _split_by_tool(recs):
+    """Training and test records: the frames of every fifth tool (sorted) are the test side."""
+    tools = sorted({r.tool for r in recs})
+    test_tools = set(tools[4::5]) if len(tools) >= 2 else set()
+    return [r for r in recs if r.tool not in test_tools], [r for r in recs if r.tool in test_tools]
+
+
+def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, memory) -> dict:
+    """``--train``: extract, train with the budget, score; in this process (``local``) or on a LocalCluster."""
+    import contextlib
+    import tracemalloc
+
+    from shmp._runtime import use_scheduler
+    from shmp.evaluation import Evaluation
+    from shmp.experiments.bank import FeatureBank
+    from shmp.experiments.cache import ArrayStore
+    from shmp.model import SHMP
+    from shmp.model.training import memory_bytes
+
+    ds, params, recs, enc, key = _setup(data, preset, n_frames, enc_dir)
+    train, test = _split_by_tool(recs)
+    budget = memory_bytes(memory) if memory else None
+    out = {"mode": mode, "frames": len(recs), "n_train": len(train), "n_test": len(test), "worker_rss_mb": []}
+    with tempfile.TemporaryDirectory(prefix="shmp-bench-scale-") as tmp, contextlib.ExitStack() as stack:
+        client = None
+        if mode.startswith("cluster"):
+            import distributed
+
+            n = int(mode[len("cluster"):])
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=logging.ERROR))
+            client = stack.enter_context(distributed.Client(cluster))
+            stack.enter_context(use_scheduler(client))
+            client.wait_for_workers(n)
+            FeatureBank(ds, params, ArrayStore(Path(tmp) / "warm"), progress=False).features(recs[:n], enc, key)
+        else:  # warm-up: numba's cache loaded before the clock, as for the cluster
+            FeatureBank(ds, params, ArrayStore(Path(tmp) / "warm"), progress=False).features(recs[:1], enc, key)
+        store = Path(tmp) / "store"
+        bank = FeatureBank(ds, params, ArrayStore(store), n_jobs=1, progress=False)
+        t0 = time.perf_counter()
+        ftrain = bank.features(train, enc, key, lazy=True)
+        ftest = bank.features(test, enc, key, lazy=True)
+        out["extract_s"] = time.perf_counter() - t0
+        out["bytes_per_frame"] = _cache_bytes(store) / max(1, len(recs))
+        model = SHMP(**{**params, "features": "all", "crf": True, "random_state": 0, "progress": False,
+                        "n_jobs": 1, "memory": budget})
+        rss0 = _rss_mb()
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        model.fit_features(ftrain.frames(), encoder=enc)
+        out["train_s"] = time.perf_counter() - t0
+        out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
+        tracemalloc.stop()
+        out["rss_before_train_mb"] = round(rss0)
+        out.update({k: model.training_info_[k] for k in ("n_rows", "n_weighted", "n_train", "max_rows",
+                                                          "matrix_bytes")})
+        ev = Evaluation("full")
+        t0 = time.perf_counter()
+        for stem, (ff, ranks) in ftest.items():
+            P, c = model.predict_features(ff)
+            rec = next(r for r in test if r.stem == stem)
+            ev.add(c[ff.segments].astype(np.uint8), P[ff.segments].astype(np.float32), ff.labels, ranks,
+                   tool=rec.tool, category=rec.category)
+        out["score_s"] = time.perf_counter() - t0
+        out["accuracy"] = ev.summary()["class_accuracy"] if len(test) else float("nan")
+        if client is not None:
+            out["worker_rss_mb"] = sorted(
+                round(v / 1024.0) for v in client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss).values())
+    out["rss_mb"] = round(_rss_mb())
+    out["fps"] = len(recs) / (out["extract_s"] + out["train_s"] + out["score_s"])
+    return out
+
+
+def _print_train(rows, memory) -> None:
+    print(f"--train, budget --memory {memory or 'none'}")
+    print(f"{'mode':<9} {'frames':>6} {'extract s':>9} {'train s':>8} {'score s':>8} {'frames/s':>8} "
+          f"{'peak RSS MB':>11} {'worker RSS MB':>13} {'traced MB':>9} {'cache kB/frame':>14} {'rows kept':>17} "
+          f"{'accuracy':>8}")
+    for r in rows:
+        w = "/".join(str(v) for v in r["worker_rss_mb"]) or "-"
+        kept = f"{r['n_train']}/{r['n_weighted']}" + (f"<={r['max_rows']}" if r["max_rows"] is not None else "")
+        acc = "nan" if r["accuracy"] is None else f"{r['accuracy']:.3f}"
+        print(f"{r['mode']:<9} {r['frames']:>6} {r['extract_s']:>9.1f} {r['train_s']:>8.1f} {r['score_s']:>8.1f} "
+              f"{r['fps']:>8.2f} {r['rss_mb']:>11} {w:>13} {r['traced_peak_mb']:>9.1f} "
+              f"{r['bytes_per_frame'] / 1e3:>14.0f} {kept:>17} {acc:>8}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--frames", type=int, default=16, help="synthetic frames (default 16; the issue: 1000)")
+    p.add_argument("--frames", type=int, default=int(os.environ.get("SHMP_BENCH_FRAMES", "16")),
+                   help="synthetic frames (default $SHMP_BENCH_FRAMES or 16; the issue: 1000)")
+    p.add_argument("--train", action="store_true",
+                   help="extract, train with --memory and score (modes local and cluster2) instead of extraction alone")
+    p.add_argument("--memory", default=None, help="--train: the training budget, e.g. 4GB (default none)")
     p.add_argument("--preset", default="demo", choices=("tiny", "demo"),
                    help="frame size and model preset: tiny 160x120, demo 640x480 (default)")
     p.add_argument("--modes", default=",".join(MODES), help=f"comma-separated, of {','.join(MODES)}")
@@ -141,8 +248,14 @@ def main(argv=None) -> int:
     p.add_argument("--_enc", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args._one:  # a child: one mode, JSON on stdout
-        print(json.dumps(run_mode(args._one, Path(args.data), args.preset, args.frames, Path(args._enc))))
+        if args.train:
+            r = run_train(args._one, Path(args.data), args.preset, args.frames, Path(args._enc), args.memory)
+        else:
+            r = run_mode(args._one, Path(args.data), args.preset, args.frames, Path(args._enc))
+        print(json.dumps(r))
         return 0
+    if args.train and args.modes == ",".join(MODES):
+        args.modes = "local,cluster2"
     modes = [m for m in args.modes.split(",") if m]
     try:
         import distributed  # noqa: F401
@@ -161,6 +274,8 @@ def main(argv=None) -> int:
         for m in modes:
             cmd = [sys.executable, __file__, "--_one", m, "--data", str(data), "--preset", args.preset,
                    "--frames", str(args.frames), "--_enc", str(enc_dir)]
+            if args.train:
+                cmd += ["--train"] + (["--memory", args.memory] if args.memory else [])
             r = subprocess.run(cmd, check=False, capture_output=True, text=True)
             if r.returncode != 0:
                 print(f"{m}: FAILED\n{r.stderr[-2000:]}")
@@ -168,6 +283,9 @@ def main(argv=None) -> int:
             rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
     if not rows:
         return 1
+    if args.train:
+        _print_train(rows, args.memory)
+        return 0
     base = next((r["fps"] for r in rows if r["mode"] == "local"), rows[0]["fps"])
     print(f"{'mode':<10} {'frames':>6} {'s':>7} {'frames/s':>9} {'x local':>8} {'client RSS MB':>14} "
           f"{'worker RSS MB':>14} {'cache kB/frame':>15} {'start s':>8}")

@@ -26,7 +26,7 @@ from shmp._parallel import fit_on_rows
 from shmp.data.labels import N_CLASSES
 from shmp.errors import ConfigError, ModelFileError
 
-__all__ = ["P_MIN", "segment_targets", "softmax", "unaries_from_proba", "fit_temperature", "SuperpixelClassifier"]
+__all__ = ["P_MIN", "SuperpixelClassifier", "fit_temperature", "segment_label_counts", "segment_targets", "softmax", "unaries_from_proba"]
 
 #: Probabilities are clipped to at least this before taking -log (unaries <= 13.8).
 P_MIN = 1e-6
@@ -62,6 +62,27 @@ def segment_targets(labels, segments, n_segments: int | None = None):
     and half blade counts half. Unlabelled pixels are background (label 0)
     in the UMD ground truth, so a mostly unlabelled segment is background.
     """
+    counts = segment_label_counts(labels, segments, n_segments)
+    n = len(counts)
+    n_pixels = counts.sum(axis=1)
+    y = counts.argmax(axis=1)
+    purity = np.where(n_pixels > 0, counts[np.arange(n), y] / np.maximum(n_pixels, 1), 0.0)
+    return y.astype(np.int64), purity, n_pixels.astype(np.int64)
+
+
+def segment_label_counts(labels, segments, n_segments: int | None = None) -> np.ndarray:
+    """Pixels of each ground-truth label in each superpixel: ``C[s, l]``, shape (n, 8), int64.
+
+    The pixel confusion matrix of a superpixel labelling ``c`` is
+    ``M[l, c[s]] += C[s, l]``, so these counts stand for a frame's labels and
+    segments wherever only superpixel labels are scored (the CRF weight
+    search of :func:`shmp.crf.select_crf_weight` with ``label_counts``).
+
+    Parameters
+    ----------
+    labels, segments, n_segments
+        As :func:`segment_targets` (whose checks they pass).
+    """
     labels = np.asarray(labels)
     segments = np.asarray(segments)
     if labels.shape != segments.shape or labels.ndim != 2:
@@ -71,12 +92,8 @@ def segment_targets(labels, segments, n_segments: int | None = None):
     n = int(segments.max()) + 1 if n_segments is None else int(n_segments)
     if labels.size and labels.max() >= N_CLASSES:
         raise ConfigError(f"labels must lie in 0..{N_CLASSES - 1}")
-    counts = np.bincount(segments.ravel().astype(np.int64) * N_CLASSES + labels.ravel().astype(np.int64),
-                         minlength=n * N_CLASSES).reshape(n, N_CLASSES)
-    n_pixels = counts.sum(axis=1)
-    y = counts.argmax(axis=1)
-    purity = np.where(n_pixels > 0, counts[np.arange(n), y] / np.maximum(n_pixels, 1), 0.0)
-    return y.astype(np.int64), purity, n_pixels.astype(np.int64)
+    return np.bincount(segments.ravel().astype(np.int64) * N_CLASSES + labels.ravel().astype(np.int64),
+                       minlength=n * N_CLASSES).reshape(n, N_CLASSES)
 
 
 def unaries_from_proba(proba) -> np.ndarray:
@@ -430,8 +447,16 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
 
         Columns are label ids 0..7; labels unseen in training get 0.
         """
-        d = self.decision_function(X)
-        p = softmax(d / self.temperature_, axis=1)
+        return self.proba_from_decision(self.decision_function(X))
+
+    def proba_from_decision(self, d) -> np.ndarray:
+        """:meth:`predict_proba` from decision values already computed (:meth:`decision_function`).
+
+        Training computes each frame's decision values once, before the
+        calibration's temperature is known, and its unaries from them.
+        """
+        check_is_fitted(self, "coef_")
+        p = softmax(np.asarray(d) / self.temperature_, axis=1)
         out = np.zeros((len(p), N_CLASSES))
         out[:, self.classes_] = p
         return out
@@ -467,7 +492,7 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
         return arrays, meta
 
     @classmethod
-    def from_state(cls, arrays: dict, meta: dict) -> "SuperpixelClassifier":
+    def from_state(cls, arrays: dict, meta: dict) -> SuperpixelClassifier:
         """Rebuild a fitted classifier from :meth:`get_state` output."""
         try:
             params = dict(meta["params"])

@@ -435,7 +435,7 @@ def brute_force_marginals(unaries, edges, weights, w: float) -> np.ndarray:
 
 def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WEIGHT_GRID, n_splits: int = 3,
                       weights=None, include_background: bool = True, alpha: float = 1.0, beta: float = 0.05,
-                      gamma: float = 0.125):
+                      gamma: float = 0.125, label_counts=None):
     """Choose the CRF weight ``w`` by cross-validation grouped by tool.
 
     Parameters
@@ -463,6 +463,11 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
         Whether background is one of the classes averaged (default True: an
         affordance-only mean would reward smoothing affordances into the
         background).
+    label_counts : list of ndarray of int, shape (n_f, 8), optional
+        Per frame, the pixels of each ground-truth label in each segment
+        (:func:`shmp.classify.segment_label_counts`): the same scores
+        without holding every frame's pixels (``segments`` and ``labels``
+        are then not read and may be None).
 
     Returns
     -------
@@ -483,6 +488,8 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
     from shmp.metrics import class_accuracy_from_confusion, confusion_matrix
 
     n = len(unaries)
+    if label_counts is not None:
+        segments = labels = label_counts
     if not (len(graphs) == len(segments) == len(labels) == len(groups) == n):
         raise ConfigError("unaries, graphs, segments, labels and groups must have one entry per frame")
     if n == 0:
@@ -502,11 +509,17 @@ def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WE
         fold_of[te] = f
     for i in range(n):
         edges = np.asarray(graphs[i].edges)
-        gt = np.asarray(labels[i])
-        seg = np.asarray(segments[i])
+        if label_counts is None:
+            gt = np.asarray(labels[i])
+            seg = np.asarray(segments[i])
+        else:
+            counts = np.asarray(label_counts[i], dtype=np.int64)
         for g, wv in enumerate(grid):
             c = alpha_expansion(unaries[i], edges, weights[i], wv)
-            cms[g, fold_of[i]] += confusion_matrix(c[seg], gt, n_classes=L)
+            if label_counts is None:
+                cms[g, fold_of[i]] += confusion_matrix(c[seg], gt, n_classes=L)
+            else:  # M[l, c[s]] += C[s, l]: the same integers as the pixels' confusion
+                np.add.at(cms[g, fold_of[i]].T, c, counts)
     scores = np.array([[class_accuracy_from_confusion(cms[g, f], include_background=include_background)
                         for f in range(len(folds))] for g in range(len(grid))])
     # a weight whose every fold score is NaN (no class present) gets -inf, silently

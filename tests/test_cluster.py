@@ -220,7 +220,7 @@ def test_killed_worker_tasks_redone_cache_intact(client, tiny_bank_setup, tmp_pa
     assert len(npz) == len(recs)
     for p in npz:
         with np.load(p, allow_pickle=False) as z:
-            assert "X" in z.files and "__meta__" in z.files
+            assert "X16" in z.files and "__meta__" in z.files  # the compact (float16) features
     assert all(p.name.startswith(".") for p in files if p.suffix != ".npz")
     client.wait_for_workers(2, timeout=120)
 

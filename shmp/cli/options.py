@@ -2,8 +2,9 @@
 
 ``--jobs N`` (worker processes), ``--quiet`` (no progress bar; also spelled
 ``--no-progress``), ``--max-pixels N`` (the per-image pixel limit) and
-``--wait`` (queue behind another run writing the same output) and
-``--scheduler ADDRESS`` (run the parallel work on a Dask cluster) mean the
+``--wait`` (queue behind another run writing the same output),
+``--scheduler ADDRESS`` (run the parallel work on a Dask cluster) and
+``--memory SIZE`` (the training budget) mean the
 same on every command. Values are checked when the options are parsed, so a bad
 one ends the command with exit status 2 and a usage message, before any
 work.
@@ -15,8 +16,21 @@ import argparse
 import os
 import sys
 
-__all__ = ["add_jobs", "add_quiet", "add_max_pixels", "add_wait", "positive_int", "nonnegative_int",
-           "jobs_value", "resolve_jobs", "apply_max_pixels", "add_scheduler", "parallel_slots"]
+__all__ = [
+    "add_jobs",
+    "add_max_pixels",
+    "add_memory",
+    "add_quiet",
+    "add_scheduler",
+    "add_wait",
+    "apply_max_pixels",
+    "jobs_value",
+    "memory_value",
+    "nonnegative_int",
+    "parallel_slots",
+    "positive_int",
+    "resolve_jobs",
+]
 
 
 def positive_int(text) -> int:
@@ -108,6 +122,27 @@ def add_wait(parser) -> None:
     parser.add_argument("--wait", action="store_true",
                         help="if another shmp run is writing to the same output, wait for it to end "
                              "(default: refuse at once, exit status 2)")
+
+
+def memory_value(text) -> int:
+    """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
+    from shmp.errors import ConfigError
+    from shmp.model.training import memory_bytes
+
+    try:
+        return memory_bytes(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e).replace("memory must", "must")) from None
+
+
+def add_memory(parser) -> None:
+    """``--memory SIZE``: the training budget (:class:`~shmp.model.SHMP`'s ``memory``; default ``$SHMP_MEMORY``)."""
+    parser.add_argument("--memory", type=memory_value, default=os.environ.get("SHMP_MEMORY") or None,
+                        metavar="SIZE",
+                        help="bound the SVM's training matrix and its fit's copies to SIZE (e.g. 4GB, 512MiB): "
+                             "features wait on disk and are read a frame at a time, and superpixels of every tool "
+                             "are left out alike (seeded) where they do not fit; default no bound "
+                             "(the SHMP_MEMORY environment variable)")
 
 
 def add_scheduler(parser) -> None:

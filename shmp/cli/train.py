@@ -32,6 +32,12 @@ nothing to learn; when every superpixel's majority label is one class (the
 parts are smaller than the superpixels) the model is written with a warning
 on stderr.
 
+``--memory SIZE`` (e.g. ``4GB``; or ``$SHMP_MEMORY``) bounds training's memory: the
+frames' features wait in a temporary folder and are read back one frame at a
+time, and the SVM's training matrix with one fit's copies of it stays within
+SIZE (:class:`~shmp.model.SHMP`'s ``memory``); without it everything is held
+in memory, as before.
+
 Exit status: 0 when the model was written from every training frame; 1
 when it was written but some frames were skipped; 2 when nothing was
 written: a bad option, dataset or ``--out``, too many bad frames, only
@@ -45,8 +51,8 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_scheduler, add_wait, apply_max_pixels,
-                              nonnegative_int, positive_int, resolve_jobs)
+from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_scheduler, add_wait,
+                              apply_max_pixels, nonnegative_int, positive_int, resolve_jobs)
 from shmp.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
@@ -102,6 +108,7 @@ def add_arguments(parser) -> None:
     add_wait(parser)
     add_quiet(parser)
     add_scheduler(parser)
+    add_memory(parser)
 
 
 def parse_crf_weight(text):
@@ -263,7 +270,7 @@ def _run(args) -> int:
                      n_segments=int(args.n_segments),
                      segment_reference=None if args.segments_per_frame else (480, 640),
                      n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
-                     random_state=int(args.seed))
+                     random_state=int(args.seed), memory=getattr(args, "memory", None))
         t0 = time.perf_counter()
         print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
               f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)
@@ -280,6 +287,11 @@ def _run(args) -> int:
                   "(superpixels too large for the labelled parts? try --segments-per-frame or more --n-segments)",
                   file=sys.stderr)
         digest = model.save(out)
+    info = model.training_info_
+    if info.get("max_rows") is not None:
+        print(f"shmp train: --memory {args.memory:,} bytes: {info['n_train']} of {info['n_weighted']} weighted superpixels "
+              f"in the training matrix ({info['matrix_bytes'] / 1e6:.1f} MB float32; at most {info['max_rows']} rows)",
+              file=sys.stderr)
     return _finish(out, digest, t0, f"CRF weight {model.crf_weight_:g}", bad)
 
 

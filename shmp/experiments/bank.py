@@ -15,6 +15,14 @@ writes their features into the cache itself (atomically: a killed worker
 leaves no partial entry, and its tasks are redone elsewhere), and only the
 frames' names and errors come back. The dataset and the cache must then lie
 at the same paths on every worker (shared storage).
+
+Entries hold the features compactly (float16, compressed:
+:func:`shmp.experiments.cache.pack_features`). ``features(..., lazy=True)``
+returns a :class:`CachedFeatures`, a mapping that reads a frame's entry
+when it is looked up, and whose :meth:`CachedFeatures.frames` is the
+sequence that :meth:`shmp.model.SHMP.fit_features` trains from one frame
+at a time (:class:`CachedFrame`, each array read when asked for): an
+experiment then holds a few frames' features, never a split's.
 """
 
 from __future__ import annotations
@@ -23,16 +31,25 @@ import dataclasses
 import os
 import time
 import warnings
+import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from shmp._runtime import limit_process_threads
 from shmp.data import UMDDataset
-from shmp.errors import FrameError
-from shmp.experiments.cache import ArrayStore, config_key, frame_key
+from shmp.errors import DataError, FrameError
+from shmp.experiments.cache import (
+    ArrayStore,
+    config_key,
+    frame_key,
+    pack_features,
+    unpack_features,
+)
 
-__all__ = ["FeatureBank", "readable_frames"]
+__all__ = ["CachedFeatures", "CachedFrame", "FeatureBank", "readable_frames"]
 
 #: The dataset's warning that it assumes the Primesense intrinsics with the
 #: principal point at the image centre: every extraction task opens the
@@ -74,7 +91,7 @@ def _task_extract_to_store(base_params, enc_state, root, records, keys, store_ro
     out = []
     for rec, arrays, err in _task_extract(base_params, enc_state, root, records, 1):
         if err is None:
-            store.save("features", keys[rec.stem], arrays, {"frame": rec.stem})
+            store.save("features", keys[rec.stem], pack_features(arrays), {"frame": rec.stem})
         out.append((rec.stem, err))
     return out, os.getpid()
 
@@ -137,8 +154,15 @@ class FeatureBank:
         return model.encoder_, key
 
     # features --------------------------------------------------------------
-    def features(self, records, encoder, enc_key: str, desc: str = "features"):
-        """``{stem: (FrameFeatures, ranks)}`` for the records (bad frames left out)."""
+    def features(self, records, encoder, enc_key: str, desc: str = "features", lazy: bool = False):
+        """``{stem: (FrameFeatures, ranks)}`` for the records (bad frames left out).
+
+        Frames not in the cache are extracted first. ``lazy=False`` reads
+        every entry now (all features in memory); ``lazy=True`` returns a
+        :class:`CachedFeatures` that reads an entry when it is looked up
+        (the same features), and whose ``frames()`` trains a model one
+        frame at a time.
+        """
         from shmp.model import SHMP, FrameFeatures
 
         defaults = SHMP().get_params()
@@ -146,9 +170,19 @@ class FeatureBank:
                    for k in ("n_segments", "slic_alpha", "slic_beta", "slic_gamma", "slic_sigma",
                              "segment_reference")}
         keys = {r.stem: config_key("features", frame_key(r), enc_key, seg_cfg) for r in records}
-        todo = [r for r in records if not self.store.has("features", keys[r.stem]) and r.stem not in self.bad]
+        todo = [r for r in records if r.stem not in self.bad and not self._usable(keys[r.stem], lazy)]
         if todo:
             self._extract(todo, encoder, keys, desc)
+        if lazy:
+            good = []
+            for r in records:
+                if r.stem in self.bad:
+                    continue
+                if not self._usable(keys[r.stem], True):
+                    self.bad[r.stem] = "features could not be computed"
+                    continue
+                good.append(r)
+            return CachedFeatures({r.stem: (self.store.path("features", keys[r.stem]), r.tool) for r in good})
         out = {}
         for r in records:
             if r.stem in self.bad:
@@ -157,10 +191,16 @@ class FeatureBank:
             if hit is None:
                 self.bad[r.stem] = "features could not be computed"
                 continue
-            arrays, _ = hit
+            arrays = unpack_features(hit[0])
             ranks = arrays.pop("ranks", None)
             out[r.stem] = (FrameFeatures.from_arrays(arrays, group=r.tool, name=r.stem), ranks)
         return out
+
+    def _usable(self, key: str, check: bool) -> bool:
+        """Whether the entry exists (and, with ``check``, its archive lists the arrays of a frame)."""
+        if not self.store.has("features", key):
+            return False
+        return not check or _entry_ok(self.store.path("features", key))
 
     def _extract(self, todo, encoder, keys, desc):
         """Extract the features of ``todo`` into the store (bad frames recorded)."""
@@ -189,7 +229,7 @@ class FeatureBank:
                 if err is not None:
                     self.bad[rec.stem] = err
                 else:
-                    self.store.save("features", keys[rec.stem], arrays, {"frame": rec.stem})
+                    self.store.save("features", keys[rec.stem], pack_features(arrays), {"frame": rec.stem})
                 bar.update(1)
         bar.close()
 
@@ -229,3 +269,138 @@ def readable_frames(ds: UMDDataset, bad: dict) -> UMDDataset:
         except FrameError as e:
             bad[r.stem] = str(e)
     return ds.with_records(good)
+
+
+def _entry_ok(path) -> bool:
+    """Whether a feature entry's archive opens and lists its features and segments (not decoded)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return "segments.npy" in names and bool({"X16.npy", "X.npy"} & names)
+
+
+class CachedFrame:
+    """A cached frame's :class:`~shmp.model.FrameFeatures`, each array read from its entry when asked for.
+
+    What :meth:`shmp.model.SHMP.fit_features` needs of a frame, attribute
+    for attribute (``X``, ``segments``, ``labels``, ``graph``, ``weights``,
+    ``active``, ``n_rows``, ``group``, ``name``), without holding any: the
+    first pass of training reads the labels and segments, the second the
+    features. :meth:`load` reads the whole frame.
+
+    Parameters
+    ----------
+    path : Path
+        The entry (:meth:`~shmp.experiments.cache.ArrayStore.path`).
+    group, name : str
+        The frame's tool and stem.
+    """
+
+    def __init__(self, path, group, name):
+        self.path, self.group, self.name = Path(path), group, name
+
+    def _read(self, *names):
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                return [z[n] if n in z.files else None for n in names]
+        except Exception as e:  # noqa: BLE001 - the entry went bad after it was listed
+            raise DataError(self.path, f"feature cache entry unreadable ({e}); delete it and rerun") from None
+
+    @property
+    def X(self) -> np.ndarray:
+        x16, x = self._read("X16", "X")
+        return unpack_features({"X16": x16} if x16 is not None else {"X": x})["X"]
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of ``X``, from its header (not decoded)."""
+        try:
+            with zipfile.ZipFile(self.path) as z:
+                name = "X16.npy" if "X16.npy" in z.namelist() else "X.npy"
+                with z.open(name) as f:
+                    fmt = np.lib.format
+                    read = fmt.read_array_header_1_0 if fmt.read_magic(f) == (1, 0) else fmt.read_array_header_2_0
+                    shape = read(f)[0]
+        except Exception as e:  # noqa: BLE001
+            raise DataError(self.path, f"feature cache entry unreadable ({e}); delete it and rerun") from None
+        return int(shape[0])
+
+    @property
+    def segments(self) -> np.ndarray:
+        return self._read("segments")[0]
+
+    @property
+    def labels(self):
+        return self._read("labels")[0]
+
+    @property
+    def active(self):
+        a = self._read("active")[0]
+        return None if a is None else np.asarray(a, dtype=bool)
+
+    @property
+    def graph(self):
+        from shmp.superpixels import RegionGraph
+
+        names = ("n_segments", "edges", "boundary_length", "n_pixels", "centroid", "mean_lab", "mean_normal")
+        kw = dict(zip(names, self._read(*(f"graph_{n}" for n in names))))
+        kw["n_segments"] = int(kw["n_segments"])
+        return RegionGraph(**kw)
+
+    @property
+    def weights(self) -> np.ndarray:
+        from shmp.crf import pairwise_weights
+
+        return pairwise_weights(self.graph)
+
+    def load(self):
+        """``(FrameFeatures, ranks)``: the whole entry, read once."""
+        from shmp.model import FrameFeatures
+
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except Exception as e:  # noqa: BLE001
+            raise DataError(self.path, f"feature cache entry unreadable ({e}); delete it and rerun") from None
+        arrays.pop("__meta__", None)
+        arrays = unpack_features(arrays)
+        ranks = arrays.pop("ranks", None)
+        return FrameFeatures.from_arrays(arrays, group=self.group, name=self.name), ranks
+
+
+class CachedFeatures(Mapping):
+    """``{stem: (FrameFeatures, ranks)}`` of cached frames, each entry read when it is looked up.
+
+    :meth:`FeatureBank.features` with ``lazy=True``. Iterating gives the
+    stems; ``fdict[stem]`` and ``items()`` read one entry at a time.
+
+    Parameters
+    ----------
+    entries : dict
+        ``{stem: (entry path, tool)}``, in the records' order.
+    """
+
+    def __init__(self, entries: dict):
+        self._entries = dict(entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __iter__(self):
+        return iter(self._entries)
+
+    def __getitem__(self, stem):
+        path, tool = self._entries[stem]
+        return CachedFrame(path, tool, stem).load()
+
+    def frame(self, stem) -> CachedFrame:
+        """The frame ``stem``, its arrays read when asked for."""
+        path, tool = self._entries[stem]
+        return CachedFrame(path, tool, stem)
+
+    def frames(self, stems=None) -> list:
+        """The frames (all, or ``stems`` in that order): a list of :class:`CachedFrame`."""
+        return [self.frame(s) for s in (self._entries if stems is None else stems)]
+

@@ -12,6 +12,16 @@ A key is a SHA-1 over what determines the result, so a changed frame, a
 different seed or another preset can never pick up a stale entry. Every key
 also holds the shmp version and :data:`CACHE_VERSION`, which is raised
 whenever a change to the code alters cached dictionaries or features.
+
+Entries are compressed (``np.savez_compressed``), and a frame's pooled
+features are kept as float16 (:func:`pack_features`): HMP's pooled codes
+are non-negative maxima of absolute codes, mostly zero, and float16 keeps
+each within a relative ``2**-11`` (:data:`FEATURE_RTOL`). At the demo preset
+a frame's entry shrinks from about 5 MB to 0.25 MB; the thesis preset's
+(about 230 x 6,350 features) to about 1.1 MB (estimated). Entries written before
+(float32, uncompressed) still read, and are rounded to float16 as they are
+read (:func:`unpack_features`), so old and new entries give the same
+features.
 """
 
 from __future__ import annotations
@@ -26,10 +36,53 @@ import numpy as np
 
 from shmp.data.io import atomic_write_bytes
 
-__all__ = ["CACHE_VERSION", "ArrayStore", "config_key", "default_cache_dir", "file_digest", "frame_key"]
+__all__ = ["CACHE_VERSION", "FEATURE_DTYPE", "FEATURE_RTOL", "ArrayStore", "config_key", "default_cache_dir",
+           "file_digest", "frame_key", "pack_features", "unpack_features"]
 
 #: Raised whenever the code's dictionaries or features change for the same inputs.
 CACHE_VERSION = 2
+
+#: The dtype of a cached frame's pooled features (the ``"X16"`` array of an entry).
+FEATURE_DTYPE = np.float16
+
+#: ``|unpack(pack(x)) - x| <= FEATURE_RTOL * |x|`` for features of magnitude at
+#: least ``2**-14`` (float16's normal range); smaller ones within ``2**-25``.
+FEATURE_RTOL = 2.0 ** -11
+
+
+def _representable(X) -> bool:
+    """Whether float16 holds ``X`` (finite and at most 65504 in magnitude; empty is)."""
+    return X.size == 0 or bool(np.all(np.isfinite(X)) and np.abs(X).max() <= np.finfo(FEATURE_DTYPE).max)
+
+
+def pack_features(arrays: dict) -> dict:
+    """A frame's cache arrays with ``X`` stored compactly: ``"X16"``, float16, when it holds ``X``.
+
+    Features float16 cannot hold (non-finite, or above 65504) stay float32
+    under ``"X"``.
+    """
+    out = dict(arrays)
+    X = np.asarray(out.get("X"))
+    if "X" in out and _representable(X):
+        out["X16"] = X.astype(FEATURE_DTYPE)
+        del out["X"]
+    return out
+
+
+def unpack_features(arrays: dict) -> dict:
+    """The inverse of :func:`pack_features`: ``X`` as float32, rounded through float16.
+
+    An entry written before the compact format (``"X"``, float32) is
+    rounded to float16 as :func:`pack_features` would have stored it, so
+    the same frame gives the same features whichever wrote its entry.
+    """
+    out = dict(arrays)
+    if "X16" in out:
+        out["X"] = np.asarray(out.pop("X16")).astype(np.float32)
+    elif "X" in out:
+        X = np.asarray(out["X"], dtype=np.float32)
+        out["X"] = X.astype(FEATURE_DTYPE).astype(np.float32) if _representable(X) else X
+    return out
 
 
 def default_cache_dir() -> Path:
@@ -86,7 +139,7 @@ class ArrayStore:
         bio = io.BytesIO()
         payload = {k: np.asarray(v) for k, v in arrays.items()}
         payload["__meta__"] = np.frombuffer(json.dumps(meta or {}, sort_keys=True).encode(), np.uint8)
-        np.savez(bio, **payload)
+        np.savez_compressed(bio, **payload)
         p = self.path(namespace, key)
         atomic_write_bytes(p, bio.getvalue())
         return p

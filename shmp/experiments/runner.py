@@ -79,7 +79,7 @@ def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_recor
         use_crf = any(s.crf for s in specs)
         models = {}
         for ek, enc in encoders.items():
-            tr = [ff for stem, (ff, _) in ftrain[ek].items()]
+            tr = ftrain[ek].frames()  # read one frame at a time as the SVM is trained
             if not tr:
                 continue
             model = SHMP(**{**base_params, "features": feats, "crf": use_crf, "random_state": seed,
@@ -224,8 +224,9 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
         # dictionaries); group B's dictionaries never saw a tool of A.
         enc, key = bank.encoder(d.train, kinds, seed, label=d.label)
         encoders[key] = enc
-        ftrain[key] = bank.features(plan.train.records, enc, key, desc=f"{split} train features")
-        ftest[key] = bank.features(d.scored, enc, key, desc=f"{split} test features")
+        # lazily: the cache's entries are read a frame at a time, for training and for scoring
+        ftrain[key] = bank.features(plan.train.records, enc, key, desc=f"{split} train features", lazy=True)
+        ftest[key] = bank.features(d.scored, enc, key, desc=f"{split} test features", lazy=True)
     evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, plan.test.records, seed, encoders,
                                      n_jobs=bank.n_jobs)
     srf_evals, srf_examples, srf_infos = _fit_and_score_srf(cfg, ds, plan, preset, bank, seed)
@@ -240,7 +241,7 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
 
 
 def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, seed: int = 0, cache_dir=None,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, memory=None) -> dict:
     """Run an experiment and write its report.
 
     Parameters
@@ -258,6 +259,10 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     seed : int
     cache_dir : path-like, optional
         Feature cache (default :func:`~shmp.experiments.cache.default_cache_dir`).
+    memory : int, str or None
+        Every S-HMP model's training budget (:class:`~shmp.model.SHMP`'s
+        ``memory``, e.g. ``"4GB"``); the frames' features are read from the
+        cache one frame at a time whatever it is. None: no bound.
 
     Returns
     -------
@@ -272,7 +277,12 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     store = ArrayStore(cache_dir or default_cache_dir())
-    bank = FeatureBank(ds, sp.model_params(), store, n_jobs=n_jobs, progress=progress)
+    params = sp.model_params()
+    if memory is not None:
+        from shmp.model.training import memory_bytes
+
+        params["memory"] = memory_bytes(memory)  # a bad size fails before any work
+    bank = FeatureBank(ds, params, store, n_jobs=n_jobs, progress=progress)
     t0 = time.perf_counter()
     results: dict = {}
     examples: dict = {}
@@ -344,9 +354,9 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
                          manifest={"split": split, "preset": sp.name, "manifest": ds.manifest})
     kinds = list(spec.kinds() if kinds is None else kinds)
     enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
-    feats = bank.features(train.records, enc, key, desc=f"{split} train features")
+    feats = bank.features(train.records, enc, key, desc=f"{split} train features", lazy=True)
     model = SHMP(**{**bank.base_params, "features": spec.features, "crf": spec.crf, "random_state": seed,
                     "progress": False})
     model.data_manifest_ = {"dataset": ds.given_root.name, "split": split, "tools": sorted(train.tools),
                             "n_frames": len(feats), "manifest": ds.manifest, "preset": sp.name}
-    return _fit_features(model, [ff for ff, _ in feats.values()], enc)
+    return _fit_features(model, feats.frames(), enc)

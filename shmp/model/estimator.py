@@ -83,6 +83,7 @@ def _check_params(est):
     for name, ok, what in checks:
         if not ok:
             raise ConfigError(f"{name} must be {what}, got {getattr(est, name)!r}")
+    training.memory_bytes(est.memory)  # ConfigError naming memory
     return kinds
 
 
@@ -175,6 +176,16 @@ class SHMP(BaseEstimator):
         Training frames (evenly spaced) whose raw maps are given to
         :meth:`HMPEncoder.fit` for dictionary learning; None uses all
         (memory grows with it).
+    memory : int, str or None, default None
+        A memory budget for training (bytes, or a size such as ``"4GB"``,
+        :func:`shmp.model.training.memory_bytes`): the SVM's training matrix
+        and one fit's copies of it stay within it
+        (:func:`shmp.model.training.budget_rows`), superpixels of every tool
+        being left out alike (seeded) where the weighted ones do not fit,
+        and :meth:`fit` keeps the frames' features in a temporary folder
+        (``$TMPDIR``) rather than in memory, reading them back one at a
+        time. None (default): no bound, every feature in memory. Not stored
+        in the model file; what the budget kept is ``training_info_``.
     n_jobs : int
         Processes for per-frame feature extraction (joblib/loky), and for
         the independent SVM fits of training (the final SVM and its
@@ -199,6 +210,11 @@ class SHMP(BaseEstimator):
     crf_grid_ : ndarray or None
         The sorted candidate weights (rows of ``crf_scores_``).
     data_manifest_ : dict
+    training_info_ : dict
+        Superpixels seen, weighted after the background draw, and kept in
+        the training matrix (``n_rows``, ``n_weighted``, ``n_train``), the
+        budget's row limit (``max_rows``, None without ``memory``) and the
+        matrix's bytes (:func:`shmp.model.training.fit_classifier_and_crf`).
 
     Notes
     -----
@@ -221,7 +237,8 @@ class SHMP(BaseEstimator):
                  slic_beta: float = 0.05, slic_gamma: float = 0.125, slic_sigma: float = 2.0,
                  C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
                  sample_weight: str = "purity", background_ratio: float | None = 4.0,
-                 dict_frames: int | None = 50, n_jobs: int = 1, progress: bool = True, random_state=0):
+                 dict_frames: int | None = 50, memory=None, n_jobs: int = 1, progress: bool = True,
+                 random_state=0):
         self.features = features
         self.crf = crf
         self.crf_weight = crf_weight
@@ -245,6 +262,7 @@ class SHMP(BaseEstimator):
         self.sample_weight = sample_weight
         self.background_ratio = background_ratio
         self.dict_frames = dict_frames
+        self.memory = memory
         self.n_jobs = n_jobs
         self.progress = progress
         self.random_state = random_state
@@ -334,7 +352,17 @@ class SHMP(BaseEstimator):
         base = training.data_manifest(frames)
         base.update(manifest or {})
         self.fit_encoder(frames)
-        self.fit_features(self.extract_all(frames), frame_weight=frame_weight)
+        if self.memory is None:
+            self.fit_features(self.extract_all(frames), frame_weight=frame_weight)
+        else:  # bounded: the features wait on disk, training reads them one frame at a time
+            import tempfile
+
+            from shmp.model.frame_features import SpilledFeatures
+
+            with tempfile.TemporaryDirectory(prefix="shmp-train-features-") as tmp:
+                feats = SpilledFeatures.extract(frames, self.encoder_, tmp, n_jobs=self.n_jobs,
+                                                progress=self.progress, roi=self.roi, **self._segmentation())
+                self.fit_features(feats, frame_weight=frame_weight)
         self.data_manifest_ = base
         return self
 
@@ -347,8 +375,12 @@ class SHMP(BaseEstimator):
 
         Parameters
         ----------
-        features : list of FrameFeatures
+        features : sequence of FrameFeatures
             With ground-truth labels; e.g. from :meth:`extract_all` or a cache.
+            Indexed one frame at a time (never all held here), so it may be a
+            sequence that reads each frame when indexed
+            (:meth:`shmp.experiments.bank.CachedFeatures.frames`,
+            :class:`~shmp.model.frame_features.SpilledFeatures`).
         encoder : HMPEncoder, optional
             The encoder that made ``features`` (default ``encoder_``). When it
             codes more kinds than this model's ``features``, only their
@@ -374,20 +406,20 @@ class SHMP(BaseEstimator):
         if self.encoder_.config_.patch_norm != self.patch_norm:
             raise ConfigError(f"patch_norm={self.patch_norm!r}, but the encoder was learned with "
                               f"patch_norm={self.encoder_.config_.patch_norm!r}")
-        feats = list(features)
-        if not feats:
+        feats = _as_sequence(features)
+        if not len(feats):
             raise DataError(None, "no training frames")
-        for f in feats:
-            if f.labels is None:
-                raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
+        memory = training.memory_bytes(self.memory)
         self.kinds_ = kinds
         self.columns_ = training.encoder_columns(self.encoder_, kinds, self.feature_layers)
         _, svm_seed = self._seeds()
+        info: dict = {}
         self.classifier_, self.crf_weight_, self.crf_scores_, self.crf_grid_ = training.fit_classifier_and_crf(
             feats, self.columns_, partial(self._new_classifier, svm_seed), seed=svm_seed,
             sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
             crf_weight=self.crf_weight, crf_grid=self.crf_grid, cv=self.cv, calibration=self.calibration,
-            n_jobs=self.n_jobs, frame_weight=frame_weight)
+            n_jobs=self.n_jobs, frame_weight=frame_weight, memory=memory, info=info)
+        self.training_info_ = info
         if not hasattr(self, "data_manifest_"):
             self.data_manifest_ = {"n_frames": len(feats)}
         return self

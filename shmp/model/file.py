@@ -277,6 +277,7 @@ def jsonable(x):
 def _json_params(model) -> dict:
     """The estimator's parameters as JSON (class-weight keys as strings)."""
     p = model.get_params()
+    p.pop("memory", None)  # a resource of training, not of the model (files keep their bytes)
     f = p["features"]
     p["features"] = f if isinstance(f, str) else list(f)
     if p["crf_grid"] is not None:

@@ -13,7 +13,9 @@ need, as plain arrays an experiment can cache on disk
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -23,8 +25,15 @@ from shmp.data.frame import Frame
 from shmp.errors import ConfigError, DataError
 from shmp.superpixels.slic import REFERENCE_SHAPE
 
-__all__ = ["FrameFeatures", "frame_group", "frame_geometry", "segment_frame", "extract_frame_features",
-           "extract_frames"]
+__all__ = [
+    "FrameFeatures",
+    "SpilledFeatures",
+    "extract_frame_features",
+    "extract_frames",
+    "frame_geometry",
+    "frame_group",
+    "segment_frame",
+]
 
 
 @dataclass(eq=False)
@@ -72,7 +81,7 @@ class FrameFeatures:
         return out
 
     @classmethod
-    def from_arrays(cls, arrays, group=None, name="") -> "FrameFeatures":
+    def from_arrays(cls, arrays, group=None, name="") -> FrameFeatures:
         """Rebuild from :meth:`to_arrays` output (e.g. read back from a cache)."""
         from shmp.superpixels import RegionGraph
 
@@ -82,6 +91,11 @@ class FrameFeatures:
         active = np.asarray(arrays["active"], dtype=bool) if "active" in arrays else None
         return cls(np.asarray(arrays["X"]), np.asarray(arrays["segments"]), RegionGraph(**kw), labels, group, name,
                    active)
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of ``X``: the frame's segment ids."""
+        return len(self.X)
 
     @property
     def weights(self) -> np.ndarray:
@@ -241,7 +255,8 @@ def _extract_batch(frames, encoder, start, segmentation):
     return [_extract_task(f, encoder, start + k, segmentation) for k, f in enumerate(frames)]
 
 
-def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, **segmentation) -> list:
+def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, start: int = 0,
+                   **segmentation) -> list:
     """:func:`extract_frame_features` over a sequence of frames, with a progress bar.
 
     Parameters
@@ -255,6 +270,9 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
         workers instead, whatever ``n_jobs``: the encoder is sent to every
         worker once, the frames in tasks of a few frames each.
     progress : bool
+    start : int, default 0
+        The position of ``frames[0]`` in a longer sequence (the groups'
+        numbering, below), when the frames come in chunks.
     **segmentation
         ``n_segments``, ``slic_alpha``, ``slic_beta``, ``slic_gamma``,
         ``slic_sigma``, ``segment_reference``, and ``roi`` (:func:`extract_frame_features`).
@@ -263,7 +281,7 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
     -------
     list of FrameFeatures
         In the order of ``frames``; frame ``i`` without a tool id is in group
-        ``frame<i>``.
+        ``frame<start + i>``.
 
     Raises
     ------
@@ -284,15 +302,73 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
         out = [None] * n
         with tqdm(**bar) as pbar:
             # frames are read as tasks are submitted: a few tasks' frames in the client at a time
-            tasks = (([frames[i] for i in range(s0, min(n, s0 + size))], enc, s0, segmentation) for s0 in starts)
+            tasks = (([frames[i] for i in range(s0, min(n, s0 + size))], enc, start + s0, segmentation)
+                     for s0 in starts)
             for k, batch in cluster_tasks(client, _extract_batch, tasks):
                 out[starts[k]:starts[k] + len(batch)] = batch
                 pbar.update(len(batch))
         client.cancel([enc])
         return out
     if n_jobs == 1 or n <= 1:
-        return [_extract_task(frames[i], encoder, i, segmentation) for i in tqdm(range(n), **bar)]
+        return [_extract_task(frames[i], encoder, start + i, segmentation) for i in tqdm(range(n), **bar)]
     from joblib import Parallel, delayed
 
     par = Parallel(n_jobs=int(n_jobs), backend="loky", return_as="generator")
-    return list(tqdm(par(delayed(_extract_task)(frames[i], encoder, i, segmentation) for i in range(n)), **bar))
+    return list(tqdm(par(delayed(_extract_task)(frames[i], encoder, start + i, segmentation) for i in range(n)),
+                     **bar))
+
+
+class SpilledFeatures(Sequence):
+    """Frames' :class:`FrameFeatures` kept in a folder, one ``.npz`` each, read back when indexed.
+
+    What :meth:`shmp.model.SHMP.fit` trains from under a memory budget:
+    the features of every frame are written as they are extracted (at most
+    a chunk of frames in memory) and training reads them one at a time.
+    The values are stored exactly (float32, compressed), so a model trained
+    from them is the one trained from the features in memory.
+
+    Parameters
+    ----------
+    folder : path-like
+        Created if absent; its files are this object's.
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._meta: list = []
+
+    def __len__(self) -> int:
+        return len(self._meta)
+
+    def append(self, ff: FrameFeatures) -> None:
+        """Write one frame's features (the next index)."""
+        arrays = ff.to_arrays()
+        np.savez_compressed(self.folder / f"{len(self._meta):07d}.npz", **arrays)
+        self._meta.append((ff.group, ff.name))
+
+    def __getitem__(self, i) -> FrameFeatures:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        i = i % len(self)
+        group, name = self._meta[i]
+        with np.load(self.folder / f"{i:07d}.npz", allow_pickle=False) as z:
+            return FrameFeatures.from_arrays({k: z[k] for k in z.files}, group=group, name=name)
+
+    @classmethod
+    def extract(cls, frames, encoder, folder, *, n_jobs: int = 1, progress: bool = False, chunk: int | None = None,
+                **segmentation) -> SpilledFeatures:
+        """:func:`extract_frames` of ``frames`` into ``folder``, ``chunk`` frames at a time (default 4 per job).
+
+        The result equals ``extract_frames(frames, encoder, ...)`` frame for frame.
+        """
+        out = cls(folder)
+        n = len(frames)
+        size = max(1, int(chunk) if chunk else 4 * max(1, int(n_jobs) if n_jobs > 0 else 4))
+        with tqdm(total=n, desc="superpixels + HMP features", unit="frame", disable=not progress) as bar:
+            for s0 in range(0, n, size):
+                part = [frames[i] for i in range(s0, min(n, s0 + size))]
+                for ff in extract_frames(part, encoder, n_jobs=n_jobs, progress=False, start=s0, **segmentation):
+                    out.append(ff)
+                bar.update(len(part))
+        return out

@@ -21,8 +21,8 @@
 from __future__ import annotations
 
 import dataclasses
-
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,23 +31,31 @@ from sklearn.model_selection import GroupKFold
 from tqdm.auto import tqdm
 
 from shmp._parallel import fit_on_rows
-from shmp.classify import segment_targets
+from shmp.classify import segment_label_counts, segment_targets, unaries_from_proba
 from shmp.crf import DEFAULT_WEIGHT_GRID, select_crf_weight
 from shmp.data.labels import BACKGROUND
-from shmp.errors import ConfigError
+from shmp.errors import ConfigError, DataError
 
 __all__ = [
-    "fit_encoder",
-    "fit_classifier_and_crf",
+    "BYTES_PER_VALUE",
+    "CRFFrame",
+    "FrameScan",
     "TrainingSet",
-    "training_set",
-    "drop_background",
-    "grouped_folds",
-    "fit_final_and_folds",
+    "budget_rows",
     "calibrate_on_folds",
     "choose_crf_weight",
-    "encoder_columns",
     "data_manifest",
+    "drop_background",
+    "encoder_columns",
+    "fit_classifier_and_crf",
+    "fit_encoder",
+    "fit_final_and_folds",
+    "grouped_folds",
+    "memory_bytes",
+    "scan_frames",
+    "subsample_to_budget",
+    "training_matrix",
+    "training_set",
 ]
 
 
@@ -93,20 +101,32 @@ def fit_encoder(frames, kinds, *, preset, n_patches, dict_frames, seed, progress
 
 def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
                            crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight=None,
-                           crf_include_background: bool = False):
-    """Steps 1 to 6: the SVM of the superpixels and the CRF weight.
+                           crf_include_background: bool = False, memory=None, info: dict | None = None):
+    """Steps 1 to 6: the SVM of the superpixels and the CRF weight, streamed over the frames.
+
+    The frames are read three times, one at a time (so ``features`` may be
+    a sequence that loads each frame when indexed, e.g.
+    :meth:`shmp.experiments.bank.CachedFeatures.frames`): first their
+    targets, weights and the CRF's few numbers per superpixel
+    (:func:`scan_frames`), from which the background rows
+    (:func:`drop_background`) and, beyond ``memory``, rows of every tool
+    (:func:`subsample_to_budget`) are dropped; then the kept rows' features
+    fill the one float32 training matrix (:func:`training_matrix`); last,
+    each frame's held-out decision values (:func:`calibrate_on_folds`).
+    Without a budget the model is the one the in-memory steps
+    (:func:`training_set`, then :func:`drop_background`) give, to the byte.
 
     Parameters
     ----------
-    features : list of FrameFeatures
-        With ground-truth labels.
+    features : sequence of FrameFeatures
+        With ground-truth labels; indexed, never all held by this function.
     columns : ndarray of int
         Columns of the features the SVM uses.
     new_classifier : callable
         ``new_classifier(n_jobs=None)`` returns a new, seeded
         :class:`~shmp.classify.SuperpixelClassifier`.
     seed : int
-        Seeds the background draw.
+        Seeds the background draw (and the budget's).
     sample_weight, background_ratio, crf, crf_weight, crf_grid, cv, calibration, n_jobs
         As the :class:`~shmp.model.SHMP` parameters.
     frame_weight : array-like of float, shape (n_frames,), optional
@@ -115,6 +135,13 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
     crf_include_background : bool, default False
         The criterion of :func:`choose_crf_weight`: average class accuracy
         without (default, Table 2.2's measure) or with the background class.
+    memory : int or None
+        Bytes for the training matrix and one SVM fit's copies of it
+        (:func:`budget_rows`); None: no bound.
+    info : dict, optional
+        Filled with ``n_rows`` (superpixels of the frames), ``n_weighted``
+        (after the background draw), ``n_train`` (rows of the matrix),
+        ``max_rows`` (the budget's, or None) and ``matrix_bytes``.
 
     Returns
     -------
@@ -124,17 +151,37 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
     scores, grid : ndarray or None
         :func:`choose_crf_weight`'s, when ``crf_weight="cv"``.
 
+    Raises
+    ------
+    DataError
+        A frame without ground-truth labels.
+    ConfigError
+        A ``memory`` too small for one training row.
+
     Warns
     -----
     UserWarning
         When every frame is of one tool: the CRF weight is then chosen on
         the unaries of the SVM's own training data.
     """
-    ts = training_set(features, columns, sample_weight, frame_weight=frame_weight)
-    ts.sample_weight = drop_background(ts.y, ts.sample_weight, background_ratio, seed)
+    columns = np.asarray(columns, dtype=np.intp)
+    want_cv = bool(crf) and crf_weight == "cv"
+    scan = scan_frames(features, sample_weight, frame_weight, crf_terms=want_cv)
+    sw = drop_background(scan.y, scan.sample_weight, background_ratio, seed)
+    n_weighted = int(np.count_nonzero(sw > 0))
+    max_rows = None
+    if memory is not None:
+        share = want_cv and len(np.unique(scan.frame_groups)) >= 2
+        n_fits = 1 + (len(grouped_folds(scan.frame_groups, cv)) if share else 0)
+        max_rows = budget_rows(memory, len(columns), n_jobs, n_fits)
+        sw = subsample_to_budget(sw, scan.frame_of_row, scan.frame_groups, max_rows, seed)
+    ts = training_matrix(features, columns, scan, sw)
+    if info is not None:
+        info.update(n_rows=len(scan.y), n_weighted=n_weighted, n_train=len(ts.y), max_rows=max_rows,
+                    matrix_bytes=int(ts.X.nbytes))
     # with the CRF weight chosen by grouped CV, the fold SVMs' held-out
     # decision values also calibrate the final SVM: one fit per fold
-    share = crf and crf_weight == "cv" and len(np.unique(ts.frame_groups)) >= 2
+    share = want_cv and len(np.unique(ts.frame_groups)) >= 2
     if share:
         folds = grouped_folds(ts.frame_groups, cv)
         classifier, *fold_models = fit_final_and_folds(new_classifier, ts, folds, n_jobs=n_jobs)
@@ -149,8 +196,240 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
     else:
         warnings.warn("one tool only: the CRF weight is chosen on in-sample unaries", stacklevel=3)
         U = [classifier.unaries(x) for x in ts.frame_X]
-    return (classifier, *choose_crf_weight(U, features, ts.frame_groups, grid=crf_grid, n_splits=cv,
+    return (classifier, *choose_crf_weight(U, scan.crf_frames, ts.frame_groups, grid=crf_grid, n_splits=cv,
                                            include_background=crf_include_background))
+
+
+#: Bytes per value of the training matrix that a budget (``memory``) counts
+#: for one SVM fit: the float32 matrix itself (4), the rows of a fold taken
+#: from it (4), their standardised float64 copy in
+#: :meth:`~shmp.classify.SuperpixelClassifier.fit` (8) and liblinear's own
+#: copy, one 16-byte ``feature_node`` per value (16).
+BYTES_PER_VALUE = 4 + 4 + 8 + 16
+
+
+def memory_bytes(value) -> int | None:
+    """A memory budget in bytes: None, a number of bytes, or text such as ``"4GB"``, ``"512MiB"``, ``"4e9"``.
+
+    Decimal units (kB, MB, GB, TB: powers of 1000) and binary ones (KiB,
+    MiB, GiB, TiB: powers of 1024); case and spaces do not matter.
+
+    Raises
+    ------
+    ConfigError
+        Not a positive size.
+    """
+    if value is None:
+        return None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        n = int(value)
+    else:
+        import re
+
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[+-]?[0-9]+)?)\s*([kmgt]i?b?|b)?\s*", str(value).lower())
+        if m is None or isinstance(value, bool):
+            raise ConfigError(f"memory must be a size such as 4GB, 512MiB or a number of bytes, got {value!r}")
+        unit = (m.group(2) or "b").rstrip("b")
+        scale = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "t": 10**12,
+                 "ki": 2**10, "mi": 2**20, "gi": 2**30, "ti": 2**40}[unit]
+        n = int(float(m.group(1)) * scale)
+    if n < 1:
+        raise ConfigError(f"memory must be a positive size, got {value!r}")
+    return n
+
+
+def budget_rows(memory, n_columns: int, n_jobs=None, n_fits: int = 1) -> int:
+    """Training rows that fit in ``memory`` bytes (:data:`BYTES_PER_VALUE` per value and fit).
+
+    With ``n_jobs`` local processes, up to ``min(n_jobs, n_fits)`` fits run
+    at once, each with its own copies; the float32 matrix is counted once.
+
+    Raises
+    ------
+    ConfigError
+        If not even one row fits.
+    """
+    memory = memory_bytes(memory)
+    import os
+
+    jobs = 1 if n_jobs is None else int(n_jobs) if int(n_jobs) > 0 else (os.cpu_count() or 1)
+    par = max(1, min(int(n_fits), jobs))
+    per_row = max(1, int(n_columns)) * (4 + par * (BYTES_PER_VALUE - 4))
+    rows = memory // per_row
+    if rows < 1:
+        raise ConfigError(f"memory={memory} bytes holds no training row of {n_columns} features "
+                          f"({per_row} bytes a row); give more")
+    return int(rows)
+
+
+def subsample_to_budget(sample_weight, frame_of_row, frame_groups, max_rows: int, seed) -> np.ndarray:
+    """Zero the weight of rows beyond ``max_rows``, the same number from every tool where it can.
+
+    The weighted rows of each group (tool) are kept up to a common cap, the
+    largest for which the kept rows number at most ``max_rows`` (left-over
+    rows go, one each, to the groups above the cap, in sorted order); a
+    group's kept rows are drawn at random (seeded), all its classes alike.
+
+    Parameters
+    ----------
+    sample_weight : ndarray, shape (n,)
+        Rows of weight 0 are not counted.
+    frame_of_row : ndarray of int, shape (n,)
+    frame_groups : ndarray of str, shape (n_frames,)
+    max_rows : int
+    seed : int
+        With the draw's own stream (``default_rng([seed, 1])``).
+
+    Returns
+    -------
+    ndarray
+        ``sample_weight`` itself when it fits, else a copy.
+    """
+    sw = sample_weight
+    live = np.flatnonzero(sw > 0)
+    if len(live) <= max_rows:
+        return sw
+    names, gid = np.unique(np.asarray(frame_groups)[np.asarray(frame_of_row)[live]], return_inverse=True)
+    counts = np.bincount(gid, minlength=len(names))
+    # the largest common cap q with sum(min(count, q)) <= max_rows
+    lo, hi = 0, int(counts.max())
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if np.minimum(counts, mid).sum() <= max_rows else (lo, mid - 1)
+    quota = np.minimum(counts, lo)
+    spare = int(max_rows - quota.sum())
+    for g in np.flatnonzero(counts > lo)[:spare]:
+        quota[g] += 1
+    rng = np.random.default_rng([int(seed), 1])
+    keep = np.zeros(len(sw), dtype=bool)
+    for g in range(len(names)):
+        rows = live[gid == g]
+        keep[rows if quota[g] >= len(rows) else rng.choice(rows, size=int(quota[g]), replace=False)] = True
+    out = sw.copy()
+    out[~keep] = 0.0
+    return out
+
+
+@dataclass(eq=False)
+class CRFFrame:
+    """What the CRF weight search needs of a training frame (:func:`choose_crf_weight`), a few kB.
+
+    Attributes
+    ----------
+    edges : ndarray of int, shape (n_edges, 2)
+        The region graph's edges.
+    weights : ndarray of float64, shape (n_edges,)
+        Their eq. 2.4 weights (:attr:`FrameFeatures.weights`).
+    label_counts : ndarray of int64, shape (n_segments, 8)
+        :func:`shmp.classify.segment_label_counts`.
+    """
+
+    edges: np.ndarray
+    weights: np.ndarray
+    label_counts: np.ndarray
+
+
+@dataclass(eq=False)
+class FrameScan:
+    """The first pass over the training frames (:func:`scan_frames`): no features.
+
+    Attributes
+    ----------
+    y, sample_weight : ndarray, shape (n_rows,)
+        As :class:`TrainingSet`, for every superpixel of every frame.
+    frame_of_row : ndarray of int64, shape (n_rows,)
+    bounds : ndarray of int, shape (n_frames + 1,)
+    frame_groups : ndarray of str, shape (n_frames,)
+    crf_frames : list of CRFFrame or None
+    """
+
+    y: np.ndarray
+    sample_weight: np.ndarray
+    frame_of_row: np.ndarray
+    bounds: np.ndarray
+    frame_groups: np.ndarray
+    crf_frames: list | None
+
+
+def scan_frames(features, sample_weight: str = "purity", frame_weight=None, crf_terms: bool = False) -> FrameScan:
+    """Targets and weights of every superpixel, one frame at a time, without their features.
+
+    Each frame's ``labels``, ``segments`` (and, with ``crf_terms``, its
+    ``graph``) are read; ``X`` only for its number of rows
+    (:attr:`FrameFeatures.n_rows`). The weights are those of
+    :func:`training_set`.
+
+    Raises
+    ------
+    DataError
+        A frame without ground-truth labels.
+    ConfigError
+        A bad ``frame_weight`` (:func:`training_set`).
+    """
+    fw = check_frame_weight(frame_weight, len(features))
+    ys, ws, groups, crf_frames = [], [], [], [] if crf_terms else None
+    for i in range(len(features)):
+        f = features[i]
+        labels, segments = f.labels, f.segments
+        if labels is None:
+            raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
+        n = f.n_rows
+        y, purity, npx = segment_targets(labels, segments, n)
+        w = {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight]
+        if fw[i] != 1.0:
+            w = w * fw[i]
+        ys.append(y)
+        ws.append(w)
+        groups.append(_group(f))
+        if crf_terms:
+            crf_frames.append(CRFFrame(np.asarray(f.graph.edges), f.weights, segment_label_counts(labels, segments, n)))
+    bounds = np.cumsum([0] + [len(a) for a in ys])
+    frame_of_row = np.repeat(np.arange(len(ys), dtype=np.int64), np.diff(bounds))
+    return FrameScan(np.concatenate(ys) if ys else np.zeros(0, np.int64), np.concatenate(ws) if ws else np.zeros(0),
+                     frame_of_row, bounds, np.array(groups, dtype=str), crf_frames)
+
+
+class _FrameColumns(Sequence):
+    """Every superpixel's features of frame ``i`` (the model's columns, float32), read when indexed."""
+
+    def __init__(self, features, columns):
+        self.features, self.columns = features, columns
+
+    def __len__(self):
+        return len(self.features)
+
+    def __getitem__(self, i):
+        return _frame_columns(self.features[i], self.columns)
+
+
+def _frame_columns(f, columns) -> np.ndarray:
+    X = np.asarray(f.X)
+    return np.take(X if X.dtype in (np.float32, np.float64) else X.astype(np.float32), columns, axis=1)
+
+
+def training_matrix(features, columns, scan: FrameScan, sample_weight) -> TrainingSet:
+    """The rows of weight > 0, their features in one float32 matrix, filled frame by frame.
+
+    Returns
+    -------
+    TrainingSet
+        ``X`` holds only the weighted rows (in frame order); ``frame_rows``
+        says which superpixels of each frame they are, ``frame_X`` reads a
+        frame's features (all its superpixels) when indexed.
+    """
+    columns = np.asarray(columns, dtype=np.intp)
+    kept = np.flatnonzero(np.asarray(sample_weight) > 0)
+    bounds = np.searchsorted(kept, scan.bounds)
+    X = np.empty((len(kept), len(columns)), dtype=np.float32)
+    frame_rows = []
+    for i in range(len(scan.bounds) - 1):
+        local = kept[bounds[i]:bounds[i + 1]] - scan.bounds[i]
+        frame_rows.append(local)
+        if len(local):
+            X[bounds[i]:bounds[i + 1]] = np.asarray(features[i].X)[local][:, columns]
+    groups = scan.frame_groups[scan.frame_of_row[kept]] if len(kept) else np.zeros(0, dtype=str)
+    return TrainingSet(X, scan.y[kept], np.asarray(sample_weight)[kept], groups, _FrameColumns(features, columns),
+                       bounds, scan.frame_groups, frame_rows)
 
 
 @dataclass(eq=False)
@@ -166,10 +445,15 @@ class TrainingSet:
     sample_weight : ndarray of float64, shape (n_rows,)
     groups : ndarray of str, shape (n_rows,)
         Group (tool) of each row.
-    frame_X : list of ndarray
-        ``X`` of each frame: views of rows ``bounds[i]:bounds[i + 1]`` of ``X``.
+    frame_X : sequence of ndarray
+        ``X`` of each frame: views of rows ``bounds[i]:bounds[i + 1]`` of ``X``
+        or, from :func:`training_matrix`, every superpixel of frame ``i``
+        read when indexed.
     bounds : ndarray of int, shape (n_frames + 1,)
     frame_groups : ndarray of str, shape (n_frames,)
+    frame_rows : list of ndarray of int, or None
+        Which superpixels of frame ``i`` rows ``bounds[i]:bounds[i + 1]``
+        are (:func:`training_matrix`); None: all of them.
     """
 
     X: np.ndarray
@@ -179,6 +463,7 @@ class TrainingSet:
     frame_X: list
     bounds: np.ndarray
     frame_groups: np.ndarray
+    frame_rows: list | None = None
 
     def rows(self, frames) -> np.ndarray:
         """Row indices of the frames ``frames`` (in order)."""
@@ -337,20 +622,22 @@ def calibrate_on_folds(final, fold_models, folds, ts: TrainingSet, calibration: 
     dec = np.full((len(y), len(final.classes_)), -1e3)
     seen = np.zeros(len(y), dtype=bool)
     pairs = [(fold, te) for (_, te), fold in zip(folds, fold_models)]
+    D = [None] * len(ts.frame_groups)  # each frame's decision values: its features are read once
     for fold, te in pairs:
         cols = np.searchsorted(final.classes_, fold.classes_)
         for i in te:
             sl = slice(ts.bounds[i], ts.bounds[i + 1])
-            dec[sl, cols] = fold.decision_function(ts.frame_X[i])
+            D[i] = fold.decision_function(ts.frame_X[i])
+            dec[sl, cols] = D[i] if ts.frame_rows is None else D[i][ts.frame_rows[i]]
             seen[sl] = np.isin(y[sl], fold.classes_)
     if calibration == "softmax":
         final.calibrate(dec, y, ts.sample_weight, seen)
         final.set_params(calibration="softmax")
-    U = [None] * len(ts.frame_X)
+    U = [None] * len(D)
     for fold, te in pairs:
         fold.temperature_ = final.temperature_
         for i in te:
-            U[i] = fold.unaries(ts.frame_X[i])
+            U[i] = unaries_from_proba(fold.proba_from_decision(D[i]))
     return U
 
 
@@ -362,7 +649,10 @@ def choose_crf_weight(unaries, features, frame_groups, grid=None, n_splits: int 
     ----------
     unaries : list of ndarray
         Held-out unaries per frame (:func:`calibrate_on_folds`).
-    features : list of FrameFeatures
+    features : list of FrameFeatures or of CRFFrame
+        The frames' graphs, eq. 2.4 weights and ground truth; a
+        :class:`CRFFrame` holds them in a few kB (its label counts give the
+        same scores as the pixels).
     frame_groups : ndarray of str
     grid : sequence of float or None
         Candidates (default :data:`shmp.crf.DEFAULT_WEIGHT_GRID`).
@@ -391,10 +681,14 @@ def choose_crf_weight(unaries, features, frame_groups, grid=None, n_splits: int 
     .. [1] Thesis, section 2.7 and Table 2.2 (average class accuracy).
     """
     grid = tuple(DEFAULT_WEIGHT_GRID if grid is None else grid)
-    best, scores = select_crf_weight(unaries, [f.graph for f in features], [f.segments for f in features],
-                                     [f.labels for f in features], frame_groups, grid=grid,
-                                     n_splits=int(n_splits), weights=[f.weights for f in features],
-                                     include_background=bool(include_background))
+    common = {"grid": grid, "n_splits": int(n_splits), "weights": [f.weights for f in features],
+              "include_background": bool(include_background)}
+    if all(isinstance(f, CRFFrame) for f in features):
+        best, scores = select_crf_weight(unaries, features, None, None, frame_groups,
+                                         label_counts=[f.label_counts for f in features], **common)
+    else:
+        best, scores = select_crf_weight(unaries, [f.graph for f in features], [f.segments for f in features],
+                                         [f.labels for f in features], frame_groups, **common)
     return float(best), scores, np.array(sorted(float(g) for g in grid))
 
 
@@ -440,7 +734,7 @@ def data_manifest(frames) -> dict:
     describe = getattr(frames, "describe", None)
     if callable(describe):
         return dict(describe())
-    m = {"n_frames": int(len(frames))}
+    m = {"n_frames": len(frames)}
     root = getattr(frames, "root", None)
     if root is not None:
         m["dataset"] = Path(root).name
