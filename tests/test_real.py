@@ -19,6 +19,29 @@ def test_tool_folds_partition_the_tools():
     assert len(real.tool_folds(tools, 100)) == 11            # leave one tool out at most
 
 
+def test_align_moments_matches_the_source_moments_per_dimension():
+    from types import SimpleNamespace
+
+    from shmp.model.frame_features import FrameFeatures
+
+    rng = np.random.default_rng(0)
+
+    def frames(loc, scale, n):
+        return [FrameFeatures(X=(loc + scale * rng.standard_normal((m, 4))).astype(np.float32),
+                              segments=np.zeros((2, 2), np.int32), graph=SimpleNamespace()) for m in n]
+
+    src = frames(np.array([0.0, 1.0, 5.0, 2.0]), np.array([1.0, 2.0, 0.5, 1.0]), (30, 50, 20))
+    tgt = frames(np.array([3.0, -1.0, 0.0, 2.0]), np.array([0.2, 4.0, 1.0, 0.0]), (40, 60))
+    f = real.align_moments(src, tgt)
+    Xs = np.concatenate([x.X for x in src]).astype(np.float64)
+    Xt = np.concatenate([f(x).X for x in tgt]).astype(np.float64)
+    np.testing.assert_allclose(Xt[:, :3].mean(0), Xs[:, :3].mean(0), atol=1e-4)
+    np.testing.assert_allclose(Xt[:, :3].std(0), Xs[:, :3].std(0), rtol=1e-4)
+    # a dimension constant in the target is only shifted onto the source mean
+    np.testing.assert_allclose(Xt[:, 3], Xs[:, 3].mean(), atol=1e-4)
+    assert f(tgt[0]).X.dtype == np.float32 and f(tgt[0]).segments is tgt[0].segments
+
+
 @pytest.fixture(scope="module")
 def few_real(real_sample_dir, tmp_path_factory):
     """Twelve of the shipped real frames (every fourth tool): enough for three groups of tools."""

@@ -44,7 +44,7 @@ from shmp.data.labels import AFFORDANCES, N_CLASSES
 from shmp.errors import FrameError, ShmpError
 from shmp.experiments import thesis as _thesis
 
-__all__ = ["METHODS", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
+__all__ = ["METHODS", "align_moments", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
 
 #: S-HMP's F^w, R^w and tau per affordance, Table 3.3 of the thesis.
 THESIS_TABLE_33 = {
@@ -160,7 +160,8 @@ class _Frames:
 
 def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
              modes=MODES, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
-             cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp") -> dict:
+             cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp",
+             align_domains: bool = False) -> dict:
     """Score every real frame with models that never saw its tool; write the report.
 
     Parameters
@@ -199,6 +200,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         trained on the same frames with the same weights in every fold. The
         SRF reads the frames, not the HMP features: ``srf`` alone learns no
         dictionaries.
+    align_domains : bool
+        In ``both``, map the real frames' features onto the synthetic
+        frames' statistics before training and scoring (per dimension:
+        ``(x - mean_real) / std_real * std_synthetic + mean_synthetic``,
+        the moments taken over the superpixels of the fold's *training*
+        frames only; :func:`align_moments`).
 
     Returns
     -------
@@ -280,12 +287,18 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
             if use_shmp:
                 feats = {id(syn): syn_feats, id(rl): real_feats, id(aug): aug_feats}
                 train = [feats[id(d)][r.stem][0] for d, r in syn_tr + real_tr]
+                align = None
+                if align_domains and syn_tr and real_tr:
+                    align = align_moments(train[:len(syn_tr)], train[len(syn_tr):])
+                    train = train[:len(syn_tr)] + [align(f) for f in train[len(syn_tr):]]
                 # one SVM per fold: "All" is its calibrated output, "All + CRF" the CRF on top of it
                 model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed, "n_jobs": n_jobs,
                                 "progress": False})
                 model.fit_features(train, encoder=encoder, frame_weight=weights)
                 for r in scored:
                     ff, ranks = real_feats[r.stem]
+                    if align is not None:
+                        ff = align(ff)
                     seg = ff.segments
                     P_crf, c_crf = model.predict_features(ff)
                     for n, (P, c) in zip(names, (model.predict_features(ff, use_crf=False), (P_crf, c_crf))):
@@ -335,7 +348,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                   f"(authors' protocol F^w {d['authors_protocol']['mean']['fw']:.3f})", flush=True)
     meta = {"synthetic": str(synthetic), "real": str(real), "preset": preset, "folds": [sorted(g) for g in groups],
             "n_real_frames": len(real_rec), "n_synthetic_frames": len(syn_rec), "real_weight": real_weight,
-            "augment": int(augment), "method": method,
+            "augment": int(augment), "method": method, "align_domains": bool(align_domains),
             "model_params": {k: v for k, v in params.items() if k not in ("progress",)},
             "seconds": round(time.perf_counter() - t0, 1)}
     if use_srf:
@@ -348,6 +361,49 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     if progress:
         print("\n" + _affordance_text(results))
     return results
+
+
+def align_moments(source, target):
+    """A map of ``target`` frames' features onto the first two moments of ``source``'s, per dimension.
+
+    Parameters
+    ----------
+    source, target : sequence of FrameFeatures
+        E.g. the synthetic and the real training frames of a fold.
+
+    Returns
+    -------
+    callable
+        ``f(ff) -> FrameFeatures`` with ``X`` replaced by
+        ``(X - mean_t) / std_t * std_s + mean_s`` (float32), the moments over
+        all superpixel rows of each set; dimensions constant in ``target``
+        are only shifted.
+
+    Notes
+    -----
+    The first-order form of feature-distribution alignment for domain
+    adaptation (per-feature standardisation per domain, as in AdaBN; CORAL
+    aligns the full covariance). The SVM standardises its input
+    afterwards, so only the relative placement of the two domains changes.
+    """
+    import dataclasses
+
+    def moments(frames):
+        n = sum(len(f.X) for f in frames)
+        s = sum(f.X.sum(axis=0, dtype=np.float64) for f in frames)
+        mean = s / max(n, 1)
+        var = sum(((f.X - mean) ** 2).sum(axis=0) for f in frames) / max(n, 1)
+        return mean, np.sqrt(var)
+
+    ms, ss = moments(source)
+    mt, st = moments(target)
+    gain = np.where(st > 1e-12, ss / np.where(st > 1e-12, st, 1.0), 1.0)
+    shift = ms - mt * gain
+
+    def apply(ff):
+        return dataclasses.replace(ff, X=(ff.X * gain + shift).astype(np.float32))
+
+    return apply
 
 
 def _srf_spec():
@@ -526,6 +582,9 @@ def main(argv=None) -> int:
     p.add_argument("--method", default="shmp", choices=METHODS,
                    help="shmp: S-HMP's All and All + CRF (default); srf: the structured random forest of section 3.4 "
                         "(features of section 3.3); both: all three, on the same frames")
+    p.add_argument("--align-domains", action="store_true",
+                   help="in 'both', map the real frames' features onto the synthetic frames' moments (per dimension, "
+                        "from each fold's training frames)")
     p.add_argument("--out", default="experiments/runs/real")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
@@ -546,7 +605,7 @@ def main(argv=None) -> int:
         run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
                  modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=rw, augment=args.augment,
                  n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
-                 model_params=extra, method=args.method)
+                 model_params=extra, method=args.method, align_domains=args.align_domains)
     except (ShmpError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
