@@ -30,7 +30,10 @@ venv: $(VENV)/.installed
 test: venv
 	$(PY) -m pytest -q tests
 
-# synthetic data of a preset, generated once
+# synthetic data of a preset, generated once; data_synth/demo-v9: the demo preset with 9 views of each tool
+data_synth/demo-v%/manifest.json: | venv
+	$(SHMP) generate --preset demo --views $* --out data_synth/demo-v$* --seed $(SEED)
+
 data_synth/%/manifest.json: | venv
 	$(SHMP) generate --preset $* --out data_synth/$* --seed $(SEED)
 
@@ -61,7 +64,10 @@ clean:
 	rm -rf demo experiments/runs .cache
 
 # real frames of unseen tools: synthetic + the shipped real frames, each scored by models that never saw its tool
+# (VIEWS=N: turntable views per synthetic tool when DATA is not given; default 9 at the demo preset)
 REAL ?=
+VIEWS ?=
 real: venv
 	$(PY) -m shmp.experiments.real --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
-	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))
+	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) $(if $(VIEWS),--views $(VIEWS),) \
+	    --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))

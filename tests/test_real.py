@@ -153,3 +153,17 @@ def test_real_benchmark_refuses_an_unknown_method(tiny_dataset, few_real, tmp_pa
     with pytest.raises(SystemExit):  # argparse's choices
         real.main(["--data", str(tiny_dataset), "--real", str(few_real), "--preset", "tiny", "--method", "rf",
                    "--out", str(tmp_path)])
+
+
+def test_synthetic_root_renders_the_asked_views_once(tmp_path):
+    from shmp.experiments.__main__ import synthetic_root
+
+    root = synthetic_root("tiny", base=tmp_path, views=1)
+    assert root == tmp_path / "tiny-v1"
+    man = json.loads((root / "manifest.json").read_text())
+    tools = [t.name for t in (root / "tools").iterdir()]
+    assert tools and {man["frames"][t] for t in tools} == {1} and man["preset_definition"]["views_per_tool"] == 1
+    stamp = (root / "manifest.json").stat().st_mtime_ns
+    assert synthetic_root("tiny", base=tmp_path, views=1) == root          # found, not rendered again
+    assert (root / "manifest.json").stat().st_mtime_ns == stamp
+    assert real.DEFAULT_VIEWS["demo"] == 9

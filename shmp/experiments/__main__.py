@@ -14,14 +14,20 @@ from shmp.errors import ShmpError
 from shmp.experiments.config import SIZE_PRESETS
 
 
-def synthetic_root(preset: str, base="data_synth") -> Path:
-    """The synthetic dataset of ``preset`` under ``base``, generated if absent."""
-    root = Path(base) / preset
+def synthetic_root(preset: str, base="data_synth", views: int | None = None) -> Path:
+    """The synthetic dataset of ``preset`` under ``base``, generated if absent.
+
+    ``views`` (optional) renders that many turntable views of each tool
+    instead of the preset's (:func:`shmp.data.synthetic.generate`), in
+    ``<base>/<preset>-v<views>``.
+    """
+    root = Path(base) / (preset if views is None else f"{preset}-v{int(views)}")
     if not (root / "manifest.json").is_file():
         from shmp.data.synthetic import generate
 
-        print(f"generating the synthetic '{preset}' dataset in {root} ...", flush=True)
-        generate(preset, root, seed=0, progress=True, jobs=2)
+        what = f"'{preset}'" + ("" if views is None else f" ({int(views)} views per tool)")
+        print(f"generating the synthetic {what} dataset in {root} ...", flush=True)
+        generate(preset, root, seed=0, progress=True, jobs=2, views=views)
     return root
 
 

@@ -60,6 +60,9 @@ THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in _thesis.TAB
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
 MODES = ("synthetic", "real", "both")
+#: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
+#: preset's own). Nine views instead of the demo data's three raised real F^w (measured in the README).
+DEFAULT_VIEWS = {"demo": 9}
 #: Which methods are scored: S-HMP ("All", "All + CRF"), the SRF, or both.
 METHODS = ("shmp", "srf", "both")
 #: The name of the SRF's rows.
@@ -570,6 +573,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m shmp.experiments.real", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default=None, help="synthetic dataset root (default: the preset's, generated if absent)")
+    p.add_argument("--views", type=int, default=None, metavar="N",
+                   help="without --data: turntable views per synthetic tool (default: 9 at the demo preset, the "
+                        "preset's own otherwise); the data is generated once in data_synth/<preset>-v<N>")
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real labelled frames (default: the shipped 47)")
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS))
     p.add_argument("--folds", type=int, default=6, help="groups of real tools (the number of tools: leave one out)")
@@ -601,7 +607,8 @@ def main(argv=None) -> int:
             k, _, v = kv.partition("=")
             extra[k.strip()] = json.loads(v)
         rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
-        data = args.data or synthetic_root(args.preset)
+        views = args.views if args.views is not None else DEFAULT_VIEWS.get(args.preset)
+        data = args.data or synthetic_root(args.preset, views=views)
         run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
                  modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=rw, augment=args.augment,
                  n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
