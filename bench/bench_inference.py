@@ -8,6 +8,18 @@ same run: scikit-image's ``slic`` (colour only) for the superpixel stage and
 the pure-numpy ICM of :mod:`shmp.crf` for the CRF stage.
 
     python bench/bench_inference.py [--preset demo|thesis|tiny] [--frames N] [--train N]
+        [--learn [--learn-frames N] [--learn-kinds K,...]]
+
+The ROI rows (``SHMP(roi="support-plane")``) time
+:func:`shmp.geometry.support_plane_roi` (wall and CPU time) and the coding of
+the superpixels it keeps, and report the tool's pixels in the region, those
+in the coded superpixels, and the superpixels coded. ``--learn`` also times
+dictionary learning at the preset's own sizes (every layer's ``n_samples``)
+on ``--learn-frames`` synthetic frames: the preset as it is (mini-batch
+K-SVD for ``thesis``) against the same architecture with classic K-SVD
+(``subsample`` and ``tol`` removed, ``n_iter=10``), and the held-out error
+of each layer's dictionaries (Batch-OMP at the layer's sparsity on inputs
+sampled from other frames).
 """
 
 from __future__ import annotations
@@ -37,21 +49,34 @@ def _best(f, repeat=1):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"))
-    ap.add_argument("--frames", type=int, default=3, help="test frames timed")
+    ap.add_argument("--frames", type=int, default=3, help="test frames timed (0 with --learn: learning only)")
     ap.add_argument("--train", type=int, default=4, help="training frames")
     ap.add_argument("--patches", type=int, default=3000, help="dictionary training samples per layer and kind")
+    ap.add_argument("--learn", action="store_true",
+                    help="also time dictionary learning at the preset's sizes, mini-batch vs classic K-SVD")
+    ap.add_argument("--learn-frames", type=int, default=16, help="frames for --learn")
+    ap.add_argument("--learn-kinds", default="depth", help="comma-separated kinds for --learn")
     args = ap.parse_args(argv)
+    if args.learn:
+        _learn(args)
+        if args.frames == 0:  # --learn --frames 0: dictionary learning only
+            return
 
     from skimage.segmentation import slic as sk_slic
-
     from sklearn.exceptions import ConvergenceWarning
 
     from shmp.classify import unaries_from_proba
     from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
     from shmp.data.synthetic import sample_frame
-    from shmp.geometry import backproject, clean_depth, raw_feature_maps, rgb_to_lab, surface_normals
-    from shmp.hmp import HMPEncoder, get_preset
     from shmp.features import resolve_features
+    from shmp.geometry import (
+        backproject,
+        clean_depth,
+        raw_feature_maps,
+        rgb_to_lab,
+        surface_normals,
+    )
+    from shmp.hmp import HMPEncoder, get_preset
     from shmp.model import SHMP
     from shmp.superpixels import region_adjacency, rgbd_slic
 
@@ -85,7 +110,8 @@ def main(argv=None):
 
     rows = {k: [] for k in ("geometry", "RGB-D SLIC + graph", "raw feature maps", "HMP encode + pool",
                             "SVM", "CRF (alpha-expansion)", "total (predict_frame)",
-                            "ROI: support plane", "ROI: HMP encode + pool", "ROI: total (predict_frame)",
+                            "ROI: support plane", "ROI: support plane (CPU s)", "ROI: HMP encode + pool",
+                            "ROI: total (predict_frame)",
                             "peer: skimage slic (RGB)", "peer: ICM (numpy)")}
     from shmp.geometry import segments_in_roi, support_plane_roi
 
@@ -118,8 +144,10 @@ def main(argv=None):
         rows["CRF (alpha-expansion)"].append(tc)
         tt, full_pred = _best(lambda: model.predict_frame(f))
         rows["total (predict_frame)"].append(tt)
-        tr, roi = _best(lambda: support_plane_roi(pts))
+        c0 = time.process_time()
+        tr, roi = _best(lambda: support_plane_roi(pts, f.rgb))
         rows["ROI: support plane"].append(tr)
+        rows["ROI: support plane (CPU s)"].append(time.process_time() - c0)
         keep = segments_in_roi(seg, roi)
         te, _ = _best(lambda: enc.encode(maps, seg, keep=keep))
         rows["ROI: HMP encode + pool"].append(te)
@@ -127,7 +155,8 @@ def main(argv=None):
         rows["ROI: total (predict_frame)"].append(tq)
         tool = f.labels > 0 if f.labels is not None else np.zeros(seg.shape, bool)
         roi_stats.append((keep.mean(), keep[seg][tool].mean() if tool.any() else np.nan,
-                          float((roi_pred.labels == full_pred.labels).mean())))
+                          float((roi_pred.labels == full_pred.labels).mean()),
+                          roi[tool].mean() if tool.any() else np.nan))
         tk, _ = _best(lambda: sk_slic(f.rgb, n_segments=300, compactness=10, start_label=0))
         rows["peer: skimage slic (RGB)"].append(tk)
         ti, _ = _best(lambda: icm_labels(U, graph.edges, W, model.crf_weight_))
@@ -148,11 +177,67 @@ def main(argv=None):
         share = "" if k.startswith("peer") else f"{100 * m / total:.0f} %"
         print(f"| {k} | {m:.3f} | {share} | {ratio} |")
     print(f"\ngoal: 1 s/frame on 2 cores -> {'met' if total <= 1.0 else 'NOT met'} ({total:.2f} s/frame)")
-    a, c, agree = np.nanmean(np.asarray(roi_stats, float), axis=0)
+    a, c, agree, px = np.nanmean(np.asarray(roi_stats, float), axis=0)
     roi_total = float(np.median(rows["ROI: total (predict_frame)"]))
     print(f"ROI (roi='support-plane'): {100 * a:.0f} % of the superpixels coded, holding {100 * c:.1f} % of the "
-          f"tool's pixels; labels equal to the whole frame's on {100 * agree:.1f} % of the pixels; "
-          f"{roi_total:.2f} s/frame ({total / roi_total:.1f}x)")
+          f"tool's pixels ({100 * px:.1f} % in the region itself); labels equal to the whole frame's on "
+          f"{100 * agree:.1f} % of the pixels; {roi_total:.2f} s/frame ({total / roi_total:.1f}x)")
+
+
+def _learn(args):
+    """``--learn``: dictionary learning at the preset's sizes, as configured and with classic K-SVD."""
+    from shmp.data.synthetic import sample_frame
+    from shmp.geometry import (
+        backproject,
+        clean_depth,
+        raw_feature_maps,
+        surface_normals,
+    )
+    from shmp.hmp import HMPEncoder, get_preset
+    from shmp.hmp.coding import make_coders
+    from shmp.hmp.learning import layer_samples, offer_frame
+    from shmp.sparse import Reservoir, batch_omp_compact, residual_sq_norms
+
+    kinds = tuple(args.learn_kinds.split(","))
+    tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
+
+    def maps(seed, n, view0):
+        out = []
+        for i in range(n):
+            f = sample_frame(tools[i % len(tools)], seed=seed, size=(640, 480), view=view0 + i)
+            p = backproject(clean_depth(f.depth)[0], f.intrinsics)
+            out.append(raw_feature_maps(f, kinds, points=p, normals=surface_normals(p)))
+        return out
+
+    train, held = maps(0, args.learn_frames, 0), maps(1, max(2, args.learn_frames // 4), 100)
+    cfg = get_preset(args.preset)
+    classic = dataclasses.replace(cfg, **{f"layer{i}": dataclasses.replace(
+        getattr(cfg, f"layer{i}"), subsample=None, tol=None, n_iter=10) for i in (1, 2, 3)})
+    print(f"dictionary learning, preset {args.preset!r} at its own sizes, kinds {kinds}, "
+          f"{args.learn_frames} frames of 640x480; held-out error on inputs sampled from {len(held)} other frames\n")
+    print("| K-SVD | fit s | " + " | ".join(f"layer {i + 1} held-out error" for i in range(cfg.n_layers)) + " |")
+    print("|---|---:|" + "---:|" * cfg.n_layers)
+    HMPEncoder(kinds=kinds, config=get_preset("tiny"), random_state=0).fit(train[:1])  # compile
+    for name, c in (("classic (10 iterations x all samples)", classic), ("as the preset", cfg)):
+        t = time.perf_counter()
+        enc = HMPEncoder(kinds=kinds, config=c, random_state=0).fit(train)
+        dt = time.perf_counter() - t
+        coders = make_coders(enc.dictionaries_, c)
+        errs = []
+        for li, L in enumerate(c.layers()):
+            res = {k: Reservoir(10_000, 7 + j) for j, k in enumerate(kinds)}
+            rng = np.random.RandomState(7)
+            for m in held:
+                offer_frame({k: m[k] for k in kinds}, li, c, coders, res, rng,
+                            lambda fn, ks: [fn(k, None) for k in ks])
+            e = []
+            for k, X in layer_samples(res, li).items():
+                D = enc.dictionaries_[(k, li + 1)]
+                idx, coef = batch_omp_compact(X, D, L.n_nonzero_coefs)
+                e.append(np.sqrt(residual_sq_norms(X, D, idx, coef).sum() / np.sum(X.astype(np.float64) ** 2)))
+            errs.append(float(np.mean(e)))
+        print(f"| {name} | {dt:.1f} | " + " | ".join(f"{e:.4f}" for e in errs) + " |", flush=True)
+    print()
 
 
 if __name__ == "__main__":

@@ -15,14 +15,15 @@ import skimage.color
 
 from shmp import color, features
 from shmp import geometry as g
+from shmp.data.frame import Frame, Intrinsics
+from shmp.data.io import read_frame
+from shmp.errors import ConfigError, FrameError, ShmpError
 from shmp.geometry import _curvature_kernels as ck
 from shmp.geometry import _depth_kernels as dk
 from shmp.geometry import _normal_kernels as nk
 from shmp.geometry import _quadric_kernels as qk
+from shmp.geometry import _roi_kernels as rk
 from shmp.geometry.normals import _box_moments
-from shmp.data.frame import Frame, Intrinsics
-from shmp.data.io import read_frame
-from shmp.errors import ConfigError, FrameError, ShmpError
 
 W, H = 96, 80
 K = Intrinsics.primesense(W, H)
@@ -137,7 +138,7 @@ def test_clean_depth_never_bridges_a_discontinuity():
     d[:, W // 2:] = 1.0  # a 20 cm step
     d[:, W // 2 - 2:W // 2 + 2] = np.nan  # hole on the step
     d[20, 10:13] = np.nan  # hole inside the near side
-    filled, measured = g.clean_depth(d, max_gap=8, edge_threshold=0.02, smooth_sigma=1.5)
+    filled, _measured = g.clean_depth(d, max_gap=8, edge_threshold=0.02, smooth_sigma=1.5)
     assert np.all(np.isnan(filled[:, W // 2 - 2:W // 2 + 2]))
     np.testing.assert_allclose(filled[20, 10:13], 0.8, atol=1e-6)
     # smoothing keeps each side exactly at its value
@@ -392,7 +393,7 @@ def test_reexports_are_the_shared_homes():
 
 
 def test_raw_feature_maps_on_real_frame(real_sample_dir):
-    path = sorted((real_sample_dir / "tools" / "mug_03").glob("*_rgb.jpg"))[0]
+    path = min((real_sample_dir / "tools" / "mug_03").glob("*_rgb.jpg"))
     frame = read_frame(path)
     depth = frame.depth.copy()
     depth[5:15, 5:40] = np.nan  # a hole clean-up cannot fill
@@ -471,6 +472,179 @@ def test_support_plane_roi_finds_the_object_on_a_tilted_table():
     assert keep[np.unique(seg[on_sphere])].mean() > 0.9 and keep.mean() < 0.3
     with pytest.raises(ConfigError):
         g.segments_in_roi(seg, roi[:-1])
+
+
+def _ransac_reference(P, tol, n_draws, rng):
+    """Plain RANSAC on every point (three-point draws, inliers counted on all points), then least squares."""
+    best, best_n = None, -1
+    for _ in range(n_draws):
+        a, b, c = P[rng.choice(len(P), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-12:
+            continue
+        n /= np.linalg.norm(n)
+        k = int(np.sum(np.abs((P - a) @ n) < tol))
+        if k > best_n:
+            best, best_n = (n, a), k
+    n, a = best
+    inl = P[np.abs((P - a) @ n) < tol]
+    c = inl.mean(axis=0)
+    n = np.linalg.svd(inl - c)[2][-1]
+    off = -n @ c
+    return (n, off) if off > 0 else (-n, -off)
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_fit_support_plane_matches_plain_ransac_on_a_plane_with_outliers(grid):
+    """The grid-subsampled RANSAC recovers the analytic plane under noise and 35 % outliers, as a plain
+    RANSAC + least squares on every point does; same seed, same plane."""
+    rng = np.random.default_rng(3)
+    n_true = np.array([0.1, -0.6, -0.8]) / np.linalg.norm([0.1, -0.6, -0.8])
+    off_true = 0.7                                                # n . p + 0.7 = 0 on the plane
+    h, w = 200, 260
+    u, v = np.meshgrid(np.linspace(-0.3, 0.3, w), np.linspace(-0.25, 0.25, h))
+    e1 = np.cross(n_true, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n_true, e1)
+    P = -off_true * n_true + u[..., None] * e1 + v[..., None] * e2
+    P = P + rng.normal(0, 0.001, P.shape) * n_true                 # 1 mm noise along the normal
+    out = rng.random((h, w)) < 0.35
+    P[out] += rng.uniform(0.02, 0.3, (out.sum(), 1)) * n_true + rng.normal(0, 0.05, (out.sum(), 3))
+    P[rng.random((h, w)) < 0.05] = np.nan
+    pts = P.astype(np.float32) if grid else P.reshape(-1, 3)
+    n, off, frac = g.fit_support_plane(pts, random_state=0)
+    assert abs(n @ n_true) > 1 - 1e-4 and abs(off - off_true) < 1e-3
+    assert 0.55 < frac < 0.7                                      # about 65 % of the valid points
+    Pv = P.reshape(-1, 3)[np.isfinite(P.reshape(-1, 3)).all(axis=1)]
+    n_ref, off_ref = _ransac_reference(Pv[::7], 0.006, 200, np.random.default_rng(0))
+    assert abs(n @ n_ref) > 1 - 1e-4 and abs(off - off_ref) < 1e-3
+    again = g.fit_support_plane(pts, random_state=0)
+    np.testing.assert_array_equal(n, again[0])
+    assert off == again[1]
+    with pytest.raises(ConfigError):
+        g.fit_support_plane(pts, inlier_tol=0.0)
+    with pytest.raises(ConfigError):
+        g.fit_support_plane(np.full((5, 3), np.nan))
+
+
+def test_roi_kernels_match_numpy_twins():
+    rng = np.random.default_rng(8)
+    S = rng.normal(size=(500, 3))
+    N = rng.normal(size=(40, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    d = rng.normal(size=40) * 0.1
+    np.testing.assert_array_equal(rk.ransac_counts_nb(S, N, d, 0.3), rk.ransac_counts_np(S, N, d, 0.3))
+    for r in (1, 2, 6):
+        a = (rng.random((37, 53)) < 0.4).astype(np.float32) * rng.random((37, 53)).astype(np.float32)
+        np.testing.assert_allclose(rk.box_sum_nb(a, r), rk.box_sum_np(a, r), atol=1e-4)
+    # box sums against scipy (zero padding): uniform_filter times the window area
+    from scipy import ndimage
+    np.testing.assert_allclose(rk.box_sum_nb(a, 2), 25 * ndimage.uniform_filter(a.astype(np.float64), 5,
+                                                                                mode="constant"), atol=1e-4)
+    pts = rng.normal(size=(30, 40, 3)).astype(np.float32)
+    pts[rng.random((30, 40)) < 0.1] = np.nan
+    rgb = rng.integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    n = np.array([0.0, 0.6, -0.8])
+    basis = np.array([[1.0, 0.0], [0.0, 0.8], [0.0, 0.6]])
+    eq = np.array([[1.0, 0.0, -1.5], [-1.0, 0.0, -1.5], [0.0, 1.0, -1.5], [0.0, -1.0, -1.5]])  # |a|, |b| <= 1.5
+    ci = np.linalg.inv(np.diag([400.0, 300.0, 500.0]))
+    for c in (rgb, np.zeros((0, 0, 3), np.uint8)):
+        dn, cn = rk.roi_pass_nb(pts, n, 0.1, 0.2, 1.5, -0.3, basis, eq, c, np.full(3, 128.0), ci, 3.0)
+        dp, cp = rk.roi_pass_np(pts, n, 0.1, 0.2, 1.5, -0.3, basis, eq, c, np.full(3, 128.0), ci, 3.0)
+        np.testing.assert_allclose(dn, dp, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(cn, cp)
+        assert len(np.unique(cn)) >= 3                             # the bits are exercised
+    mask = rng.random((40, 50)) < 0.3
+    mask[10:20, 10:30] = True
+    mask[14:16, 14:16] = False                                     # a hole
+    from shmp.geometry.roi import _fill_holes
+    np.testing.assert_array_equal(_fill_holes(mask), ndimage.binary_fill_holes(mask))
+
+
+def _table_scene(box_height, rng, handle=False, w=320, h=240):
+    """A tilted table with a flat box (``box_height`` metres thick) lying on it, at 640x480-like scale.
+
+    ``handle``: a 2 cm high block at the box's end (the raised part of a tool) and, far from it, a stain
+    of the box's colour on the table. Returns points, the box, the stain, the rgb with the table's colour
+    everywhere and the rgb with the box (and stain) coloured.
+    """
+    intr = Intrinsics.primesense(w, h)
+    n_true = np.array([0.0, -0.6, -0.8])
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+    table = -0.6 / (ray @ n_true)                                 # n . X = -0.6
+    box = (np.abs(u - w * 0.5) < w * 0.12) & (np.abs(v - h * 0.6) < h * 0.03)   # a knife-like slab
+    top = (-0.6 + box_height) / (ray @ n_true)                    # box_height above the table (towards the camera)
+    depth = np.where(box, top, table)
+    stain = np.zeros_like(box)
+    if handle:
+        block = (np.abs(u - w * 0.68) < w * 0.06) & (np.abs(v - h * 0.6) < h * 0.04)
+        depth = np.where(block, (-0.6 + 0.02) / (ray @ n_true), depth)
+        stain = (np.abs(u - w * 0.2) < w * 0.05) & (np.abs(v - h * 0.25) < h * 0.05)
+    depth = depth.astype(np.float32) + rng.normal(0, 0.0005, depth.shape).astype(np.float32)
+    rgb = np.zeros((h, w, 3), np.uint8) + np.array([150, 120, 90], np.uint8)
+    rgb = np.clip(rgb + rng.normal(0, 4, rgb.shape), 0, 255).astype(np.uint8)
+    rgb_tool = rgb.copy()
+    rgb_tool[box | stain] = (60, 60, 70)
+    return g.backproject(depth, intr), box, stain, rgb, rgb_tool
+
+
+def test_support_plane_roi_keeps_a_flat_box_just_above_the_table():
+    """A slab 2.5 mm thick (below the 4 mm ``height``) is found by its smoothed height; one 0.5 mm thick
+    (within the noise) next to a raised block by its colour; neither without those tests; the table and
+    a stain of the slab's colour away from the block are left out."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(2)
+    p, box, _, rgb, rgb_tool = _table_scene(0.0025, rng)
+    near = ndimage.binary_dilation(box, iterations=8)               # the box and the default dilation
+    assert g.support_plane_roi(p, flat_height=None, colour_tol=None)[box].mean() < 0.2  # plain height misses it
+    roi = g.support_plane_roi(p)
+    assert roi[box].mean() > 0.98 and roi[~near].mean() < 0.005
+    np.testing.assert_array_equal(roi, g.support_plane_roi(p, random_state=0))  # seeded
+    p, box, stain, rgb, rgb_tool = _table_scene(0.0005, rng, handle=True)
+    assert g.support_plane_roi(p, rgb_tool, colour_tol=None)[box].mean() < 0.5
+    roi = g.support_plane_roi(p, rgb_tool)
+    assert roi[box].mean() > 0.98 and roi[stain].mean() < 0.02
+    assert roi[~ndimage.binary_dilation(box, iterations=40)].mean() < 0.005
+    assert g.support_plane_roi(p, rgb)[box].mean() < 0.5             # same colour as the table: not found
+    with pytest.raises(FrameError):
+        g.support_plane_roi(p, rgb[:-1])
+    with pytest.raises(ConfigError):
+        g.support_plane_roi(p, colour_tol=0)
+
+
+def test_support_plane_roi_drops_a_board_but_not_a_flat_tool_blade():
+    """A board under the tool becomes the support (the board is left out); a spatula's blade, a slab with
+    about as much on it as its own area, is not mistaken for a board (it stays in the region)."""
+    rng = np.random.default_rng(4)
+    w, h = 320, 240
+    intr = Intrinsics.primesense(w, h)
+    n_true = np.array([0.0, -0.6, -0.8])
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+
+    def at(height):  # depth of the plane ``height`` metres above the table, towards the camera
+        return (-0.6 + height) / (ray @ n_true)
+
+    def scene(layers):
+        depth = at(0.0)
+        for mask, height in layers:
+            depth = np.where(mask, at(height), depth)
+        depth = depth.astype(np.float32) + rng.normal(0, 0.0005, depth.shape).astype(np.float32)
+        return g.backproject(depth, intr)
+
+    board = (np.abs(u - w / 2) < w * 0.3) & (np.abs(v - h * 0.55) < h * 0.25)
+    tool = (np.abs(u - w / 2) < w * 0.06) & (np.abs(v - h * 0.55) < h * 0.06)
+    roi = g.support_plane_roi(scene([(board, 0.02), (tool, 0.05)]), dilate=0)
+    assert roi[tool].mean() > 0.95 and roi[board & ~tool].mean() < 0.02
+    blade = (np.abs(u - w * 0.45) < w * 0.1) & (np.abs(v - h * 0.55) < h * 0.08)
+    handle = (np.abs(u - w * 0.45) < w * 0.08) & (np.abs(v - h * 0.55) < h * 0.025)  # rising from the blade
+    roi = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0)
+    assert roi[blade].mean() > 0.95 and roi[~blade].mean() < 0.01
+    # the rule before ``board_ratio`` took the blade for a board and lost it
+    old = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0, board_ratio=0.0)
+    assert old[blade].mean() < 0.5
 
 
 def test_bad_input_raises():

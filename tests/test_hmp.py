@@ -10,9 +10,17 @@ import numpy as np
 import pytest
 
 from shmp.errors import ConfigError, ModelFileError
-from shmp.hmp import ARCHITECTURES, PRESETS, HMPConfig, HMPEncoder, LayerConfig, get_architecture, get_preset
+from shmp.hmp import (
+    ARCHITECTURES,
+    PRESETS,
+    HMPConfig,
+    HMPEncoder,
+    LayerConfig,
+    coding,
+    get_architecture,
+    get_preset,
+)
 from shmp.hmp import _kernels as hk
-from shmp.hmp import coding
 from shmp.sparse import batch_omp
 
 H, W = 64, 80
@@ -314,8 +322,8 @@ def test_roi_window_codes_kept_segments_as_the_whole_frame(arch):
         part = enc.encode(maps, seg, keep=keep)
         np.testing.assert_allclose(part[keep], full[keep], rtol=1e-5, atol=1e-6)
         assert not part[~keep].any()
-        y0, y1, x0, x1 = coding.roi_window(seg, keep, cfg)
-        size, step = coding.receptive_field(cfg)
+        y0, _y1, x0, _x1 = coding.roi_window(seg, keep, cfg)
+        _size, step = coding.receptive_field(cfg)
         assert y0 % step == 0 and x0 % step == 0
     assert coding.roi_window(seg, np.zeros(n_seg, bool), cfg) is None
     assert not enc.encode(maps, seg, keep=np.zeros(n_seg, bool)).any()
@@ -330,3 +338,83 @@ def test_receptive_field_of_the_thesis_paths():
     assert coding.receptive_field(dataclasses.replace(th, paths=("P1",))) == (5 + 3 + 12, 4)
     size, step = coding.receptive_field(th)
     assert step == 12 and size == 5 + 3 + 12 + 8 + 24
+
+
+#: ``to_dict()`` of the demo and tiny architectures before LayerConfig had ``subsample`` and ``tol``
+#: (their experiments' caches and results are keyed on it: it must not change)
+_DEMO_TINY_BEFORE = {
+    "demo": '{"crops_per_frame": 3, "layer1": {"n_atoms": 24, "n_atoms_multi": 48, "n_iter": 5, "n_nonzero_coefs": 3, '
+            '"n_samples": 200000, "patch_size": 5, "pool_size": 2, "stride": 2}, "layer2": {"n_atoms": 128, '
+            '"n_atoms_multi": null, "n_iter": 5, "n_nonzero_coefs": 4, "n_samples": 20000, "patch_size": 4, '
+            '"pool_size": 2, "stride": 2}, "layer3": {"n_atoms": 128, "n_atoms_multi": null, "n_iter": 5, '
+            '"n_nonzero_coefs": 4, "n_samples": 10000, "patch_size": 3, "pool_size": null, "stride": 1}, '
+            '"min_norm": 0.1, "patch_norm": "bo", "paths": ["P1", "P2"], "upper_crop": 128}',
+    "tiny": '{"crops_per_frame": 4, "layer1": {"n_atoms": 8, "n_atoms_multi": 12, "n_iter": 3, "n_nonzero_coefs": 2, '
+            '"n_samples": 4000, "patch_size": 5, "pool_size": 4, "stride": 1}, "layer2": {"n_atoms": 16, '
+            '"n_atoms_multi": null, "n_iter": 3, "n_nonzero_coefs": 3, "n_samples": 1500, "patch_size": 4, '
+            '"pool_size": 3, "stride": 1}, "layer3": {"n_atoms": 16, "n_atoms_multi": null, "n_iter": 3, '
+            '"n_nonzero_coefs": 3, "n_samples": 400, "patch_size": 3, "pool_size": null, "stride": 1}, '
+            '"min_norm": 0.1, "patch_norm": "bo", "paths": ["P1", "P2"], "upper_crop": null}',
+}
+
+
+def test_ksvd_options_round_trip_and_old_configs_load_as_classic():
+    for name, before in _DEMO_TINY_BEFORE.items():  # demo and tiny: byte for byte as before
+        assert json.dumps(get_architecture(name).to_dict(), sort_keys=True) == before
+        for L in get_architecture(name).layers():
+            assert L.subsample is None and L.tol is None
+    thesis = get_architecture("thesis")
+    assert thesis.layer1.subsample is not None and thesis.layer2.subsample is not None
+    cfg = dataclasses.replace(thesis, layer3=dataclasses.replace(thesis.layer3, subsample=5000, tol=1e-3))
+    d = json.loads(json.dumps(cfg.to_dict()))
+    assert d["layer3"]["subsample"] == 5000 and d["layer3"]["tol"] == 1e-3
+    assert HMPConfig.from_dict(d) == cfg
+    # a config stored before the keys existed reads as classic K-SVD
+    old = json.loads(_DEMO_TINY_BEFORE["tiny"])
+    back = HMPConfig.from_dict(old)
+    assert back == get_architecture("tiny") and all(L.subsample is None and L.tol is None for L in back.layers())
+    assert json.dumps(back.to_dict(), sort_keys=True) == _DEMO_TINY_BEFORE["tiny"]
+    for bad in ({"subsample": 0}, {"subsample": 2.5}, {"subsample": True}, {"tol": -1.0}, {"tol": "x"}):
+        with pytest.raises(ConfigError):
+            LayerConfig(5, 8, 2, **bad)
+
+
+def test_batch_size_keeps_the_passes_for_fewer_samples():
+    from shmp.hmp.learning import batch_size
+
+    L = LayerConfig(5, 75, 4, n_samples=1_000_000, n_iter=40, subsample=25_000)
+    assert batch_size(L, 1_000_000, 150) == 25_000 and batch_size(L, 2_000_000, 150) == 25_000
+    assert batch_size(L, 200_000, 150) == 5_000                 # one pass, as at 1M
+    assert batch_size(L, 20_000, 150) == 1_500                  # not below 10 uses of each atom
+    assert batch_size(L, 1_000, 150) is None                    # all of them: classic
+    assert batch_size(LayerConfig(5, 75, 4), 10**6, 75) is None
+
+
+def test_layer_ksvd_options_reach_ksvd(monkeypatch):
+    """learn_layer passes a layer's subsample and tol to shmp.sparse.ksvd; without them, None (classic)."""
+    from shmp.hmp import learning
+    from shmp.sparse import ksvd as real_ksvd
+
+    seen = []
+
+    def spy(X, n_atoms, T, **kw):
+        seen.append((kw["subsample"], kw["tol"], kw["n_iter"]))
+        return real_ksvd(X, n_atoms, T, **kw)
+
+    monkeypatch.setattr(learning, "ksvd", spy)
+    tiny = get_architecture("tiny")
+    cfg = dataclasses.replace(tiny, layer1=dataclasses.replace(tiny.layer1, subsample=1000, tol=1e-4, n_iter=6))
+    frames = [_maps(s) for s in range(2)]
+    enc = HMPEncoder(config=cfg, random_state=0).fit(frames)
+    assert seen[:2] == [(1000, 1e-4, 6)] * 2            # layer 1, both kinds
+    assert all(s[:2] == (None, None) for s in seen[2:])  # layers 2 and 3: classic
+    # the same draw of samples and seeds as ksvd called with the option: a different dictionary from classic
+    seen.clear()
+    classic = HMPEncoder(config=tiny, random_state=0).fit(frames)
+    assert not np.allclose(enc.dictionaries_[("depth", 1)], classic.dictionaries_[("depth", 1)])
+    # deterministic by seed
+    again = HMPEncoder(config=cfg, random_state=0).fit(frames)
+    np.testing.assert_array_equal(enc.dictionaries_[("depth", 1)], again.dictionaries_[("depth", 1)])
+    # a model file round trip keeps the options
+    arrays, meta = enc.get_state()
+    assert HMPEncoder.from_state(arrays, json.loads(json.dumps(meta))).config_ == cfg

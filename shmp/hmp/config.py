@@ -23,7 +23,7 @@ import numpy as np
 
 from shmp.errors import ConfigError
 
-__all__ = ["LayerConfig", "HMPConfig", "ARCHITECTURES", "get_architecture", "PRESETS", "get_preset"]
+__all__ = ["ARCHITECTURES", "PRESETS", "HMPConfig", "LayerConfig", "get_architecture", "get_preset"]
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,24 @@ class LayerConfig:
     n_samples : int
         Patches sampled (reservoir) from the fit frames for K-SVD.
     n_iter : int
-        K-SVD iterations.
+        K-SVD iterations (at most, with ``tol``).
+    subsample : int or None
+        Mini-batch K-SVD: the signals each iteration codes and updates the
+        atoms on (:func:`shmp.sparse.ksvd`'s ``subsample``; ``n_iter *
+        subsample / n_samples`` passes over the samples; with fewer samples
+        the batch shrinks in proportion, see
+        :func:`shmp.hmp.learning.batch_size`). None (default): K-SVD as
+        published, every sample in every iteration.
+    tol : float or None
+        K-SVD early stopping (:func:`shmp.sparse.ksvd`'s ``tol``). None
+        (default): run ``n_iter`` iterations.
+
+    Notes
+    -----
+    ``subsample`` and ``tol`` are written to :meth:`HMPConfig.to_dict` only
+    when set, so a configuration without them (every one stored before they
+    existed, the ``demo`` and ``tiny`` architectures) reads and writes as
+    before and learns by classic K-SVD.
     """
 
     patch_size: int
@@ -61,6 +78,8 @@ class LayerConfig:
     n_atoms_multi: int | None = None
     n_samples: int = 100_000
     n_iter: int = 10
+    subsample: int | None = None
+    tol: float | None = None
 
     def __post_init__(self):
         for name in ("patch_size", "n_atoms", "n_nonzero_coefs", "stride", "n_samples"):
@@ -69,6 +88,12 @@ class LayerConfig:
                 raise ConfigError(f"LayerConfig.{name} must be a positive integer, got {v!r}")
         if not isinstance(self.n_iter, (int, np.integer)) or self.n_iter < 0:
             raise ConfigError(f"LayerConfig.n_iter must be >= 0, got {self.n_iter!r}")
+        if self.subsample is not None and (not isinstance(self.subsample, (int, np.integer))
+                                           or isinstance(self.subsample, bool) or self.subsample < 1):
+            raise ConfigError(f"LayerConfig.subsample must be None or a positive integer, got {self.subsample!r}")
+        if self.tol is not None and (isinstance(self.tol, bool) or not isinstance(self.tol, (int, float))
+                                     or not self.tol >= 0):
+            raise ConfigError(f"LayerConfig.tol must be None or a number >= 0, got {self.tol!r}")
         for name in ("pool_size", "n_atoms_multi"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, (int, np.integer)) or v < 1):
@@ -148,10 +173,14 @@ class HMPConfig:
         """JSON-serialisable form (inverse of :meth:`from_dict`)."""
         d = dataclasses.asdict(self)
         d["paths"] = list(self.paths)
+        for k in ("layer1", "layer2", "layer3"):  # K-SVD options stored only when set (see LayerConfig)
+            for opt in ("subsample", "tol"):
+                if d[k][opt] is None:
+                    del d[k][opt]
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "HMPConfig":
+    def from_dict(cls, d: Mapping) -> HMPConfig:
         try:
             d = dict(d)
             for k in ("layer1", "layer2", "layer3"):
@@ -162,7 +191,7 @@ class HMPConfig:
         except (TypeError, KeyError) as e:
             raise ConfigError(f"not an HMPConfig: {e}") from None
 
-    def with_n_patches(self, n_patches: int) -> "HMPConfig":
+    def with_n_patches(self, n_patches: int) -> HMPConfig:
         """The same architecture with ``n_patches`` layer-1 training patches."""
         return dataclasses.replace(self, layer1=dataclasses.replace(self.layer1, n_samples=int(n_patches)))
 
@@ -176,10 +205,19 @@ class HMPConfig:
 #: of section 2.7.1 (4 x (1000 + 150)). ``"demo"``: small dictionaries and strided
 #: patches so a 640x480 frame with 4 kinds encodes well under a second on 2
 #: cores. ``"tiny"``: tests on 160x120 maps (seconds).
+#:
+#: The thesis architecture learns its first two layers by mini-batch K-SVD
+#: (``subsample``): layer 1 one pass over its 1M patches in 40 batches of
+#: 25,000, layer 2 six passes over its 50,000 inputs in batches of 25,000;
+#: both reach a lower held-out error than 10 full K-SVD iterations at a
+#: twelfth (layer 1) and about a half (layer 2) of the time (issue 16's
+#: measurements). Layer 3 (20,000 inputs) stays classic. ``"demo"`` and
+#: ``"tiny"`` learn by classic K-SVD, as before the option existed.
 ARCHITECTURES: dict[str, HMPConfig] = {
     "thesis": HMPConfig(
-        layer1=LayerConfig(5, 75, 4, pool_size=4, n_atoms_multi=150, n_samples=1_000_000, n_iter=10),
-        layer2=LayerConfig(4, 1000, 10, pool_size=3, n_samples=50_000, n_iter=10),
+        layer1=LayerConfig(5, 75, 4, pool_size=4, n_atoms_multi=150, n_samples=1_000_000, n_iter=40,
+                           subsample=25_000),
+        layer2=LayerConfig(4, 1000, 10, pool_size=3, n_samples=50_000, n_iter=12, subsample=25_000),
         layer3=LayerConfig(3, 150, 10, pool_size=None, n_samples=20_000, n_iter=10),
         upper_crop=128, crops_per_frame=4,
     ),

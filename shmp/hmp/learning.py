@@ -21,18 +21,26 @@ from shmp.errors import ConfigError
 from shmp.features import RAW_FEATURE_KINDS
 from shmp.sparse import Reservoir, ksvd
 
-from .coding import code_layer, grid_shape, layer1_scale, layer_mode, preprocess_patches, windows
+from .coding import (
+    code_layer,
+    grid_shape,
+    layer1_scale,
+    layer_mode,
+    preprocess_patches,
+    windows,
+)
 from .config import HMPConfig
 from .maps import as_maps, get_map, resolve_kinds
 
 __all__ = [
-    "frame_source",
-    "first_frame_kinds",
+    "batch_size",
     "crop_boxes",
-    "offer_frame",
+    "first_frame_kinds",
+    "fit_layer",
+    "frame_source",
     "layer_samples",
     "learn_layer",
-    "fit_layer",
+    "offer_frame",
 ]
 
 
@@ -142,11 +150,29 @@ def layer_samples(reservoirs, li):
     return samples
 
 
+def batch_size(L, n, n_atoms):
+    """Mini-batch K-SVD batch of layer ``L`` for ``n`` training inputs (None: classic K-SVD).
+
+    ``L.subsample`` when the layer got its ``n_samples`` inputs; for fewer
+    (few fit frames, a smaller ``hmp_patches``) the batch shrinks in
+    proportion, so the ``n_iter`` iterations make the same number of passes
+    over the inputs, but not below ``10 * n_atoms`` inputs (ten uses of each
+    atom at sparsity 1); a batch of all the inputs is classic K-SVD.
+    """
+    if L.subsample is None:
+        return None
+    b = int(L.subsample) if n >= L.n_samples else max(round(L.subsample * n / L.n_samples), 10 * int(n_atoms))
+    return b if b < n else None
+
+
 def learn_layer(samples, li, cfg: HMPConfig, channels, seed, run_per_kind):
     """K-SVD dictionaries of layer ``li``, kind -> (n_atoms, n_features) float32.
 
     Kind number i (in ``samples`` order) is seeded ``seed + i``; layer 1 has
-    ``n_atoms_multi`` atoms for a multi-channel map.
+    ``n_atoms_multi`` atoms for a multi-channel map. The layer's
+    ``subsample`` and ``tol`` (:class:`~shmp.hmp.LayerConfig`) select
+    mini-batch K-SVD (batches of :func:`batch_size`) and early stopping;
+    both None: K-SVD as published.
     """
     L = cfg.layers()[li]
     kinds = tuple(samples)
@@ -154,6 +180,7 @@ def learn_layer(samples, li, cfg: HMPConfig, channels, seed, run_per_kind):
     def learn(k, n_jobs):
         n_atoms = L.atoms_for(channels[k]) if li == 0 else L.n_atoms
         D, _ = ksvd(samples[k], n_atoms, L.n_nonzero_coefs, n_iter=L.n_iter,
+                    subsample=batch_size(L, len(samples[k]), n_atoms), tol=L.tol,
                     random_state=seed + kinds.index(k), n_jobs=n_jobs)
         return np.ascontiguousarray(D, dtype=np.float32)
 

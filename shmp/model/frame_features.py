@@ -198,7 +198,7 @@ def _features_and_geometry(frame: Frame, encoder, index: int = 0, roi=None, **se
     maps = raw_feature_maps(frame, tuple(encoder.kinds_), points=points, normals=normals)
     active = None
     if roi is not None:
-        mask = support_plane_roi(points) if isinstance(roi, str) else roi
+        mask = support_plane_roi(points, frame.rgb) if isinstance(roi, str) else roi
         if mask.shape != segments.shape:
             raise ConfigError(f"roi mask {mask.shape} does not match the frame {segments.shape}")
         active = segments_in_roi(segments, mask)
