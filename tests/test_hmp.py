@@ -331,6 +331,42 @@ def test_roi_window_codes_kept_segments_as_the_whole_frame(arch):
         enc.encode(maps, seg, keep=np.ones(3, bool))
 
 
+@pytest.mark.parametrize("arch", ["tiny", "demo"])
+def test_roi_windows_code_distant_groups_apart_and_exactly(arch):
+    """Two groups of kept segments far apart get a window each; their rows are the whole frame's."""
+    rng = np.random.default_rng(5)
+    h, w = 200, 400
+    y, x = np.mgrid[:h, :w] / 7.0
+    g = (np.sin(x * 0.7) * np.cos(y * 1.1) + 0.1 * rng.standard_normal((h, w))).astype(np.float32)
+    maps = {"depth": g[..., None]}
+    cfg = dataclasses.replace(get_architecture(arch), upper_crop=None)
+    enc = HMPEncoder(config=cfg, random_state=0).fit([maps])
+    seg = ((np.arange(h)[:, None] // 25) * 16 + np.arange(w)[None, :] // 25).astype(np.int64)
+    n_seg = seg.max() + 1
+    full = enc.encode(maps, seg)
+    keep = np.zeros(n_seg, bool)
+    keep[[0, 1]] = True                      # top-left corner
+    keep[[n_seg - 1, n_seg - 17]] = True     # bottom-right corner
+    wins = coding.roi_windows(seg, keep, cfg)
+    single = coding.roi_window(seg, keep, cfg)
+    area = sum((b[1] - b[0]) * (b[3] - b[2]) for b, _ in wins)
+    if len(wins) == 2:
+        assert area < (single[1] - single[0]) * (single[3] - single[2])
+    assert sorted(np.concatenate([ids for _, ids in wins]).tolist()) == sorted(np.flatnonzero(keep).tolist())
+    _size, step = coding.receptive_field(cfg)
+    assert all(b[0] % step == 0 and b[2] % step == 0 for b, _ in wins)
+    part = enc.encode(maps, seg, keep=keep)
+    np.testing.assert_allclose(part[keep], full[keep], rtol=1e-5, atol=1e-6)
+    assert not part[~keep].any()
+    # neighbours merge into one window, the same as roi_window's
+    near = np.zeros(n_seg, bool)
+    near[[0, 1, 16]] = True
+    assert [b for b, _ in coding.roi_windows(seg, near, cfg)] == [coding.roi_window(seg, near, cfg)]
+    assert coding.roi_windows(seg, np.zeros(n_seg, bool), cfg) == []
+    if arch == "tiny":
+        assert len(wins) == 2
+
+
 def test_receptive_field_of_the_thesis_paths():
     """Thesis 2.7.1 counts 16x16 and 36x36 pixels for the tops of P1 and P2 (cells x pools);
     with the 5x5 layer-1 patches and the pooling windows they see 20 and 52."""

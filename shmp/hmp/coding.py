@@ -44,6 +44,7 @@ __all__ = [
     "encode_frame",
     "receptive_field",
     "roi_window",
+    "roi_windows",
 ]
 
 
@@ -348,3 +349,59 @@ def roi_window(seg, keep, cfg: HMPConfig):
     y0 = max(0, (int(rows[0]) - margin) // step * step)
     x0 = max(0, (int(cols[0]) - margin) // step * step)
     return y0, min(H, int(rows[-1]) + margin + 1), x0, min(W, int(cols[-1]) + margin + 1)
+
+
+def roi_windows(seg, keep, cfg: HMPConfig) -> list:
+    """Windows that code the segments ``keep`` exactly, one per cluster of nearby kept segments.
+
+    Each kept segment needs the window :func:`roi_window` would give it
+    alone; windows that overlap are merged (into their bounding box) until
+    none do, so two tools far apart are coded as two small windows, not as
+    the box around both. When the windows together cover at least the
+    single window's area, that one window is returned.
+
+    Parameters
+    ----------
+    seg : ndarray (H, W) int
+    keep : ndarray of bool, shape (n_segments,)
+    cfg : HMPConfig
+
+    Returns
+    -------
+    list of ((y0, y1, x0, x1), ndarray of int)
+        Each window with the kept segments it codes (every kept segment
+        that occurs in ``seg`` in exactly one window); empty when none occurs.
+    """
+    from scipy.ndimage import find_objects
+
+    H, W = seg.shape
+    keep = np.asarray(keep, bool)
+    size, step = receptive_field(cfg)
+    margin = size // 2 + 2 * step  # as roi_window
+    boxes = []
+    for i, sl in enumerate(find_objects(np.asarray(seg) + 1, max_label=len(keep))):
+        if sl is None or not keep[i]:
+            continue
+        ys, xs = sl
+        boxes.append(([max(0, (ys.start - margin) // step * step), min(H, ys.stop + margin),
+                       max(0, (xs.start - margin) // step * step), min(W, xs.stop + margin)], [i]))
+    merged = True
+    while merged:
+        merged = False
+        out = []
+        for b, ids in boxes:
+            for j, (c, cids) in enumerate(out):
+                if b[0] < c[1] and c[0] < b[1] and b[2] < c[3] and c[2] < b[3]:
+                    out[j] = ([min(b[0], c[0]), max(b[1], c[1]), min(b[2], c[2]), max(b[3], c[3])], cids + ids)
+                    merged = True
+                    break
+            else:
+                out.append((b, ids))
+        boxes = out
+    if not boxes:
+        return []
+    one = roi_window(seg, keep, cfg)
+    area = sum((b[1] - b[0]) * (b[3] - b[2]) for b, _ in boxes)
+    if len(boxes) == 1 or area >= (one[1] - one[0]) * (one[3] - one[2]):
+        return [(one, np.sort(np.concatenate([np.asarray(ids) for _, ids in boxes])))]
+    return [(tuple(int(v) for v in b), np.sort(np.asarray(ids))) for b, ids in boxes]

@@ -14,7 +14,7 @@ from tqdm.auto import tqdm
 
 from shmp.errors import ConfigError
 
-from .coding import encode_frame, make_coders, output_layout, roi_window, select_columns
+from .coding import encode_frame, make_coders, output_layout, roi_windows, select_columns
 from .config import HMPConfig, get_architecture
 from .learning import first_frame_kinds, fit_layer, frame_source
 from .maps import as_maps, check_segments, frame_inputs
@@ -201,10 +201,10 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
             Superpixel labels ``0 .. n_segments - 1``.
         keep : ndarray of bool, shape (n_segments,), optional
             Code only these segments (e.g. those touching a region of
-            interest): the window of the frame that holds them and their
-            receptive fields is coded (:func:`~shmp.hmp.coding.roi_window`),
-            their rows are those of the whole frame, and the other rows are
-            zero.
+            interest): the windows of the frame that hold them and their
+            receptive fields are coded, one per cluster of nearby kept
+            segments (:func:`~shmp.hmp.coding.roi_windows`); their rows are
+            those of the whole frame, and the other rows are zero.
 
         Returns
         -------
@@ -231,14 +231,11 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
         if keep.shape != (n_seg,):
             raise ConfigError(f"keep must be a boolean per segment, shape ({n_seg},), got {keep.shape}")
         out = np.zeros((n_seg, self.n_features_out_), dtype=np.float32)
-        win = roi_window(seg, keep, self.config_)
-        if win is None:
-            return out
-        y0, y1, x0, x1 = win
-        sub = {k: v[y0:y1, x0:x1] for k, v in inputs.items()}
-        X = encode_frame(sub, seg[y0:y1, x0:x1], n_seg, self.config_, self._coders(),
-                         self.feature_slices_, self.n_features_out_, self._per_kind)
-        out[keep] = X[keep]
+        for (y0, y1, x0, x1), ids in roi_windows(seg, keep, self.config_):
+            sub = {k: v[y0:y1, x0:x1] for k, v in inputs.items()}
+            X = encode_frame(sub, seg[y0:y1, x0:x1], n_seg, self.config_, self._coders(),
+                             self.feature_slices_, self.n_features_out_, self._per_kind)
+            out[ids] = X[ids]
         return out
 
     def transform(self, maps_list, segments_list=None):
