@@ -303,17 +303,24 @@ def test_centroids_kernel_matches_numpy_twin():
         np.testing.assert_allclose(a, b)
 
 
+def _wave_frame(arch, h, w, seed, normals):
+    """A noisy wave as depth (and normals), 25x25 square segments, and an encoder fitted on it."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[:h, :w] / 7.0
+    g = (np.sin(x * 0.9) * np.cos(y * 1.3) + 0.1 * rng.standard_normal((h, w))).astype(np.float32)
+    maps = {"depth": g[..., None]}
+    if normals:
+        maps["normal"] = np.stack([np.cos(g), np.sin(g), g * g], -1).astype(np.float32)
+    cfg = dataclasses.replace(get_architecture(arch), upper_crop=None)
+    enc = HMPEncoder(config=cfg, random_state=0).fit([maps])
+    seg = ((np.arange(h)[:, None] // 25) * -(-w // 25) + np.arange(w)[None, :] // 25).astype(np.int64)
+    return maps, seg, cfg, enc
+
+
 @pytest.mark.parametrize("arch", ["tiny", "demo"])
 def test_roi_window_codes_kept_segments_as_the_whole_frame(arch):
     """Coding only the window of some segments gives them the whole frame's rows."""
-    rng = np.random.default_rng(3)
-    h, w = 150, 190
-    y, x = np.mgrid[:h, :w] / 7.0
-    g = (np.sin(x * 0.9) * np.cos(y * 1.3) + 0.1 * rng.standard_normal((h, w))).astype(np.float32)
-    maps = {"depth": g[..., None], "normal": np.stack([np.cos(g), np.sin(g), g * g], -1).astype(np.float32)}
-    cfg = dataclasses.replace(get_architecture(arch), upper_crop=None)
-    enc = HMPEncoder(config=cfg, random_state=0).fit([maps])
-    seg = ((np.arange(h)[:, None] // 25) * 8 + np.arange(w)[None, :] // 25).astype(np.int64)
+    maps, seg, cfg, enc = _wave_frame(arch, 150, 190, seed=3, normals=True)
     n_seg = seg.max() + 1
     full = enc.encode(maps, seg)
     for kept_ids in ([20], [0, 1, 9], [n_seg - 1], [27, 28, 35, 36]):
@@ -334,14 +341,7 @@ def test_roi_window_codes_kept_segments_as_the_whole_frame(arch):
 @pytest.mark.parametrize("arch", ["tiny", "demo"])
 def test_roi_windows_code_distant_groups_apart_and_exactly(arch):
     """Two groups of kept segments far apart get a window each; their rows are the whole frame's."""
-    rng = np.random.default_rng(5)
-    h, w = 200, 400
-    y, x = np.mgrid[:h, :w] / 7.0
-    g = (np.sin(x * 0.7) * np.cos(y * 1.1) + 0.1 * rng.standard_normal((h, w))).astype(np.float32)
-    maps = {"depth": g[..., None]}
-    cfg = dataclasses.replace(get_architecture(arch), upper_crop=None)
-    enc = HMPEncoder(config=cfg, random_state=0).fit([maps])
-    seg = ((np.arange(h)[:, None] // 25) * 16 + np.arange(w)[None, :] // 25).astype(np.int64)
+    maps, seg, cfg, enc = _wave_frame(arch, 200, 400, seed=5, normals=False)
     n_seg = seg.max() + 1
     full = enc.encode(maps, seg)
     keep = np.zeros(n_seg, bool)
