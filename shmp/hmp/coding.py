@@ -342,13 +342,17 @@ def roi_window(seg, keep, cfg: HMPConfig):
     if rows.size == 0:
         return None
     cols = np.flatnonzero(mask.any(axis=0))
+    return _padded_box(int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1, (H, W), cfg)
+
+
+def _padded_box(y0, y1, x0, x1, shape, cfg: HMPConfig) -> tuple:
+    """The box ``[y0, y1) x [x0, x1)`` grown by the receptive field, its origin on the top layer's step."""
     size, step = receptive_field(cfg)
-    # a position centred in the kept pixels sees up to size / 2 pixels around them; its pooled
-    # cell and the fallbacks reach one more top-layer step
+    # a position centred in the box sees up to size / 2 pixels around it; its pooled cell and the
+    # fallbacks reach one more top-layer step
     margin = size // 2 + 2 * step
-    y0 = max(0, (int(rows[0]) - margin) // step * step)
-    x0 = max(0, (int(cols[0]) - margin) // step * step)
-    return y0, min(H, int(rows[-1]) + margin + 1), x0, min(W, int(cols[-1]) + margin + 1)
+    return (max(0, (y0 - margin) // step * step), min(shape[0], y1 + margin),
+            max(0, (x0 - margin) // step * step), min(shape[1], x1 + margin))
 
 
 def roi_windows(seg, keep, cfg: HMPConfig) -> list:
@@ -374,17 +378,13 @@ def roi_windows(seg, keep, cfg: HMPConfig) -> list:
     """
     from scipy.ndimage import find_objects
 
-    H, W = seg.shape
     keep = np.asarray(keep, bool)
-    size, step = receptive_field(cfg)
-    margin = size // 2 + 2 * step  # as roi_window
     boxes = []
     for i, sl in enumerate(find_objects(np.asarray(seg) + 1, max_label=len(keep))):
         if sl is None or not keep[i]:
             continue
         ys, xs = sl
-        boxes.append(([max(0, (ys.start - margin) // step * step), min(H, ys.stop + margin),
-                       max(0, (xs.start - margin) // step * step), min(W, xs.stop + margin)], [i]))
+        boxes.append((list(_padded_box(ys.start, ys.stop, xs.start, xs.stop, seg.shape, cfg)), [i]))
     merged = True
     while merged:
         merged = False
@@ -400,7 +400,9 @@ def roi_windows(seg, keep, cfg: HMPConfig) -> list:
         boxes = out
     if not boxes:
         return []
-    one = roi_window(seg, keep, cfg)
+    # the bounding box of the padded boxes is roi_window's single window
+    one = (min(b[0] for b, _ in boxes), max(b[1] for b, _ in boxes),
+           min(b[2] for b, _ in boxes), max(b[3] for b, _ in boxes))
     area = sum((b[1] - b[0]) * (b[3] - b[2]) for b, _ in boxes)
     if len(boxes) == 1 or area >= (one[1] - one[0]) * (one[3] - one[2]):
         return [(one, np.sort(np.concatenate([np.asarray(ids) for _, ids in boxes])))]
