@@ -23,6 +23,7 @@ from shmp.geometry import _depth_kernels as dk
 from shmp.geometry import _normal_kernels as nk
 from shmp.geometry import _quadric_kernels as qk
 from shmp.geometry import _roi_kernels as rk
+from shmp.geometry import roi as roi_module
 from shmp.geometry.normals import _box_moments
 
 W, H = 96, 80
@@ -642,9 +643,38 @@ def test_support_plane_roi_drops_a_board_but_not_a_flat_tool_blade():
     handle = (np.abs(u - w * 0.45) < w * 0.08) & (np.abs(v - h * 0.55) < h * 0.025)  # rising from the blade
     roi = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0)
     assert roi[blade].mean() > 0.95 and roi[~blade].mean() < 0.01
-    # the rule before ``board_ratio`` took the blade for a board and lost it
-    old = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0, board_ratio=0.0)
+    # the rule before ``board_ratio`` and ``board_width`` took the blade for a board and lost it
+    old = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0, board_ratio=0.0, board_width=0.0)
     assert old[blade].mean() < 0.5
+    # a flat handle with a small knob on it: far more handle than knob, but too narrow for a board
+    flat = (np.abs(u - w * 0.45) < w * 0.25) & (np.abs(v - h * 0.55) < h * 0.04)
+    knob = (np.abs(u - w * 0.65) < w * 0.03) & (np.abs(v - h * 0.55) < h * 0.03)
+    roi = g.support_plane_roi(scene([(flat, 0.01), (knob, 0.04)]), dilate=0)
+    assert roi[flat].mean() > 0.95
+    assert g.support_plane_roi(scene([(flat, 0.01), (knob, 0.04)]), dilate=0, board_width=0.0)[flat & ~knob].mean() < 0.5
+
+
+def test_support_plane_roi_hull_ignores_a_far_surface_crossing_the_plane(monkeypatch):
+    """A surface behind the table (a wall, apart from it in the image) crosses the table's plane: its points
+    near that line are inliers too, but they do not stretch the support's hull over the wall."""
+    rng = np.random.default_rng(6)
+    w, h = 320, 240
+    intr = Intrinsics.primesense(w, h)
+    n_true = np.array([0.0, -0.6, -0.8])
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+    height = np.where(v < 50, -0.06 + 0.12 * u / w, 0.0)                     # the wall rises across the frame
+    tool = (np.abs(u - w / 2) < 20) & (np.abs(v - 170) < 15)
+    height = np.where(tool, 0.03, height)
+    depth = ((-0.6 + height) / (ray @ n_true)).astype(np.float32) + rng.normal(0, 0.0005, u.shape).astype(np.float32)
+    depth[(v >= 50) & (v < 80)] = np.nan                                      # the table's far edge: no depth
+    p = g.backproject(depth, intr)
+    wall_above = (v < 50) & (height > 0.01)
+    roi = g.support_plane_roi(p, dilate=0)
+    assert roi[tool].mean() > 0.95 and roi[wall_above].mean() < 0.01
+    # with every inlier in the hull (the rule before), the wall's crossing drags part of the wall in
+    monkeypatch.setattr(roi_module, "_support_components", lambda on, min_share=0.25: on)
+    assert g.support_plane_roi(p, dilate=0)[wall_above].mean() > 0.05
 
 
 def test_bad_input_raises():

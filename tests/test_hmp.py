@@ -265,6 +265,54 @@ def test_patch_coding_kernel_matches_numpy_twin(C, s, st, first):
     np.testing.assert_allclose(dense, batch_omp(ref, D, 3), atol=1e-4)
 
 
+@pytest.mark.parametrize("C,s,st,mode", [(1, 5, 1, 2), (3, 4, 1, 0), (2, 3, 2, 1)])
+def test_position_coding_kernel_matches_numpy_twin(C, s, st, mode):
+    """code_positions codes exactly the listed positions, like Batch-OMP on those rows of the patches."""
+    rng = np.random.default_rng(10 + C)
+    inp = rng.standard_normal((21, 17, C)).astype(np.float32)
+    ph, pw = (21 - s) // st + 1, (17 - s) // st + 1
+    pos = np.sort(rng.choice(ph * pw, size=ph * pw // 3, replace=False))
+    ref = hk.extract_patches_numpy(inp, s, st, 0, ph, pw, mode, 0.1)[pos]
+    D = rng.standard_normal((12, C * s * s)).astype(np.float32)
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    idx, coef = hk.code_positions(inp, s, st, pos, pw, mode, 0.1, np.ascontiguousarray(D.T), D @ D.T, 4)
+    assert idx.shape == (len(pos), 4)
+    dense = np.zeros((len(pos), 12), np.float32)
+    for i in range(len(pos)):
+        ok = idx[i] >= 0
+        dense[i, idx[i, ok]] = coef[i, ok]
+    np.testing.assert_allclose(dense, batch_omp(ref, D, 4), atol=1e-4)
+    e_idx, _ = hk.code_positions(inp, s, st, pos[:0], pw, mode, 0.1, np.ascontiguousarray(D.T), D @ D.T, 4)
+    assert e_idx.shape == (0, 4)
+
+
+@pytest.mark.parametrize("arch", ["tiny", "demo"])
+def test_needed_positions_code_irregular_segments_exactly_and_no_more(arch):
+    """Voronoi superpixels: coding only the needed positions gives the kept segments the whole frame's
+    rows, and leaves positions out at every layer."""
+    rng = np.random.default_rng(7)
+    maps, _, cfg, enc = _wave_frame(arch, 160, 210, seed=7, normals=True)
+    seeds = rng.uniform((0, 0), (160, 210), size=(40, 2))
+    yy, xx = np.mgrid[:160, :210]
+    seg = np.argmin((yy[..., None] - seeds[:, 0]) ** 2 + 3 * (xx[..., None] - seeds[:, 1]) ** 2, axis=-1)
+    n_seg = seg.max() + 1
+    full = enc.encode(maps, seg)
+    for kept_ids in ([5], [3, 17, 30], list(range(0, 40, 7))):
+        keep = np.zeros(n_seg, bool)
+        keep[kept_ids] = True
+        part = enc.encode(maps, seg, keep=keep)
+        np.testing.assert_allclose(part[keep], full[keep], rtol=1e-5, atol=1e-6)
+    keep = np.zeros(n_seg, bool)
+    keep[[5]] = True
+    grids = coding.layer_grids(seg, n_seg, cfg)
+    need = coding.needed_positions(grids, keep, cfg)
+    assert [m.shape for m in need] == [g.shape for g, _ in grids]
+    assert all(m.mean() < 1.0 for m in need)
+    # every position whose centre is in a kept segment is needed
+    assert all(m[keep[g]].all() for m, (g, _) in zip(need, grids))
+    assert not any(m.any() for m in coding.needed_positions(grids, np.zeros(n_seg, bool), cfg))
+
+
 def test_bo_patch_mean_keeps_constant_curvature_and_orientation():
     """Bo's whole-patch mean keeps what differs between channels (a trough's
     constant curvature, a tilted plane's normal, a bowl's shape index and

@@ -138,7 +138,8 @@ def _fit_plane(G, tol, n_iter, max_samples, rng):
 
 
 def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: float = 0.4, dilate: int = 6,
-                      min_plane: float = 0.2, board_ratio: float = 5.0, flat_height: float | None = 0.002,
+                      min_plane: float = 0.2, board_ratio: float = 5.0, board_width: float = 0.12,
+                      flat_height: float | None = 0.002,
                       colour_tol: float | None = 16.0, random_state=0, **plane):
     """Pixels above the dominant support plane, over it: the tool's region of interest.
 
@@ -147,9 +148,9 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
     plane falls inside the convex hull of the plane's own points, so what
     rises behind or beside the support (a wall, the room) is left out. When
     most of that region is itself a plane parallel to the support (a board
-    or a tray on the table) with more than ``board_ratio`` times as much on
-    the plane as above it, that plane is the support instead (twice at
-    most). Flat tools, lying closer than ``height`` to their support, are
+    or a tray on the table) at least ``board_width`` wide, with more than
+    ``board_ratio`` times as much on the plane as above it, that plane is
+    the support instead (twice at most). Flat tools, lying closer than ``height`` to their support, are
     found by their smoothed height (``flat_height``) and, given ``rgb``, by
     their colour (``colour_tol``).
 
@@ -177,6 +178,11 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
         support removes (the board itself) outnumbers what stays above it
         by this factor; a flat tool's own plane (a spatula's blade under its
         handle) does not.
+    board_width : float
+        Metres: a plane above the support replaces it only when its points
+        are at least this wide across their narrower principal axis
+        (``sqrt(12)`` standard deviations, a rectangle's width): a board or
+        a tray is, a tool's flat part (a hammer's handle, a blade) is not.
     flat_height : float or None
         Metres: over the support's hull, pixels whose 5 x 5 neighbourhood's
         valid points lie on average higher than this are kept, though below
@@ -250,8 +256,8 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
             break
         groi2 = (_above(gpts, gpts, n2, off2, tol, height, max_height)[1] & GEOMETRY) > 0
         board = groi & ~groi2            # what the new support removes: the board itself
-        if groi2.sum() < 0.02 * groi.sum() or board.sum() < board_ratio * groi2.sum():
-            # nothing on it, or more on it than the plane itself: a flat tool (or a spoon's handle), not a board
+        if board.sum() < board_ratio * groi2.sum() or _width(gpts[board], n2) < board_width:
+            # more on it than the plane itself, or too narrow: a flat tool (or a spoon's handle), not a board
             break
         n, offset, groi = n2, off2, groi2
     colour = None
@@ -379,7 +385,9 @@ def _above(pts, gpts, n, offset, tol, height, max_height, rgb=None, mu=None, ci=
 
 
 def _extremes(gpts, n, offset, tol):
-    """The plane's inliers among the grid points that are first or last in their grid row or column.
+    """The support's inliers among the grid points that are first or last in their grid row or column.
+
+    The inliers are those of the support's own blobs (:func:`_support_components`).
 
     They have the convex hull of all the inliers (the camera maps the plane
     to the image by a projective map, which keeps segments segments: an
@@ -388,6 +396,7 @@ def _extremes(gpts, n, offset, tol):
     """
     with np.errstate(invalid="ignore"):
         on = np.abs(gpts @ n + offset) < tol                       # NaN: not an inlier
+    on = _support_components(on)
     out = []
     for m in (on, on.T):
         pts = gpts if m is on else gpts.transpose(1, 0, 2)
@@ -396,6 +405,37 @@ def _extremes(gpts, n, offset, tol):
         last = m.shape[1] - 1 - np.argmax(m[rows, ::-1], axis=1)
         out += [pts[rows, first], pts[rows, last]]
     return np.concatenate(out).astype(np.float64)
+
+
+def _width(P, n):
+    """Width (m) of the points ``P`` (m, 3) across their narrower principal axis in the plane of normal ``n``:
+    ``sqrt(12)`` times the standard deviation (a rectangle's side)."""
+    P = P[np.isfinite(P).all(axis=1)].astype(np.float64)
+    if len(P) < 3:
+        return 0.0
+    Q = P - P.mean(axis=0)
+    Q -= np.outer(Q @ n, n)                                         # onto the plane
+    ev = np.linalg.eigvalsh(Q.T @ Q / len(Q))                       # (0, minor, major)
+    return float(np.sqrt(12.0 * max(ev[1], 0.0)))
+
+
+def _support_components(on, min_share: float = 0.25):
+    """The grid inliers ``on`` that belong to the support itself: its 8-connected blobs of at
+    least ``min_share`` of the largest one's size.
+
+    Surfaces behind the support (a wall, the floor) cross its plane along a
+    line whose points are inliers too; left in, they would stretch the hull
+    to wherever that line runs (a frame's corner). The support is one blob
+    (or a few, where a tool lying across it cuts it), those lines are thin.
+    """
+    from scipy import ndimage
+
+    lab, k = ndimage.label(on, structure=np.ones((3, 3), bool))
+    if k <= 1:
+        return on
+    size = np.bincount(lab.ravel(), minlength=k + 1)
+    size[0] = 0
+    return (size >= min_share * size.max())[lab] & on
 
 
 def segments_in_roi(segments, roi, min_fraction: float = 0.05) -> np.ndarray:

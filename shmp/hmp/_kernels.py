@@ -24,6 +24,7 @@ __all__ = [
     "pool_band_numpy",
     "extract_patches_numpy",
     "code_patches",
+    "code_positions",
     "centroids",
     "centroids_numpy",
 ]
@@ -221,6 +222,46 @@ def code_patches(inp, s, st, r0, r1, pw, mode, min_norm, DT, G, T):
     with blas_single_thread():
         fused.run_kernel(_code_patches_nb, fused.omp_work(m, DT.shape[0], K, T), inp, int(s),
                          int(st), int(r0), int(pw), int(mode), float(min_norm), DT, G, T, eps,
+                         piv_tol, fused.block_rows(m, max(K, DT.shape[0])), idx, coef)
+    return idx, coef
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def _code_positions_nb(inp, s, st, pos, pw, mode, min_norm, DT, G, T, eps, piv_tol, B, idx, coef):
+    m = idx.shape[0]
+    p = DT.shape[0]
+    for b in prange((m + B - 1) // B):
+        lo = b * B
+        hi = min(m, lo + B)
+        Xb = np.empty((hi - lo, p), dtype=np.float32)
+        xn = np.empty(hi - lo, dtype=np.float64)
+        for i in range(lo, hi):
+            r = pos[i] // pw
+            _patch(inp, r * st, (pos[i] - r * pw) * st, s, mode, min_norm, Xb[i - lo])
+            xn[i - lo] = fused.sq_norm(Xb[i - lo])
+        fused.omp_block(Xb, xn, DT, G, lo, hi, T, -1.0, eps, piv_tol, idx, coef)
+
+
+def code_positions(inp, s, st, pos, pw, mode, min_norm, DT, G, T):
+    """:func:`code_patches` at the grid positions ``pos`` only (flat, row-major, in a grid ``pw`` wide).
+
+    Row ``i`` of the codes is position ``pos[i]``'s; the numpy twin is
+    ``batch_omp_compact`` on ``extract_patches_numpy``'s rows ``pos``.
+
+    Returns
+    -------
+    idx : ndarray (len(pos), T) int32
+    coef : ndarray (len(pos), T) float32
+    """
+    pos = np.ascontiguousarray(pos, dtype=np.int64)
+    m = len(pos)
+    T, eps, piv_tol, idx, coef = fused.compact_setup(m, T, np.float32, None)
+    if m == 0 or T == 0:
+        return idx, coef
+    K = G.shape[0]
+    with blas_single_thread():
+        fused.run_kernel(_code_positions_nb, fused.omp_work(m, DT.shape[0], K, T), inp, int(s),
+                         int(st), pos, int(pw), int(mode), float(min_norm), DT, G, T, eps,
                          piv_tol, fused.block_rows(m, max(K, DT.shape[0])), idx, coef)
     return idx, coef
 

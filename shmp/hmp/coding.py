@@ -42,6 +42,7 @@ __all__ = [
     "output_layout",
     "select_columns",
     "encode_frame",
+    "needed_positions",
     "receptive_field",
     "roi_window",
     "roi_windows",
@@ -133,8 +134,11 @@ def make_coders(dictionaries, cfg: HMPConfig):
     return {key: Coder(D, layers[key[1] - 1].n_nonzero_coefs) for key, D in dictionaries.items()}
 
 
-def code_layer(inp, s, st, dic: Coder, mode, min_norm, q, seg_grid, n_seg, extra, n_jobs, scale=1.0):
+def code_layer(inp, s, st, dic: Coder, mode, min_norm, q, seg_grid, n_seg, extra, n_jobs, scale=1.0, mask=None):
     """Code every patch of ``inp`` and max-pool |codes| into cells and segments.
+
+    ``mask`` (ph, pw) bool, optional: code only these positions
+    (:func:`needed_positions`); the others count as codes of zero.
 
     ``mode`` is the patch preprocessing (:data:`PATCH_MODES`); the pooled
     absolute codes are multiplied by ``scale`` (:func:`layer1_scale`).
@@ -157,7 +161,14 @@ def code_layer(inp, s, st, dic: Coder, mode, min_norm, q, seg_grid, n_seg, extra
         return (pooled if q else None), (seg_out if seg_grid is not None else None)
     inp = np.ascontiguousarray(inp, dtype=np.float32)
     with numba_threads(n_jobs):
-        idx, coef = _kernels.code_patches(inp, s, st, 0, ph, pw, mode, min_norm, dic.DT, dic.G, dic.T)
+        if mask is None:
+            idx, coef = _kernels.code_patches(inp, s, st, 0, ph, pw, mode, min_norm, dic.DT, dic.G, dic.T)
+        else:
+            pos = np.flatnonzero(mask)
+            sub_idx, sub_coef = _kernels.code_positions(inp, s, st, pos, pw, mode, min_norm, dic.DT, dic.G, dic.T)
+            idx = np.full((ph * pw, sub_idx.shape[1]), -1, dtype=np.int32)
+            coef = np.zeros((ph * pw, sub_idx.shape[1]), dtype=np.float32)
+            idx[pos], coef[pos] = sub_idx, sub_coef
         segb = (np.ascontiguousarray(seg_grid.ravel()) if seg_grid is not None
                 else np.empty(0, dtype=np.int32))
         _kernels.pool_band(idx, coef, 0, pw, q or 0, pooled, segb, seg_out)
@@ -193,6 +204,56 @@ def segment_grid(labels, n_seg, origin, step, ph, pw, centroids):
     i = np.clip(np.floor((cy[miss] - origin) / step + 0.5).astype(np.int64), 0, ph - 1)
     j = np.clip(np.floor((cx[miss] - origin) / step + 0.5).astype(np.int64), 0, pw - 1)
     return grid, (i * pw + j, miss.astype(np.int32))
+
+
+def needed_positions(grids, keep, cfg: HMPConfig) -> list:
+    """Per layer, the positions whose codes reach the segments ``keep``: a bool (ph, pw) mask each.
+
+    A layer's position is needed when its receptive-field centre lies in a
+    kept segment (its codes are pooled into that segment's features), or
+    when it feeds a pooled cell that a needed position of the next layer
+    (or a kept segment's fallback position, :func:`segment_grid`) reads.
+    Coding only these (``code_layer(..., mask=)``) gives the kept segments
+    the pooled codes of the whole frame, at the cost of the segments and
+    their receptive fields alone rather than of their bounding box.
+
+    Parameters
+    ----------
+    grids : list
+        :func:`layer_grids` of the frame.
+    keep : ndarray of bool, shape (n_segments,)
+    cfg : HMPConfig
+
+    Returns
+    -------
+    list of ndarray (ph, pw) bool, one per layer
+    """
+    keep = np.asarray(keep, dtype=bool)
+    layers = cfg.layers()
+    need = [None] * len(layers)
+    above = None                                   # cells of layer li's pooled output read by layer li + 1
+    for li in range(len(layers) - 1, -1, -1):
+        grid, (xpos, xseg) = grids[li]
+        ph, pw = grid.shape
+        m = keep[grid]
+        if above is not None:
+            q = layers[li].pool_size
+            cells = np.repeat(np.repeat(above, q, axis=0), q, axis=1)[:ph, :pw]
+            m[:cells.shape[0], :cells.shape[1]] |= cells
+        need[li] = m
+        if li == 0:
+            break
+        # the cells of layer li - 1's pooled map that the patches of layer li's needed and fallback positions read
+        L = layers[li]
+        hc, wc = grids[li - 1][0].shape[0] // layers[li - 1].pool_size, grids[li - 1][0].shape[1] // layers[li - 1].pool_size
+        i, j = np.nonzero(m)
+        fb = xpos[keep[xseg]] if len(xseg) else xpos[:0]
+        i, j = np.concatenate([i, fb // pw]), np.concatenate([j, fb % pw])
+        above = np.zeros((hc, wc), dtype=bool)
+        for dy in range(L.patch_size):
+            for dx in range(L.patch_size):
+                above[np.minimum(i * L.stride + dy, hc - 1), np.minimum(j * L.stride + dx, wc - 1)] = True
+    return need
 
 
 def layer_geometry(cfg: HMPConfig):
@@ -270,8 +331,12 @@ def select_columns(slices, kinds=None, paths=None, layers=None):
     return np.concatenate(sel) if sel else np.empty(0, dtype=np.int64)
 
 
-def encode_frame(inputs, seg, n_seg, cfg: HMPConfig, coders, slices, n_features, run_per_kind):
+def encode_frame(inputs, seg, n_seg, cfg: HMPConfig, coders, slices, n_features, run_per_kind, keep=None):
     """Pooled codes of every kind of one frame: an (n_seg, n_features) float32 array.
+
+    ``keep`` (bool per segment), optional: code only the positions that reach
+    these segments (:func:`needed_positions`); their rows are the whole
+    frame's, the others are not meaningful.
 
     ``inputs``: kind -> (H, W, C) float32 map; ``seg``: (H, W) labels
     ``< n_seg``; ``coders``: :func:`make_coders`; ``slices``: the layout of
@@ -282,16 +347,20 @@ def encode_frame(inputs, seg, n_seg, cfg: HMPConfig, coders, slices, n_features,
     """
     layers = cfg.layers()
     grids = layer_grids(seg, n_seg, cfg)
+    masks = [None] * len(layers) if keep is None else needed_positions(grids, keep, cfg)
     out = np.zeros((n_seg, n_features), dtype=np.float32)
 
     def encode_kind(k, n_jobs):
         inp = inputs[k]
         for li, L in enumerate(layers):
             grid, extra = grids[li]
+            if keep is not None and len(extra[1]):  # fallbacks of the kept segments only
+                extra = (extra[0][keep[extra[1]]], extra[1][keep[extra[1]]])
             q = None if li == len(layers) - 1 else L.pool_size
             pooled, seg_out = code_layer(inp, L.patch_size, L.stride, coders[(k, li + 1)], layer_mode(cfg, li),
                                          cfg.min_norm, q, grid, n_seg, extra, n_jobs,
-                                         scale=layer1_scale(cfg, inp.shape[2] * L.patch_size ** 2) if li == 0 else 1.0)
+                                         scale=layer1_scale(cfg, inp.shape[2] * L.patch_size ** 2) if li == 0 else 1.0,
+                                         mask=masks[li])
             out[:, slices[block_key(k, li + 1)]] = seg_out
             if pooled is None:
                 break

@@ -201,10 +201,12 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
             Superpixel labels ``0 .. n_segments - 1``.
         keep : ndarray of bool, shape (n_segments,), optional
             Code only these segments (e.g. those touching a region of
-            interest): the windows of the frame that hold them and their
-            receptive fields are coded, one per cluster of nearby kept
-            segments (:func:`~shmp.hmp.coding.roi_windows`); their rows are
-            those of the whole frame, and the other rows are zero.
+            interest): in the windows of the frame that hold them and their
+            receptive fields, one per cluster of nearby kept segments
+            (:func:`~shmp.hmp.coding.roi_windows`), only the positions whose
+            codes reach them are coded
+            (:func:`~shmp.hmp.coding.needed_positions`); their rows are those
+            of the whole frame, and the other rows are zero.
 
         Returns
         -------
@@ -234,7 +236,7 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
         for (y0, y1, x0, x1), ids in roi_windows(seg, keep, self.config_):
             sub = {k: v[y0:y1, x0:x1] for k, v in inputs.items()}
             X = encode_frame(sub, seg[y0:y1, x0:x1], n_seg, self.config_, self._coders(),
-                             self.feature_slices_, self.n_features_out_, self._per_kind)
+                             self.feature_slices_, self.n_features_out_, self._per_kind, keep=keep)
             out[ids] = X[ids]
         return out
 
