@@ -10,9 +10,10 @@ the pure-numpy ICM of :mod:`shmp.crf` for the CRF stage.
     python bench/bench_inference.py [--preset demo|thesis|tiny] [--frames N] [--train N]
         [--learn [--learn-frames N] [--learn-kinds K,...]]
 
-The ROI rows (``SHMP(roi="support-plane")``) time
-:func:`shmp.geometry.support_plane_roi` (wall and CPU time) and the coding of
-the superpixels it keeps, and report the tool's pixels in the region, those
+The ROI rows (``SHMP(roi="support-plane")``, ``shmp predict --roi
+support-plane``) time :func:`shmp.geometry.support_plane_roi` (wall and CPU
+time) and the coding of the superpixels it keeps (only the layer positions
+whose codes reach them, :func:`shmp.hmp.coding.needed_positions`), and report the tool's pixels in the region, those
 in the coded superpixels, and the superpixels coded. ``--learn`` also times
 dictionary learning at the preset's own sizes (every layer's ``n_samples``)
 on ``--learn-frames`` synthetic frames: the preset as it is (mini-batch
@@ -176,9 +177,11 @@ def main(argv=None):
             ratio = f"{m / float(np.median(rows[peer[k]])):.2f}x"
         share = "" if k.startswith("peer") else f"{100 * m / total:.0f} %"
         print(f"| {k} | {m:.3f} | {share} | {ratio} |")
-    print(f"\ngoal: 1 s/frame on 2 cores -> {'met' if total <= 1.0 else 'NOT met'} ({total:.2f} s/frame)")
     a, c, agree, px = np.nanmean(np.asarray(roi_stats, float), axis=0)
     roi_total = float(np.median(rows["ROI: total (predict_frame)"]))
+    print(f"\ngoal: 1 s/frame on 2 cores -> whole frame {'met' if total <= 1.0 else 'NOT met'} ({total:.2f} s/frame); "
+          f"with the ROI (shmp predict --roi support-plane) {'met' if roi_total <= 1.0 else 'NOT met'} "
+          f"({roi_total:.2f} s/frame)")
     print(f"ROI (roi='support-plane'): {100 * a:.0f} % of the superpixels coded, holding {100 * c:.1f} % of the "
           f"tool's pixels ({100 * px:.1f} % in the region itself); labels equal to the whole frame's on "
           f"{100 * agree:.1f} % of the pixels; {roi_total:.2f} s/frame ({total / roi_total:.1f}x)")

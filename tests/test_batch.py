@@ -280,6 +280,52 @@ def test_predict_parallel_matches_serial(model_file, tiny_dataset, tmp_path):
         assert (a / n).read_bytes() == (b / n).read_bytes()
 
 
+def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
+    """--roi support-plane: outside the region every pixel is background, inside the labels are the whole
+    frame's; the setting is part of the record (a rerun with another --roi redoes the frames). The shipped
+    model (the tiny test model labels everything background)."""
+    from shmp.cli import main
+    from shmp.cli.options import with_roi
+    from shmp.errors import ConfigError
+    from shmp.data import read_frame
+    from shmp.geometry import backproject, clean_depth, support_plane_roi
+    from shmp.model import default_model_path, load_estimator
+
+    tool = sorted((tiny_dataset / "tools").iterdir())[0]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["predict", "--input", str(tool), "--out", str(a), "--quiet"]) == 0
+    assert main(["predict", "--input", str(tool), "--out", str(b), "--quiet",
+                 "--roi", "support-plane"]) == 0
+    rec = json.loads(next(b.glob("*_record.json")).read_text())
+    assert rec["settings"]["roi"] == "support-plane"
+    model = with_roi(load_estimator(default_model_path()), "support-plane")
+    for rec_file in sorted(b.glob("*_record.json")):
+        rec = json.loads(rec_file.read_text())
+        intr = Intrinsics.from_json(rec["settings"]["intrinsics"]["source"])
+        frame = read_frame(rec["inputs"]["rgb"]["path"], rec["inputs"]["depth"]["path"], intrinsics=intr,
+                           load_labels=False)
+        roi = support_plane_roi(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
+        name = rec_file.name[: -len("_record.json")]
+        p_roi = np.load(b / f"{name}_proba.npz")["proba"].astype(np.float32)
+        p_all = np.load(a / f"{name}_proba.npz")["proba"].astype(np.float32)
+        pred = model.predict_frame(frame)
+        np.testing.assert_allclose(p_roi, pred.proba, atol=1e-3)       # what --roi wrote is the ROI model's
+        ff = model.extract(frame)
+        coded = ff.active[ff.segments]
+        assert 0 < roi.mean() < 0.5 and roi[coded].mean() > 0 and coded[roi].mean() > 0.9
+        # outside the coded superpixels: certain background; the whole frame's model is not that sure there
+        assert (p_roi[..., 0] == 1.0)[~coded].all() and (p_all[..., 0] == 1.0)[~coded].mean() < 0.2
+    # the whole-frame outputs are not "up to date" for --roi support-plane
+    out = main(["predict", "--input", str(tool), "--out", str(a), "--quiet",
+                "--roi", "support-plane"])
+    assert out == 0 and json.loads(next(a.glob("*_record.json")).read_text())["settings"]["roi"] == "support-plane"
+    ev = tmp_path / "ev"
+    assert main(["evaluate", "--model", str(default_model_path()), "--data", str(tiny_dataset), "--out", str(ev),
+                 "--max-frames", "2", "--no-progress", "--roi", "support-plane"]) == 0
+    with pytest.raises(ConfigError, match="--roi"):
+        with_roi(type("SRFLike", (), {"get_params": lambda self: {"n_trees": 8}})(), "support-plane")
+
+
 def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):
     from shmp.cli import main
 

@@ -553,3 +553,14 @@ def test_roi_codes_the_tool_and_labels_the_rest_background(fitted, tiny_split):
     assert np.mean(covered) > 0.9, covered
     with pytest.raises(ConfigError):
         clone_fitted(fitted, roi="everywhere").predict(test.load_labelled(test.records[0]))
+    # training on ROI features: the superpixels outside the region are not trained on, in memory or streamed
+    from shmp.model.training import scan_frames, training_set
+
+    feats = [roi_model.extract(test.load_labelled(r)) for r in test.records[:2]]
+    full_feats = [fitted.extract(test.load_labelled(r)) for r in test.records[:2]]
+    cols = np.arange(feats[0].X.shape[1])
+    ts, ts_full, scan = training_set(feats, cols), training_set(full_feats, cols), scan_frames(feats)
+    act = np.concatenate([f.active for f in feats])
+    assert not ts.sample_weight[~act].any() and ts_full.sample_weight[~act].any()
+    np.testing.assert_array_equal(ts.sample_weight[act], ts_full.sample_weight[act])
+    np.testing.assert_array_equal(scan.sample_weight, ts.sample_weight)

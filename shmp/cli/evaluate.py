@@ -26,8 +26,8 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_scheduler, add_wait, apply_max_pixels,
-                              parallel_slots, positive_int)
+from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
+                              apply_max_pixels, parallel_slots, positive_int)
 
 __all__ = ["add_arguments", "run"]
 
@@ -46,6 +46,7 @@ def add_arguments(p) -> None:
     p.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
                    help="score at most N frames (N >= 1), evenly spread")
     p.add_argument("--overlays", type=int, default=6, help="example overlays in the report")
+    add_roi(p, model_default=True)
     add_max_pixels(p)
     add_wait(p)
     add_quiet(p)
@@ -77,7 +78,7 @@ def _run(args) -> int:
         remove_stale_parts(out)
         ev, examples, bad = evaluate_model(args.model, args.data, args.split, args.protocol,
                                            parallel_slots(args, None, "shmp evaluate"), args.max_frames,
-                                           progress=not args.quiet, overlays=args.overlays)
+                                           progress=not args.quiet, overlays=args.overlays, roi=args.roi)
         d = ev.to_dict()
         m = d["mean"]
         if d["n_frames"]:

@@ -124,6 +124,45 @@ def add_wait(parser) -> None:
                              "(default: refuse at once, exit status 2)")
 
 
+#: ``--roi`` values: the model's own setting (predict and evaluate only), none, or the support plane's.
+ROI_CHOICES = ("model", "none", "support-plane")
+
+
+def add_roi(parser, model_default: bool = False) -> None:
+    """``--roi``: code only the region of interest (:class:`~shmp.model.SHMP`'s ``roi``).
+
+    ``model_default``: the option of a command that applies a model (default
+    ``model``, its own setting); otherwise of ``shmp train`` (default
+    ``none``; the value is stored in the model file).
+    """
+    choices = ROI_CHOICES if model_default else ROI_CHOICES[1:]
+    parser.add_argument("--roi", default=choices[0], choices=choices,
+                        help="code only the superpixels touching the points off the dominant support plane and "
+                             "label the rest background ('support-plane': the tool's window instead of the whole "
+                             "frame, with the same features there; about 4x faster at --preset thesis); "
+                             + ("default 'model': the model's own setting" if model_default else
+                                "default 'none'; stored in the model file, so shmp predict uses it too"))
+
+
+def with_roi(model, roi: str):
+    """``model`` with ``--roi`` applied: itself for ``"model"``, else a shallow copy with ``roi`` set.
+
+    Raises
+    ------
+    ConfigError
+        ``roi`` set for a model without a region of interest (the SRF).
+    """
+    from shmp.errors import ConfigError
+
+    if roi in (None, "model"):
+        return model
+    if "roi" not in model.get_params():
+        raise ConfigError(f"--roi {roi} applies to S-HMP models, not to a {type(model).__name__}")
+    import copy
+
+    return copy.copy(model).set_params(roi=None if roi == "none" else roi)
+
+
 def memory_value(text) -> int:
     """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
     from shmp.errors import ConfigError

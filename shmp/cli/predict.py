@@ -62,8 +62,8 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_scheduler, add_wait, apply_max_pixels,
-                              parallel_slots)
+from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
+                              apply_max_pixels, parallel_slots, with_roi)
 from shmp.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one", "OUTPUT_KINDS"]
@@ -89,6 +89,7 @@ def add_arguments(parser) -> None:
                         help="redo every frame (default: skip frames whose record and outputs are current)")
     parser.add_argument("--proba-dtype", default="float16", choices=("float16", "float32"),
                         help="dtype of the stored probabilities (default float16)")
+    add_roi(parser, model_default=True)
     add_max_pixels(parser)
     add_wait(parser)
     add_quiet(parser)
@@ -155,13 +156,16 @@ def _intrinsics_for(item, intrinsics, cache=None):
     return k, {"source": str(f.resolve()), **k.to_dict()}
 
 
-def _settings(intr_setting, proba_dtype) -> dict:
+def _settings(intr_setting, proba_dtype, roi="model") -> dict:
     from shmp import __version__
 
-    return {"intrinsics": intr_setting, "proba_dtype": str(proba_dtype), "shmp_version": __version__}
+    out = {"intrinsics": intr_setting, "proba_dtype": str(proba_dtype), "shmp_version": __version__}
+    if roi != "model":  # the model's own setting is part of its hash
+        out["roi"] = roi
+    return out
 
 
-def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") -> dict:
+def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", roi="model") -> dict:
     """Label one frame and write its five outputs (not its record).
 
     Parameters
@@ -173,6 +177,10 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") ->
     intrinsics : Intrinsics, optional
         Default: the input folder's ``intrinsics.json``, else Primesense.
     proba_dtype : {"float16", "float32"}
+    roi : {"model", "none", "support-plane"}
+        Code only the region of interest (:class:`~shmp.model.SHMP`'s
+        ``roi``): the model's own setting, none, or the points off the
+        support plane.
 
     Returns
     -------
@@ -199,6 +207,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") ->
     intr, intr_setting = _intrinsics_for(item, intrinsics)
     digests: dict = {}
     frame = read_frame(item.rgb, item.depth, intrinsics=intr, load_labels=False, digests=digests)
+    model = with_roi(model, roi)
     pred = model.predict_frame(frame)
     parts = model.predict_parts(frame, prediction=pred)
     if parent_gone():  # an orphaned worker writes nothing
@@ -223,7 +232,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16") ->
         outputs[kind] = {"file": paths[kind].name, "sha256": file_sha256(paths[kind])}
     inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
               "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
-    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype), "outputs": outputs}
+    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs}
 
 
 _MODEL_CACHE: dict = {}
@@ -253,11 +262,11 @@ def _get_model(model_path: str, sha256: str | None = None):
     return m
 
 
-def _task(model_path, model_sha, item, out_dir, intrinsics, proba_dtype):
+def _task(model_path, model_sha, item, out_dir, intrinsics, proba_dtype, roi="model"):
     """One frame, in this process or a worker: what :func:`predict_one` returns, plus ``seconds``."""
     t0 = time.perf_counter()
     try:
-        out = predict_one(_get_model(model_path, model_sha), item, out_dir, intrinsics, proba_dtype)
+        out = predict_one(_get_model(model_path, model_sha), item, out_dir, intrinsics, proba_dtype, roi)
     except MemoryError:
         raise ShmpError(f"{item.rgb}: out of memory (try a lower --max-pixels or fewer --jobs)") from None
     out["seconds"] = round(time.perf_counter() - t0, 3)
@@ -312,7 +321,7 @@ def _iso(t: float) -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t))
 
 
-def _plan(batch: _Batch, intrinsics, proba_dtype, overwrite: bool) -> list:
+def _plan(batch: _Batch, intrinsics, proba_dtype, overwrite: bool, roi="model") -> list:
     """Mark bad and up-to-date inputs; the indices of the frames to compute."""
     from shmp.outputs.batch import file_sha256, read_record, record_problem
 
@@ -344,7 +353,7 @@ def _plan(batch: _Batch, intrinsics, proba_dtype, overwrite: bool) -> list:
         expected = {"model": {"sha256": batch.model["sha256"]},
                     "inputs": {"rgb": {"path": str(it.rgb.resolve()), "sha256": file_sha256(it.rgb)},
                                "depth": {"path": str(Path(it.depth).resolve()), "sha256": file_sha256(it.depth)}},
-                    "settings": _settings(setting, proba_dtype)}
+                    "settings": _settings(setting, proba_dtype, roi)}
         if record_problem(record, expected, batch.out_dir, OUTPUT_KINDS) is None:
             batch.set(i, "up to date")
         else:
@@ -393,7 +402,8 @@ def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None
             for i in todo:
                 it = batch.items[i]
                 try:
-                    value, ok = _task(model_path, sha, it, batch.out_dir, intrinsics, args.proba_dtype), True
+                    value, ok = _task(model_path, sha, it, batch.out_dir, intrinsics, args.proba_dtype,
+                                      args.roi), True
                 except ShmpError as e:
                     value, ok = str(e), False
                 except Exception as e:  # noqa: BLE001 - a bad input must never stop the batch
@@ -402,7 +412,8 @@ def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None
         else:
             from shmp._parallel import WorkerPool
 
-            tasks = [(model_path, sha, batch.items[i], batch.out_dir, intrinsics, args.proba_dtype) for i in todo]
+            tasks = [(model_path, sha, batch.items[i], batch.out_dir, intrinsics, args.proba_dtype, args.roi)
+                     for i in todo]
             with WorkerPool(_task, jobs) as pool:
                 for k, ok, value in pool.imap_unordered(tasks):
                     done(todo[k], ok, value)
@@ -433,6 +444,7 @@ def _run(args) -> int:
 
         load_estimator(args.model)  # raises ModelFileError naming the file (exit 2)
     model_sha = model.model_meta_["content_sha256"]
+    with_roi(model, args.roi)  # an SRF model refuses --roi before any frame is read (exit 2)
     intrinsics = parse_intrinsics(args.intrinsics)
     out_dir = prepare_output_dir(args.out)
     t0 = time.perf_counter()
@@ -445,7 +457,7 @@ def _run(args) -> int:
         try:
             if not items:
                 raise DataError(None, f"no RGB images found in {' '.join(map(str, args.input))}")
-            todo = _plan(batch, intrinsics, args.proba_dtype, args.overwrite)
+            todo = _plan(batch, intrinsics, args.proba_dtype, args.overwrite, args.roi)
             if todo:
                 _run_frames(batch, todo, args, model_path, intrinsics,
                             parallel_slots(args, len(todo), "shmp predict"))

@@ -51,8 +51,8 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_scheduler, add_wait,
-                              apply_max_pixels, nonnegative_int, positive_int, resolve_jobs)
+from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_roi, add_scheduler,
+                              add_wait, apply_max_pixels, nonnegative_int, positive_int, resolve_jobs)
 from shmp.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
@@ -109,6 +109,7 @@ def add_arguments(parser) -> None:
     add_quiet(parser)
     add_scheduler(parser)
     add_memory(parser)
+    add_roi(parser)
 
 
 def parse_crf_weight(text):
@@ -257,6 +258,8 @@ def _run(args) -> int:
 
     apply_max_pixels(args)
     if getattr(args, "method", "shmp") == "srf":
+        if getattr(args, "roi", "none") != "none":
+            raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
         return _run_srf(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
@@ -270,7 +273,8 @@ def _run(args) -> int:
                      n_segments=int(args.n_segments),
                      segment_reference=None if args.segments_per_frame else (480, 640),
                      n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
-                     random_state=int(args.seed), memory=getattr(args, "memory", None))
+                     random_state=int(args.seed), memory=getattr(args, "memory", None),
+                     roi=None if getattr(args, "roi", "none") == "none" else args.roi)
         t0 = time.perf_counter()
         print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
               f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)

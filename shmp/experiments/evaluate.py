@@ -42,14 +42,16 @@ def _model(path):
     return _MODELS[key]
 
 
-def _task(model_path, root, records, protocol, keep: int):
+def _task(model_path, root, records, protocol, keep: int, roi: str = "model"):
     """Predict and score some frames (one task of the pool, or in this process).
 
     Returns the partial :class:`Evaluation`, up to ``keep`` predictions for
     figures, the bad frames, and the warnings raised (once each), which the
     caller re-issues: workers' warnings would otherwise repeat once per task.
     """
-    model = _model(model_path)
+    from shmp.cli.options import with_roi
+
+    model = with_roi(_model(model_path), roi)
     ds = UMDDataset(root, frames="all")
     ev = Evaluation(protocol)
     kept, bad = [], []
@@ -76,7 +78,7 @@ def _task(model_path, root, records, protocol, keep: int):
 
 
 def evaluate_model(model_path, data, split: str = "category_split", protocol: str = "authors", n_jobs: int = 1,
-                   max_frames: int | None = None, progress: bool = True, overlays: int = 0):
+                   max_frames: int | None = None, progress: bool = True, overlays: int = 0, roi: str = "model"):
     """Score a saved model on the test side of ``split``.
 
     Parameters
@@ -100,6 +102,9 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         Show a progress bar.
     overlays : int
         How many predictions to keep for figures, one per category first.
+    roi : {"model", "none", "support-plane"}
+        The region of interest coded (``shmp evaluate --roi``): the model's
+        own setting, the whole frame, or the points off the support plane.
 
     Returns
     -------
@@ -130,7 +135,9 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         test = test.with_records([test.records[i] for i in idx])
     if len(test) == 0:
         raise DataError(ds.given_root, f"no labelled test frames on the test side of {split}")
-    _model(model_path)  # fail early on a bad model file
+    from shmp.cli.options import with_roi
+
+    with_roi(_model(model_path), roi)  # fail early on a bad model file or an SRF given --roi
     n_jobs = max(1, min(int(n_jobs), len(test)))
     # one chunk per category first, so the examples cover several categories
     by_cat: dict = {}
@@ -139,7 +146,7 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
     firsts = [v[0] for v in by_cat.values()]
     rest = [r for v in by_cat.values() for r in v[1:]]
     chunks = [[r] for r in firsts] + [rest[i:i + 4] for i in range(0, len(rest), 4)]
-    tasks = [(model_path, ds.given_root, c, protocol, 1 if i < len(firsts) else 0) for i, c in enumerate(chunks)]
+    tasks = [(model_path, ds.given_root, c, protocol, 1 if i < len(firsts) else 0, roi) for i, c in enumerate(chunks)]
     results: list = [None] * len(chunks)
     with tqdm(total=len(test), desc=f"evaluate {split}", unit="frame", disable=not progress) as bar:
         if n_jobs == 1:

@@ -375,7 +375,7 @@ def scan_frames(features, sample_weight: str = "purity", frame_weight=None, crf_
             raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
         n = f.n_rows
         y, purity, npx = segment_targets(labels, segments, n)
-        w = {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight]
+        w = _inactive_zero(f, {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight])
         if fw[i] != 1.0:
             w = w * fw[i]
         ys.append(y)
@@ -502,7 +502,7 @@ def training_set(features, columns, sample_weight: str = "purity", frame_weight=
     ys, ws, gs = [], [], []
     for f, fwi in zip(features, fw):
         y, purity, npx = segment_targets(f.labels, f.segments, len(f.X))
-        w = {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight]
+        w = _inactive_zero(f, {"purity": purity, "pixels": purity * npx, "none": (npx > 0).astype(float)}[sample_weight])
         if fwi != 1.0:
             w = w * fwi
         ys.append(y)
@@ -520,6 +520,17 @@ def training_set(features, columns, sample_weight: str = "purity", frame_weight=
     frame_groups = np.array([_group(f) for f in features], dtype=str)
     return TrainingSet(X, np.concatenate(ys), np.concatenate(ws), np.concatenate(gs).astype(str),
                        frame_X, bounds, frame_groups)
+
+
+def _inactive_zero(f, w) -> np.ndarray:
+    """``w`` with the superpixels outside the frame's region of interest (``f.active`` False) at 0.
+
+    A model with ``roi`` labels them background without coding them
+    (:class:`~shmp.model.frame_features.FrameFeatures`); their rows are zero
+    and are not trained on.
+    """
+    active = getattr(f, "active", None)
+    return w if active is None else w * np.asarray(active, dtype=bool)
 
 
 def check_frame_weight(frame_weight, n_frames: int) -> np.ndarray:
