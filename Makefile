@@ -13,6 +13,8 @@ SEED   ?= 0
 SCHEDULER ?=
 # MEMORY=4GB: bound every SVM's training matrix (features read from the cache a frame at a time)
 MEMORY ?=
+# ROI=support-plane: code, train and label only the superpixels off the support plane (the rest is background)
+ROI ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
 .PHONY: venv demo test bench known novel features table22 table33 table35 clutter real clean data default-model
@@ -43,7 +45,7 @@ data: data_synth/$(PRESET)/manifest.json
 EXPERIMENTS := known novel features table22 table33 table35 clutter
 $(EXPERIMENTS): venv
 	$(PY) -m shmp.experiments $@ --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
-	    $(if $(SCHEDULER),--scheduler $(SCHEDULER),) $(if $(MEMORY),--memory $(MEMORY),) \
+	    $(if $(SCHEDULER),--scheduler $(SCHEDULER),) $(if $(MEMORY),--memory $(MEMORY),) $(if $(ROI),--roi $(ROI),) \
 	    $(if $(DATA),--data $(DATA),) --out experiments/runs/$@$(if $(filter demo,$(PRESET)),,-$(PRESET))
 
 demo: venv

@@ -39,7 +39,8 @@ default of ``--frames``. ``--cache`` puts the encoder and each mode's feature ca
 your choice (a mode's cache is deleted when the mode ends) instead of a temporary folder.
 Each stage's start is logged on stderr.
 The issue's scale: ``--train --memory 3GB --frames 1000 --preset demo --jobs 2`` (about 45 min a
-mode on 2 shared cores; the README's "At scale" table); ``--preset umd`` measures the thesis architecture.
+mode on 2 shared cores; the README's "At scale" table); ``--preset umd`` measures the thesis architecture,
+``--roi support-plane`` codes only each frame's region of interest (about 4x less work at the thesis preset).
 """
 
 from __future__ import annotations
@@ -114,7 +115,7 @@ def _dataset(root: Path, preset: str, n_frames: int) -> Path:
     return root
 
 
-def _setup(data: Path, preset: str, n_frames: int, enc_dir: Path):
+def _setup(data: Path, preset: str, n_frames: int, enc_dir: Path, roi=None):
     from shmp.data import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
@@ -123,6 +124,8 @@ def _setup(data: Path, preset: str, n_frames: int, enc_dir: Path):
     ds = UMDDataset(data)
     recs = ds.records[:n_frames]
     params = {**SIZE_PRESETS[preset].model_params(), "dict_frames": min(4, len(recs))}
+    if roi is not None:  # coded, trained on and labelled in the region of interest only
+        params["roi"] = roi
     bank = FeatureBank(ds, params, ArrayStore(enc_dir), progress=False)
     enc, key = bank.encoder(ds.with_records(recs[:min(4, len(recs))]), ("gray", "depth", "normal", "curvature"), 0)
     return ds, params, recs, enc, key
@@ -187,7 +190,7 @@ def _split_by_tool(recs):
 
 
 def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, memory, cache=None,
-              jobs: int = 1) -> dict:
+              jobs: int = 1, roi=None) -> dict:
     """``--train``: extract, train with the budget, score; in this process (``local``) or on a LocalCluster."""
     import contextlib
     import tracemalloc
@@ -199,7 +202,7 @@ def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, 
     from shmp.model import SHMP
     from shmp.model.training import memory_bytes
 
-    ds, params, recs, enc, key = _setup(data, preset, n_frames, enc_dir)
+    ds, params, recs, enc, key = _setup(data, preset, n_frames, enc_dir, roi)
     train, test = _split_by_tool(recs)
     budget = memory_bytes(memory) if memory else None
     out = {"mode": mode, "frames": len(recs), "n_train": len(train), "n_test": len(test), "worker_rss_mb": []}
@@ -300,13 +303,16 @@ def main(argv=None) -> int:
                    help="folder for the encoder and each mode's feature cache (removed after the mode; "
                         "default a temporary folder)")
     p.add_argument("--jobs", type=int, default=1, help="processes of mode local (default 1)")
+    p.add_argument("--roi", default=None, choices=("support-plane",),
+                   help="--train: code, train on and label only the superpixels off the support plane "
+                        "(SHMP(roi=...)); default the whole frame")
     p.add_argument("--_one", default=None, help=argparse.SUPPRESS)
     p.add_argument("--_enc", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args._one:  # a child: one mode, JSON on stdout
         if args.train:
             r = run_train(args._one, Path(args.data), args.preset, args.frames, Path(args._enc), args.memory,
-                          args.cache, args.jobs)
+                          args.cache, args.jobs, args.roi)
         else:
             r = run_mode(args._one, Path(args.data), args.preset, args.frames, Path(args._enc), args.cache,
                          args.jobs)
@@ -339,6 +345,7 @@ def main(argv=None) -> int:
                 cmd += ["--cache", args.cache]
             if args.train:
                 cmd += ["--train"] + (["--memory", args.memory] if args.memory else [])
+                cmd += ["--roi", args.roi] if args.roi else []
             _log(f"mode {m}")
             r = subprocess.run(cmd, check=False, stdout=subprocess.PIPE, text=True)  # stderr passed through
             if r.returncode != 0:
@@ -349,6 +356,8 @@ def main(argv=None) -> int:
     if not rows:
         return 1
     if args.train:
+        if args.roi:
+            print(f"--roi {args.roi}: frames coded, trained on and labelled in their region of interest only")
         _print_train(rows, args.memory)
         return 0
     base = next((r["fps"] for r in rows if r["mode"] == "local"), rows[0]["fps"])

@@ -172,6 +172,29 @@ def test_train_save_evaluate_cli(known_novel, tiny_dataset, cache_dir, tmp_path)
         assert (out / "report.md").is_file() and (out / "confusion.png").is_file()
 
 
+def test_feature_bank_keeps_roi_features_apart(tiny_dataset, tmp_path):
+    """A bank with ``roi`` caches other entries: the ROI frames' inactive rows are zero, the active ones
+    those of the whole frame; a bank without it reads back its own whole-frame features."""
+    from shmp.experiments.bank import FeatureBank
+
+    ds = UMDDataset(tiny_dataset)
+    recs = ds.records[:3]
+    store = ArrayStore(tmp_path / "store")
+    params = SIZE_PRESETS["tiny"].model_params()
+    full_bank = FeatureBank(ds, params, store, progress=False)
+    enc, key = full_bank.encoder(ds.with_records(recs), ("depth", "normal"), 0)
+    full = full_bank.features(recs, enc, key)
+    roi = FeatureBank(ds, {**params, "roi": "support-plane"}, store, progress=False).features(recs, enc, key)
+    assert len(list((tmp_path / "store" / "features").rglob("*.npz"))) == 2 * len(recs)
+    for stem, (ff, _) in roi.items():
+        f0 = full[stem][0]
+        assert f0.active is None and ff.active is not None and 0 < ff.active.sum() < len(ff.active)
+        np.testing.assert_allclose(ff.X[ff.active], f0.X[ff.active], rtol=1e-3, atol=1e-3)   # float16 cache
+        assert not ff.X[~ff.active].any()
+    again = FeatureBank(ds, params, store, progress=False).features(recs, enc, key)
+    assert all(again[s][0].active is None for s in again)
+
+
 def test_feature_ablation_notebook(tiny_dataset, cache_dir, tmp_path):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")

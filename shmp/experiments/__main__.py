@@ -42,10 +42,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="feature cache folder (default $SHMP_CACHE or .cache/shmp)")
     p.add_argument("--no-progress", action="store_true")
-    from shmp.cli.options import add_memory, add_scheduler
+    from shmp.cli.options import add_memory, add_roi, add_scheduler
 
     add_scheduler(p)
     add_memory(p)
+    add_roi(p)
     args = p.parse_args(argv)
     from shmp._runtime import use_scheduler
     from shmp.experiments.config import load_config
@@ -57,7 +58,8 @@ def main(argv=None) -> int:
         out = Path(args.out or Path("experiments") / "runs" / cfg.name)
         with use_scheduler(args.scheduler):
             run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,
-                           cache_dir=args.cache, progress=not args.no_progress, memory=args.memory)
+                           cache_dir=args.cache, progress=not args.no_progress, memory=args.memory,
+                           roi=None if args.roi == "none" else args.roi)
     except ShmpError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

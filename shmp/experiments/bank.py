@@ -169,6 +169,8 @@ class FeatureBank:
         seg_cfg = {k: self.base_params.get(k, defaults[k])
                    for k in ("n_segments", "slic_alpha", "slic_beta", "slic_gamma", "slic_sigma",
                              "segment_reference")}
+        if self.base_params.get("roi") is not None:  # ROI features are other features (keys without it unchanged)
+            seg_cfg["roi"] = self.base_params["roi"]
         keys = {r.stem: config_key("features", frame_key(r), enc_key, seg_cfg) for r in records}
         todo = [r for r in records if r.stem not in self.bad and not self._usable(keys[r.stem], lazy)]
         if todo:

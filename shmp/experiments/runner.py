@@ -241,7 +241,7 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
 
 
 def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, seed: int = 0, cache_dir=None,
-                   progress: bool = True, memory=None) -> dict:
+                   progress: bool = True, memory=None, roi=None) -> dict:
     """Run an experiment and write its report.
 
     Parameters
@@ -263,6 +263,10 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
         Every S-HMP model's training budget (:class:`~shmp.model.SHMP`'s
         ``memory``, e.g. ``"4GB"``); the frames' features are read from the
         cache one frame at a time whatever it is. None: no bound.
+    roi : None or "support-plane"
+        Every S-HMP model's region of interest (:class:`~shmp.model.SHMP`'s
+        ``roi``): the frames are coded, trained on and labelled there only,
+        the rest is background (``make ... ROI=support-plane``).
 
     Returns
     -------
@@ -282,6 +286,10 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
         from shmp.model.training import memory_bytes
 
         params["memory"] = memory_bytes(memory)  # a bad size fails before any work
+    if roi is not None:
+        from shmp.model.frame_features import check_roi
+
+        params["roi"] = check_roi(roi)
     bank = FeatureBank(ds, params, store, n_jobs=n_jobs, progress=progress)
     t0 = time.perf_counter()
     results: dict = {}
