@@ -7,7 +7,7 @@ raw feature maps, HMP encoding + pooling, SVM, CRF. Peers measured in the
 same run: scikit-image's ``slic`` (colour only) for the superpixel stage and
 the pure-numpy ICM of :mod:`shmp.crf` for the CRF stage.
 
-    python bench/bench_inference.py [--preset demo|thesis|tiny] [--frames N] [--train N]
+    python bench/bench_inference.py [--preset demo,thesis] [--frames N] [--train N]
         [--learn [--learn-frames N] [--learn-kinds K,...]]
 
 The ROI rows (``SHMP(roi="support-plane")``, ``shmp predict --roi
@@ -49,7 +49,8 @@ def _best(f, repeat=1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"))
+    ap.add_argument("--preset", default="demo,thesis",
+                    help="comma-separated presets of tiny, demo, thesis, each timed in turn (default demo,thesis)")
     ap.add_argument("--frames", type=int, default=3, help="test frames timed (0 with --learn: learning only)")
     ap.add_argument("--train", type=int, default=4, help="training frames")
     ap.add_argument("--patches", type=int, default=3000, help="dictionary training samples per layer and kind")
@@ -58,6 +59,18 @@ def main(argv=None):
     ap.add_argument("--learn-frames", type=int, default=16, help="frames for --learn")
     ap.add_argument("--learn-kinds", default="depth", help="comma-separated kinds for --learn")
     args = ap.parse_args(argv)
+    presets = [p for p in args.preset.split(",") if p]
+    bad = [p for p in presets if p not in ("tiny", "demo", "thesis")]
+    if bad or not presets:
+        ap.error(f"--preset: choose from tiny, demo, thesis (got {args.preset!r})")
+    for preset in presets:
+        if len(presets) > 1:
+            print(f"\n### preset {preset}\n", flush=True)
+        _run(argparse.Namespace(**{**vars(args), "preset": preset}))
+
+
+def _run(args):
+    """The bench of one preset (``args.preset``)."""
     if args.learn:
         _learn(args)
         if args.frames == 0:  # --learn --frames 0: dictionary learning only

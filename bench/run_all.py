@@ -27,6 +27,8 @@ def main(argv=None) -> int:
     for s in scripts:
         print(f"\n## {s.stem}   (python bench/{s.name})\n", flush=True)
         t0 = time.perf_counter()
+        argv0 = sys.argv
+        sys.argv = [str(s)]  # each script parses its own (empty) command line, not run_all's names
         try:
             runpy.run_path(str(s), run_name="__main__")
         except SystemExit as e:
@@ -35,6 +37,8 @@ def main(argv=None) -> int:
         except Exception as e:  # a broken benchmark must not hide the others
             print(f"FAILED: {type(e).__name__}: {e}")
             failed.append(s.name)
+        finally:
+            sys.argv = argv0
         print(f"\n({s.stem}: {time.perf_counter() - t0:.1f} s)", flush=True)
     if failed:
         print("\nfailed:", ", ".join(failed))
