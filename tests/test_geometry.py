@@ -615,18 +615,22 @@ def test_support_plane_roi_keeps_a_flat_box_just_above_the_table():
         g.support_plane_roi(p, colour_tol=0)
 
 
+def _tilted_table(w=320, h=240):
+    """``(intrinsics, u, v, depth_at)`` of a camera looking down at a table: ``depth_at(height)`` is the
+    depth of each pixel's ray where it meets the plane ``height`` metres (an array or a number) above it."""
+    intr = Intrinsics.primesense(w, h)
+    n_true = np.array([0.0, -0.6, -0.8])
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+    return intr, u, v, lambda height: (-0.6 + height) / (ray @ n_true)
+
+
 def test_support_plane_roi_drops_a_board_but_not_a_flat_tool_blade():
     """A board under the tool becomes the support (the board is left out); a spatula's blade, a slab with
     about as much on it as its own area, is not mistaken for a board (it stays in the region)."""
     rng = np.random.default_rng(4)
     w, h = 320, 240
-    intr = Intrinsics.primesense(w, h)
-    n_true = np.array([0.0, -0.6, -0.8])
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
-
-    def at(height):  # depth of the plane ``height`` metres above the table, towards the camera
-        return (-0.6 + height) / (ray @ n_true)
+    intr, u, v, at = _tilted_table(w, h)
 
     def scene(layers):
         depth = at(0.0)
@@ -659,14 +663,11 @@ def test_support_plane_roi_hull_ignores_a_far_surface_crossing_the_plane(monkeyp
     near that line are inliers too, but they do not stretch the support's hull over the wall."""
     rng = np.random.default_rng(6)
     w, h = 320, 240
-    intr = Intrinsics.primesense(w, h)
-    n_true = np.array([0.0, -0.6, -0.8])
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    ray = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
+    intr, u, v, at = _tilted_table(w, h)
     height = np.where(v < 50, -0.06 + 0.12 * u / w, 0.0)                     # the wall rises across the frame
     tool = (np.abs(u - w / 2) < 20) & (np.abs(v - 170) < 15)
     height = np.where(tool, 0.03, height)
-    depth = ((-0.6 + height) / (ray @ n_true)).astype(np.float32) + rng.normal(0, 0.0005, u.shape).astype(np.float32)
+    depth = at(height).astype(np.float32) + rng.normal(0, 0.0005, u.shape).astype(np.float32)
     depth[(v >= 50) & (v < 80)] = np.nan                                      # the table's far edge: no depth
     p = g.backproject(depth, intr)
     wall_above = (v < 50) & (height > 0.01)

@@ -184,22 +184,6 @@ def extract_patches_numpy(inp, s, st, r0, r1, pw, mode, min_norm):
     return X.astype(np.float32)
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _code_patches_nb(inp, s, st, r0, pw, mode, min_norm, DT, G, T, eps, piv_tol, B, idx, coef):
-    m = idx.shape[0]
-    p = DT.shape[0]
-    for b in prange((m + B - 1) // B):
-        lo = b * B
-        hi = min(m, lo + B)
-        Xb = np.empty((hi - lo, p), dtype=np.float32)  # the block's patches
-        xn = np.empty(hi - lo, dtype=np.float64)
-        for i in range(lo, hi):
-            r = r0 + i // pw
-            _patch(inp, r * st, (i % pw) * st, s, mode, min_norm, Xb[i - lo])
-            xn[i - lo] = fused.sq_norm(Xb[i - lo])
-        fused.omp_block(Xb, xn, DT, G, lo, hi, T, -1.0, eps, piv_tol, idx, coef)
-
-
 def code_patches(inp, s, st, r0, r1, pw, mode, min_norm, DT, G, T):
     """Batch-OMP codes of the patches of position rows ``r0 .. r1 - 1``, never storing them all.
 
@@ -207,23 +191,15 @@ def code_patches(inp, s, st, r0, r1, pw, mode, min_norm, DT, G, T):
     to rounding: blocks of patches are cut and preprocessed into a block buffer,
     correlated with the atoms by one BLAS product (``DT`` = ``D.T``,
     C-contiguous float32) and coded, each block on one numba thread with BLAS
-    held to one thread, so no thread pool waits on another.
+    held to one thread, so no thread pool waits on another
+    (:func:`code_positions` of every position of the rows).
 
     Returns
     -------
     idx : ndarray ((r1 - r0) * pw, T) int32
     coef : ndarray ((r1 - r0) * pw, T) float32
     """
-    m = (r1 - r0) * pw
-    T, eps, piv_tol, idx, coef = fused.compact_setup(m, T, np.float32, None)
-    if m == 0 or T == 0:
-        return idx, coef
-    K = G.shape[0]
-    with blas_single_thread():
-        fused.run_kernel(_code_patches_nb, fused.omp_work(m, DT.shape[0], K, T), inp, int(s),
-                         int(st), int(r0), int(pw), int(mode), float(min_norm), DT, G, T, eps,
-                         piv_tol, fused.block_rows(m, max(K, DT.shape[0])), idx, coef)
-    return idx, coef
+    return code_positions(inp, s, st, np.arange(r0 * pw, r1 * pw, dtype=np.int64), pw, mode, min_norm, DT, G, T)
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
