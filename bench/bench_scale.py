@@ -76,13 +76,15 @@ def _tmpdir(cache, prefix: str):
 
 
 def _cpu_s() -> float:
-    """CPU seconds (user + system) of this process and of its live descendants (loky or cluster workers)."""
+    """CPU seconds (user + system) of this process, its live descendants (loky or cluster workers) and its ended children."""
     try:
         import psutil
     except ImportError:
         return float("nan")
     me = psutil.Process()
-    total = 0.0
+    # children that have ended (loky's workers between stages) and were reaped, then the live ones
+    ended = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = ended.ru_utime + ended.ru_stime
     for proc in [me, *me.children(recursive=True)]:
         try:
             t = proc.cpu_times()
