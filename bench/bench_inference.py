@@ -16,9 +16,10 @@ time) and the coding of the superpixels it keeps (only the layer positions
 whose codes reach them, :func:`shmp.hmp.coding.needed_positions`), and report the tool's pixels in the region, those
 in the coded superpixels, and the superpixels coded. ``--learn`` also times
 dictionary learning at the preset's own sizes (every layer's ``n_samples``)
-on ``--learn-frames`` synthetic frames: the preset as it is (mini-batch
-K-SVD for ``thesis``) against the same architecture with classic K-SVD
-(``subsample`` and ``tol`` removed, ``n_iter=10``), and the held-out error
+on ``--learn-frames`` synthetic frames: the preset as it is (classic
+K-SVD) against, for ``thesis``, the same architecture with mini-batch K-SVD
+in layers 1 and 2 (:data:`shmp.hmp.config.MINIBATCH_THESIS`, not the preset:
+it costs class accuracy, ``bench/bench_accuracy.py``), and the held-out error
 of each layer's dictionaries (Batch-OMP at the layer's sparsity on inputs
 sampled from other frames).
 """
@@ -226,15 +227,16 @@ def _learn(args):
         return out
 
     train, held = maps(0, args.learn_frames, 0), maps(1, max(2, args.learn_frames // 4), 100)
+    from shmp.hmp.config import MINIBATCH_THESIS
+
     cfg = get_preset(args.preset)
-    classic = dataclasses.replace(cfg, **{f"layer{i}": dataclasses.replace(
-        getattr(cfg, f"layer{i}"), subsample=None, tol=None, n_iter=10) for i in (1, 2, 3)})
+    minibatch = MINIBATCH_THESIS if args.preset == "thesis" else cfg
     print(f"dictionary learning, preset {args.preset!r} at its own sizes, kinds {kinds}, "
           f"{args.learn_frames} frames of 640x480; held-out error on inputs sampled from {len(held)} other frames\n")
     print("| K-SVD | fit s | " + " | ".join(f"layer {i + 1} held-out error" for i in range(cfg.n_layers)) + " |")
     print("|---|---:|" + "---:|" * cfg.n_layers)
     HMPEncoder(kinds=kinds, config=get_preset("tiny"), random_state=0).fit(train[:1])  # compile
-    for name, c in (("classic (10 iterations x all samples)", classic), ("as the preset", cfg)):
+    for name, c in (("the preset (classic K-SVD)", cfg), ("mini-batch K-SVD, layers 1-2", minibatch)):
         t = time.perf_counter()
         enc = HMPEncoder(kinds=kinds, config=c, random_state=0).fit(train)
         dt = time.perf_counter() - t

@@ -448,7 +448,11 @@ def test_ksvd_options_round_trip_and_old_configs_load_as_classic():
         for L in get_architecture(name).layers():
             assert L.subsample is None and L.tol is None
     thesis = get_architecture("thesis")
-    assert thesis.layer1.subsample is not None and thesis.layer2.subsample is not None
+    assert all(L.subsample is None and L.tol is None for L in thesis.layers())   # classic: see ARCHITECTURES
+    from shmp.hmp.config import MINIBATCH_THESIS
+
+    assert MINIBATCH_THESIS.layer1.subsample == MINIBATCH_THESIS.layer2.subsample == 25_000
+    assert HMPConfig.from_dict(json.loads(json.dumps(MINIBATCH_THESIS.to_dict()))) == MINIBATCH_THESIS
     cfg = dataclasses.replace(thesis, layer3=dataclasses.replace(thesis.layer3, subsample=5000, tol=1e-3))
     d = json.loads(json.dumps(cfg.to_dict()))
     assert d["layer3"]["subsample"] == 5000 and d["layer3"]["tol"] == 1e-3

@@ -23,7 +23,7 @@ import numpy as np
 
 from shmp.errors import ConfigError
 
-__all__ = ["ARCHITECTURES", "PRESETS", "HMPConfig", "LayerConfig", "get_architecture", "get_preset"]
+__all__ = ["ARCHITECTURES", "MINIBATCH_THESIS", "PRESETS", "HMPConfig", "LayerConfig", "get_architecture", "get_preset"]
 
 
 @dataclass(frozen=True)
@@ -206,18 +206,18 @@ class HMPConfig:
 #: patches so a 640x480 frame with 4 kinds encodes well under a second on 2
 #: cores. ``"tiny"``: tests on 160x120 maps (seconds).
 #:
-#: The thesis architecture learns its first two layers by mini-batch K-SVD
-#: (``subsample``): layer 1 one pass over its 1M patches in 40 batches of
-#: 25,000, layer 2 six passes over its 50,000 inputs in batches of 25,000;
-#: both reach a lower held-out error than 10 full K-SVD iterations at a
-#: twelfth (layer 1) and about a half (layer 2) of the time (issue 16's
-#: measurements). Layer 3 (20,000 inputs) stays classic. ``"demo"`` and
-#: ``"tiny"`` learn by classic K-SVD, as before the option existed.
+#: Every architecture learns by classic K-SVD (10 full iterations at the
+#: thesis's sizes). Mini-batch K-SVD (``LayerConfig.subsample``; for the
+#: thesis's layers 1 and 2, ``subsample=25_000`` with ``n_iter=40`` and
+#: ``12``: :data:`MINIBATCH_THESIS`) learns them 1.5x faster at a lower
+#: held-out reconstruction error, but its dictionaries gave a lower class
+#: accuracy in ``bench/bench_accuracy.py`` (two seeds: 0.382 against 0.501
+#: and 0.320 against 0.377 over the seven affordances), so the thesis
+#: preset does not use it.
 ARCHITECTURES: dict[str, HMPConfig] = {
     "thesis": HMPConfig(
-        layer1=LayerConfig(5, 75, 4, pool_size=4, n_atoms_multi=150, n_samples=1_000_000, n_iter=40,
-                           subsample=25_000),
-        layer2=LayerConfig(4, 1000, 10, pool_size=3, n_samples=50_000, n_iter=12, subsample=25_000),
+        layer1=LayerConfig(5, 75, 4, pool_size=4, n_atoms_multi=150, n_samples=1_000_000, n_iter=10),
+        layer2=LayerConfig(4, 1000, 10, pool_size=3, n_samples=50_000, n_iter=10),
         layer3=LayerConfig(3, 150, 10, pool_size=None, n_samples=20_000, n_iter=10),
         upper_crop=128, crops_per_frame=4,
     ),
@@ -233,6 +233,16 @@ ARCHITECTURES: dict[str, HMPConfig] = {
         layer3=LayerConfig(3, 16, 3, pool_size=None, n_samples=400, n_iter=3),
     ),
 }
+
+#: The thesis architecture with mini-batch K-SVD in layers 1 and 2 (layer 1
+#: one pass over its 1M patches in 40 batches of 25,000, layer 2 six passes
+#: over its 50,000 inputs in batches of 25,000): faster dictionaries, not the
+#: preset (see :data:`ARCHITECTURES`); ``HMPEncoder(config=MINIBATCH_THESIS)``.
+MINIBATCH_THESIS = dataclasses.replace(
+    ARCHITECTURES["thesis"],
+    layer1=dataclasses.replace(ARCHITECTURES["thesis"].layer1, n_iter=40, subsample=25_000),
+    layer2=dataclasses.replace(ARCHITECTURES["thesis"].layer2, n_iter=12, subsample=25_000),
+)
 
 #: Alias of :data:`ARCHITECTURES` (the same dict), under the name the rest of
 #: shmp and the model file use ("preset").
