@@ -15,7 +15,7 @@ import numpy as np
 from shmp.data.synthetic.catalog import Part, ToolModel
 from shmp.data.synthetic.mesh import Mesh, box, concat, grid, lathe, plate, tube
 
-__all__ = ["ToolBuilder", "BUILDERS"]
+__all__ = ["BUILDERS", "ToolBuilder"]
 
 
 class ToolBuilder:
@@ -129,7 +129,7 @@ def _lathe_shell(b, r_out, z_out, thick, roles, materials, colours, n_around=40,
 # --- the 17 categories ------------------------------------------------------
 
 def _bowl(b):
-    R, H = b.u(0.065, 0.10), b.u(0.045, 0.08)
+    R, H = b.u(0.05, 0.075), b.u(0.045, 0.08)
     rf = R * b.u(0.35, 0.5)
     p = b.u(0.8, 1.4)
     a = np.linspace(0, np.pi / 2, 16)
@@ -153,7 +153,7 @@ def _cup(b):
 
 
 def _mug(b):
-    R, H = b.u(0.035, 0.05), b.u(0.08, 0.12)
+    R, H = b.u(0.032, 0.045), b.u(0.075, 0.105)
     taper = b.choice([1.0, 1.0, b.u(0.75, 0.9), b.u(1.05, 1.15)])
     s = np.linspace(0, 1, 10)
     r = R * (taper + (1 - taper) * s)
@@ -165,13 +165,13 @@ def _mug(b):
     b.parts[-3].texture = tex
     # handle in the xz plane on the +x side
     zt, zb = H * b.u(0.75, 0.88), H * b.u(0.18, 0.32)
-    w = b.u(0.025, 0.04)
+    w = b.u(0.03, 0.045)
     xr = R - 0.003
     if b.rng.random() < 0.5:  # round (C shaped)
         t = np.linspace(-np.pi / 2, np.pi / 2, 24)
         zc, hz = (zt + zb) / 2, (zt - zb) / 2
         path = np.stack([xr + w * np.cos(t), np.zeros_like(t), zc - hz * np.sin(t)], 1)
-        ry, rz, sq = b.u(0.005, 0.008), b.u(0.004, 0.006), 2.0
+        ry, rz, sq = b.u(0.006, 0.01), b.u(0.004, 0.006), 2.0
     else:  # angular (D shaped with rounded corners)
         pts = np.array([[xr, zt], [xr + w, zt], [xr + w, zb], [xr, zb]])
         seg = [np.linspace(pts[i], pts[i + 1], 8, endpoint=i == 2) for i in range(3)]
@@ -180,7 +180,7 @@ def _mug(b):
         for _ in range(3):
             pz[1:-1] = k[0] * pz[:-2] + k[1] * pz[1:-1] + k[2] * pz[2:]
         path = np.stack([pz[:, 0], np.zeros(len(pz)), pz[:, 1]], 1)
-        ry, rz, sq = b.u(0.006, 0.009), b.u(0.003, 0.005), 3.0
+        ry, rz, sq = b.u(0.007, 0.011), b.u(0.003, 0.005), 3.0
     b.add(tube(path, ry, rz, 12, squareness=sq), "handle_mug", mat, c)
 
 
@@ -197,31 +197,34 @@ def _pot(b):
 
 
 def _hammer(b):
-    L = b.u(0.22, 0.30)
+    L = b.u(0.27, 0.36)
     hr = b.u(0.011, 0.015)
-    head_r = b.u(0.011, 0.014)
-    head_len = b.u(0.09, 0.12)
+    head_r = b.u(0.010, 0.013)
+    head_w = head_r * b.u(1.5, 1.9)  # half-size of the head along the handle (its height when upright)
+    head_len = b.u(0.115, 0.15)
     dark = b.rng.random() < 0.5
     metal_c = np.array((0.22, 0.22, 0.24)) if dark else _colour(b, "metal")
-    _handle(b, -L / 2, L / 2 - head_r, hr, z=head_r * 1.6, role="handle", z1=head_r * 1.6,
+    zh = max(head_r * 1.3, hr * 1.2)  # the handle rests on the board beside the head
+    _handle(b, -L / 2, L / 2 - head_w, hr, z=zh, role="handle", z1=zh,
             material=b.choice(["wood", "wood", "rubber", "plastic"]))
     # head across the handle: face on -y, claw on +y
     x = L / 2
-    zc = head_r * 1.6
+    zc = head_r * 1.3
     s = np.linspace(0, 1, 12)
     face = np.stack([np.full(12, x), -head_len * 0.45 * s, np.full(12, zc)], 1)
-    b.add(tube(face, head_r * (1 + 0.15 * s), head_r * (1 + 0.15 * s), 16), "head_pound", "metal", metal_c)
+    b.add(tube(face, head_w * (1 + 0.15 * s), head_r * (1 + 0.15 * s), 16), "head_pound", "metal", metal_c)
     t = np.linspace(0, 1, 14)
-    claw = np.stack([np.full(14, x) - 0.01 * t ** 2, head_len * 0.55 * t, zc - 0.02 * t ** 2], 1)
-    b.add(tube(claw, head_r * (1 - 0.6 * t), head_r * (0.9 - 0.6 * t) + 0.002, 12, squareness=3.0),
+    # the claw curves back towards the handle, in the board's plane (the hammer lies on its side)
+    claw = np.stack([np.full(14, x) - 0.02 * t ** 2, head_len * 0.55 * t, zc - 0.004 * t ** 2], 1)
+    b.add(tube(claw, head_w * (1 - 0.6 * t), head_r * (0.9 - 0.6 * t) + 0.002, 12, squareness=3.0),
           "head_pound", "metal", metal_c)
-    b.add(box((2.2 * head_r, 2.4 * head_r, 2.6 * head_r), (x, 0.0, zc)), "head_pound", "metal", metal_c)
+    b.add(box((2.2 * head_w, 2.4 * head_r, 2.6 * head_r), (x, 0.0, zc)), "head_pound", "metal", metal_c)
 
 
 def _mallet(b):
     L = b.u(0.20, 0.30)
     hr = b.u(0.009, 0.013)
-    R = b.u(0.025, 0.035)
+    R = b.u(0.022, 0.032)
     hl = b.u(0.08, 0.12)
     _handle(b, -L / 2, L / 2 - R, hr, z=hr, z1=R, shape="round", role="handle",
             material=b.choice(["wood", "wood", "plastic"]))
@@ -247,12 +250,12 @@ def _tenderizer(b):
 
 
 def _knife(b):
-    kind = b.choice(["paring", "utility", "chef", "bread"])
-    BL = {"paring": (0.08, 0.10), "utility": (0.12, 0.15), "chef": (0.18, 0.22), "bread": (0.20, 0.25)}[kind]
-    BW = {"paring": (0.015, 0.02), "utility": (0.018, 0.025), "chef": (0.035, 0.045), "bread": (0.022, 0.03)}[kind]
+    kind = b.choice(["paring", "utility", "utility", "chef", "chef", "bread"])
+    BL = {"paring": (0.10, 0.13), "utility": (0.15, 0.19), "chef": (0.18, 0.23), "bread": (0.19, 0.25)}[kind]
+    BW = {"paring": (0.025, 0.032), "utility": (0.03, 0.04), "chef": (0.042, 0.055), "bread": (0.03, 0.04)}[kind]
     L, W = b.u(*BL), b.u(*BW)
     HL = b.u(0.09, 0.13)
-    hr = b.u(0.009, 0.012)
+    hr = b.u(0.012, 0.018)
     hz = _handle(b, -HL, 0.0, hr, shape=b.choice(["oval", "flat"]),
                  material=b.choice(["plastic", "wood", "rubber"]))
     # bolster (unlabelled)
@@ -315,41 +318,41 @@ def _scissors_like(b, blade_len, handle_len, loops):
             cx = -handle_len + a
             cy = side * (bb + gap)
             path = np.stack([cx + a * np.cos(tt), cy + bb * np.sin(tt), np.full(32, z)], 1)
-            b.add(tube(path, 0.003, 0.004, 8, closed=True), "handle", mat, c)
+            b.add(tube(path, 0.005, 0.004, 8, closed=True), "handle", mat, c)
         else:
             s = np.linspace(0, 1, 20)
             path = np.stack([-handle_len * (1 - s), side * (gap * 2 + 0.012 * (1 - s) ** 0.5), np.full(20, z)], 1)
             b.add(tube(path, 0.008, 0.007, 12, squareness=2.5), "handle", mat, c)
     b.add(tube(np.array([[0.0, 0, 0.0], [0.0, 0, 0.012]]), 0.005, 0.005, 10), "none", "metal", (0.5, 0.5, 0.52))
-    W = b.u(0.006, 0.010) * (1.5 if not loops else 1.0)
+    W = b.u(0.008, 0.013) * (1.5 if not loops else 1.0)
     mc = _colour(b, "metal")
     for k, side in enumerate((-1, 1)):
         bl = plate(blade_len, lambda u: W * (1 - u ** 2) * 0.5 + 0.0005, lambda u: W * (1 - u ** 2) * 0.5 + 0.0005,
-                   0.0015, n_u=30, n_v=5, bend=lambda X, Y: np.full_like(X, z + 0.001 * side))
+                   0.0015, n_u=30, n_v=5, bend=lambda X, Y, side=side: np.full_like(X, z + 0.001 * side))
         bl.V[:, 1] += side * 0.0015
         b.add(bl, "blade_cut", "metal", mc)
 
 
 def _scissors(b):
-    _scissors_like(b, b.u(0.07, 0.11), b.u(0.07, 0.09), True)
+    _scissors_like(b, b.u(0.09, 0.13), b.u(0.06, 0.08), True)
 
 
 def _shears(b):
-    _scissors_like(b, b.u(0.05, 0.08), b.u(0.12, 0.18), False)
+    _scissors_like(b, b.u(0.07, 0.11), b.u(0.09, 0.14), False)
 
 
 def _spoon(b):
     mat = b.choice(["metal", "wood", "plastic"])
     c = _colour(b, mat)
-    BL, BW = b.u(0.05, 0.075), b.u(0.035, 0.05)
-    depth = b.u(0.008, 0.015) if mat == "metal" else b.u(0.010, 0.02)
+    BL, BW = b.u(0.085, 0.115), b.u(0.055, 0.075)
+    depth = b.u(0.012, 0.022) if mat == "metal" else b.u(0.015, 0.03)
     a = np.linspace(0, np.pi / 2, 12)
     r = 0.5 * np.sin(a) ** 0.8
     z = depth * (1 - np.cos(a))
     _lathe_shell(b, r, z, 0.04, ("scoop_head", "scoop_head"), (mat, mat), (c, c), 36, sx=BL, sy=BW,
                  thick_z=0.002)
     HL = b.u(0.12, 0.19)
-    hw = b.u(0.006, 0.01)
+    hw = b.u(0.008, 0.013)
     s = np.linspace(0, 1, 24)
     path = np.stack([-BL / 2 + 0.004 - HL * s, np.zeros(24), depth * (1 - s) + 0.003 * s], 1)
     b.add(tube(path, hw * (0.7 + 0.5 * s), b.u(0.002, 0.004) + 0.001 * s, 10, squareness=3.0), "handle", mat, c)
@@ -358,7 +361,7 @@ def _spoon(b):
 def _ladle(b):
     mat = b.choice(["metal", "plastic", "plastic"])
     c = _colour(b, mat)
-    R, D = b.u(0.04, 0.05), b.u(0.035, 0.055)
+    R, D = b.u(0.032, 0.045), b.u(0.035, 0.055)
     a = np.linspace(0, np.pi / 2, 14)
     r = R * np.sin(a) ** 0.7
     z = D * (1 - np.cos(a))
@@ -370,7 +373,7 @@ def _ladle(b):
     z0 = D * 0.55
     gm = b.choice([mat, "rubber", "plastic"])
     path = np.stack([-R - NL - HL * s, np.zeros(16), z0 * (1 - s) + 0.005 * s], 1)
-    b.add(tube(path, b.u(0.008, 0.012), 0.005, 12, squareness=2.5), "handle", gm, _colour(b, gm))
+    b.add(tube(path, b.u(0.012, 0.017), 0.005, 12, squareness=2.5), "handle", gm, _colour(b, gm))
 
 
 def _scoop(b):
@@ -396,45 +399,52 @@ def _scoop(b):
 
 
 def _flat_head(b, role, kind):
-    """Turner / shovel / trowel heads."""
+    """Turner / shovel / trowel heads: ``(length, material, height of the head's base above its lowest point)``."""
     if kind == "turner":
-        L, W = b.u(0.08, 0.11), b.u(0.06, 0.09)
+        L, W = b.u(0.09, 0.13), b.u(0.05, 0.08)
         mat = b.choice(["metal", "plastic", "wood"])
         slotted = b.rng.random() < 0.5 and mat != "wood"
         t = 0.006 if mat == "wood" else 0.002
         wl = lambda u: W / 2 * (0.55 + 0.45 * np.minimum(u * 2.5, 1))
-        bend = lambda X, Y: 0.004 * (X / L) ** 2 + t / 2
+        lift = b.u(0.025, 0.055)  # the blade rests on its tip and rises towards the neck
+        bend = lambda X, Y: 0.004 * (X / L) ** 2 + lift * (1 - X / L) + t / 2
         mask = (lambda U, V: ~((np.abs(V) < 0.6) & (U > 0.3) & (U < 0.85) & (((V + 1) * 4) % 1 < 0.5))) if slotted else None
         m = plate(L, wl, wl, t, n_u=30, n_v=17, bend=bend, mask=mask)
+        z0 = lift
     elif kind == "shovel":
-        L, W = b.u(0.10, 0.14), b.u(0.08, 0.12)
+        L, W = b.u(0.08, 0.12), b.u(0.06, 0.09)
         mat = b.choice(["metal", "plastic"])
         t = 0.003
         wl = lambda u: W / 2 * (0.8 + 0.2 * np.minimum(u * 4, 1)) * (1 - 0.2 * u ** 4)
         c = b.u(2.0, 5.0)
         m = plate(L, wl, wl, t, n_u=20, n_v=13, bend=lambda X, Y: c * Y ** 2 + 0.01 * (1 - X / L) + t)
+        z0 = 0.0
     else:  # trowel: pointed, strongly curved
         L, W = b.u(0.11, 0.15), b.u(0.06, 0.085)
         mat = "metal"
         t = 0.002
         wl = lambda u: W / 2 * np.sin(np.pi * np.clip(0.15 + 0.85 * u, 0, 1) ** 0.8) * (1 - u ** 3) + 0.001
         c = b.u(6.0, 12.0)
-        m = plate(L, wl, wl, t, n_u=24, n_v=13, bend=lambda X, Y: c * Y ** 2 + t)
+        lift = b.u(0.01, 0.03)  # resting on its tip, rising towards the neck
+        m = plate(L, wl, wl, t, n_u=24, n_v=13, bend=lambda X, Y: c * Y ** 2 + lift * (1 - X / L) + t)
+        z0 = lift
     b.add(m, role, mat, _colour(b, mat))
-    return L, mat
+    return L, mat, z0
 
 
 def _with_neck_and_handle(b, head_role, kind):
-    L, mat = _flat_head(b, head_role, kind)
+    _, mat, z0 = _flat_head(b, head_role, kind)
     NL = b.u(0.03, 0.06) if mat != "wood" else 0.0
-    HL = b.u(0.10, 0.16)
-    hr = b.u(0.009, 0.014)
+    # trowel handles are short and thick; turner handles lie nearly flat (the neck arches up to the raised blade)
+    HL = b.u(0.08, 0.12) if kind == "trowel" else b.u(0.10, 0.16)
+    hr = b.u(0.012, 0.017) if kind == "trowel" else b.u(0.009, 0.014)
+    rise = 0.004 if kind == "turner" else 0.01
     if NL > 0:
         s = np.linspace(0, 1, 10)
-        neck = np.stack([0.005 - NL * s, np.zeros(10), 0.004 + 0.01 * s], 1)
+        neck = np.stack([0.005 - NL * s, np.zeros(10), 0.004 + z0 + (hr + rise - 0.004 - z0) * s ** 2], 1)
         b.add(tube(neck, 0.005, 0.003, 10, squareness=2.5), "none", "metal", _colour(b, "metal"))
     hm = b.choice(["wood", "plastic", "rubber"]) if mat != "wood" else "wood"
-    _handle(b, -NL - HL, -NL, hr, z=hr, z1=hr + 0.01, role="handle", material=hm)
+    _handle(b, -NL - HL, -NL, hr, z=hr, z1=hr + rise, role="handle", material=hm)
 
 
 def _turner(b):

@@ -29,8 +29,9 @@ __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame",
            "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
 #: Bumped whenever the bytes a seed produces change. 2.0.0: domain randomisation
-#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0).
-GENERATOR_VERSION = "2.0.0"
+#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0). 2.1.0: part sizes of the
+#: tool builders fitted to the real frames' part geometry (``calibration --parts``).
+GENERATOR_VERSION = "2.1.0"
 #: The randomisation level of the presets and of the in-memory renderers.
 DEFAULT_RANDOMIZATION = "default"
 META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
