@@ -309,7 +309,8 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
         p_roi = np.load(b / f"{name}_proba.npz")["proba"].astype(np.float32)
         p_all = np.load(a / f"{name}_proba.npz")["proba"].astype(np.float32)
         pred = model.predict_frame(frame)
-        np.testing.assert_allclose(p_roi, pred.proba, atol=1e-3)       # what --roi wrote is the ROI model's
+        # what --roi wrote is the ROI model's map, cast to float16 as a whole (the cast per superpixel is exact)
+        np.testing.assert_array_equal(np.load(b / f"{name}_proba.npz")["proba"], pred.proba.astype(np.float16))
         ff = model.extract(frame)
         coded = ff.active[ff.segments]
         assert 0 < roi.mean() < 0.5 and roi[coded].mean() > 0 and coded[roi].mean() > 0.9
@@ -324,6 +325,21 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
                  "--max-frames", "2", "--no-progress", "--roi", "support-plane"]) == 0
     with pytest.raises(ConfigError, match="--roi"):
         with_roi(type("SRFLike", (), {"get_params": lambda self: {"n_trees": 8}})(), "support-plane")
+
+
+def test_train_roi_default_is_on_at_the_thesis_preset_only():
+    """shmp train --roi auto (the default): the ROI at --preset thesis, where it costs no accuracy and saves 4x."""
+    import argparse
+
+    from shmp.cli import train
+    from shmp.cli.options import train_roi
+
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    args = p.parse_args(["--data", "d", "--split", "all", "--out", "m.npz"])
+    assert args.roi == "auto"
+    assert train_roi("auto", "thesis") == "support-plane" and train_roi("auto", "demo") is None
+    assert train_roi("none", "thesis") is None and train_roi("support-plane", "tiny") == "support-plane"
 
 
 def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):

@@ -135,13 +135,22 @@ def add_roi(parser, model_default: bool = False) -> None:
     ``model``, its own setting); otherwise of ``shmp train`` (default
     ``none``; the value is stored in the model file).
     """
-    choices = ROI_CHOICES if model_default else ROI_CHOICES[1:]
+    choices = ROI_CHOICES if model_default else ("auto",) + ROI_CHOICES[1:]
     parser.add_argument("--roi", default=choices[0], choices=choices,
                         help="code only the superpixels touching the points off the dominant support plane and "
                              "label the rest background ('support-plane': the tool's window instead of the whole "
                              "frame, with the same features there; about 4x faster at --preset thesis); "
                              + ("default 'model': the model's own setting" if model_default else
-                                "default 'none'; stored in the model file, so shmp predict uses it too"))
+                                "default 'auto': 'support-plane' at --preset thesis (where it saves 4x at the same "
+                                "accuracy, bench/bench_accuracy.py), else 'none'; stored in the model file, so "
+                                "shmp predict uses it too"))
+
+
+def train_roi(roi: str, preset: str):
+    """The ``roi`` of a model that ``shmp train --roi ROI --preset PRESET`` trains: None or ``"support-plane"``."""
+    if roi == "auto":
+        roi = "support-plane" if preset == "thesis" else "none"
+    return None if roi == "none" else roi
 
 
 def with_roi(model, roi: str):

@@ -52,7 +52,7 @@ import time
 from pathlib import Path
 
 from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_roi, add_scheduler,
-                              add_wait, apply_max_pixels, nonnegative_int, positive_int, resolve_jobs)
+                              add_wait, apply_max_pixels, nonnegative_int, positive_int, resolve_jobs, train_roi)
 from shmp.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
@@ -258,7 +258,7 @@ def _run(args) -> int:
 
     apply_max_pixels(args)
     if getattr(args, "method", "shmp") == "srf":
-        if getattr(args, "roi", "none") != "none":
+        if getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
         return _run_srf(args)
     features = resolve_features(args.features)
@@ -274,7 +274,7 @@ def _run(args) -> int:
                      segment_reference=None if args.segments_per_frame else (480, 640),
                      n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
                      random_state=int(args.seed), memory=getattr(args, "memory", None),
-                     roi=None if getattr(args, "roi", "none") == "none" else args.roi)
+                     roi=train_roi(getattr(args, "roi", "none"), args.preset))
         t0 = time.perf_counter()
         print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
               f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="feature cache folder (default $SHMP_CACHE or .cache/shmp)")
     p.add_argument("--no-progress", action="store_true")
-    from shmp.cli.options import add_memory, add_roi, add_scheduler
+    from shmp.cli.options import add_memory, add_roi, add_scheduler, train_roi
 
     add_scheduler(p)
     add_memory(p)
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
         with use_scheduler(args.scheduler):
             run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,
                            cache_dir=args.cache, progress=not args.no_progress, memory=args.memory,
-                           roi=None if args.roi == "none" else args.roi)
+                           roi=train_roi(args.roi, "thesis" if args.preset == "umd" else args.preset))
     except ShmpError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
