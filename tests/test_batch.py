@@ -285,7 +285,7 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     frame's; the setting is part of the record (a rerun with another --roi redoes the frames). The shipped
     model (the tiny test model labels everything background)."""
     from shmp.cli import main
-    from shmp.cli.options import with_roi
+    from shmp.model.estimator import with_roi
     from shmp.errors import ConfigError
     from shmp.data import read_frame
     from shmp.geometry import backproject, clean_depth, support_plane_roi

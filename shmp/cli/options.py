@@ -153,25 +153,6 @@ def train_roi(roi: str, preset: str):
     return None if roi == "none" else roi
 
 
-def with_roi(model, roi: str):
-    """``model`` with ``--roi`` applied: itself for ``"model"``, else a shallow copy with ``roi`` set.
-
-    Raises
-    ------
-    ConfigError
-        ``roi`` set for a model without a region of interest (the SRF).
-    """
-    from shmp.errors import ConfigError
-
-    if roi in (None, "model"):
-        return model
-    if "roi" not in model.get_params():
-        raise ConfigError(f"--roi {roi} applies to S-HMP models, not to a {type(model).__name__}")
-    import copy
-
-    return copy.copy(model).set_params(roi=None if roi == "none" else roi)
-
-
 def memory_value(text) -> int:
     """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
     from shmp.errors import ConfigError

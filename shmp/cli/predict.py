@@ -63,7 +63,7 @@ import time
 from pathlib import Path
 
 from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
-                              apply_max_pixels, parallel_slots, with_roi)
+                              apply_max_pixels, parallel_slots)
 from shmp.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one", "OUTPUT_KINDS"]
@@ -199,6 +199,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
 
     from shmp._runtime import parent_gone
     from shmp.data import read_frame
+    from shmp.model.estimator import with_roi
     from shmp.outputs import write_label_png, write_overlay_png, write_parts_json, write_ply, write_proba_npz
     from shmp.outputs.batch import file_sha256
 
@@ -215,7 +216,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     paths = output_paths(out_dir, item.name)
     i = frame.intrinsics
     writers = {
-        "proba": lambda p: write_proba_npz(p, _stored_proba(pred, np.dtype(proba_dtype)), dtype=np.dtype(proba_dtype)),
+        "proba": lambda p: write_proba_npz(p, pred.proba_as(proba_dtype), dtype=np.dtype(proba_dtype)),
         "ply": lambda p: write_ply(p, pred.points, frame.rgb, pred.labels),
         "parts": lambda p: write_parts_json(p, parts, {
             "input": str(item.rgb), "depth": str(item.depth), "stem": item.stem, "name": item.name,
@@ -233,26 +234,6 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
               "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
     return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs}
-
-
-def _stored_proba(pred, dtype):
-    """``pred.proba`` in ``dtype``, the same values, cast per superpixel when the map is one row per superpixel.
-
-    Casting the (H, W, 8) map to float16 pixel by pixel costs about 0.13 s at
-    640x480 (its tiny probabilities are float16 subnormals); an S-HMP map is
-    its superpixels' rows (``segment_proba[segments]``, through float32), so
-    casting those rows first gives the same array at a hundredth of the cost.
-    """
-    import numpy as np
-
-    sp, seg = getattr(pred, "segment_proba", None), getattr(pred, "segments", None)
-    if (sp is None or seg is None or np.ndim(sp) != 2 or seg.shape != pred.proba.shape[:2]
-            or len(sp) <= int(seg.max())):
-        return pred.proba
-    table = np.asarray(sp).astype(np.float32)
-    if not np.array_equal(table[seg[:1, :1]][0, 0], pred.proba[0, 0]):  # not the rows of its superpixels
-        return pred.proba
-    return table.astype(dtype)[seg]
 
 
 _MODEL_CACHE: dict = {}
@@ -452,6 +433,7 @@ def run(args) -> int:
 def _run(args) -> int:
     from shmp.data.discover import discover_inputs
     from shmp.model import default_model_path
+    from shmp.model.estimator import with_roi
     from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
 
     apply_max_pixels(args)

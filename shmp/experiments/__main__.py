@@ -59,7 +59,7 @@ def main(argv=None) -> int:
         with use_scheduler(args.scheduler):
             run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,
                            cache_dir=args.cache, progress=not args.no_progress, memory=args.memory,
-                           roi=train_roi(args.roi, "thesis" if args.preset == "umd" else args.preset))
+                           roi=train_roi(args.roi, SIZE_PRESETS[args.preset].architecture))
     except ShmpError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

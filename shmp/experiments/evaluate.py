@@ -49,7 +49,7 @@ def _task(model_path, root, records, protocol, keep: int, roi: str = "model"):
     figures, the bad frames, and the warnings raised (once each), which the
     caller re-issues: workers' warnings would otherwise repeat once per task.
     """
-    from shmp.cli.options import with_roi
+    from shmp.model.estimator import with_roi
 
     model = with_roi(_model(model_path), roi)
     ds = UMDDataset(root, frames="all")
@@ -135,7 +135,7 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         test = test.with_records([test.records[i] for i in idx])
     if len(test) == 0:
         raise DataError(ds.given_root, f"no labelled test frames on the test side of {split}")
-    from shmp.cli.options import with_roi
+    from shmp.model.estimator import with_roi
 
     with_roi(_model(model_path), roi)  # fail early on a bad model file or an SRF given --roi
     n_jobs = max(1, min(int(n_jobs), len(test)))

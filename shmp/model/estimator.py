@@ -28,7 +28,7 @@ from shmp.model import training
 from shmp.model.file import read_shmp, write_shmp
 from shmp.model.frame_features import ROI_MODES, FrameFeatures, _features_and_geometry, extract_frames
 
-__all__ = ["Prediction", "SHMP"]
+__all__ = ["Prediction", "SHMP", "with_roi"]
 
 
 @dataclass(eq=False)
@@ -42,6 +42,20 @@ class Prediction:
     segment_proba: np.ndarray   # float64 (n, 8)
     points: np.ndarray          # float32 (H, W, 3), metres, NaN missing
     normals: np.ndarray         # float32 (H, W, 3)
+    per_segment: bool = False   # proba is segment_proba[segments] (through float32), as S-HMP's is
+
+    def proba_as(self, dtype) -> np.ndarray:
+        """``proba`` in ``dtype``: the same array as ``proba.astype(dtype)``.
+
+        An S-HMP map is its superpixels' rows (``per_segment``), so the rows
+        are cast, then indexed: casting 640x480x8 values to float16 pixel by
+        pixel costs about 0.13 s (its tiny probabilities are float16
+        subnormals), the rows a hundredth of that.
+        """
+        dtype = np.dtype(dtype)
+        if not self.per_segment:
+            return self.proba.astype(dtype, copy=False)
+        return np.asarray(self.segment_proba).astype(np.float32).astype(dtype)[self.segments]
 
 
 def _as_sequence(frames):
@@ -455,7 +469,8 @@ class SHMP(BaseEstimator):
         P, c = self.predict_features(ff)
         seg = ff.segments
         return Prediction(c[seg].astype(np.uint8), P[seg].astype(np.float32), seg, c, P,
-                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
+                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32),
+                          per_segment=True)
 
     def predict(self, frame: Frame) -> np.ndarray:
         """Pixel labels (uint8 HxW, 0..7): SVM then, with ``crf``, the CRF."""
@@ -493,3 +508,23 @@ class SHMP(BaseEstimator):
             Missing, altered, not a model file, or of another format version.
         """
         return read_shmp(cls, path)
+
+
+def with_roi(model, roi: str):
+    """``model`` with a region of interest set: itself for ``"model"`` (or None), else a shallow copy with
+    ``roi`` set (``"none"``: the whole frame; ``"support-plane"``); ``--roi`` of ``shmp predict|evaluate``.
+
+    Raises
+    ------
+    ConfigError
+        ``roi`` set for a model without a region of interest (the SRF).
+    """
+    import copy
+
+    from shmp.errors import ConfigError
+
+    if roi in (None, "model"):
+        return model
+    if "roi" not in model.get_params():
+        raise ConfigError(f"--roi {roi} applies to S-HMP models, not to a {type(model).__name__}")
+    return copy.copy(model).set_params(roi=None if roi == "none" else roi)
