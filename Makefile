@@ -67,9 +67,12 @@ clean:
 
 # real frames of unseen tools: synthetic + the shipped real frames, each scored by models that never saw its tool
 # (VIEWS=N: turntable views per synthetic tool when DATA is not given; default 9 at the demo preset)
+# (ADAPT=1: the synthetic + real model learns shared weights plus a deviation for the real frames)
 REAL ?=
 VIEWS ?=
+ADAPT ?=
 real: venv
 	$(PY) -m shmp.experiments.real --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
 	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) $(if $(VIEWS),--views $(VIEWS),) \
+	    $(if $(ADAPT),--adapt-domains,) \
 	    --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))

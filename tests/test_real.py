@@ -59,8 +59,9 @@ def test_real_benchmark_scores_each_frame_once_with_unseen_tools(tiny_dataset, f
     seen = []                                   # tools of every training set, with the tools then scored
     fit = SHMP.fit_features
 
-    def spy(self, features, encoder=None, *, frame_weight=None):
+    def spy(self, features, encoder=None, *, frame_weight=None, frame_domain=None):
         seen.append({f.group for f in features})
+        assert frame_domain is None                              # one model over both domains (no --adapt-domains)
         return fit(self, features, encoder, frame_weight=frame_weight)
 
     monkeypatch.setattr(SHMP, "fit_features", spy)
@@ -81,6 +82,31 @@ def test_real_benchmark_scores_each_frame_once_with_unseen_tools(tiny_dataset, f
     assert (out / "reliability.png").stat().st_size > 0 and (out / "predictions.png").stat().st_size > 0
     cal = res["both"]["All + CRF"]["calibration"]
     assert np.isfinite(cal["nll_per_pixel"]) and sum(cal["count"]) > 0
+
+
+def test_real_benchmark_adapt_domains_marks_the_real_frames(tiny_dataset, few_real, tmp_path, monkeypatch):
+    from shmp.model import SHMP
+
+    calls = []
+    fit = SHMP.fit_features
+
+    def spy(self, features, encoder=None, *, frame_weight=None, frame_domain=None):
+        calls.append((np.asarray(frame_domain), [f.name in real_names for f in features]))
+        return fit(self, features, encoder, frame_weight=frame_weight, frame_domain=frame_domain)
+
+    real_names = {p.name.rsplit("_", 1)[0] for p in few_real.glob("tools/*/*_rgb.jpg")}
+    monkeypatch.setattr(SHMP, "fit_features", spy)
+    out = tmp_path / "adapt"
+    res = real.run_real(tiny_dataset, few_real, out, preset="tiny", folds=3, modes=("synthetic", "both"),
+                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False, adapt_domains=True)
+    assert json.loads((out / "metrics.json").read_text())["meta"]["adapt_domains"] is True
+    assert len(calls) == 6
+    for domain, _ in calls[:3]:                                  # synthetic only: one domain
+        assert domain.ndim == 0 and domain.item() is None
+    for domain, is_real in calls[3:]:                            # synthetic 0, then the real frames 1
+        np.testing.assert_array_equal(domain, np.asarray(is_real, dtype=int))
+        assert 0 < domain.sum() < len(domain)
+    assert res["both"]["All + CRF"]["n_frames"] == 12
 
 
 def test_real_benchmark_refuses_bad_options(tiny_dataset, few_real, tmp_path):

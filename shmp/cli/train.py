@@ -18,6 +18,10 @@ once per ``--data`` in the same order, multiplies the SVM weight of every
 superpixel of that dataset's frames; ``--augment N`` adds N augmented copies
 (:mod:`shmp.data.augment`) of every training frame of each real dataset.
 The model file's data manifest lists the datasets with their weights.
+``--adapt-domains`` (S-HMP) trains SVM weights shared by the synthetic and
+the real frames plus a deviation that only the real frames train (feature
+augmentation, :mod:`shmp.model.domains`); the model labels frames with both,
+as a real frame.
 
 Before any training, ``--out`` is checked (not a folder; its folder created
 and writable) and locked (``.<file>.lock`` beside it: one ``shmp train`` per
@@ -71,6 +75,10 @@ def add_arguments(parser) -> None:
                         help="N augmented copies (in-plane rotation, flip, scale, colour jitter) of every training "
                              "frame of each real dataset, i.e. one whose manifest.json names no generator "
                              "(default 0; synthetic datasets are never augmented)")
+    parser.add_argument("--adapt-domains", action="store_true",
+                        help="S-HMP: learn SVM weights shared by the synthetic and the real --data plus a deviation "
+                             "that only the real frames train (feature augmentation); the model labels frames "
+                             "as real ones")
     parser.add_argument("--split", required=True, metavar="SPLIT",
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
                              "selected by tool name in every --data")
@@ -260,6 +268,8 @@ def _run(args) -> int:
     if getattr(args, "method", "shmp") == "srf":
         if getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
+        if getattr(args, "adapt_domains", False):
+            raise ConfigError("--adapt-domains applies to --method shmp, not srf")
         return _run_srf(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
@@ -284,7 +294,17 @@ def _run(args) -> int:
                 print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",
                       file=sys.stderr)
         extra = _manifest(args, bad)
-        model.fit(train, frame_weight=train.frame_weight, manifest=extra)
+        domain = None
+        if getattr(args, "adapt_domains", False):
+            domain = train.frame_domain
+            if len(set(domain.tolist())) < 2:
+                print("shmp train: --adapt-domains: the --data are all synthetic or all real; trained as one domain",
+                      file=sys.stderr)
+                domain = None
+            else:
+                extra["adapt_domains"] = {"synthetic_frames": int((domain == 0).sum()),
+                                          "real_frames": int((domain == 1).sum())}
+        model.fit(train, frame_weight=train.frame_weight, frame_domain=domain, manifest=extra)
         if len(model.classifier_.classes_) < 2:
             print("shmp train: warning: the majority label of every training superpixel is "
                   f"{model.classifier_.classes_.tolist()}: the model gives every superpixel that label "

@@ -214,6 +214,18 @@ class MultiDataset:
         return w[np.array([d for d, _, _ in self._index], dtype=np.int64)] if self._index else np.zeros(0)
 
     @property
+    def frame_domain(self) -> np.ndarray:
+        """Each frame's domain, int64 of shape ``(len(self),)``: 0 for a synthetic dataset's, 1 for a real one's.
+
+        What :meth:`shmp.model.SHMP.fit` takes as ``frame_domain`` to learn
+        weights shared by both and a deviation for the real frames
+        (``shmp train --adapt-domains``); augmented copies are of their
+        dataset's domain.
+        """
+        d = np.array([0 if ds.synthetic else 1 for ds in self.datasets], dtype=np.int64)
+        return d[np.array([i for i, _, _ in self._index], dtype=np.int64)] if self._index else np.zeros(0, np.int64)
+
+    @property
     def groups(self) -> np.ndarray:
         """Each frame's tool (its cross-validation group), str of shape ``(len(self),)``."""
         return np.array([self.datasets[d].records[r].tool for d, r, _ in self._index], dtype=str)

@@ -164,7 +164,7 @@ class _Frames:
 def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
              modes=MODES, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
              cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp",
-             align_domains: bool = False) -> dict:
+             align_domains: bool = False, adapt_domains: bool = False) -> dict:
     """Score every real frame with models that never saw its tool; write the report.
 
     Parameters
@@ -209,6 +209,11 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         ``(x - mean_real) / std_real * std_synthetic + mean_synthetic``,
         the moments taken over the superpixels of the fold's *training*
         frames only; :func:`align_moments`).
+    adapt_domains : bool
+        In ``both``, train the SVM with weights shared by the synthetic and
+        real frames plus a deviation that only the real frames train
+        (feature augmentation, :mod:`shmp.model.domains`); the real frames
+        are then labelled by the shared weights plus the deviation.
 
     Returns
     -------
@@ -297,7 +302,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                 # one SVM per fold: "All" is its calibrated output, "All + CRF" the CRF on top of it
                 model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed, "n_jobs": n_jobs,
                                 "progress": False})
-                model.fit_features(train, encoder=encoder, frame_weight=weights)
+                domain = [0] * len(syn_tr) + [1] * len(real_tr) if adapt_domains and syn_tr and real_tr else None
+                model.fit_features(train, encoder=encoder, frame_weight=weights, frame_domain=domain)
                 for r in scored:
                     ff, ranks = real_feats[r.stem]
                     if align is not None:
@@ -352,6 +358,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     meta = {"synthetic": str(synthetic), "real": str(real), "preset": preset, "folds": [sorted(g) for g in groups],
             "n_real_frames": len(real_rec), "n_synthetic_frames": len(syn_rec), "real_weight": real_weight,
             "augment": int(augment), "method": method, "align_domains": bool(align_domains),
+            "adapt_domains": bool(adapt_domains),
             "model_params": {k: v for k, v in params.items() if k not in ("progress",)},
             "seconds": round(time.perf_counter() - t0, 1)}
     if use_srf:
@@ -591,6 +598,9 @@ def main(argv=None) -> int:
     p.add_argument("--align-domains", action="store_true",
                    help="in 'both', map the real frames' features onto the synthetic frames' moments (per dimension, "
                         "from each fold's training frames)")
+    p.add_argument("--adapt-domains", action="store_true",
+                   help="in 'both', train weights shared by the synthetic and real frames plus a deviation for the "
+                        "real ones (feature augmentation, Daume III 2007); the real frames are labelled by both")
     p.add_argument("--out", default="experiments/runs/real")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
@@ -612,7 +622,8 @@ def main(argv=None) -> int:
         run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
                  modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=rw, augment=args.augment,
                  n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
-                 model_params=extra, method=args.method, align_domains=args.align_domains)
+                 model_params=extra, method=args.method, align_domains=args.align_domains,
+                 adapt_domains=args.adapt_domains)
     except (ShmpError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

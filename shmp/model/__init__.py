@@ -15,6 +15,8 @@ refined using a CRF."
 * :mod:`~shmp.model.training`: the training steps as plain functions
   (superpixel targets, background subsampling, grouped folds, calibration,
   CRF-weight selection, dictionary learning).
+* :mod:`~shmp.model.domains`: training on synthetic and real frames with
+  shared weights plus a deviation per domain (feature augmentation).
 * :mod:`~shmp.model.file`: the no-pickle model file and the shipped default
   model (:func:`default_model_path`); :func:`load_estimator` reads a model
   file of either method (S-HMP or the structured random forest of

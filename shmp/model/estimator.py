@@ -341,7 +341,7 @@ class SHMP(BaseEstimator):
                                              patch_norm=self.patch_norm)
         return self
 
-    def fit(self, frames, y=None, *, frame_weight=None, manifest: dict | None = None):
+    def fit(self, frames, y=None, *, frame_weight=None, frame_domain=None, manifest: dict | None = None):
         """Learn dictionaries, SVM and CRF weight from labelled frames.
 
         Parameters
@@ -354,6 +354,13 @@ class SHMP(BaseEstimator):
         frame_weight : array-like of float, shape (n_frames,), optional
             Multiplies the SVM weight of every superpixel of a frame (e.g. a
             few real frames among many synthetic ones); None: all 1.
+        frame_domain : array-like of int, shape (n_frames,), optional
+            The domain of each frame: 0 for the reference (e.g. synthetic
+            frames), 1 for another (e.g. real frames). With two or more
+            domains the SVM shares weights across them and learns a
+            deviation for each (feature augmentation,
+            :mod:`shmp.model.domains`); the model labels frames as the
+            highest domain's classifier does. None: one domain.
         manifest : dict, optional
             Extra data description stored in the model file (e.g. the split).
 
@@ -367,7 +374,7 @@ class SHMP(BaseEstimator):
         base.update(manifest or {})
         self.fit_encoder(frames)
         if self.memory is None:
-            self.fit_features(self.extract_all(frames), frame_weight=frame_weight)
+            self.fit_features(self.extract_all(frames), frame_weight=frame_weight, frame_domain=frame_domain)
         else:  # bounded: the features wait on disk, training reads them one frame at a time
             import tempfile
 
@@ -376,7 +383,7 @@ class SHMP(BaseEstimator):
             with tempfile.TemporaryDirectory(prefix="shmp-train-features-") as tmp:
                 feats = SpilledFeatures.extract(frames, self.encoder_, tmp, n_jobs=self.n_jobs,
                                                 progress=self.progress, roi=self.roi, **self._segmentation())
-                self.fit_features(feats, frame_weight=frame_weight)
+                self.fit_features(feats, frame_weight=frame_weight, frame_domain=frame_domain)
         self.data_manifest_ = base
         return self
 
@@ -384,7 +391,7 @@ class SHMP(BaseEstimator):
         return SuperpixelClassifier(C=self.C, class_weight=self.class_weight, calibration=self.calibration,
                                     cv=int(self.cv), random_state=seed, n_jobs=n_jobs)
 
-    def fit_features(self, features, encoder=None, *, frame_weight=None):
+    def fit_features(self, features, encoder=None, *, frame_weight=None, frame_domain=None):
         """Train the SVM (and choose the CRF weight) from extracted features.
 
         Parameters
@@ -399,7 +406,7 @@ class SHMP(BaseEstimator):
             The encoder that made ``features`` (default ``encoder_``). When it
             codes more kinds than this model's ``features``, only their
             columns (``columns_``) are used.
-        frame_weight : array-like of float, shape (n_frames,), optional
+        frame_weight, frame_domain : array-like, shape (n_frames,), optional
             As in :meth:`fit`.
 
         Returns
@@ -432,7 +439,7 @@ class SHMP(BaseEstimator):
             feats, self.columns_, partial(self._new_classifier, svm_seed), seed=svm_seed,
             sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
             crf_weight=self.crf_weight, crf_grid=self.crf_grid, cv=self.cv, calibration=self.calibration,
-            n_jobs=self.n_jobs, frame_weight=frame_weight, memory=memory, info=info)
+            n_jobs=self.n_jobs, frame_weight=frame_weight, memory=memory, info=info, frame_domain=frame_domain)
         self.training_info_ = info
         if not hasattr(self, "data_manifest_"):
             self.data_manifest_ = {"n_frames": len(feats)}

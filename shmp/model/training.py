@@ -35,6 +35,7 @@ from shmp.classify import segment_label_counts, segment_targets, unaries_from_pr
 from shmp.crf import DEFAULT_WEIGHT_GRID, select_crf_weight
 from shmp.data.labels import BACKGROUND
 from shmp.errors import ConfigError, DataError
+from shmp.model.domains import AugmentedFrames, check_frame_domain, collapse_classifier
 
 __all__ = [
     "BYTES_PER_VALUE",
@@ -101,7 +102,8 @@ def fit_encoder(frames, kinds, *, preset, n_patches, dict_frames, seed, progress
 
 def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
                            crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight=None,
-                           crf_include_background: bool = False, memory=None, info: dict | None = None):
+                           crf_include_background: bool = False, memory=None, info: dict | None = None,
+                           frame_domain=None, target_domain: int | None = None):
     """Steps 1 to 6: the SVM of the superpixels and the CRF weight, streamed over the frames.
 
     The frames are read three times, one at a time (so ``features`` may be
@@ -142,6 +144,14 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
         Filled with ``n_rows`` (superpixels of the frames), ``n_weighted``
         (after the background draw), ``n_train`` (rows of the matrix),
         ``max_rows`` (the budget's, or None) and ``matrix_bytes``.
+    frame_domain : array-like of int, shape (n_frames,), optional
+        The domain of each frame (0: the reference, e.g. synthetic; 1: real
+        frames). With more than one domain the SVM is trained on augmented
+        features (:mod:`shmp.model.domains`: weights shared by all frames
+        plus a deviation per domain) and the returned classifier is that of
+        ``target_domain`` (default: the highest), over the plain columns.
+        The held-out unaries of the CRF weight search are those of each
+        frame's own domain.
 
     Returns
     -------
@@ -165,6 +175,29 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
         the unaries of the SVM's own training data.
     """
     columns = np.asarray(columns, dtype=np.intp)
+    domains = check_frame_domain(frame_domain, len(features))
+    if domains is not None:
+        target = int(domains.max()) if target_domain is None else int(target_domain)
+        if target not in domains:
+            raise ConfigError(f"target_domain {target} is not among the frames' domains {np.unique(domains).tolist()}")
+        features = AugmentedFrames(features, columns, domains, int(domains.max()) + 1)
+        n_plain, columns = len(columns), np.arange(features.n_columns, dtype=np.intp)
+        if info is not None:
+            info.update(domains=np.bincount(domains).tolist(), target_domain=target)
+    out = _fit_classifier_and_crf(features, columns, new_classifier, seed=seed, sample_weight=sample_weight,
+                                  background_ratio=background_ratio, crf=crf, crf_weight=crf_weight,
+                                  crf_grid=crf_grid, cv=cv, calibration=calibration, n_jobs=n_jobs,
+                                  frame_weight=frame_weight, crf_include_background=crf_include_background,
+                                  memory=memory, info=info)
+    if domains is None:
+        return out
+    return (collapse_classifier(out[0], n_plain, target), *out[1:])
+
+
+def _fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
+                            crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight, crf_include_background,
+                            memory, info):
+    """:func:`fit_classifier_and_crf` on the frames as they are (one domain, or already augmented)."""
     want_cv = bool(crf) and crf_weight == "cv"
     scan = scan_frames(features, sample_weight, frame_weight, crf_terms=want_cv)
     sw = drop_background(scan.y, scan.sample_weight, background_ratio, seed)
