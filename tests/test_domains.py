@@ -155,3 +155,81 @@ def test_train_cli_adapt_domains_records_the_domains(tiny_dataset, tmp_path, cap
     assert model.classifier_.n_features_in_ == len(model.columns_)
     assert main(argv + ["--method", "srf"]) == 2               # S-HMP only
     assert "--adapt-domains applies to --method shmp" in capsys.readouterr().err
+
+
+def test_recalibrate_fits_the_temperature_on_new_frames(tiny_split):
+    from shmp.evaluation import Evaluation
+    from shmp.model import SHMP
+
+    train, _ = tiny_split
+    frames = [train[i] for i in range(len(train))]
+    m = SHMP(hmp_preset="tiny", n_segments=60, segment_reference=(120, 160), progress=False, random_state=0,
+             crf_weight=0.3)
+    m.fit_encoder(frames)
+    feats = m.extract_all(frames)
+    m.fit_features(feats[:5])
+    new = feats[5:]
+    t0 = m.classifier_.temperature_
+    labels0 = [m.predict_features(f, use_crf=False)[1] for f in new]
+
+    def mean_fw(model):
+        ev = Evaluation("full")
+        for f in new:
+            P, c = model.predict_features(f)
+            ev.add(c[f.segments].astype(np.uint8), P[f.segments].astype(np.float32), f.labels)
+        return ev.to_dict()["mean"]["fw"]
+
+    grid = [0.1, 0.3, 1.0, 3.0]
+    m.recalibrate(new, temperatures=grid)
+    info = m.recalibration_
+    assert info["temperature_before"] == t0 and info["n_frames"] == len(new)
+    assert m.classifier_.temperature_ == info["temperature"] in info["temperatures"]
+    assert info["scores"][info["temperatures"].index(info["temperature"])] == max(info["scores"])
+    for t, score in zip(info["temperatures"], info["scores"]):   # each score is the F^w of that temperature
+        m.classifier_.temperature_ = t
+        assert np.isclose(mean_fw(m), score)
+    m.classifier_.temperature_ = info["temperature"]
+    for f, c0 in zip(new, labels0):                             # the SVM's labels never change
+        np.testing.assert_array_equal(m.predict_features(f, use_crf=False)[1], c0)
+
+    def nll(model):
+        from shmp.classify import segment_targets
+
+        tot = 0.0
+        for f in new:
+            y, purity, _ = segment_targets(f.labels, f.segments, len(f.X))
+            P = model.predict_features(f, use_crf=False)[0]
+            tot += float(-(purity * np.log(np.maximum(P[np.arange(len(y)), y], 1e-6))).sum())
+        return tot
+
+    m.classifier_.temperature_ = 20.0
+    far = nll(m)
+    m.recalibrate(new, criterion="nll")
+    assert m.recalibration_["criterion"] == "nll" and nll(m) < far
+    with pytest.raises(ConfigError, match="criterion"):
+        m.recalibrate(new, criterion="auc")
+    with pytest.raises(ConfigError, match="temperatures"):
+        m.recalibrate(new, temperatures=[0.0, 1.0])
+
+
+def test_train_cli_calibration_data_refits_the_temperature_only(tiny_dataset, tmp_path):
+    import shutil
+
+    from shmp.cli import main
+    from shmp.model import SHMP
+
+    real = tmp_path / "real"
+    for t in ("mug_03", "knife_02"):
+        shutil.copytree(tiny_dataset / "tools" / t, real / "tools" / t)
+    shutil.copy(tiny_dataset / "intrinsics.json", real / "intrinsics.json")
+    base = ["train", "--data", str(tiny_dataset), "--split", "category_split", "--preset", "tiny", "--n-segments", "60",
+            "--max-frames-per-tool", "1", "--crf-weight", "0.1", "--quiet"]
+    assert main(base + ["--out", str(tmp_path / "plain.npz")]) == 0
+    assert main(base + ["--out", str(tmp_path / "cal.npz"), "--calibration-data", str(real), "--augment", "1"]) == 0
+    plain, cal = SHMP.load(tmp_path / "plain.npz"), SHMP.load(tmp_path / "cal.npz")
+    np.testing.assert_array_equal(plain.classifier_.coef_, cal.classifier_.coef_)   # the same SVM
+    r = cal.model_meta_["data"]["recalibration"]
+    assert r["criterion"] == "fw" and r["n_frames"] == 4        # 2 real training frames + 1 copy each
+    assert r["temperature_before"] == plain.classifier_.temperature_
+    assert cal.classifier_.temperature_ == r["temperature"]
+    assert cal.model_meta_["data"]["calibration_data"]["n_frames"] == 4

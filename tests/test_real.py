@@ -82,6 +82,12 @@ def test_real_benchmark_scores_each_frame_once_with_unseen_tools(tiny_dataset, f
     assert (out / "reliability.png").stat().st_size > 0 and (out / "predictions.png").stat().st_size > 0
     cal = res["both"]["All + CRF"]["calibration"]
     assert np.isfinite(cal["nll_per_pixel"]) and sum(cal["count"]) > 0
+    rows = json.loads((out / "metrics.json").read_text())["results"]["both"]["All + CRF"]["frames"]
+    assert sorted(r["tool"] for r in rows) == sorted(t for g in folds for t in g)   # one row per scored frame
+    for aff in ("grasp", "contain"):                          # an affordance's mean is over its frames' rows
+        vals = [r[f"fw_{aff}"] for r in rows if r[f"fw_{aff}"] is not None]
+        mean = res["both"]["All + CRF"]["affordances"][aff]["fw"]
+        assert (not vals and mean is None) or np.isclose(np.mean(vals), mean)
 
 
 def test_real_benchmark_adapt_domains_marks_the_real_frames(tiny_dataset, few_real, tmp_path, monkeypatch):
@@ -107,6 +113,38 @@ def test_real_benchmark_adapt_domains_marks_the_real_frames(tiny_dataset, few_re
         np.testing.assert_array_equal(domain, np.asarray(is_real, dtype=int))
         assert 0 < domain.sum() < len(domain)
     assert res["both"]["All + CRF"]["n_frames"] == 12
+
+
+def test_real_benchmark_recal_refits_the_synthetic_svm_on_training_real_frames(tiny_dataset, few_real, tmp_path,
+                                                                               monkeypatch):
+    from shmp.model import SHMP
+
+    fits, recals = [], []
+    fit, recal = SHMP.fit_features, SHMP.recalibrate
+
+    def spy_fit(self, features, encoder=None, **kw):
+        fits.append({f.group for f in features})
+        return fit(self, features, encoder, **kw)
+
+    def spy_recal(self, features, **kw):
+        recals.append({f.group for f in features})
+        return recal(self, features, **kw)
+
+    monkeypatch.setattr(SHMP, "fit_features", spy_fit)
+    monkeypatch.setattr(SHMP, "recalibrate", spy_recal)
+    out = tmp_path / "recal"
+    res = real.run_real(tiny_dataset, few_real, out, preset="tiny", folds=3, modes=("synthetic", "recal"), augment=1,
+                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False)
+    folds = json.loads((out / "metrics.json").read_text())["meta"]["folds"]
+    assert len(fits) == 3                                        # one synthetic SVM per fold, shared by both modes
+    assert len(recals) == 3
+    real_tools = {p.name for p in (few_real / "tools").iterdir()}
+    for groups, held in zip(recals, folds):
+        assert groups and groups <= real_tools and not groups & set(held)   # other groups' real frames only
+    syn, rec = res["synthetic"]["All"], res["recal"]["All"]
+    # the SVM's labels are the same (a temperature moves no arg-max): the class accuracies agree
+    assert np.isclose(syn["mean"]["class_accuracy"], rec["mean"]["class_accuracy"])
+    np.testing.assert_array_equal(np.asarray(syn["confusion"]), np.asarray(rec["confusion"]))
 
 
 def test_real_benchmark_refuses_bad_options(tiny_dataset, few_real, tmp_path):

@@ -18,6 +18,13 @@ once per ``--data`` in the same order, multiplies the SVM weight of every
 superpixel of that dataset's frames; ``--augment N`` adds N augmented copies
 (:mod:`shmp.data.augment`) of every training frame of each real dataset.
 The model file's data manifest lists the datasets with their weights.
+``--calibration-data DIR`` (S-HMP; more than once for several folders)
+keeps those frames out of the SVM and refits its softmax temperature on
+them after training (:meth:`~shmp.model.SHMP.recalibrate`; the split's
+training side, with ``--augment`` copies of real frames): e.g. an SVM
+trained on synthetic frames whose probability maps are tuned on a few real
+ones, for ``--calibration-criterion`` ``fw`` (the highest mean F^w of their
+maps, default) or ``nll``.
 ``--adapt-domains`` (S-HMP) trains SVM weights shared by the synthetic and
 the real frames plus a deviation that only the real frames train (feature
 augmentation, :mod:`shmp.model.domains`); the model labels frames with both,
@@ -79,6 +86,12 @@ def add_arguments(parser) -> None:
                         help="S-HMP: learn SVM weights shared by the synthetic and the real --data plus a deviation "
                              "that only the real frames train (feature augmentation); the model labels frames "
                              "as real ones")
+    parser.add_argument("--calibration-data", action="append", default=None, metavar="DIR",
+                        help="S-HMP: labelled frames (the split's training side) that do not train the SVM but refit "
+                             "its softmax temperature afterwards, e.g. a few real frames beside synthetic --data")
+    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll"),
+                        help="with --calibration-data: the temperature of the highest mean F^w of their probability "
+                             "maps (fw, default) or of the lowest negative log-likelihood (nll)")
     parser.add_argument("--split", required=True, metavar="SPLIT",
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
                              "selected by tool name in every --data")
@@ -183,6 +196,25 @@ def training_frames(args):
     return train.balanced() if balanced else train
 
 
+def _calibration_frames(args):
+    """The ``--calibration-data`` frames: the split's training side of each folder (``--max-frames-per-tool``
+    applies), with ``--augment`` copies."""
+    from shmp.data import MultiDataset, UMDDataset
+    from shmp.data.multi import check_augment
+
+    datasets = [UMDDataset(d) for d in args.calibration_data]
+    try:
+        calib, _ = MultiDataset(datasets, seed=int(args.seed)).split(args.split)
+    except ConfigError as e:
+        raise ConfigError(f"--split: {e}") from None
+    if args.max_frames_per_tool:
+        calib = calib.subsample(per_tool=int(args.max_frames_per_tool))
+    for path, ds in zip(args.calibration_data, calib.datasets):
+        if len(ds) == 0:
+            raise DataError(path, f"no labelled frames on the training side of {args.split!r} (--calibration-data)")
+    return calib.augmented(check_augment(args.augment, datasets, "--augment"))
+
+
 def check_training_frames(train, max_bad=None, progress: bool = False):
     """Read every training frame once; drop the bad ones, refuse too many or only background.
 
@@ -268,8 +300,9 @@ def _run(args) -> int:
     if getattr(args, "method", "shmp") == "srf":
         if getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
-        if getattr(args, "adapt_domains", False):
-            raise ConfigError("--adapt-domains applies to --method shmp, not srf")
+        for opt in ("adapt_domains", "calibration_data"):
+            if getattr(args, opt, None):
+                raise ConfigError(f"--{opt.replace('_', '-')} applies to --method shmp, not srf")
         return _run_srf(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
@@ -304,7 +337,18 @@ def _run(args) -> int:
             else:
                 extra["adapt_domains"] = {"synthetic_frames": int((domain == 0).sum()),
                                           "real_frames": int((domain == 1).sum())}
+        calib = None
+        if getattr(args, "calibration_data", None):
+            calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames,
+                                                   progress=not args.quiet)
+            bad += bad_cal
+            extra["calibration_data"] = calib.describe()
         model.fit(train, frame_weight=train.frame_weight, frame_domain=domain, manifest=extra)
+        if calib is not None:
+            model.recalibrate(model.extract_all(calib), criterion=args.calibration_criterion)
+            r = model.recalibration_
+            print(f"shmp train: temperature {r['temperature_before']:.3g} -> {r['temperature']:.3g} "
+                  f"({args.calibration_criterion} on {r['n_frames']} --calibration-data frames)", file=sys.stderr)
         if len(model.classifier_.classes_) < 2:
             print("shmp train: warning: the majority label of every training superpixel is "
                   f"{model.classifier_.classes_.tolist()}: the model gives every superpixel that label "

@@ -12,8 +12,11 @@ tool, in any dataset:
    robin); for each group, models are trained without the group's tools —
    neither their real frames nor the synthetic frames of the same tool name
    — and score the group's real frames;
-3. three training sets are compared: ``synthetic`` only, ``real`` only (the
-   other groups' real frames) and ``synthetic + real``; each trains "All"
+3. four training sets are compared: ``synthetic`` only, ``real`` only (the
+   other groups' real frames), ``both`` (synthetic + real in one SVM) and
+   ``recal`` (the synthetic SVM, its softmax temperature refitted on the
+   other groups' real frames: :meth:`shmp.model.SHMP.recalibrate`); each
+   trains "All"
    and "All + CRF" (the thesis's best models, sections 2.7 and 3.6) and,
    with ``--method srf`` or ``both``, the structured random forest of
    section 3.4 ("SRF", :class:`shmp.srf.SRFDetector`, the features of
@@ -33,6 +36,7 @@ Run ``python -m shmp.experiments.real --help`` for the options.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -59,7 +63,7 @@ THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in _thesis.TAB
 #: The real frames shipped with shmp.
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
-MODES = ("synthetic", "real", "both")
+MODES = ("synthetic", "real", "both", "recal")
 #: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
 #: preset's own). Nine views instead of the demo data's three raised real F^w (measured in the README).
 DEFAULT_VIEWS = {"demo": 9}
@@ -180,8 +184,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     folds : int
         Groups of real tools (``>= 2``); the number of real tools gives
         leave-one-tool-out.
-    modes : sequence of {"synthetic", "real", "both"}
-        Training sets to compare.
+    modes : sequence of {"synthetic", "real", "both", "recal"}
+        Training sets to compare. ``recal`` trains the ``synthetic`` SVM
+        (the same one, when both are run) and refits its temperature on the
+        fold's real training frames (copies included) for the highest F^w
+        of their maps (:meth:`~shmp.model.SHMP.recalibrate`); the scored
+        frames never take part.
     real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
         synthetic frame's; ``"balanced"`` (default, fixed before any real
@@ -275,6 +283,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     results, examples = {}, {}
     names = (("All", "All + CRF") if use_shmp else ()) + ((SRF_NAME,) if use_srf else ())
     srf_times = {"fit": 0.0, "predict": 0.0, "frames": 0, "pixels": 0}
+    synthetic_models = {}  # fold -> the synthetic-only S-HMP, shared by "synthetic" and "recal"
     for mode in modes:
         evs = {n: Evaluation("full") for n in names}
         # the authors' protocol too: Table 3.3's figures were scored that way (cropped to the labels' box)
@@ -287,6 +296,9 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
             syn_tr = [(syn, r) for r in syn_rec if r.tool not in held] if mode != "real" else []
             real_tr = ([(rl, r) for r in real_rec if r.tool not in held]
                        + [(aug, r) for r in aug_rec if r.tool not in held]) if mode != "synthetic" else []
+            calib_tr = []
+            if mode == "recal":  # the synthetic SVM; the real training frames only refit its temperature
+                calib_tr, real_tr = real_tr, []
             rw = (len(syn_tr) / len(real_tr) if real_tr and syn_tr else 1.0) if real_weight == "balanced" \
                 else float(real_weight)
             weights = np.asarray([1.0] * len(syn_tr) + [rw] * len(real_tr))
@@ -300,10 +312,18 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                     align = align_moments(train[:len(syn_tr)], train[len(syn_tr):])
                     train = train[:len(syn_tr)] + [align(f) for f in train[len(syn_tr):]]
                 # one SVM per fold: "All" is its calibrated output, "All + CRF" the CRF on top of it
-                model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed, "n_jobs": n_jobs,
-                                "progress": False})
-                domain = [0] * len(syn_tr) + [1] * len(real_tr) if adapt_domains and syn_tr and real_tr else None
-                model.fit_features(train, encoder=encoder, frame_weight=weights, frame_domain=domain)
+                model = synthetic_models.get(k) if mode in ("synthetic", "recal") and align is None else None
+                if model is None:
+                    model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed,
+                                    "n_jobs": n_jobs, "progress": False})
+                    domain = [0] * len(syn_tr) + [1] * len(real_tr) if adapt_domains and syn_tr and real_tr else None
+                    model.fit_features(train, encoder=encoder, frame_weight=weights, frame_domain=domain)
+                    if mode in ("synthetic", "recal"):
+                        synthetic_models[k] = model
+                if calib_tr:
+                    model = copy.deepcopy(model).recalibrate([feats[id(d)][r.stem][0] for d, r in calib_tr])
+                    note.append(f"temperature {model.recalibration_['temperature_before']:.3g} -> "
+                                f"{model.classifier_.temperature_:.3g} on {len(calib_tr)} real frames")
                 for r in scored:
                     ff, ranks = real_feats[r.stem]
                     if align is not None:
@@ -348,6 +368,10 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
             d = evs[n].to_dict()
             d["calibration"] = calib[n].to_dict()
             d["authors_protocol"] = evs_authors[n].to_dict()
+            # each scored frame's own figures (NaN where its ground truth lacks the affordance): the mean of
+            # an affordance rests on the few frames that have it
+            d["frames"] = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}
+                           for row in evs[n].rows()]
             if n == SRF_NAME:
                 d["fit_seconds"] = round(srf_fit, 1)
             results[mode][n] = d
@@ -586,7 +610,9 @@ def main(argv=None) -> int:
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real labelled frames (default: the shipped 47)")
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS))
     p.add_argument("--folds", type=int, default=6, help="groups of real tools (the number of tools: leave one out)")
-    p.add_argument("--modes", default=",".join(MODES), help="training sets: synthetic, real, both")
+    p.add_argument("--modes", default=",".join(MODES),
+                   help="training sets: synthetic, real, both, recal (the synthetic SVM, its temperature refitted "
+                        "on the real training frames)")
     p.add_argument("--real-weight", default="balanced",
                    help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "
                         "the same in total; default)")

@@ -446,6 +446,94 @@ class SHMP(BaseEstimator):
         return self
 
     # -------------------------------------------------------------- inference
+    def recalibrate(self, features, *, criterion: str = "fw", temperatures=None):
+        """Refit the softmax temperature on labelled frames the SVM did not train on (e.g. a few real ones).
+
+        The SVM, its columns and the CRF weight stay as they are; only
+        ``classifier_.temperature_`` changes, so the labels of "All" (the
+        arg-max) do not, while the probability maps and, through the CRF's
+        unaries, its labels and marginals may.
+
+        Parameters
+        ----------
+        features : sequence of FrameFeatures
+            With ground truth, extracted by this model's encoder; frames of
+            the domain the model will label (a model trained on synthetic
+            frames, recalibrated on real ones).
+        criterion : {"fw", "nll"}
+            ``"fw"`` (default): the temperature of ``temperatures`` whose
+            probability maps (the CRF's marginals with ``crf_proba``, else
+            the SVM's) score the highest mean F^w over the seven affordances
+            on these frames (each affordance over the frames that have it,
+            whole frames: thesis section 3.6.3's measure); ties go to the
+            higher temperature. ``"nll"``: the temperature minimising the
+            negative log-likelihood of the superpixels' labels (weighted by
+            purity and the class weights, as in training).
+        temperatures : sequence of float, optional
+            Candidates of ``"fw"`` (default 16 values from 0.05 to 4,
+            log-spaced, and the current one).
+
+        Returns
+        -------
+        self
+
+        Notes
+        -----
+        ``recalibration_`` holds the criterion, the number of frames, the
+        temperature before and after and, for ``"fw"``, the candidates with
+        their scores; :meth:`save` keeps it in the data manifest.
+        """
+        from shmp.evaluation import Evaluation
+
+        check_is_fitted(self, "classifier_")
+        if criterion not in ("fw", "nll"):
+            raise ConfigError(f"criterion must be 'fw' or 'nll', got {criterion!r}")
+        feats = _as_sequence(features)
+        if not len(feats):
+            raise DataError(None, "no frames to recalibrate on")
+        clf = self.classifier_
+        before = float(clf.temperature_)
+        dec = []
+        for i in range(len(feats)):
+            f = feats[i]
+            if f.labels is None:
+                raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
+            dec.append(clf.decision_function(np.asarray(f.X)[:, self.columns_]))
+        info = {"criterion": criterion, "n_frames": len(feats), "temperature_before": before}
+        if criterion == "nll":
+            from shmp.classify import segment_targets
+
+            ys, ws = [], []
+            for i in range(len(feats)):
+                y, purity, _ = segment_targets(feats[i].labels, feats[i].segments, len(dec[i]))
+                ys.append(y)
+                ws.append(training._inactive_zero(feats[i], purity))
+            clf.calibrate(np.concatenate(dec), np.concatenate(ys), np.concatenate(ws))
+        else:
+            grid = np.geomspace(0.05, 4.0, 16) if temperatures is None else np.asarray(temperatures, dtype=float)
+            if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
+                raise ConfigError("temperatures must be positive finite numbers")
+            grid = np.unique(np.append(grid, before))
+            scores = []
+            for t in grid:
+                clf.temperature_ = float(t)
+                ev = Evaluation("full")
+                for i in range(len(feats)):
+                    P, c = self._proba_from_decision(feats[i], dec[i])
+                    seg = feats[i].segments
+                    ev.add(c[seg].astype(np.uint8), P[seg].astype(np.float32), feats[i].labels)
+                fw = ev.to_dict()["mean"]["fw"]
+                scores.append(-1.0 if fw is None else float(fw))
+            scores = np.asarray(scores)
+            best = int(np.flatnonzero(scores >= scores.max() - 1e-12)[-1])   # ties: the highest temperature
+            clf.temperature_ = float(grid[best])
+            info.update(temperatures=grid.tolist(), scores=scores.tolist())
+        info["temperature"] = float(clf.temperature_)
+        self.recalibration_ = info
+        if hasattr(self, "data_manifest_"):
+            self.data_manifest_ = {**self.data_manifest_, "recalibration": info}
+        return self
+
     def predict_features(self, ff: FrameFeatures, *, use_crf: bool = True):
         """Segment probabilities and labels from extracted features: ``(P, c)``.
 
@@ -456,7 +544,12 @@ class SHMP(BaseEstimator):
         beside its "All + CRF").
         """
         check_is_fitted(self, "classifier_")
-        P = self.classifier_.predict_proba(np.asarray(ff.X)[:, self.columns_])
+        return self._proba_from_decision(ff, self.classifier_.decision_function(np.asarray(ff.X)[:, self.columns_]),
+                                         use_crf=use_crf)
+
+    def _proba_from_decision(self, ff: FrameFeatures, decision, *, use_crf: bool = True):
+        """:meth:`predict_features` from the SVM's decision values on ``ff`` (computed once by :meth:`recalibrate`)."""
+        P = self.classifier_.proba_from_decision(decision)
         if ff.active is not None:  # outside the region of interest: background
             P[~np.asarray(ff.active, bool)] = np.eye(P.shape[1])[0]
         U = unaries_from_proba(P)
