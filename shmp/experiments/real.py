@@ -143,9 +143,9 @@ def augmented_dataset(real, n_copies: int, seed: int, folder):
     if not (man.is_file() and json.loads(man.read_text()).get("augmented") == want):
         for rec in src.records:
             frame = src.load_labelled(rec)
-            for k, copy in enumerate(augment_frame(frame, n_copies, seed=[int(seed), rec.frame])):
-                copy.id = FrameId(rec.tool, 1_000_000 * (k + 1) + rec.frame)
-                write_frame(copy, folder / "tools" / rec.tool)
+            for k, dup in enumerate(augment_frame(frame, n_copies, seed=[int(seed), rec.frame])):
+                dup.id = FrameId(rec.tool, 1_000_000 * (k + 1) + rec.frame)
+                write_frame(dup, folder / "tools" / rec.tool)
         atomic_write_bytes(man, json.dumps({"augmented": want}).encode())
     return UMDDataset(folder, frames="all")
 
