@@ -59,7 +59,7 @@ bench: venv
 # category_split training tools of the synthetic demo data with 9 views per tool and the 47 shipped real frames
 # (4 augmented copies each), the two datasets weighing the same in total
 default-model: data_synth/demo-v9/manifest.json
-	$(SHMP) train --data data_synth/demo-v9 --data shmp/data/real_sample --data-weight balanced --augment 4 \
+	$(SHMP) train --data data_synth/demo-v9 --calibration-data shmp/data/real_sample --augment 4 \
 	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/models/default.npz
 
 clean:

@@ -156,6 +156,10 @@ def test_shipped_default_model_loads():
     m = SHMP.load(default_model_path())
     assert m.model_meta_["model"] == "SHMP" and m.kinds_ == ("gray", "depth", "normal", "curvature")
     assert m.classifier_.n_features_in_ == len(m.columns_) and m.crf_weight_ >= 0
+    # README: the SVM on synthetic frames, its temperature refitted on the shipped real frames (make default-model)
+    data = m.model_meta_["data"]
+    assert data["recalibration"]["criterion"] == "fw" and data["recalibration"]["temperature"] == m.classifier_.temperature_
+    assert data["calibration_data"]["n_frames"] == 47 * 5
 
 
 def test_resolve_features():

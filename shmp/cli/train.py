@@ -180,7 +180,7 @@ def training_frames(args):
     weights = None if args.data_weight is None else check_weights(args.data_weight, len(args.data), "--data-weight")
     datasets = [UMDDataset(d) for d in args.data]
     augment = check_augment(args.augment, datasets, "--augment")
-    if args.augment and not any(augment):
+    if args.augment and not any(augment) and not getattr(args, "calibration_data", None):
         print("shmp train: --augment: every --data is synthetic (its manifest.json names a generator); "
               "nothing augmented", file=sys.stderr)
     try:

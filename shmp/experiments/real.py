@@ -48,7 +48,7 @@ from shmp.data.labels import AFFORDANCES, N_CLASSES
 from shmp.errors import FrameError, ShmpError
 from shmp.experiments import thesis as _thesis
 
-__all__ = ["METHODS", "align_moments", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
+__all__ = ["METHODS", "MODES", "RECAL_MODES", "align_moments", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
 
 #: S-HMP's F^w, R^w and tau per affordance, Table 3.3 of the thesis.
 THESIS_TABLE_33 = {
@@ -63,7 +63,9 @@ THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in _thesis.TAB
 #: The real frames shipped with shmp.
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
-MODES = ("synthetic", "real", "both", "recal")
+MODES = ("synthetic", "real", "both", "recal", "recal-nll")
+#: The modes that train the synthetic SVM and refit its temperature on the real training frames, by criterion.
+RECAL_MODES = {"recal": "fw", "recal-nll": "nll"}
 #: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
 #: preset's own). Nine views instead of the demo data's three raised real F^w (measured in the README).
 DEFAULT_VIEWS = {"demo": 9}
@@ -184,12 +186,13 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     folds : int
         Groups of real tools (``>= 2``); the number of real tools gives
         leave-one-tool-out.
-    modes : sequence of {"synthetic", "real", "both", "recal"}
+    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll"}
         Training sets to compare. ``recal`` trains the ``synthetic`` SVM
         (the same one, when both are run) and refits its temperature on the
         fold's real training frames (copies included) for the highest F^w
-        of their maps (:meth:`~shmp.model.SHMP.recalibrate`); the scored
-        frames never take part.
+        of their maps (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll``
+        for their lowest negative log-likelihood; the scored frames never
+        take part.
     real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
         synthetic frame's; ``"balanced"`` (default, fixed before any real
@@ -297,7 +300,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
             real_tr = ([(rl, r) for r in real_rec if r.tool not in held]
                        + [(aug, r) for r in aug_rec if r.tool not in held]) if mode != "synthetic" else []
             calib_tr = []
-            if mode == "recal":  # the synthetic SVM; the real training frames only refit its temperature
+            if mode in RECAL_MODES:  # the synthetic SVM; the real training frames only refit its temperature
                 calib_tr, real_tr = real_tr, []
             rw = (len(syn_tr) / len(real_tr) if real_tr and syn_tr else 1.0) if real_weight == "balanced" \
                 else float(real_weight)
@@ -312,16 +315,18 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                     align = align_moments(train[:len(syn_tr)], train[len(syn_tr):])
                     train = train[:len(syn_tr)] + [align(f) for f in train[len(syn_tr):]]
                 # one SVM per fold: "All" is its calibrated output, "All + CRF" the CRF on top of it
-                model = synthetic_models.get(k) if mode in ("synthetic", "recal") and align is None else None
+                shared = mode == "synthetic" or mode in RECAL_MODES
+                model = synthetic_models.get(k) if shared and align is None else None
                 if model is None:
                     model = SHMP(**{**params, "features": "all", "crf": True, "random_state": seed,
                                     "n_jobs": n_jobs, "progress": False})
                     domain = [0] * len(syn_tr) + [1] * len(real_tr) if adapt_domains and syn_tr and real_tr else None
                     model.fit_features(train, encoder=encoder, frame_weight=weights, frame_domain=domain)
-                    if mode in ("synthetic", "recal"):
+                    if shared:
                         synthetic_models[k] = model
                 if calib_tr:
-                    model = copy.deepcopy(model).recalibrate([feats[id(d)][r.stem][0] for d, r in calib_tr])
+                    model = copy.deepcopy(model).recalibrate([feats[id(d)][r.stem][0] for d, r in calib_tr],
+                                                             criterion=RECAL_MODES[mode])
                     note.append(f"temperature {model.recalibration_['temperature_before']:.3g} -> "
                                 f"{model.classifier_.temperature_:.3g} on {len(calib_tr)} real frames")
                 for r in scored:
@@ -611,8 +616,8 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS))
     p.add_argument("--folds", type=int, default=6, help="groups of real tools (the number of tools: leave one out)")
     p.add_argument("--modes", default=",".join(MODES),
-                   help="training sets: synthetic, real, both, recal (the synthetic SVM, its temperature refitted "
-                        "on the real training frames)")
+                   help="training sets: synthetic, real, both, recal and recal-nll (the synthetic SVM, its temperature "
+                        "refitted on the real training frames for the highest F^w or the lowest NLL)")
     p.add_argument("--real-weight", default="balanced",
                    help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "
                         "the same in total; default)")
