@@ -163,7 +163,7 @@ def training_frames(args):
     DataError
         A ``--data`` folder with no labelled frame on the training side.
     """
-    from shmp.data import MultiDataset, UMDDataset
+    from shmp.data import UMDDataset
     from shmp.data.multi import check_augment, check_weights
     from shmp.model.file import MAX_SEGMENTS
 
@@ -183,36 +183,35 @@ def training_frames(args):
     if args.augment and not any(augment) and not getattr(args, "calibration_data", None):
         print("shmp train: --augment: every --data is synthetic (its manifest.json names a generator); "
               "nothing augmented", file=sys.stderr)
+    train = _training_side(args, args.data, datasets, weights).augmented(augment)
+    return train.balanced() if balanced else train
+
+
+def _training_side(args, paths, datasets, weights=None, option=""):
+    """The training side of ``--split`` in every dataset (``--max-frames-per-tool`` applied), none empty."""
+    from shmp.data import MultiDataset
+
     try:
-        train, _ = MultiDataset(datasets, weights, seed=int(args.seed)).split(args.split)
+        side, _ = MultiDataset(datasets, weights, seed=int(args.seed)).split(args.split)
     except ConfigError as e:
         raise ConfigError(f"--split: {e}") from None
     if args.max_frames_per_tool:
-        train = train.subsample(per_tool=int(args.max_frames_per_tool))
-    for path, ds in zip(args.data, train.datasets):
+        side = side.subsample(per_tool=int(args.max_frames_per_tool))
+    for path, ds in zip(paths, side.datasets):
         if len(ds) == 0:
-            raise DataError(path, f"no labelled frames on the training side of {args.split!r}")
-    train = train.augmented(augment)
-    return train.balanced() if balanced else train
+            raise DataError(path, f"no labelled frames on the training side of {args.split!r}{option}")
+    return side
 
 
 def _calibration_frames(args):
     """The ``--calibration-data`` frames: the split's training side of each folder (``--max-frames-per-tool``
     applies), with ``--augment`` copies."""
-    from shmp.data import MultiDataset, UMDDataset
+    from shmp.data import UMDDataset
     from shmp.data.multi import check_augment
 
     datasets = [UMDDataset(d) for d in args.calibration_data]
-    try:
-        calib, _ = MultiDataset(datasets, seed=int(args.seed)).split(args.split)
-    except ConfigError as e:
-        raise ConfigError(f"--split: {e}") from None
-    if args.max_frames_per_tool:
-        calib = calib.subsample(per_tool=int(args.max_frames_per_tool))
-    for path, ds in zip(args.calibration_data, calib.datasets):
-        if len(ds) == 0:
-            raise DataError(path, f"no labelled frames on the training side of {args.split!r} (--calibration-data)")
-    return calib.augmented(check_augment(args.augment, datasets, "--augment"))
+    side = _training_side(args, args.calibration_data, datasets, option=" (--calibration-data)")
+    return side.augmented(check_augment(args.augment, datasets, "--augment"))
 
 
 def check_training_frames(train, max_bad=None, progress: bool = False):
