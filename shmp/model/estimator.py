@@ -228,7 +228,12 @@ class SHMP(BaseEstimator):
         Superpixels seen, weighted after the background draw, and kept in
         the training matrix (``n_rows``, ``n_weighted``, ``n_train``), the
         budget's row limit (``max_rows``, None without ``memory``) and the
-        matrix's bytes (:func:`shmp.model.training.fit_classifier_and_crf`).
+        matrix's bytes (:func:`shmp.model.training.fit_classifier_and_crf`);
+        with ``frame_domain``, also the frames per domain (``domains``) and
+        the ``target_domain`` whose classifier the model keeps.
+    recalibration_ : dict
+        Set by :meth:`recalibrate` only: its criterion, frames and
+        temperatures (also in ``data_manifest_["recalibration"]``).
 
     Notes
     -----
