@@ -63,7 +63,7 @@ THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in _thesis.TAB
 #: The real frames shipped with shmp.
 REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
-MODES = ("synthetic", "real", "both", "recal", "recal-nll")
+MODES = ("synthetic", "real", "both", "recal-nll", "recal")  # the last one is pictured
 #: The modes that train the synthetic SVM and refit its temperature on the real training frames, by criterion.
 RECAL_MODES = {"recal": "fw", "recal-nll": "nll"}
 #: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
