@@ -328,11 +328,12 @@ def _run(args) -> int:
         extra = _manifest(args, bad)
         domain = None
         if getattr(args, "adapt_domains", False):
-            domain = train.frame_domain
-            if len(set(domain.tolist())) < 2:
+            from shmp.model.domains import check_frame_domain
+
+            domain = check_frame_domain(train.frame_domain, len(train))
+            if domain is None:
                 print("shmp train: --adapt-domains: the --data are all synthetic or all real; trained as one domain",
                       file=sys.stderr)
-                domain = None
             else:
                 extra["adapt_domains"] = {"synthetic_frames": int((domain == 0).sum()),
                                           "real_frames": int((domain == 1).sum())}

@@ -210,8 +210,11 @@ class MultiDataset:
     @property
     def frame_weight(self) -> np.ndarray:
         """Each frame's weight (its dataset's), float64 of shape ``(len(self),)``."""
-        w = np.asarray(self.weights, dtype=np.float64)
-        return w[np.array([d for d, _, _ in self._index], dtype=np.int64)] if self._index else np.zeros(0)
+        return self._per_frame(np.asarray(self.weights, dtype=np.float64))
+
+    def _per_frame(self, values: np.ndarray) -> np.ndarray:
+        """``values`` (one per dataset) for every frame, in order."""
+        return values[np.array([d for d, _, _ in self._index], dtype=np.int64)] if self._index else values[:0]
 
     @property
     def frame_domain(self) -> np.ndarray:
@@ -222,8 +225,7 @@ class MultiDataset:
         (``shmp train --adapt-domains``); augmented copies are of their
         dataset's domain.
         """
-        d = np.array([0 if ds.synthetic else 1 for ds in self.datasets], dtype=np.int64)
-        return d[np.array([i for i, _, _ in self._index], dtype=np.int64)] if self._index else np.zeros(0, np.int64)
+        return self._per_frame(np.array([0 if ds.synthetic else 1 for ds in self.datasets], dtype=np.int64))
 
     @property
     def groups(self) -> np.ndarray:

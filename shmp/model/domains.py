@@ -112,10 +112,11 @@ class AugmentedFrames(Sequence):
         return len(self.features)
 
     def __getitem__(self, i):
+        from shmp.model.training import _frame_columns  # training imports this module
+
         f = self.features[i]
-        X = np.asarray(f.X)
-        X = np.take(X if X.dtype in (np.float32, np.float64) else X.astype(np.float32), self.columns, axis=1)
-        return dataclasses.replace(f, X=augment_features(X, int(self.frame_domain[i]), self.n_domains))
+        return dataclasses.replace(f, X=augment_features(_frame_columns(f, self.columns), int(self.frame_domain[i]),
+                                                         self.n_domains))
 
 
 def collapse_classifier(clf, n_features: int, domain: int):

@@ -473,7 +473,7 @@ class SHMP(BaseEstimator):
             whole frames: thesis section 3.6.3's measure); ties go to the
             higher temperature. ``"nll"``: the temperature minimising the
             negative log-likelihood of the superpixels' labels (weighted by
-            purity and the class weights, as in training).
+            ``sample_weight`` and the class weights, as in training).
         temperatures : sequence of float, optional
             Candidates of ``"fw"`` (default 16 values from 0.05 to 4,
             log-spaced, and the current one).
@@ -505,15 +505,9 @@ class SHMP(BaseEstimator):
                 raise DataError(None, f"frame {f.name or '?'} has no ground-truth labels")
             dec.append(clf.decision_function(np.asarray(f.X)[:, self.columns_]))
         info = {"criterion": criterion, "n_frames": len(feats), "temperature_before": before}
-        if criterion == "nll":
-            from shmp.classify import segment_targets
-
-            ys, ws = [], []
-            for i in range(len(feats)):
-                y, purity, _ = segment_targets(feats[i].labels, feats[i].segments, len(dec[i]))
-                ys.append(y)
-                ws.append(training._inactive_zero(feats[i], purity))
-            clf.calibrate(np.concatenate(dec), np.concatenate(ys), np.concatenate(ws))
+        if criterion == "nll":  # the superpixels' targets and weights of training (sample_weight, ROI)
+            scan = training.scan_frames(feats, self.sample_weight)
+            clf.calibrate(np.concatenate(dec), scan.y, scan.sample_weight)
         else:
             grid = np.geomspace(0.05, 4.0, 16) if temperatures is None else np.asarray(temperatures, dtype=float)
             if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
