@@ -55,12 +55,12 @@ bench: venv
 	$(PY) -m pip install -q spams-bin || echo "spams-bin not installable here: benchmarks run without it"
 	$(PY) bench/run_all.py
 
-# the model shipped in shmp/models/ (same data and seed, same bytes): All + CRF, demo preset, trained on the
+# the model shipped in shmp/resources/models/ (same data and seed, same bytes): All + CRF, demo preset, trained on the
 # category_split training tools of the synthetic demo data with 9 views per tool; the SVM's temperature refitted
 # on the 47 shipped real frames (4 augmented copies each) for the highest F^w of their maps
 default-model: data_synth/demo-v9/manifest.json
-	$(SHMP) train --data data_synth/demo-v9 --calibration-data shmp/data/real_sample --augment 4 \
-	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/models/default.npz
+	$(SHMP) train --data data_synth/demo-v9 --calibration-data shmp/resources/real_sample --augment 4 \
+	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/resources/models/default.npz
 
 clean:
 	rm -rf demo experiments/runs .cache

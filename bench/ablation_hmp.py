@@ -27,8 +27,8 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="where the model files go (default: a temporary folder)")
     args = ap.parse_args(argv)
 
-    from shmp.data import UMDDataset
-    from shmp.data.synthetic import generate
+    from shmp.io import UMDDataset
+    from shmp.synthetic import generate
     from shmp.experiments.config import get_size_preset
     from shmp.experiments.evaluate import evaluate_model
     from shmp.model import SHMP

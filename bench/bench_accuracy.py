@@ -1,7 +1,7 @@
 """Accuracy of the thesis architecture under each of issue 16's speed-ups.
 
 The speed-ups must not cost accuracy. On synthetic 640x480 frames
-(``shmp.data.synthetic.sample_frame``; trained on tools of the training side
+(``shmp.synthetic.sample_frame``; trained on tools of the training side
 of ``category_split``, scored on tools of its test side, all 17 categories
 dealt round robin), one run scores:
 
@@ -16,7 +16,7 @@ dealt round robin), one run scores:
 
 Each row gives the average class accuracy over the 8 classes (the per-class
 pixel recall of the pooled confusion matrix, background included) and over
-the 7 affordances (:func:`shmp.metrics.class_accuracy_from_confusion`, the
+the 7 affordances (:func:`shmp.evaluation.metrics.class_accuracy_from_confusion`, the
 thesis's "average affordance accuracy"), the mean weighted F-measure F^w of
 the seven affordance probability maps (eq. 3.3, :class:`shmp.evaluation.Evaluation`)
 on the whole frame (protocol ``full``, as ``make real``) and under the
@@ -28,8 +28,8 @@ SVM of rows 1 and 3 alone (no CRF) on the same features, to tell the
 dictionaries' effect from that of the CRF weight each model chose.
 Two more sections compare whole frame and ROI on the same model:
 
-4. the 47 real frames of ``shmp/data/real_sample`` labelled by the shipped
-   default model (``shmp/models/default.npz``, demo architecture); that model
+4. the 47 real frames of ``shmp/resources/real_sample`` labelled by the shipped
+   default model (``shmp/resources/models/default.npz``, demo architecture); that model
    saw these frames in training, so the figures compare ROI with whole
    frame only;
 5. the synthetic clutter scenes ``scene_01`` .. ``scene_03`` (several views
@@ -77,9 +77,9 @@ def _log(msg):
 
 def _frames(side, n, seed, view0):
     """``n`` synthetic 640x480 frames of the tools of one split side, categories round robin."""
-    from shmp.data.frame import category_of
-    from shmp.data.splits import load_split
-    from shmp.data.synthetic import sample_frame
+    from shmp.io.frame import category_of
+    from shmp.io.splits import load_split
+    from shmp.synthetic import sample_frame
 
     split = load_split("category_split")
     tools = getattr(split, side)
@@ -125,7 +125,7 @@ class _Scores:
             self.roi.append((roi[tool].mean(), coded[tool].mean(), same, coded.mean()))
 
     def row(self, name):
-        from shmp.metrics import class_accuracy_from_confusion
+        from shmp.evaluation.metrics import class_accuracy_from_confusion
 
         s = self.ev.summary()
         cm = self.ev.confusion_
@@ -205,7 +205,7 @@ def _fit_model(frames, enc, args):
 
 
 def _synthetic(args):
-    from shmp.features import resolve_features
+    from shmp.core.features import resolve_features
     from shmp.geometry import raw_feature_maps
     from shmp.hmp import get_preset
     from shmp.hmp.config import MINIBATCH_THESIS
@@ -269,7 +269,7 @@ def _synthetic(args):
 
 
 def _real(args):
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.experiments.real import REAL_SAMPLE
     from shmp.model import default_model_path, load_estimator
 
@@ -282,7 +282,7 @@ def _real(args):
     rows = [("default model, whole frame", model, None),
             ("default model, ROI (support-plane)", copy.copy(model).set_params(roi="support-plane"), None)]
     scores = _predict_rows(frames, rows, "real")
-    print(f"\nReal frames of shmp/data/real_sample ({len(frames)}, crops around the tool; f = 570.3 px, principal "
+    print(f"\nReal frames of shmp/resources/real_sample ({len(frames)}, crops around the tool; f = 570.3 px, principal "
           "point at the centre), shipped default model. "
           "That model was trained on these frames: the figures compare ROI with whole frame only, they do not "
           "measure accuracy on unseen data.\n")
@@ -293,7 +293,7 @@ def _real(args):
 
 
 def _clutter(args, model):
-    from shmp.data.synthetic import sample_frame
+    from shmp.synthetic import sample_frame
 
     frames = [sample_frame(f"scene_{s:02d}", seed=args.seed + 2, size=(640, 480), view=v)
               for s in (1, 2, 3) for v in range(args.clutter_views)]

@@ -3,7 +3,7 @@
 Times (min of runs) of depth clean-up, back-projection, normals (gated PCA
 and box covariance filtering), principal curvatures (fast Weingarten fit and
 the accurate quadric fit), the nearest-pixel fill and raw feature maps on
-one synthetic frame (``shmp.data.synthetic.sample_frame``; a real crop
+one synthetic frame (``shmp.synthetic.sample_frame``; a real crop
 resized to 640x480 when the generator is absent), with the numpy twins of
 the kernels as the peers measured in the same run (the curvature twin, a
 per-pixel Python loop, is timed on a 64x64 crop and scaled by area).
@@ -25,21 +25,21 @@ from shmp.geometry import _depth_kernels as dk
 from shmp.geometry import _normal_kernels as nk
 from shmp.geometry import _quadric_kernels as qk
 from shmp.geometry.normals import _box_moments
-from shmp.data.frame import Frame, Intrinsics
-from shmp.data.io import read_frame
+from shmp.io.frame import Frame, Intrinsics
+from shmp.io.umd import read_frame
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def frame640():
     try:
-        from shmp.data.synthetic import sample_frame
+        from shmp.synthetic import sample_frame
 
         return sample_frame("mug_03", seed=0)
     except ImportError:
         import cv2
 
-        fr = read_frame(sorted((REPO / "shmp/data/real_sample/tools/mug_03").glob("*_rgb.jpg"))[0])
+        fr = read_frame(sorted((REPO / "shmp/resources/real_sample/tools/mug_03").glob("*_rgb.jpg"))[0])
         return Frame(cv2.resize(fr.rgb, (640, 480)),
                      cv2.resize(fr.depth, (640, 480), interpolation=cv2.INTER_NEAREST), Intrinsics.primesense())
 

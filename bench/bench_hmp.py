@@ -5,7 +5,7 @@ Run: ``python bench/bench_hmp.py``.
 The encoder's dictionaries are random unit atoms of the architecture's sizes (made
 through ``HMPEncoder.from_state``): encoding cost depends on the shapes, not
 on what the atoms learned. The raw maps come from a real 640x480 RGB capture
-(``shmp/data/samples_rgb``) with a synthetic depth (a tilted plane with a
+(``shmp/resources/samples_rgb``) with a synthetic depth (a tilted plane with a
 bump), through :func:`shmp.geometry.raw_feature_maps`; superpixels are a
 regular grid of about 300 cells (the thesis's average). Peak memory is the
 tracemalloc peak of Python/numpy allocations during ``encode`` (the kernels'
@@ -33,12 +33,12 @@ EVERY = ("rgb", "gray", "depth", "normal", "curvature")
 
 
 def _maps():
-    rgb = cv2.imread(sorted(glob.glob(str(ROOT / "shmp/data/samples_rgb/*.jpg")))[0])[:, :, ::-1].copy()
+    rgb = cv2.imread(sorted(glob.glob(str(ROOT / "shmp/resources/samples_rgb/*.jpg")))[0])[:, :, ::-1].copy()
     H, W = rgb.shape[:2]
     y, x = np.mgrid[:H, :W].astype(np.float32)
     depth = 0.8 + 0.0004 * y - 0.05 * np.exp(-((x - 320) ** 2 + (y - 240) ** 2) / 5000.0)
     try:
-        from shmp.data import Frame, Intrinsics
+        from shmp.io import Frame, Intrinsics
         from shmp.geometry import raw_feature_maps
 
         frame = Frame(rgb=rgb, depth=depth.astype(np.float32), intrinsics=Intrinsics.primesense(W, H))

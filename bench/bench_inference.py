@@ -1,7 +1,7 @@
 """Per-frame time of the whole S-HMP inference at 640x480, stage by stage.
 
 Goal: 1 s per frame on 2 cores. Trains a small model on synthetic 640x480
-frames (``shmp.data.synthetic.sample_frame``), then times on held-out frames:
+frames (``shmp.synthetic.sample_frame``), then times on held-out frames:
 geometry (clean depth, 3D points, normals, Lab), RGB-D SLIC + region graph,
 raw feature maps, HMP encoding + pooling, SVM, CRF. Peers measured in the
 same run: scikit-image's ``slic`` (colour only) for the superpixel stage and
@@ -82,8 +82,8 @@ def _run(args):
 
     from shmp.classify import unaries_from_proba
     from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
-    from shmp.data.synthetic import sample_frame
-    from shmp.features import resolve_features
+    from shmp.synthetic import sample_frame
+    from shmp.core.features import resolve_features
     from shmp.geometry import (
         backproject,
         clean_depth,
@@ -203,7 +203,7 @@ def _run(args):
 
 def _learn(args):
     """``--learn``: dictionary learning at the preset's sizes, as configured and with classic K-SVD."""
-    from shmp.data.synthetic import sample_frame
+    from shmp.synthetic import sample_frame
     from shmp.geometry import (
         backproject,
         clean_depth,

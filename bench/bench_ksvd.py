@@ -3,7 +3,7 @@
 Run: ``python bench/bench_ksvd.py``. ``SHMP_BENCH_QUICK=1`` uses 100,000
 patches instead of 1,000,000 (``SHMP_BENCH_PATCHES=N`` sets any number).
 
-Patches come from the 13 real RGB captures in ``shmp/data/samples_rgb``
+Patches come from the 13 real RGB captures in ``shmp/resources/samples_rgb``
 (grey, 5x5, 3 channels = rgb, mean of each channel removed: 75 features, the
 layer-1 shape of a multi-channel map). Every dictionary is scored by the same
 coder, Batch-OMP with T = 4, on 50,000 held-out patches: relative residual
@@ -47,7 +47,7 @@ SUBSAMPLE, N_ITER_SUB = 25_000, 40
 
 def _patches(n, rng):
     imgs = [cv2.imread(f)[:, :, ::-1].astype(np.float32) / 255.0
-            for f in sorted(glob.glob(str(ROOT / "shmp/data/samples_rgb/*.jpg")))]
+            for f in sorted(glob.glob(str(ROOT / "shmp/resources/samples_rgb/*.jpg")))]
     out = np.empty((n, 75), np.float32)
     per = -(-n // len(imgs))
     k = 0

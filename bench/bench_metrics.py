@@ -1,4 +1,4 @@
-"""Benchmark of shmp.metrics and the evaluation protocols (shmp.evaluation).
+"""Benchmark of shmp.evaluation.metrics and the evaluation protocols (shmp.evaluation).
 
 Peers measured in the same run:
 - F^w: ``py_sod_metrics.WeightedFmeasure`` (same algorithm, 2-D 7x7 convolution);
@@ -22,9 +22,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shmp.data.labels import N_AFFORDANCES, N_CLASSES  # noqa: E402
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES  # noqa: E402
 from shmp.evaluation import Evaluation  # noqa: E402
-from shmp.metrics import class_accuracy, confusion_matrix, kendall_tau, weighted_fmeasure  # noqa: E402
+from shmp.evaluation.metrics import class_accuracy, confusion_matrix, kendall_tau, weighted_fmeasure  # noqa: E402
 
 
 def _best(fn, repeat=5, number=1):

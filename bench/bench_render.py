@@ -21,12 +21,12 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.ab
 def main(argv=None) -> int:
     import numpy as np
 
-    from shmp.data import Intrinsics, write_frame
-    from shmp.data.synthetic import (RANDOMIZATION_LEVELS, Preset, build_tool, frame_sensor, generate,
+    from shmp.io import Intrinsics, write_frame
+    from shmp.synthetic import (RANDOMIZATION_LEVELS, Preset, build_tool, frame_sensor, generate,
                                      render_tool_frame, tool_names)
-    from shmp.data.synthetic import _kernels as K  # the numba rasteriser and its numpy twin
-    from shmp.data.synthetic.render import scene_triangles
-    from shmp.data.synthetic.scenes import turntable_scene
+    from shmp.synthetic import _kernels as K  # the numba rasteriser and its numpy twin
+    from shmp.synthetic.render import scene_triangles
+    from shmp.synthetic.scenes import turntable_scene
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)

@@ -102,12 +102,12 @@ def _dataset(root: Path, preset: str, n_frames: int) -> Path:
     """A synthetic dataset of at least ``n_frames`` tool frames at the preset's size (generated once)."""
     from dataclasses import replace
 
-    from shmp.data.synthetic.generator import PRESETS, generate
+    from shmp.synthetic.generator import PRESETS, generate
 
     if (root / "manifest.json").is_file():
         return root
     base = PRESETS[preset]
-    from shmp.data.synthetic.catalog import tool_names  # the 105 UMD tool names
+    from shmp.synthetic.catalog import tool_names  # the 105 UMD tool names
 
     tools = list(tool_names())
     views = max(1, math.ceil(n_frames / len(tools)))
@@ -118,7 +118,7 @@ def _dataset(root: Path, preset: str, n_frames: int) -> Path:
 
 
 def _setup(data: Path, preset: str, n_frames: int, enc_dir: Path, roi=None):
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
@@ -139,7 +139,7 @@ def _cache_bytes(store: Path) -> int:
 
 def run_mode(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, cache=None, jobs: int = 1) -> dict:
     """One mode in this process: ``{"fps", "rss_mb", "worker_rss_mb", "bytes_per_frame", "startup_s"}``."""
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
 
@@ -197,7 +197,7 @@ def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, 
     import contextlib
     import tracemalloc
 
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
     from shmp.evaluation import Evaluation
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore

@@ -9,8 +9,8 @@
    label-edge pixels within 2 px of a segment boundary, higher is better),
    under-segmentation error (Neubert & Protzel: leak of segments across true
    parts, lower is better) and the segment count over the requested one,
-   on the 47 labelled real frames of ``shmp/data/real_sample`` (read by
-   :class:`shmp.data.UMDDataset`, ``n_segments`` scaled by area as the model
+   on the 47 labelled real frames of ``shmp/resources/real_sample`` (read by
+   :class:`shmp.io.UMDDataset`, ``n_segments`` scaled by area as the model
    does, :func:`shmp.superpixels.segments_for_shape`) and, when the
    generator is installed, synthetic frames. Methods:
 
@@ -56,9 +56,9 @@ from scipy import ndimage
 from skimage.segmentation import slic
 
 from shmp import geometry as g
-from shmp.color import rgb_to_lab
-from shmp.data import UMDDataset
-from shmp.data.synthetic.analytic import plane_and_sphere
+from shmp.geometry.color import rgb_to_lab
+from shmp.io import UMDDataset
+from shmp.synthetic.analytic import plane_and_sphere
 from shmp.superpixels import rgbd_slic, segments_for_shape
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,7 +70,7 @@ NOISE = (0, 2, 4, 8)
 
 def synthetic_frames(n):
     try:
-        from shmp.data.synthetic import sample_frame
+        from shmp.synthetic import sample_frame
     except ImportError:
         return []
     return [sample_frame(t, seed=0, view=3 * i) for i, t in enumerate(SYNTH_TOOLS[:n])]
@@ -266,7 +266,7 @@ def main(argv=None):
     quality(real, "real UMD samples (square crops, label edges)")
     synth = synthetic_frames(a.frames)
     if synth:
-        quality(synth, "synthetic frames (shmp.data.synthetic.sample_frame, seed 0)")
+        quality(synth, "synthetic frames (shmp.synthetic.sample_frame, seed 0)")
     if synth:
         timing(synth[0], a.repeats, f"synthetic {SYNTH_TOOLS[0]}")
     else:

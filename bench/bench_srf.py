@@ -3,7 +3,7 @@
 Goal: <= 0.3 s per 640x480 frame on 2 cores (the thesis: 0.1 s on 16
 cores, feature extraction included). Trains :class:`shmp.srf.SRFDetector`
 (K = 8 trees, depth <= 64, N = 16) on synthetic 640x480 frames
-(``shmp.data.synthetic.sample_frame``), reports the training time and its
+(``shmp.synthetic.sample_frame``), reports the training time and its
 peak memory (numpy allocations by ``tracemalloc``, and the process's peak
 RSS), then times ``predict_proba`` on held-out frames stage by stage: the
 shared raw feature maps (:func:`shmp.geometry.raw_feature_maps`), the SRF's
@@ -67,7 +67,7 @@ def main(argv=None):
     ap.add_argument("--no-peer", action="store_true", help="skip the per_affordance forest")
     args = ap.parse_args(argv)
 
-    from shmp.data.synthetic import sample_frame
+    from shmp.synthetic import sample_frame
     from shmp.srf import SRFDetector
 
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]

@@ -22,7 +22,7 @@ def real_sample_dir() -> Path:
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """Root of the ``tiny`` synthetic preset (seed 0), shared by all tests."""
-    from shmp.data.synthetic import generate
+    from shmp.synthetic import generate
 
     out = tmp_path_factory.mktemp("tiny") / "tiny"
     generate("tiny", out, seed=0, progress=False)

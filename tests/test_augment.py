@@ -1,4 +1,4 @@
-"""Augmentation of frames (shmp.data.augment): labels, ranks, depth and intrinsics stay consistent."""
+"""Augmentation of frames (shmp.io.augment): labels, ranks, depth and intrinsics stay consistent."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from shmp.data import Augmentation, Frame, FrameId, Intrinsics
-from shmp.data.augment import (
+from shmp.io import Augmentation, Frame, FrameId, Intrinsics
+from shmp.io.augment import (
     augment_frame,
     color_jitter,
     flip,
@@ -17,7 +17,7 @@ from shmp.data.augment import (
     rotate90,
     scale,
 )
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 from shmp.geometry import backproject
 
 #: label -> (column, row, radius) of its disc, around the principal point
@@ -200,7 +200,7 @@ def test_random_augment_is_deterministic_and_keeps_the_tool():
 
 @pytest.mark.filterwarnings("ignore:.*frames are not 640x480:UserWarning")
 def test_real_crop_augments_consistently(real_sample_dir):
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(real_sample_dir)
     f = ds[0]

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from shmp.data import Intrinsics
-from shmp.data.discover import discover_inputs
+from shmp.io import Intrinsics
+from shmp.io.discover import discover_inputs
 from shmp.outputs import (LABEL_COLORS, OUTPUT_SUFFIXES, extract_parts, overlay_labels, write_label_png, write_ply,
                           write_proba_npz)
 
@@ -132,7 +132,7 @@ def test_discover_inputs_naming(tmp_path):
 # end to end on the tiny synthetic preset
 # ---------------------------------------------------------------------------
 def test_train_cli_writes_a_loadable_model(model_file, tiny_dataset):
-    from shmp.data.splits import load_split
+    from shmp.io.splits import load_split
     from shmp.model import SHMP
 
     m = SHMP.load(model_file)
@@ -154,7 +154,7 @@ def _real_copy(tiny_dataset, dst, tools=("mug_03", "knife_02", "mug_01")):
 
 def test_train_cli_on_two_datasets_with_weights_and_augmentation(tiny_dataset, tmp_path):
     from shmp.cli import main
-    from shmp.data.splits import load_split
+    from shmp.io.splits import load_split
     from shmp.model import SHMP
 
     real = _real_copy(tiny_dataset, tmp_path / "real")
@@ -217,7 +217,7 @@ def _broken_folder(tiny_dataset, dst):
 
 def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, capsys):
     from shmp.cli import main
-    from shmp.data.discover import output_name
+    from shmp.io.discover import output_name
 
     good = _broken_folder(tiny_dataset, tmp_path / "in")
     names = {stem: output_name(tmp_path / "in" / f"{stem}_rgb.jpg") for stem in good}
@@ -286,8 +286,8 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     model (the tiny test model labels everything background)."""
     from shmp.cli import main
     from shmp.model.estimator import with_roi
-    from shmp.errors import ConfigError
-    from shmp.data import read_frame
+    from shmp.core.errors import ConfigError
+    from shmp.io import read_frame
     from shmp.geometry import backproject, clean_depth, support_plane_roi
     from shmp.model import default_model_path, load_estimator
 

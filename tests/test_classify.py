@@ -9,7 +9,7 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
 from shmp.classify import P_MIN, SuperpixelClassifier, segment_targets, unaries_from_proba
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 
 def test_segment_targets_matches_loop():

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shmp.errors import ConfigError, DataError, FrameError, ModelFileError, ShmpError
+from shmp.core.errors import ConfigError, DataError, FrameError, ModelFileError, ShmpError
 
 TINY_KINDS = ("gray", "depth")
 
@@ -39,14 +39,14 @@ def test_errors_round_trip_through_pickle(err):
 
 
 def test_import_shmp_does_not_import_dask():
-    code = ("import sys, shmp, shmp._runtime, shmp._parallel, shmp.experiments.bank, shmp.cli.options; "
+    code = ("import sys, shmp, shmp.core.runtime, shmp.core.parallel, shmp.experiments.bank, shmp.cli.options; "
             "assert not {'dask', 'distributed'} & set(sys.modules), sorted(m for m in sys.modules if 'dask' in m)")
     r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
 
 
 def test_worker_env_fills_only_missing_variables(monkeypatch):
-    from shmp import _runtime
+    from shmp.core import runtime as _runtime
 
     monkeypatch.delenv("SHMP_TEST_UNSET", raising=False)
     monkeypatch.setenv("SHMP_TEST_SET", "mine")
@@ -55,7 +55,7 @@ def test_worker_env_fills_only_missing_variables(monkeypatch):
 
 
 def test_no_scheduler_is_no_cluster():
-    from shmp._runtime import cluster_client, use_scheduler
+    from shmp.core.runtime import cluster_client, use_scheduler
 
     for s in (None, "", "  "):
         with use_scheduler(s) as c:
@@ -82,7 +82,7 @@ def client():
 @pytest.fixture(scope="module")
 def tiny_bank_setup(tiny_dataset, tmp_path_factory):
     """The tiny dataset, preset parameters, a few frames, their encoder and the local (reference) store."""
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
@@ -111,7 +111,7 @@ def _same_features(a, b) -> None:
 
 
 def test_cluster_is_used_and_scheduler_address_works(client):
-    from shmp._runtime import cluster_client, cluster_slots, use_scheduler
+    from shmp.core.runtime import cluster_client, cluster_slots, use_scheduler
 
     with use_scheduler(client.scheduler.address) as c:
         assert cluster_client() is c and c is not client
@@ -123,14 +123,14 @@ def test_cluster_is_used_and_scheduler_address_works(client):
 
 
 def test_unreachable_scheduler_is_a_config_error():
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
 
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"), use_scheduler("tcp://127.0.0.1:9", timeout=2):
         pass
 
 
 def test_feature_bank_on_cluster_same_as_local_written_by_workers(client, tiny_bank_setup, tmp_path):
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
 
@@ -147,8 +147,8 @@ def test_feature_bank_on_cluster_same_as_local_written_by_workers(client, tiny_b
 def test_fit_on_rows_on_cluster_same_fits_ran_on_workers(client):
     from sklearn.svm import LinearSVC
 
-    from shmp._parallel import fit_on_rows
-    from shmp._runtime import use_scheduler
+    from shmp.core.parallel import fit_on_rows
+    from shmp.core.runtime import use_scheduler
 
     rng = np.random.default_rng(0)
     X = rng.normal(size=(300, 12))
@@ -166,14 +166,14 @@ def test_fit_on_rows_on_cluster_same_fits_ran_on_workers(client):
 
 
 def test_worker_error_reaches_caller_as_named_error(client, tiny_bank_setup):
-    from shmp._parallel import WorkerPool
-    from shmp._runtime import use_scheduler
-    from shmp.data import UMDDataset
+    from shmp.core.parallel import WorkerPool
+    from shmp.core.runtime import use_scheduler
+    from shmp.io import UMDDataset
     from shmp.model.frame_features import extract_frames
 
     enc = tiny_bank_setup[3]
     with use_scheduler(client):
-        with pytest.raises(DataError, match="expected a shmp.data.Frame"):
+        with pytest.raises(DataError, match="expected a shmp.io.Frame"):
             extract_frames([object(), object(), object()], enc)
         # a pool's failed task is reported with the error's message, the others run
         with WorkerPool(UMDDataset, 1) as pool:
@@ -183,7 +183,7 @@ def test_worker_error_reaches_caller_as_named_error(client, tiny_bank_setup):
 
 
 def test_killed_worker_tasks_redone_cache_intact(client, tiny_bank_setup, tmp_path):
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
 
@@ -269,7 +269,7 @@ def test_predict_cli_same_labels_on_cluster(client, model_file, tiny_dataset, tm
 
 
 def test_experiments_main_has_scheduler_option(monkeypatch):
-    from shmp._runtime import SCHEDULER_ENV
+    from shmp.core.runtime import SCHEDULER_ENV
 
     monkeypatch.setenv(SCHEDULER_ENV, "tcp://example:8786")
     r = subprocess.run([sys.executable, "-m", "shmp.experiments", "--help"], check=False, capture_output=True,

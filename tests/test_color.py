@@ -1,4 +1,4 @@
-"""Tests of shmp.color: RGB -> gray / CIELAB against skimage, and the one Lab kernel everywhere."""
+"""Tests of shmp.geometry.color: RGB -> gray / CIELAB against skimage, and the one Lab kernel everywhere."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import skimage.color
 
-from shmp import _color_kernels as colk
-from shmp import color
-from shmp.errors import FrameError
+from shmp.geometry import _color_kernels as colk
+from shmp.geometry import color
+from shmp.core.errors import FrameError
 from shmp.superpixels import slic_features
 
 

@@ -17,7 +17,7 @@ from shmp.crf import (
     segment_distance,
     select_crf_weight,
 )
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 
 def _random_problem(rng, n, L, p_edge=0.5):
@@ -169,7 +169,7 @@ def test_select_crf_weight_prefers_smoothing_on_noisy_unaries():
 
 
 def test_bad_problems_are_config_errors():
-    from shmp.errors import ConfigError
+    from shmp.core.errors import ConfigError
 
     U = np.zeros((3, 2))
     E = np.array([[0, 1], [1, 2]])

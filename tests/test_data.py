@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import scipy.io
 
-from shmp.data import Frame, FrameId, Intrinsics, UMDDataset, category_of, read_frame, write_frame
-from shmp.data.frame import split_stem
-from shmp.data.inspect import format_summary, summarize
-from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
-from shmp.data.splits import category_affordances, load_split, tool_names
-from shmp.errors import ConfigError, DataError, FrameError
+from shmp.io import Frame, FrameId, Intrinsics, UMDDataset, category_of, read_frame, write_frame
+from shmp.io.frame import split_stem
+from shmp.io.inspect import format_summary, summarize
+from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
+from shmp.io.splits import category_affordances, load_split, tool_names
+from shmp.core.errors import ConfigError, DataError, FrameError
 
 
 # --------------------------------------------------------------------------- helpers
@@ -74,14 +74,14 @@ def test_category_of_frame_ids_and_stems():
 
 
 def test_public_faces_and_old_paths():
-    import shmp.data
-    import shmp.data.dataset
-    import shmp.data.io
+    import shmp.io
+    import shmp.io.dataset
+    import shmp.io.umd
 
-    assert shmp.data.UMDDataset is shmp.data.dataset.UMDDataset  # the old path keeps working
-    assert shmp.data.category_of is shmp.data.io.category_of
-    for name in shmp.data.__all__:
-        assert hasattr(shmp.data, name), name
+    assert shmp.io.UMDDataset is shmp.io.dataset.UMDDataset  # the old path keeps working
+    assert shmp.io.category_of is shmp.io.umd.category_of
+    for name in shmp.io.__all__:
+        assert hasattr(shmp.io, name), name
 
 
 # --------------------------------------------------------------------------- frame validation
@@ -321,7 +321,7 @@ def test_label_rule_manifest_and_prefix(tmp_path):
 
 
 def test_listing_30000_frames_reads_no_image(tmp_path, monkeypatch):
-    import shmp.data.io as io
+    import shmp.io.umd as io
 
     root = tmp_path / "big"
     n = 0
@@ -339,7 +339,7 @@ def test_listing_30000_frames_reads_no_image(tmp_path, monkeypatch):
         raise AssertionError("an image was read while listing")
 
     monkeypatch.setattr(io, "read_frame", forbidden)
-    monkeypatch.setattr("shmp.data.dataset.read_frame", forbidden)
+    monkeypatch.setattr("shmp.io.dataset.read_frame", forbidden)
     ds = UMDDataset(root, frames="all")
     assert len(ds) == n
     tr, te = ds.split("category_split")
@@ -400,7 +400,7 @@ def test_same_labels_same_bytes(tmp_path):
 # --------------------------------------------------------------------------- several datasets
 def _two_datasets(tmp_path):
     """A 'synthetic' dataset (manifest names a generator) and a 'real' one sharing tool names."""
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
 
     cs = load_split("category_split")
     assert {"mug_03", "knife_02", "hammer_02"} <= set(cs.train) and "mug_01" in cs.test
@@ -443,7 +443,7 @@ def test_multi_dataset_splits_every_dataset_by_tool_name(tmp_path):
 
 
 def test_multi_dataset_augments_real_frames_in_their_tool_group(tmp_path):
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
     from shmp.model.training import grouped_folds
 
     data, roots = _two_datasets(tmp_path)
@@ -483,7 +483,7 @@ def test_balanced_weights_give_every_dataset_the_first_ones_total(tmp_path):
 
 
 def test_multi_dataset_describes_datasets_and_weights(tmp_path):
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
     from shmp.model.training import data_manifest
 
     data, roots = _two_datasets(tmp_path)
@@ -503,8 +503,8 @@ def test_multi_dataset_describes_datasets_and_weights(tmp_path):
 
 
 def test_multi_dataset_bad_input(tmp_path):
-    from shmp.data import MultiDataset
-    from shmp.data.multi import check_augment, check_weights
+    from shmp.io import MultiDataset
+    from shmp.io.multi import check_augment, check_weights
 
     data, roots = _two_datasets(tmp_path)
     for bad in ([-1.0, 1.0], [0.0, 1.0], [float("nan"), 1.0], ["x", 1.0]):

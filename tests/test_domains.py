@@ -1,11 +1,11 @@
-"""Two-domain training by feature augmentation (shmp.model.domains)."""
+"""Two-domain training by feature augmentation (shmp.classify.domains)."""
 
 import numpy as np
 import pytest
 
 from shmp.classify import SuperpixelClassifier
-from shmp.errors import ConfigError
-from shmp.model.domains import AugmentedFrames, augment_features, check_frame_domain, collapse_classifier
+from shmp.core.errors import ConfigError
+from shmp.classify.domains import AugmentedFrames, augment_features, check_frame_domain, collapse_classifier
 
 
 def test_augment_features_places_the_copy_in_the_domain_block():
@@ -58,7 +58,7 @@ def test_collapsed_classifier_gives_the_augmented_decision_values(n_classes, n_d
 
 @pytest.fixture(scope="module")
 def tiny_split(tiny_dataset):
-    from shmp.data.dataset import UMDDataset
+    from shmp.io.dataset import UMDDataset
 
     ds = UMDDataset(tiny_dataset, include_clutter=False)
     return ds.select(ds.tools[:8]).subsample(per_tool=1), None
@@ -134,7 +134,7 @@ def test_train_cli_adapt_domains_records_the_domains(tiny_dataset, tmp_path, cap
     import shutil
 
     from shmp.cli import main
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
     from shmp.model import SHMP
 
     real = tmp_path / "real"                                    # some tiny tools as a 'real' dataset (no manifest)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shmp.data import UMDDataset
-from shmp.errors import ConfigError
+from shmp.io import UMDDataset
+from shmp.core.errors import ConfigError
 from shmp.experiments.cache import ArrayStore, config_key, frame_key
 from shmp.experiments.config import (
     SIZE_PRESETS,
@@ -258,7 +258,7 @@ def test_config_typos_are_refused_naming_the_file_and_option(tmp_path, options, 
 def test_shipped_configs_load():
     from shmp.experiments.config import TABLE_KINDS
     from shmp.experiments.thesis import TABLE_3_5
-    from shmp.features import resolve_features
+    from shmp.core.features import resolve_features
 
     cfgs = {}
     for p in sorted((REPO / "experiments").glob("*.json")):
@@ -304,7 +304,7 @@ def test_crf_weight_is_chosen_on_the_background_excluded_accuracy():
     background's expense; the former criterion (background as a class) keeps w = 0."""
     from types import SimpleNamespace
 
-    from shmp.metrics import class_accuracy
+    from shmp.evaluation.metrics import class_accuracy
     from shmp.model.training import choose_crf_weight
 
     # one row of three segments: grasp (sure), grasp (mistaken for cut), background (unsure)
@@ -466,7 +466,7 @@ def test_srf_model_options_are_checked(tmp_path, model, option):
 
 def test_srf_models_code_no_hmp_kinds():
     """The HMP encoder of an experiment codes what its S-HMP models need; an SRF model adds nothing."""
-    from shmp.features import CHAPTER2_KINDS
+    from shmp.core.features import CHAPTER2_KINDS
 
     cfg = ExperimentConfig(name="x", settings={"k": ["category_split"]},
                            models=(ModelSpec("All", "all"), ModelSpec("SRF", "chapter3", method="srf")))

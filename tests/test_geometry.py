@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 import skimage.color
 
-from shmp import color, features
+from shmp.core import features
+from shmp.geometry import color
 from shmp import geometry as g
-from shmp.data.frame import Frame, Intrinsics
-from shmp.data.io import read_frame
-from shmp.errors import ConfigError, FrameError, ShmpError
+from shmp.io.frame import Frame, Intrinsics
+from shmp.io.umd import read_frame
+from shmp.core.errors import ConfigError, FrameError, ShmpError
 from shmp.geometry import _curvature_kernels as ck
 from shmp.geometry import _depth_kernels as dk
 from shmp.geometry import _normal_kernels as nk
@@ -387,7 +388,7 @@ def test_hog_depth_orientation_bins():
 
 
 def test_reexports_are_the_shared_homes():
-    """Feature kinds come from shmp.features and colour from shmp.color, not copies."""
+    """Feature kinds come from shmp.core.features and colour from shmp.geometry.color, not copies."""
     assert g.RAW_FEATURE_KINDS is features.RAW_FEATURE_KINDS
     assert g.RAW_FEATURE_CHANNELS is features.RAW_FEATURE_CHANNELS
     assert g.rgb_to_lab is color.rgb_to_lab and g.rgb_to_gray is color.rgb_to_gray

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from shmp.errors import ConfigError, ModelFileError
+from shmp.core.errors import ConfigError, ModelFileError
 from shmp.hmp import (
     ARCHITECTURES,
     PRESETS,

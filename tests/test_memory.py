@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 TINY_KINDS = ("gray", "depth", "normal", "curvature")
 
@@ -24,7 +24,7 @@ TINY_KINDS = ("gray", "depth", "normal", "curvature")
 @pytest.fixture(scope="module")
 def tiny_setup(tiny_dataset, tmp_path_factory):
     """Tiny frames of several tools, their encoder, the bank's lazy and eager features."""
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS

@@ -1,4 +1,4 @@
-"""Tests of shmp.metrics against analytic cases, plain re-implementations,
+"""Tests of shmp.evaluation.metrics against analytic cases, plain re-implementations,
 py_sod_metrics, scipy.stats.kendalltau and scikit-learn."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import pytest
 from scipy import stats
 from sklearn import metrics as skm
 
-from shmp.data.labels import N_AFFORDANCES, N_CLASSES
-from shmp.errors import ConfigError
-from shmp.metrics import (
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.errors import ConfigError
+from shmp.evaluation.metrics import (
     EPS,
     class_accuracy,
     class_accuracy_from_confusion,
@@ -297,7 +297,7 @@ def test_tau_all_items_against_scipy_with_ties():
     assert kendall_tau(scores, ranks, items="all") == pytest.approx(np.nanmean(ref), rel=1e-12)
 
 
-# The rank patterns of the real UMD frames (shmp/data/real_sample): one, two or
+# The rank patterns of the real UMD frames (shmp/resources/real_sample): one, two or
 # three ranked affordances per pixel, every other one 9 ("does not apply").
 _UMD_PATTERNS = np.array([
     [1, 9, 9, 9, 9, 9, 9], [9, 1, 9, 9, 9, 9, 9], [9, 9, 2, 1, 9, 9, 9], [2, 9, 9, 9, 9, 9, 1],

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from shmp.model.file import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
-from shmp.errors import ConfigError, ModelFileError
+from shmp.core.errors import ConfigError, ModelFileError
 
 
 def _arrays():
@@ -132,11 +132,11 @@ def test_save_refuses_object_arrays(tmp_path):
 # ---------------------------------------------------------------------------
 def test_public_names():
     import shmp
-    import shmp.features
+    import shmp.core.features
     from shmp.model import SHMP, FrameFeatures, default_model_path, extract_frame_features, resolve_features
 
     assert shmp.SHMP is SHMP and "SHMP" in dir(shmp)
-    assert resolve_features is shmp.features.resolve_features
+    assert resolve_features is shmp.core.features.resolve_features
     assert callable(extract_frame_features) and FrameFeatures.__module__ == "shmp.model.frame_features"
     assert default_model_path().name == "default.npz"
 
@@ -187,7 +187,7 @@ def test_get_set_params():
 
 @pytest.fixture(scope="module")
 def tiny_split(tiny_dataset):
-    from shmp.data.dataset import UMDDataset
+    from shmp.io.dataset import UMDDataset
 
     ds = UMDDataset(tiny_dataset, include_clutter=False)
     tools = ds.tools
@@ -214,7 +214,7 @@ def fitted(tiny_split):
 
 
 def _crop(frame, x0, y0, x1, y1):
-    from shmp.data import Frame
+    from shmp.io import Frame
 
     return Frame(frame.rgb[y0:y1, x0:x1].copy(), frame.depth[y0:y1, x0:x1].copy(), frame.intrinsics.cropped(x0, y0),
                  frame.labels[y0:y1, x0:x1].copy(), None, frame.id)
@@ -237,7 +237,7 @@ def _crop_agreement(model, ds, tools):
 
 def test_crop_is_labelled_like_the_same_region_of_the_full_frame(fitted, tiny_dataset):
     """A native crop with shifted intrinsics gets superpixels of the full frame's size, hence its labels."""
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset, include_clutter=False)
     tools = ds.tools[12:20]                       # never seen in training
@@ -320,7 +320,7 @@ def test_model_files_without_new_parameters_load_as_they_were_written(fitted, tm
 
 
 def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
-    from shmp.data.labels import N_CLASSES
+    from shmp.core.labels import N_CLASSES
 
     _, test = tiny_split
     frame = test[0]
@@ -347,7 +347,7 @@ def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):
 
 
 def test_learns_something_on_training_frames(fitted, tiny_split):
-    from shmp.metrics import class_accuracy
+    from shmp.evaluation.metrics import class_accuracy
 
     train, _ = tiny_split
     accs = [class_accuracy(fitted.predict(f), f.labels, include_background=True) for f in list(train)[:4]]
@@ -479,7 +479,7 @@ def test_training_set_and_grouped_folds():
 def test_calibration_and_crf_lower_the_held_out_nll(fitted, tiny_dataset):
     """Pixel NLL of the true label on tools never seen in training: T = 1 > calibrated T > CRF marginals."""
     from shmp.classify import segment_targets, softmax
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset, include_clutter=False)
     clf = fitted.classifier_
@@ -506,7 +506,7 @@ def test_feature_width_of_the_thesis_layout():
     """Section 2.7.1: "a 4600 dimensional feature" for All at the thesis
     architecture: the top layer of both paths of four kinds; every layer's
     codes (the wider option) add layer 1's 450."""
-    from shmp.features import RAW_FEATURE_CHANNELS, resolve_features
+    from shmp.core.features import RAW_FEATURE_CHANNELS, resolve_features
     from shmp.hmp import HMPEncoder, get_architecture
     from shmp.model.training import encoder_columns
 

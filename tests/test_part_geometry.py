@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shmp.data import Intrinsics
-from shmp.data.frame import Frame, FrameId
-from shmp.data.synthetic.calibration import (
+from shmp.io import Intrinsics
+from shmp.io.frame import Frame, FrameId
+from shmp.synthetic.qa.calibration import (
     board_plane,
     part_geometry,
     part_rows,

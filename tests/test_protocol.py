@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from sklearn import metrics as skm
 
-from shmp.data.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
-from shmp.errors import ConfigError
+from shmp.core.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
+from shmp.core.errors import ConfigError
 from shmp.evaluation import (
     AUTHORS,
     FULL,
@@ -20,7 +20,7 @@ from shmp.evaluation import (
     label_box,
     prepare,
 )
-from shmp.metrics import kendall_tau, rank_weighted_fmeasure, weighted_fmeasure
+from shmp.evaluation.metrics import kendall_tau, rank_weighted_fmeasure, weighted_fmeasure
 
 
 # ----------------------------------------------------------------- imresize
@@ -303,14 +303,14 @@ def test_evaluation_without_probabilities_scores_accuracy_only():
 
 @pytest.fixture
 def tiny_root(request):
-    synthetic = pytest.importorskip("shmp.data.synthetic")
+    synthetic = pytest.importorskip("shmp.synthetic")
     if not hasattr(synthetic, "generate"):
-        pytest.skip("shmp.data.synthetic.generate is not available yet")
+        pytest.skip("shmp.synthetic.generate is not available yet")
     return request.getfixturevalue("tiny_dataset")
 
 
 def test_evaluation_on_tiny_preset(tiny_root):
-    from shmp.data.dataset import UMDDataset
+    from shmp.io.dataset import UMDDataset
 
     tiny_dataset = tiny_root
     ds = UMDDataset(tiny_dataset)
@@ -337,14 +337,14 @@ def test_evaluation_on_tiny_preset(tiny_root):
 # (shmp.experiments.plots and .tables: tested here beside the Evaluation whose output they format)
 
 def test_label_colors_are_distinct_and_cover_all_labels():
-    from shmp.data.labels import LABEL_COLORS
+    from shmp.core.labels import LABEL_COLORS
 
     assert LABEL_COLORS.shape == (N_CLASSES, 3) and LABEL_COLORS.dtype == np.uint8
     assert len({tuple(c) for c in LABEL_COLORS}) == N_CLASSES
 
 
 def test_overlay_labels_blends_and_dims():
-    from shmp.data.labels import LABEL_COLORS
+    from shmp.core.labels import LABEL_COLORS
     from shmp.experiments.plots import overlay_labels
 
     rgb = np.full((4, 5, 3), 200, np.uint8)
@@ -414,7 +414,7 @@ def test_plots_write_pngs(tmp_path):
     from matplotlib.image import imread
 
     from shmp.experiments import plots as report
-    from shmp.metrics import confusion_matrix
+    from shmp.evaluation.metrics import confusion_matrix
 
     rng = np.random.default_rng(0)
     feats = ["rgb", "gray", "depth", "normal", "curvature"]

@@ -148,7 +148,7 @@ def test_real_benchmark_recal_refits_the_synthetic_svm_on_training_real_frames(t
 
 
 def test_real_benchmark_refuses_bad_options(tiny_dataset, few_real, tmp_path):
-    from shmp.errors import ShmpError
+    from shmp.core.errors import ShmpError
 
     with pytest.raises(ShmpError, match="mode"):
         real.run_real(tiny_dataset, few_real, tmp_path, preset="tiny", modes=("nope",))
@@ -189,7 +189,7 @@ def test_real_benchmark_scores_the_srf_on_the_same_folds(tiny_dataset, few_real,
         assert not trained & set(held) and trained & {t for f in folds for t in f}    # real tools but not held ones
         assert len(set(w.tolist())) == 2                                             # synthetic 1, real balanced
     # the SRF row is shmp.evaluation's score of the fold models' predictions
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
 
     rl = UMDDataset(few_real)
     ev = Evaluation("full")
@@ -210,7 +210,7 @@ def test_real_benchmark_scores_the_srf_on_the_same_folds(tiny_dataset, few_real,
 
 
 def test_real_benchmark_refuses_an_unknown_method(tiny_dataset, few_real, tmp_path):
-    from shmp.errors import ShmpError
+    from shmp.core.errors import ShmpError
 
     with pytest.raises(ShmpError, match="method"):
         real.run_real(tiny_dataset, few_real, tmp_path, preset="tiny", method="rf")

@@ -27,8 +27,8 @@ import pytest
 import scipy.io
 
 from shmp.cli import main
-from shmp.data.discover import discover_inputs, output_name
-from shmp.errors import FrameError, ModelFileError
+from shmp.io.discover import discover_inputs, output_name
+from shmp.core.errors import FrameError, ModelFileError
 from shmp.outputs import OUTPUT_SUFFIXES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -211,7 +211,7 @@ def test_input_corpus_one_batch(model_file, tiny_dataset, tmp_path, capsys):
 
 
 def test_pixel_limit_is_read_from_the_header(tmp_path, monkeypatch):
-    from shmp.data import io
+    from shmp.io import io
 
     p = tmp_path / "big_rgb.png"
     p.write_bytes(_png_header_only(30000, 30000))
@@ -395,7 +395,7 @@ def test_stale_part_files_are_removed(model_file, tiny_dataset, tmp_path, capsys
 
 
 def _full_disk(real_tempfile, tmp_path):
-    """A stand-in for the ``tempfile`` module of :mod:`shmp.data.io` whose files are on a full disk."""
+    """A stand-in for the ``tempfile`` module of :mod:`shmp.io.umd` whose files are on a full disk."""
     def mkstemp(prefix="", suffix="", dir=None):
         fd = os.open("/dev/full", os.O_WRONLY)  # every write: ENOSPC
         p = real_tempfile.mktemp(prefix="full-", suffix=suffix, dir=tmp_path)
@@ -408,8 +408,8 @@ def _full_disk(real_tempfile, tmp_path):
 def test_full_disk_keeps_the_failure_list(model_file, tiny_dataset, tmp_path, monkeypatch, capsys):
     import tempfile
 
-    from shmp.data import io
-    from shmp.errors import DataError
+    from shmp.io import io
+    from shmp.core.errors import DataError
 
     src = _plain_folder(tiny_dataset, tmp_path / "in", 2)
     out = tmp_path / "out"
@@ -540,7 +540,7 @@ def _die_on_3(x):
 
 
 def test_pool_worker_death_fails_only_its_task():
-    from shmp._parallel import WorkerPool
+    from shmp.core.parallel import WorkerPool
 
     with WorkerPool(_die_on_3, 2, threads=1) as pool:
         got = {i: (ok, v) for i, ok, v in pool.imap_unordered([(x,) for x in range(8)])}
@@ -555,12 +555,12 @@ def test_loky_style_worker_ends_with_its_parent(tmp_path):
     """A process started by a ``shmp`` command that imports shmp (as every loky worker does) watches it."""
     code = ("import os, subprocess, sys, time\n"
             "os.environ['SHMP_PARENT_PID'] = str(os.getpid())\n"
-            "c = subprocess.Popen([sys.executable, '-c', 'import shmp._runtime, time; time.sleep(120)'])\n"
+            "c = subprocess.Popen([sys.executable, '-c', 'import shmp.core.runtime, time; time.sleep(120)'])\n"
             "print(c.pid, flush=True)\n"
             "time.sleep(120)\n")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=ENV, cwd=str(REPO))
     child = int(parent.stdout.readline())
-    time.sleep(2.0)  # the child has imported shmp._runtime and watches
+    time.sleep(2.0)  # the child has imported shmp.core.runtime and watches
     assert _alive(child)
     parent.kill()
     parent.wait()
@@ -571,7 +571,7 @@ def test_loky_style_worker_ends_with_its_parent(tmp_path):
 def test_guardian_kills_descendants_that_never_ran_shmp(tmp_path):
     """An idle worker (it never imported shmp, so it watches nothing) still ends with the command."""
     code = ("import os, subprocess, sys, time\n"
-            "from shmp._runtime import start_guardian\n"
+            "from shmp.core.runtime import start_guardian\n"
             "os.environ['SHMP_PARENT_PID'] = str(os.getpid())\n"
             "g = start_guardian()\n"
             "c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
@@ -737,9 +737,9 @@ def test_discovery_names_are_stable(tmp_path):
 
 
 def test_errors_name_the_file(tmp_path):
-    from shmp.data import Intrinsics
-    from shmp.data.io import atomic_write_bytes
-    from shmp.errors import ConfigError, DataError
+    from shmp.io import Intrinsics
+    from shmp.io.umd import atomic_write_bytes
+    from shmp.core.errors import ConfigError, DataError
 
     with pytest.raises(ConfigError, match="implausible"):
         Intrinsics(1e-300, 1.0, 0.0, 0.0).check()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sklearn.linear_model import orthogonal_mp_gram
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 from shmp.sparse import (
     KSVD,
     Reservoir,

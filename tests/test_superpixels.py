@@ -8,11 +8,11 @@ from scipy import ndimage
 
 from shmp import geometry as g
 from shmp import superpixels as sp
-from shmp.color import rgb_to_lab
-from shmp.data.frame import Intrinsics
-from shmp.data.io import read_frame
-from shmp.data.synthetic import analytic
-from shmp.errors import ConfigError, FrameError
+from shmp.geometry.color import rgb_to_lab
+from shmp.io.frame import Intrinsics
+from shmp.io.umd import read_frame
+from shmp.synthetic import analytic
+from shmp.core.errors import ConfigError, FrameError
 from shmp.superpixels import _kernels as sk
 from shmp.superpixels import slic
 
@@ -66,7 +66,7 @@ def test_assign_kernel_matches_twin(real_sample_dir):
     n[40:60, 60:90] = np.nan  # and pixels without a normal drop the normal term
     feat = sp.slic_features(fr.rgb, p, n, 1.0, 0.05)
     ref = sk.features_np(rgb_to_lab(fr.rgb), p, n, np.float32(1.0), np.float32(20.0))
-    # the fused kernel's CIELAB is shmp.color's, to the bit
+    # the fused kernel's CIELAB is shmp.geometry.color's, to the bit
     np.testing.assert_array_equal(feat, ref)
     np.testing.assert_array_equal(sp.slic_features(fr.rgb, p, n, 1.0, 0.05, lab=rgb_to_lab(fr.rgb)), ref)
     vs, us, S, labels = slic._grid_centres(feat, 60, 0.125)
@@ -178,7 +178,7 @@ def step_scene(noise_rgb=0.0, seed=0):
 
 
 def plane_and_sphere(noise_rgb, seed=0, h=480, w=640):
-    """:func:`shmp.data.synthetic.analytic.plane_and_sphere` as (rgb, points, normals, sphere, intrinsics)."""
+    """:func:`shmp.synthetic.analytic.plane_and_sphere` as (rgb, points, normals, sphere, intrinsics)."""
     fr = analytic.plane_and_sphere(noise_rgb, seed, h, w)
     points = g.backproject(fr.depth, fr.intrinsics)
     return fr.rgb, points, g.surface_normals(points), fr.labels.astype(bool), fr.intrinsics

@@ -1,4 +1,4 @@
-"""Tests of the synthetic RGB-D tool dataset (shmp.data.synthetic)."""
+"""Tests of the synthetic RGB-D tool dataset (shmp.synthetic)."""
 
 from __future__ import annotations
 
@@ -12,24 +12,24 @@ import cv2
 import numpy as np
 import pytest
 
-from shmp.data import Intrinsics, category_of, read_frame
-from shmp.data.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
-from shmp.data.synthetic import (GENERATOR_VERSION, RANDOMIZATION_LEVELS, Preset, SensorModel, frame_sensor, generate,
+from shmp.io import Intrinsics, category_of, read_frame
+from shmp.core.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
+from shmp.synthetic import (GENERATOR_VERSION, RANDOMIZATION_LEVELS, Preset, SensorModel, frame_sensor, generate,
                                  plan, render_tool_frame, sample_frame)
-from shmp.data.synthetic import _kernels as K
-from shmp.data.synthetic.calibration import (alignment_statistics, depth_statistics, flat_noise_mm,
+from shmp.synthetic import _kernels as K
+from shmp.synthetic.qa.calibration import (alignment_statistics, depth_statistics, flat_noise_mm,
                                              generated_statistics, object_crop, real_statistics, sharpness, summarise)
-from shmp.data.synthetic.randomize import (kelvin_rgb, pattern_row, randomize_scene, randomize_sensor,
+from shmp.synthetic.randomize import (kelvin_rgb, pattern_row, randomize_scene, randomize_sensor,
                                            resolve_randomization)
-from shmp.data.synthetic.render import SCENE_PARTS, rasterize_scene
-from shmp.data.synthetic.scenes import turntable_scene
-from shmp.data.synthetic.sensor import (colour_blur, depth_from_disparity, disparity_step, fatten_edges,
+from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+from shmp.synthetic.scenes import turntable_scene
+from shmp.synthetic.sensor import (colour_blur, depth_from_disparity, disparity_step, fatten_edges,
                                         primesense_depth, register_shift, warp_edges)
-from shmp.data.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_affordances, role_label_ranks,
+from shmp.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_affordances, role_label_ranks,
                                        tool_names)
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
-META = resources.files("shmp.data").joinpath("umd_meta")
+META = resources.files("shmp.io").joinpath("umd_meta")
 
 
 def _meta_rows(name):
@@ -184,7 +184,7 @@ def test_shade_matches_numpy_twin(coloured):
     lc = np.stack([kelvin_rgb(k) for k in (3000, 5000, 9000)]) if coloured else np.ones((3, 3))
     amb = np.array([0.3, 0.35, 0.42]) if coloured else np.full(3, 0.38)
     noise = rng.standard_normal((H, W)).astype(np.float32)
-    from shmp.data.synthetic.sensor import GAMMA_LUT
+    from shmp.synthetic.sensor import GAMMA_LUT
 
     cnoise = rng.uniform(-3, 3, (H, W)).astype(np.float32)
     outs = []
@@ -327,7 +327,7 @@ def test_generator_does_not_import_its_consumers():
     import subprocess
     import sys
 
-    code = ("import sys, shmp.data.synthetic\n"
+    code = ("import sys, shmp.synthetic\n"
             "print(sorted(m for m in sys.modules if m.endswith(('.sheets', '.calibration'))))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]", r.stdout
@@ -409,7 +409,7 @@ def test_sample_frame_is_deterministic_and_sized():
 def test_sheets_are_written(tiny_dataset, tmp_path, real_sample_dir):
     import cv2
 
-    from shmp.data.synthetic.sheets import comparison_sheet, contact_sheet
+    from shmp.synthetic.qa.sheets import comparison_sheet, contact_sheet
 
     out = contact_sheet(tiny_dataset, tmp_path / "c.png", height=60)
     img = cv2.imread(str(out))
@@ -520,7 +520,7 @@ def test_registration_offset_shifts_depth_against_colour_by_the_set_amount():
     lab[45:75, 40:80] = 1
     z = np.where(lab > 0, board - 0.03, board).astype(np.float32)
     intr = Intrinsics(570.3, 570.3, 60.0, 60.0)
-    from shmp.data import Frame
+    from shmp.io import Frame
 
     for du, dv in ((0, 0), (2, 1), (-1, 2)):
         f = Frame(np.zeros((H, W, 3), np.uint8), register_shift(z, du, dv), intr, lab)

@@ -19,12 +19,12 @@ Exit status, the same for every command:
   ``metrics.json`` and ``report.md``; ``train``: skipped frames in the
   model's data manifest; ``inspect``: the bad frames of the summary);
 - 2: nothing usable: a bad option, model file, input or output folder (a
-  :class:`~shmp.errors.ShmpError`, or argparse's usage message), or every
+  :class:`~shmp.core.errors.ShmpError`, or argparse's usage message), or every
   item failed; the message names the file or option, never a traceback;
 - 130: interrupted (SIGINT, Ctrl-C); 143: terminated (SIGTERM); 141: the
   reader of standard output went away (``shmp inspect DIR | head``), which
   ends the command quietly. Whatever ends a command, its worker processes
-  end with it (:mod:`shmp._runtime`), and ``predict`` / ``evaluate`` still
+  end with it (:mod:`shmp.core.runtime`), and ``predict`` / ``evaluate`` still
   write their reports of what was done.
 """
 
@@ -37,7 +37,7 @@ import sys
 import threading
 
 from shmp import __version__
-from shmp.errors import ShmpError
+from shmp.core.errors import ShmpError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -116,12 +116,12 @@ def main(argv=None) -> int:
         return 0
     import signal
 
-    from shmp._runtime import PARENT_ENV, start_guardian
-    from shmp.data.io import MAX_PIXELS_ENV
+    from shmp.core.runtime import PARENT_ENV, start_guardian
+    from shmp.io.umd import MAX_PIXELS_ENV
 
     _streams_tolerant()
     saved_env = {k: os.environ.get(k) for k in (PARENT_ENV, MAX_PIXELS_ENV)}
-    os.environ[PARENT_ENV] = str(os.getpid())  # workers end with this process (shmp._runtime)
+    os.environ[PARENT_ENV] = str(os.getpid())  # workers end with this process (shmp.core.runtime)
     guardian = start_guardian()
     normal_end = True
     old_term = None

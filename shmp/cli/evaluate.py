@@ -60,14 +60,14 @@ def _fmt(x, pct: bool = False) -> str:
 
 def run(args) -> int:
     """Score, print the means, write the report; the exit status of the module docstring."""
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
 
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: the frames scored on the cluster
         return _run(args)
 
 
 def _run(args) -> int:
-    from shmp.errors import ShmpError
+    from shmp.core.errors import ShmpError
     from shmp.experiments.evaluate import evaluate_model, write_evaluation
     from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
 

@@ -1,8 +1,8 @@
 """``shmp generate``: write a synthetic RGB-D tool dataset in the UMD layout.
 
-The dataset is :func:`shmp.data.synthetic.generate`; the QA sheets
+The dataset is :func:`shmp.synthetic.generate`; the QA sheets
 (``contact_sheet.png``, ``comparison.png`` against the bundled real samples)
-are :func:`shmp.data.synthetic.sheets.write_sheets`, run on the finished
+are :func:`shmp.synthetic.qa.sheets.write_sheets`, run on the finished
 dataset unless ``--no-sheets``.
 """
 
@@ -18,7 +18,7 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``shmp generate``."""
-    from shmp.data.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS
+    from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS
 
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
@@ -37,14 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Write the dataset, then its QA sheets."""
-    from shmp.data.synthetic.generator import generate
+    from shmp.synthetic.generator import generate
 
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
                    randomize=args.randomize, views=args.views)
     if not args.no_sheets:
-        from shmp.data.synthetic.sheets import write_sheets
+        from shmp.synthetic.qa.sheets import write_sheets
 
         write_sheets(out)
     if not args.quiet:

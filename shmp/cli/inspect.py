@@ -2,7 +2,7 @@
 
 Tools and frames per category, labelled pixels per affordance, depth range
 and hole fraction, and every bad frame with its reason
-(:func:`shmp.data.inspect.summarize`).
+(:func:`shmp.io.inspect.summarize`).
 
 Exit status: 0 when every frame read was good; 1 when some were bad (they
 are listed); 2 when the folder is not a dataset or no frame could be read.
@@ -36,8 +36,8 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     """Print the summary (or its JSON); the exit status of the module docstring."""
-    from shmp.data.inspect import format_summary, summarize
-    from shmp.data.io import atomic_write_bytes
+    from shmp.io.inspect import format_summary, summarize
+    from shmp.io.umd import atomic_write_bytes
     from shmp.outputs.batch import check_output_file
 
     apply_max_pixels(args)

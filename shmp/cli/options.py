@@ -84,7 +84,7 @@ def add_jobs(parser, help_text: str = "worker processes (default 1)") -> None:
 
 def resolve_jobs(jobs: int, n_items: int | None = None, command: str = "shmp") -> int:
     """``--jobs`` as a process count: -1 is every core; capped at the cores (with a note) and at ``n_items``."""
-    from shmp._runtime import available_cores
+    from shmp.core.runtime import available_cores
 
     cores = available_cores()
     n = cores if jobs == -1 else int(jobs)
@@ -112,7 +112,7 @@ def add_max_pixels(parser) -> None:
 def apply_max_pixels(args) -> None:
     """Make ``--max-pixels`` the limit of this process and of its workers (``SHMP_MAX_PIXELS``)."""
     if getattr(args, "max_pixels", None) is not None:
-        from shmp.data.io import MAX_PIXELS_ENV
+        from shmp.io.umd import MAX_PIXELS_ENV
 
         os.environ[MAX_PIXELS_ENV] = str(int(args.max_pixels))
 
@@ -155,7 +155,7 @@ def train_roi(roi: str, preset: str):
 
 def memory_value(text) -> int:
     """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
-    from shmp.errors import ConfigError
+    from shmp.core.errors import ConfigError
     from shmp.model.training import memory_bytes
 
     try:
@@ -176,7 +176,7 @@ def add_memory(parser) -> None:
 
 def add_scheduler(parser) -> None:
     """``--scheduler ADDRESS``: a Dask scheduler whose workers do the parallel work (default ``$SHMP_SCHEDULER``)."""
-    from shmp._runtime import SCHEDULER_ENV
+    from shmp.core.runtime import SCHEDULER_ENV
 
     parser.add_argument("--scheduler", default=os.environ.get(SCHEDULER_ENV) or None, metavar="ADDRESS",
                         help="run feature extraction, SVM fits and scoring on the workers of this Dask scheduler "
@@ -188,7 +188,7 @@ def add_scheduler(parser) -> None:
 def parallel_slots(args, n_items: int | None = None, command: str = "shmp") -> int:
     """Parallel tasks of a command: the cluster's slots inside ``use_scheduler`` (at least 2, so that the
     pools run, on the cluster, even with ``--jobs 1``), else :func:`resolve_jobs` of ``--jobs``."""
-    from shmp._runtime import cluster_client, cluster_slots
+    from shmp.core.runtime import cluster_client, cluster_slots
 
     if cluster_client() is not None:
         return max(2, cluster_slots())

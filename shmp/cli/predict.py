@@ -2,7 +2,7 @@
 
 ``shmp predict --model MODEL --input PATH... --out DIR`` labels RGB-D frames.
 Accepted inputs are UMD dataset folders, plain folders of RGB-D pairs and
-single RGB files (:mod:`shmp.data.discover` has the namings).
+single RGB files (:mod:`shmp.io.discover` has the namings).
 Intrinsics: ``--intrinsics fx,fy,cx,cy`` or a JSON file with those keys
 (0-based principal point); default the Primesense constants (f = 570.3 px,
 principal point at the image centre for sizes other than 640x480), or a
@@ -10,7 +10,7 @@ dataset's ``intrinsics.json`` when the input folder has one. Intrinsics no
 camera has (``fx = 1e-300``, ``cx = -1e9``) are refused.
 
 Outputs. Each frame has an output name that depends on its RGB file alone
-(:func:`shmp.data.discover.output_name`: the stem and a hash of the file's
+(:func:`shmp.io.discover.output_name`: the stem and a hash of the file's
 absolute path, e.g. ``mug_01_00000001-3fa2b1c94e``), so no two inputs share
 outputs and a frame keeps its name in any batch. For a frame ``<name>`` the
 output folder gets ``<name>_label.png``, ``<name>_overlay.png``,
@@ -33,7 +33,7 @@ temporary ``.part`` files of a killed run are removed under the lock. Each
 image's pixel count is read from its header before decoding and refused
 above ``--max-pixels`` (default 20 megapixels). A truncated JPEG (also one
 with an end-of-image marker appended), an all-zero depth image and the
-other bad inputs of :mod:`shmp.data.io` are refused with a named reason; a
+other bad inputs of :mod:`shmp.io.umd` are refused with a named reason; a
 bad input never stops the run. Frames run in worker processes with
 ``--jobs N`` (capped at the cores); the workers end with the command
 whatever ends it (SIGTERM, SIGKILL, Ctrl-C), and a worker that dies (e.g.
@@ -64,7 +64,7 @@ from pathlib import Path
 
 from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
                               apply_max_pixels, parallel_slots)
-from shmp.errors import ConfigError, DataError, ShmpError
+from shmp.core.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one", "OUTPUT_KINDS"]
 
@@ -101,11 +101,11 @@ def parse_intrinsics(text):
     Raises
     ------
     ConfigError
-        For a malformed or implausible value (:meth:`~shmp.data.Intrinsics.check`),
+        For a malformed or implausible value (:meth:`~shmp.io.Intrinsics.check`),
         an empty one, or a path that is not a file;
-        :class:`~shmp.errors.DataError` for a bad JSON file.
+        :class:`~shmp.core.errors.DataError` for a bad JSON file.
     """
-    from shmp.data import Intrinsics
+    from shmp.io import Intrinsics
 
     if text is None:
         return None
@@ -138,8 +138,8 @@ def output_paths(out_dir, name) -> dict:
 
 def _intrinsics_for(item, intrinsics, cache=None):
     """``(Intrinsics or None, setting)``: what frame ``item`` is read with, and how its record names it."""
-    from shmp.data.discover import intrinsics_file
-    from shmp.data.frame import Intrinsics
+    from shmp.io.discover import intrinsics_file
+    from shmp.io.frame import Intrinsics
 
     if intrinsics is not None:
         return intrinsics, {"source": "--intrinsics", **intrinsics.to_dict()}
@@ -172,7 +172,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     ----------
     model : SHMP or SRFDetector
         A fitted model.
-    item : shmp.data.discover.PredictItem
+    item : shmp.io.discover.PredictItem
     out_dir : path-like
     intrinsics : Intrinsics, optional
         Default: the input folder's ``intrinsics.json``, else Primesense.
@@ -197,8 +197,8 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     """
     import numpy as np
 
-    from shmp._runtime import parent_gone
-    from shmp.data import read_frame
+    from shmp.core.runtime import parent_gone
+    from shmp.io import read_frame
     from shmp.model.estimator import with_roi
     from shmp.outputs import write_label_png, write_overlay_png, write_parts_json, write_ply, write_proba_npz
     from shmp.outputs.batch import file_sha256
@@ -247,7 +247,7 @@ def _get_model(model_path: str, sha256: str | None = None):
     ModelFileError
         When the file is bad, or its content hash is not ``sha256``.
     """
-    from shmp.errors import ModelFileError
+    from shmp.core.errors import ModelFileError
 
     key = (model_path, os.path.getmtime(model_path), os.path.getsize(model_path))
     m = _MODEL_CACHE.get(key)
@@ -411,7 +411,7 @@ def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None
                     value, ok = f"{type(e).__name__}: {e}", False
                 done(i, ok, value)
         else:
-            from shmp._parallel import WorkerPool
+            from shmp.core.parallel import WorkerPool
 
             tasks = [(model_path, sha, batch.items[i], batch.out_dir, intrinsics, args.proba_dtype, args.roi)
                      for i in todo]
@@ -424,14 +424,14 @@ def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None
 
 def run(args) -> int:
     """Batch inference; see the module docstring for inputs, outputs, reruns and exit codes."""
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
 
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: one task per frame on the cluster
         return _run(args)
 
 
 def _run(args) -> int:
-    from shmp.data.discover import discover_inputs
+    from shmp.io.discover import discover_inputs
     from shmp.model import default_model_path
     from shmp.model.estimator import with_roi
     from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts

@@ -13,10 +13,10 @@ its forest; the S-HMP options ``--preset``, ``--patches``, ``--n-segments``,
 
 ``--data`` may be given more than once (e.g. the synthetic data, then a
 folder of real frames): the split selects the training tools of every
-dataset by tool name (:class:`~shmp.data.MultiDataset`). ``--data-weight W``,
+dataset by tool name (:class:`~shmp.io.MultiDataset`). ``--data-weight W``,
 once per ``--data`` in the same order, multiplies the SVM weight of every
 superpixel of that dataset's frames; ``--augment N`` adds N augmented copies
-(:mod:`shmp.data.augment`) of every training frame of each real dataset.
+(:mod:`shmp.io.augment`) of every training frame of each real dataset.
 The model file's data manifest lists the datasets with their weights.
 ``--calibration-data DIR`` (S-HMP; more than once for several folders)
 keeps those frames out of the SVM and refits its softmax temperature on
@@ -27,7 +27,7 @@ ones, for ``--calibration-criterion`` ``fw`` (the highest mean F^w of their
 maps, default) or ``nll``.
 ``--adapt-domains`` (S-HMP) trains SVM weights shared by the synthetic and
 the real frames plus a deviation that only the real frames train (feature
-augmentation, :mod:`shmp.model.domains`); the model labels frames with both,
+augmentation, :mod:`shmp.classify.domains`); the model labels frames with both,
 as a real frame.
 
 Before any training, ``--out`` is checked (not a folder; its folder created
@@ -64,7 +64,7 @@ from pathlib import Path
 
 from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_roi, add_scheduler,
                               add_wait, apply_max_pixels, nonnegative_int, positive_int, resolve_jobs, train_roi)
-from shmp.errors import ConfigError, DataError, ShmpError
+from shmp.core.errors import ConfigError, DataError, ShmpError
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
 
@@ -153,7 +153,7 @@ def parse_crf_weight(text):
 
 
 def training_frames(args):
-    """The training frames of ``args``: a :class:`~shmp.data.MultiDataset` over every ``--data``.
+    """The training frames of ``args``: a :class:`~shmp.io.MultiDataset` over every ``--data``.
 
     Raises
     ------
@@ -163,8 +163,8 @@ def training_frames(args):
     DataError
         A ``--data`` folder with no labelled frame on the training side.
     """
-    from shmp.data import UMDDataset
-    from shmp.data.multi import check_augment, check_weights
+    from shmp.io import UMDDataset
+    from shmp.io.multi import check_augment, check_weights
     from shmp.model.file import MAX_SEGMENTS
 
     if args.seed < 0:
@@ -189,7 +189,7 @@ def training_frames(args):
 
 def _training_side(args, paths, datasets, weights=None, option=""):
     """The training side of ``--split`` in every dataset (``--max-frames-per-tool`` applied), none empty."""
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
 
     try:
         side, _ = MultiDataset(datasets, weights, seed=int(args.seed)).split(args.split)
@@ -206,8 +206,8 @@ def _training_side(args, paths, datasets, weights=None, option=""):
 def _calibration_frames(args):
     """The ``--calibration-data`` frames: the split's training side of each folder (``--max-frames-per-tool``
     applies), with ``--augment`` copies."""
-    from shmp.data import UMDDataset
-    from shmp.data.multi import check_augment
+    from shmp.io import UMDDataset
+    from shmp.io.multi import check_augment
 
     datasets = [UMDDataset(d) for d in args.calibration_data]
     side = _training_side(args, args.calibration_data, datasets, option=" (--calibration-data)")
@@ -241,7 +241,7 @@ def check_training_frames(train, max_bad=None, progress: bool = False):
     import numpy as np
     from tqdm.auto import tqdm
 
-    from shmp.data import MultiDataset
+    from shmp.io import MultiDataset
 
     n = sum(len(ds) for ds in train.datasets)
     limit = max(1, n // 10) if max_bad is None else int(max_bad)
@@ -284,14 +284,14 @@ def check_training_frames(train, max_bad=None, progress: bool = False):
 
 def run(args) -> int:
     """Train on the training side of ``args.split`` and save the model (exit status: module docstring)."""
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
 
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: extraction and SVM fits on the cluster
         return _run(args)
 
 
 def _run(args) -> int:
-    from shmp.features import FEATURE_SETS, resolve_features
+    from shmp.core.features import FEATURE_SETS, resolve_features
     from shmp.model import SHMP
     from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
 
@@ -328,7 +328,7 @@ def _run(args) -> int:
         extra = _manifest(args, bad)
         domain = None
         if getattr(args, "adapt_domains", False):
-            from shmp.model.domains import check_frame_domain
+            from shmp.classify.domains import check_frame_domain
 
             domain = check_frame_domain(train.frame_domain, len(train))
             if domain is None:

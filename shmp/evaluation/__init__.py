@@ -2,7 +2,7 @@
 
 The last stage of the pipeline. A protocol decides which pixels of a frame
 are scored and at which size; the accumulator scores every frame of a test
-set with the measures of :mod:`shmp.metrics` (class accuracy, F^w, R^w,
+set with the measures of :mod:`shmp.evaluation.metrics` (class accuracy, F^w, R^w,
 Kendall tau; thesis sections 2.7 and 3.6.3) and pools them into the content
 of ``metrics.json``.
 

@@ -2,7 +2,7 @@
 
 :class:`Evaluation` scores each frame under a :class:`~shmp.evaluation.protocol.Protocol`
 (F^w, R^w, Kendall tau, the pixel confusion matrix; the measures of
-:mod:`shmp.metrics`), pools them over a test set and writes the content of
+:mod:`shmp.evaluation.metrics`), pools them over a test set and writes the content of
 ``metrics.json``.
 """
 
@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 
-from shmp.data.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
-from shmp.errors import ConfigError
+from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
+from shmp.core.errors import ConfigError
 from shmp.evaluation.protocol import _check_frame_arrays, _window, get_protocol
-from shmp.metrics import (
+from shmp.evaluation.metrics import (
     TAU_ITEMS,
     class_accuracy_from_confusion,
     confusion_matrix,
@@ -66,7 +66,7 @@ class Evaluation:
         Which affordances Kendall tau ranks at a pixel: those the ground
         truth ranks there (a perfect order scores 1; pixels with a single
         ranked affordance are left out), or all seven, the former definition
-        (:func:`shmp.metrics.kendall_tau`).
+        (:func:`shmp.evaluation.metrics.kendall_tau`).
 
     Attributes
     ----------
@@ -88,7 +88,7 @@ class Evaluation:
       (cut: 0.043 against 0.5 x 0.373), which only an average over all test
       images, most of which lack the affordance, explains;
     - ``tau``: Kendall tau-b between ``P[..., 1:]`` and the ranks
-      (:func:`shmp.metrics.pixel_kendall_tau` with ``tau_items``), averaged
+      (:func:`shmp.evaluation.metrics.pixel_kendall_tau` with ``tau_items``), averaged
       over the labelled pixels whose ground-truth label is ``k`` and where
       tau is defined (pixels of all images pooled); ``tau_all_pixels``
       pools every such labelled pixel;
@@ -191,7 +191,7 @@ class Evaluation:
         return row
 
     def add_frame(self, frame, pred_labels, prob_maps=None) -> dict:
-        """:meth:`add` for a :class:`shmp.data.Frame` with ground truth."""
+        """:meth:`add` for a :class:`shmp.io.Frame` with ground truth."""
         if frame.labels is None:
             where = "" if frame.id is None else f" of {frame.id.tool} (frame {frame.id.frame})"
             raise ConfigError(f"the frame{where} has no ground-truth labels to evaluate against")

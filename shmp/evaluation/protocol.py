@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.data.labels import BACKGROUND, N_AFFORDANCES, N_CLASSES
-from shmp.errors import ConfigError
+from shmp.core.labels import BACKGROUND, N_AFFORDANCES, N_CLASSES
+from shmp.core.errors import ConfigError
 from shmp.evaluation.resize import imresize
 
 __all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "label_box", "prepare"]
@@ -63,7 +63,7 @@ class Protocol:
     -----
     Under every protocol an affordance's F^w is scored only on images whose
     ground truth (after cropping) contains it: F^w of an empty mask is
-    undefined (:func:`shmp.metrics.weighted_fmeasure` returns NaN).
+    undefined (:func:`shmp.evaluation.metrics.weighted_fmeasure` returns NaN).
     """
 
     name: str

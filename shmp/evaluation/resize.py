@@ -18,7 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 __all__ = ["imresize"]
 

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from shmp.errors import ShmpError
+from shmp.core.errors import ShmpError
 from shmp.experiments.config import SIZE_PRESETS
 
 
@@ -18,12 +18,12 @@ def synthetic_root(preset: str, base="data_synth", views: int | None = None) -> 
     """The synthetic dataset of ``preset`` under ``base``, generated if absent.
 
     ``views`` (optional) renders that many turntable views of each tool
-    instead of the preset's (:func:`shmp.data.synthetic.generate`), in
+    instead of the preset's (:func:`shmp.synthetic.generate`), in
     ``<base>/<preset>-v<views>``.
     """
     root = Path(base) / (preset if views is None else f"{preset}-v{int(views)}")
     if not (root / "manifest.json").is_file():
-        from shmp.data.synthetic import generate
+        from shmp.synthetic import generate
 
         what = f"'{preset}'" + ("" if views is None else f" ({int(views)} views per tool)")
         print(f"generating the synthetic {what} dataset in {root} ...", flush=True)
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     add_memory(p)
     add_roi(p)
     args = p.parse_args(argv)
-    from shmp._runtime import use_scheduler
+    from shmp.core.runtime import use_scheduler
     from shmp.experiments.config import load_config
     from shmp.experiments.runner import run_experiment
 

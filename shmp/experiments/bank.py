@@ -8,7 +8,7 @@ the on-disk cache of :mod:`shmp.experiments.cache`, keyed by the content of
 the frames and the configuration.
 
 Extraction is spread over frames with joblib (``n_jobs`` local processes)
-or, inside :func:`shmp._runtime.use_scheduler` (``--scheduler``), over a
+or, inside :func:`shmp.core.runtime.use_scheduler` (``--scheduler``), over a
 Dask cluster's workers whatever ``n_jobs`` says: the encoder is sent to every
 worker once (``scatter(broadcast=True)``), each task codes a few frames and
 writes their features into the cache itself (atomically: a killed worker
@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from shmp._runtime import limit_process_threads
-from shmp.data import UMDDataset
-from shmp.errors import DataError, FrameError
+from shmp.core.runtime import limit_process_threads
+from shmp.io import UMDDataset
+from shmp.core.errors import DataError, FrameError
 from shmp.experiments.cache import (
     ArrayStore,
     config_key,
@@ -206,7 +206,7 @@ class FeatureBank:
 
     def _extract(self, todo, encoder, keys, desc):
         """Extract the features of ``todo`` into the store (bad frames recorded)."""
-        from shmp._runtime import cluster_client
+        from shmp.core.runtime import cluster_client
 
         enc_state = encoder.get_state()
         params = {**self.base_params, "progress": False, "n_jobs": 1}
@@ -237,8 +237,8 @@ class FeatureBank:
 
     def _extract_on_cluster(self, client, todo, enc_state, params, keys, desc):
         """:meth:`_extract` on a Dask cluster: the workers write the store, names and errors come back."""
-        from shmp._parallel import cluster_tasks
-        from shmp._runtime import cluster_slots
+        from shmp.core.parallel import cluster_tasks
+        from shmp.core.runtime import cluster_slots
 
         size = max(1, min(4, -(-len(todo) // (4 * cluster_slots(client)))))
         # absolute paths: a worker's working folder may be another

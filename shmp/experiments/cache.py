@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data.io import atomic_write_bytes
+from shmp.io.umd import atomic_write_bytes
 
 __all__ = ["CACHE_VERSION", "FEATURE_DTYPE", "FEATURE_RTOL", "ArrayStore", "config_key", "default_cache_dir",
            "file_digest", "frame_key", "pack_features", "unpack_features"]

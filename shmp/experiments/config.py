@@ -28,10 +28,11 @@ from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
 
-from shmp.errors import ConfigError, DataError
+from shmp.core.errors import ConfigError, DataError
 from shmp.evaluation import get_protocol
 from shmp.experiments.thesis import REFERENCES
-from shmp.features import CHAPTER2_KINDS, RAW_FEATURE_KINDS, resolve_features
+from shmp.core.features import CHAPTER2_KINDS, RAW_FEATURE_KINDS, resolve_features
+from shmp.resources import EXPERIMENTS
 
 __all__ = [
     "DICTIONARY_MODES",
@@ -72,7 +73,7 @@ class ModelSpec:
         Column name in the tables and ``metrics.json``.
     features : str or list of str
         A feature set or raw kinds: for S-HMP those of
-        :func:`shmp.features.resolve_features`; for the SRF those of
+        :func:`shmp.core.features.resolve_features`; for the SRF those of
         :func:`shmp.srf.features.resolve_srf_kinds` (kinds of section 3.3;
         its ``"all"`` and ``"chapter3"`` are depth, normal, curvature and sicv).
     crf : bool
@@ -203,7 +204,7 @@ class ExperimentConfig:
         The experiment's name (its output folder under ``experiments/runs/``).
     settings : dict
         ``setting -> [split, ...]``: e.g. ``{"known": ["fold:1", ...]}``;
-        a split is anything :meth:`shmp.data.UMDDataset.split` takes, or
+        a split is anything :meth:`shmp.io.UMDDataset.split` takes, or
         ``clutter`` (train on the tools, score the clutter scenes;
         :func:`shmp.experiments.plan.split_sides`).
     models : tuple of ModelSpec
@@ -275,7 +276,7 @@ class ExperimentConfig:
 
     def coded_kinds(self) -> list[str]:
         """The raw kinds an experiment's encoder codes: those of chapter 2
-        (:data:`shmp.features.CHAPTER2_KINDS`, shared by every chapter-2
+        (:data:`shmp.core.features.CHAPTER2_KINDS`, shared by every chapter-2
         experiment's cache) and any other a model needs (e.g. ``sicv``)."""
         kinds = list(CHAPTER2_KINDS)
         for m in self.models:
@@ -314,7 +315,7 @@ class ExperimentConfig:
 
 
 def load_config(path_or_name) -> ExperimentConfig:
-    """An experiment config from a JSON path or a name in ``experiments/``.
+    """An experiment config from a JSON path or the name of a shipped config (``shmp/resources/experiments/``).
 
     Raises
     ------
@@ -325,9 +326,7 @@ def load_config(path_or_name) -> ExperimentConfig:
     """
     p = Path(path_or_name)
     if not p.suffix:
-        cands = [Path.cwd() / "experiments" / f"{path_or_name}.json",
-                 Path(__file__).resolve().parents[2] / "experiments" / f"{path_or_name}.json"]
-        p = next((c for c in cands if c.is_file()), cands[-1])
+        p = EXPERIMENTS / f"{path_or_name}.json"
     try:
         d = json.loads(p.read_text())
     except FileNotFoundError:

@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 
 from shmp.experiments.config import SIZE_PRESETS
+from shmp.resources import REAL_SAMPLE
 
-REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
 
 def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) -> Path | None:
@@ -59,13 +59,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from shmp.cli import main as shmp_main
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.experiments.__main__ import synthetic_root
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore, default_cache_dir
     from shmp.experiments.config import ModelSpec, load_config
     from shmp.experiments.runner import run_experiment, train_model
-    from shmp.features import CHAPTER2_KINDS
+    from shmp.core.features import CHAPTER2_KINDS
 
     t0 = time.perf_counter()
     out = Path(args.out)

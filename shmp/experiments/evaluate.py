@@ -3,7 +3,7 @@
 :func:`evaluate_model` predicts, with an S-HMP or an SRF model file
 (:func:`shmp.model.load_estimator`), every labelled frame on the test side of a
 split (in worker processes that end with the caller,
-:class:`shmp._parallel.WorkerPool`) and pools the scores in an
+:class:`shmp.core.parallel.WorkerPool`) and pools the scores in an
 :class:`~shmp.evaluation.Evaluation` (per affordance and mean: F^w, R^w,
 Kendall tau and class accuracy); a frame that cannot be read or predicted
 is left out and reported with its reason, never stopping the rest.
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data import UMDDataset
-from shmp.data.io import atomic_write_bytes
-from shmp.errors import DataError, ShmpError
+from shmp.io import UMDDataset
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.errors import DataError, ShmpError
 from shmp.evaluation import Evaluation
 
 __all__ = ["evaluate_model", "write_evaluation"]
@@ -95,7 +95,7 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
     protocol : {"authors", "full"}
         See :data:`shmp.evaluation.PROTOCOLS`.
     n_jobs : int
-        Worker processes (:class:`shmp._parallel.WorkerPool`).
+        Worker processes (:class:`shmp.core.parallel.WorkerPool`).
     max_frames : int, optional
         Score at most this many frames (>= 1), evenly spread over the test side.
     progress : bool
@@ -124,7 +124,7 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
     """
     from tqdm.auto import tqdm
 
-    from shmp.errors import ConfigError
+    from shmp.core.errors import ConfigError
 
     if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) < 1):
         raise ConfigError(f"max_frames must be None or >= 1, got {max_frames!r}")
@@ -154,7 +154,7 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
                 results[i] = _task(*t)
                 bar.update(len(chunks[i]))
         else:
-            from shmp._parallel import WorkerPool
+            from shmp.core.parallel import WorkerPool
 
             with WorkerPool(_task, n_jobs) as pool:
                 for i, ok, value in pool.imap_unordered(tasks):

@@ -15,7 +15,7 @@ to learn, each with the test frames it codes:
 Either way the SVM of a dictionary set learns from every training frame
 coded by it.
 
-Besides the splits of :meth:`shmp.data.UMDDataset.split`, a split can be
+Besides the splits of :meth:`shmp.io.UMDDataset.split`, a split can be
 ``clutter`` (Table 3.4): train on every tool, score the clutter scenes
 (``clutter/scene_0N``); ``clutter:<split>`` trains on that split's training
 tools instead (:func:`split_sides`).
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.data import category_of
-from shmp.errors import DataError
+from shmp.io import category_of
+from shmp.core.errors import DataError
 
 __all__ = [
     "CLUTTER",
@@ -40,7 +40,7 @@ __all__ = [
     "two_group_plan",
 ]
 
-#: The category of the clutter scenes (:func:`shmp.data.category_of`) and the split that scores them.
+#: The category of the clutter scenes (:func:`shmp.io.category_of`) and the split that scores them.
 CLUTTER = "clutter"
 
 

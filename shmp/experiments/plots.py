@@ -12,7 +12,7 @@ changes no global matplotlib state and works without a display.
 - :func:`plot_metric_bars`: Table 3.3 as bars (F^w, R^w, tau per affordance);
 - :func:`plot_confusion`: row-normalised confusion matrix;
 - :func:`overlay_labels` / :func:`plot_overlay`: label maps over the RGB
-  image, in the one colour table :data:`shmp.data.labels.LABEL_COLORS`;
+  image, in the one colour table :data:`shmp.core.labels.LABEL_COLORS`;
 - :func:`new_figure`, :func:`save_figure`.
 """
 
@@ -29,17 +29,17 @@ from matplotlib.colors import LinearSegmentedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import (
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.labels import (
     AFFORDANCES,
     BACKGROUND,
     LABEL_COLORS,
     LABEL_NAMES,
     N_CLASSES,
 )
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 from shmp.evaluation import label_box
-from shmp.features import feature_family
+from shmp.core.features import feature_family
 from shmp.outputs import overlay_labels as _overlay
 
 __all__ = [
@@ -54,7 +54,7 @@ __all__ = [
     "save_figure",
 ]
 
-#: Bar shades of Fig. 2.4 by feature family (:func:`shmp.features.feature_family`).
+#: Bar shades of Fig. 2.4 by feature family (:func:`shmp.core.features.feature_family`).
 _FAMILY_SHADES = {
     "appearance": ("#1b7f8c", "#3fb8a4", "#7fd6c2", "#0b5d70"),
     "geometry": ("#e8710a", "#f3a712", "#f9d14b", "#c94f0c", "#fbe29a"),
@@ -368,10 +368,10 @@ def plot_confusion(cm, path=None, labels: Sequence[str] | None = None, include_b
     Parameters
     ----------
     cm : array_like, shape (C, C)
-        Pixel counts, rows ground truth (:func:`shmp.metrics.confusion_matrix`).
+        Pixel counts, rows ground truth (:func:`shmp.evaluation.metrics.confusion_matrix`).
     path : path-like, optional
     labels : sequence of str, optional
-        Class names; default :data:`shmp.data.labels.LABEL_NAMES`.
+        Class names; default :data:`shmp.core.labels.LABEL_NAMES`.
     include_background : bool, default True
         Keep the background row and column.
     title : str or None

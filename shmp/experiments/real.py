@@ -1,7 +1,7 @@
 """``make real``: how well shmp labels real RGB-D frames of tools it never saw.
 
 The real-data benchmark. The UMD dataset itself cannot be shipped, so shmp
-carries real labelled frames of it (``shmp/data/real_sample``: one frame of
+carries real labelled frames of it (``shmp/resources/real_sample``: one frame of
 each of the 47 training tools of ``category_split``, native-resolution crops
 around the tool). Each real frame is scored by models that never saw its
 tool, in any dataset:
@@ -44,9 +44,10 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data.labels import AFFORDANCES, N_CLASSES
-from shmp.errors import FrameError, ShmpError
+from shmp.core.labels import AFFORDANCES, N_CLASSES
+from shmp.core.errors import FrameError, ShmpError
 from shmp.experiments import thesis as _thesis
+from shmp.resources import REAL_SAMPLE
 
 __all__ = ["METHODS", "MODES", "RECAL_MODES", "align_moments", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
 
@@ -61,7 +62,6 @@ THESIS_TABLE_33 = {
 THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in _thesis.TABLE_3_3[_thesis.SRF_COLUMN].items()}
 
 #: The real frames shipped with shmp.
-REAL_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "real_sample"
 
 MODES = ("synthetic", "real", "both", "recal-nll", "recal")  # the last one is pictured
 #: The modes that train the synthetic SVM and refit its temperature on the real training frames, by criterion.
@@ -120,7 +120,7 @@ class _Reliability:
 def augmented_dataset(real, n_copies: int, seed: int, folder):
     """``n_copies`` augmented copies of every real frame, written once in the UMD layout.
 
-    Copies (:func:`shmp.data.augment.augment_frame`) keep their source's tool
+    Copies (:func:`shmp.io.augment.augment_frame`) keep their source's tool
     name, so a held-out tool's copies are held out with it; frame numbers
     ``1_000_000 * k + frame`` keep the stems apart. The folder is reused
     when its ``manifest.json`` says it holds the same copies.
@@ -129,10 +129,10 @@ def augmented_dataset(real, n_copies: int, seed: int, folder):
     -------
     UMDDataset
     """
-    from shmp.data import UMDDataset
-    from shmp.data.augment import Augmentation, augment_frame
-    from shmp.data.frame import FrameId
-    from shmp.data.io import atomic_write_bytes, write_frame
+    from shmp.io import UMDDataset
+    from shmp.io.augment import Augmentation, augment_frame
+    from shmp.io.frame import FrameId
+    from shmp.io.umd import atomic_write_bytes, write_frame
     from shmp.experiments.cache import file_digest
 
     folder = Path(folder)
@@ -223,7 +223,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     adapt_domains : bool
         In ``both``, train the SVM with weights shared by the synthetic and
         real frames plus a deviation that only the real frames train
-        (feature augmentation, :mod:`shmp.model.domains`); the real frames
+        (feature augmentation, :mod:`shmp.classify.domains`); the real frames
         are then labelled by the shared weights plus the deviation.
 
     Returns
@@ -237,12 +237,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     ----------
     Thesis section 3.6.4, Table 3.3 (the reference values); section 3.4 (the SRF).
     """
-    from shmp.data import UMDDataset
+    from shmp.io import UMDDataset
     from shmp.evaluation import Evaluation
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore, default_cache_dir
     from shmp.experiments.config import get_size_preset
-    from shmp.features import CHAPTER2_KINDS
+    from shmp.core.features import CHAPTER2_KINDS
     from shmp.model import SHMP
 
     t0 = time.perf_counter()
@@ -490,7 +490,7 @@ def _fw_rw(d: dict) -> str:
 
 
 def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) -> None:
-    from shmp.data.io import atomic_write_bytes
+    from shmp.io.umd import atomic_write_bytes
     from shmp.experiments.plots import new_figure, save_figure
     from shmp.experiments.report import json_default
     from shmp.experiments.tables import markdown_table, write_markdown

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import AFFORDANCES
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.labels import AFFORDANCES
 from shmp.experiments.plots import (
     plot_affordance_accuracy,
     plot_confusion,
@@ -150,7 +150,7 @@ def _metrics_section(metrics: dict, out: Path, reference=None) -> list[str]:
                 table[f"thesis {_METHOD_NAMES[method]}, {_THESIS_TABLE[reference]}"] = ref
         lines += [f"## F^w, R^w and Kendall tau per affordance ({setting})", "",
                   ("Weighted F-measure (eq. 3.3), rank-weighted F-measure (eq. 3.4) and Kendall tau-b over the "
-                   "affordances ranked at each pixel (`shmp.metrics.kendall_tau`), pooled over the test frames of "
+                   "affordances ranked at each pixel (`shmp.evaluation.metrics.kendall_tau`), pooled over the test frames of "
                    "all splits (as Table 3.3)."), "",
                   metrics_table(table), ""]
         for name, m in pooled.items():

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data import UMDDataset
-from shmp.data.labels import AFFORDANCES
-from shmp.errors import FrameError
+from shmp.io import UMDDataset
+from shmp.core.labels import AFFORDANCES
+from shmp.core.errors import FrameError
 from shmp.evaluation import Evaluation
 from shmp.experiments.bank import FeatureBank, readable_frames
 from shmp.experiments.cache import ArrayStore, default_cache_dir

@@ -22,15 +22,15 @@ curvature sign convention is stated there) and :mod:`~shmp.geometry.maps`
 ``_depth_kernels``, ``_normal_kernels``, ``_curvature_kernels``,
 ``_quadric_kernels`` and ``_window_kernels``, each with its numpy twin.
 
-The raw feature kinds live in :mod:`shmp.features` and the colour
-conversions in :mod:`shmp.color`; both are re-exported here, where users
+The raw feature kinds live in :mod:`shmp.core.features` and the colour
+conversions in :mod:`shmp.geometry.color`; both are re-exported here, where users
 already import them from.
 """
 
 from __future__ import annotations
 
-from shmp.color import rgb_to_gray, rgb_to_lab
-from shmp.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
+from shmp.geometry.color import rgb_to_gray, rgb_to_lab
+from shmp.core.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
 from shmp.geometry.curvature import curvedness, principal_curvatures, shape_index
 from shmp.geometry.depth import backproject, clean_depth, hog_depth
 from shmp.geometry.maps import CURVATURE_SCALE, raw_feature_maps

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.errors import ConfigError, FrameError
+from shmp.core.errors import ConfigError, FrameError
 
 __all__ = ["check_depth", "check_points", "check_window", "check_range_tol"]
 

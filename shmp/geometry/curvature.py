@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.errors import ConfigError, FrameError
+from shmp.core.errors import ConfigError, FrameError
 from shmp.geometry import _curvature_kernels as _ck
 from shmp.geometry import _quadric_kernels as _qk
 from shmp.geometry._checks import check_points, check_range_tol, check_window

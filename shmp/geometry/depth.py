@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.data.frame import Intrinsics
-from shmp.errors import ConfigError
+from shmp.io.frame import Intrinsics
+from shmp.core.errors import ConfigError
 from shmp.geometry import _depth_kernels as _dk
 from shmp.geometry._checks import check_depth
 
@@ -99,7 +99,7 @@ def backproject(depth, intrinsics):
     FrameError
         If ``depth`` is not a float HxW array.
     ConfigError
-        If ``intrinsics`` is not an :class:`~shmp.data.frame.Intrinsics`.
+        If ``intrinsics`` is not an :class:`~shmp.io.frame.Intrinsics`.
     """
     d = check_depth(depth)
     if not isinstance(intrinsics, Intrinsics):

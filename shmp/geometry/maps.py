@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.color import rgb_to_gray
-from shmp.data.frame import Frame
-from shmp.errors import ConfigError, FrameError
-from shmp.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
+from shmp.geometry.color import rgb_to_gray
+from shmp.io.frame import Frame
+from shmp.core.errors import ConfigError, FrameError
+from shmp.core.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
 from shmp.geometry import _depth_kernels as _dk
 from shmp.geometry._checks import check_points
 from shmp.geometry.curvature import curvedness, principal_curvatures, shape_index
@@ -55,7 +55,7 @@ def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=Non
     Parameters
     ----------
     frame : Frame
-    kinds : sequence of str, default :data:`shmp.features.RAW_FEATURE_KINDS`
+    kinds : sequence of str, default :data:`shmp.core.features.RAW_FEATURE_KINDS`
         Any of ``"rgb", "gray", "depth", "normal", "curvature", "sicv"``.
     points, normals : ndarray of float32, shape (H, W, 3), optional
         Precomputed :func:`backproject` of the cleaned depth and
@@ -93,7 +93,7 @@ def raw_feature_maps(frame, kinds=RAW_FEATURE_KINDS, *, points=None, normals=Non
     Raises
     ------
     FrameError
-        If ``frame`` is not a :class:`~shmp.data.frame.Frame`, or
+        If ``frame`` is not a :class:`~shmp.io.frame.Frame`, or
         ``points`` / ``normals`` do not match it.
     ConfigError
         If a kind is unknown.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 from shmp.geometry import _normal_kernels as _nk
 from shmp.geometry._checks import check_points, check_range_tol, check_window
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.utils import check_random_state
 
-from shmp.errors import ConfigError, FrameError
+from shmp.core.errors import ConfigError, FrameError
 from shmp.geometry._checks import check_points
 from shmp.geometry._roi_kernels import (
     BOX,

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from shmp._runtime import blas_single_thread
+from shmp.core.runtime import blas_single_thread
 from shmp.sparse import fused
 
 __all__ = [

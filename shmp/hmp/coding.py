@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from shmp._runtime import numba_threads
+from shmp.core.runtime import numba_threads
 from shmp.sparse import batch_omp_compact
 
 from . import _kernels

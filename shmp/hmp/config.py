@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 __all__ = ["ARCHITECTURES", "MINIBATCH_THESIS", "PRESETS", "HMPConfig", "LayerConfig", "get_architecture", "get_preset"]
 

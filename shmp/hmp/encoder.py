@@ -12,7 +12,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
 from tqdm.auto import tqdm
 
-from shmp.errors import ConfigError
+from shmp.core.errors import ConfigError
 
 from .coding import encode_frame, make_coders, output_layout, roi_windows, select_columns
 from .config import HMPConfig, get_architecture
@@ -56,7 +56,7 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
         ``config`` is given.
     kinds : sequence of str, optional
         Raw feature kinds to code, in output order (default: every kind of the
-        first fit frame, in :data:`shmp.features.RAW_FEATURE_KINDS` order).
+        first fit frame, in :data:`shmp.core.features.RAW_FEATURE_KINDS` order).
     config : HMPConfig, optional
         Full architecture (overrides ``architecture``).
     n_patches : int, optional

@@ -17,8 +17,8 @@ from collections.abc import Callable, Iterable, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
-from shmp.errors import ConfigError
-from shmp.features import RAW_FEATURE_KINDS
+from shmp.core.errors import ConfigError
+from shmp.core.features import RAW_FEATURE_KINDS
 from shmp.sparse import Reservoir, ksvd
 
 from .coding import (

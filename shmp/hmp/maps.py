@@ -1,7 +1,7 @@
 """The encoder's input: one dict of raw feature maps (kind -> H x W x C) per frame.
 
-The raw per-pixel features of thesis section 2.7.1 (:data:`shmp.features.RAW_FEATURE_KINDS`),
-as :func:`shmp.geometry.raw_feature_maps` computes them; a :class:`shmp.data.Frame`
+The raw per-pixel features of thesis section 2.7.1 (:data:`shmp.core.features.RAW_FEATURE_KINDS`),
+as :func:`shmp.geometry.raw_feature_maps` computes them; a :class:`shmp.io.Frame`
 is accepted in place of its maps.
 """
 
@@ -11,8 +11,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from shmp.errors import ConfigError
-from shmp.features import RAW_FEATURE_KINDS
+from shmp.core.errors import ConfigError
+from shmp.core.features import RAW_FEATURE_KINDS
 
 __all__ = ["as_maps", "get_map", "resolve_kinds", "check_segments", "frame_inputs"]
 
@@ -21,7 +21,7 @@ def as_maps(item, kinds):
     """A frame's dict of maps (computing those of ``kinds`` from a Frame if needed)."""
     if isinstance(item, Mapping):
         return item
-    from shmp.data import Frame
+    from shmp.io import Frame
 
     if isinstance(item, Frame):
         from shmp.geometry import raw_feature_maps
@@ -60,7 +60,7 @@ def resolve_kinds(kinds, first_maps) -> tuple[str, ...]:
     """The kinds to code, in output order.
 
     ``kinds`` as given (a name or a sequence of distinct names); None: every
-    kind of the first frame's maps, those of :data:`~shmp.features.RAW_FEATURE_KINDS`
+    kind of the first frame's maps, those of :data:`~shmp.core.features.RAW_FEATURE_KINDS`
     first in that order, then any others sorted.
     """
     if kinds is not None:

@@ -6,7 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 
-from shmp._runtime import blas_single_thread, numba_threads
+from shmp.core.runtime import blas_single_thread, numba_threads
 
 __all__ = ["per_kind"]
 

@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from shmp.errors import ConfigError, ModelFileError
+from shmp.core.errors import ConfigError, ModelFileError
 
 from .config import HMPConfig
 

@@ -15,7 +15,7 @@ refined using a CRF."
 * :mod:`~shmp.model.training`: the training steps as plain functions
   (superpixel targets, background subsampling, grouped folds, calibration,
   CRF-weight selection, dictionary learning).
-* :mod:`~shmp.model.domains`: training on synthetic and real frames with
+* :mod:`~shmp.classify.domains`: training on synthetic and real frames with
   shared weights plus a deviation per domain (feature augmentation).
 * :mod:`~shmp.model.file`: the no-pickle model file and the shipped default
   model (:func:`default_model_path`); :func:`load_estimator` reads a model
@@ -23,7 +23,7 @@ refined using a CRF."
   :mod:`shmp.srf`).
 """
 
-from shmp.features import resolve_features
+from shmp.core.features import resolve_features
 from shmp.model.estimator import SHMP, Prediction
 from shmp.model.file import DEFAULT_MODEL, default_model_path, load_estimator
 from shmp.model.frame_features import FrameFeatures, extract_frame_features

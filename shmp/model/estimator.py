@@ -2,7 +2,7 @@
 
 :class:`SHMP` follows scikit-learn: ``__init__`` stores parameters, ``fit``
 learns (``encoder_``, ``classifier_``, ``crf_weight_``), ``predict`` /
-``predict_proba`` / ``predict_parts`` work on one :class:`~shmp.data.Frame`,
+``predict_proba`` / ``predict_parts`` work on one :class:`~shmp.io.Frame`,
 :meth:`SHMP.save` / :meth:`SHMP.load` use the no-pickle model file of
 :mod:`shmp.model.file`. The training steps are the plain functions of
 :mod:`shmp.model.training`; per-frame extraction is
@@ -21,9 +21,9 @@ from sklearn.utils.validation import check_is_fitted
 
 from shmp.classify import SuperpixelClassifier, unaries_from_proba
 from shmp.crf import alpha_expansion, crf_marginals
-from shmp.data.frame import Frame
-from shmp.errors import ConfigError, DataError
-from shmp.features import resolve_features
+from shmp.io.frame import Frame
+from shmp.core.errors import ConfigError, DataError
+from shmp.core.features import resolve_features
 from shmp.model import training
 from shmp.model.file import read_shmp, write_shmp
 from shmp.model.frame_features import ROI_MODES, FrameFeatures, _features_and_geometry, extract_frames
@@ -109,7 +109,7 @@ class SHMP(BaseEstimator):
     features : str or sequence of str
         Raw features to code: ``"all"`` (gray, depth, normal, curvature),
         ``"appearance"`` (rgb, gray), ``"geometry"`` (depth, normal,
-        curvature) or any list of kinds (see :func:`shmp.features.resolve_features`).
+        curvature) or any list of kinds (see :func:`shmp.core.features.resolve_features`).
     crf : bool
         Refine the SVM labels with the CRF of eq. 2.3.
     crf_weight : "cv" or float
@@ -364,7 +364,7 @@ class SHMP(BaseEstimator):
             frames), 1 for another (e.g. real frames). With two or more
             domains the SVM shares weights across them and learns a
             deviation for each (feature augmentation,
-            :mod:`shmp.model.domains`); the model labels frames as the
+            :mod:`shmp.classify.domains`); the model labels frames as the
             highest domain's classifier does. None: one domain.
         manifest : dict, optional
             Extra data description stored in the model file (e.g. the split).
@@ -620,7 +620,7 @@ def with_roi(model, roi: str):
     """
     import copy
 
-    from shmp.errors import ConfigError
+    from shmp.core.errors import ConfigError
 
     if roi in (None, "model"):
         return model

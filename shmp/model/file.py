@@ -51,8 +51,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.data.io import atomic_write_bytes
-from shmp.errors import ConfigError, ModelFileError
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.errors import ConfigError, ModelFileError
+from shmp.resources import DEFAULT_MODEL
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "save_model", "load_model", "content_hash", "write_shmp", "read_shmp",
            "load_estimator", "DEFAULT_MODEL", "default_model_path", "MAX_SEGMENTS"]
@@ -248,7 +249,6 @@ def load_model(path) -> tuple[dict, dict]:
 #: The model shipped with shmp (``make default-model``): All + CRF, demo
 #: HMP preset, trained on the training tools of ``category_split`` of the
 #: synthetic demo dataset (seed 0).
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "default.npz"
 
 
 def default_model_path() -> Path:
@@ -406,8 +406,8 @@ def _check_loaded(model, path) -> None:
     still hold ``n_segments=1e9`` or an SVM over features the encoder does
     not make. Raises :class:`ModelFileError` naming the file and the field.
     """
-    from shmp.data.labels import N_CLASSES
-    from shmp.features import RAW_FEATURE_CHANNELS
+    from shmp.core.labels import N_CLASSES
+    from shmp.core.features import RAW_FEATURE_CHANNELS
     from shmp.model.training import encoder_columns
 
     def bad(problem):

@@ -21,8 +21,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from shmp.crf import pairwise_weights
-from shmp.data.frame import Frame
-from shmp.errors import ConfigError, DataError
+from shmp.io.frame import Frame
+from shmp.core.errors import ConfigError, DataError
 from shmp.superpixels.slic import REFERENCE_SHAPE
 
 __all__ = [
@@ -119,13 +119,13 @@ def frame_geometry(frame: Frame):
     Raises
     ------
     DataError
-        If ``frame`` is not a :class:`~shmp.data.Frame`.
+        If ``frame`` is not a :class:`~shmp.io.Frame`.
     """
-    from shmp.color import rgb_to_lab
+    from shmp.geometry.color import rgb_to_lab
     from shmp.geometry import backproject, clean_depth, surface_normals
 
     if not isinstance(frame, Frame):
-        raise DataError(None, f"expected a shmp.data.Frame, got {type(frame).__name__}")
+        raise DataError(None, f"expected a shmp.io.Frame, got {type(frame).__name__}")
     filled, _ = clean_depth(frame.depth)
     points = backproject(filled, frame.intrinsics)
     normals = surface_normals(points)
@@ -249,7 +249,7 @@ def _extract_task(frame, encoder, index, segmentation):
 
 def _extract_batch(frames, encoder, start, segmentation):
     """A cluster task of :func:`extract_frames`: frames ``start, start + 1, ...`` on one thread."""
-    from shmp._runtime import limit_process_threads
+    from shmp.core.runtime import limit_process_threads
 
     limit_process_threads(1)
     return [_extract_task(f, encoder, start + k, segmentation) for k, f in enumerate(frames)]
@@ -266,7 +266,7 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
     n_jobs : int
         Worker processes (joblib/loky); 1 extracts here, one frame after the
         other. The result does not depend on it. Inside
-        :func:`shmp._runtime.use_scheduler` the frames go to the cluster's
+        :func:`shmp.core.runtime.use_scheduler` the frames go to the cluster's
         workers instead, whatever ``n_jobs``: the encoder is sent to every
         worker once, the frames in tasks of a few frames each.
     progress : bool
@@ -288,13 +288,13 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
     DataError
         From a frame that cannot be coded (on a cluster, the worker's error).
     """
-    from shmp._runtime import cluster_client, cluster_slots
+    from shmp.core.runtime import cluster_client, cluster_slots
 
     n = len(frames)
     bar = {"total": n, "desc": "superpixels + HMP features", "unit": "frame", "disable": not progress}
     client = cluster_client()
     if client is not None and n:
-        from shmp._parallel import cluster_tasks
+        from shmp.core.parallel import cluster_tasks
 
         size = max(1, min(4, -(-n // (4 * cluster_slots(client)))))
         starts = list(range(0, n, size))

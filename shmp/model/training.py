@@ -30,12 +30,12 @@ import numpy as np
 from sklearn.model_selection import GroupKFold
 from tqdm.auto import tqdm
 
-from shmp._parallel import fit_on_rows
+from shmp.core.parallel import fit_on_rows
 from shmp.classify import segment_label_counts, segment_targets, unaries_from_proba
 from shmp.crf import DEFAULT_WEIGHT_GRID, select_crf_weight
-from shmp.data.labels import BACKGROUND
-from shmp.errors import ConfigError, DataError
-from shmp.model.domains import AugmentedFrames, check_frame_domain, collapse_classifier
+from shmp.core.labels import BACKGROUND
+from shmp.core.errors import ConfigError, DataError
+from shmp.classify.domains import AugmentedFrames, check_frame_domain, collapse_classifier
 
 __all__ = [
     "BYTES_PER_VALUE",
@@ -147,7 +147,7 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
     frame_domain : array-like of int, shape (n_frames,), optional
         The domain of each frame (0: the reference, e.g. synthetic; 1: real
         frames). With more than one domain the SVM is trained on augmented
-        features (:mod:`shmp.model.domains`: weights shared by all frames
+        features (:mod:`shmp.classify.domains`: weights shared by all frames
         plus a deviation per domain) and the returned classifier is that of
         ``target_domain`` (default: the highest), over the plain columns.
         The held-out unaries of the CRF weight search are those of each
@@ -636,7 +636,7 @@ def fit_final_and_folds(new_classifier, ts: TrainingSet, folds, n_jobs=None) -> 
     folds : list
         From :func:`grouped_folds`.
     n_jobs : int or None
-        Processes for the independent fits (:func:`shmp._parallel.fit_on_rows`).
+        Processes for the independent fits (:func:`shmp.core.parallel.fit_on_rows`).
 
     Returns
     -------
@@ -705,7 +705,7 @@ def choose_crf_weight(unaries, features, frame_groups, grid=None, n_splits: int 
         The score of a weight: average class accuracy of the CRF labels
         (pixels pooled per fold) over the seven affordances, background
         excluded (default), the "average affordance accuracy" that Table 2.2
-        reports (:func:`shmp.metrics.class_accuracy` with its default
+        reports (:func:`shmp.evaluation.metrics.class_accuracy` with its default
         ``include_background=False``); or, if True, with the background as
         an eighth class, the former criterion. Without the background an
         affordance label spread into the background costs nothing, so a
@@ -771,8 +771,8 @@ def encoder_columns(encoder, kinds, layers: str = "all") -> np.ndarray:
 def data_manifest(frames) -> dict:
     """What a model was trained on, for the model file.
 
-    ``frames.describe()`` when the frames have it (:class:`~shmp.data.UMDDataset`,
-    :class:`~shmp.data.MultiDataset`: the datasets, their weights and
+    ``frames.describe()`` when the frames have it (:class:`~shmp.io.UMDDataset`,
+    :class:`~shmp.io.MultiDataset`: the datasets, their weights and
     augmentation); otherwise the frame count and what the frames tell.
     """
     describe = getattr(frames, "describe", None)

@@ -11,7 +11,7 @@
   run waits for it (``--wait``) or refuses with a message naming the pid
   that holds it.
 * :func:`remove_stale_parts`: the ``.<name>.<random>.part`` temporary files
-  of :func:`shmp.data.io.atomic_write_bytes` that a killed run left behind,
+  of :func:`shmp.io.umd.atomic_write_bytes` that a killed run left behind,
   removed under the lock.
 * Frame records (:func:`frame_record`, :func:`record_problem`): beside each
   frame's outputs, ``<name>_record.json`` holds the SHA-256 of the model
@@ -33,8 +33,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shmp.data.io import PART_SUFFIX, atomic_write_bytes
-from shmp.errors import DataError, ShmpError
+from shmp.io.umd import PART_SUFFIX, atomic_write_bytes
+from shmp.core.errors import DataError, ShmpError
 
 __all__ = [
     "RECORD_SUFFIX",

@@ -13,7 +13,7 @@
   (:func:`shmp.outputs.parts.write_parts_json`).
 
 Each writer builds the file's bytes in memory and hands them to
-:func:`shmp.data.io.atomic_write_bytes` (temporary file + rename), so a kill
+:func:`shmp.io.umd.atomic_write_bytes` (temporary file + rename), so a kill
 never leaves a half-written output.
 """
 
@@ -25,9 +25,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
-from shmp.errors import ConfigError, ShmpError
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
+from shmp.core.errors import ConfigError, ShmpError
 
 __all__ = [
     "LABEL_COLORS",

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from shmp.data.frame import Intrinsics
-from shmp.data.io import atomic_write_bytes
-from shmp.data.labels import BACKGROUND, LABEL_NAMES, N_CLASSES
-from shmp.errors import ConfigError
+from shmp.io.frame import Intrinsics
+from shmp.io.umd import atomic_write_bytes
+from shmp.core.labels import BACKGROUND, LABEL_NAMES, N_CLASSES
+from shmp.core.errors import ConfigError
 
 __all__ = ["Part", "extract_parts", "write_parts_json"]
 

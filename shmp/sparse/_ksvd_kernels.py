@@ -20,7 +20,7 @@ from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .._runtime import blas_single_thread
+from shmp.core.runtime import blas_single_thread
 from ._omp_kernels import (
     block_rows,
     compact_setup,

@@ -23,7 +23,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 from scipy.linalg import solve_triangular
 
-from .._runtime import blas_single_thread
+from shmp.core.runtime import blas_single_thread
 
 __all__ = [
     "SERIAL_WORK",

@@ -16,7 +16,7 @@ on the pieces Batch-OMP itself runs on:
   work estimate, the block size, and the launch of a ``parallel=True`` kernel
   (on one thread below :data:`SERIAL_WORK` multiply-adds, blocks handed out
   dynamically). A kernel that calls BLAS (``np.dot``) in its blocks runs
-  inside :func:`shmp._runtime.blas_single_thread`.
+  inside :func:`shmp.core.runtime.blas_single_thread`.
 
 A fused kernel loops ``prange`` over blocks of ``B = block_rows(n, K)``
 signals ``lo .. hi - 1``: it forms the block's signals ``X_b`` and their

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._runtime import numba_threads
-from ..errors import ConfigError
+from shmp.core.runtime import numba_threads
+from shmp.core.errors import ConfigError
 from . import _omp_kernels
 
 __all__ = ["batch_omp", "batch_omp_compact", "residual_sq_norms"]

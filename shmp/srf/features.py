@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter
 
-from shmp.data.labels import N_CLASSES
-from shmp.errors import ConfigError
+from shmp.core.labels import N_CLASSES
+from shmp.core.errors import ConfigError
 
 __all__ = [
     "SRF_CHANNELS",
@@ -61,7 +61,7 @@ def resolve_srf_kinds(features) -> tuple[str, ...]:
     """The SRF kinds of a ``features`` parameter, in the thesis's order.
 
     ``"all"`` (or ``"chapter3"``) is the four kinds of section 3.3; any other
-    name or list goes through :func:`shmp.features.resolve_features` (e.g.
+    name or list goes through :func:`shmp.core.features.resolve_features` (e.g.
     ``"geometry"``, ``"depth,normal"``) and must name kinds of
     :data:`SRF_FEATURE_KINDS`.
 
@@ -70,7 +70,7 @@ def resolve_srf_kinds(features) -> tuple[str, ...]:
     ConfigError
         An unknown kind, or one the SRF does not use (``rgb``, ``gray``).
     """
-    from shmp.features import resolve_features
+    from shmp.core.features import resolve_features
 
     if isinstance(features, str) and features.strip().lower() in ("all", "chapter3"):
         return SRF_FEATURE_KINDS

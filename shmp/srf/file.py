@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.errors import ConfigError, ModelFileError
+from shmp.core.errors import ConfigError, ModelFileError
 from shmp.model.file import jsonable, load_model, save_model
 
 __all__ = ["read_srf", "srf_from_content", "write_srf"]
@@ -80,7 +80,7 @@ def srf_from_content(cls, arrays: dict, meta: dict, path):
     after their parent, so every walk ends at a leaf), leaf rows inside the
     tree's leaves, output channels in 0..7 and finite thresholds and leaves.
     """
-    from shmp.data.labels import N_CLASSES
+    from shmp.core.labels import N_CLASSES
     from shmp.srf.features import SRF_CHANNELS, feature_table
     from shmp.srf.tree import Tree
 

@@ -17,9 +17,9 @@ from sklearn.base import BaseEstimator
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
-from shmp.data.frame import Frame
-from shmp.data.labels import N_AFFORDANCES, N_CLASSES
-from shmp.errors import ConfigError, DataError, FrameError
+from shmp.io.frame import Frame
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.srf import _kernels as _k
 from shmp.srf.features import (
     SRF_CHANNELS,
@@ -225,8 +225,8 @@ class SRFDetector(BaseEstimator):
         Parameters
         ----------
         frames : sequence of Frame
-            E.g. the training side of :meth:`shmp.data.UMDDataset.split` or a
-            :class:`~shmp.data.MultiDataset`; every frame needs labels.
+            E.g. the training side of :meth:`shmp.io.UMDDataset.split` or a
+            :class:`~shmp.io.MultiDataset`; every frame needs labels.
         y : None
             Ignored (labels come with the frames).
         frame_weight : array-like of float, shape (n_frames,), optional
@@ -276,7 +276,7 @@ class SRFDetector(BaseEstimator):
         for i in range(nf):
             frame = frames[i]
             if not isinstance(frame, Frame):
-                raise DataError(None, f"training item {i} is a {type(frame).__name__}, not a shmp.data.Frame")
+                raise DataError(None, f"training item {i} is a {type(frame).__name__}, not a shmp.io.Frame")
             if frame.labels is None:
                 raise DataError(None, f"frame {frame.name} has no ground-truth labels")
             labelled += int(np.count_nonzero(frame.labels))
@@ -370,13 +370,13 @@ class SRFDetector(BaseEstimator):
     def _check_frame(self, frame):
         check_is_fitted(self, "trees_")
         if not isinstance(frame, Frame):
-            raise FrameError(None, f"SRFDetector needs a shmp.data.Frame, got {type(frame).__name__}")
+            raise FrameError(None, f"SRFDetector needs a shmp.io.Frame, got {type(frame).__name__}")
         h, w = frame.shape
         if h < 1 or w < 1:
             raise FrameError(frame.name, f"empty frame ({w}x{h})")
 
     def _proba_from_cells(self, pooled, grid, shape, out_shape):
-        from shmp._runtime import numba_threads
+        from shmp.core.runtime import numba_threads
 
         n = self._cells()
         hc, wc = shape
@@ -422,7 +422,7 @@ class SRFDetector(BaseEstimator):
         Raises
         ------
         FrameError
-            ``frame`` is not a :class:`~shmp.data.Frame`.
+            ``frame`` is not a :class:`~shmp.io.Frame`.
         sklearn.exceptions.NotFittedError
             Before :meth:`fit`.
         """

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from shmp.color import lab_of_srgb8
+from shmp.geometry.color import lab_of_srgb8
 
 #: Planes: L, a, b (/ alpha), x, y, z (/ beta), nx, ny, nz, point valid, normal valid.
 N_FEAT = 11
@@ -71,10 +71,10 @@ def features_np(lab, points, normals, inv_alpha, inv_beta):
 def features_rgb_nb(rgb, lin_lut, M, points, normals, inv_alpha, inv_beta):
     """:func:`features_nb` straight from uint8 sRGB (CIELAB computed on the fly).
 
-    ``lin_lut`` and ``M`` are :data:`shmp.color.SRGB_LINEAR_LUT` and
-    :data:`shmp.color.LAB_MATRIX`; the Lab values are those of
-    :func:`shmp.color.rgb_to_lab` (the same inlined
-    :func:`shmp.color.lab_of_srgb8`), rounded to float32 before the scaling.
+    ``lin_lut`` and ``M`` are :data:`shmp.geometry.color.SRGB_LINEAR_LUT` and
+    :data:`shmp.geometry.color.LAB_MATRIX`; the Lab values are those of
+    :func:`shmp.geometry.color.rgb_to_lab` (the same inlined
+    :func:`shmp.geometry.color.lab_of_srgb8`), rounded to float32 before the scaling.
     """
     h, w = rgb.shape[:2]
     feat = np.zeros((N_FEAT, h, w), dtype=np.float32)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.errors import FrameError
+from shmp.core.errors import FrameError
 from shmp.superpixels import _kernels as _sk
 from shmp.superpixels.slic import _desc
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from shmp._runtime import check_n_jobs, numba_threads
-from shmp.color import LAB_MATRIX, SRGB_LINEAR_LUT, rgb_to_lab
-from shmp.data.frame import Intrinsics
-from shmp.errors import ConfigError, FrameError
+from shmp.core.runtime import check_n_jobs, numba_threads
+from shmp.geometry.color import LAB_MATRIX, SRGB_LINEAR_LUT, rgb_to_lab
+from shmp.io.frame import Intrinsics
+from shmp.core.errors import ConfigError, FrameError
 from shmp.superpixels import _kernels as _sk
 
 __all__ = ["REFERENCE_SHAPE", "rgbd_slic", "segments_for_shape", "slic_features"]
@@ -111,7 +111,7 @@ def slic_features(rgb, points, normals, alpha=1.0, beta=0.05, lab=None):
     ``[L, a, b] / alpha, [x, y, z] / beta, [nx, ny, nz], has_point,
     has_normal``: the point (normal) channels are 0 and the flag 0.0 where
     ``points`` (``normals`` or ``points``) is not finite. ``lab`` may pass
-    a precomputed :func:`shmp.color.rgb_to_lab` of ``rgb``; without it a
+    a precomputed :func:`shmp.geometry.color.rgb_to_lab` of ``rgb``; without it a
     uint8 ``rgb`` is converted inside the feature kernel (the same Lab
     values, bit for bit).
     """
@@ -302,7 +302,7 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
     px): the same scene keeps 300 / 299 / 309 segments, purity against the
     sphere 0.999 or more, and segments still split at a depth step or a
     crease under noise of sigma 8. On the 47 labelled real frames of
-    ``shmp/data/real_sample`` it also raises the boundary recall of the
+    ``shmp/resources/real_sample`` it also raises the boundary recall of the
     label edges (2 px) from 0.904 to 0.934 and lowers the
     under-segmentation error from 0.053 to 0.049; ``sigma`` = 1, 1.5, 2.5
     and 3 gave 0.925, 0.921, 0.920 and 0.916 (``bench/bench_slic.py``).

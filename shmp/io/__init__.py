@@ -1,0 +1,53 @@
+"""Data stage: RGB-D frames in, from files in the UMD layout or from the synthetic generator.
+
+- :mod:`shmp.io.frame`: :class:`Frame` (RGB, depth in metres, labels,
+  ranks), :class:`FrameId` (tool, :func:`category_of`, frame number) and
+  :class:`Intrinsics` (0-based principal point);
+- :mod:`shmp.core.labels`: the label table (ids, names, colours);
+- :mod:`shmp.io.umd`: one frame's files (JPEG, uint16 PNG, MAT v5), read
+  and written, and atomic writes;
+- :mod:`shmp.io.splits`: the official splits (``category_split``,
+  ``novel_split``, ``fold:K``, ``all``) and tool metadata;
+- :mod:`shmp.io.dataset`: :class:`UMDDataset`, a dataset folder listed
+  lazily and read one frame at a time;
+- :mod:`shmp.io.multi`: :class:`MultiDataset`, the frames of several
+  datasets in one sequence (one split by tool name, a weight per dataset,
+  augmented copies);
+- :mod:`shmp.io.augment`: rotations, flips, scale and colour jitter of a
+  frame with labels, depth and intrinsics kept consistent
+  (:class:`Augmentation`);
+- :mod:`shmp.io.inspect`: statistics of a dataset (``shmp inspect``);
+- :mod:`shmp.io.discover`: RGB-D inputs of ``shmp predict`` in plain folders;
+- :mod:`shmp.synthetic`: the synthetic dataset (``shmp generate``).
+"""
+
+from shmp.io.augment import Augmentation
+from shmp.io.dataset import FrameRecord, UMDDataset
+from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
+from shmp.io.umd import read_frame, write_frame
+from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
+from shmp.io.multi import MultiDataset
+from shmp.io.splits import SPLIT_NAMES, Split, category_affordances, categories, load_split, tool_names
+
+__all__ = [
+    "Frame",
+    "FrameId",
+    "Intrinsics",
+    "category_of",
+    "read_frame",
+    "write_frame",
+    "UMDDataset",
+    "FrameRecord",
+    "MultiDataset",
+    "Augmentation",
+    "Split",
+    "SPLIT_NAMES",
+    "load_split",
+    "tool_names",
+    "categories",
+    "category_affordances",
+    "LABEL_NAMES",
+    "AFFORDANCES",
+    "N_CLASSES",
+    "N_AFFORDANCES",
+]

@@ -1,0 +1,26 @@
+"""Package data of shmp, found through :mod:`importlib.resources`.
+
+- ``models/default.npz``: the model ``shmp predict`` uses without ``--model``;
+- ``umd_meta/``: the UMD dataset's split files and tool metadata;
+- ``real_sample/``: 47 real labelled UMD frames (one per ``category_split``
+  training tool, cropped around the tool), in the UMD layout;
+- ``samples_rgb/``: whole real RGB frames, for the synthetic data's contact sheets;
+- ``experiments/``: the experiment configs of the Make targets.
+"""
+
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["resource_path", "DEFAULT_MODEL", "UMD_META", "REAL_SAMPLE", "SAMPLES_RGB", "EXPERIMENTS"]
+
+
+def resource_path(*parts: str) -> Path:
+    """The path of a file or folder of shmp's package data (installed as plain files)."""
+    return Path(str(resources.files(__name__).joinpath(*parts)))
+
+
+DEFAULT_MODEL = resource_path("models", "default.npz")
+UMD_META = resource_path("umd_meta")
+REAL_SAMPLE = resource_path("real_sample")
+SAMPLES_RGB = resource_path("samples_rgb")
+EXPERIMENTS = resource_path("experiments")

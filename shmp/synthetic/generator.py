@@ -1,0 +1,353 @@
+"""Write a synthetic dataset in the UMD layout: presets, frame plan, parallel generation.
+
+The QA sheets (:mod:`~shmp.synthetic.qa.sheets`) are consumers of a
+generated dataset, written by ``shmp generate`` after :func:`generate`.
+"""
+
+from __future__ import annotations
+
+import json
+import operator
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from shmp.core.runtime import limit_process_threads
+from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
+from shmp.io.umd import atomic_write_bytes, write_frame
+from shmp.io.splits import load_split, meta_path
+from shmp.synthetic.randomize import (RANDOMIZATION_LEVELS, Randomization, randomize_scene, randomize_sensor,
+                                           resolve_randomization)
+from shmp.synthetic.render import render_scene
+from shmp.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
+from shmp.synthetic.seeding import rng_for
+from shmp.synthetic.sensor import SensorModel
+from shmp.synthetic.tools import build_tool, categories, tool_names
+from shmp.core.errors import ConfigError, DataError
+
+__all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
+           "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
+           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
+
+#: Bumped whenever the bytes a seed produces change. 2.0.0: domain randomisation
+#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0). 2.1.0: part sizes of the
+#: tool builders fitted to the real frames' part geometry (``calibration --parts``).
+GENERATOR_VERSION = "2.1.0"
+#: The randomisation level of the presets and of the in-memory renderers.
+DEFAULT_RANDOMIZATION = "default"
+META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
+              "tool_type.txt")
+JPEG_QUALITY = 90
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Size of a synthetic dataset.
+
+    Attributes
+    ----------
+    name : str
+    size : (width, height)
+        Image size; intrinsics are the Primesense ones scaled by ``width / 640``.
+    views_per_tool : int
+        Turntable views of each tool.
+    tools : tuple of str or None
+        Tool names to render (None: all 105).
+    clutter_frames : int
+        Frames of each of the three clutter scenes (0: no clutter).
+    n_scenes : int
+    randomize : str or Randomization
+        Domain randomisation: a level of :data:`RANDOMIZATION_LEVELS`
+        (``none``, ``default``, ``strong``) or a
+        :class:`~shmp.synthetic.randomize.Randomization`.
+    """
+
+    name: str
+    size: tuple
+    views_per_tool: int
+    tools: tuple | None
+    clutter_frames: int
+    n_scenes: int = N_CLUTTER_SCENES
+    randomize: str | Randomization = DEFAULT_RANDOMIZATION
+
+
+def _tiny_tools() -> tuple:
+    """One training and one test tool of every category (the shipped ``category_split.txt``)."""
+    split = load_split("category_split")
+    out = []
+    for cat in categories():
+        pool = [t for t in tool_names() if category_of(t) == cat]
+        for side in (split.train, split.test):
+            out.append(next(t for t in pool if t in side))
+    return tuple(out)
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset("tiny", (160, 120), 2, _tiny_tools(), 2, 1),
+    "demo": Preset("demo", (640, 480), 3, None, 4, N_CLUTTER_SCENES),
+    "umd": Preset("umd", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
+}
+
+
+def frame_number(view: int) -> int:
+    """Frame number of the 0-based view: 1, 4, 7, ... (``frame % 3 == 1`` as the labelled real frames)."""
+    return 1 + 3 * int(view)
+
+
+def intrinsics_for(size) -> Intrinsics:
+    """Primesense intrinsics for an image of ``size = (width, height)``.
+
+    640x480 gives :meth:`Intrinsics.primesense`; other sizes scale it by
+    ``width / 640`` (pixel centres kept), with the principal point at the
+    image centre when the aspect ratio is not 4:3.
+    """
+    W, H = int(size[0]), int(size[1])
+    if W < 8 or H < 8:
+        raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
+    base = Intrinsics.primesense()
+    if (W, H) == (640, 480):
+        return base
+    s = W / 640.0
+    k = base.scaled(s)
+    if abs(H - 480 * s) > 1e-9:
+        return Intrinsics(k.fx, k.fy, (W - 1) / 2.0, (H - 1) / 2.0)
+    return k
+
+
+def plan(preset) -> list[tuple]:
+    """The frames a preset writes, without rendering them.
+
+    Returns
+    -------
+    list of (kind, name, category, frames)
+        ``kind`` is ``"tool"`` or ``"clutter"``; ``frames`` the frame numbers.
+    """
+    p = _preset(preset)
+    tools = p.tools if p.tools is not None else tool_names()
+    frames = [frame_number(i) for i in range(p.views_per_tool)]
+    out = [("tool", t, category_of(t), frames) for t in tools]
+    if p.clutter_frames:
+        cf = [frame_number(i) for i in range(p.clutter_frames)]
+        out += [("clutter", scene_name(k), "clutter", cf) for k in range(p.n_scenes)]
+    return out
+
+
+def _preset(preset) -> Preset:
+    if isinstance(preset, Preset):
+        return preset
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[preset]
+
+
+def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMIZATION,
+                 sensor: SensorModel = SensorModel()) -> SensorModel:
+    """The sensor of one frame: ``sensor`` itself, or drawn around it by an active randomisation.
+
+    Parameters
+    ----------
+    name : str
+        Tool or clutter scene name.
+    frame : int
+        Frame number (``1 + 3 view``).
+    seed : int
+    randomize : str or Randomization
+        A level of :data:`RANDOMIZATION_LEVELS` or a Randomization.
+    sensor : SensorModel
+        The base model.
+
+    Returns
+    -------
+    SensorModel
+        Its ``jpeg_quality`` is the quality the frame is written with.
+    """
+    rz = resolve_randomization(randomize)
+    return randomize_sensor(sensor, rng_for(seed, "dr-sensor", name, frame), rz)
+
+
+def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
+                      sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+    """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
+
+    The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
+    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: the
+    scenes of generator 1.0.0). The RGB is before JPEG compression (at
+    :func:`frame_sensor`'s ``jpeg_quality`` when written).
+    """
+    rz = resolve_randomization(randomize)
+    model = build_tool(tool, seed)
+    fn = frame_number(view)
+    scene = turntable_scene(model, view, n_views, seed, rz)
+    scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
+    fid = FrameId(tool, fn)
+    return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
+                        frame_sensor(tool, fn, seed, rz, sensor), fid)
+
+
+def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
+                         sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+    """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory.
+
+    ``randomize`` and the RGB as in :func:`render_tool_frame`.
+    """
+    if not 0 <= scene < N_CLUTTER_SCENES:
+        raise ConfigError(f"clutter scene must be 0..{N_CLUTTER_SCENES - 1}, got {scene}")
+    rz = resolve_randomization(randomize)
+    fn = frame_number(index)
+    name = scene_name(scene)
+    sc = clutter_scene(scene, index, n_frames, seed, rz)
+    sc = randomize_scene(sc, rng_for(seed, "dr-scene", name, fn), rz)
+    fid = FrameId(name, fn)
+    return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn),
+                        frame_sensor(name, fn, seed, rz, sensor), fid)
+
+
+def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int = 0,
+                 randomize=DEFAULT_RANDOMIZATION) -> Frame:
+    """One synthetic labelled RGB-D frame in memory (for tests and benchmarks).
+
+    Parameters
+    ----------
+    tool : str
+        A UMD tool name (``"mug_03"``) or a clutter scene (``"scene_01"``).
+    seed : int
+    size : (width, height)
+    view : int
+        0-based view index (turntable angle / camera position).
+    randomize : str or Randomization
+        Domain randomisation level (:data:`RANDOMIZATION_LEVELS`).
+
+    Returns
+    -------
+    Frame
+    """
+    if category_of(tool) == "clutter":
+        return render_clutter_frame(scene_index(tool), view, 150, seed, size, randomize=randomize)
+    return render_tool_frame(tool, view, 300, seed, size, randomize=randomize)
+
+
+def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
+    """Render and write the frames of one tool or scene; ``threads``: the worker's thread limit (0: leave)."""
+    limit_process_threads(threads)  # one thread per worker process: the processes already fill the cores
+    folder = out / ("tools" if kind == "tool" else "clutter") / name
+    folder.mkdir(parents=True, exist_ok=True)
+    rz = resolve_randomization(p.randomize)
+    for i, fn in enumerate(frames):
+        if kind == "tool":
+            fr = render_tool_frame(name, i, len(frames), seed, p.size, randomize=rz)
+        else:
+            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, randomize=rz)
+        write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz).jpeg_quality)
+    return len(frames)
+
+
+def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
+             randomize=None, views: int | None = None) -> Path:
+    """Write a synthetic RGB-D tool dataset in the UMD layout.
+
+    Parameters
+    ----------
+    preset : {"tiny", "demo", "umd"} or Preset
+        ``tiny``: 34 tools (one train and one test tool per category of
+        ``category_split.txt``) x 2 views at 160x120 plus one clutter scene,
+        seconds; ``demo``: all 105 tools x 3 views at 640x480 plus 3 clutter
+        scenes x 4 frames; ``umd``: 105 x 300 views and 3 x 150 clutter frames.
+    out : path-like
+        Dataset root; created. Existing frames of the same names are replaced.
+    seed : int
+        Same seed and preset give the same bytes, for any ``jobs``.
+    progress : bool
+        Show a tqdm progress bar over tools.
+    jobs : int
+        Worker processes (joblib); 1 renders in this process.
+    randomize : {"none", "default", "strong"}, Randomization or None
+        Domain randomisation (:mod:`~shmp.synthetic.randomize`); None:
+        the preset's (``default`` in every shipped preset). ``none`` renders
+        the fixed scenes of generator 1.0.0.
+    views : int, optional
+        Turntable views of each tool, instead of the preset's
+        (``views_per_tool``): more training data at the same image size.
+        The views are spread over the turntable, so view ``i`` of a run with
+        ``views=n`` is not view ``i`` of the preset.
+
+    Returns
+    -------
+    pathlib.Path
+        The dataset root, holding ``tools/``, ``clutter/``, the five split
+        files, ``intrinsics.json`` and ``manifest.json`` (written last).
+
+    Raises
+    ------
+    ConfigError
+        Unknown preset or randomisation level, negative seed, ``jobs < 1``
+        or ``views < 1``.
+
+    See Also
+    --------
+    shmp.synthetic.qa.sheets.write_sheets : the QA sheets of the written dataset.
+    """
+    p = _preset(preset)
+    if randomize is not None:
+        p = replace(p, randomize=randomize)
+    if views is not None:
+        try:
+            n_views = operator.index(views)
+        except TypeError:
+            n_views = 0
+        if isinstance(views, bool) or n_views < 1:
+            raise ConfigError(f"views must be a positive integer, got {views!r}")
+        p = replace(p, views_per_tool=n_views)
+    rz = resolve_randomization(p.randomize)
+    if out is None:
+        raise ConfigError("generate needs an output folder (out=...)")
+    if int(seed) < 0:
+        raise ConfigError(f"seed must be >= 0, got {seed}")
+    if int(jobs) < 1:
+        raise ConfigError(f"jobs must be >= 1, got {jobs}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DataError(out, "output path exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = out / "manifest.json"
+    if manifest.exists():
+        manifest.unlink()  # an interrupted run must not look complete
+    units = plan(p)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=sum(len(u[3]) for u in units), desc=f"generate {p.name}", unit="frame", disable=not progress)
+    try:
+        if jobs == 1:
+            for kind, name, _, frames in units:
+                bar.update(_write_unit(kind, name, frames, p, seed, out))
+        else:
+            from joblib import Parallel, delayed
+
+            par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
+            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
+                bar.update(n)
+    finally:
+        bar.close()
+    for name in META_FILES:
+        atomic_write_bytes(out / name, meta_path(name).read_bytes())
+    intr = intrinsics_for(p.size)
+    atomic_write_bytes(out / "intrinsics.json", (json.dumps(intr.to_dict(), indent=2) + "\n").encode())
+    info = {
+        "generator": "shmp.synthetic",
+        "generator_version": GENERATOR_VERSION,
+        "preset": p.name,
+        "seed": int(seed),
+        "image_size": {"width": p.size[0], "height": p.size[1]},
+        "intrinsics": intr.to_dict(),
+        "all_frames_labelled": True,
+        "frame_numbering": "1 + 3 * view (frame % 3 == 1)",
+        "n_tools": sum(1 for u in units if u[0] == "tool"),
+        "n_clutter_scenes": sum(1 for u in units if u[0] == "clutter"),
+        "frames": {u[1]: len(u[3]) for u in units},
+        "n_frames": sum(len(u[3]) for u in units),
+        "preset_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()
+                              if k != "randomize"},
+        "randomization": rz.name,
+        "randomization_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rz).items()},
+        "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,
+    }
+    atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
+    return out

@@ -1,0 +1,163 @@
+"""The scenes of the synthetic dataset: the turntable of the real captures and three clutter scenes.
+
+Turntable: one tool on the blue board, which turns through 360 degrees over
+the views of the tool; the camera looks down from 40 to 60 degrees of
+elevation, 0.6 to 1.0 m away, with small jitter in aim, distance, elevation
+and roll. Clutter: several tools on the table, touching and occluding each
+other, seen by a camera that moves along an arc.
+
+Every random draw comes from a generator seeded by ``(seed, names...)``
+(:func:`~shmp.synthetic.seeding.rng_for`), never from the order of
+rendering, so that frames can be rendered in any order and in parallel with
+the same bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shmp.io.frame import category_of
+from shmp.synthetic.mesh import rot_z
+from shmp.synthetic.randomize import Randomization, resolve_randomization
+from shmp.synthetic.render import Placement, Scene, look_at
+from shmp.synthetic.seeding import rng_for
+from shmp.synthetic.tools import ToolModel, build_tool, categories, tool_names
+
+__all__ = ["turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name", "scene_index"]
+
+N_CLUTTER_SCENES = 3
+BOARD_SIZE = (0.50, 0.38, 0.05)
+
+
+def scene_name(k: int) -> str:
+    """``scene_01`` .. ``scene_03`` for the 0-based scene ``k``."""
+    return f"scene_{k + 1:02d}"
+
+
+def scene_index(name: str) -> int:
+    """The 0-based scene of a clutter scene name: ``"scene_02" -> 1`` (inverse of :func:`scene_name`)."""
+    return int(name.split("_")[1]) - 1
+
+
+def _lights(rng):
+    return (((0.35 + rng.normal(0, 0.1), -0.45 + rng.normal(0, 0.1), 1.6 + rng.normal(0, 0.1)),
+             0.55 * rng.uniform(0.85, 1.15)),
+            ((-0.8 + rng.normal(0, 0.15), 0.6 + rng.normal(0, 0.15), 1.9), 0.35 * rng.uniform(0.8, 1.2)))
+
+
+def _palette(rng):
+    g = rng.uniform(0.9, 1.1)
+    return {"table": tuple(np.array([0.42, 0.42, 0.45]) * g),
+            "board": tuple(np.array([0.06, 0.075, 0.27]) * rng.uniform(0.9, 1.1)),
+            "wall": tuple(np.array([0.50, 0.48, 0.50]) * rng.uniform(0.9, 1.1))}
+
+
+def _pose(rng, rz: Randomization):
+    """Camera elevation (rad), distance (m), roll (rad) and in-plane aim offset (m, 2) of one randomised view."""
+    el = np.deg2rad(rng.uniform(*rz.elevation))
+    d = rz.distance[0] + (rz.distance[1] - rz.distance[0]) * rng.beta(*rz.distance_beta)
+    roll = np.deg2rad(rng.normal(0, rz.roll))
+    aim = rng.uniform(-1, 1, 2) * rz.aim
+    return el, d, roll, aim
+
+
+def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, randomization=None) -> Scene:
+    """The scene of view ``view`` (0-based) of ``n_views`` of a tool on the turntable.
+
+    The session (camera distance and elevation, where the tool lies on the
+    board, lights) depends on ``(seed, tool)``; the turntable angle and the
+    jitter on ``(seed, tool, view)``. An active ``randomization``
+    (:class:`~shmp.synthetic.randomize.Randomization`) draws the
+    camera's elevation, distance and roll per view from its wider ranges and
+    moves the aim point in the board plane (the tool lies off the image
+    centre); the scene's appearance is drawn by
+    :func:`~shmp.synthetic.randomize.randomize_scene`.
+    """
+    s = rng_for(seed, "session", model.name)
+    el0 = np.deg2rad(40 + 20 * s.beta(1.3, 3.0))
+    d0 = 0.62 + 0.38 * s.beta(2.0, 7.0)
+    yaw0 = s.uniform(0, 2 * np.pi)
+    room = max(0.0, 0.16 - 0.5 * model.extent)
+    off = s.uniform(-1, 1, 2) * min(room, 0.04)
+    phase = np.deg2rad(s.normal(0, 6))  # view 0 sees the board square on, as frame 1 of the real captures
+    lights = _lights(s)
+    palette = _palette(s)
+    exposure = 0.8 * s.uniform(0.9, 1.1)
+    f = rng_for(seed, "view", model.name, view)
+    spacing = 2 * np.pi / max(n_views, 1)
+    phi = phase + spacing * view + f.normal(0, min(0.2 * spacing, np.deg2rad(3.0)))
+    el = el0 + np.deg2rad(f.normal(0, 1.5))
+    d = d0 + f.normal(0, 0.01)
+    h = BOARD_SIZE[2]
+    Rb = rot_z(phi)
+    centre = Rb @ np.array([off[0], off[1], 0.0]) + np.array([0.0, 0.0, h])
+    target = centre + f.normal(0, 0.012, 3) + np.array([0.0, 0.0, 0.02])
+    az = -np.pi / 2 + f.normal(0, 0.02)
+    pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    roll = np.deg2rad(f.normal(0, 1.5))
+    rz = resolve_randomization(randomization)
+    if rz.active:
+        el, d, roll, aim = _pose(rng_for(seed, "dr-pose", model.name, view), rz)
+        target = target + np.array([aim[0], aim[1], 0.0])
+        pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    cam = look_at(pos, target, roll=roll)
+    tool = Placement(model, rot_z(phi + yaw0), centre)
+    return Scene([tool], cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
+                 palette=palette, exposure=exposure)
+
+
+def clutter_tools(k: int, seed: int = 0) -> list[str]:
+    """The tool names on clutter scene ``k`` (5 to 7 tools of distinct categories)."""
+    rng = rng_for(seed, "clutter", k)
+    cats = categories()
+    n = int(rng.integers(5, 8))
+    chosen = rng.choice(len(cats), n, replace=False)
+    names = tool_names()
+    out = []
+    for c in sorted(chosen):
+        pool = [t for t in names if category_of(t) == cats[c]]
+        out.append(pool[int(rng.integers(len(pool)))])
+    return out
+
+
+def _clutter_layout(k: int, seed: int):
+    rng = rng_for(seed, "clutter-layout", k)
+    placed = []
+    for name in clutter_tools(k, seed):
+        model = build_tool(name, seed)
+        for _ in range(60):
+            p = rng.uniform(-0.17, 0.17, 2)
+            ok = all(np.hypot(*(p - q)) > 0.55 * (model.extent + e) for q, e in ((q, e) for q, e, _, _ in placed))
+            if ok:
+                break
+        placed.append((p, model.extent, rng.uniform(0, 2 * np.pi), model))
+    return placed
+
+
+def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None) -> Scene:
+    """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
+
+    The tools stay put on the table; the camera moves along an arc of about
+    80 degrees of azimuth while its elevation and distance swing. An active
+    ``randomization`` adds its roll spread and an in-plane aim offset.
+    """
+    placed = _clutter_layout(k, seed)
+    s = rng_for(seed, "clutter-session", k)
+    lights = _lights(s)
+    palette = _palette(s)
+    t = frame_index / max(n_frames - 1, 1)
+    f = rng_for(seed, "clutter-view", k, frame_index)
+    az = -np.pi / 2 + np.deg2rad(-40 + 80 * t + f.normal(0, 1.0))
+    el = np.deg2rad(50 + 9 * np.sin(2 * np.pi * t + s.uniform(0, 6.3)) + f.normal(0, 1.0))
+    d = 0.8 + 0.12 * np.cos(2 * np.pi * t) + f.normal(0, 0.01)
+    target = np.array([0.0, 0.0, 0.03]) + f.normal(0, 0.01, 3)
+    pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    roll = np.deg2rad(f.normal(0, 1.5))
+    rz = resolve_randomization(randomization)
+    if rz.active:
+        _, _, roll, aim = _pose(rng_for(seed, "dr-clutter-pose", k, frame_index), rz)
+        target = target + np.array([aim[0], aim[1], 0.0])
+        pos = pos + np.array([aim[0], aim[1], 0.0])
+    cam = look_at(pos, target, roll=roll)
+    tools = [Placement(m, rot_z(yaw), np.array([p[0], p[1], 0.0])) for p, _, yaw, m in placed]
+    return Scene(tools, cam, board_pose=None, lights=lights, palette=palette, exposure=0.8)
