@@ -202,7 +202,7 @@ def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, 
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.model import SHMP
-    from shmp.model.training import memory_bytes
+    from shmp.core.options import memory_bytes
 
     ds, params, recs, enc, key = _setup(data, preset, n_frames, enc_dir, roi)
     train, test = _split_by_tool(recs)

@@ -58,6 +58,7 @@ from skimage.segmentation import slic
 from shmp import geometry as g
 from shmp.geometry.color import rgb_to_lab
 from shmp.io import UMDDataset
+from shmp.resources import REAL_SAMPLE
 from shmp.synthetic.analytic import plane_and_sphere
 from shmp.superpixels import rgbd_slic, segments_for_shape
 
@@ -80,7 +81,7 @@ def real_frames():
     """The 47 labelled real frames, as the pipeline reads them (crop intrinsics from ``frames.csv``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # crops without a known origin: principal point at the centre
-        ds = UMDDataset(REPO / "shmp" / "data" / "real_sample", frames="all", include_clutter=False)
+        ds = UMDDataset(REAL_SAMPLE, frames="all", include_clutter=False)
         return [fr for fr in ds if fr.labels is not None]
 
 

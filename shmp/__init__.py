@@ -16,7 +16,7 @@ References
    Tool Parts from Geometric Features." ICRA 2015.
 """
 
-__version__ = "0.1.0"
+from shmp.core.version import __version__
 
 __all__ = ["SHMP", "__version__"]
 

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from shmp import resources
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
-REAL_SAMPLE = Path(os.environ.get("SHMP_REAL_SAMPLE", REPO / "shmp" / "data" / "real_sample"))
+REAL_SAMPLE = Path(os.environ.get("SHMP_REAL_SAMPLE", resources.REAL_SAMPLE))
 
 
 @pytest.fixture(scope="session")

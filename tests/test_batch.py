@@ -11,7 +11,8 @@ import pytest
 
 from shmp.io import Intrinsics
 from shmp.io.discover import discover_inputs
-from shmp.outputs import (LABEL_COLORS, OUTPUT_SUFFIXES, extract_parts, overlay_labels, write_label_png, write_ply,
+from shmp.geometry import extract_parts
+from shmp.outputs import (LABEL_COLORS, OUTPUT_SUFFIXES, overlay_labels, write_label_png, write_ply,
                           write_proba_npz)
 
 
@@ -285,7 +286,7 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     frame's; the setting is part of the record (a rerun with another --roi redoes the frames). The shipped
     model (the tiny test model labels everything background)."""
     from shmp.cli import main
-    from shmp.model.estimator import with_roi
+    from shmp.model.prediction import with_roi
     from shmp.core.errors import ConfigError
     from shmp.io import read_frame
     from shmp.geometry import backproject, clean_depth, support_plane_roi
@@ -333,7 +334,7 @@ def test_train_roi_default_is_on_at_the_thesis_preset_only():
     import argparse
 
     from shmp.cli import train
-    from shmp.cli.options import train_roi
+    from shmp.core.options import train_roi
 
     p = argparse.ArgumentParser()
     train.add_arguments(p)

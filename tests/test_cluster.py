@@ -39,7 +39,7 @@ def test_errors_round_trip_through_pickle(err):
 
 
 def test_import_shmp_does_not_import_dask():
-    code = ("import sys, shmp, shmp.core.runtime, shmp.core.parallel, shmp.experiments.bank, shmp.cli.options; "
+    code = ("import sys, shmp, shmp.core.runtime, shmp.core.parallel, shmp.experiments.bank, shmp.core.options; "
             "assert not {'dask', 'distributed'} & set(sys.modules), sorted(m for m in sys.modules if 'dask' in m)")
     r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]

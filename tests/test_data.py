@@ -484,7 +484,7 @@ def test_balanced_weights_give_every_dataset_the_first_ones_total(tmp_path):
 
 def test_multi_dataset_describes_datasets_and_weights(tmp_path):
     from shmp.io import MultiDataset
-    from shmp.model.training import data_manifest
+    from shmp.io.dataset import data_manifest
 
     data, roots = _two_datasets(tmp_path)
     one = UMDDataset(roots[0])

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shmp.resources import EXPERIMENTS
 from shmp.io import UMDDataset
 from shmp.core.errors import ConfigError
 from shmp.experiments.cache import ArrayStore, config_key, frame_key
@@ -261,7 +262,7 @@ def test_shipped_configs_load():
     from shmp.core.features import resolve_features
 
     cfgs = {}
-    for p in sorted((REPO / "experiments").glob("*.json")):
+    for p in sorted(EXPERIMENTS.glob("*.json")):
         cfg = cfgs[p.stem] = load_config(p)
         assert cfg.name == p.stem and all(t in TABLE_KINDS for t in cfg.tables)
     folds = [f"fold:{k}" for k in range(1, 11)]

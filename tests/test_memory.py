@@ -276,8 +276,8 @@ def test_memory_budget_bounds_the_matrix_same_seed_same_model(tiny_setup):
 def test_memory_sizes_parse_and_bad_ones_are_refused():
     import argparse
 
-    from shmp.cli.options import memory_value
-    from shmp.model.training import memory_bytes
+    from shmp.core.options import memory_value
+    from shmp.core.options import memory_bytes
 
     assert memory_bytes("4GB") == 4 * 10**9 and memory_bytes("512MiB") == 512 * 2**20
     assert memory_bytes(" 1.5e3 ") == 1500 and memory_bytes(4096) == 4096 and memory_bytes(None) is None

@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from shmp.model.file import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
+from shmp.io.modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
 from shmp.core.errors import ConfigError, ModelFileError
 
 

@@ -243,7 +243,7 @@ def test_max_pixels_option(model_file, tiny_dataset, tmp_path, capsys):
 # options: exit status 2, a message naming the option, no traceback, no output
 # ---------------------------------------------------------------------------
 def _crafted_model(model_file, dst, **changes):
-    from shmp.model.file import load_model, save_model
+    from shmp.io.modelfile import load_model, save_model
 
     arrays, meta = load_model(model_file)
     for key, value in changes.items():
@@ -310,7 +310,7 @@ def test_jobs_capped_at_the_cores(model_file, tiny_dataset, tmp_path, capsys):
 # reruns redo exactly the stale or damaged frames
 # ---------------------------------------------------------------------------
 def test_rerun_redoes_stale_and_damaged_frames(model_file, tiny_dataset, tmp_path, capsys):
-    from shmp.model.file import load_model, save_model
+    from shmp.io.modelfile import load_model, save_model
 
     src = _plain_folder(tiny_dataset, tmp_path / "in", 2)
     out = tmp_path / "out"

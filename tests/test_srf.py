@@ -271,7 +271,7 @@ def test_model_file_round_trip_and_flipped_byte(planted, tmp_path):
 
 
 def test_model_file_refuses_bad_trees(planted, tmp_path):
-    from shmp.model.file import load_model, save_model
+    from shmp.io.modelfile import load_model, save_model
 
     model, _, _ = planted
     path = tmp_path / "srf.npz"

@@ -38,6 +38,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from shmp.classify.columns import frame_columns
 from shmp.core.errors import ConfigError
 
 __all__ = ["augment_features", "check_frame_domain", "collapse_classifier", "AugmentedFrames"]
@@ -112,10 +113,8 @@ class AugmentedFrames(Sequence):
         return len(self.features)
 
     def __getitem__(self, i):
-        from shmp.model.training import _frame_columns  # training imports this module
-
         f = self.features[i]
-        return dataclasses.replace(f, X=augment_features(_frame_columns(f, self.columns), int(self.frame_domain[i]),
+        return dataclasses.replace(f, X=augment_features(frame_columns(f, self.columns), int(self.frame_domain[i]),
                                                          self.n_domains))
 
 

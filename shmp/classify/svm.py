@@ -15,151 +15,18 @@ the unaries.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.model_selection import GroupKFold, StratifiedKFold
 from sklearn.svm import LinearSVC
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
-from shmp.core.parallel import fit_on_rows
-from shmp.core.labels import N_CLASSES
+from shmp.classify.temperature import fit_temperature, softmax, unaries_from_proba
 from shmp.core.errors import ConfigError, ModelFileError
+from shmp.core.labels import N_CLASSES
+from shmp.core.parallel import fit_on_rows
 
-__all__ = ["P_MIN", "SuperpixelClassifier", "fit_temperature", "segment_label_counts", "segment_targets", "softmax", "unaries_from_proba"]
-
-#: Probabilities are clipped to at least this before taking -log (unaries <= 13.8).
-P_MIN = 1e-6
-
-
-def segment_targets(labels, segments, n_segments: int | None = None):
-    """Training label of each superpixel: the majority ground-truth label.
-
-    Parameters
-    ----------
-    labels : ndarray of uint8, shape (H, W)
-        Pixel labels 0..7 (0 = background, which in the UMD labels also covers
-        unlabelled connecting pieces of a tool).
-    segments : ndarray of int, shape (H, W)
-        Superpixel ids 0..n-1.
-    n_segments : int, optional
-        Number of segments (default ``segments.max() + 1``).
-
-    Returns
-    -------
-    y : ndarray of int64, shape (n,)
-        Majority label; ties go to the smaller id.
-    purity : ndarray of float64, shape (n,)
-        Fraction of the segment's pixels that carry label ``y`` (0 for an
-        empty segment id).
-    n_pixels : ndarray of int64, shape (n,)
-
-    Notes
-    -----
-    Mixed segments (straddling a part boundary) keep their majority label;
-    the caller weights each training sample by its purity (see
-    :func:`shmp.model.training.training_set`) so a segment that is half handle
-    and half blade counts half. Unlabelled pixels are background (label 0)
-    in the UMD ground truth, so a mostly unlabelled segment is background.
-    """
-    counts = segment_label_counts(labels, segments, n_segments)
-    n = len(counts)
-    n_pixels = counts.sum(axis=1)
-    y = counts.argmax(axis=1)
-    purity = np.where(n_pixels > 0, counts[np.arange(n), y] / np.maximum(n_pixels, 1), 0.0)
-    return y.astype(np.int64), purity, n_pixels.astype(np.int64)
-
-
-def segment_label_counts(labels, segments, n_segments: int | None = None) -> np.ndarray:
-    """Pixels of each ground-truth label in each superpixel: ``C[s, l]``, shape (n, 8), int64.
-
-    The pixel confusion matrix of a superpixel labelling ``c`` is
-    ``M[l, c[s]] += C[s, l]``, so these counts stand for a frame's labels and
-    segments wherever only superpixel labels are scored (the CRF weight
-    search of :func:`shmp.crf.select_crf_weight` with ``label_counts``).
-
-    Parameters
-    ----------
-    labels, segments, n_segments
-        As :func:`segment_targets` (whose checks they pass).
-    """
-    labels = np.asarray(labels)
-    segments = np.asarray(segments)
-    if labels.shape != segments.shape or labels.ndim != 2:
-        raise ConfigError(f"labels {labels.shape} and segments {segments.shape} must be the same HxW")
-    if segments.size and segments.min() < 0:
-        raise ConfigError("segment ids must be >= 0")
-    n = int(segments.max()) + 1 if n_segments is None else int(n_segments)
-    if labels.size and labels.max() >= N_CLASSES:
-        raise ConfigError(f"labels must lie in 0..{N_CLASSES - 1}")
-    return np.bincount(segments.ravel().astype(np.int64) * N_CLASSES + labels.ravel().astype(np.int64),
-                       minlength=n * N_CLASSES).reshape(n, N_CLASSES)
-
-
-def unaries_from_proba(proba) -> np.ndarray:
-    """Unary potentials ``Phi(c_i|s_i) = -log P(c_i|s_i)`` of eq. 2.3.
-
-    Probabilities are clipped to at least :data:`P_MIN` first, so a label
-    of probability 0 costs ``-log P_MIN = 13.8`` rather than infinity.
-    """
-    return -np.log(np.maximum(proba, P_MIN))
-
-
-def softmax(z, axis: int = -1) -> np.ndarray:
-    """Numerically stable softmax."""
-    z = np.asarray(z, dtype=np.float64)
-    z = z - z.max(axis=axis, keepdims=True)
-    e = np.exp(z)
-    return e / e.sum(axis=axis, keepdims=True)
-
-
-def fit_temperature(decisions, y, sample_weight, classes, class_weight=None) -> float:
-    """The softmax temperature that minimises the weighted NLL of held-out decision values.
-
-    ``T = argmin_T - sum_i w_i log softmax(d_i / T)[y_i]`` over ``T`` in
-    ``[1e-3, 1e3]`` (bounded scalar search on ``log T``), with each held-out
-    sample weighted as the SVM weighs it: its sample weight times its class
-    weight (``"balanced"``: ``n / (n_classes * count)``), normalised to sum 1.
-
-    Parameters
-    ----------
-    decisions : ndarray, shape (n, len(classes))
-        Held-out decision values (columns in the order of ``classes``).
-    y : ndarray of int, shape (n,)
-        True labels, each in ``classes``.
-    sample_weight : ndarray, shape (n,)
-    classes : ndarray of int
-    class_weight : "balanced", dict or None
-
-    Returns
-    -------
-    float
-        1 when there is no sample.
-
-    References
-    ----------
-    .. [1] C. Guo et al. "On Calibration of Modern Neural Networks", ICML 2017.
-    """
-    if len(y) == 0:
-        return 1.0
-    dec, y, sw = np.asarray(decisions, dtype=np.float64), np.asarray(y), np.asarray(sample_weight, dtype=np.float64)
-    idx = np.searchsorted(classes, y)
-    if class_weight == "balanced":
-        cnt = np.bincount(idx, minlength=len(classes)).astype(np.float64)
-        cw = len(y) / (len(classes) * np.maximum(cnt, 1))
-        wts = sw * cw[idx]
-    elif isinstance(class_weight, dict):
-        wts = sw * np.array([float(class_weight.get(int(c), 1.0)) for c in classes])[idx]
-    else:
-        wts = sw
-    wts = wts / wts.sum()
-
-    def nll(logt):
-        p = softmax(dec / np.exp(logt), axis=1)[np.arange(len(y)), idx]
-        return -np.sum(wts * np.log(np.maximum(p, P_MIN)))
-
-    res = minimize_scalar(nll, bounds=(np.log(1e-3), np.log(1e3)), method="bounded", options={"xatol": 1e-4})
-    return float(np.exp(res.x))
+__all__ = ["SuperpixelClassifier"]
 
 
 class SuperpixelClassifier(ClassifierMixin, BaseEstimator):

@@ -33,11 +33,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 import threading
 
 from shmp import __version__
 from shmp.core.errors import ShmpError
+from shmp.core.runtime import PARENT_ENV, start_guardian
+from shmp.io.umd import MAX_PIXELS_ENV
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -114,10 +117,7 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    import signal
 
-    from shmp.core.runtime import PARENT_ENV, start_guardian
-    from shmp.io.umd import MAX_PIXELS_ENV
 
     _streams_tolerant()
     saved_env = {k: os.environ.get(k) for k in (PARENT_ENV, MAX_PIXELS_ENV)}

@@ -26,8 +26,21 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
-                              apply_max_pixels, parallel_slots, positive_int)
+from shmp.core.errors import ShmpError
+from shmp.core.options import (
+    add_jobs,
+    add_max_pixels,
+    add_quiet,
+    add_roi,
+    add_scheduler,
+    add_wait,
+    apply_max_pixels,
+    parallel_slots,
+    positive_int,
+)
+from shmp.core.runtime import use_scheduler
+from shmp.experiments.evaluate import evaluate_model, write_evaluation
+from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
 
 __all__ = ["add_arguments", "run"]
 
@@ -60,17 +73,12 @@ def _fmt(x, pct: bool = False) -> str:
 
 def run(args) -> int:
     """Score, print the means, write the report; the exit status of the module docstring."""
-    from shmp.core.runtime import use_scheduler
 
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: the frames scored on the cluster
         return _run(args)
 
 
 def _run(args) -> int:
-    from shmp.core.errors import ShmpError
-    from shmp.experiments.evaluate import evaluate_model, write_evaluation
-    from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
-
     apply_max_pixels(args)
     out = prepare_output_dir(args.out)
     t0 = time.perf_counter()

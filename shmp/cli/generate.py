@@ -11,14 +11,15 @@ from __future__ import annotations
 import argparse
 import time
 
-from shmp.cli.options import add_jobs, add_quiet, resolve_jobs
+from shmp.core.options import add_jobs, add_quiet, resolve_jobs
+from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS, generate
+from shmp.synthetic.qa.sheets import write_sheets
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``shmp generate``."""
-    from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS
 
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
@@ -37,15 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Write the dataset, then its QA sheets."""
-    from shmp.synthetic.generator import generate
 
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
                    randomize=args.randomize, views=args.views)
     if not args.no_sheets:
-        from shmp.synthetic.qa.sheets import write_sheets
-
         write_sheets(out)
     if not args.quiet:
         print(f"wrote {args.preset} dataset to {out} in {time.perf_counter() - t0:.1f} s")

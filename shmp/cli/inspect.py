@@ -16,7 +16,10 @@ import json
 import sys
 from pathlib import Path
 
-from shmp.cli.options import add_max_pixels, add_quiet, apply_max_pixels, positive_int
+from shmp.core.options import add_max_pixels, add_quiet, apply_max_pixels, positive_int
+from shmp.io.inspect import format_summary, summarize
+from shmp.io.umd import atomic_write_bytes
+from shmp.outputs.batch import check_output_file
 
 __all__ = ["add_arguments", "run"]
 
@@ -36,9 +39,6 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     """Print the summary (or its JSON); the exit status of the module docstring."""
-    from shmp.io.inspect import format_summary, summarize
-    from shmp.io.umd import atomic_write_bytes
-    from shmp.outputs.batch import check_output_file
 
     apply_max_pixels(args)
     if args.json and args.json != "-":

@@ -1,52 +1,10 @@
-"""``shmp predict``: batch inference over RGB-D frames, safe to leave running.
+"""``shmp predict``: batch inference over RGB-D frames (:func:`shmp.outputs.predict_batch`), safe to leave running.
 
-``shmp predict --model MODEL --input PATH... --out DIR`` labels RGB-D frames.
-Accepted inputs are UMD dataset folders, plain folders of RGB-D pairs and
-single RGB files (:mod:`shmp.io.discover` has the namings).
-Intrinsics: ``--intrinsics fx,fy,cx,cy`` or a JSON file with those keys
-(0-based principal point); default the Primesense constants (f = 570.3 px,
-principal point at the image centre for sizes other than 640x480), or a
-dataset's ``intrinsics.json`` when the input folder has one. Intrinsics no
-camera has (``fx = 1e-300``, ``cx = -1e9``) are refused.
-
-Outputs. Each frame has an output name that depends on its RGB file alone
-(:func:`shmp.io.discover.output_name`: the stem and a hash of the file's
-absolute path, e.g. ``mug_01_00000001-3fa2b1c94e``), so no two inputs share
-outputs and a frame keeps its name in any batch. For a frame ``<name>`` the
-output folder gets ``<name>_label.png``, ``<name>_overlay.png``,
-``<name>_proba.npz``, ``<name>.ply`` and ``<name>_parts.json``
-(:mod:`shmp.outputs`), each written atomically (temporary file + rename),
-then ``<name>_record.json``: the model's content hash, the SHA-256 of the
-input files as they were decoded, the settings (intrinsics, probability
-dtype, shmp version) and the SHA-256 of each output
-(:mod:`shmp.outputs.batch`).
-
-Reruns. A frame is skipped as up to date only when its record matches what
-this run would write (same model, same input bytes, same settings) and every
-output file matches its hash; a new model, new intrinsics, a changed input,
-or a missing or damaged output redoes it. ``--overwrite`` redoes every frame.
-
-Safety. ``--out`` is checked (a folder, created, writable) before any work,
-and locked: a second ``shmp`` run into the same folder refuses at once
-naming the pid holding it (exit status 2), or waits with ``--wait``. The
-temporary ``.part`` files of a killed run are removed under the lock. Each
-image's pixel count is read from its header before decoding and refused
-above ``--max-pixels`` (default 20 megapixels). A truncated JPEG (also one
-with an end-of-image marker appended), an all-zero depth image and the
-other bad inputs of :mod:`shmp.io.umd` are refused with a named reason; a
-bad input never stops the run. Frames run in worker processes with
-``--jobs N`` (capped at the cores); the workers end with the command
-whatever ends it (SIGTERM, SIGKILL, Ctrl-C), and a worker that dies (e.g.
-killed for memory) fails only its frame.
-
-Reports, written at the end of every run, also an interrupted one, and every
-minute while it runs: ``summary.json`` (the model, the counts, and per input
-its output name, status ``labelled`` / ``up to date`` / ``failed`` /
-``not run`` and error), ``errors.json`` (the failures; ``[]`` when none) and
-``failures.txt`` (one ``input<TAB>reason`` line each; removed when nothing
-failed). They describe the latest run. Each is written on its own; one that
-cannot be written (disk full) is named on stderr, where the failure list
-is printed too.
+``shmp predict --model MODEL --input PATH... --out DIR``. Inputs, outputs,
+records, reruns and the safety of the output folder are described in
+:mod:`shmp.outputs.predict`. Intrinsics: ``--intrinsics fx,fy,cx,cy`` or a
+JSON file with those keys (0-based principal point); default the Primesense
+constants, or a dataset's ``intrinsics.json`` when the input folder has one.
 
 Exit status: 0 when every input was labelled or up to date; 1 when some
 failed and others were done (or a report could not be written); 2 when
@@ -57,20 +15,25 @@ SIGINT / SIGTERM (after writing the reports).
 
 from __future__ import annotations
 
-import os
 import sys
-import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_quiet, add_roi, add_scheduler, add_wait,
-                              apply_max_pixels, parallel_slots)
-from shmp.core.errors import ConfigError, DataError, ShmpError
+from shmp.core.errors import ConfigError
+from shmp.core.options import (
+    add_jobs,
+    add_max_pixels,
+    add_quiet,
+    add_roi,
+    add_scheduler,
+    add_wait,
+    apply_max_pixels,
+    resolve_jobs,
+)
+from shmp.core.runtime import cluster_client, use_scheduler
+from shmp.io.frame import Intrinsics
+from shmp.outputs.predict import Batch, predict_batch
 
-__all__ = ["add_arguments", "run", "parse_intrinsics", "output_paths", "predict_one", "OUTPUT_KINDS"]
-
-#: Output kinds of a frame, in the order they are written (the record comes after them).
-OUTPUT_KINDS = ("proba", "ply", "parts", "overlay", "label")
-_REPORT_EVERY_S = 60.0
+__all__ = ["add_arguments", "run", "parse_intrinsics"]
 
 
 def add_arguments(parser) -> None:
@@ -105,7 +68,6 @@ def parse_intrinsics(text):
         an empty one, or a path that is not a file;
         :class:`~shmp.core.errors.DataError` for a bad JSON file.
     """
-    from shmp.io import Intrinsics
 
     if text is None:
         return None
@@ -125,358 +87,24 @@ def parse_intrinsics(text):
     return Intrinsics.from_json(p)
 
 
-def output_paths(out_dir, name) -> dict:
-    """The five output files and the record of frame ``name`` in ``out_dir``, by kind."""
-    from shmp.outputs import OUTPUT_SUFFIXES
-    from shmp.outputs.batch import RECORD_SUFFIX
-
-    out_dir = Path(out_dir)
-    paths = {k: out_dir / f"{name}{s}" for k, s in OUTPUT_SUFFIXES.items()}
-    paths["record"] = out_dir / f"{name}{RECORD_SUFFIX}"
-    return paths
-
-
-def _intrinsics_for(item, intrinsics, cache=None):
-    """``(Intrinsics or None, setting)``: what frame ``item`` is read with, and how its record names it."""
-    from shmp.io.discover import intrinsics_file
-    from shmp.io.frame import Intrinsics
-
-    if intrinsics is not None:
-        return intrinsics, {"source": "--intrinsics", **intrinsics.to_dict()}
-    f = intrinsics_file(item)
-    if f is None:
-        return None, {"source": "primesense default"}
-    key = str(f)
-    if cache is not None and key in cache:
-        k = cache[key]
-    else:
-        k = Intrinsics.from_json(f)
-        if cache is not None:
-            cache[key] = k
-    return k, {"source": str(f.resolve()), **k.to_dict()}
-
-
-def _settings(intr_setting, proba_dtype, roi="model") -> dict:
-    from shmp import __version__
-
-    out = {"intrinsics": intr_setting, "proba_dtype": str(proba_dtype), "shmp_version": __version__}
-    if roi != "model":  # the model's own setting is part of its hash
-        out["roi"] = roi
-    return out
-
-
-def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", roi="model") -> dict:
-    """Label one frame and write its five outputs (not its record).
-
-    Parameters
-    ----------
-    model : SHMP or SRFDetector
-        A fitted model.
-    item : shmp.io.discover.PredictItem
-    out_dir : path-like
-    intrinsics : Intrinsics, optional
-        Default: the input folder's ``intrinsics.json``, else Primesense.
-    proba_dtype : {"float16", "float32"}
-    roi : {"model", "none", "support-plane"}
-        Code only the region of interest (:class:`~shmp.model.SHMP`'s
-        ``roi``): the model's own setting, none, or the points off the
-        support plane.
-
-    Returns
-    -------
-    dict
-        ``inputs`` (per input kind its path and the SHA-256 of the bytes
-        decoded), ``settings`` and ``outputs`` (per kind its file name and
-        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`.
-
-    Raises
-    ------
-    FrameError, ShmpError
-        When the input cannot be read or processed, or an output cannot be
-        written.
-    """
-    import numpy as np
-
-    from shmp.core.runtime import parent_gone
-    from shmp.io import read_frame
-    from shmp.model.estimator import with_roi
-    from shmp.outputs import write_label_png, write_overlay_png, write_parts_json, write_ply, write_proba_npz
-    from shmp.outputs.batch import file_sha256
-
-    if item.error is not None:
-        raise DataError(item.rgb, item.error)
-    intr, intr_setting = _intrinsics_for(item, intrinsics)
-    digests: dict = {}
-    frame = read_frame(item.rgb, item.depth, intrinsics=intr, load_labels=False, digests=digests)
-    model = with_roi(model, roi)
-    pred = model.predict_frame(frame)
-    parts = model.predict_parts(frame, prediction=pred)
-    if parent_gone():  # an orphaned worker writes nothing
-        raise ShmpError("the shmp command that started this worker is gone")
-    paths = output_paths(out_dir, item.name)
-    i = frame.intrinsics
-    writers = {
-        "proba": lambda p: write_proba_npz(p, pred.proba_as(proba_dtype), dtype=np.dtype(proba_dtype)),
-        "ply": lambda p: write_ply(p, pred.points, frame.rgb, pred.labels),
-        "parts": lambda p: write_parts_json(p, parts, {
-            "input": str(item.rgb), "depth": str(item.depth), "stem": item.stem, "name": item.name,
-            "image_size": [int(frame.shape[1]), int(frame.shape[0])],
-            "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
-            "crf_weight": float(model.crf_weight_) if model.crf else 0.0,
-        }),
-        "overlay": lambda p: write_overlay_png(p, frame.rgb, pred.labels),
-        "label": lambda p: write_label_png(p, pred.labels),
-    }
-    outputs = {}
-    for kind in OUTPUT_KINDS:
-        writers[kind](paths[kind])
-        outputs[kind] = {"file": paths[kind].name, "sha256": file_sha256(paths[kind])}
-    inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
-              "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
-    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs}
-
-
-_MODEL_CACHE: dict = {}
-
-
-def _get_model(model_path: str, sha256: str | None = None):
-    """The model of ``model_path``, loaded once per process (again when the file changes).
-
-    Raises
-    ------
-    ModelFileError
-        When the file is bad, or its content hash is not ``sha256``.
-    """
-    from shmp.core.errors import ModelFileError
-
-    key = (model_path, os.path.getmtime(model_path), os.path.getsize(model_path))
-    m = _MODEL_CACHE.get(key)
-    if m is None:
-        from shmp.model import load_estimator
-
-        _MODEL_CACHE.clear()
-        m = load_estimator(model_path)  # S-HMP or SRF
-        m.progress = False
-        _MODEL_CACHE[key] = m
-    if sha256 is not None and m.model_meta_.get("content_sha256") != sha256:
-        raise ModelFileError(model_path, "the model file changed while this batch ran; rerun shmp predict")
-    return m
-
-
-def _task(model_path, model_sha, item, out_dir, intrinsics, proba_dtype, roi="model"):
-    """One frame, in this process or a worker: what :func:`predict_one` returns, plus ``seconds``."""
-    t0 = time.perf_counter()
-    try:
-        out = predict_one(_get_model(model_path, model_sha), item, out_dir, intrinsics, proba_dtype, roi)
-    except MemoryError:
-        raise ShmpError(f"{item.rgb}: out of memory (try a lower --max-pixels or fewer --jobs)") from None
-    out["seconds"] = round(time.perf_counter() - t0, 3)
-    return out
-
-
-class _Batch:
-    """The state of one run: each input's status, and the reports made of it."""
-
-    def __init__(self, out_dir: Path, items, model_path: str, model_sha: str):
-        self.out_dir = out_dir
-        self.items = list(items)
-        self.status = {i: "not run" for i in range(len(self.items))}
-        self.errors: dict = {}
-        self.model = {"path": model_path, "sha256": model_sha}
-        self.started = time.time()
-        self.state = "running"
-        self.report_problems: list = []
-
-    def set(self, i: int, status: str, error: str | None = None) -> None:
-        self.status[i] = status
-        if error is not None:
-            self.errors[i] = error
-
-    def count(self, status: str) -> int:
-        return sum(1 for s in self.status.values() if s == status)
-
-    def failures(self) -> list:
-        return [{"input": str(self.items[i].rgb), "stem": self.items[i].stem, "name": self.items[i].name,
-                 "error": self.errors[i]}
-                for i in sorted(self.errors, key=lambda i: str(self.items[i].rgb)) if self.status[i] == "failed"]
-
-    def summary(self) -> dict:
-        frames = []
-        for i, it in enumerate(self.items):
-            frames.append({"input": str(it.rgb), "depth": None if it.depth is None else str(it.depth),
-                           "name": it.name, "status": self.status[i], "error": self.errors.get(i)})
-        return {"command": "shmp predict", "state": self.state, "model": self.model,
-                "started": _iso(self.started), "updated": _iso(time.time()),
-                "seconds": round(time.time() - self.started, 1),
-                "counts": {s: self.count(s) for s in ("labelled", "up to date", "failed", "not run")},
-                "frames": frames}
-
-    def write(self) -> list:
-        from shmp.outputs.batch import write_reports
-
-        self.report_problems = write_reports(self.out_dir, self.summary(), self.failures())
-        return self.report_problems
-
-
-def _iso(t: float) -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t))
-
-
-def _plan(batch: _Batch, intrinsics, proba_dtype, overwrite: bool, roi="model") -> list:
-    """Mark bad and up-to-date inputs; the indices of the frames to compute."""
-    from shmp.outputs.batch import file_sha256, read_record, record_problem
-
-    names: dict = {}
-    cache: dict = {}
-    todo = []
-    for i, it in enumerate(batch.items):
-        if it.error is not None:
-            batch.set(i, "failed", f"{it.rgb}: {it.error}")
-            continue
-        if it.name in names:  # two paths of one file are merged by discovery; this is a hash collision
-            batch.set(i, "failed", f"{it.rgb}: output name {it.name} is already taken by "
-                                   f"{batch.items[names[it.name]].rgb}; rename one of them")
-            continue
-        names[it.name] = i
-        if overwrite:
-            todo.append(i)
-            continue
-        paths = output_paths(batch.out_dir, it.name)
-        record = read_record(paths["record"])
-        if record is None:
-            todo.append(i)
-            continue
-        try:
-            _, setting = _intrinsics_for(it, intrinsics, cache)
-        except ShmpError:
-            todo.append(i)  # the frame reports it
-            continue
-        expected = {"model": {"sha256": batch.model["sha256"]},
-                    "inputs": {"rgb": {"path": str(it.rgb.resolve()), "sha256": file_sha256(it.rgb)},
-                               "depth": {"path": str(Path(it.depth).resolve()), "sha256": file_sha256(it.depth)}},
-                    "settings": _settings(setting, proba_dtype, roi)}
-        if record_problem(record, expected, batch.out_dir, OUTPUT_KINDS) is None:
-            batch.set(i, "up to date")
-        else:
-            todo.append(i)
-    return todo
-
-
-def _finish_frame(batch: _Batch, i: int, out: dict) -> None:
-    """Write frame ``i``'s record (last: it marks the frame done) and mark it labelled."""
-    from shmp.outputs.batch import frame_record, write_json
-
-    it = batch.items[i]
-    rec = frame_record(it.name, {"sha256": batch.model["sha256"]}, out["inputs"], out["settings"], out["outputs"],
-                       model_path=batch.model["path"], seconds=out.get("seconds"), written=_iso(time.time()))
-    try:
-        write_json(output_paths(batch.out_dir, it.name)["record"], rec)
-    except ShmpError as e:
-        batch.set(i, "failed", str(e))
-        return
-    batch.set(i, "labelled")
-
-
-def _run_frames(batch: _Batch, todo, args, model_path, intrinsics, jobs) -> None:
-    from tqdm.auto import tqdm
-
-    sha = batch.model["sha256"]
-    bar = tqdm(total=len(todo), desc="shmp predict", unit="frame", disable=args.quiet)
-    last_report = time.monotonic()
-
-    def done(i, ok, value):
-        nonlocal last_report
-        if ok:
-            _finish_frame(batch, i, value)
-        else:
-            it = batch.items[i]
-            msg = value if str(it.rgb) in value else f"{it.rgb}: {value}"
-            batch.set(i, "failed", msg)
-            tqdm.write(f"shmp predict: failed {msg}", file=sys.stderr)
-        bar.update(1)
-        if time.monotonic() - last_report > _REPORT_EVERY_S:
-            batch.write()
-            last_report = time.monotonic()
-
-    try:
-        if jobs == 1:
-            for i in todo:
-                it = batch.items[i]
-                try:
-                    value, ok = _task(model_path, sha, it, batch.out_dir, intrinsics, args.proba_dtype,
-                                      args.roi), True
-                except ShmpError as e:
-                    value, ok = str(e), False
-                except Exception as e:  # noqa: BLE001 - a bad input must never stop the batch
-                    value, ok = f"{type(e).__name__}: {e}", False
-                done(i, ok, value)
-        else:
-            from shmp.core.parallel import WorkerPool
-
-            tasks = [(model_path, sha, batch.items[i], batch.out_dir, intrinsics, args.proba_dtype, args.roi)
-                     for i in todo]
-            with WorkerPool(_task, jobs) as pool:
-                for k, ok, value in pool.imap_unordered(tasks):
-                    done(todo[k], ok, value)
-    finally:
-        bar.close()
-
-
 def run(args) -> int:
-    """Batch inference; see the module docstring for inputs, outputs, reruns and exit codes."""
-    from shmp.core.runtime import use_scheduler
-
-    with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: one task per frame on the cluster
-        return _run(args)
-
-
-def _run(args) -> int:
-    from shmp.io.discover import discover_inputs
-    from shmp.model import default_model_path
-    from shmp.model.estimator import with_roi
-    from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
-
+    """Batch inference; exit status 0 (all done), 1 (some failed) or 2 (nothing usable)."""
     apply_max_pixels(args)
-    if args.model is None:
-        args.model = str(default_model_path())
-    model_path = str(Path(args.model).resolve())
-    model = _get_model(model_path) if Path(model_path).is_file() else None
-    if model is None:
-        from shmp.model import load_estimator
-
-        load_estimator(args.model)  # raises ModelFileError naming the file (exit 2)
-    model_sha = model.model_meta_["content_sha256"]
-    with_roi(model, args.roi)  # an SRF model refuses --roi before any frame is read (exit 2)
     intrinsics = parse_intrinsics(args.intrinsics)
-    out_dir = prepare_output_dir(args.out)
-    t0 = time.perf_counter()
-    with OutputLock(out_dir, wait=args.wait, command="shmp predict"):
-        removed = remove_stale_parts(out_dir)
-        if removed:
-            print(f"shmp predict: removed {len(removed)} temporary file(s) of an earlier, killed run", file=sys.stderr)
-        items = discover_inputs(args.input, exclude=out_dir)
-        batch = _Batch(out_dir, items, model_path, model_sha)
-        try:
-            if not items:
-                raise DataError(None, f"no RGB images found in {' '.join(map(str, args.input))}")
-            todo = _plan(batch, intrinsics, args.proba_dtype, args.overwrite, args.roi)
-            if todo:
-                _run_frames(batch, todo, args, model_path, intrinsics,
-                            parallel_slots(args, len(todo), "shmp predict"))
-            batch.state = "complete"
-        except BaseException as e:
-            batch.state = "interrupted" if isinstance(e, KeyboardInterrupt) else f"stopped: {e}"
-            raise
-        finally:
-            problems = batch.write()
-            _print_report(batch, problems, time.perf_counter() - t0)
+    with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: one task per frame on the cluster
+        jobs = args.jobs if cluster_client() is not None else resolve_jobs(args.jobs, None, "shmp predict")
+        batch = predict_batch(args.input, args.out, args.model, intrinsics=intrinsics, proba_dtype=args.proba_dtype,
+                              roi=args.roi, jobs=jobs, overwrite=args.overwrite, wait=args.wait,
+                              progress=not args.quiet, on_finish=_print_report)
     n_ok = batch.count("labelled") + batch.count("up to date")
-    if batch.count("failed") == 0 and not problems:
+    if batch.count("failed") == 0 and not batch.report_problems:
         return 0
     return 1 if n_ok else 2
 
 
-def _print_report(batch: _Batch, problems, seconds: float) -> None:
+def _print_report(batch: Batch) -> None:
+    """The run's counts, failures and unwritten reports, on stderr."""
+    problems, seconds = batch.report_problems, batch.seconds
     c = {s: batch.count(s) for s in ("labelled", "up to date", "failed", "not run")}
     not_run = f", {c['not run']} not run" if c["not run"] else ""
     print(f"shmp predict: {c['labelled']} labelled, {c['up to date']} already done, {c['failed']} failed"

@@ -25,10 +25,6 @@ training side, with ``--augment`` copies of real frames): e.g. an SVM
 trained on synthetic frames whose probability maps are tuned on a few real
 ones, for ``--calibration-criterion`` ``fw`` (the highest mean F^w of their
 maps, default) or ``nll``.
-``--adapt-domains`` (S-HMP) trains SVM weights shared by the synthetic and
-the real frames plus a deviation that only the real frames train (feature
-augmentation, :mod:`shmp.classify.domains`); the model labels frames with both,
-as a real frame.
 
 Before any training, ``--out`` is checked (not a folder; its folder created
 and writable) and locked (``.<file>.lock`` beside it: one ``shmp train`` per
@@ -62,9 +58,32 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.cli.options import (add_jobs, add_max_pixels, add_memory, add_quiet, add_roi, add_scheduler,
-                              add_wait, apply_max_pixels, nonnegative_int, positive_int, resolve_jobs, train_roi)
+import numpy as np
+from tqdm.auto import tqdm
+
 from shmp.core.errors import ConfigError, DataError, ShmpError
+from shmp.core.features import FEATURE_SETS, resolve_features
+from shmp.core.options import (
+    add_jobs,
+    add_max_pixels,
+    add_memory,
+    add_quiet,
+    add_roi,
+    add_scheduler,
+    add_wait,
+    apply_max_pixels,
+    nonnegative_int,
+    positive_int,
+    resolve_jobs,
+    train_roi,
+)
+from shmp.core.runtime import use_scheduler
+from shmp.io import MultiDataset, UMDDataset
+from shmp.io.multi import check_augment, check_weights
+from shmp.model import SHMP
+from shmp.model.file import MAX_SEGMENTS
+from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
+from shmp.srf import SRFDetector
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
 
@@ -82,10 +101,6 @@ def add_arguments(parser) -> None:
                         help="N augmented copies (in-plane rotation, flip, scale, colour jitter) of every training "
                              "frame of each real dataset, i.e. one whose manifest.json names no generator "
                              "(default 0; synthetic datasets are never augmented)")
-    parser.add_argument("--adapt-domains", action="store_true",
-                        help="S-HMP: learn SVM weights shared by the synthetic and the real --data plus a deviation "
-                             "that only the real frames train (feature augmentation); the model labels frames "
-                             "as real ones")
     parser.add_argument("--calibration-data", action="append", default=None, metavar="DIR",
                         help="S-HMP: labelled frames (the split's training side) that do not train the SVM but refit "
                              "its softmax temperature afterwards, e.g. a few real frames beside synthetic --data")
@@ -163,9 +178,6 @@ def training_frames(args):
     DataError
         A ``--data`` folder with no labelled frame on the training side.
     """
-    from shmp.io import UMDDataset
-    from shmp.io.multi import check_augment, check_weights
-    from shmp.model.file import MAX_SEGMENTS
 
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {args.seed}")
@@ -189,7 +201,6 @@ def training_frames(args):
 
 def _training_side(args, paths, datasets, weights=None, option=""):
     """The training side of ``--split`` in every dataset (``--max-frames-per-tool`` applied), none empty."""
-    from shmp.io import MultiDataset
 
     try:
         side, _ = MultiDataset(datasets, weights, seed=int(args.seed)).split(args.split)
@@ -206,8 +217,6 @@ def _training_side(args, paths, datasets, weights=None, option=""):
 def _calibration_frames(args):
     """The ``--calibration-data`` frames: the split's training side of each folder (``--max-frames-per-tool``
     applies), with ``--augment`` copies."""
-    from shmp.io import UMDDataset
-    from shmp.io.multi import check_augment
 
     datasets = [UMDDataset(d) for d in args.calibration_data]
     side = _training_side(args, args.calibration_data, datasets, option=" (--calibration-data)")
@@ -238,10 +247,6 @@ def check_training_frames(train, max_bad=None, progress: bool = False):
         More bad frames than ``max_bad``, no good frame left in a dataset,
         or no affordance pixel in any good frame.
     """
-    import numpy as np
-    from tqdm.auto import tqdm
-
-    from shmp.io import MultiDataset
 
     n = sum(len(ds) for ds in train.datasets)
     limit = max(1, n // 10) if max_bad is None else int(max_bad)
@@ -284,22 +289,17 @@ def check_training_frames(train, max_bad=None, progress: bool = False):
 
 def run(args) -> int:
     """Train on the training side of ``args.split`` and save the model (exit status: module docstring)."""
-    from shmp.core.runtime import use_scheduler
 
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: extraction and SVM fits on the cluster
         return _run(args)
 
 
 def _run(args) -> int:
-    from shmp.core.features import FEATURE_SETS, resolve_features
-    from shmp.model import SHMP
-    from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
-
     apply_max_pixels(args)
     if getattr(args, "method", "shmp") == "srf":
         if getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
-        for opt in ("adapt_domains", "calibration_data"):
+        for opt in ("calibration_data",):
             if getattr(args, opt, None):
                 raise ConfigError(f"--{opt.replace('_', '-')} applies to --method shmp, not srf")
         return _run_srf(args)
@@ -326,24 +326,13 @@ def _run(args) -> int:
                 print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",
                       file=sys.stderr)
         extra = _manifest(args, bad)
-        domain = None
-        if getattr(args, "adapt_domains", False):
-            from shmp.classify.domains import check_frame_domain
-
-            domain = check_frame_domain(train.frame_domain, len(train))
-            if domain is None:
-                print("shmp train: --adapt-domains: the --data are all synthetic or all real; trained as one domain",
-                      file=sys.stderr)
-            else:
-                extra["adapt_domains"] = {"synthetic_frames": int((domain == 0).sum()),
-                                          "real_frames": int((domain == 1).sum())}
         calib = None
         if getattr(args, "calibration_data", None):
             calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames,
                                                    progress=not args.quiet)
             bad += bad_cal
             extra["calibration_data"] = calib.describe()
-        model.fit(train, frame_weight=train.frame_weight, frame_domain=domain, manifest=extra)
+        model.fit(train, frame_weight=train.frame_weight, manifest=extra)
         if calib is not None:
             model.recalibrate(model.extract_all(calib), criterion=args.calibration_criterion)
             r = model.recalibration_
@@ -386,8 +375,6 @@ def _finish(out, digest, t0, detail, bad) -> int:
 
 def _run_srf(args) -> int:
     """``shmp train --method srf``: the same frames, checks and exit status, an :class:`~shmp.srf.SRFDetector`."""
-    from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
-    from shmp.srf import SRFDetector
 
     out = check_output_file(args.out)
     model = SRFDetector(features=args.features, n_trees=int(args.trees), max_depth=int(args.max_depth),

@@ -24,14 +24,26 @@ itself: shmp's errors pickle (:mod:`shmp.core.errors`).
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import signal
 import threading
 import warnings
 from collections import deque
+from multiprocessing.connection import wait
 
-from shmp.core.runtime import available_cores, cluster_client, kill_with_parent, limit_process_threads, watch_parent
+from joblib import Parallel, delayed
+from threadpoolctl import threadpool_limits
+
 from shmp.core.errors import ConfigError, ShmpError
+from shmp.core.runtime import (
+    available_cores,
+    cluster_client,
+    cluster_slots,
+    kill_with_parent,
+    limit_process_threads,
+    watch_parent,
+)
 
 __all__ = ["fit_on_rows", "WorkerPool", "cluster_tasks"]
 
@@ -83,7 +95,6 @@ def cluster_tasks(client, fn, arg_lists, in_flight=None, on_error=None):
     """
     from distributed import as_completed
 
-    from shmp.core.runtime import cluster_slots
 
     it = iter(arg_lists)
     limit = max(1, int(in_flight or 2 * cluster_slots(client) + 2))
@@ -172,8 +183,6 @@ def fit_on_rows(estimators, rows, X, y, n_jobs=None, **row_kwargs) -> list:
     elif n == 1 or len(estimators) <= 1:
         return [_fit_rows(e, r, X, y, row_kwargs) for e, r in zip(estimators, rows)]
     else:
-        from joblib import Parallel, delayed
-
         out = Parallel(n_jobs=n, backend="loky")(delayed(_fit_rows_recording)(e, r, X, y, row_kwargs)
                                                  for e, r in zip(estimators, rows))
     # re-issued here, so the caller's warning filters apply as in a serial fit
@@ -213,8 +222,6 @@ def _worker_main(conn, parent_pid: int, fn, threads: int) -> None:
     watch_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the parent decides
     if threads:
-        from threadpoolctl import threadpool_limits
-
         limit_process_threads(threads)
         threadpool_limits(limits=threads)
     while True:
@@ -279,8 +286,6 @@ class WorkerPool:
         self.close(graceful=exc_type is None)
 
     def _spawn(self):
-        import multiprocessing as mp
-
         ctx = mp.get_context("spawn")
         mine, theirs = ctx.Pipe(duplex=True)
         p = ctx.Process(target=_worker_main, args=(theirs, os.getpid(), self.fn, self.threads),
@@ -334,7 +339,6 @@ class WorkerPool:
         if client is not None:
             yield from self._cluster_imap(client, tasks)
             return
-        from multiprocessing.connection import wait
 
         pending = deque(enumerate(tasks))
         for _ in range(min(self.n_jobs, len(pending))):

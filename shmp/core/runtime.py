@@ -41,12 +41,21 @@ scheduler is named.
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from contextlib import contextmanager
 
+import cv2
+import numba
 import numpy as np
+from numba.core import config
+from scipy.linalg.blas import sgemm
+from threadpoolctl import ThreadpoolController
 
 from shmp.core.errors import ConfigError
 
@@ -109,14 +118,10 @@ def kill_with_parent() -> bool:
     whether the request was accepted; elsewhere :func:`watch_parent` alone
     ends the worker.
     """
-    import signal
-    import sys
 
     if not sys.platform.startswith("linux"):
         return False
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -207,8 +212,6 @@ def start_guardian():
     Guardian or None
         Call :meth:`Guardian.release` when the command ends normally.
     """
-    import subprocess
-    import sys
 
     if not (sys.platform.startswith("linux") and os.path.isdir("/proc/self")):
         return None
@@ -252,7 +255,6 @@ def numba_threads(n_jobs):
     if n_jobs is None or n_jobs == -1:
         yield
         return
-    import numba
 
     old = numba.get_num_threads()
     numba.set_num_threads(min(n_jobs, numba.config.NUMBA_NUM_THREADS))
@@ -270,9 +272,6 @@ def blas_single_thread():
     """Hold the BLAS libraries to one thread each (threadpoolctl) inside the block."""
     global _BLAS_CONTROLLER
     if _BLAS_CONTROLLER is None:
-        from scipy.linalg.blas import sgemm
-        from threadpoolctl import ThreadpoolController
-
         # OpenBLAS runs single-threaded products about 2x slower until it has
         # run one threaded product (its buffers and thread server start then):
         # do one in numpy's BLAS and one in scipy's (numba's np.dot uses it).
@@ -293,8 +292,6 @@ def limit_process_threads(n_threads: int) -> None:
     """
     if not n_threads:
         return
-    import cv2
-    import numba
 
     try:
         numba.set_num_threads(min(int(n_threads), numba.config.NUMBA_NUM_THREADS))
@@ -332,7 +329,6 @@ def cluster_slots(client=None) -> int:
 
 def _set_worker_env(env: dict) -> None:
     """On a worker: set the variables of ``env`` it lacks; numba re-reads its configuration."""
-    import sys
 
     changed = False
     for k, v in env.items():
@@ -340,8 +336,6 @@ def _set_worker_env(env: dict) -> None:
             os.environ[k] = v
             changed = True
     if changed and "numba" in sys.modules:
-        from numba.core import config
-
         config.reload_config()
 
 

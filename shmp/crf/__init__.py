@@ -6,7 +6,6 @@ tool-grouped cross-validation.
 """
 
 from shmp.crf.inference import (
-    DEFAULT_WEIGHT_GRID,
     alpha_expansion,
     brute_force_labels,
     brute_force_marginals,
@@ -14,10 +13,9 @@ from shmp.crf.inference import (
     crf_marginals,
     energy,
     icm_labels,
-    pairwise_weights,
-    segment_distance,
-    select_crf_weight,
 )
+from shmp.crf.pairwise import pairwise_weights, segment_distance
+from shmp.crf.weight import DEFAULT_WEIGHT_GRID, select_crf_weight
 
 __all__ = ["segment_distance", "pairwise_weights", "energy", "alpha_expansion", "crf_labels", "icm_labels",
            "brute_force_labels", "crf_marginals", "brute_force_marginals", "select_crf_weight",

@@ -1,4 +1,4 @@
-"""The CRF over superpixels of thesis section 2.5 (eqs. 2.3 and 2.4).
+"""Inference in the CRF over superpixels of thesis section 2.5 (eq. 2.3): MAP labels and marginals.
 
 Each superpixel ``s_i`` of the region graph ``G(S, E)`` takes a label
 ``c_i``; the labelling minimises
@@ -6,133 +6,32 @@ Each superpixel ``s_i`` of the region graph ``G(S, E)`` takes a label
     E(c) = sum_i Phi(c_i | s_i) + w * sum_{(i,j) in E} Psi(c_i, c_j | s_i, s_j)   (eq. 2.3)
 
 with unaries ``Phi = -log P`` from the SVM (:mod:`shmp.classify`) and the
-contrast-sensitive Potts term
-
-    Psi = B(s_i, s_j) / (1 + ||s_i - s_j||) * [c_i != c_j]                        (eq. 2.4)
-
-``B`` is the length of the shared boundary in pixels. :func:`crf_labels`
+contrast-sensitive Potts term ``Psi`` of eq. 2.4 (:mod:`shmp.crf.pairwise`).
+:func:`crf_labels`
 solves it with alpha-expansion (gco-wrapper's ``cut_general_graph``),
 starting from the unaries' argmin; :func:`icm_labels` and
 :func:`brute_force_labels` are plain references for tests.
-:func:`select_crf_weight` picks ``w`` by grouped cross-validation.
+:func:`crf_marginals` gives the mean-field marginals of the probability maps.
 """
 
 from __future__ import annotations
 
 import itertools
-import warnings
 
+import gco
 import numpy as np
-from sklearn.model_selection import GroupKFold
+from scipy.sparse import coo_matrix
 
+from shmp.classify import softmax
 from shmp.core.errors import ConfigError
+from shmp.crf.pairwise import _graph_arrays, pairwise_weights
 
-__all__ = [
-    "DEFAULT_WEIGHT_GRID",
-    "segment_distance",
-    "pairwise_weights",
-    "energy",
-    "crf_labels",
-    "alpha_expansion",
-    "icm_labels",
-    "brute_force_labels",
-    "crf_marginals",
-    "brute_force_marginals",
-    "select_crf_weight",
-]
+__all__ = ["energy", "alpha_expansion", "crf_labels", "icm_labels", "brute_force_labels", "crf_marginals", "brute_force_marginals"]
 
-#: Grid of CRF weights ``w`` searched by :func:`select_crf_weight`.
-DEFAULT_WEIGHT_GRID = (0.0, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
 
 #: Largest integer cost handed to gco: int32 energy terms with headroom for
 #: the sums alpha-expansion forms on a node's t-links (see :func:`alpha_expansion`).
 _INT_COST_MAX = 1 << 20
-
-
-def _graph_arrays(graph, *names):
-    out = []
-    for n in names:
-        if not hasattr(graph, n):
-            raise ConfigError(f"graph has no attribute {n!r}; expected a shmp.superpixels.RegionGraph")
-        out.append(np.asarray(getattr(graph, n)))
-    return out
-
-
-def segment_distance(centroid, mean_lab, mean_normal, edges, alpha: float = 1.0, beta: float = 0.05,
-                     gamma: float = 0.125) -> np.ndarray:
-    """||s_i - s_j|| of eq. 2.4: the eq. 2.1 distance between segment means.
-
-    Parameters
-    ----------
-    centroid : ndarray, shape (n, 3)
-        Mean 3D position of each segment, metres (NaN if none has depth).
-    mean_lab : ndarray, shape (n, 3)
-        Mean CIELAB colour.
-    mean_normal : ndarray, shape (n, 3)
-        Mean surface normal (need not be unit; NaN if unknown).
-    edges : ndarray of int, shape (E, 2)
-    alpha, beta, gamma : float
-        The weights of eq. 2.1 (thesis values 1, 0.05, 0.125).
-
-    Returns
-    -------
-    ndarray of float64, shape (E,)
-        ``sqrt((d_c / alpha)^2 + (d_s / beta)^2 + (d_n / gamma)^2)`` with
-        ``d_c`` the Lab distance, ``d_s`` the 3D distance in metres and
-        ``d_n`` the angle between mean normals in radians. A term whose
-        inputs are missing (NaN) contributes 0.
-
-    Notes
-    -----
-    The thesis takes eq. 2.4 from [30], where ``||s_i - s_j||`` is the norm
-    of the colour difference of two superpixels. Our superpixels are built
-    on the feature ``f = (x, c, n)`` of section 2.3, so the difference is
-    measured in the same space and units in which the segments were formed,
-    eq. 2.1: two segments that SLIC found alike (small ``D``) are cheap to
-    keep apart only when their boundary is short.
-    """
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    c = np.asarray(centroid, dtype=np.float64)
-    lab = np.asarray(mean_lab, dtype=np.float64)
-    nrm = np.asarray(mean_normal, dtype=np.float64)
-    i, j = e[:, 0], e[:, 1]
-    d_c = np.linalg.norm(lab[i] - lab[j], axis=1)
-    d_s = np.linalg.norm(c[i] - c[j], axis=1)
-    ni = nrm[i] / np.linalg.norm(nrm[i], axis=1, keepdims=True).clip(1e-12)
-    nj = nrm[j] / np.linalg.norm(nrm[j], axis=1, keepdims=True).clip(1e-12)
-    d_n = np.arccos(np.clip(np.sum(ni * nj, axis=1), -1.0, 1.0))
-    terms = np.stack([d_c / alpha, d_s / beta, d_n / gamma], axis=1)
-    terms = np.where(np.isfinite(terms), terms, 0.0)
-    return np.sqrt(np.sum(terms**2, axis=1))
-
-
-def pairwise_weights(graph, alpha: float = 1.0, beta: float = 0.05, gamma: float = 0.125) -> np.ndarray:
-    """Edge weights ``B(s_i, s_j) / (1 + ||s_i - s_j||)`` of eq. 2.4.
-
-    Parameters
-    ----------
-    graph : RegionGraph
-        From :func:`shmp.superpixels.region_adjacency`: ``edges``,
-        ``boundary_length`` (pixels), ``centroid``, ``mean_lab``,
-        ``mean_normal``.
-    alpha, beta, gamma : float
-        Eq. 2.1 weights used for ``||s_i - s_j||`` (:func:`segment_distance`).
-
-    Returns
-    -------
-    ndarray of float64, shape (E,)
-
-    References
-    ----------
-    .. [1] Thesis, eq. 2.4; B is "the length of the shared boundary between
-       s_i and s_j".
-    """
-    edges, blen, cen, lab, nrm = _graph_arrays(graph, "edges", "boundary_length", "centroid", "mean_lab",
-                                               "mean_normal")
-    if len(blen) != len(edges):
-        raise ConfigError("graph.boundary_length must have one entry per edge")
-    dist = segment_distance(cen, lab, nrm, edges, alpha, beta, gamma)
-    return np.asarray(blen, dtype=np.float64) / (1.0 + dist)
 
 
 def _check_problem(unaries, edges, weights):
@@ -229,7 +128,6 @@ def alpha_expansion(unaries, edges, weights, w: float, init_labels=None, n_iter:
     gco's own float rescaling is disabled (``down_weight_factor=1``: its
     default divides integer costs and truncates them to 0 or 1).
     """
-    import gco
 
     U, E, W = _check_problem(unaries, edges, weights)
     if not (np.isfinite(w) and w >= 0):
@@ -400,7 +298,6 @@ def crf_marginals(unaries, edges, weights, w: float, n_iter: int = 20, damping: 
         raise ConfigError(f"damping must lie in [0, 1), got {damping!r}")
     if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ConfigError(f"n_iter must be a non-negative integer, got {n_iter!r}")
-    from shmp.classify import softmax
 
     n, L = U.shape
     Q = softmax(-U, axis=1) if init is None else np.asarray(init, dtype=np.float64)
@@ -408,7 +305,6 @@ def crf_marginals(unaries, edges, weights, w: float, n_iter: int = 20, damping: 
         raise ConfigError(f"init must have shape {(n, L)}, got {Q.shape}")
     if w == 0 or len(E) == 0:
         return Q
-    from scipy.sparse import coo_matrix
 
     A = coo_matrix((np.concatenate([W, W]) * float(w), (np.concatenate([E[:, 0], E[:, 1]]),
                                                         np.concatenate([E[:, 1], E[:, 0]]))), shape=(n, n)).tocsr()
@@ -431,101 +327,3 @@ def brute_force_marginals(unaries, edges, weights, w: float) -> np.ndarray:
     for i in range(n):
         np.add.at(out[i], allc[:, i], p)
     return out
-
-
-def select_crf_weight(unaries, graphs, segments, labels, groups, grid=DEFAULT_WEIGHT_GRID, n_splits: int = 3,
-                      weights=None, include_background: bool = True, alpha: float = 1.0, beta: float = 0.05,
-                      gamma: float = 0.125, label_counts=None):
-    """Choose the CRF weight ``w`` by cross-validation grouped by tool.
-
-    Parameters
-    ----------
-    unaries : list of ndarray, shape (n_f, 8)
-        Per training frame, the unaries of its segments. They should be
-        *held-out* unaries (from an SVM that did not see the frame's tool, as
-        :func:`shmp.model.training.calibrate_on_folds` computes them); unaries of the
-        SVM's own training data are over-confident and favour ``w = 0``.
-    graphs : list of RegionGraph
-    segments : list of ndarray of int, shape (H, W)
-        Superpixel ids of each frame.
-    labels : list of ndarray of uint8, shape (H, W)
-        Ground-truth pixel labels.
-    groups : sequence
-        Group (tool) of each frame.
-    grid : sequence of float
-        Candidate weights.
-    n_splits : int
-        :class:`~sklearn.model_selection.GroupKFold` folds (reduced to the
-        number of groups).
-    weights : list of ndarray, optional
-        Precomputed :func:`pairwise_weights` per frame.
-    include_background : bool
-        Whether background is one of the classes averaged (default True: an
-        affordance-only mean would reward smoothing affordances into the
-        background).
-    label_counts : list of ndarray of int, shape (n_f, 8), optional
-        Per frame, the pixels of each ground-truth label in each segment
-        (:func:`shmp.classify.segment_label_counts`): the same scores
-        without holding every frame's pixels (``segments`` and ``labels``
-        are then not read and may be None).
-
-    Returns
-    -------
-    best_w : float
-        The grid value with the highest mean fold score (the smallest such
-        value on ties).
-    scores : ndarray, shape (len(grid), n_folds)
-        Average class accuracy (pixels pooled within each fold's held-out
-        frames) per weight and fold.
-
-    Notes
-    -----
-    ``w`` is the only parameter of the CRF, so nothing is fitted inside a
-    fold: each fold's held-out frames are labelled with every ``w`` and
-    scored; the grouping makes each fold's score one over whole tools,
-    and the fold-to-fold spread shows how stable the choice is.
-    """
-    from shmp.evaluation.metrics import class_accuracy_from_confusion, confusion_matrix
-
-    n = len(unaries)
-    if label_counts is not None:
-        segments = labels = label_counts
-    if not (len(graphs) == len(segments) == len(labels) == len(groups) == n):
-        raise ConfigError("unaries, graphs, segments, labels and groups must have one entry per frame")
-    if n == 0:
-        raise ConfigError("no frames to select the CRF weight on")
-    grid = sorted(float(g) for g in grid)
-    if not grid or any(not np.isfinite(g) or g < 0 for g in grid):
-        raise ConfigError(f"grid must hold finite weights >= 0, got {grid}")
-    if weights is None:
-        weights = [pairwise_weights(g, alpha, beta, gamma) for g in graphs]
-    groups = np.asarray(groups)
-    k = min(int(n_splits), len(np.unique(groups)))
-    folds = list(GroupKFold(n_splits=k).split(np.zeros(n), groups=groups)) if k >= 2 else [(None, np.arange(n))]
-    L = np.asarray(unaries[0]).shape[1]
-    cms = np.zeros((len(grid), len(folds), L, L), dtype=np.int64)
-    fold_of = np.empty(n, dtype=np.int64)
-    for f, (_, te) in enumerate(folds):
-        fold_of[te] = f
-    for i in range(n):
-        edges = np.asarray(graphs[i].edges)
-        if label_counts is None:
-            gt = np.asarray(labels[i])
-            seg = np.asarray(segments[i])
-        else:
-            counts = np.asarray(label_counts[i], dtype=np.int64)
-        for g, wv in enumerate(grid):
-            c = alpha_expansion(unaries[i], edges, weights[i], wv)
-            if label_counts is None:
-                cms[g, fold_of[i]] += confusion_matrix(c[seg], gt, n_classes=L)
-            else:  # M[l, c[s]] += C[s, l]: the same integers as the pixels' confusion
-                np.add.at(cms[g, fold_of[i]].T, c, counts)
-    scores = np.array([[class_accuracy_from_confusion(cms[g, f], include_background=include_background)
-                        for f in range(len(folds))] for g in range(len(grid))])
-    # a weight whose every fold score is NaN (no class present) gets -inf, silently
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Mean of empty slice", category=RuntimeWarning)
-        mean = np.nanmean(scores, axis=1)
-    mean = np.where(np.isnan(mean), -np.inf, mean)
-    best = int(np.flatnonzero(mean >= mean.max() - 1e-12)[0])
-    return grid[best], scores

@@ -12,9 +12,8 @@ import math
 
 import numpy as np
 
-from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError
-from shmp.evaluation.protocol import _check_frame_arrays, _window, get_protocol
+from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
 from shmp.evaluation.metrics import (
     TAU_ITEMS,
     class_accuracy_from_confusion,
@@ -23,6 +22,7 @@ from shmp.evaluation.metrics import (
     rank_weighted_fmeasure,
     weighted_fmeasure,
 )
+from shmp.evaluation.protocol import _check_frame_arrays, _window, get_protocol
 
 __all__ = ["Evaluation"]
 

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.core.labels import BACKGROUND, N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError
+from shmp.core.labels import BACKGROUND, N_AFFORDANCES, N_CLASSES
 from shmp.evaluation.resize import imresize
 
 __all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "label_box", "prepare"]

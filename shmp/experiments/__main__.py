@@ -11,7 +11,11 @@ import sys
 from pathlib import Path
 
 from shmp.core.errors import ShmpError
-from shmp.experiments.config import SIZE_PRESETS
+from shmp.core.options import add_memory, add_roi, add_scheduler, train_roi
+from shmp.core.runtime import use_scheduler
+from shmp.experiments.config import SIZE_PRESETS, load_config
+from shmp.experiments.runner import run_experiment
+from shmp.synthetic import generate
 
 
 def synthetic_root(preset: str, base="data_synth", views: int | None = None) -> Path:
@@ -23,8 +27,6 @@ def synthetic_root(preset: str, base="data_synth", views: int | None = None) -> 
     """
     root = Path(base) / (preset if views is None else f"{preset}-v{int(views)}")
     if not (root / "manifest.json").is_file():
-        from shmp.synthetic import generate
-
         what = f"'{preset}'" + ("" if views is None else f" ({int(views)} views per tool)")
         print(f"generating the synthetic {what} dataset in {root} ...", flush=True)
         generate(preset, root, seed=0, progress=True, jobs=2, views=views)
@@ -42,15 +44,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="feature cache folder (default $SHMP_CACHE or .cache/shmp)")
     p.add_argument("--no-progress", action="store_true")
-    from shmp.cli.options import add_memory, add_roi, add_scheduler, train_roi
 
     add_scheduler(p)
     add_memory(p)
     add_roi(p)
     args = p.parse_args(argv)
-    from shmp.core.runtime import use_scheduler
-    from shmp.experiments.config import load_config
-    from shmp.experiments.runner import run_experiment
 
     try:
         cfg = load_config(args.experiment)

@@ -36,11 +36,13 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from shmp.core.runtime import limit_process_threads
-from shmp.io import UMDDataset
 from shmp.core.errors import DataError, FrameError
+from shmp.core.parallel import cluster_tasks
+from shmp.core.runtime import cluster_client, cluster_slots, limit_process_threads
+from shmp.crf import pairwise_weights
 from shmp.experiments.cache import (
     ArrayStore,
     config_key,
@@ -48,6 +50,10 @@ from shmp.experiments.cache import (
     pack_features,
     unpack_features,
 )
+from shmp.hmp import HMPEncoder, get_architecture
+from shmp.io import UMDDataset
+from shmp.model import SHMP, FrameFeatures
+from shmp.superpixels import RegionGraph
 
 __all__ = ["CachedFeatures", "CachedFrame", "FeatureBank", "readable_frames"]
 
@@ -60,8 +66,6 @@ _CENTRE_INTRINSICS_WARNING = r".*frames are not 640x480 .*no intrinsics\.json"
 
 def _task_extract(base_params, enc_state, root, records, n_threads):
     """Extract FrameFeatures for some records (a joblib/Dask task; pure)."""
-    from shmp.hmp import HMPEncoder
-    from shmp.model import SHMP
 
     limit_process_threads(n_threads)
     ds = UMDDataset(root, frames="all")
@@ -133,8 +137,6 @@ class FeatureBank:
     # encoders --------------------------------------------------------------
     def encoder(self, train: UMDDataset, kinds, seed: int, label: str = ""):
         """HMP dictionaries learned from ``train`` only (cached): ``(encoder, cache key)``."""
-        from shmp.hmp import HMPEncoder, get_architecture
-        from shmp.model import SHMP
 
         keys = sorted(frame_key(r) for r in train.records)
         arch = get_architecture(self.base_params.get("hmp_preset", "thesis")).to_dict()
@@ -163,7 +165,6 @@ class FeatureBank:
         (the same features), and whose ``frames()`` trains a model one
         frame at a time.
         """
-        from shmp.model import SHMP, FrameFeatures
 
         defaults = SHMP().get_params()
         seg_cfg = {k: self.base_params.get(k, defaults[k])
@@ -206,7 +207,6 @@ class FeatureBank:
 
     def _extract(self, todo, encoder, keys, desc):
         """Extract the features of ``todo`` into the store (bad frames recorded)."""
-        from shmp.core.runtime import cluster_client
 
         enc_state = encoder.get_state()
         params = {**self.base_params, "progress": False, "n_jobs": 1}
@@ -222,8 +222,6 @@ class FeatureBank:
         if n_jobs == 1:
             results = (_task_extract(params, enc_state, self.dataset.given_root, [r], 0) for r in todo)
         else:
-            from joblib import Parallel, delayed
-
             results = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
                 delayed(_task_extract)(params, enc_state, self.dataset.given_root, c, 1) for c in chunks)
         for batch in results:
@@ -237,8 +235,6 @@ class FeatureBank:
 
     def _extract_on_cluster(self, client, todo, enc_state, params, keys, desc):
         """:meth:`_extract` on a Dask cluster: the workers write the store, names and errors come back."""
-        from shmp.core.parallel import cluster_tasks
-        from shmp.core.runtime import cluster_slots
 
         size = max(1, min(4, -(-len(todo) // (4 * cluster_slots(client)))))
         # absolute paths: a worker's working folder may be another
@@ -344,8 +340,6 @@ class CachedFrame:
 
     @property
     def graph(self):
-        from shmp.superpixels import RegionGraph
-
         names = ("n_segments", "edges", "boundary_length", "n_pixels", "centroid", "mean_lab", "mean_normal")
         kw = dict(zip(names, self._read(*(f"graph_{n}" for n in names))))
         kw["n_segments"] = int(kw["n_segments"])
@@ -353,13 +347,10 @@ class CachedFrame:
 
     @property
     def weights(self) -> np.ndarray:
-        from shmp.crf import pairwise_weights
-
         return pairwise_weights(self.graph)
 
     def load(self):
         """``(FrameFeatures, ranks)``: the whole entry, read once."""
-        from shmp.model import FrameFeatures
 
         try:
             with np.load(self.path, allow_pickle=False) as z:

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shmp import __version__
 from shmp.io.umd import atomic_write_bytes
 
 __all__ = ["CACHE_VERSION", "FEATURE_DTYPE", "FEATURE_RTOL", "ArrayStore", "config_key", "default_cache_dir",
@@ -112,7 +113,6 @@ def frame_key(record) -> str:
 
 def config_key(*parts) -> str:
     """SHA-1 of JSON-serialisable parts (sorted keys), the shmp and cache versions included."""
-    from shmp import __version__
 
     stamp = {"shmp": __version__, "cache": CACHE_VERSION}
     return hashlib.sha1(json.dumps([stamp, *parts], sort_keys=True, default=str).encode()).hexdigest()

@@ -29,10 +29,11 @@ from numbers import Integral
 from pathlib import Path
 
 from shmp.core.errors import ConfigError, DataError
+from shmp.core.features import CHAPTER2_KINDS, RAW_FEATURE_KINDS, resolve_features
 from shmp.evaluation import get_protocol
 from shmp.experiments.thesis import REFERENCES
-from shmp.core.features import CHAPTER2_KINDS, RAW_FEATURE_KINDS, resolve_features
 from shmp.resources import EXPERIMENTS
+from shmp.srf.features import resolve_srf_kinds
 
 __all__ = [
     "DICTIONARY_MODES",
@@ -109,8 +110,6 @@ class ModelSpec:
     def kinds(self) -> tuple[str, ...]:
         """The raw feature kinds the model reads, as its method resolves ``features``."""
         if self.method == "srf":
-            from shmp.srf.features import resolve_srf_kinds
-
             return tuple(resolve_srf_kinds(self.features))
         return tuple(resolve_features(self.features))
 

@@ -19,16 +19,23 @@ import sys
 import time
 from pathlib import Path
 
-from shmp.experiments.config import SIZE_PRESETS
-from shmp.resources import REAL_SAMPLE
+import cv2
 
+from shmp.core.features import CHAPTER2_KINDS
+from shmp.experiments.__main__ import synthetic_root
+from shmp.experiments.bank import FeatureBank
+from shmp.experiments.cache import ArrayStore, default_cache_dir
+from shmp.experiments.config import SIZE_PRESETS, ModelSpec, load_config
+from shmp.experiments.plots import new_figure, save_figure
+from shmp.experiments.runner import run_experiment, train_model
+from shmp.io import UMDDataset
+from shmp.io.inspect import format_summary, summarize
+from shmp.outputs import predict_batch
+from shmp.resources import REAL_SAMPLE
 
 
 def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) -> Path | None:
     """Tile the ``*_overlay.png`` files of a predict run into one figure."""
-    import cv2
-
-    from shmp.experiments.plots import new_figure, save_figure
 
     files = sorted(pred_dir.glob("*_overlay.png"))[:max_n]
     if not files:
@@ -58,21 +65,12 @@ def main(argv=None) -> int:
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 47 shipped)")
     args = p.parse_args(argv)
 
-    from shmp.cli import main as shmp_main
-    from shmp.io import UMDDataset
-    from shmp.experiments.__main__ import synthetic_root
-    from shmp.experiments.bank import FeatureBank
-    from shmp.experiments.cache import ArrayStore, default_cache_dir
-    from shmp.experiments.config import ModelSpec, load_config
-    from shmp.experiments.runner import run_experiment, train_model
-    from shmp.core.features import CHAPTER2_KINDS
-
     t0 = time.perf_counter()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = Path(args.data) if args.data else synthetic_root(args.preset)
     print(f"\n== data: {data}", flush=True)
-    shmp_main(["inspect", str(data), "--no-progress", "--max-frames", "60"])
+    print(format_summary(summarize(data, max_frames=60, progress=False)))
 
     cfg = load_config("demo")
     print("\n== experiment (Table 2.2 and 3.3 layouts)", flush=True)
@@ -102,12 +100,10 @@ def main(argv=None) -> int:
             shutil.copy(r.path(kind), pick_dir / r.path(kind).name)
     if ds.intrinsics is not None:
         shutil.copy(ds.root / "intrinsics.json", pick_dir / "intrinsics.json")
-    shmp_main(["predict", "--model", str(model_path), "--input", str(pick_dir), "--out", str(out / "predictions"),
-               "--jobs", str(args.jobs), "--quiet"])
+    predict_batch([pick_dir], out / "predictions", model_path, jobs=args.jobs, progress=False)
     real_ok = Path(args.real).exists()
     if real_ok:
-        shmp_main(["predict", "--model", str(model_path), "--input", str(args.real), "--out", str(out / "real"),
-                   "--jobs", str(args.jobs), "--quiet"])
+        predict_batch([args.real], out / "real", model_path, jobs=args.jobs, progress=False)
     grid_syn = _overlay_grid(out / "predictions", out / "predictions.png",
                              "S-HMP (All + CRF) on synthetic test tools, one per category")
     grid_real = _overlay_grid(out / "real", out / "real.png",

@@ -21,11 +21,22 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from shmp.core.errors import ConfigError, DataError, ShmpError
+from shmp.core.parallel import WorkerPool
+from shmp.evaluation import Evaluation
+from shmp.experiments.plots import (
+    plot_confusion,
+    plot_metric_bars,
+    plot_overlay,
+    save_figure,
+)
+from shmp.experiments.tables import metrics_table, write_csv, write_markdown
 from shmp.io import UMDDataset
 from shmp.io.umd import atomic_write_bytes
-from shmp.core.errors import DataError, ShmpError
-from shmp.evaluation import Evaluation
+from shmp.model import load_estimator
+from shmp.model.prediction import with_roi
 
 __all__ = ["evaluate_model", "write_evaluation"]
 
@@ -34,7 +45,6 @@ _MODELS: dict = {}
 
 def _model(path):
     """The model of ``path`` (S-HMP or SRF, :func:`shmp.model.load_estimator`), loaded once per process."""
-    from shmp.model import load_estimator
 
     key = str(Path(path).resolve())
     if key not in _MODELS:
@@ -49,7 +59,6 @@ def _task(model_path, root, records, protocol, keep: int, roi: str = "model"):
     figures, the bad frames, and the warnings raised (once each), which the
     caller re-issues: workers' warnings would otherwise repeat once per task.
     """
-    from shmp.model.estimator import with_roi
 
     model = with_roi(_model(model_path), roi)
     ds = UMDDataset(root, frames="all")
@@ -122,9 +131,6 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         No labelled frame on the test side; ModelFileError for a bad model
         file; ConfigError for a bad ``max_frames``.
     """
-    from tqdm.auto import tqdm
-
-    from shmp.core.errors import ConfigError
 
     if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) < 1):
         raise ConfigError(f"max_frames must be None or >= 1, got {max_frames!r}")
@@ -135,7 +141,6 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         test = test.with_records([test.records[i] for i in idx])
     if len(test) == 0:
         raise DataError(ds.given_root, f"no labelled test frames on the test side of {split}")
-    from shmp.model.estimator import with_roi
 
     with_roi(_model(model_path), roi)  # fail early on a bad model file or an SRF given --roi
     n_jobs = max(1, min(int(n_jobs), len(test)))
@@ -154,8 +159,6 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
                 results[i] = _task(*t)
                 bar.update(len(chunks[i]))
         else:
-            from shmp.core.parallel import WorkerPool
-
             with WorkerPool(_task, n_jobs) as pool:
                 for i, ok, value in pool.imap_unordered(tasks):
                     if not ok:  # the worker died or the task failed as a whole
@@ -200,13 +203,6 @@ def write_evaluation(out, evaluation: Evaluation, examples=(), bad=(), *, model_
     DataError
         When a file cannot be written (each is written atomically).
     """
-    from shmp.experiments.plots import (
-        plot_confusion,
-        plot_metric_bars,
-        plot_overlay,
-        save_figure,
-    )
-    from shmp.experiments.tables import metrics_table, write_csv, write_markdown
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shmp.io import category_of
 from shmp.core.errors import DataError
+from shmp.io import category_of
 
 __all__ = [
     "CLUTTER",

@@ -29,7 +29,8 @@ from matplotlib.colors import LinearSegmentedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from shmp.io.umd import atomic_write_bytes
+from shmp.core.errors import ConfigError
+from shmp.core.features import feature_family
 from shmp.core.labels import (
     AFFORDANCES,
     BACKGROUND,
@@ -37,9 +38,8 @@ from shmp.core.labels import (
     LABEL_NAMES,
     N_CLASSES,
 )
-from shmp.core.errors import ConfigError
 from shmp.evaluation import label_box
-from shmp.core.features import feature_family
+from shmp.io.umd import atomic_write_bytes
 from shmp.outputs import overlay_labels as _overlay
 
 __all__ = [

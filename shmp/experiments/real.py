@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import sys
 import time
@@ -44,9 +45,25 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.core.labels import AFFORDANCES, N_CLASSES
 from shmp.core.errors import FrameError, ShmpError
+from shmp.core.features import CHAPTER2_KINDS
+from shmp.core.labels import AFFORDANCES, N_CLASSES
+from shmp.evaluation import Evaluation
 from shmp.experiments import thesis as _thesis
+from shmp.experiments.__main__ import synthetic_root
+from shmp.experiments.bank import FeatureBank
+from shmp.experiments.cache import ArrayStore, default_cache_dir, file_digest
+from shmp.experiments.config import SIZE_PRESETS, ModelSpec, get_size_preset
+from shmp.experiments.plots import new_figure, plot_confusion, save_figure
+from shmp.experiments.report import json_default
+from shmp.experiments.runner import train_srf
+from shmp.experiments.tables import markdown_table, write_markdown
+from shmp.io import UMDDataset
+from shmp.io.augment import Augmentation, augment_frame
+from shmp.io.frame import FrameId
+from shmp.io.umd import atomic_write_bytes, write_frame
+from shmp.model import SHMP
+from shmp.outputs import overlay_labels
 from shmp.resources import REAL_SAMPLE
 
 __all__ = ["METHODS", "MODES", "RECAL_MODES", "align_moments", "REAL_SAMPLE", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "main", "run_real", "tool_folds"]
@@ -129,11 +146,6 @@ def augmented_dataset(real, n_copies: int, seed: int, folder):
     -------
     UMDDataset
     """
-    from shmp.io import UMDDataset
-    from shmp.io.augment import Augmentation, augment_frame
-    from shmp.io.frame import FrameId
-    from shmp.io.umd import atomic_write_bytes, write_frame
-    from shmp.experiments.cache import file_digest
 
     folder = Path(folder)
     src = UMDDataset(real, frames="labelled")
@@ -237,13 +249,6 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     ----------
     Thesis section 3.6.4, Table 3.3 (the reference values); section 3.4 (the SRF).
     """
-    from shmp.io import UMDDataset
-    from shmp.evaluation import Evaluation
-    from shmp.experiments.bank import FeatureBank
-    from shmp.experiments.cache import ArrayStore, default_cache_dir
-    from shmp.experiments.config import get_size_preset
-    from shmp.core.features import CHAPTER2_KINDS
-    from shmp.model import SHMP
 
     t0 = time.perf_counter()
     bad_modes = [m for m in modes if m not in MODES]
@@ -344,8 +349,6 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
                         examples[r.stem] = (r, c_crf[seg].astype(np.uint8))
                 note.append(f"CRF weight {model.crf_weight_:g}")
             if use_srf:
-                from shmp.experiments.runner import train_srf
-
                 ts = time.perf_counter()
                 srf = train_srf(_srf_spec(), _Frames(syn_tr + real_tr), size, seed, n_jobs=n_jobs,
                                 frame_weight=weights)
@@ -425,7 +428,6 @@ def align_moments(source, target):
     aligns the full covariance). The SVM standardises its input
     afterwards, so only the relative placement of the two domains changes.
     """
-    import dataclasses
 
     def moments(frames):
         n = sum(len(f.X) for f in frames)
@@ -447,7 +449,6 @@ def align_moments(source, target):
 
 def _srf_spec():
     """The SRF of the benchmark: the features of section 3.3 (depth, normals, curvatures, SI+CV), as Table 3.3's."""
-    from shmp.experiments.config import ModelSpec
 
     return ModelSpec(SRF_NAME, "chapter3", False, "srf")
 
@@ -468,7 +469,6 @@ def _readable(ds) -> list:
 
 def _affordance_text(results: dict) -> str:
     """F^w / R^w per affordance of every training set and model, with the thesis's Table 3.3 rows."""
-    from shmp.experiments.tables import markdown_table
 
     rows = []
     for mode, models in results.items():
@@ -490,11 +490,6 @@ def _fw_rw(d: dict) -> str:
 
 
 def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) -> None:
-    from shmp.io.umd import atomic_write_bytes
-    from shmp.experiments.plots import new_figure, save_figure
-    from shmp.experiments.report import json_default
-    from shmp.experiments.tables import markdown_table, write_markdown
-
     out.mkdir(parents=True, exist_ok=True)
     payload = {"meta": meta, "results": results, "thesis_table_3_3": THESIS_TABLE_33,
                "thesis_table_3_3_srf": THESIS_SRF_TABLE_33}
@@ -562,15 +557,11 @@ def _write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds)
     last = results[list(results)[-1]]
     best = "All + CRF" if "All + CRF" in last else next(iter(last))
     if last[best].get("confusion") is not None:
-        from shmp.experiments.plots import plot_confusion
-
         plot_confusion(np.asarray(last[best]["confusion"]), out / "confusion.png",
                        title=f"Real frames, {list(results)[-1]}, {best}: ground truth (rows) -> prediction")
         lines += [f"Pixel confusion, {list(results)[-1]} training, {best} (rows: ground truth, normalised):", "",
                   "![confusion](confusion.png)", ""]
     if examples:
-        from shmp.outputs import overlay_labels
-
         # one frame of each category first, then the others
         by_cat = {}
         for stem in sorted(examples):
@@ -604,8 +595,6 @@ def _cell(d: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from shmp.experiments.config import SIZE_PRESETS
-
     p = argparse.ArgumentParser(prog="python -m shmp.experiments.real", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default=None, help="synthetic dataset root (default: the preset's, generated if absent)")
@@ -640,7 +629,6 @@ def main(argv=None) -> int:
                    help="extra SHMP parameter for an ablation, e.g. segment_reference=null")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from shmp.experiments.__main__ import synthetic_root
 
     try:
         extra = {}

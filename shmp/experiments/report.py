@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.io.umd import atomic_write_bytes
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments.plots import (
     plot_affordance_accuracy,
@@ -48,6 +47,7 @@ from shmp.experiments.thesis import (
     accuracy_reference,
     metrics_reference,
 )
+from shmp.io.umd import atomic_write_bytes
 
 __all__ = ["json_default", "write_report"]
 

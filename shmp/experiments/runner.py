@@ -27,10 +27,11 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from sklearn.exceptions import ConvergenceWarning
 
-from shmp.io import UMDDataset
-from shmp.core.labels import AFFORDANCES
 from shmp.core.errors import FrameError
+from shmp.core.labels import AFFORDANCES
+from shmp.core.options import memory_bytes
 from shmp.evaluation import Evaluation
 from shmp.experiments.bank import FeatureBank, readable_frames
 from shmp.experiments.cache import ArrayStore, default_cache_dir
@@ -42,8 +43,13 @@ from shmp.experiments.config import (
     load_config,
 )
 from shmp.experiments.plan import plan_split
+from shmp.experiments.report import write_report
 from shmp.experiments.tables import fold_std
 from shmp.experiments.thesis import REFERENCES
+from shmp.io import UMDDataset
+from shmp.model import SHMP
+from shmp.model.frame_features import check_roi
+from shmp.srf import SRFDetector
 
 __all__ = ["run_experiment", "run_split", "train_model", "train_srf"]
 
@@ -56,7 +62,6 @@ _LIBLINEAR_WARNING = "Liblinear failed to converge"
 
 def _fit_features(model, features, encoder):
     """``model.fit_features`` without liblinear's convergence warnings."""
-    from sklearn.exceptions import ConvergenceWarning
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=_LIBLINEAR_WARNING, category=ConvergenceWarning)
@@ -65,7 +70,6 @@ def _fit_features(model, features, encoder):
 
 def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_records, seed, encoders, n_jobs=1):
     """One SVM per distinct feature set; scores with and without the CRF as the specs ask."""
-    from shmp.model import SHMP
 
     specs_shmp = [m for m in cfg.models if m.method == "shmp"]
     evals = {m.name: Evaluation(cfg.protocol) for m in specs_shmp}
@@ -137,7 +141,6 @@ def train_srf(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, ma
     ----------
     Thesis section 3.4 (K = 8 trees, D_t = 64, N = 16, |L| = 10).
     """
-    from shmp.srf import SRFDetector
 
     sp = get_size_preset(preset)
     model = SRFDetector(**{**sp.srf_params(), "features": spec.features, "random_state": seed,
@@ -273,7 +276,6 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     dict
         The content of ``metrics.json``.
     """
-    from shmp.experiments.report import write_report
 
     cfg = config if isinstance(config, ExperimentConfig) else load_config(config)
     sp = get_size_preset(preset)
@@ -283,12 +285,8 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
     store = ArrayStore(cache_dir or default_cache_dir())
     params = sp.model_params()
     if memory is not None:
-        from shmp.model.training import memory_bytes
-
         params["memory"] = memory_bytes(memory)  # a bad size fails before any work
     if roi is not None:
-        from shmp.model.frame_features import check_roi
-
         params["roi"] = check_roi(roi)
     bank = FeatureBank(ds, params, store, n_jobs=n_jobs, progress=progress)
     t0 = time.perf_counter()
@@ -351,7 +349,6 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
     the experiments. SRF (``spec.method == "srf"``): a
     :class:`~shmp.srf.SRFDetector` (:func:`train_srf`) on the same frames.
     """
-    from shmp.model import SHMP
 
     sp = get_size_preset(preset)
     train, _ = ds.split(split)

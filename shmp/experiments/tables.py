@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.io.umd import atomic_write_bytes
-from shmp.core.labels import AFFORDANCES
 from shmp.core.errors import ConfigError
+from shmp.core.labels import AFFORDANCES
+from shmp.io.umd import atomic_write_bytes
 
 __all__ = ["ablation_table", "accuracy_table", "fold_std", "markdown_table", "mean_std", "metrics_table", "write_csv", "write_markdown"]
 

@@ -29,8 +29,8 @@ References
 
 from __future__ import annotations
 
-from shmp.core.labels import AFFORDANCES
 from shmp.core.errors import ConfigError
+from shmp.core.labels import AFFORDANCES
 
 __all__ = [
     "METHOD_COLUMNS",

@@ -29,16 +29,19 @@ already import them from.
 
 from __future__ import annotations
 
-from shmp.geometry.color import rgb_to_gray, rgb_to_lab
 from shmp.core.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
+from shmp.geometry.color import rgb_to_gray, rgb_to_lab
 from shmp.geometry.curvature import curvedness, principal_curvatures, shape_index
 from shmp.geometry.depth import backproject, clean_depth, hog_depth
 from shmp.geometry.maps import CURVATURE_SCALE, raw_feature_maps
 from shmp.geometry.normals import surface_normals
+from shmp.geometry.parts import Part, extract_parts
 from shmp.geometry.roi import fit_support_plane, segments_in_roi, support_plane_roi
 
 __all__ = [
     "clean_depth",
+    "Part",
+    "extract_parts",
     "backproject",
     "surface_normals",
     "principal_curvatures",

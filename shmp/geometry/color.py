@@ -25,8 +25,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.geometry._color_kernels import LAB_MATRIX, lab_from_linear_nb, lab_from_linear_np, lab_of_srgb8, srgb_linear_np
 from shmp.core.errors import FrameError
+from shmp.geometry._color_kernels import (
+    LAB_MATRIX,
+    lab_from_linear_nb,
+    lab_from_linear_np,
+    lab_of_srgb8,
+    srgb_linear_np,
+)
 
 __all__ = ["rgb_to_gray", "rgb_to_lab", "GRAY_WEIGHTS", "SRGB_LINEAR_LUT", "LAB_MATRIX", "lab_of_srgb8"]
 

@@ -6,12 +6,13 @@ y down, z forward), metres.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from shmp.io.frame import Intrinsics
 from shmp.core.errors import ConfigError
 from shmp.geometry import _depth_kernels as _dk
 from shmp.geometry._checks import check_depth
+from shmp.io.frame import Intrinsics
 
 __all__ = ["clean_depth", "backproject", "hog_depth"]
 
@@ -142,7 +143,6 @@ def hog_depth(depth, n_orientations=4, cell=8):
     ------
     FrameError, ConfigError
     """
-    import cv2
 
     d = check_depth(depth).astype(np.float64)
     if not isinstance(n_orientations, (int, np.integer)) or n_orientations < 1:

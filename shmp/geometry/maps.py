@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.geometry.color import rgb_to_gray
-from shmp.io.frame import Frame
 from shmp.core.errors import ConfigError, FrameError
 from shmp.core.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
 from shmp.geometry import _depth_kernels as _dk
 from shmp.geometry._checks import check_points
+from shmp.geometry.color import rgb_to_gray
 from shmp.geometry.curvature import curvedness, principal_curvatures, shape_index
 from shmp.geometry.depth import backproject, clean_depth
 from shmp.geometry.normals import surface_normals
+from shmp.io.frame import Frame
 
 __all__ = ["raw_feature_maps", "CURVATURE_SCALE"]
 

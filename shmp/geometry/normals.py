@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from shmp.core.errors import ConfigError
@@ -73,7 +74,6 @@ def _box_moments(p, window):
     the input of :func:`~shmp.geometry._normal_kernels.normals_from_moments_nb`
     and of its numpy twin.
     """
-    import cv2
 
     valid = np.isfinite(p[..., 0])
     ref = np.nanmean(p.reshape(-1, 3), axis=0) if valid.any() else np.zeros(3)

@@ -14,6 +14,8 @@ once by the kernels of :mod:`shmp.geometry._roi_kernels`.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
 from sklearn.utils import check_random_state
 
 from shmp.core.errors import ConfigError, FrameError
@@ -293,7 +295,6 @@ def _flat(roi, dist, code, flat_height):
     Each mask is opened by a 5 x 5 square first, so that isolated pixels
     (noise, texture) are dropped and only blobs count.
     """
-    from scipy import ndimage
 
     if flat_height is not None:
         box = (code & BOX) > 0
@@ -338,7 +339,6 @@ def _fill_holes(mask):
     background), by one labelling of the background instead of an iterated
     dilation from the border.
     """
-    from scipy import ndimage
 
     lab, n = ndimage.label(~mask)
     if n == 0:
@@ -366,7 +366,6 @@ def _above(pts, gpts, n, offset, tol, height, max_height, rgb=None, mu=None, ci=
     :data:`~shmp.geometry._roi_kernels.BOX` marks the pixels over the hull
     from ``tol`` below the plane up to ``max_height``.
     """
-    from scipy.spatial import ConvexHull, QhullError
 
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
@@ -428,7 +427,6 @@ def _support_components(on, min_share: float = 0.25):
     to wherever that line runs (a frame's corner). The support is one blob
     (or a few, where a tool lying across it cuts it), those lines are thin.
     """
-    from scipy import ndimage
 
     lab, k = ndimage.label(on, structure=np.ones((3, 3), bool))
     if k <= 1:

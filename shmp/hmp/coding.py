@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import find_objects
 
 from shmp.core.runtime import numba_threads
 from shmp.sparse import batch_omp_compact
@@ -445,7 +446,6 @@ def roi_windows(seg, keep, cfg: HMPConfig) -> list:
         Each window with the kept segments it codes (every kept segment
         that occurs in ``seg`` in exactly one window); empty when none occurs.
     """
-    from scipy.ndimage import find_objects
 
     keep = np.asarray(keep, bool)
     boxes = []

@@ -13,6 +13,8 @@ import numpy as np
 
 from shmp.core.errors import ConfigError
 from shmp.core.features import RAW_FEATURE_KINDS
+from shmp.geometry import raw_feature_maps
+from shmp.io import Frame
 
 __all__ = ["as_maps", "get_map", "resolve_kinds", "check_segments", "frame_inputs"]
 
@@ -21,11 +23,8 @@ def as_maps(item, kinds):
     """A frame's dict of maps (computing those of ``kinds`` from a Frame if needed)."""
     if isinstance(item, Mapping):
         return item
-    from shmp.io import Frame
 
     if isinstance(item, Frame):
-        from shmp.geometry import raw_feature_maps
-
         return raw_feature_maps(item, kinds)
     raise ConfigError(f"expected a dict of raw feature maps (or a Frame), got {type(item).__name__}")
 

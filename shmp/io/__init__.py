@@ -21,13 +21,13 @@
 - :mod:`shmp.synthetic`: the synthetic dataset (``shmp generate``).
 """
 
-from shmp.io.augment import Augmentation
-from shmp.io.dataset import FrameRecord, UMDDataset
-from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
-from shmp.io.umd import read_frame, write_frame
 from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
+from shmp.io.augment import Augmentation
+from shmp.io.dataset import FrameRecord, UMDDataset, data_manifest
+from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.io.multi import MultiDataset
-from shmp.io.splits import SPLIT_NAMES, Split, category_affordances, categories, load_split, tool_names
+from shmp.io.splits import SPLIT_NAMES, Split, categories, category_affordances, load_split, tool_names
+from shmp.io.umd import read_frame, write_frame
 
 __all__ = [
     "Frame",

@@ -39,8 +39,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from shmp.io.frame import Frame, FrameId, Intrinsics
 from shmp.core.errors import ConfigError
+from shmp.io.frame import Frame, FrameId, Intrinsics
 
 __all__ = [
     "Augmentation",

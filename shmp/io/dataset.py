@@ -22,12 +22,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
 
-from shmp.io.frame import Frame, Intrinsics, category_of
-from shmp.io.umd import SUFFIXES, read_frame
-from shmp.io.splits import Split, load_split
-from shmp.core.errors import ConfigError, DataError, FrameError
+from tqdm.auto import tqdm
 
-__all__ = ["FrameRecord", "UMDDataset", "default_label_rule", "find_dataset_root"]
+from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.io.frame import Frame, Intrinsics, category_of
+from shmp.io.splits import Split, load_split
+from shmp.io.umd import SUFFIXES, read_frame
+
+__all__ = ["FrameRecord", "UMDDataset", "default_label_rule", "find_dataset_root", "data_manifest"]
 
 _STEM = re.compile(r"^(?P<tool>.+)_(?P<frame>\d{8})_rgb\.jpg$")
 
@@ -316,7 +318,6 @@ class UMDDataset:
 
     def scan(self, progress: bool = False):
         """Read every frame once: ``(good_records, [(record, reason), ...])``."""
-        from tqdm.auto import tqdm
 
         good, bad = [], []
         for r in tqdm(self.records, desc="scan", unit="frame", disable=not progress):
@@ -326,3 +327,26 @@ class UMDDataset:
             except FrameError as e:
                 bad.append((r, str(e)))
         return good, bad
+
+
+def data_manifest(frames) -> dict:
+    """What a model was trained on, for the model file.
+
+    ``frames.describe()`` when the frames have it (:class:`~shmp.io.UMDDataset`,
+    :class:`~shmp.io.MultiDataset`: the datasets, their weights and
+    augmentation); otherwise the frame count and what the frames tell.
+    """
+    describe = getattr(frames, "describe", None)
+    if callable(describe):
+        return dict(describe())
+    m = {"n_frames": len(frames)}
+    root = getattr(frames, "root", None)
+    if root is not None:
+        m["dataset"] = Path(root).name
+    recs = getattr(frames, "records", None)
+    if recs is not None:
+        m["tools"] = sorted({r.tool for r in recs})
+    man = getattr(frames, "manifest", None)
+    if isinstance(man, dict) and man:
+        m["manifest"] = man
+    return m

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 
 __all__ = ["Intrinsics", "FrameId", "Frame", "category_of", "split_stem"]
 

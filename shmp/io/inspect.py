@@ -11,9 +11,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from shmp.io.dataset import UMDDataset
 from shmp.core.labels import LABEL_NAMES, N_CLASSES
+from shmp.io.dataset import UMDDataset
 
 __all__ = ["DatasetSummary", "summarize", "format_summary"]
 
@@ -84,7 +85,6 @@ def summarize(root, frames: str = "all", max_frames: int | None = None, progress
     max_frames : int, optional
         Read at most this many frames, evenly spread (listing counts all).
     """
-    from tqdm.auto import tqdm
 
     ds = UMDDataset(root, frames=frames, include_clutter=include_clutter)
     labelled = UMDDataset(root, frames="labelled", include_clutter=include_clutter)

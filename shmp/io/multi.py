@@ -32,11 +32,11 @@ from typing import Iterator
 
 import numpy as np
 
+from shmp.core.errors import ConfigError, DataError
 from shmp.io.augment import Augmentation, augment_frame
 from shmp.io.dataset import UMDDataset
 from shmp.io.frame import Frame
 from shmp.io.splits import Split, load_split, meta_path
-from shmp.core.errors import ConfigError, DataError
 
 __all__ = ["MultiDataset", "check_weights", "check_augment"]
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from shmp.io.frame import category_of
-from shmp.core.labels import N_AFFORDANCES
 from shmp.core.errors import ConfigError, DataError
+from shmp.core.labels import N_AFFORDANCES
+from shmp.io.frame import category_of
 from shmp.resources import UMD_META
 
 __all__ = [

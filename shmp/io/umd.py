@@ -20,6 +20,7 @@ wrong shape, type or values. Writing goes through :func:`atomic_write_bytes`.
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 import sys
 import tempfile
@@ -29,9 +30,10 @@ import cv2
 import numpy as np
 import scipy.io
 
-from shmp.io.frame import Frame, FrameId, Intrinsics, category_of, split_stem  # category_of: re-exported
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.options import MAX_PIXELS_ENV
+from shmp.io.frame import Frame, FrameId, Intrinsics, category_of, split_stem  # category_of: re-exported
 
 __all__ = [
     "read_rgb",
@@ -59,7 +61,6 @@ SUFFIXES = {
 #: Default limit on the pixels of one image (20 megapixels: a 4K RGB-D frame is 8.3).
 DEFAULT_MAX_PIXELS = 20_000_000
 #: Environment variable that overrides :data:`DEFAULT_MAX_PIXELS` (``shmp ... --max-pixels`` sets it).
-MAX_PIXELS_ENV = "SHMP_MAX_PIXELS"
 
 
 def max_pixels() -> int:
@@ -459,7 +460,6 @@ _MAT_HEADER = b"MATLAB 5.0 MAT-file, written by shmp".ljust(116, b" ")
 
 def _mat_bytes(array: np.ndarray) -> bytes:
     """MAT v5 bytes of ``{"gt_label": array}`` with a fixed header text."""
-    import io
 
     bio = io.BytesIO()
     scipy.io.savemat(bio, {"gt_label": array}, format="5", do_compression=True)

@@ -17,16 +17,18 @@ refined using a CRF."
   CRF-weight selection, dictionary learning).
 * :mod:`~shmp.classify.domains`: training on synthetic and real frames with
   shared weights plus a deviation per domain (feature augmentation).
-* :mod:`~shmp.model.file`: the no-pickle model file and the shipped default
-  model (:func:`default_model_path`); :func:`load_estimator` reads a model
-  file of either method (S-HMP or the structured random forest of
-  :mod:`shmp.srf`).
+* :mod:`~shmp.model.file`: the SHMP layout of the no-pickle model file and
+  the shipped default model (:func:`default_model_path`).
+* :mod:`~shmp.model.registry`: :func:`load_estimator` reads a model file of
+  any method whose package registered a reader (:func:`register_method`).
 """
 
 from shmp.core.features import resolve_features
-from shmp.model.estimator import SHMP, Prediction
-from shmp.model.file import DEFAULT_MODEL, default_model_path, load_estimator
+from shmp.model.estimator import SHMP
+from shmp.model.prediction import Prediction, with_roi
+from shmp.model.file import DEFAULT_MODEL, default_model_path, shmp_from_content
 from shmp.model.frame_features import FrameFeatures, extract_frame_features
+from shmp.model.registry import load_estimator, register_method, registered_methods
 
 __all__ = [
     "SHMP",
@@ -35,6 +37,10 @@ __all__ = [
     "extract_frame_features",
     "default_model_path",
     "load_estimator",
+    "register_method",
+    "registered_methods",
     "DEFAULT_MODEL",
     "resolve_features",
 ]
+
+register_method("SHMP", lambda arrays, meta, path: shmp_from_content(SHMP, arrays, meta, path))

@@ -11,7 +11,7 @@ learns (``encoder_``, ``classifier_``, ``crf_weight_``), ``predict`` /
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import tempfile
 from functools import partial
 
 import numpy as np
@@ -20,42 +20,20 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
 from shmp.classify import SuperpixelClassifier, unaries_from_proba
-from shmp.crf import alpha_expansion, crf_marginals
-from shmp.io.frame import Frame
 from shmp.core.errors import ConfigError, DataError
 from shmp.core.features import resolve_features
+from shmp.core.options import memory_bytes
+from shmp.crf import alpha_expansion, crf_marginals
+from shmp.evaluation import Evaluation
+from shmp.geometry.parts import extract_parts
+from shmp.io.dataset import data_manifest
+from shmp.io.frame import Frame
 from shmp.model import training
 from shmp.model.file import read_shmp, write_shmp
-from shmp.model.frame_features import ROI_MODES, FrameFeatures, _features_and_geometry, extract_frames
+from shmp.model.frame_features import ROI_MODES, FrameFeatures, SpilledFeatures, _features_and_geometry, extract_frames
+from shmp.model.prediction import Prediction
 
-__all__ = ["Prediction", "SHMP", "with_roi"]
-
-
-@dataclass(eq=False)
-class Prediction:
-    """Everything :meth:`SHMP.predict_frame` computes for one frame."""
-
-    labels: np.ndarray          # uint8 (H, W), after the CRF when enabled
-    proba: np.ndarray           # float32 (H, W, 8), the SVM's calibrated probabilities
-    segments: np.ndarray        # int32 (H, W)
-    segment_labels: np.ndarray  # int64 (n,)
-    segment_proba: np.ndarray   # float64 (n, 8)
-    points: np.ndarray          # float32 (H, W, 3), metres, NaN missing
-    normals: np.ndarray         # float32 (H, W, 3)
-    per_segment: bool = False   # proba is segment_proba[segments] (through float32), as S-HMP's is
-
-    def proba_as(self, dtype) -> np.ndarray:
-        """``proba`` in ``dtype``: the same array as ``proba.astype(dtype)``.
-
-        An S-HMP map is its superpixels' rows (``per_segment``), so the rows
-        are cast, then indexed: casting 640x480x8 values to float16 pixel by
-        pixel costs about 0.13 s (its tiny probabilities are float16
-        subnormals), the rows a hundredth of that.
-        """
-        dtype = np.dtype(dtype)
-        if not self.per_segment:
-            return self.proba.astype(dtype, copy=False)
-        return np.asarray(self.segment_proba).astype(np.float32).astype(dtype)[self.segments]
+__all__ = ["SHMP"]
 
 
 def _as_sequence(frames):
@@ -85,7 +63,6 @@ def _check_params(est):
          "None or a frame size (H, W)"),
         ("crf_proba", isinstance(est.crf_proba, (bool, np.bool_)), "True or False"),
         ("feature_layers", est.feature_layers in training.FEATURE_LAYERS, f"one of {training.FEATURE_LAYERS}"),
-        ("patch_norm", est.patch_norm in ("bo", "channel"), "'bo' or 'channel'"),
         ("roi", est.roi in ROI_MODES, f"one of {ROI_MODES}"),
         ("background_ratio", br is None or (isinstance(br, (int, float)) and not isinstance(br, bool) and br > 0),
          "a positive number or None"),
@@ -97,7 +74,7 @@ def _check_params(est):
     for name, ok, what in checks:
         if not ok:
             raise ConfigError(f"{name} must be {what}, got {getattr(est, name)!r}")
-    training.memory_bytes(est.memory)  # ConfigError naming memory
+    memory_bytes(est.memory)  # ConfigError naming memory
     return kinds
 
 
@@ -122,22 +99,15 @@ class SHMP(BaseEstimator):
         that F^w, R^w and tau score) are the CRF's marginals
         (:func:`shmp.crf.crf_marginals`, mean-field on the energy whose
         minimiser gives the labels), so "All + CRF" is scored on what the CRF
-        produces; False keeps the SVM's calibrated probabilities (model
-        files written before this parameter existed load with False).
+        produces; False keeps the SVM's calibrated probabilities.
     feature_layers : {"tops", "all"}, default "tops"
         Which HMP layers a superpixel's feature takes
         (:func:`shmp.model.training.encoder_columns`): the top layer of
         each path (P1's layer 2, P2's layer 3), as M-HMP concatenates its
         paths; 4,600 dimensions for *All* at the thesis architecture, as
-        section 2.7.1 reports; or ``"all"`` layers, layer 1 included (5,050;
-        model files written before this parameter existed load with it).
+        section 2.7.1 reports; or ``"all"`` layers, layer 1 included (5,050).
     hmp_preset : {"thesis", "demo", "tiny"}
         Architecture of the HMP encoder (:class:`shmp.hmp.HMPEncoder`).
-    patch_norm : {"bo", "channel"}, default "bo"
-        Layer-1 patch preprocessing (:attr:`shmp.hmp.HMPConfig.patch_norm`):
-        Bo et al.'s one mean over the whole patch and ``1 / sqrt(n)``
-        scaling of the codes, or each channel's mean removed (model files
-        written before this parameter existed load with ``"channel"``).
     roi : None or "support-plane", default None
         Code only the superpixels touching the points off the dominant
         support plane and label the rest background
@@ -156,8 +126,7 @@ class SHMP(BaseEstimator):
         (:func:`shmp.superpixels.segments_for_shape`): HMP's patches and
         pooling grids are in pixels, so a native-resolution crop around a
         tool is segmented, coded and labelled like the same region of the
-        full frame. None gives every frame ``n_segments`` (model files
-        written before this parameter existed load with None).
+        full frame. None gives every frame ``n_segments``.
     slic_alpha, slic_beta, slic_gamma : float
         Eq. 2.1 weights of the RGB-D SLIC (thesis: 1, 0.05, 0.125); the CRF's
         ``||s_i - s_j||`` uses the same ones.
@@ -165,8 +134,7 @@ class SHMP(BaseEstimator):
         Gaussian smoothing (pixels) of the colour before SLIC
         (:func:`shmp.superpixels.rgbd_slic`): with eq. 2.1's weights in Lab
         units, sensor colour noise would break the superpixels (about 40 of
-        300 at noise sigma 4); model files written before this parameter
-        existed load with 0, the unsmoothed colour.
+        300 at noise sigma 4); 0 keeps the unsmoothed colour.
     C : float
         SVM regularisation (see :class:`~shmp.classify.SuperpixelClassifier`).
     class_weight : "balanced", dict or None
@@ -192,7 +160,7 @@ class SHMP(BaseEstimator):
         (memory grows with it).
     memory : int, str or None, default None
         A memory budget for training (bytes, or a size such as ``"4GB"``,
-        :func:`shmp.model.training.memory_bytes`): the SVM's training matrix
+        :func:`shmp.core.options.memory_bytes`): the SVM's training matrix
         and one fit's copies of it stay within it
         (:func:`shmp.model.training.budget_rows`), superpixels of every tool
         being left out alike (seeded) where the weighted ones do not fit,
@@ -251,7 +219,7 @@ class SHMP(BaseEstimator):
     """
 
     def __init__(self, features="all", crf: bool = True, crf_weight="cv", crf_grid=None, crf_proba: bool = True,
-                 feature_layers: str = "tops", hmp_preset: str = "thesis", patch_norm: str = "bo", roi=None, hmp_patches: int | None = None, n_segments: int = 300,
+                 feature_layers: str = "tops", hmp_preset: str = "thesis", roi=None, hmp_patches: int | None = None, n_segments: int = 300,
                  segment_reference=(480, 640), slic_alpha: float = 1.0,
                  slic_beta: float = 0.05, slic_gamma: float = 0.125, slic_sigma: float = 2.0,
                  C: float = 0.01, class_weight="balanced", calibration: str = "softmax", cv: int = 3,
@@ -265,7 +233,6 @@ class SHMP(BaseEstimator):
         self.crf_proba = crf_proba
         self.feature_layers = feature_layers
         self.hmp_preset = hmp_preset
-        self.patch_norm = patch_norm
         self.roi = roi
         self.hmp_patches = hmp_patches
         self.n_segments = n_segments
@@ -342,8 +309,7 @@ class SHMP(BaseEstimator):
             raise DataError(None, "no training frames")
         enc_seed, _ = self._seeds()
         self.encoder_ = training.fit_encoder(frames, kinds, preset=self.hmp_preset, n_patches=self.hmp_patches,
-                                             dict_frames=self.dict_frames, seed=enc_seed, progress=self.progress,
-                                             patch_norm=self.patch_norm)
+                                             dict_frames=self.dict_frames, seed=enc_seed, progress=self.progress)
         return self
 
     def fit(self, frames, y=None, *, frame_weight=None, frame_domain=None, manifest: dict | None = None):
@@ -375,15 +341,13 @@ class SHMP(BaseEstimator):
         """
         self._validate()
         frames = _as_sequence(frames)
-        base = training.data_manifest(frames)
+        base = data_manifest(frames)
         base.update(manifest or {})
         self.fit_encoder(frames)
         if self.memory is None:
             self.fit_features(self.extract_all(frames), frame_weight=frame_weight, frame_domain=frame_domain)
         else:  # bounded: the features wait on disk, training reads them one frame at a time
-            import tempfile
 
-            from shmp.model.frame_features import SpilledFeatures
 
             with tempfile.TemporaryDirectory(prefix="shmp-train-features-") as tmp:
                 feats = SpilledFeatures.extract(frames, self.encoder_, tmp, n_jobs=self.n_jobs,
@@ -429,13 +393,10 @@ class SHMP(BaseEstimator):
         if encoder is not None:
             self.encoder_ = encoder
         check_is_fitted(self, "encoder_")
-        if self.encoder_.config_.patch_norm != self.patch_norm:
-            raise ConfigError(f"patch_norm={self.patch_norm!r}, but the encoder was learned with "
-                              f"patch_norm={self.encoder_.config_.patch_norm!r}")
         feats = _as_sequence(features)
         if not len(feats):
             raise DataError(None, "no training frames")
-        memory = training.memory_bytes(self.memory)
+        memory = memory_bytes(self.memory)
         self.kinds_ = kinds
         self.columns_ = training.encoder_columns(self.encoder_, kinds, self.feature_layers)
         _, svm_seed = self._seeds()
@@ -488,7 +449,6 @@ class SHMP(BaseEstimator):
         temperature before and after and, for ``"fw"``, the candidates with
         their scores; :meth:`save` keeps it in the data manifest.
         """
-        from shmp.evaluation import Evaluation
 
         check_is_fitted(self, "classifier_")
         if criterion not in ("fw", "nll"):
@@ -580,8 +540,7 @@ class SHMP(BaseEstimator):
         return self.predict_frame(frame).proba
 
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):
-        """Parts a robot can act on (:func:`shmp.outputs.extract_parts`)."""
-        from shmp.outputs.parts import extract_parts
+        """Parts a robot can act on (:func:`shmp.geometry.extract_parts`)."""
 
         pred = self.predict_frame(frame) if prediction is None else prediction
         return extract_parts(pred.labels, pred.points, pred.normals, pred.proba, frame.intrinsics,
@@ -607,23 +566,3 @@ class SHMP(BaseEstimator):
             Missing, altered, not a model file, or of another format version.
         """
         return read_shmp(cls, path)
-
-
-def with_roi(model, roi: str):
-    """``model`` with a region of interest set: itself for ``"model"`` (or None), else a shallow copy with
-    ``roi`` set (``"none"``: the whole frame; ``"support-plane"``); ``--roi`` of ``shmp predict|evaluate``.
-
-    Raises
-    ------
-    ConfigError
-        ``roi`` set for a model without a region of interest (the SRF).
-    """
-    import copy
-
-    from shmp.core.errors import ConfigError
-
-    if roi in (None, "model"):
-        return model
-    if "roi" not in model.get_params():
-        raise ConfigError(f"--roi {roi} applies to S-HMP models, not to a {type(model).__name__}")
-    return copy.copy(model).set_params(roi=None if roi == "none" else roi)

@@ -18,11 +18,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from shmp.crf import pairwise_weights
-from shmp.io.frame import Frame
 from shmp.core.errors import ConfigError, DataError
+from shmp.core.parallel import cluster_tasks
+from shmp.core.runtime import cluster_client, cluster_slots, limit_process_threads
+from shmp.crf import pairwise_weights
+from shmp.geometry import (
+    backproject,
+    clean_depth,
+    raw_feature_maps,
+    segments_in_roi,
+    support_plane_roi,
+    surface_normals,
+)
+from shmp.geometry.color import rgb_to_lab
+from shmp.io.frame import Frame
+from shmp.superpixels import RegionGraph, region_adjacency, rgbd_slic, segments_for_shape
 from shmp.superpixels.slic import REFERENCE_SHAPE
 
 __all__ = [
@@ -83,7 +96,6 @@ class FrameFeatures:
     @classmethod
     def from_arrays(cls, arrays, group=None, name="") -> FrameFeatures:
         """Rebuild from :meth:`to_arrays` output (e.g. read back from a cache)."""
-        from shmp.superpixels import RegionGraph
 
         kw = {k[len("graph_"):]: np.asarray(arrays[k]) for k in arrays if k.startswith("graph_")}
         kw["n_segments"] = int(kw["n_segments"])
@@ -121,8 +133,6 @@ def frame_geometry(frame: Frame):
     DataError
         If ``frame`` is not a :class:`~shmp.io.Frame`.
     """
-    from shmp.geometry.color import rgb_to_lab
-    from shmp.geometry import backproject, clean_depth, surface_normals
 
     if not isinstance(frame, Frame):
         raise DataError(None, f"expected a shmp.io.Frame, got {type(frame).__name__}")
@@ -163,7 +173,6 @@ def segment_frame(frame: Frame, n_segments: int = 300, slic_alpha: float = 1.0, 
     points, normals : ndarray, shape (H, W, 3)
         As :func:`frame_geometry`.
     """
-    from shmp.superpixels import region_adjacency, rgbd_slic, segments_for_shape
 
     points, normals, lab = frame_geometry(frame)
     n = segments_for_shape(frame.rgb.shape, n_segments, segment_reference)
@@ -191,7 +200,6 @@ def check_roi(roi):
 
 def _features_and_geometry(frame: Frame, encoder, index: int = 0, roi=None, **segmentation):
     """:func:`extract_frame_features` plus the frame's points and normals (for predictions)."""
-    from shmp.geometry import raw_feature_maps, segments_in_roi, support_plane_roi
 
     roi = check_roi(roi)
     segments, graph, points, normals = segment_frame(frame, **segmentation)
@@ -249,7 +257,6 @@ def _extract_task(frame, encoder, index, segmentation):
 
 def _extract_batch(frames, encoder, start, segmentation):
     """A cluster task of :func:`extract_frames`: frames ``start, start + 1, ...`` on one thread."""
-    from shmp.core.runtime import limit_process_threads
 
     limit_process_threads(1)
     return [_extract_task(f, encoder, start + k, segmentation) for k, f in enumerate(frames)]
@@ -288,14 +295,11 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
     DataError
         From a frame that cannot be coded (on a cluster, the worker's error).
     """
-    from shmp.core.runtime import cluster_client, cluster_slots
 
     n = len(frames)
     bar = {"total": n, "desc": "superpixels + HMP features", "unit": "frame", "disable": not progress}
     client = cluster_client()
     if client is not None and n:
-        from shmp.core.parallel import cluster_tasks
-
         size = max(1, min(4, -(-n // (4 * cluster_slots(client)))))
         starts = list(range(0, n, size))
         [enc] = client.scatter([encoder], broadcast=True, hash=False)
@@ -311,7 +315,6 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
         return out
     if n_jobs == 1 or n <= 1:
         return [_extract_task(frames[i], encoder, start + i, segmentation) for i in tqdm(range(n), **bar)]
-    from joblib import Parallel, delayed
 
     par = Parallel(n_jobs=int(n_jobs), backend="loky", return_as="generator")
     return list(tqdm(par(delayed(_extract_task)(frames[i], encoder, start + i, segmentation) for i in range(n)),

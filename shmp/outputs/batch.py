@@ -26,6 +26,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -33,8 +34,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from shmp.io.umd import PART_SUFFIX, atomic_write_bytes
 from shmp.core.errors import DataError, ShmpError
+from shmp.io.umd import PART_SUFFIX, atomic_write_bytes
 
 __all__ = [
     "RECORD_SUFFIX",
@@ -153,7 +154,7 @@ class OutputLock:
     def acquire(self) -> "OutputLock":
         """Take the lock, waiting (``wait``) or raising :class:`DataError` when it is held."""
         try:
-            import fcntl
+            pass
         except ImportError:  # not POSIX: no lock
             return self
         told = False

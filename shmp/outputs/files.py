@@ -9,7 +9,7 @@
 * ``<stem>.ply``: labelled 3D points in metres (camera frame), binary little
   endian, vertex properties ``x y z`` (float32), ``red green blue`` and
   ``label`` (uint8); Open3D, MeshLab and CloudCompare read it.
-* ``<stem>_parts.json``: the parts of :func:`shmp.outputs.parts.extract_parts`
+* ``<stem>_parts.json``: the parts of :func:`shmp.geometry.extract_parts`
   (:func:`shmp.outputs.parts.write_parts_json`).
 
 Each writer builds the file's bytes in memory and hands them to
@@ -25,9 +25,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shmp.io.umd import atomic_write_bytes
-from shmp.core.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
 from shmp.core.errors import ConfigError, ShmpError
+from shmp.core.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
+from shmp.io.umd import atomic_write_bytes
 
 __all__ = [
     "LABEL_COLORS",

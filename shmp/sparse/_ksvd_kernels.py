@@ -21,6 +21,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from shmp.core.runtime import blas_single_thread
+
 from ._omp_kernels import (
     block_rows,
     compact_setup,

@@ -18,8 +18,9 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
 from tqdm.auto import tqdm
 
-from shmp.core.runtime import blas_single_thread, numba_threads
 from shmp.core.errors import ConfigError
+from shmp.core.runtime import blas_single_thread, numba_threads
+
 from . import _ksvd_kernels
 from .omp import batch_omp
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from shmp.core.runtime import numba_threads
 from shmp.core.errors import ConfigError
+from shmp.core.runtime import numba_threads
+
 from . import _omp_kernels
 
 __all__ = ["batch_omp", "batch_omp_compact", "residual_sq_norms"]

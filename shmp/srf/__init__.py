@@ -27,7 +27,11 @@ on F^w at a seventh of the trees and of the inference cost, so it is the
 default.
 """
 
+from shmp.model import register_method
+from shmp.srf.file import srf_from_content
 from shmp.srf.forest import MODES, SRFDetector
 from shmp.srf.tree import Tree
 
 __all__ = ["MODES", "SRFDetector", "Tree"]
+
+register_method("SRF", lambda arrays, meta, path: srf_from_content(SRFDetector, arrays, meta, path))

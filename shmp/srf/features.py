@@ -35,8 +35,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter
 
-from shmp.core.labels import N_CLASSES
 from shmp.core.errors import ConfigError
+from shmp.core.features import resolve_features
+from shmp.core.labels import N_CLASSES
+from shmp.geometry import raw_feature_maps
 
 __all__ = [
     "SRF_CHANNELS",
@@ -70,7 +72,6 @@ def resolve_srf_kinds(features) -> tuple[str, ...]:
     ConfigError
         An unknown kind, or one the SRF does not use (``rgb``, ``gray``).
     """
-    from shmp.core.features import resolve_features
 
     if isinstance(features, str) and features.strip().lower() in ("all", "chapter3"):
         return SRF_FEATURE_KINDS
@@ -181,7 +182,6 @@ def frame_cells(frame, kinds, patch_size: int, shrink: int, g: int, *, points=No
     Calls :func:`shmp.geometry.raw_feature_maps` once for the kinds
     (``points`` / ``normals``: precomputed geometry passed on to it).
     """
-    from shmp.geometry import raw_feature_maps
 
     maps = raw_feature_maps(frame, kinds=tuple(kinds), points=points, normals=normals)
     ch = channel_maps(maps, kinds, patch_size)

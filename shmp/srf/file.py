@@ -1,4 +1,4 @@
-"""The SRF layout of the shmp model file (:mod:`shmp.model.file`: arrays plus JSON, never pickle).
+"""The SRF layout of the shmp model file (:mod:`shmp.io.modelfile`: arrays plus JSON, never pickle).
 
 Arrays: ``srf/feature`` (int32), ``srf/threshold`` (float32), ``srf/child``
 (int32) - the nodes of every tree, concatenated, child indices local to
@@ -7,7 +7,7 @@ their tree -, ``srf/leaves`` (float32, (n_leaves, Ct, n, n), concatenated),
 (int32, (n_trees, Ct)) and ``srf/feature_table`` (int32, (d, 6)). Metadata:
 ``model`` (``"SRF"``), ``method`` (``"srf"``), ``params``, ``kinds``,
 ``n_channels``, ``n_patches`` and ``data``. The file is written and verified
-by :func:`shmp.model.file.save_model` / :func:`~shmp.model.file.load_model`
+by :func:`shmp.io.modelfile.save_model` / :func:`~shmp.io.modelfile.load_model`
 (content hash, canonical bytes: an altered byte is refused).
 """
 
@@ -16,7 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from shmp.core.errors import ConfigError, ModelFileError
-from shmp.model.file import jsonable, load_model, save_model
+from shmp.core.labels import N_CLASSES
+from shmp.io.modelfile import jsonable, load_model, save_model
+from shmp.srf.features import SRF_CHANNELS, feature_table
+from shmp.srf.tree import Tree
 
 __all__ = ["read_srf", "srf_from_content", "write_srf"]
 
@@ -65,7 +68,7 @@ def read_srf(cls, path):
     Raises
     ------
     ModelFileError
-        As :func:`shmp.model.file.load_model`, or when the content does not
+        As :func:`shmp.io.modelfile.load_model`, or when the content does not
         make a working forest (:func:`srf_from_content`).
     """
     arrays, meta = load_model(path)
@@ -80,9 +83,6 @@ def srf_from_content(cls, arrays: dict, meta: dict, path):
     after their parent, so every walk ends at a leaf), leaf rows inside the
     tree's leaves, output channels in 0..7 and finite thresholds and leaves.
     """
-    from shmp.core.labels import N_CLASSES
-    from shmp.srf.features import SRF_CHANNELS, feature_table
-    from shmp.srf.tree import Tree
 
     def bad(problem):
         return ModelFileError(path, f"invalid SRF model: {problem}")

@@ -13,13 +13,20 @@ positions (Fig. 3.1 (D)).
 from __future__ import annotations
 
 import numpy as np
+from joblib import Parallel, delayed
 from sklearn.base import BaseEstimator
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
+from tqdm.auto import tqdm
 
-from shmp.io.frame import Frame
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.runtime import numba_threads
+from shmp.geometry import backproject, clean_depth, surface_normals
+from shmp.geometry.parts import extract_parts
+from shmp.io.dataset import data_manifest
+from shmp.io.frame import Frame
+from shmp.model.prediction import Prediction
 from shmp.srf import _kernels as _k
 from shmp.srf.features import (
     SRF_CHANNELS,
@@ -28,6 +35,7 @@ from shmp.srf.features import (
     label_cells,
     resolve_srf_kinds,
 )
+from shmp.srf.file import read_srf, write_srf
 from shmp.srf.tree import grow_tree
 
 __all__ = ["MODES", "SRFDetector"]
@@ -245,7 +253,6 @@ class SRFDetector(BaseEstimator):
         DataError
             No frames, a frame without labels, or no affordance pixel in any frame.
         """
-        from shmp.model.training import data_manifest
 
         kinds = self._validate()
         frames = _as_sequence(frames)
@@ -310,9 +317,6 @@ class SRFDetector(BaseEstimator):
         return [np.array([a]) for a in range(1, N_AFFORDANCES + 1)]
 
     def _grow(self, XT, Y, gen):
-        from joblib import Parallel, delayed
-        from tqdm.auto import tqdm
-
         n = self._cells()
         q = max(1, n // 2)  # Pi compares label patches on a coarse q x q grid
         nrows = XT.shape[1]
@@ -376,8 +380,6 @@ class SRFDetector(BaseEstimator):
             raise FrameError(frame.name, f"empty frame ({w}x{h})")
 
     def _proba_from_cells(self, pooled, grid, shape, out_shape):
-        from shmp.core.runtime import numba_threads
-
         n = self._cells()
         hc, wc = shape
         sc = self.stride // self.shrink
@@ -442,8 +444,6 @@ class SRFDetector(BaseEstimator):
         no superpixels): ``segments`` all 0, ``segment_labels`` and
         ``segment_proba`` the frame's majority label and mean probabilities.
         """
-        from shmp.geometry import backproject, clean_depth, surface_normals
-        from shmp.model.estimator import Prediction
 
         self._check_frame(frame)
         filled, _ = clean_depth(frame.depth)
@@ -457,8 +457,7 @@ class SRFDetector(BaseEstimator):
                           np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
 
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction=None):
-        """Parts a robot can act on (:func:`shmp.outputs.extract_parts`)."""
-        from shmp.outputs.parts import extract_parts
+        """Parts a robot can act on (:func:`shmp.geometry.extract_parts`)."""
 
         pred = self.predict_frame(frame) if prediction is None else prediction
         return extract_parts(pred.labels, pred.points, pred.normals, pred.proba, frame.intrinsics,
@@ -467,7 +466,6 @@ class SRFDetector(BaseEstimator):
     # ------------------------------------------------------------ model files
     def save(self, path) -> str:
         """Write the fitted forest to a no-pickle model file; its SHA-256 content hash (:mod:`shmp.srf.file`)."""
-        from shmp.srf.file import write_srf
 
         check_is_fitted(self, "trees_")
         return write_srf(self, path)
@@ -475,7 +473,6 @@ class SRFDetector(BaseEstimator):
     @classmethod
     def load(cls, path) -> SRFDetector:
         """Read a model file written by :meth:`save` (verified, no pickle; :class:`ModelFileError` otherwise)."""
-        from shmp.srf.file import read_srf
 
         return read_srf(cls, path)
 

@@ -7,6 +7,8 @@ union-find over horizontal runs and merges the small ones into a neighbour;
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from numba import njit
 
@@ -113,7 +115,6 @@ def enforce_connectivity_nb(labels, min_size):
 
 def enforce_connectivity_py(labels, min_size):
     """Plain-Python twin of :func:`enforce_connectivity_nb` (small images only)."""
-    from collections import deque
 
     h, w = labels.shape
     out = np.full((h, w), -1, dtype=np.int32)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
+from scipy import ndimage
 
 __all__ = ["gaussian_weights", "smooth_colour_nb", "smooth_colour_np"]
 
@@ -78,7 +79,6 @@ def smooth_colour_nb(feat, wts):
 
 def smooth_colour_np(feat, wts):
     """Numpy twin of :func:`smooth_colour_nb`: ``scipy.ndimage.correlate1d`` along rows, then columns."""
-    from scipy import ndimage
 
     out = feat.copy()
     c = feat[0:3].astype(np.float64)

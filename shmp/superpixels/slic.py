@@ -10,10 +10,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from shmp.core.errors import ConfigError, FrameError
 from shmp.core.runtime import check_n_jobs, numba_threads
 from shmp.geometry.color import LAB_MATRIX, SRGB_LINEAR_LUT, rgb_to_lab
 from shmp.io.frame import Intrinsics
-from shmp.core.errors import ConfigError, FrameError
 from shmp.superpixels import _kernels as _sk
 
 __all__ = ["REFERENCE_SHAPE", "rgbd_slic", "segments_for_shape", "slic_features"]

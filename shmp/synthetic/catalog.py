@@ -16,8 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from shmp.io import splits
 from shmp.core.labels import N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
+from shmp.io import splits
 from shmp.synthetic.mesh import Mesh
 
 __all__ = [

@@ -11,18 +11,26 @@ import operator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
+
+from shmp.core.errors import ConfigError, DataError
 from shmp.core.runtime import limit_process_threads
 from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
-from shmp.io.umd import atomic_write_bytes, write_frame
 from shmp.io.splits import load_split, meta_path
-from shmp.synthetic.randomize import (RANDOMIZATION_LEVELS, Randomization, randomize_scene, randomize_sensor,
-                                           resolve_randomization)
+from shmp.io.umd import atomic_write_bytes, write_frame
+from shmp.synthetic.randomize import (
+    RANDOMIZATION_LEVELS,
+    Randomization,
+    randomize_scene,
+    randomize_sensor,
+    resolve_randomization,
+)
 from shmp.synthetic.render import render_scene
 from shmp.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
 from shmp.synthetic.seeding import rng_for
 from shmp.synthetic.sensor import SensorModel
 from shmp.synthetic.tools import build_tool, categories, tool_names
-from shmp.core.errors import ConfigError, DataError
 
 __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
@@ -311,7 +319,6 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     if manifest.exists():
         manifest.unlink()  # an interrupted run must not look complete
     units = plan(p)
-    from tqdm.auto import tqdm
 
     bar = tqdm(total=sum(len(u[3]) for u in units), desc=f"generate {p.name}", unit="frame", disable=not progress)
     try:
@@ -319,8 +326,6 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
             for kind, name, _, frames in units:
                 bar.update(_write_unit(kind, name, frames, p, seed, out))
         else:
-            from joblib import Parallel, delayed
-
             par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
             for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
                 bar.update(n)

@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shmp.core.errors import ConfigError
 from shmp.synthetic._kernels import PATTERN_GRAIN, PATTERN_NOISE, PATTERN_STRIPES
 from shmp.synthetic.catalog import Part, ToolModel
 from shmp.synthetic.render import Placement, Scene
 from shmp.synthetic.sensor import SensorModel
-from shmp.core.errors import ConfigError
 
 __all__ = ["Randomization", "RANDOMIZATION_LEVELS", "resolve_randomization", "randomize_scene", "randomize_sensor",
            "recolour_tool", "kelvin_rgb", "pattern_row", "jitter_colour", "random_colour", "BASE_ILLUMINATION"]

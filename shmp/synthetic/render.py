@@ -15,13 +15,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from shmp.io.frame import Frame, FrameId, Intrinsics
+from shmp.core.errors import ConfigError
 from shmp.core.labels import N_AFFORDANCES
+from shmp.io.frame import Frame, FrameId, Intrinsics
 from shmp.synthetic._kernels import rasterize, shade
 from shmp.synthetic.catalog import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.synthetic.mesh import Mesh, box, concat, grid, tube
 from shmp.synthetic.sensor import GAMMA_LUT, SensorModel, colour_sensor, primesense_depth
-from shmp.core.errors import ConfigError
 
 __all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR",
            "VIGNETTE", "PATTERN_WIDTH", "SCENE_PARTS"]

@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from shmp.synthetic._kernels import projector_shadow
 from shmp.core.errors import FrameError
+from shmp.synthetic._kernels import projector_shadow
 
 __all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "colour_blur", "colour_sensor",
            "register_shift", "fatten_edges", "warp_edges", "jpeg_roundtrip", "GAMMA_LUT"]

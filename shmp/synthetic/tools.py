@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+from shmp.core.errors import ConfigError
 from shmp.io.frame import category_of
 from shmp.synthetic import catalog
 from shmp.synthetic.builders import BUILDERS, ToolBuilder
@@ -30,7 +31,6 @@ from shmp.synthetic.catalog import (  # noqa: F401 - re-exported, see __all__
     tool_names,
 )
 from shmp.synthetic.seeding import rng_for
-from shmp.core.errors import ConfigError
 
 #: The catalogue's names, re-exported (this module was their home), and the entry point.
 __all__ = [*catalog.__all__, "build_tool"]

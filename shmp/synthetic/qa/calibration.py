@@ -25,14 +25,14 @@ import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from shmp.core.errors import FrameError
+from shmp.core.labels import AFFORDANCES
+from shmp.geometry.depth import backproject
 from shmp.io.frame import Frame, category_of
 from shmp.io.umd import read_frame
-from shmp.core.labels import AFFORDANCES
+from shmp.resources import REAL_SAMPLE
 from shmp.synthetic.generator import frame_number, frame_sensor, render_tool_frame
 from shmp.synthetic.sensor import jpeg_roundtrip
-from shmp.core.errors import FrameError
-from shmp.geometry.depth import backproject
-from shmp.resources import REAL_SAMPLE
 
 __all__ = [
     "ALIGNMENT_KEYS",

@@ -17,12 +17,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from shmp.core.errors import DataError, FrameError
+from shmp.core.labels import LABEL_NAMES, N_CLASSES
 from shmp.io.frame import category_of, split_stem
 from shmp.io.umd import atomic_write_bytes, read_frame
-from shmp.core.labels import LABEL_NAMES, N_CLASSES
-from shmp.synthetic.qa.calibration import object_crop
-from shmp.core.errors import DataError, FrameError
 from shmp.resources import resource_path
+from shmp.synthetic.qa.calibration import object_crop
 
 __all__ = ["contact_sheet", "comparison_sheet", "write_sheets", "default_real_roots", "depth_image", "label_image"]
 

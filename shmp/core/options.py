@@ -1,4 +1,4 @@
-"""Options that several ``shmp`` commands share, spelled and checked one way.
+"""Options that the ``shmp`` commands and the experiments share, spelled and checked one way.
 
 ``--jobs N`` (worker processes), ``--quiet`` (no progress bar; also spelled
 ``--no-progress``), ``--max-pixels N`` (the per-image pixel limit) and
@@ -14,7 +14,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
+
+import numpy as np
+
+from shmp.core.errors import ConfigError
+from shmp.core.runtime import SCHEDULER_ENV, available_cores, cluster_client, cluster_slots
 
 __all__ = [
     "add_jobs",
@@ -25,12 +31,46 @@ __all__ = [
     "add_wait",
     "apply_max_pixels",
     "jobs_value",
+    "memory_bytes",
     "memory_value",
+    "MAX_PIXELS_ENV",
     "nonnegative_int",
     "parallel_slots",
     "positive_int",
     "resolve_jobs",
 ]
+
+
+#: The environment variable of the per-image pixel limit (``--max-pixels``), read by :mod:`shmp.io.umd`.
+MAX_PIXELS_ENV = "SHMP_MAX_PIXELS"
+
+
+def memory_bytes(value) -> int | None:
+    """A memory budget in bytes: None, a number of bytes, or text such as ``"4GB"``, ``"512MiB"``, ``"4e9"``.
+
+    Decimal units (kB, MB, GB, TB: powers of 1000) and binary ones (KiB,
+    MiB, GiB, TiB: powers of 1024); case and spaces do not matter.
+
+    Raises
+    ------
+    ConfigError
+        Not a positive size.
+    """
+    if value is None:
+        return None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        n = int(value)
+    else:
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[+-]?[0-9]+)?)\s*([kmgt]i?b?|b)?\s*", str(value).lower())
+        if m is None or isinstance(value, bool):
+            raise ConfigError(f"memory must be a size such as 4GB, 512MiB or a number of bytes, got {value!r}")
+        unit = (m.group(2) or "b").rstrip("b")
+        scale = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "t": 10**12,
+                 "ki": 2**10, "mi": 2**20, "gi": 2**30, "ti": 2**40}[unit]
+        n = int(float(m.group(1)) * scale)
+    if n < 1:
+        raise ConfigError(f"memory must be a positive size, got {value!r}")
+    return n
 
 
 def positive_int(text) -> int:
@@ -84,7 +124,6 @@ def add_jobs(parser, help_text: str = "worker processes (default 1)") -> None:
 
 def resolve_jobs(jobs: int, n_items: int | None = None, command: str = "shmp") -> int:
     """``--jobs`` as a process count: -1 is every core; capped at the cores (with a note) and at ``n_items``."""
-    from shmp.core.runtime import available_cores
 
     cores = available_cores()
     n = cores if jobs == -1 else int(jobs)
@@ -112,8 +151,6 @@ def add_max_pixels(parser) -> None:
 def apply_max_pixels(args) -> None:
     """Make ``--max-pixels`` the limit of this process and of its workers (``SHMP_MAX_PIXELS``)."""
     if getattr(args, "max_pixels", None) is not None:
-        from shmp.io.umd import MAX_PIXELS_ENV
-
         os.environ[MAX_PIXELS_ENV] = str(int(args.max_pixels))
 
 
@@ -155,9 +192,6 @@ def train_roi(roi: str, preset: str):
 
 def memory_value(text) -> int:
     """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
-    from shmp.core.errors import ConfigError
-    from shmp.model.training import memory_bytes
-
     try:
         return memory_bytes(text)
     except ConfigError as e:
@@ -176,8 +210,6 @@ def add_memory(parser) -> None:
 
 def add_scheduler(parser) -> None:
     """``--scheduler ADDRESS``: a Dask scheduler whose workers do the parallel work (default ``$SHMP_SCHEDULER``)."""
-    from shmp.core.runtime import SCHEDULER_ENV
-
     parser.add_argument("--scheduler", default=os.environ.get(SCHEDULER_ENV) or None, metavar="ADDRESS",
                         help="run feature extraction, SVM fits and scoring on the workers of this Dask scheduler "
                              "(tcp://host:8786; needs shmp[cluster]; data, cache and model files on storage every "
@@ -188,8 +220,6 @@ def add_scheduler(parser) -> None:
 def parallel_slots(args, n_items: int | None = None, command: str = "shmp") -> int:
     """Parallel tasks of a command: the cluster's slots inside ``use_scheduler`` (at least 2, so that the
     pools run, on the cluster, even with ``--jobs 1``), else :func:`resolve_jobs` of ``--jobs``."""
-    from shmp.core.runtime import cluster_client, cluster_slots
-
     if cluster_client() is not None:
         return max(2, cluster_slots())
     return resolve_jobs(args.jobs, n_items, command)
