@@ -1,0 +1,150 @@
+"""The CNN layout of the shmp model file (:mod:`shmp.model.file`: arrays plus JSON, never pickle).
+
+Arrays: ``cnn/<name>`` for every tensor of the network's ``state_dict``
+(float32: ``cnn/conv_1.weight``, ``cnn/conv_1.bias``, ...), ``cnn/input_mean``
+and ``cnn/input_std`` (float32, one per input channel: the standardisation
+of section 3.5) and ``cnn/loss`` (float32, the training loss of every step).
+A checkpoint adds Adam's state, ``optim/<i>/exp_avg``, ``optim/<i>/exp_avg_sq``
+and ``optim/<i>/step`` per parameter. Metadata: ``model`` (``"CNN"``),
+``method`` (``"cnn"``), ``params`` (the estimator's), ``config`` (the
+:class:`~shmp.cnn.network.CNNConfig`), ``kinds``, ``n_steps_done``,
+``data`` and, in a checkpoint, ``checkpoint`` (``{"step": ...}``). A
+checkpoint is also a model file: :meth:`CNNDetector.load` reads it as the
+network of that step. Weights are read into a network built from
+``config`` (never ``torch.load``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shmp.cnn._torch import require_torch
+from shmp.cnn.inputs import input_channels, resolve_kinds
+from shmp.cnn.network import AffordanceCNN, CNNConfig
+from shmp.data.augment import Augmentation
+from shmp.errors import ConfigError, ModelFileError
+from shmp.model.file import load_model, save_model
+
+__all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json"]
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def json_params(model) -> dict:
+    """The estimator's parameters as JSON values."""
+    p = model.get_params()
+    if isinstance(p.get("augmentation"), Augmentation):
+        p["augmentation"] = p["augmentation"].to_dict()
+    if not isinstance(p["random_state"], (int, type(None))):
+        p["random_state"] = None
+    return _plain(p)
+
+
+def params_from_json(params: dict) -> dict:
+    """Inverse of :func:`json_params`."""
+    p = dict(params)
+    if isinstance(p.get("augmentation"), dict):
+        p["augmentation"] = Augmentation(**p["augmentation"])
+    for k in ("widths", "synthetic_tools"):
+        if isinstance(p.get(k), list):
+            p[k] = tuple(p[k])
+    return p
+
+
+def write_cnn(model, path, *, optimizer=None, step=None, arrays_extra=None) -> str:
+    """Write a fitted :class:`~shmp.cnn.CNNDetector` (and, for a checkpoint, Adam's state); its content hash."""
+    arrays = {f"cnn/{k}": v.detach().cpu().numpy().astype(np.float32)
+              for k, v in model.network_.state_dict().items()}
+    arrays["cnn/input_mean"] = np.asarray(model.input_mean_, np.float32)
+    arrays["cnn/input_std"] = np.asarray(model.input_std_, np.float32)
+    arrays["cnn/loss"] = np.asarray(model.loss_curve_, np.float32)
+    meta = {
+        "model": "CNN",
+        "method": "cnn",
+        "params": json_params(model),
+        "config": model.config_.to_dict(),
+        "kinds": list(model.kinds_),
+        "n_steps_done": int(model.n_steps_done_),
+        "data": _plain(model.data_manifest_),
+    }
+    if optimizer is not None:
+        from shmp.cnn.train import optimizer_arrays
+
+        arrays.update(optimizer_arrays(optimizer))
+        meta["checkpoint"] = {"step": int(step), "optimizer": "adam"}
+    return save_model(path, arrays, meta)
+
+
+def read_cnn(cls, path, *, with_optimizer: bool = False):
+    """A fitted ``cls`` (:class:`~shmp.cnn.CNNDetector`) from a file of :func:`write_cnn`.
+
+    With ``with_optimizer``: ``(model, optimizer_arrays, step)``, for resuming.
+
+    Raises
+    ------
+    ModelFileError
+        As :func:`shmp.model.file.load_model`; a file of another model; or
+        content that does not make the network its ``config`` describes
+        (missing or extra tensors, other shapes, NaN, bad statistics).
+    """
+    t = require_torch()
+    arrays, meta = load_model(path)
+    if meta.get("model") != "CNN":
+        raise ModelFileError(path, f"holds a {meta.get('model')!r}, not a CNN model")
+
+    def bad(problem):
+        return ModelFileError(path, f"invalid CNN model: {problem}")
+
+    try:
+        model = cls(**params_from_json(meta["params"]))
+        kinds = resolve_kinds(model.features)
+        if tuple(meta["kinds"]) != kinds:
+            raise bad(f"features {model.features!r} are {kinds}, the file says {meta['kinds']}")
+        c = dict(meta["config"])
+        config = CNNConfig(int(c["in_channels"]), tuple(c["widths"]), int(c["n_outputs"]))
+        if config.in_channels != input_channels(kinds) or config.widths != tuple(model.widths):
+            raise bad("the network config does not match the parameters")
+        net = AffordanceCNN(config)
+        sd = net.state_dict()
+        stored = {k[4:]: v for k, v in arrays.items() if k.startswith("cnn/") and k[4:] in sd}
+        others = {k for k in arrays if k.startswith("cnn/")} - {f"cnn/{k}" for k in sd} - {
+            "cnn/input_mean", "cnn/input_std", "cnn/loss"}
+        if set(stored) != set(sd) or others:
+            raise bad(f"tensors {sorted(set(sd) ^ set(stored)) + sorted(others)} missing or unexpected")
+        for k, v in stored.items():
+            if v.shape != tuple(sd[k].shape) or v.dtype != np.float32 or not np.all(np.isfinite(v)):
+                raise bad(f"tensor {k} is {v.dtype} {v.shape}, expected finite float32 {tuple(sd[k].shape)}")
+        net.load_state_dict({k: t.from_numpy(np.array(v)) for k, v in stored.items()})
+        net.eval()
+        mean = np.asarray(arrays["cnn/input_mean"], np.float32)
+        std = np.asarray(arrays["cnn/input_std"], np.float32)
+        if mean.shape != (config.in_channels,) or std.shape != mean.shape or not (
+                np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
+            raise bad("the input statistics do not match the network's input channels")
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError, ConfigError) as e:
+        raise ModelFileError(path, f"model content is inconsistent: {type(e).__name__}: {e}") from None
+    model.kinds_ = kinds
+    model.config_ = config
+    model.network_ = net
+    model.input_mean_ = mean
+    model.input_std_ = std
+    model.loss_curve_ = np.asarray(arrays.get("cnn/loss", np.zeros(0, np.float32)), np.float32)
+    model.n_steps_done_ = int(meta.get("n_steps_done", 0))
+    model.data_manifest_ = meta.get("data", {})
+    model.model_meta_ = meta
+    if not with_optimizer:
+        return model
+    opt = {k: v for k, v in arrays.items() if k.startswith("optim/")}
+    if "checkpoint" not in meta:
+        raise ModelFileError(path, "not a checkpoint (no optimizer state): cannot resume from it")
+    return model, opt, int(meta["checkpoint"]["step"])
