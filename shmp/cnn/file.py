@@ -16,11 +16,14 @@ network of that step. Weights are read into a network built from
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from shmp.cnn._torch import require_torch
 from shmp.cnn.inputs import input_channels, resolve_kinds
 from shmp.cnn.network import AffordanceCNN, CNNConfig
+from shmp.cnn.train import optimizer_arrays
 from shmp.data.augment import Augmentation
 from shmp.errors import ConfigError, ModelFileError
 from shmp.model.file import load_model, save_model
@@ -35,6 +38,8 @@ def _plain(x):
         return [_plain(v) for v in x]
     if isinstance(x, np.generic):
         return x.item()
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
     return x
 
 
@@ -59,7 +64,7 @@ def params_from_json(params: dict) -> dict:
     return p
 
 
-def write_cnn(model, path, *, optimizer=None, step=None, arrays_extra=None) -> str:
+def write_cnn(model, path, *, optimizer=None, step=None) -> str:
     """Write a fitted :class:`~shmp.cnn.CNNDetector` (and, for a checkpoint, Adam's state); its content hash."""
     arrays = {f"cnn/{k}": v.detach().cpu().numpy().astype(np.float32)
               for k, v in model.network_.state_dict().items()}
@@ -76,8 +81,6 @@ def write_cnn(model, path, *, optimizer=None, step=None, arrays_extra=None) -> s
         "data": _plain(model.data_manifest_),
     }
     if optimizer is not None:
-        from shmp.cnn.train import optimizer_arrays
-
         arrays.update(optimizer_arrays(optimizer))
         meta["checkpoint"] = {"step": int(step), "optimizer": "adam"}
     return save_model(path, arrays, meta)

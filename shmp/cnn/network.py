@@ -39,10 +39,13 @@ else:  # without shmp[cnn]: AffordanceCNN() raises MissingDependencyError
     nn = F = None
 
 __all__ = ["CNNConfig", "LAYERS", "AffordanceCNN", "TABLE_31_INPUT", "layer_shapes", "output_size",
-           "bilinear_matrix", "upsample", "OUTPUT_STRIDE", "OUTPUT_OFFSET"]
+           "bilinear_matrix", "upsample", "OUTPUT_STRIDE", "OUTPUT_OFFSET", "MIN_INPUT"]
 
 #: The input size (H, W) at which every layer has the output size of Table 3.1.
 TABLE_31_INPUT = (210, 280)
+
+#: The smallest input side the layers of Table 3.1 take (pool_2 needs 3 x 3).
+MIN_INPUT = 11
 
 #: Table 3.1: (name, kind, kernel, stride, padding, dilation); widths from :class:`CNNConfig`.
 LAYERS = (
@@ -174,7 +177,7 @@ class AffordanceCNN(_Module):
     (factor 7/16, focal length 249.5 px), the size at which every layer has
     the output size of Table 3.1 (64 x 105 x 140 after ``conv_1``; the
     thesis's "about half resolution"); see :data:`TABLE_31_INPUT`. The
-    network is fully convolutional and takes any size of at least 9 x 9.
+    network is fully convolutional and takes any size of at least 11 x 11 (:data:`MIN_INPUT`).
 
     Parameters
     ----------
@@ -245,8 +248,8 @@ class AffordanceCNN(_Module):
             Size of the target map; ``scale`` is its size over the input's,
             one number or ``(rows, columns)`` (1: the input's own grid).
         """
-        if x.ndim != 4 or x.shape[1] != self.config.in_channels or min(x.shape[2:]) < 9:
-            raise ConfigError(f"input must be (N, {self.config.in_channels}, H >= 9, W >= 9), got {tuple(x.shape)}")
+        if x.ndim != 4 or x.shape[1] != self.config.in_channels or min(x.shape[2:]) < MIN_INPUT:
+            raise ConfigError(f"input must be (N, {self.config.in_channels}, H >= {MIN_INPUT}, W >= {MIN_INPUT}), got {tuple(x.shape)}")
         z = self.features(x)[-1][1]
         if output_size is None:
             return z

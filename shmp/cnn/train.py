@@ -266,7 +266,7 @@ def load_optimizer_arrays(opt, arrays: dict) -> None:
 def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_rate: float = 1e-3,
                 weight_decay: float = 0.0, device=None, start_step: int = 0, optimizer_state=None,
                 checkpoint=None, checkpoint_every: int = 0, evaluate=None, eval_every: int = 0,
-                callback=None, progress: bool = False):
+                callback=None, progress: bool = False, losses=None):
     """Train ``net`` in place on ``stream`` from ``start_step`` to ``n_steps``.
 
     Parameters
@@ -283,9 +283,9 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
     start_step : int
         Steps already done (a resumed run), with ``optimizer_state`` the
         arrays of :func:`optimizer_arrays` saved then.
-    checkpoint : callable(step, optimizer), optional
+    checkpoint : callable(step, optimizer, losses), optional
         Called after every ``checkpoint_every`` steps and after the last.
-    evaluate : callable() -> float, optional
+    evaluate : callable(step) -> float, optional
         Held-out F^w, every ``eval_every`` steps and after the last.
     callback : callable(dict) -> bool or None, optional
         Called after every step with ``step``, ``loss``, ``lr`` and
@@ -293,11 +293,13 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
         (as a kill would: the state is whatever was last checkpointed).
     progress : bool
         A tqdm bar with the loss and the held-out F^w.
+    losses : list of float, optional
+        The losses of the steps before ``start_step`` (a resumed run).
 
     Returns
     -------
     losses : list of float
-        The training loss of every step run.
+        The training loss of every step, from the first.
     stopped : bool
         The callback stopped the run before ``n_steps``.
     """
@@ -312,7 +314,7 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
     opt = t.optim.Adam(net.parameters(), lr=learning_rate, weight_decay=weight_decay)
     if optimizer_state:
         load_optimizer_arrays(opt, optimizer_state)
-    losses, fw, ema = [], None, None
+    losses, fw, ema = list(losses or []), None, None
     bar = tqdm(total=n_steps, initial=start_step, desc="train CNN", unit="step", disable=not progress)
     stopped = False
     try:
@@ -335,11 +337,11 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
             done = step + 1
             if checkpoint is not None and checkpoint_every and (done % checkpoint_every == 0 or done == n_steps):
                 net.eval()
-                checkpoint(done, opt)
+                checkpoint(done, opt, losses)
                 net.train()
             if evaluate is not None and eval_every and (done % eval_every == 0 or done == n_steps):
                 net.eval()
-                fw = float(evaluate())
+                fw = float(evaluate(done))
                 net.train()
             bar.update(1)
             bar.set_postfix(loss=f"{ema:.4f}", fw="-" if fw is None else f"{fw:.3f}", refresh=False)

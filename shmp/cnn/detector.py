@@ -1,0 +1,378 @@
+"""The affordance CNN as a scikit-learn style estimator (thesis section 3.5).
+
+:class:`CNNDetector`: ``__init__`` stores parameters, ``fit(frames)`` trains
+the network of Table 3.1 (:mod:`shmp.cnn.network`) on the input stack of
+section 3.3 (:mod:`shmp.cnn.inputs`) with the stream and loop of
+:mod:`shmp.cnn.train`; ``predict_proba(frame)`` returns HxWx8 float32 maps as
+:meth:`shmp.srf.SRFDetector.predict_proba` does, ``predict`` the label map,
+``predict_frame`` a :class:`shmp.model.Prediction`, and ``save`` / ``load``
+the no-pickle model file (:mod:`shmp.cnn.file`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
+
+from shmp.cnn._torch import require_torch, resolve_device
+from shmp.cnn.file import json_params, read_cnn, write_cnn
+from shmp.cnn.inputs import (WORKING_FOCAL, channel_stats, input_channels, input_stack, resolve_kinds,
+                             standardize, working_frame)
+from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, upsample
+from shmp.cnn.train import TARGETS, CropStream, fit_network
+from shmp.data.augment import Augmentation
+from shmp.data.frame import Frame
+from shmp.data.labels import N_AFFORDANCES, N_CLASSES
+from shmp.data.synthetic import RANDOMIZATION_LEVELS, tool_names
+from shmp.errors import ConfigError, DataError, FrameError
+from shmp.geometry import backproject, clean_depth, surface_normals
+from shmp.metrics import weighted_fmeasure
+from shmp.model.estimator import Prediction
+
+__all__ = ["CNNDetector", "heldout_fmeasure"]
+
+#: Parameters that may differ between a checkpoint and the run resuming from it.
+_RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every")
+
+
+def _is_int(v, lo=None) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and (lo is None or v >= lo)
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def heldout_fmeasure(model, frames) -> float:
+    """Mean F^w (eq. 3.3) over the frames and the affordances present in each, on whole frames."""
+    scores = []
+    for frame in frames:
+        P = model.predict_proba(frame)
+        for k in range(1, N_CLASSES):
+            gt = frame.labels == k
+            if gt.any():
+                scores.append(weighted_fmeasure(P[..., k], gt))
+    return float(np.mean(scores)) if scores else float("nan")
+
+
+class CNNDetector(BaseEstimator):
+    """The affordance CNN of thesis section 3.5 (Table 3.1) on the geometric maps of section 3.3.
+
+    Parameters
+    ----------
+    features : str or sequence of str, default "all"
+        Input kinds: ``"depth"``, ``"depth+snorm"``, ``"depth+snorm+pcurv"``,
+        ``"all"`` (the rows of Table 3.5) or a sequence of ``"depth"``,
+        ``"normal"``, ``"curvature"``, ``"sicv"``.
+    widths : tuple of 3 int, default (64, 128, 256)
+        Channels of conv_1..conv_3 (Table 3.1).
+    n_steps : int, default 3000
+        Optimiser steps.
+    batch_size : int, default 8
+        Crops per step.
+    crop_size : int, default 96
+        Side of the training crops at the working resolution (280 x 210 for
+        a 640 x 480 frame), larger than the 51-pixel receptive field.
+    learning_rate : float, default 1e-3
+        Adam's base rate (warm-up, then cosine decay:
+        :func:`shmp.cnn.train.learning_rate_at`).
+    weight_decay : float, default 0.0
+    synthetic_fraction : float, default 0.5
+        Share of crops from synthetic frames rendered on the fly; 1 trains on
+        synthetic frames only (``frames`` may then be empty).
+    synthetic_tools : sequence of str or None, default None
+        Tools the generator renders (None: all 105). Pass the training side
+        of a split to keep its test tools unseen.
+    randomize : str, default "default"
+        Domain randomisation level of the synthetic frames.
+    augment_fraction : float, default 0.5
+        Share of the given frames' crops taken from a random augmented copy
+        (:func:`shmp.data.augment.random_augment`).
+    augmentation : Augmentation or None
+        Its ranges (None: :class:`~shmp.data.augment.Augmentation` ()).
+    positive_fraction : float, default 0.8
+        Share of crops centred on an affordance pixel.
+    targets : {"label", "rank"}, default "label"
+        Binary maps of the top-ranked affordance, or the soft rank targets
+        ``2^-(r - 1)`` (:mod:`shmp.cnn.train`).
+    stat_frames : int, default 16
+        Synthetic frames (besides every given frame) the input mean and
+        standard deviation are computed on.
+    checkpoint : path-like or None
+        Model file rewritten every ``checkpoint_every`` steps with Adam's
+        state, to resume from (:meth:`fit` ``resume=``).
+    checkpoint_every : int, default 500
+    eval_every : int, default 250
+        Steps between held-out F^w evaluations (with ``validation`` frames).
+    device : {"auto", "cpu", "cuda"}, default "auto"
+    progress : bool, default False
+        A tqdm bar with the loss and held-out F^w.
+    random_state : int, default 0
+        Seeds the initial weights and every batch: on the CPU the same seed
+        and data give the same weights.
+
+    Attributes
+    ----------
+    kinds_ : tuple of str
+    config_ : CNNConfig
+    network_ : AffordanceCNN
+        In evaluation mode, on the CPU after :meth:`fit` and :meth:`load`.
+    input_mean_, input_std_ : ndarray of float32, shape (C,)
+        The per-channel standardisation over the training pixels (section 3.5).
+    loss_curve_ : ndarray of float32
+        The training loss of every step.
+    n_steps_done_ : int
+    data_manifest_ : dict
+
+    Notes
+    -----
+    ``predict_proba`` resamples the frame to the working resolution
+    (:func:`shmp.cnn.inputs.working_frame`), runs the network and upsamples
+    the seven sigmoid maps bilinearly to the frame. Channels 1..7 are the
+    independent affordance probabilities (a pixel may have several, as
+    the thesis's logistic outputs; they are not normalised), channel 0 the
+    probability that none applies, ``prod(1 - p_k)``.
+
+    References
+    ----------
+    Thesis section 3.5, Table 3.1 (architecture), Table 3.5 (feature sets).
+    """
+
+    def __init__(self, features="all", widths=(64, 128, 256), n_steps: int = 3000, batch_size: int = 8,
+                 crop_size: int = 96, learning_rate: float = 1e-3, weight_decay: float = 0.0,
+                 synthetic_fraction: float = 0.5, synthetic_tools=None, randomize: str = "default",
+                 augment_fraction: float = 0.5, augmentation=None, positive_fraction: float = 0.8,
+                 targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
+                 eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0):
+        self.features = features
+        self.widths = widths
+        self.n_steps = n_steps
+        self.batch_size = batch_size
+        self.crop_size = crop_size
+        self.learning_rate = learning_rate
+        self.weight_decay = weight_decay
+        self.synthetic_fraction = synthetic_fraction
+        self.synthetic_tools = synthetic_tools
+        self.randomize = randomize
+        self.augment_fraction = augment_fraction
+        self.augmentation = augmentation
+        self.positive_fraction = positive_fraction
+        self.targets = targets
+        self.stat_frames = stat_frames
+        self.checkpoint = checkpoint
+        self.checkpoint_every = checkpoint_every
+        self.eval_every = eval_every
+        self.device = device
+        self.progress = progress
+        self.random_state = random_state
+
+    # an SRF and a CNN have no CRF (attributes ``shmp predict`` reads)
+    crf = False
+    crf_weight_ = 0.0
+
+    # ---------------------------------------------------------------- params
+    def _validate(self):
+        """Check the parameters (:class:`ConfigError` naming the bad one); the kinds."""
+        kinds = resolve_kinds(self.features)
+        frac = ("synthetic_fraction", "augment_fraction", "positive_fraction")
+        checks = [
+            ("widths", isinstance(self.widths, (tuple, list)) and len(self.widths) == 3
+             and all(_is_int(w, 1) for w in self.widths), "3 ints >= 1"),
+            ("n_steps", _is_int(self.n_steps, 0), "an int >= 0"),
+            ("batch_size", _is_int(self.batch_size, 1), "an int >= 1"),
+            ("crop_size", _is_int(self.crop_size, 16), "an int >= 16"),
+            ("learning_rate", _is_num(self.learning_rate) and self.learning_rate > 0, "a number > 0"),
+            ("weight_decay", _is_num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0"),
+            *[(f, _is_num(getattr(self, f)) and 0 <= getattr(self, f) <= 1, "a number in [0, 1]") for f in frac],
+            ("randomize", self.randomize in RANDOMIZATION_LEVELS, f"one of {tuple(RANDOMIZATION_LEVELS)}"),
+            ("augmentation", self.augmentation is None or isinstance(self.augmentation, Augmentation),
+             "None or an Augmentation"),
+            ("targets", self.targets in TARGETS, f"one of {TARGETS}"),
+            ("stat_frames", _is_int(self.stat_frames, 0), "an int >= 0"),
+            ("checkpoint_every", _is_int(self.checkpoint_every, 0), "an int >= 0"),
+            ("eval_every", _is_int(self.eval_every, 0), "an int >= 0"),
+            ("random_state", _is_int(self.random_state, 0), "an int >= 0"),
+        ]
+        for name, ok, what in checks:
+            if not ok:
+                raise ConfigError(f"{name} must be {what}, got {getattr(self, name)!r}")
+        tools = tool_names() if self.synthetic_tools is None else tuple(self.synthetic_tools)
+        unknown = [t for t in tools if t not in tool_names()]
+        if unknown:
+            raise ConfigError(f"synthetic_tools: unknown tool(s) {unknown[:5]}")
+        return kinds, tools
+
+    def _stream(self, frames, kinds, tools) -> CropStream:
+        return CropStream(frames, kinds, synthetic_tools=tools if self.synthetic_fraction > 0 else (),
+                          synthetic_fraction=self.synthetic_fraction, augment_fraction=self.augment_fraction,
+                          augmentation=self.augmentation, crop_size=self.crop_size, batch_size=self.batch_size,
+                          positive_fraction=self.positive_fraction, targets=self.targets,
+                          randomize=self.randomize, seed=self.random_state)
+
+    # --------------------------------------------------------------- training
+    def fit(self, frames=(), y=None, *, validation=None, callback=None, resume=None, manifest=None):
+        """Train the network on labelled frames and synthetic frames rendered on the fly.
+
+        Parameters
+        ----------
+        frames : sequence of Frame, default ()
+            Labelled (real) frames, e.g. a :class:`shmp.data.UMDDataset` or
+            :class:`~shmp.data.MultiDataset`; empty trains on synthetic
+            frames only (``synthetic_fraction`` 1).
+        y : None
+            Ignored (labels come with the frames).
+        validation : sequence of Frame, optional
+            Held-out labelled frames: their mean F^w is computed every
+            ``eval_every`` steps (progress bar, ``callback``, ``fw_curve_``).
+        callback : callable(dict) -> bool or None, optional
+            After every step (:func:`shmp.cnn.train.fit_network`); ``False`` stops.
+        resume : path-like, optional
+            A checkpoint of this estimator with the same parameters (but
+            ``device``, ``progress``, ``checkpoint``, ...): training goes on
+            from its step and ends with the weights of an uninterrupted run.
+        manifest : dict, optional
+            Extra data description stored in the model file.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ConfigError
+            A bad parameter, or a checkpoint of other parameters.
+        DataError
+            No frames and no synthetic stream, or an unlabelled frame.
+        MissingDependencyError
+            PyTorch is not installed (``pip install 'shmp[cnn]'``).
+        """
+        t = require_torch()
+        kinds, tools = self._validate()
+        device = resolve_device(self.device)
+        frames = frames if hasattr(frames, "__len__") and hasattr(frames, "__getitem__") else list(frames)
+        for i in range(len(frames)):
+            fr = frames[i]
+            if not isinstance(fr, Frame) or fr.labels is None:
+                raise DataError(None, f"training item {i} is not a labelled shmp.data.Frame")
+        stream = self._stream(frames, kinds, tools)
+        config = CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
+        self.kinds_, self.config_ = kinds, config
+        start, opt_state, losses = 0, None, []
+        deterministic = t.are_deterministic_algorithms_enabled()
+        t.use_deterministic_algorithms(True, warn_only=True)
+        try:
+            if resume is not None:
+                saved, opt_state, start = read_cnn(type(self), resume, with_optimizer=True)
+                mine = {k: v for k, v in json_params(self).items() if k not in _RUNTIME_PARAMS}
+                theirs = {k: v for k, v in json_params(saved).items() if k not in _RUNTIME_PARAMS}
+                diff = sorted(k for k in mine if mine[k] != theirs.get(k))
+                if diff:
+                    raise ConfigError(f"the checkpoint {resume} was written with other parameters: {diff}")
+                net, mean, std = saved.network_, saved.input_mean_, saved.input_std_
+                losses = list(saved.loss_curve_[:start])
+            else:
+                with t.random.fork_rng(devices=[]):
+                    t.manual_seed(int(self.random_state))
+                    net = AffordanceCNN(config)
+                mean, std = channel_stats(stream.stat_stacks(self.stat_frames))
+            self.network_, self.input_mean_, self.input_std_ = net, mean, std
+            self.data_manifest_ = {"n_frames": len(frames), "synthetic_tools": len(tools)
+                                   if self.synthetic_fraction > 0 else 0, **(manifest or {})}
+            self.fw_curve_ = []
+
+            def save_checkpoint(step, opt, losses):
+                self.loss_curve_ = np.asarray(losses, np.float32)
+                self.n_steps_done_ = step
+                write_cnn(self, self.checkpoint, optimizer=opt, step=step)
+
+            def evaluate(step):
+                fw = heldout_fmeasure(self, validation)
+                self.fw_curve_.append((step, fw))
+                return fw
+
+            losses, stopped = fit_network(
+                net, stream, mean, std, n_steps=int(self.n_steps), learning_rate=float(self.learning_rate),
+                weight_decay=float(self.weight_decay), device=device, start_step=start, optimizer_state=opt_state,
+                checkpoint=save_checkpoint if self.checkpoint is not None else None,
+                checkpoint_every=int(self.checkpoint_every), evaluate=evaluate if validation else None,
+                eval_every=int(self.eval_every), callback=callback, progress=bool(self.progress), losses=losses)
+        finally:
+            t.use_deterministic_algorithms(deterministic)
+        net.to("cpu").eval()
+        self.loss_curve_ = np.asarray(losses, np.float32)
+        self.n_steps_done_ = len(losses)
+        self.stopped_ = bool(stopped)
+        return self
+
+    # -------------------------------------------------------------- inference
+    def _check_frame(self, frame):
+        check_is_fitted(self, "network_")
+        if not isinstance(frame, Frame):
+            raise FrameError(None, f"CNNDetector needs a shmp.data.Frame, got {type(frame).__name__}")
+        h, w = frame.shape
+        if h < 1 or w < 1:
+            raise FrameError(frame.name, f"empty frame ({w}x{h})")
+
+    def predict_proba(self, frame: Frame) -> np.ndarray:
+        """Probability maps, float32 HxWx8 (channel 0 no affordance, 1..7 the independent sigmoids).
+
+        Raises
+        ------
+        FrameError
+            ``frame`` is not a :class:`~shmp.data.Frame`.
+        sklearn.exceptions.NotFittedError
+            Before :meth:`fit`.
+        """
+        t = require_torch()
+        self._check_frame(frame)
+        work = working_frame(frame, WORKING_FOCAL)
+        x = standardize(input_stack(work, self.kinds_), self.input_mean_, self.input_std_)
+        h, w = frame.shape
+        pad = max(0, MIN_INPUT - min(x.shape[1:]))  # pad frames smaller than the network takes
+        if pad:
+            x = np.pad(x, ((0, 0), (0, pad), (0, pad)), mode="edge")
+        net = self.network_
+        dev = next(net.parameters()).device
+        with t.no_grad():
+            z = net(t.from_numpy(x[None]).to(dev))
+            logits = upsample(z, (h, w), (h / work.shape[0], w / work.shape[1]))
+            p = t.sigmoid(logits)[0].cpu().numpy()
+        P = np.empty((h, w, N_CLASSES), dtype=np.float32)
+        P[..., 1:] = np.moveaxis(p, 0, 2)
+        P[..., 0] = np.prod(1.0 - P[..., 1:], axis=2)
+        return np.clip(P, 0.0, 1.0)
+
+    def predict(self, frame: Frame) -> np.ndarray:
+        """Pixel labels (uint8 HxW, 0..7): the most probable of the eight maps of :meth:`predict_proba`."""
+        return np.argmax(self.predict_proba(frame), axis=2).astype(np.uint8)
+
+    def predict_frame(self, frame: Frame) -> Prediction:
+        """Labels, probabilities and 3D points of one frame, as :meth:`shmp.srf.SRFDetector.predict_frame`.
+
+        One "segment" (no superpixels): ``segments`` all 0, ``segment_labels``
+        and ``segment_proba`` the frame's majority label and mean probabilities.
+        """
+        self._check_frame(frame)
+        P = self.predict_proba(frame)
+        filled, _ = clean_depth(frame.depth)
+        points = backproject(filled, frame.intrinsics)
+        normals = surface_normals(points)
+        labels = np.argmax(P, axis=2).astype(np.uint8)
+        seg_p = P.reshape(-1, N_CLASSES).mean(axis=0, dtype=np.float64)[None]
+        seg_l = np.array([int(np.bincount(labels.ravel(), minlength=N_CLASSES).argmax())], dtype=np.int64)
+        return Prediction(labels, P, np.zeros(frame.shape, dtype=np.int32), seg_l, seg_p,
+                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
+
+    # ------------------------------------------------------------ model files
+    def save(self, path) -> str:
+        """Write the fitted network to a no-pickle model file; its SHA-256 content hash (:mod:`shmp.cnn.file`)."""
+        check_is_fitted(self, "network_")
+        return write_cnn(self, path)
+
+    @classmethod
+    def load(cls, path) -> CNNDetector:
+        """Read a model file (or checkpoint) written by :meth:`save` (verified, no pickle)."""
+        return read_cnn(cls, path)

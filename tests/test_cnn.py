@@ -1,0 +1,221 @@
+"""The affordance CNN of thesis section 3.5 (:mod:`shmp.cnn`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from shmp.cnn import (TABLE_31_INPUT, WORKING_FOCAL, AffordanceCNN, CNNConfig, CNNDetector,  # noqa: E402
+                      MissingDependencyError, heldout_fmeasure, input_stack, layer_shapes, resolve_kinds)
+from shmp.cnn import _torch  # noqa: E402
+from shmp.cnn.inputs import channel_stats, standardize, working_frame  # noqa: E402
+from shmp.cnn.network import bilinear_matrix, output_size  # noqa: E402
+from shmp.data.frame import Frame, Intrinsics  # noqa: E402
+from shmp.errors import ConfigError, ModelFileError  # noqa: E402
+
+torch.set_num_threads(1)
+
+#: Table 3.1, (C, H, W) after each layer.
+TABLE_31 = {
+    "conv_1": (64, 105, 140),
+    "pool_1": (64, 52, 70),
+    "conv_2": (128, 52, 70),
+    "pool_2": (128, 50, 68),
+    "conv_3": (256, 50, 68),
+    "conv_class": (7, 50, 68),
+}
+TINY = {"widths": (8, 8, 8), "batch_size": 4, "crop_size": 32, "synthetic_fraction": 0.0,
+        "augment_fraction": 0.0, "stat_frames": 0, "device": "cpu", "eval_every": 0}
+
+
+def _step_frame(seed: int, size: int = 56) -> Frame:
+    """A board at 0.8 m with a raised block 4 cm nearer: the block's top is ``pound`` (5), some depth missing."""
+    rng = np.random.default_rng(seed)
+    k = Intrinsics(WORKING_FOCAL, WORKING_FOCAL, (size - 1) / 2, (size - 1) / 2)
+    depth = np.full((size, size), 0.8, np.float32) + rng.normal(0, 5e-4, (size, size)).astype(np.float32)
+    labels = np.zeros((size, size), np.uint8)
+    h, w = rng.integers(10, 18, size=2)
+    y0, x0 = rng.integers(4, size - 22, size=2)
+    depth[y0:y0 + h, x0:x0 + w] -= 0.04
+    labels[y0:y0 + h, x0:x0 + w] = 5
+    depth[rng.uniform(size=(size, size)) < 0.02] = np.nan
+    rgb = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
+    return Frame(rgb, depth, k, labels)
+
+
+@pytest.fixture(scope="module")
+def step_frames():
+    return [_step_frame(s) for s in range(6)]
+
+
+@pytest.fixture(scope="module")
+def fitted(step_frames):
+    return CNNDetector(n_steps=3, random_state=0, **TINY).fit(step_frames)
+
+
+# ------------------------------------------------------------------ network
+def test_every_layer_has_the_output_size_of_table_31():
+    net = AffordanceCNN(CNNConfig(in_channels=8))
+    with torch.no_grad():
+        outs = net.features(torch.zeros(1, 8, *TABLE_31_INPUT))
+    assert [n for n, _ in outs] == list(TABLE_31)
+    for name, x in outs:
+        assert tuple(x.shape[1:]) == TABLE_31[name], name
+    assert dict(layer_shapes(CNNConfig(), TABLE_31_INPUT)) == TABLE_31
+    # a 640 x 480 frame at the working resolution is the input of Table 3.1
+    frame = Frame(np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), Intrinsics.primesense())
+    assert working_frame(frame).shape == TABLE_31_INPUT
+
+
+@pytest.mark.parametrize("size", [(11, 11), (32, 32), (57, 83), (120, 160)])
+def test_layer_shapes_predict_the_network(size):
+    cfg = CNNConfig(in_channels=3, widths=(4, 5, 6))
+    net = AffordanceCNN(cfg)
+    with torch.no_grad():
+        outs = net.features(torch.zeros(1, 3, *size))
+        up = net(torch.zeros(1, 3, *size), output_size=size)
+    assert [tuple(x.shape[1:]) for _, x in outs] == [s for _, s in layer_shapes(cfg, size)]
+    assert tuple(outs[-1][1].shape[2:]) == output_size(size)
+    assert tuple(up.shape) == (1, 7) + size
+
+
+def test_upsampling_is_a_partition_of_unity_aligned_with_the_receptive_fields():
+    A = bilinear_matrix(280, 68)
+    np.testing.assert_allclose(A.sum(axis=1), 1.0, rtol=1e-6)
+    # output pixel j is centred on input pixel 4 j + 6: there it is taken alone
+    for j in (0, 10, 67):
+        assert A[4 * j + 6, j] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------- inputs
+def test_feature_sets_of_table_35_and_finite_stacks_with_missing_depth(step_frames):
+    assert resolve_kinds("depth") == ("depth",)
+    assert resolve_kinds("Depth+SNorm") == ("depth", "normal")
+    assert resolve_kinds("depth+snorm+pcurv") == ("depth", "normal", "curvature")
+    assert resolve_kinds("all") == resolve_kinds(["SI+CV", "depth", "PCurv", "SNorm"])
+    with pytest.raises(ConfigError):
+        resolve_kinds("colour")
+    f = step_frames[0]
+    assert np.isnan(f.depth).any()
+    for kinds, c in (("depth", 1), ("depth+snorm", 4), ("depth+snorm+pcurv", 6), ("all", 8)):
+        x = input_stack(f, kinds)
+        assert x.shape == (c,) + f.shape and x.dtype == np.float32 and np.all(np.isfinite(x))
+
+
+def test_input_standardisation_is_computed_over_the_training_pixels_stored_and_used(fitted, step_frames, tmp_path):
+    mean, std = channel_stats(input_stack(working_frame(f)) for f in step_frames)
+    np.testing.assert_allclose(fitted.input_mean_, mean, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(fitted.input_std_, std, rtol=1e-6)
+    # predict_proba is the network on the standardised stack
+    f = step_frames[1]
+    x = standardize(input_stack(f), mean, std)
+    with torch.no_grad():
+        p = torch.sigmoid(fitted.network_(torch.from_numpy(x[None]), output_size=f.shape))[0].numpy()
+    np.testing.assert_allclose(fitted.predict_proba(f)[..., 1:], np.moveaxis(p, 0, 2), atol=1e-6)
+    # stored in the model file and used from there
+    path = tmp_path / "m.npz"
+    fitted.save(path)
+    m = CNNDetector.load(path)
+    np.testing.assert_array_equal(m.input_mean_, fitted.input_mean_)
+    np.testing.assert_array_equal(m.input_std_, fitted.input_std_)
+    m.input_mean_ = m.input_mean_ + 1.0
+    assert not np.allclose(m.predict_proba(f), fitted.predict_proba(f))
+
+
+# ----------------------------------------------------------------- training
+def test_a_planted_depth_step_is_learned(step_frames):
+    m = CNNDetector(n_steps=600, learning_rate=3e-3, random_state=1, **{**TINY, "widths": (16, 16, 16)})
+    m.fit(step_frames[:4])
+    assert m.loss_curve_[-10:].mean() < 0.5 * m.loss_curve_[:10].mean()
+    test = [_step_frame(s) for s in (100, 101)]
+    assert heldout_fmeasure(m, test) > 0.8
+    P = m.predict_proba(test[0])
+    assert P.shape == test[0].shape + (8,) and P.dtype == np.float32
+    lab = m.predict(test[0])
+    assert ((lab == 5) == (test[0].labels == 5)).mean() > 0.9
+
+
+def test_the_same_seed_gives_the_same_weights(step_frames, fitted):
+    again = CNNDetector(n_steps=3, random_state=0, **TINY).fit(step_frames)
+    other = CNNDetector(n_steps=3, random_state=7, **TINY).fit(step_frames)
+    a, b, c = (m.network_.state_dict() for m in (fitted, again, other))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    np.testing.assert_array_equal(fitted.loss_curve_, again.loss_curve_)
+
+
+def test_synthetic_frames_are_rendered_on_the_fly_and_differ_every_batch():
+    m = CNNDetector(n_steps=2, widths=(4, 4, 4), batch_size=2, crop_size=32, synthetic_fraction=1.0,
+                    synthetic_tools=("mug_03",), stat_frames=1, device="cpu", eval_every=0)
+    stream = m._stream((), *m._validate())
+    x0, t0, _ = stream.batch(0)
+    x1, _, _ = stream.batch(1)
+    assert x0.shape == (2, 8, 32, 32) and t0.shape == (2, 7, 32, 32)
+    assert not np.array_equal(x0, x1)
+    np.testing.assert_array_equal(stream.batch(0)[0], x0)  # a pure function of (seed, step)
+    m.fit()
+    assert m.n_steps_done_ == 2 and np.all(np.isfinite(m.loss_curve_))
+
+
+def test_resume_from_a_checkpoint_equals_an_uninterrupted_run(step_frames, tmp_path):
+    params = dict(n_steps=6, checkpoint_every=3, random_state=3, **TINY)
+    full = CNNDetector(checkpoint=tmp_path / "full.npz", **params).fit(step_frames)
+    ck = tmp_path / "killed.npz"
+    killed = CNNDetector(checkpoint=ck, **params).fit(step_frames, callback=lambda info: info["step"] < 4)
+    assert killed.stopped_ and killed.n_steps_done_ == 4
+    resumed = CNNDetector(checkpoint=ck, **params).fit(step_frames, resume=ck)
+    a, b = full.network_.state_dict(), resumed.network_.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    np.testing.assert_array_equal(full.loss_curve_, resumed.loss_curve_)
+    assert resumed.n_steps_done_ == 6
+    with pytest.raises(ConfigError, match="other parameters"):
+        CNNDetector(checkpoint=ck, **{**params, "learning_rate": 0.5}).fit(step_frames, resume=ck)
+
+
+# -------------------------------------------------------------- model files
+def test_model_file_round_trip_and_a_flipped_byte_is_refused(fitted, step_frames, tmp_path):
+    path = tmp_path / "cnn.npz"
+    digest = fitted.save(path)
+    assert len(digest) == 64
+    m = CNNDetector.load(path)
+    assert m.model_meta_["model"] == "CNN" and m.model_meta_["method"] == "cnn"
+    assert m.get_params() == fitted.get_params()
+    for f in step_frames[:2]:
+        np.testing.assert_array_equal(m.predict_proba(f), fitted.predict_proba(f))
+        np.testing.assert_array_equal(m.predict(f), fitted.predict(f))
+    data = bytearray(path.read_bytes())
+    for pos in (len(data) // 2, len(data) - 40):
+        bad = bytearray(data)
+        bad[pos] ^= 0x01
+        p2 = tmp_path / f"bad{pos}.npz"
+        p2.write_bytes(bytes(bad))
+        with pytest.raises(ModelFileError):
+            CNNDetector.load(p2)
+
+
+def test_predict_frame_matches_the_srf_interface(fitted, step_frames):
+    f = step_frames[2]
+    pred = fitted.predict_frame(f)
+    assert pred.labels.shape == f.shape and pred.labels.dtype == np.uint8
+    assert pred.proba.shape == f.shape + (8,) and pred.points.shape == f.shape + (3,)
+    np.testing.assert_array_equal(pred.labels, fitted.predict(f))
+
+
+def test_frames_of_other_resolutions_are_resampled_and_mapped_back(fitted):
+    big = _step_frame(5, size=112)
+    big = Frame(big.rgb, big.depth, Intrinsics(2 * WORKING_FOCAL, 2 * WORKING_FOCAL, 55.5, 55.5), big.labels)
+    assert working_frame(big).shape == (56, 56)
+    P = fitted.predict_proba(big)
+    assert P.shape == (112, 112, 8) and np.all((P >= 0) & (P <= 1))
+
+
+def test_bad_parameters_and_a_missing_torch_say_what_is_wrong(step_frames, monkeypatch):
+    with pytest.raises(ConfigError, match="crop_size"):
+        CNNDetector(crop_size=3, **{k: v for k, v in TINY.items() if k != "crop_size"}).fit(step_frames)
+    with pytest.raises(ConfigError, match="device"):
+        CNNDetector(**{**TINY, "device": "tpu"}).fit(step_frames)
+    monkeypatch.setattr(_torch, "torch", None)
+    with pytest.raises(MissingDependencyError, match=r"shmp\[cnn\]"):
+        _torch.require_torch()
