@@ -249,7 +249,8 @@ class AffordanceCNN(_Module):
             one number or ``(rows, columns)`` (1: the input's own grid).
         """
         if x.ndim != 4 or x.shape[1] != self.config.in_channels or min(x.shape[2:]) < MIN_INPUT:
-            raise ConfigError(f"input must be (N, {self.config.in_channels}, H >= {MIN_INPUT}, W >= {MIN_INPUT}), got {tuple(x.shape)}")
+            raise ConfigError(f"input must be (N, {self.config.in_channels}, H >= {MIN_INPUT}, W >= {MIN_INPUT}), "
+                              f"got {tuple(x.shape)}")
         z = self.features(x)[-1][1]
         if output_size is None:
             return z

@@ -47,7 +47,7 @@ import math
 
 import numpy as np
 
-from shmp.cnn._torch import require_torch, torch
+from shmp.cnn._torch import require_torch
 from shmp.cnn.inputs import WORKING_FOCAL, input_stack, working_frame
 from shmp.data.augment import Augmentation, random_augment
 from shmp.data.frame import Frame
