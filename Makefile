@@ -1,6 +1,6 @@
 # shmp: every set-up step lives here. Two commands on a fresh machine:
 #   make demo    environment + synthetic data + model + report
-#   make test    environment + the whole test suite
+#   make test    environment + the whole test suite (make test-fast: the fast part)
 PYTHON ?= python3.11
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -17,13 +17,14 @@ MEMORY ?=
 ROI ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: venv demo test bench known novel features table22 table33 table35 clutter real clean data default-model
+.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter real clean data default-model
 
 $(VENV)/.installed: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q 'torch==2.13.0+cpu' || $(PY) -m pip install -q 'torch>=2.2'
+	$(PY) -m pip install -q -e '.[test,cnn]'
 	$(PY) -m pip install -q --no-deps pysodmetrics
 	touch $@
 
@@ -31,6 +32,10 @@ venv: $(VENV)/.installed
 
 test: venv
 	$(PY) -m pytest -q tests
+
+# the fast tests (under 2 minutes): no slow, cluster or subprocess tests
+test-fast: venv
+	$(PY) -m pytest -q tests -m "not slow and not cluster and not subprocess"
 
 # synthetic data of a preset, generated once; data_synth/demo-v9: the demo preset with 9 views of each tool
 data_synth/demo-v%/manifest.json: | venv

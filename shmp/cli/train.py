@@ -1,10 +1,16 @@
-"""``shmp train``: an S-HMP (or SRF) model on the training side of a split.
+"""``shmp train``: an S-HMP, SRF or CNN model on the training side of a split.
 
 ``--method srf`` trains the structured random forest of thesis section 3.4
 (:class:`shmp.srf.SRFDetector`; ``--features`` then names kinds of section
 3.3, default depth, normal, curvature, sicv; ``--trees`` and ``--max-depth``
 its forest; the S-HMP options ``--preset``, ``--patches``, ``--n-segments``,
 ``--no-crf`` and ``--crf-weight`` do not apply) instead of S-HMP (the default).
+``--method cnn`` trains the affordance CNN of section 3.5
+(:class:`shmp.cnn.CNNDetector`, the ``shmp[cnn]`` extra) on the ``--data``
+frames mixed with synthetic frames of the split's training tools rendered
+during training (``--synthetic-fraction``), for ``--steps`` steps of
+``--batch-size`` crops on ``--device``; a checkpoint ``MODEL.ckpt.npz`` is
+written every 500 steps and ``--resume`` goes on from it after a kill.
 
 ``shmp train --data DIR [--data DIR ...] --split SPLIT --out MODEL`` trains an
 :class:`~shmp.model.SHMP` on the training side of ``category_split``,
@@ -61,6 +67,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from shmp.cnn import CNNDetector, require_torch
 from shmp.core.errors import ConfigError, DataError, ShmpError
 from shmp.core.features import FEATURE_SETS, resolve_features
 from shmp.core.options import (
@@ -80,6 +87,7 @@ from shmp.core.options import (
 from shmp.core.runtime import use_scheduler
 from shmp.io import MultiDataset, UMDDataset
 from shmp.io.multi import check_augment, check_weights
+from shmp.io.splits import load_split
 from shmp.model import SHMP
 from shmp.model.file import MAX_SEGMENTS
 from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
@@ -111,13 +119,26 @@ def add_arguments(parser) -> None:
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
                              "selected by tool name in every --data")
     parser.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.npz)")
-    parser.add_argument("--method", default="shmp", choices=("shmp", "srf"),
+    parser.add_argument("--method", default="shmp", choices=("shmp", "srf", "cnn"),
                         help="shmp: superpixel HMP + SVM + CRF (chapter 2, default); srf: the structured random "
-                             "forest of thesis section 3.4")
+                             "forest of thesis section 3.4; cnn: the affordance CNN of section 3.5 (needs "
+                             "shmp[cnn]), on the --data frames and synthetic frames rendered during training")
     parser.add_argument("--trees", type=positive_int, default=8, metavar="K",
                         help="--method srf: trees per forest (default 8)")
     parser.add_argument("--max-depth", type=positive_int, default=64, metavar="D",
                         help="--method srf: maximum tree depth (default 64)")
+    parser.add_argument("--steps", type=positive_int, default=None, metavar="N",
+                        help="--method cnn: optimiser steps (default 3000)")
+    parser.add_argument("--batch-size", type=positive_int, default=8, metavar="B",
+                        help="--method cnn: training crops per step (default 8)")
+    parser.add_argument("--synthetic-fraction", type=float, default=0.5, metavar="F",
+                        help="--method cnn: share of the crops from synthetic frames rendered during training, "
+                             "of the split's training tools (default 0.5; 1: synthetic only)")
+    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                        help="--method cnn: where the network trains (default auto: CUDA when present)")
+    parser.add_argument("--resume", action="store_true",
+                        help="--method cnn: go on from the checkpoint MODEL.ckpt.npz of a killed run with the same "
+                             "options (written every 500 steps)")
     parser.add_argument("--features", default="all",
                         help="all (gray,depth,normal,curvature), appearance (rgb,gray), "
                              "geometry (depth,normal,curvature) or kinds k1,k2 (default: all)")
@@ -296,13 +317,13 @@ def run(args) -> int:
 
 def _run(args) -> int:
     apply_max_pixels(args)
-    if getattr(args, "method", "shmp") == "srf":
+    method = getattr(args, "method", "shmp")
+    if method in ("srf", "cnn"):
         if getattr(args, "roi", "none") not in ("none", "auto"):
-            raise ConfigError(f"--roi {args.roi} applies to --method shmp, not srf")
-        for opt in ("calibration_data",):
-            if getattr(args, opt, None):
-                raise ConfigError(f"--{opt.replace('_', '-')} applies to --method shmp, not srf")
-        return _run_srf(args)
+            raise ConfigError(f"--roi {args.roi} applies to --method shmp, not {method}")
+        if getattr(args, "calibration_data", None):
+            raise ConfigError(f"--calibration-data applies to --method shmp, not {method}")
+        return _run_srf(args) if method == "srf" else _run_cnn(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
     out = check_output_file(args.out)
@@ -393,3 +414,30 @@ def _run_srf(args) -> int:
         model.fit(train, frame_weight=train.frame_weight, manifest=extra)
         digest = model.save(out)
     return _finish(out, digest, t0, f"{len(model.trees_)} trees, {model.n_patches_} training patches", bad)
+
+
+def _run_cnn(args) -> int:
+    """``shmp train --method cnn``: the same frames, checks and exit status, a :class:`~shmp.cnn.CNNDetector`."""
+    require_torch()  # without shmp[cnn]: exit 2 naming the extra, before any work
+    out = check_output_file(args.out)
+    checkpoint = out.with_name(out.name + ".ckpt.npz")
+    if args.resume and not checkpoint.is_file():
+        raise ConfigError(f"--resume: no checkpoint {checkpoint} to go on from")
+    steps = 3000 if args.steps is None else int(args.steps)
+    model = CNNDetector(features=args.features, n_steps=steps, batch_size=int(args.batch_size),
+                        synthetic_fraction=float(args.synthetic_fraction),
+                        synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint,
+                        device=args.device, progress=not args.quiet, random_state=int(args.seed))
+    model._validate()  # a bad --features or a missing torch fails before any work
+    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
+        remove_stale_parts(out.parent, prefix=f"{out.name}.")
+        train = training_frames(args)
+        train, bad = check_training_frames(train, args.max_bad_frames, progress=not args.quiet)
+        t0 = time.perf_counter()
+        print(f"shmp train: CNN on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side) "
+              f"and synthetic frames of {len(model.synthetic_tools)} tools, features {','.join(model._validate()[0])}, "
+              f"{steps} steps of {args.batch_size} crops", file=sys.stderr)
+        model.fit(train, resume=checkpoint if args.resume else None, manifest=_manifest(args, bad))
+        digest = model.save(out)
+        checkpoint.unlink(missing_ok=True)
+    return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}", bad)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 
 __all__ = [
+    "MissingDependencyError",
     "ShmpError",
     "DataError",
     "FrameError",
@@ -58,3 +59,7 @@ class FrameError(DataError):
 
 class ModelFileError(DataError):
     """A model file is missing, altered, or of another format version."""
+
+
+class MissingDependencyError(ShmpError, ImportError):
+    """An optional dependency of the requested method is not installed (e.g. PyTorch, for ``shmp[cnn]``)."""

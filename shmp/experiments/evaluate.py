@@ -35,7 +35,7 @@ from shmp.experiments.plots import (
 from shmp.experiments.tables import metrics_table, write_csv, write_markdown
 from shmp.io import UMDDataset
 from shmp.io.umd import atomic_write_bytes
-from shmp.model import load_estimator
+from shmp.outputs import load_estimator
 from shmp.model.prediction import with_roi
 
 __all__ = ["evaluate_model", "write_evaluation"]

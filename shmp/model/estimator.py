@@ -25,7 +25,6 @@ from shmp.core.features import resolve_features
 from shmp.core.options import memory_bytes
 from shmp.crf import alpha_expansion, crf_marginals
 from shmp.evaluation import Evaluation
-from shmp.geometry.parts import extract_parts
 from shmp.io.dataset import data_manifest
 from shmp.io.frame import Frame
 from shmp.model import training
@@ -540,11 +539,9 @@ class SHMP(BaseEstimator):
         return self.predict_frame(frame).proba
 
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):
-        """Parts a robot can act on (:func:`shmp.geometry.extract_parts`)."""
-
+        """Parts a robot can act on (:meth:`Prediction.parts <shmp.model.Prediction.parts>`)."""
         pred = self.predict_frame(frame) if prediction is None else prediction
-        return extract_parts(pred.labels, pred.points, pred.normals, pred.proba, frame.intrinsics,
-                             min_pixels=min_pixels)
+        return pred.parts(frame.intrinsics, min_pixels)
 
     # ------------------------------------------------------------ model files
     def save(self, path) -> str:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shmp.core.errors import ConfigError
+from shmp.geometry.parts import extract_parts
 
 __all__ = ["Prediction", "with_roi"]
 
@@ -37,6 +38,10 @@ class Prediction:
         if not self.per_segment:
             return self.proba.astype(dtype, copy=False)
         return np.asarray(self.segment_proba).astype(np.float32).astype(dtype)[self.segments]
+
+    def parts(self, intrinsics, min_pixels: int = 20) -> list:
+        """The parts a robot can act on (:func:`shmp.geometry.extract_parts`) in these labels and points."""
+        return extract_parts(self.labels, self.points, self.normals, self.proba, intrinsics, min_pixels=min_pixels)
 
 
 def with_roi(model, roi: str):

@@ -12,6 +12,7 @@
   ``failures.txt``).
 """
 
+import shmp.cnn  # noqa: F401  (registers the CNN's reader with load_estimator)
 import shmp.srf  # noqa: F401  (registers the SRF's reader with load_estimator)
 from shmp.model import load_estimator
 from shmp.outputs import batch, files, parts

@@ -166,7 +166,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     frame = read_frame(item.rgb, item.depth, intrinsics=intr, load_labels=False, digests=digests)
     model = with_roi(model, roi)
     pred = model.predict_frame(frame)
-    parts = model.predict_parts(frame, prediction=pred)
+    parts = pred.parts(frame.intrinsics)
     if parent_gone():  # an orphaned worker writes nothing
         raise ShmpError("the shmp command that started this worker is gone")
     paths = output_paths(out_dir, item.name)
@@ -178,7 +178,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
             "input": str(item.rgb), "depth": str(item.depth), "stem": item.stem, "name": item.name,
             "image_size": [int(frame.shape[1]), int(frame.shape[0])],
             "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
-            "crf_weight": float(model.crf_weight_) if model.crf else 0.0,
+            "crf_weight": float(model.crf_weight_) if getattr(model, "crf", False) else 0.0,
         }),
         "overlay": lambda p: write_overlay_png(p, frame.rgb, pred.labels),
         "label": lambda p: write_label_png(p, pred.labels),

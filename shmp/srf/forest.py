@@ -23,7 +23,6 @@ from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.runtime import numba_threads
 from shmp.geometry import backproject, clean_depth, surface_normals
-from shmp.geometry.parts import extract_parts
 from shmp.io.dataset import data_manifest
 from shmp.io.frame import Frame
 from shmp.model.prediction import Prediction
@@ -457,11 +456,9 @@ class SRFDetector(BaseEstimator):
                           np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
 
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction=None):
-        """Parts a robot can act on (:func:`shmp.geometry.extract_parts`)."""
-
+        """Parts a robot can act on (:meth:`Prediction.parts <shmp.model.Prediction.parts>`)."""
         pred = self.predict_frame(frame) if prediction is None else prediction
-        return extract_parts(pred.labels, pred.points, pred.normals, pred.proba, frame.intrinsics,
-                             min_pixels=min_pixels)
+        return pred.parts(frame.intrinsics, min_pixels)
 
     # ------------------------------------------------------------ model files
     def save(self, path) -> str:
