@@ -27,11 +27,11 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="where the model files go (default: a temporary folder)")
     args = ap.parse_args(argv)
 
-    from shmp.io import UMDDataset
-    from shmp.synthetic import generate
     from shmp.experiments.config import get_size_preset
     from shmp.experiments.evaluate import evaluate_model
+    from shmp.io import UMDDataset
     from shmp.model import SHMP
+    from shmp.synthetic import generate
 
     out = args.out or tempfile.mkdtemp(prefix="shmp-ablation-")
     root = args.data

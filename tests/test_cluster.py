@@ -46,7 +46,7 @@ def test_import_shmp_does_not_import_dask():
 
 
 def test_worker_env_fills_only_missing_variables(monkeypatch):
-    from shmp.core import runtime as _runtime
+    from shmp.core import cluster as _runtime
 
     monkeypatch.delenv("SHMP_TEST_UNSET", raising=False)
     monkeypatch.setenv("SHMP_TEST_SET", "mine")
@@ -55,7 +55,7 @@ def test_worker_env_fills_only_missing_variables(monkeypatch):
 
 
 def test_no_scheduler_is_no_cluster():
-    from shmp.core.runtime import cluster_client, use_scheduler
+    from shmp.core.cluster import cluster_client, use_scheduler
 
     for s in (None, "", "  "):
         with use_scheduler(s) as c:
@@ -82,10 +82,10 @@ def client():
 @pytest.fixture(scope="module")
 def tiny_bank_setup(tiny_dataset, tmp_path_factory):
     """The tiny dataset, preset parameters, a few frames, their encoder and the local (reference) store."""
-    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset)
     params = SIZE_PRESETS["tiny"].model_params()
@@ -111,7 +111,7 @@ def _same_features(a, b) -> None:
 
 
 def test_cluster_is_used_and_scheduler_address_works(client):
-    from shmp.core.runtime import cluster_client, cluster_slots, use_scheduler
+    from shmp.core.cluster import cluster_client, cluster_slots, use_scheduler
 
     with use_scheduler(client.scheduler.address) as c:
         assert cluster_client() is c and c is not client
@@ -123,14 +123,14 @@ def test_cluster_is_used_and_scheduler_address_works(client):
 
 
 def test_unreachable_scheduler_is_a_config_error():
-    from shmp.core.runtime import use_scheduler
+    from shmp.core.cluster import use_scheduler
 
     with pytest.raises(ConfigError, match="cannot reach the Dask scheduler"), use_scheduler("tcp://127.0.0.1:9", timeout=2):
         pass
 
 
 def test_feature_bank_on_cluster_same_as_local_written_by_workers(client, tiny_bank_setup, tmp_path):
-    from shmp.core.runtime import use_scheduler
+    from shmp.core.cluster import use_scheduler
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
 
@@ -147,8 +147,8 @@ def test_feature_bank_on_cluster_same_as_local_written_by_workers(client, tiny_b
 def test_fit_on_rows_on_cluster_same_fits_ran_on_workers(client):
     from sklearn.svm import LinearSVC
 
+    from shmp.core.cluster import use_scheduler
     from shmp.core.parallel import fit_on_rows
-    from shmp.core.runtime import use_scheduler
 
     rng = np.random.default_rng(0)
     X = rng.normal(size=(300, 12))
@@ -166,8 +166,8 @@ def test_fit_on_rows_on_cluster_same_fits_ran_on_workers(client):
 
 
 def test_worker_error_reaches_caller_as_named_error(client, tiny_bank_setup):
+    from shmp.core.cluster import use_scheduler
     from shmp.core.parallel import WorkerPool
-    from shmp.core.runtime import use_scheduler
     from shmp.io import UMDDataset
     from shmp.model.frame_features import extract_frames
 
@@ -183,7 +183,7 @@ def test_worker_error_reaches_caller_as_named_error(client, tiny_bank_setup):
 
 
 def test_killed_worker_tasks_redone_cache_intact(client, tiny_bank_setup, tmp_path):
-    from shmp.core.runtime import use_scheduler
+    from shmp.core.cluster import use_scheduler
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
 
@@ -269,7 +269,7 @@ def test_predict_cli_same_labels_on_cluster(client, model_file, tiny_dataset, tm
 
 
 def test_experiments_main_has_scheduler_option(monkeypatch):
-    from shmp.core.runtime import SCHEDULER_ENV
+    from shmp.core.cluster import SCHEDULER_ENV
 
     monkeypatch.setenv(SCHEDULER_ENV, "tcp://example:8786")
     r = subprocess.run([sys.executable, "-m", "shmp.experiments", "--help"], check=False, capture_output=True,

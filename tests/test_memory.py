@@ -24,10 +24,10 @@ TINY_KINDS = ("gray", "depth", "normal", "curvature")
 @pytest.fixture(scope="module")
 def tiny_setup(tiny_dataset, tmp_path_factory):
     """Tiny frames of several tools, their encoder, the bank's lazy and eager features."""
-    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset)
     train, _ = ds.split("category_split")
@@ -147,7 +147,7 @@ def test_float16_features_change_the_svm_decisions_little(tiny_setup):
 def _old_fit(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf, crf_weight, crf_grid,
              cv, calibration, n_jobs, frame_weight=None):
     """The in-memory training of shmp before streaming: every frame's rows in one matrix, then the steps."""
-    from shmp.model import training as t
+    from shmp.model.training import fit as t
 
     ts = t.training_set(features, columns, sample_weight, frame_weight=frame_weight)
     ts.sample_weight = t.drop_background(ts.y, ts.sample_weight, background_ratio, seed)
@@ -158,7 +158,7 @@ def _old_fit(features, columns, new_classifier, *, seed, sample_weight, backgrou
 
 
 def test_streamed_training_equals_the_in_memory_steps_to_the_byte(tiny_setup):
-    from shmp.model import training as t
+    from shmp.model.training import fit as t
 
     params, enc, lazy, eager = tiny_setup.params, tiny_setup.enc, tiny_setup.lazy, tiny_setup.eager
     feats = [ff for ff, _ in eager.values()]
@@ -182,7 +182,7 @@ def test_streamed_training_equals_the_in_memory_steps_to_the_byte(tiny_setup):
 
 
 def test_crf_weight_from_label_counts_equals_pixels(tiny_setup):
-    from shmp.model import training as t
+    from shmp.model.training import fit as t
 
     eager = tiny_setup.eager
     feats = [ff for ff, _ in eager.values()]
@@ -211,7 +211,7 @@ class _CountingFrame:
 
 
 def test_background_is_drawn_before_the_matrix_and_features_read_a_frame_at_a_time(tiny_setup, monkeypatch):
-    from shmp.model import training as t
+    from shmp.model.training import fit as t
 
     params, enc, eager = tiny_setup.params, tiny_setup.enc, tiny_setup.eager
     log: list = []
@@ -252,7 +252,7 @@ def test_subsample_to_budget_keeps_the_same_number_per_tool():
 
 
 def test_memory_budget_bounds_the_matrix_same_seed_same_model(tiny_setup):
-    from shmp.model import training as t
+    from shmp.model.training import fit as t
 
     params, enc, lazy = tiny_setup.params, tiny_setup.enc, tiny_setup.lazy
     free = _model(params).fit_features(lazy.frames(), encoder=enc)
@@ -276,8 +276,7 @@ def test_memory_budget_bounds_the_matrix_same_seed_same_model(tiny_setup):
 def test_memory_sizes_parse_and_bad_ones_are_refused():
     import argparse
 
-    from shmp.core.options import memory_value
-    from shmp.core.options import memory_bytes
+    from shmp.core.options import memory_bytes, memory_value
 
     assert memory_bytes("4GB") == 4 * 10**9 and memory_bytes("512MiB") == 512 * 2**20
     assert memory_bytes(" 1.5e3 ") == 1500 and memory_bytes(4096) == 4096 and memory_bytes(None) is None

@@ -24,7 +24,7 @@ Exit status, the same for every command:
 - 130: interrupted (SIGINT, Ctrl-C); 143: terminated (SIGTERM); 141: the
   reader of standard output went away (``shmp inspect DIR | head``), which
   ends the command quietly. Whatever ends a command, its worker processes
-  end with it (:mod:`shmp.core.runtime`), and ``predict`` / ``evaluate`` still
+  end with it (:mod:`shmp.core.lifetime`), and ``predict`` / ``evaluate`` still
   write their reports of what was done.
 """
 
@@ -39,8 +39,8 @@ import threading
 
 from shmp import __version__
 from shmp.core.errors import ShmpError
-from shmp.core.runtime import PARENT_ENV, start_guardian
-from shmp.io.umd import MAX_PIXELS_ENV
+from shmp.core.lifetime import PARENT_ENV, start_guardian
+from shmp.core.options import MAX_PIXELS_ENV
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 

@@ -26,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ShmpError
 from shmp.core.options import (
     add_jobs,
@@ -38,7 +39,6 @@ from shmp.core.options import (
     parallel_slots,
     positive_int,
 )
-from shmp.core.runtime import use_scheduler
 from shmp.experiments.evaluate import evaluate_model, write_evaluation
 from shmp.outputs.batch import OutputLock, prepare_output_dir, remove_stale_parts
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from shmp.core.cluster import cluster_client, use_scheduler
 from shmp.core.errors import ConfigError
 from shmp.core.options import (
     add_jobs,
@@ -29,7 +30,6 @@ from shmp.core.options import (
     apply_max_pixels,
     resolve_jobs,
 )
-from shmp.core.runtime import cluster_client, use_scheduler
 from shmp.io.frame import Intrinsics
 from shmp.outputs.predict import Batch, predict_batch
 

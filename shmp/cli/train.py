@@ -68,6 +68,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from shmp.cnn import CNNDetector, require_torch
+from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ConfigError, DataError, ShmpError
 from shmp.core.features import FEATURE_SETS, resolve_features
 from shmp.core.options import (
@@ -84,7 +85,6 @@ from shmp.core.options import (
     resolve_jobs,
     train_roi,
 )
-from shmp.core.runtime import use_scheduler
 from shmp.io import MultiDataset, UMDDataset
 from shmp.io.multi import check_augment, check_weights
 from shmp.io.splits import load_split

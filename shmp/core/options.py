@@ -19,8 +19,9 @@ import sys
 
 import numpy as np
 
+from shmp.core.cluster import SCHEDULER_ENV, cluster_client, cluster_slots
 from shmp.core.errors import ConfigError
-from shmp.core.runtime import SCHEDULER_ENV, available_cores, cluster_client, cluster_slots
+from shmp.core.lifetime import available_cores
 
 __all__ = [
     "add_jobs",

@@ -8,11 +8,11 @@ the worker. Warnings raised in a worker are re-issued in the calling process.
 
 :class:`WorkerPool`: the per-frame work of ``shmp predict`` and ``shmp
 evaluate``. Its workers end with the process that started them, whatever
-ends it (:func:`shmp.core.runtime.kill_with_parent` and
-:func:`shmp.core.runtime.watch_parent`); a worker that dies (killed, out of
+ends it (:func:`shmp.core.lifetime.kill_with_parent` and
+:func:`shmp.core.lifetime.watch_parent`); a worker that dies (killed, out of
 memory) fails only the task it was running, and the pool starts another.
 
-On a Dask cluster (inside :func:`shmp.core.runtime.use_scheduler`) both run
+On a Dask cluster (inside :func:`shmp.core.cluster.use_scheduler`) both run
 their tasks on the cluster's workers instead, whatever ``n_jobs`` says:
 :func:`fit_on_rows` sends the shared arrays to the cluster once
 (``scatter``) and one task per fit; :class:`WorkerPool` submits one task per
@@ -35,15 +35,10 @@ from multiprocessing.connection import wait
 from joblib import Parallel, delayed
 from threadpoolctl import threadpool_limits
 
+from shmp.core.cluster import cluster_client, cluster_slots
 from shmp.core.errors import ConfigError, ShmpError
-from shmp.core.runtime import (
-    available_cores,
-    cluster_client,
-    cluster_slots,
-    kill_with_parent,
-    limit_process_threads,
-    watch_parent,
-)
+from shmp.core.lifetime import available_cores, kill_with_parent, watch_parent
+from shmp.core.runtime import limit_process_threads
 
 __all__ = ["fit_on_rows", "WorkerPool", "cluster_tasks"]
 
@@ -149,7 +144,7 @@ def fit_on_rows(estimators, rows, X, y, n_jobs=None, **row_kwargs) -> list:
     n_jobs : int or None
         Worker processes; None or 1 fits in this process one after the other,
         -1 uses every core (joblib's convention). The result does not
-        depend on it. Inside :func:`shmp.core.runtime.use_scheduler` every fit
+        depend on it. Inside :func:`shmp.core.cluster.use_scheduler` every fit
         is a task of the cluster instead, whatever ``n_jobs``.
     **row_kwargs : ndarray
         Per-row arguments of ``fit`` (``sample_weight``, ``groups``), sliced
@@ -260,7 +255,7 @@ class WorkerPool:
 
     Notes
     -----
-    Inside :func:`shmp.core.runtime.use_scheduler` the tasks run on the
+    Inside :func:`shmp.core.cluster.use_scheduler` the tasks run on the
     cluster's workers instead (``n_jobs`` and ``threads`` then unused),
     with the same results and failure reports.
 

@@ -10,9 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ShmpError
 from shmp.core.options import add_memory, add_roi, add_scheduler, train_roi
-from shmp.core.runtime import use_scheduler
 from shmp.experiments.config import SIZE_PRESETS, load_config
 from shmp.experiments.runner import run_experiment
 from shmp.synthetic import generate

@@ -8,7 +8,7 @@ the on-disk cache of :mod:`shmp.experiments.cache`, keyed by the content of
 the frames and the configuration.
 
 Extraction is spread over frames with joblib (``n_jobs`` local processes)
-or, inside :func:`shmp.core.runtime.use_scheduler` (``--scheduler``), over a
+or, inside :func:`shmp.core.cluster.use_scheduler` (``--scheduler``), over a
 Dask cluster's workers whatever ``n_jobs`` says: the encoder is sent to every
 worker once (``scatter(broadcast=True)``), each task codes a few frames and
 writes their features into the cache itself (atomically: a killed worker
@@ -39,9 +39,10 @@ import numpy as np
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
+from shmp.core.cluster import cluster_client, cluster_slots
 from shmp.core.errors import DataError, FrameError
 from shmp.core.parallel import cluster_tasks
-from shmp.core.runtime import cluster_client, cluster_slots, limit_process_threads
+from shmp.core.runtime import limit_process_threads
 from shmp.crf import pairwise_weights
 from shmp.experiments.cache import (
     ArrayStore,

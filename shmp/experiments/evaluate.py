@@ -35,8 +35,8 @@ from shmp.experiments.plots import (
 from shmp.experiments.tables import metrics_table, write_csv, write_markdown
 from shmp.io import UMDDataset
 from shmp.io.umd import atomic_write_bytes
-from shmp.outputs import load_estimator
 from shmp.model.prediction import with_roi
+from shmp.outputs import load_estimator
 
 __all__ = ["evaluate_model", "write_evaluation"]
 

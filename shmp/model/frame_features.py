@@ -21,9 +21,10 @@ import numpy as np
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
+from shmp.core.cluster import cluster_client, cluster_slots
 from shmp.core.errors import ConfigError, DataError
 from shmp.core.parallel import cluster_tasks
-from shmp.core.runtime import cluster_client, cluster_slots, limit_process_threads
+from shmp.core.runtime import limit_process_threads
 from shmp.crf import pairwise_weights
 from shmp.geometry import (
     backproject,
@@ -273,7 +274,7 @@ def extract_frames(frames, encoder, *, n_jobs: int = 1, progress: bool = False, 
     n_jobs : int
         Worker processes (joblib/loky); 1 extracts here, one frame after the
         other. The result does not depend on it. Inside
-        :func:`shmp.core.runtime.use_scheduler` the frames go to the cluster's
+        :func:`shmp.core.cluster.use_scheduler` the frames go to the cluster's
         workers instead, whatever ``n_jobs``: the encoder is sent to every
         worker once, the frames in tasks of a few frames each.
     progress : bool

@@ -60,9 +60,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from shmp.core.cluster import cluster_client, cluster_slots
 from shmp.core.errors import DataError, ModelFileError, ShmpError
+from shmp.core.lifetime import parent_gone
 from shmp.core.parallel import WorkerPool
-from shmp.core.runtime import cluster_client, cluster_slots, parent_gone
 from shmp.core.version import __version__
 from shmp.io import read_frame
 from shmp.io.discover import discover_inputs, intrinsics_file
@@ -394,7 +395,7 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
         off the support plane.
     jobs : int
         Worker processes (1: this process), at most one per frame; inside
-        :func:`shmp.core.runtime.use_scheduler`, the cluster's slots.
+        :func:`shmp.core.cluster.use_scheduler`, the cluster's slots.
     overwrite : bool
         Redo every frame; otherwise frames whose record and outputs are
         current are skipped.

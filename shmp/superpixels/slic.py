@@ -11,7 +11,8 @@ import numba
 import numpy as np
 
 from shmp.core.errors import ConfigError, FrameError
-from shmp.core.runtime import check_n_jobs, numba_threads
+from shmp.core.lifetime import check_n_jobs
+from shmp.core.runtime import numba_threads
 from shmp.geometry.color import LAB_MATRIX, SRGB_LINEAR_LUT, rgb_to_lab
 from shmp.io.frame import Intrinsics
 from shmp.superpixels import _kernels as _sk
