@@ -41,7 +41,7 @@ data_synth/%/manifest.json: | venv
 
 data: data_synth/$(PRESET)/manifest.json
 
-# experiments: DATA=<UMD root> to run on real data, PRESET=tiny|demo|umd for size
+# experiments: DATA=<UMD root> to run on real data, PRESET=tiny|demo|thesis for size
 EXPERIMENTS := known novel features table22 table33 table35 clutter
 $(EXPERIMENTS): venv
 	$(PY) -m shmp.experiments $@ --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \

@@ -2,9 +2,10 @@
 
 Trains All + CRF models on the training tools of the category and novel
 splits of a synthetic dataset (tiny preset by default) with
-``patch_norm`` in {"channel", "bo"} and ``feature_layers`` in {"all",
-"tops"} (one encoder per normalisation, shared by both layer choices) and
-prints the mean F^w, R^w, tau and class accuracy of each on the test tools
+``patch_norm`` in {"channel", "bo"} (the layer-1 patch preprocessing of
+the encoder, learned by :func:`shmp.model.training.fit_encoder` and given
+to the model) and ``feature_layers`` in {"all", "tops"} (one encoder per
+normalisation, shared by both layer choices) and prints the mean F^w, R^w, tau and class accuracy of each on the test tools
 (authors' protocol).
 
     python bench/ablation_hmp.py [--data ROOT] [--preset tiny|demo] [--out DIR]
@@ -27,11 +28,13 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="where the model files go (default: a temporary folder)")
     args = ap.parse_args(argv)
 
-    from shmp.io import UMDDataset
-    from shmp.synthetic import generate
+    from shmp.core.features import resolve_features
     from shmp.experiments.config import get_size_preset
     from shmp.experiments.evaluate import evaluate_model
+    from shmp.io import UMDDataset
     from shmp.model import SHMP
+    from shmp.model.training import fit_encoder
+    from shmp.synthetic import generate
 
     out = args.out or tempfile.mkdtemp(prefix="shmp-ablation-")
     root = args.data
@@ -48,10 +51,12 @@ def main(argv=None):
         encoders = {}
         for pn, fl in (("channel", "all"), ("bo", "all"), ("channel", "tops"), ("bo", "tops")):
             t0 = time.perf_counter()
-            m = SHMP(**params, patch_norm=pn, feature_layers=fl)
+            m = SHMP(**params, feature_layers=fl)
             if pn not in encoders:
-                m.fit_encoder(train)
-                encoders[pn] = (m.encoder_, m.extract_all(train))
+                enc_seed, _ = m._seeds()  # the seed SHMP.fit_encoder gives its encoder
+                enc = fit_encoder(train, resolve_features(m.features), preset=m.hmp_preset, n_patches=m.hmp_patches,
+                                  dict_frames=m.dict_frames, seed=enc_seed, progress=m.progress, patch_norm=pn)
+                encoders[pn] = (enc, m.extract_all(train, encoder=enc))
             enc, feats = encoders[pn]
             m.fit_features(feats, encoder=enc)
             path = os.path.join(out, f"{split}_{pn}_{fl}.npz")

@@ -1,4 +1,4 @@
-"""Accuracy of the thesis architecture under each of issue 16's speed-ups.
+"""Accuracy of the thesis architecture under each of its speed-ups.
 
 The speed-ups must not cost accuracy. On synthetic 640x480 frames
 (``shmp.synthetic.sample_frame``; trained on tools of the training side
@@ -10,9 +10,9 @@ dealt round robin), one run scores:
 2. the same fitted model coding only the region of interest
    (``roi="support-plane"``, set on a copy at inference);
 3. the same architecture with mini-batch K-SVD dictionaries in layers 1 and
-   2 (:data:`shmp.hmp.config.MINIBATCH_THESIS`: the speed-up of dictionary
-   learning the preset does not take, for what it costs; same frames, maps
-   and seed), whole frame.
+   2 (:func:`minibatch_thesis`: the speed-up of dictionary learning the
+   preset does not take, for what it costs; same frames, maps and seed),
+   whole frame.
 
 Each row gives the average class accuracy over the 8 classes (the per-class
 pixel recall of the pooled confusion matrix, background included) and over
@@ -69,6 +69,25 @@ import numpy as np
 os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".cache", "numba"))
 
 _T0 = time.perf_counter()
+
+
+def minibatch_thesis():
+    """The thesis architecture with mini-batch K-SVD in layers 1 and 2.
+
+    Layer 1 makes one pass over its 1M patches in 40 batches of 25,000,
+    layer 2 six passes over its 50,000 inputs in batches of 25,000
+    (``LayerConfig.subsample``): faster dictionaries at a lower held-out
+    reconstruction error, but a lower class accuracy here, so not the
+    ``thesis`` architecture; ``HMPEncoder(config=minibatch_thesis())``.
+    """
+    from shmp.hmp import get_architecture
+
+    thesis = get_architecture("thesis")
+    return dataclasses.replace(
+        thesis,
+        layer1=dataclasses.replace(thesis.layer1, n_iter=40, subsample=25_000),
+        layer2=dataclasses.replace(thesis.layer2, n_iter=12, subsample=25_000),
+    )
 
 
 def _log(msg):
@@ -207,22 +226,22 @@ def _fit_model(frames, enc, args):
 def _synthetic(args):
     from shmp.core.features import resolve_features
     from shmp.geometry import raw_feature_maps
-    from shmp.hmp import get_preset
-    from shmp.hmp.config import MINIBATCH_THESIS
+    from shmp.hmp import get_architecture
     from shmp.model import SHMP
     from shmp.model.frame_features import frame_geometry
 
     train, n_cat = _frames("train", args.train, args.seed, 0)
     test, n_cat_test = _frames("test", args.test, args.seed + 1, 100)
     _log(f"{len(train)} training frames ({n_cat} categories), {len(test)} test frames ({n_cat_test}) rendered")
-    thesis = get_preset("thesis")
+    thesis = get_architecture("thesis")
     sizes = {1: args.l1_samples, 2: args.l2_samples, 3: args.l3_samples}
     cfg = dataclasses.replace(thesis, **{
         f"layer{i}": dataclasses.replace(getattr(thesis, f"layer{i}"),
                                          n_samples=min(getattr(thesis, f"layer{i}").n_samples, sizes[i]))
         for i in (1, 2, 3) if not args.full_sizes})
-    minibatch = dataclasses.replace(MINIBATCH_THESIS, **{f"layer{i}": dataclasses.replace(
-        getattr(MINIBATCH_THESIS, f"layer{i}"), n_samples=getattr(cfg, f"layer{i}").n_samples) for i in (1, 2, 3)})
+    mb = minibatch_thesis()
+    minibatch = dataclasses.replace(mb, **{f"layer{i}": dataclasses.replace(
+        getattr(mb, f"layer{i}"), n_samples=getattr(cfg, f"layer{i}").n_samples) for i in (1, 2, 3)})
     full = "the thesis architecture's own sizes" if args.full_sizes else "REDUCED from the thesis's 1,000,000 / 50,000 / 20,000"
     print(f"\nSynthetic 640x480 frames, category_split: {len(train)} training frames (training tools, "
           f"{n_cat} categories, seed {args.seed}), {len(test)} test frames (test tools, {n_cat_test} categories, "
@@ -239,8 +258,6 @@ def _synthetic(args):
         points, normals, _ = frame_geometry(f)
         maps.append(raw_feature_maps(f, kinds, points=points, normals=normals))
     _log("raw feature maps of the training frames computed")
-    cfg = dataclasses.replace(cfg, patch_norm=probe.patch_norm)
-    minibatch = dataclasses.replace(minibatch, patch_norm=probe.patch_norm)
 
     enc, t_cl = _fit_encoder(maps, kinds, cfg, enc_seed)
     _log(f"dictionaries, classic K-SVD (as shipped): {t_cl:.0f} s")

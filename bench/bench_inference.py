@@ -18,8 +18,8 @@ in the coded superpixels, and the superpixels coded. ``--learn`` also times
 dictionary learning at the preset's own sizes (every layer's ``n_samples``)
 on ``--learn-frames`` synthetic frames: the preset as it is (classic
 K-SVD) against, for ``thesis``, the same architecture with mini-batch K-SVD
-in layers 1 and 2 (:data:`shmp.hmp.config.MINIBATCH_THESIS`, not the preset:
-it costs class accuracy, ``bench/bench_accuracy.py``), and the held-out error
+in layers 1 and 2 (``minibatch_thesis()`` of ``bench/bench_accuracy.py``,
+not the preset: it costs class accuracy there), and the held-out error
 of each layer's dictionaries (Batch-OMP at the layer's sparsity on inputs
 sampled from other frames).
 """
@@ -91,7 +91,7 @@ def _run(args):
         rgb_to_lab,
         surface_normals,
     )
-    from shmp.hmp import HMPEncoder, get_preset
+    from shmp.hmp import HMPEncoder, get_architecture
     from shmp.model import SHMP
     from shmp.superpixels import region_adjacency, rgbd_slic
 
@@ -106,7 +106,7 @@ def _run(args):
         # Dictionaries learned briefly (few samples, 2 K-SVD iterations) with the preset's
         # architecture: inference cost depends on the architecture only, and the bench
         # stays within about two minutes.
-        cfg = get_preset(args.preset)
+        cfg = get_architecture(args.preset)
         fast = {f"layer{i}": dataclasses.replace(getattr(cfg, f"layer{i}"),
                                                  n_samples=min(getattr(cfg, f"layer{i}").n_samples, args.patches),
                                                  n_iter=2)
@@ -210,7 +210,7 @@ def _learn(args):
         raw_feature_maps,
         surface_normals,
     )
-    from shmp.hmp import HMPEncoder, get_preset
+    from shmp.hmp import HMPEncoder, get_architecture
     from shmp.hmp.coding import make_coders
     from shmp.hmp.learning import layer_samples, offer_frame
     from shmp.sparse import Reservoir, batch_omp_compact, residual_sq_norms
@@ -227,15 +227,15 @@ def _learn(args):
         return out
 
     train, held = maps(0, args.learn_frames, 0), maps(1, max(2, args.learn_frames // 4), 100)
-    from shmp.hmp.config import MINIBATCH_THESIS
+    from bench_accuracy import minibatch_thesis  # bench/, the script's folder, is on sys.path
 
-    cfg = get_preset(args.preset)
-    minibatch = MINIBATCH_THESIS if args.preset == "thesis" else cfg
+    cfg = get_architecture(args.preset)
+    minibatch = minibatch_thesis() if args.preset == "thesis" else cfg
     print(f"dictionary learning, preset {args.preset!r} at its own sizes, kinds {kinds}, "
           f"{args.learn_frames} frames of 640x480; held-out error on inputs sampled from {len(held)} other frames\n")
     print("| K-SVD | fit s | " + " | ".join(f"layer {i + 1} held-out error" for i in range(cfg.n_layers)) + " |")
     print("|---|---:|" + "---:|" * cfg.n_layers)
-    HMPEncoder(kinds=kinds, config=get_preset("tiny"), random_state=0).fit(train[:1])  # compile
+    HMPEncoder(kinds=kinds, config=get_architecture("tiny"), random_state=0).fit(train[:1])  # compile
     for name, c in (("the preset (classic K-SVD)", cfg), ("mini-batch K-SVD, layers 1-2", minibatch)):
         t = time.perf_counter()
         enc = HMPEncoder(kinds=kinds, config=c, random_state=0).fit(train)

@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     ab = np.zeros((480, 640, 6), np.float32)
     pb = np.full((480, 640), -1, np.int32)
     t0 = time.perf_counter()
-    K.rasterize_numpy(Vc, A, F[sub], P[sub], intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
+    K.rasterize_np(Vc, A, F[sub], P[sub], intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
     t_np = (time.perf_counter() - t0) * len(F) / (sub.stop - sub.start)
 
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores; "

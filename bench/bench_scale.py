@@ -1,7 +1,7 @@
-"""Feature-extraction throughput and peak memory, local and on a Dask LocalCluster (issue 15).
+"""Feature-extraction throughput and peak memory, local and on a Dask LocalCluster.
 
 Renders ``--frames`` synthetic frames (the generator at the size of
-``--preset``: tiny 160x120, demo and umd 640x480; umd codes with the
+``--preset``: tiny 160x120, demo and thesis 640x480; thesis codes with the
 thesis's architecture), learns one HMP encoder of that
 preset on a few of them, then extracts every frame's superpixels and pooled
 features into a fresh feature cache (:class:`shmp.experiments.bank.FeatureBank`,
@@ -33,13 +33,13 @@ traced allocations during training (``tracemalloc``: numpy's arrays
 included), cache bytes per frame, the training rows kept and the budget's
 limit, and the test frames' average class accuracy.
 
-Usage: ``python bench/bench_scale.py [--frames N] [--preset tiny|demo|umd] [--modes local,cluster2]
+Usage: ``python bench/bench_scale.py [--frames N] [--preset tiny|demo|thesis] [--modes local,cluster2]
 [--train --memory 4GB] [--data DIR] [--cache DIR] [--jobs N]``; ``SHMP_BENCH_FRAMES=N`` sets the
 default of ``--frames``. ``--cache`` puts the encoder and each mode's feature cache in a folder of
 your choice (a mode's cache is deleted when the mode ends) instead of a temporary folder.
 Each stage's start is logged on stderr.
-The issue's scale: ``--train --memory 3GB --frames 1000 --preset demo --jobs 2`` (about 45 min a
-mode on 2 shared cores; the README's "At scale" table); ``--preset umd`` measures the thesis architecture,
+At scale: ``--train --memory 3GB --frames 1000 --preset demo --jobs 2`` (about 45 min a
+mode on 2 shared cores; the "At scale" table of ``docs/scaling.md``); ``--preset thesis`` measures the thesis architecture,
 ``--roi support-plane`` codes only each frame's region of interest (about 4x less work at the thesis preset).
 """
 
@@ -292,13 +292,13 @@ def _print_train(rows, memory) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--frames", type=int, default=int(os.environ.get("SHMP_BENCH_FRAMES", "16")),
-                   help="synthetic frames (default $SHMP_BENCH_FRAMES or 16; the issue: 1000)")
+                   help="synthetic frames (default $SHMP_BENCH_FRAMES or 16; at scale: 1000)")
     p.add_argument("--train", action="store_true",
                    help="extract, train with --memory and score (modes local and cluster2) instead of extraction alone")
     p.add_argument("--memory", default=None, help="--train: the training budget, e.g. 4GB (default none)")
-    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "umd"),
+    p.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"),
                    help="frame size and model preset: tiny 160x120, demo 640x480 (default), "
-                        "umd 640x480 with the thesis's architecture")
+                        "thesis 640x480 with the thesis's architecture")
     p.add_argument("--modes", default=",".join(MODES), help=f"comma-separated, of {','.join(MODES)}")
     p.add_argument("--data", default=None, help="folder for the synthetic frames (kept; default a temporary one)")
     p.add_argument("--cache", default=None,

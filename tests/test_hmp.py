@@ -12,13 +12,11 @@ import pytest
 from shmp.core.errors import ConfigError, ModelFileError
 from shmp.hmp import (
     ARCHITECTURES,
-    PRESETS,
     HMPConfig,
     HMPEncoder,
     LayerConfig,
     coding,
     get_architecture,
-    get_preset,
 )
 from shmp.hmp import _kernels as hk
 from shmp.sparse import batch_omp
@@ -164,7 +162,7 @@ def test_pool_band_kernel_matches_numpy_twin():
     coef = rng.standard_normal((m, T)).astype(np.float32)
     seg = rng.integers(-1, 5, m).astype(np.int32)
     outs = []
-    for fn in (hk.pool_band, hk.pool_band_numpy):
+    for fn in (hk.pool_band, hk.pool_band_np):
         pooled = np.zeros((4, 3, K), np.float32)
         so = np.zeros((5, K), np.float32)
         fn(idx, coef, 2, pw, 3, pooled, seg, so)
@@ -207,9 +205,9 @@ def test_state_round_trip_without_pickle(fitted):
         HMPEncoder.from_state({k: v for k, v in loaded.items() if "L2" not in k}, meta)
 
 
-def test_architecture_names_and_preset_aliases():
-    assert PRESETS is ARCHITECTURES and set(ARCHITECTURES) == {"thesis", "demo", "tiny"}
-    assert get_preset("demo") is get_architecture("demo") is ARCHITECTURES["demo"]
+def test_architecture_names():
+    assert set(ARCHITECTURES) == {"thesis", "demo", "tiny"}
+    assert get_architecture("demo") is ARCHITECTURES["demo"]
     with pytest.raises(ConfigError):
         get_architecture("nope")
 
@@ -250,7 +248,7 @@ def test_patch_coding_kernel_matches_numpy_twin(C, s, st, first):
     rng = np.random.default_rng(C)
     inp = rng.standard_normal((23, 19, C)).astype(np.float32)
     ph, pw = (23 - s) // st + 1, (19 - s) // st + 1
-    ref = hk.extract_patches_numpy(inp, s, st, 1, ph, pw, first, 0.1)
+    ref = hk.extract_patches_np(inp, s, st, 1, ph, pw, first, 0.1)
     win = coding.windows(inp, s, st)[1:ph, :pw]  # the numpy path of sampling and fallbacks
     X = coding.preprocess_patches(win.reshape((-1,) + win.shape[2:]), first, 0.1)
     np.testing.assert_allclose(X, ref, atol=1e-5)
@@ -272,7 +270,7 @@ def test_position_coding_kernel_matches_numpy_twin(C, s, st, mode):
     inp = rng.standard_normal((21, 17, C)).astype(np.float32)
     ph, pw = (21 - s) // st + 1, (17 - s) // st + 1
     pos = np.sort(rng.choice(ph * pw, size=ph * pw // 3, replace=False))
-    ref = hk.extract_patches_numpy(inp, s, st, 0, ph, pw, mode, 0.1)[pos]
+    ref = hk.extract_patches_np(inp, s, st, 0, ph, pw, mode, 0.1)[pos]
     D = rng.standard_normal((12, C * s * s)).astype(np.float32)
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     idx, coef = hk.code_positions(inp, s, st, pos, pw, mode, 0.1, np.ascontiguousarray(D.T), D @ D.T, 4)
@@ -340,14 +338,14 @@ def test_bo_patch_mean_keeps_constant_curvature_and_orientation():
         out.append(pooled)
     assert out[0].max() > 0 and out[1].max() == 0
     assert cfg.patch_norm == "bo" and coding.layer1_scale(cfg, 50) == pytest.approx(1 / np.sqrt(50))
-    old = HMPConfig.from_dict({k: v for k, v in cfg.to_dict().items() if k != "patch_norm"})
-    assert old.patch_norm == "channel" and coding.layer1_scale(old, 50) == 1.0  # files before the option
+    chan = HMPConfig.from_dict(json.loads(json.dumps(dataclasses.replace(cfg, patch_norm="channel").to_dict())))
+    assert chan.patch_norm == "channel" and coding.layer1_scale(chan, 50) == 1.0  # stored and read back
 
 
 def test_centroids_kernel_matches_numpy_twin():
     seg = _segments(3)
     n = seg.max() + 3  # two labels that do not occur
-    for a, b in zip(hk.centroids(seg, n), hk.centroids_numpy(seg, n)):
+    for a, b in zip(hk.centroids(seg, n), hk.centroids_np(seg, n)):
         np.testing.assert_allclose(a, b)
 
 
@@ -424,9 +422,9 @@ def test_receptive_field_of_the_thesis_paths():
     assert step == 12 and size == 5 + 3 + 12 + 8 + 24
 
 
-#: ``to_dict()`` of the demo and tiny architectures before LayerConfig had ``subsample`` and ``tol``
+#: ``to_dict()`` of the demo and tiny architectures, which store no ``subsample`` or ``tol``
 #: (their experiments' caches and results are keyed on it: it must not change)
-_DEMO_TINY_BEFORE = {
+_DEMO_TINY_DICT = {
     "demo": '{"crops_per_frame": 3, "layer1": {"n_atoms": 24, "n_atoms_multi": 48, "n_iter": 5, "n_nonzero_coefs": 3, '
             '"n_samples": 200000, "patch_size": 5, "pool_size": 2, "stride": 2}, "layer2": {"n_atoms": 128, '
             '"n_atoms_multi": null, "n_iter": 5, "n_nonzero_coefs": 4, "n_samples": 20000, "patch_size": 4, '
@@ -442,26 +440,24 @@ _DEMO_TINY_BEFORE = {
 }
 
 
-def test_ksvd_options_round_trip_and_old_configs_load_as_classic():
-    for name, before in _DEMO_TINY_BEFORE.items():  # demo and tiny: byte for byte as before
-        assert json.dumps(get_architecture(name).to_dict(), sort_keys=True) == before
+def test_ksvd_options_round_trip_and_configs_without_them_are_classic():
+    for name, stored in _DEMO_TINY_DICT.items():  # demo and tiny: byte for byte
+        assert json.dumps(get_architecture(name).to_dict(), sort_keys=True) == stored
         for L in get_architecture(name).layers():
             assert L.subsample is None and L.tol is None
     thesis = get_architecture("thesis")
     assert all(L.subsample is None and L.tol is None for L in thesis.layers())   # classic: see ARCHITECTURES
-    from shmp.hmp.config import MINIBATCH_THESIS
-
-    assert MINIBATCH_THESIS.layer1.subsample == MINIBATCH_THESIS.layer2.subsample == 25_000
-    assert HMPConfig.from_dict(json.loads(json.dumps(MINIBATCH_THESIS.to_dict()))) == MINIBATCH_THESIS
+    minibatch = dataclasses.replace(thesis, layer1=dataclasses.replace(thesis.layer1, n_iter=40, subsample=25_000),
+                                    layer2=dataclasses.replace(thesis.layer2, n_iter=12, subsample=25_000))
+    assert HMPConfig.from_dict(json.loads(json.dumps(minibatch.to_dict()))) == minibatch
     cfg = dataclasses.replace(thesis, layer3=dataclasses.replace(thesis.layer3, subsample=5000, tol=1e-3))
     d = json.loads(json.dumps(cfg.to_dict()))
     assert d["layer3"]["subsample"] == 5000 and d["layer3"]["tol"] == 1e-3
     assert HMPConfig.from_dict(d) == cfg
-    # a config stored before the keys existed reads as classic K-SVD
-    old = json.loads(_DEMO_TINY_BEFORE["tiny"])
-    back = HMPConfig.from_dict(old)
+    # a config without the keys reads as classic K-SVD
+    back = HMPConfig.from_dict(json.loads(_DEMO_TINY_DICT["tiny"]))
     assert back == get_architecture("tiny") and all(L.subsample is None and L.tol is None for L in back.layers())
-    assert json.dumps(back.to_dict(), sort_keys=True) == _DEMO_TINY_BEFORE["tiny"]
+    assert json.dumps(back.to_dict(), sort_keys=True) == _DEMO_TINY_DICT["tiny"]
     for bad in ({"subsample": 0}, {"subsample": 2.5}, {"subsample": True}, {"tol": -1.0}, {"tol": "x"}):
         with pytest.raises(ConfigError):
             LayerConfig(5, 8, 2, **bad)

@@ -206,12 +206,12 @@ def test_ksvd_atom_update_matches_numpy_twin():
     order = np.random.default_rng(1).permutation(32)
     D1, c1, D2, c2 = D.copy(), coef.copy(), D.copy(), coef.copy()
     u1 = _ksvd_kernels.ksvd_update_atoms(X, D1, idx, c1, order)
-    u2 = _ksvd_kernels.ksvd_update_atoms_numpy(X, D2, idx, c2, order)
+    u2 = _ksvd_kernels.ksvd_update_atoms_np(X, D2, idx, c2, order)
     np.testing.assert_array_equal(u1, u2)
     np.testing.assert_allclose(D1, D2, atol=1e-12)
     np.testing.assert_allclose(c1, c2, atol=1e-12)
     np.testing.assert_allclose(residual_sq_norms(X, D1, idx, c1),
-                               _omp_kernels.residual_sq_norms_numpy(X, D1, idx, c1), atol=1e-10)
+                               _omp_kernels.residual_sq_norms_np(X, D1, idx, c1), atol=1e-10)
     with pytest.raises(ConfigError):
         residual_sq_norms(X[:, :5], D1, idx, c1)
 
@@ -256,7 +256,7 @@ def test_blas_block_kernel_matches_numpy_twin(dtype, p, k, T):
     X = rng.standard_normal((700, p)).astype(dtype)
     X[5] = 0.0
     i1, c1, xn = _omp_kernels.omp_blas_compact(X, D, D @ D.T, T, return_norms=True)
-    i2, c2 = _omp_kernels.omp_compact_numpy(X @ D.T, D @ D.T, np.sum(X.astype(np.float64) ** 2, 1), T)
+    i2, c2 = _omp_kernels.omp_compact_np(X @ D.T, D @ D.T, np.sum(X.astype(np.float64) ** 2, 1), T)
     same = np.all(i1 == i2, axis=1)
     assert same.mean() > 0.98 and np.all(i1[5] == -1)
     np.testing.assert_allclose(c1[same], c2[same], atol=1e-4 if dtype == np.float32 else 1e-10)
@@ -273,7 +273,7 @@ def test_code_residuals_matches_numpy_twin(dtype):
     X[4] = 0.0
     D = _dict(np.random.default_rng(3), 32, 16)
     i1, c1, n1, R1 = _ksvd_kernels.code_residuals(X, D, 3)
-    i2, c2, n2, R2 = _ksvd_kernels.code_residuals_numpy(X, D, 3)
+    i2, c2, n2, R2 = _ksvd_kernels.code_residuals_np(X, D, 3)
     same = np.all(i1 == i2, axis=1)
     assert same.mean() > 0.98 and np.all(i1[4] == -1)
     atol = 1e-4 if dtype == np.float32 else 1e-10
@@ -309,11 +309,11 @@ def test_update_atoms_returns_residual_norms():
     order = np.random.default_rng(5).permutation(32)
     D1, c1, D2, c2 = D.copy(), coef.copy(), D.copy(), coef.copy()
     u1, r2 = _ksvd_kernels.update_atoms(R, D1, idx, c1, order)
-    u2 = _ksvd_kernels.ksvd_update_atoms_numpy(X, D2, idx, c2, order)
+    u2 = _ksvd_kernels.ksvd_update_atoms_np(X, D2, idx, c2, order)
     np.testing.assert_array_equal(u1, u2)
     np.testing.assert_allclose(D1, D2, atol=1e-12)
     np.testing.assert_allclose(c1, c2, atol=1e-12)
-    np.testing.assert_allclose(r2, _omp_kernels.residual_sq_norms_numpy(X, D1, idx, c1), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(r2, _omp_kernels.residual_sq_norms_np(X, D1, idx, c1), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(R, X - _omp_kernels.compact_to_dense(idx, c1, 32) @ D1, atol=1e-12)
 
 

@@ -119,11 +119,11 @@ def test_connectivity_kernel_matches_twin():
         h, w = rng.integers(1, 25, 2)
         small = rng.integers(0, rng.integers(1, 5), (h, w)).astype(np.int32)
         for m in (1, 3, 8):
-            np.testing.assert_array_equal(sk.enforce_connectivity_nb(small, m), sk.enforce_connectivity_py(small, m))
+            np.testing.assert_array_equal(sk.enforce_connectivity_nb(small, m), sk.enforce_connectivity_np(small, m))
     lab = ndimage.zoom(rng.integers(0, 6, (8, 10)), 4, order=0).astype(np.int32)
     lab[rng.random(lab.shape) < 0.05] = 7  # specks
     a = sk.enforce_connectivity_nb(lab, 6)
-    b = sk.enforce_connectivity_py(lab, 6)
+    b = sk.enforce_connectivity_np(lab, 6)
     np.testing.assert_array_equal(a, b)
     # every output segment is one 4-connected component
     for k in range(a.max() + 1):
@@ -227,7 +227,7 @@ def test_missing_depth_still_segmented(real_sample_dir):
 def test_region_adjacency_matches_loops():
     rng = np.random.default_rng(1)
     lab = ndimage.zoom(rng.integers(0, 5, (4, 5)), (3, 3), order=0)
-    lab = sk.enforce_connectivity_py(lab.astype(np.int32), 1)
+    lab = sk.enforce_connectivity_np(lab.astype(np.int32), 1)
     h, w = lab.shape
     pts = rng.normal(size=(h, w, 3)).astype(np.float32)
     pts[0, 0] = np.nan

@@ -29,7 +29,7 @@ from shmp.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_a
                                        tool_names)
 from shmp.core.errors import ConfigError
 
-META = resources.files("shmp.io").joinpath("umd_meta")
+META = resources.files("shmp.resources").joinpath("umd_meta")
 
 
 def _meta_rows(name):
@@ -113,7 +113,7 @@ def test_rasterize_matches_numpy_twin():
     V, A, F, P = _random_triangles(rng)
     H, W = 30, 40
     bufs = []
-    for fn in (K.rasterize, K.rasterize_numpy):
+    for fn in (K.rasterize, K.rasterize_np):
         z = np.full((H, W), np.inf, np.float32)
         a = np.zeros((H, W, 4), np.float32)
         p = np.full((H, W), -1, np.int32)
@@ -150,7 +150,7 @@ def test_projector_shadow_matches_twin_and_band_width():
     d = rng.uniform(0.6, 1.2, (20, 50)).astype(np.float32)
     d[3:7, 10:30] = 0.5
     d[0, :5] = np.inf
-    np.testing.assert_array_equal(K.projector_shadow(d, 40.0, 0.5), K.projector_shadow_numpy(d, 40.0, 0.5))
+    np.testing.assert_array_equal(K.projector_shadow(d, 40.0, 0.5), K.projector_shadow_np(d, 40.0, 0.5))
     # a box at 0.7 m in front of a wall at 1.0 m: the band left of it is fb (1/0.7 - 1/1) px wide
     d = np.full((5, 120), 1.0, np.float32)
     d[:, 60:90] = 0.7
@@ -188,7 +188,7 @@ def test_shade_matches_numpy_twin(coloured):
 
     cnoise = rng.uniform(-3, 3, (H, W)).astype(np.float32)
     outs = []
-    for fn in (K.shade, K.shade_numpy):
+    for fn in (K.shade, K.shade_np):
         o = [np.zeros((H, W, 3), np.uint8)] + [np.zeros((H, W), np.float32) for _ in range(3)]
         fn(z, a, p, alb, ks, sh, tex, pat, ph, L, I, lc, amb, np.array([0.97, 1.0, 1.06]), 20.0, 20.0, 7.5, 5.5,
            0.7, noise, 0.1, 0.1, GAMMA_LUT, cnoise, *o)
@@ -238,7 +238,7 @@ def test_containers_are_concave_in_depth(tool):
 def test_every_category_in_every_preset_plan():
     cat_side = {r[1]: int(r[0]) for r in _meta_rows("category_split.txt")}
     nov_side = {r[1]: int(r[0]) for r in _meta_rows("novel_split.txt")}
-    for name in ("tiny", "demo", "umd"):
+    for name in ("tiny", "demo", "thesis"):
         units = plan(name)
         tools = [u[1] for u in units if u[0] == "tool"]
         assert {category_of(t) for t in tools} == set(categories()), name
@@ -251,7 +251,7 @@ def test_every_category_in_every_preset_plan():
     assert sorted(u[1] for u in demo if u[0] == "tool") == sorted(tool_names())
     assert all(len(u[3]) == 3 for u in demo if u[0] == "tool")
     assert sum(u[0] == "clutter" for u in demo) == 3
-    assert all(len(u[3]) >= 200 for u in plan("umd") if u[0] == "tool")
+    assert all(len(u[3]) >= 200 for u in plan("thesis") if u[0] == "tool")
 
 
 def test_tiny_dataset_layout_and_manifest(tiny_dataset):

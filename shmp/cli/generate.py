@@ -23,14 +23,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
-                             "3 clutter scenes at 640x480; umd: the size of the real dataset")
+                             "3 clutter scenes at 640x480; thesis: the size of the real dataset")
     parser.add_argument("--out", required=True, help="dataset root to write")
     parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
     parser.add_argument("--randomize", choices=list(RANDOMIZATION_LEVELS), default=None,
                         help="domain randomisation of appearance, lights, camera pose and sensor: none (the fixed "
                              "scenes of generator 1.0.0), default, strong (default: the preset's, 'default')")
     parser.add_argument("--views", type=int, default=None, metavar="N",
-                        help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 umd)")
+                        help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 thesis)")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)

@@ -2,8 +2,9 @@
 
 An experiment trains models (S-HMP feature sets, with or without the CRF, and
 the structured random forest of section 3.4) on the training tools of some splits and scores them on the test tools, at the size
-of a *preset* (``tiny``, ``demo``, ``umd``: in this package "preset" means
-only that, :class:`~shmp.experiments.config.SizePreset`).
+of a *preset* (``tiny``, ``demo``, ``thesis``:
+:class:`~shmp.experiments.config.SizePreset`, whose synthetic dataset and
+HMP architecture have the same name).
 
 - :mod:`shmp.experiments.config`: the config schema (:class:`ExperimentConfig`,
   :class:`ModelSpec`, :func:`load_config`) and the presets (:data:`SIZE_PRESETS`);

@@ -125,10 +125,10 @@ class SizePreset:
     Attributes
     ----------
     name : str
-        ``tiny``, ``demo`` or ``umd``; also the synthetic dataset of that size.
+        ``tiny``, ``demo`` or ``thesis``; also the synthetic dataset of that size.
     architecture : str
         Named HMP architecture of :class:`~shmp.hmp.HMPEncoder` (``tiny``,
-        ``demo``, ``thesis``); ``hmp_preset`` is an alias.
+        ``demo``, ``thesis``: the preset's own name).
     n_segments : int
         Superpixels of a frame of ``segment_reference`` size (the thesis:
         about 300 for 640x480); frames of other sizes get superpixels of the
@@ -149,11 +149,6 @@ class SizePreset:
     test_per_tool: int | None
     dict_frames: int
     segment_reference: tuple = (480, 640)
-
-    @property
-    def hmp_preset(self) -> str:
-        """Alias of :attr:`architecture` (its former name)."""
-        return self.architecture
 
     def model_params(self) -> dict:
         """The :class:`~shmp.model.SHMP` parameters of segmentation and coding at this size.
@@ -179,7 +174,7 @@ class SizePreset:
 SIZE_PRESETS = {
     "tiny": SizePreset("tiny", "tiny", 60, None, None, 40, (120, 160)),
     "demo": SizePreset("demo", "demo", 300, None, None, 60),
-    "umd": SizePreset("umd", "thesis", 300, None, None, 400),
+    "thesis": SizePreset("thesis", "thesis", 300, None, None, 400),
 }
 
 

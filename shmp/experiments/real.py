@@ -193,7 +193,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         Real labelled frames in the UMD layout (default: the shipped ones).
     out : path
         Output folder: ``metrics.json``, ``report.md``, figures.
-    preset : {"tiny", "demo", "umd"}
+    preset : {"tiny", "demo", "thesis"}
         Size of every stage (:data:`shmp.experiments.config.SIZE_PRESETS`).
     folds : int
         Groups of real tools (``>= 2``); the number of real tools gives

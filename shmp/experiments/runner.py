@@ -255,7 +255,7 @@ def run_experiment(config, data, out, preset: str = "demo", n_jobs: int = 2, see
         Dataset root in the UMD layout.
     out : path-like
         Output folder: ``metrics.json``, ``results.csv``, ``report.md``, PNGs.
-    preset : {"tiny", "demo", "umd"}
+    preset : {"tiny", "demo", "thesis"}
         The experiment's preset: the size of every stage (:data:`SIZE_PRESETS`).
     n_jobs : int
         Worker processes for feature extraction.

@@ -59,9 +59,8 @@ Modules
 -------
 :mod:`~shmp.hmp.config`
     :class:`LayerConfig`, :class:`HMPConfig` and the named architectures
-    (:data:`ARCHITECTURES`, :func:`get_architecture`; :data:`PRESETS` and
-    :func:`get_preset` are their aliases under the name the command line and
-    model files use).
+    (:data:`ARCHITECTURES`, :func:`get_architecture`; what the command line's
+    ``--preset`` and model files name).
 :mod:`~shmp.hmp.encoder`
     :class:`HMPEncoder`, the estimator.
 :mod:`~shmp.hmp.learning`
@@ -77,7 +76,7 @@ Modules
 """
 
 from . import config
-from .config import ARCHITECTURES, PRESETS, HMPConfig, LayerConfig, get_architecture, get_preset
+from .config import ARCHITECTURES, HMPConfig, LayerConfig, get_architecture
 from .encoder import HMPEncoder
 
 __all__ = [*config.__all__, "HMPEncoder"]

@@ -3,7 +3,7 @@
 Patches are cut, preprocessed, correlated (one BLAS product per block) and
 coded block by block straight from a layer's input map, without storing them
 (:func:`code_patches`, a fused Batch-OMP kernel built on
-:mod:`shmp.sparse.fused`; :func:`extract_patches_numpy` is the numpy twin of
+:mod:`shmp.sparse.fused`; :func:`extract_patches_np` is the numpy twin of
 its patch cutting). Codes arrive in the compact form of :mod:`shmp.sparse`
 (``idx``, ``coef`` of shape (m, T), ``-1`` padding) for a band of
 ``m = nb * pw`` positions (rows ``row0 .. row0 + nb - 1`` of a position grid
@@ -21,12 +21,12 @@ from shmp.sparse import fused
 
 __all__ = [
     "pool_band",
-    "pool_band_numpy",
-    "extract_patches_numpy",
+    "pool_band_np",
+    "extract_patches_np",
     "code_patches",
     "code_positions",
     "centroids",
-    "centroids_numpy",
+    "centroids_np",
 ]
 
 
@@ -83,7 +83,7 @@ def pool_band(idx, coef, row0, pw, q, pooled, seg, seg_out):
     _pool_band_nb(idx, coef, int(row0), int(pw), int(q), pooled, seg, seg_out)
 
 
-def pool_band_numpy(idx, coef, row0, pw, q, pooled, seg, seg_out):
+def pool_band_np(idx, coef, row0, pw, q, pooled, seg, seg_out):
     """Numpy twin of :func:`pool_band` (dense codes and ``np.maximum.at``)."""
     m, T = idx.shape
     K = pooled.shape[2]
@@ -145,11 +145,11 @@ def _patch(inp, y0, x0, s, mode, min_norm, x):
             x[j] = x[j] * sc
 
 
-def extract_patches_numpy(inp, s, st, r0, r1, pw, mode, min_norm):
+def extract_patches_np(inp, s, st, r0, r1, pw, mode, min_norm):
     """Preprocessed patches of position rows ``r0 .. r1 - 1`` as rows (float32).
 
     The numpy twin of the patch cutting of :func:`code_patches` (a strided
-    window view): ``batch_omp_compact(extract_patches_numpy(...), D, T)``
+    window view): ``batch_omp_compact(extract_patches_np(...), D, T)``
     gives :func:`code_patches`'s codes to rounding.
 
     Parameters
@@ -187,7 +187,7 @@ def extract_patches_numpy(inp, s, st, r0, r1, pw, mode, min_norm):
 def code_patches(inp, s, st, r0, r1, pw, mode, min_norm, DT, G, T):
     """Batch-OMP codes of the patches of position rows ``r0 .. r1 - 1``, never storing them all.
 
-    Same result as ``batch_omp_compact(extract_patches_numpy(...), D, T)``
+    Same result as ``batch_omp_compact(extract_patches_np(...), D, T)``
     to rounding: blocks of patches are cut and preprocessed into a block buffer,
     correlated with the atoms by one BLAS product (``DT`` = ``D.T``,
     C-contiguous float32) and coded, each block on one numba thread with BLAS
@@ -222,7 +222,7 @@ def code_positions(inp, s, st, pos, pw, mode, min_norm, DT, G, T):
     """:func:`code_patches` at the grid positions ``pos`` only (flat, row-major, in a grid ``pw`` wide).
 
     Row ``i`` of the codes is position ``pos[i]``'s; the numpy twin is
-    ``batch_omp_compact`` on ``extract_patches_numpy``'s rows ``pos``.
+    ``batch_omp_compact`` on ``extract_patches_np``'s rows ``pos``.
 
     Returns
     -------
@@ -265,7 +265,7 @@ def centroids(labels, n_seg):
     return cy / cnt, cx / cnt, present
 
 
-def centroids_numpy(labels, n_seg):
+def centroids_np(labels, n_seg):
     """Numpy twin of :func:`centroids` (``np.bincount`` with weights)."""
     H, W = labels.shape
     flat = labels.ravel()

@@ -6,11 +6,8 @@ upper layer) and path P2 (two upper layers) per raw feature kind. A
 an :class:`HMPConfig` the three layers and the paths; :data:`ARCHITECTURES`
 names the ones shmp ships (``"thesis"``, ``"demo"``, ``"tiny"``).
 
-*Architecture* is this package's word for a named :class:`HMPConfig`; the
-rest of shmp (the command line's ``--preset``, :class:`shmp.SHMP`'s
-``hmp_preset``, the ``"preset"`` key of a model file) calls it a preset, so
-:data:`PRESETS` and :func:`get_preset` are kept as aliases of
-:data:`ARCHITECTURES` and :func:`get_architecture`.
+The command line's ``--preset``, :class:`shmp.SHMP`'s ``hmp_preset`` and the
+``"preset"`` key of a model file name one of these architectures.
 """
 
 from __future__ import annotations
@@ -23,7 +20,7 @@ import numpy as np
 
 from shmp.core.errors import ConfigError
 
-__all__ = ["ARCHITECTURES", "MINIBATCH_THESIS", "PRESETS", "HMPConfig", "LayerConfig", "get_architecture", "get_preset"]
+__all__ = ["ARCHITECTURES", "HMPConfig", "LayerConfig", "get_architecture"]
 
 
 @dataclass(frozen=True)
@@ -65,9 +62,8 @@ class LayerConfig:
     Notes
     -----
     ``subsample`` and ``tol`` are written to :meth:`HMPConfig.to_dict` only
-    when set, so a configuration without them (every one stored before they
-    existed, the ``demo`` and ``tiny`` architectures) reads and writes as
-    before and learns by classic K-SVD.
+    when set; a configuration without them (the ``thesis``, ``demo`` and
+    ``tiny`` architectures) learns by classic K-SVD.
     """
 
     patch_size: int
@@ -132,8 +128,7 @@ class HMPConfig:
         scaled by ``1 / sqrt(5 * 5 * C)``, as Bo et al.'s HMP code that the
         thesis builds on (section 2.7.1) does, so colour, a normal's
         orientation and a constant curvature survive; ``"channel"``: each
-        channel's mean removed and no scaling (shmp 0.1 before this option; configs
-        stored without this key read as ``"channel"``).
+        channel's mean removed and no scaling.
     """
 
     layer1: LayerConfig
@@ -186,7 +181,6 @@ class HMPConfig:
             for k in ("layer1", "layer2", "layer3"):
                 d[k] = LayerConfig(**d[k])
             d["paths"] = tuple(d.get("paths", ("P1", "P2")))
-            d.setdefault("patch_norm", "channel")  # stored before the option existed
             return cls(**d)
         except (TypeError, KeyError) as e:
             raise ConfigError(f"not an HMPConfig: {e}") from None
@@ -207,13 +201,12 @@ class HMPConfig:
 #: cores. ``"tiny"``: tests on 160x120 maps (seconds).
 #:
 #: Every architecture learns by classic K-SVD (10 full iterations at the
-#: thesis's sizes). Mini-batch K-SVD (``LayerConfig.subsample``; for the
-#: thesis's layers 1 and 2, ``subsample=25_000`` with ``n_iter=40`` and
-#: ``12``: :data:`MINIBATCH_THESIS`) learns them 1.5x faster at a lower
-#: held-out reconstruction error, but its dictionaries gave a lower class
-#: accuracy in ``bench/bench_accuracy.py`` (two seeds: 0.382 against 0.501
-#: and 0.320 against 0.377 over the seven affordances), so the thesis
-#: preset does not use it.
+#: thesis's sizes). Mini-batch K-SVD (``LayerConfig.subsample``) learns the
+#: thesis's layers 1 and 2 1.5x faster at a lower held-out reconstruction
+#: error, but its dictionaries gave a lower class accuracy in
+#: ``bench/bench_accuracy.py`` (two seeds: 0.382 against 0.501 and 0.320
+#: against 0.377 over the seven affordances), so the thesis architecture does
+#: not use it.
 ARCHITECTURES: dict[str, HMPConfig] = {
     "thesis": HMPConfig(
         layer1=LayerConfig(5, 75, 4, pool_size=4, n_atoms_multi=150, n_samples=1_000_000, n_iter=10),
@@ -234,20 +227,6 @@ ARCHITECTURES: dict[str, HMPConfig] = {
     ),
 }
 
-#: The thesis architecture with mini-batch K-SVD in layers 1 and 2 (layer 1
-#: one pass over its 1M patches in 40 batches of 25,000, layer 2 six passes
-#: over its 50,000 inputs in batches of 25,000): faster dictionaries, not the
-#: preset (see :data:`ARCHITECTURES`); ``HMPEncoder(config=MINIBATCH_THESIS)``.
-MINIBATCH_THESIS = dataclasses.replace(
-    ARCHITECTURES["thesis"],
-    layer1=dataclasses.replace(ARCHITECTURES["thesis"].layer1, n_iter=40, subsample=25_000),
-    layer2=dataclasses.replace(ARCHITECTURES["thesis"].layer2, n_iter=12, subsample=25_000),
-)
-
-#: Alias of :data:`ARCHITECTURES` (the same dict), under the name the rest of
-#: shmp and the model file use ("preset").
-PRESETS = ARCHITECTURES
-
 
 def get_architecture(name: str) -> HMPConfig:
     """The :class:`HMPConfig` of a named architecture (``"thesis"``, ``"demo"``, ``"tiny"``).
@@ -262,10 +241,4 @@ def get_architecture(name: str) -> HMPConfig:
     except (KeyError, TypeError):
         raise ConfigError(f"unknown HMP architecture (preset) {name!r}; choose one of "
                           f"{sorted(ARCHITECTURES)}") from None
-
-
-def get_preset(name: str) -> HMPConfig:
-    """Alias of :func:`get_architecture` (an HMP architecture is what shmp's
-    ``--preset`` option and model files call a preset)."""
-    return get_architecture(name)
 

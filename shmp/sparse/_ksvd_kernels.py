@@ -6,9 +6,9 @@ The two steps of one K-SVD iteration (Rubinstein, Zibulevsky and Elad
 them:
 
 * :func:`code_residuals`: Batch-OMP of every signal and the residual
-  ``R = X - Gamma D`` in the same pass (twin :func:`code_residuals_numpy`);
+  ``R = X - Gamma D`` in the same pass (twin :func:`code_residuals_np`);
 * :func:`update_atoms`: the approximate K-SVD dictionary update (Algorithm
-  5) on R, atom after atom (twin :func:`ksvd_update_atoms_numpy`, through
+  5) on R, atom after atom (twin :func:`ksvd_update_atoms_np`, through
   :func:`ksvd_update_atoms`, which forms R itself).
 """
 
@@ -26,7 +26,7 @@ from ._omp_kernels import (
     block_rows,
     compact_setup,
     omp_block,
-    omp_compact_numpy,
+    omp_compact_np,
     omp_work,
     residual_entry,
     run_kernel,
@@ -35,9 +35,9 @@ from ._omp_kernels import (
 
 __all__ = [
     "code_residuals",
-    "code_residuals_numpy",
+    "code_residuals_np",
     "ksvd_update_atoms",
-    "ksvd_update_atoms_numpy",
+    "ksvd_update_atoms_np",
     "update_atoms",
 ]
 
@@ -135,12 +135,12 @@ def code_residuals(X, D, n_nonzero):
     return idx, coef, xnorm2, R
 
 
-def code_residuals_numpy(X, D, n_nonzero):
+def code_residuals_np(X, D, n_nonzero):
     """Numpy twin of :func:`code_residuals` (whole correlation matrix, one signal at a time)."""
     Dc = D.astype(X.dtype)
     G = Dc @ Dc.T
     xnorm2 = np.sum(X.astype(np.float64) ** 2, axis=1)
-    idx, coef = omp_compact_numpy(X @ Dc.T, G, xnorm2, n_nonzero)
+    idx, coef = omp_compact_np(X @ Dc.T, G, xnorm2, n_nonzero)
     dense = np.zeros((X.shape[0], D.shape[0]))
     for t in range(idx.shape[1]):
         ok = idx[:, t] >= 0
@@ -294,7 +294,7 @@ def ksvd_update_atoms(X, D, idx, coef, order, return_r2=False):
     return (unused, r2) if return_r2 else unused
 
 
-def ksvd_update_atoms_numpy(X, D, idx, coef, order):
+def ksvd_update_atoms_np(X, D, idx, coef, order):
     """Numpy twin of :func:`ksvd_update_atoms`: forms E_I explicitly."""
     unused = []
     X64 = X.astype(np.float64)

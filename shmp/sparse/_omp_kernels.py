@@ -2,7 +2,7 @@
 
 The kernels receive contiguous arrays of one float dtype (float32 or float64)
 and do only the loops; :mod:`shmp.sparse.omp` validates input and calls them.
-Every ``*_numpy`` function computes the same thing with numpy/scipy one
+Every ``*_np`` function computes the same thing with numpy/scipy one
 signal at a time and is the reference the tests use.
 
 Sparse codes travel in a *compact* form: ``idx`` (n, T) int32 atom indices in
@@ -32,11 +32,11 @@ __all__ = [
     "compact_to_dense",
     "omp_blas_compact",
     "omp_block",
-    "omp_compact_numpy",
+    "omp_compact_np",
     "omp_work",
     "residual_entry",
     "residual_sq_norms",
-    "residual_sq_norms_numpy",
+    "residual_sq_norms_np",
     "run_kernel",
     "sq_norm",
 ]
@@ -400,7 +400,7 @@ def omp_blas_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=Fa
 
     The correlations ``alpha0 = X D^T`` are never all held: blocks of
     signals are correlated and coded on the numba threads, BLAS held to one
-    thread (:func:`omp_compact_numpy` computes the same codes from the whole
+    thread (:func:`omp_compact_np` computes the same codes from the whole
     ``alpha0``, to the rounding of the products). With ``return_norms`` also returns the squared row norms
     (float64).
     """
@@ -415,7 +415,7 @@ def omp_blas_compact(X, D, G, n_nonzero, tol=None, piv_tol=None, return_norms=Fa
     return (idx, coef, xnorm2) if return_norms else (idx, coef)
 
 
-def omp_compact_numpy(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
+def omp_compact_np(alpha0, G, xnorm2, n_nonzero, tol=None, piv_tol=None):
     """Plain numpy/scipy twin of :func:`_omp_one` (as run by :func:`omp_blas_compact`).
 
     Batch-OMP from the correlations ``alpha0 = X D^T`` (n, K), the Gram
@@ -510,7 +510,7 @@ def residual_sq_norms(X, D, idx, coef):
     return out
 
 
-def residual_sq_norms_numpy(X, D, idx, coef):
+def residual_sq_norms_np(X, D, idx, coef):
     """Numpy twin of :func:`residual_sq_norms`."""
     dense = np.zeros((X.shape[0], D.shape[0]))
     rows = np.repeat(np.arange(X.shape[0]), idx.shape[1])

@@ -2,7 +2,7 @@
 
 :func:`enforce_connectivity_nb` relabels 4-connected components by a
 union-find over horizontal runs and merges the small ones into a neighbour;
-:func:`enforce_connectivity_py` is its plain-Python twin (small images only).
+:func:`enforce_connectivity_np` is its plain-Python twin (small images only).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
-__all__ = ["enforce_connectivity_nb", "enforce_connectivity_py"]
+__all__ = ["enforce_connectivity_nb", "enforce_connectivity_np"]
 
 @njit(cache=True, inline="always")
 def _find(parent, i):
@@ -31,7 +31,7 @@ def enforce_connectivity_nb(labels, min_size):
     consecutive new labels. A component smaller than ``min_size`` takes the
     new label of the pixel left of (else above) its first pixel, which was
     visited before; the first component of the image is never merged.
-    Returns int32 labels ``0..n-1`` (those of :func:`enforce_connectivity_py`).
+    Returns int32 labels ``0..n-1`` (those of :func:`enforce_connectivity_np`).
 
     Works on horizontal runs of one label: runs of consecutive rows that
     overlap and share the label are joined in a union-find whose root is the
@@ -113,7 +113,7 @@ def enforce_connectivity_nb(labels, min_size):
     return out
 
 
-def enforce_connectivity_py(labels, min_size):
+def enforce_connectivity_np(labels, min_size):
     """Plain-Python twin of :func:`enforce_connectivity_nb` (small images only)."""
 
     h, w = labels.shape

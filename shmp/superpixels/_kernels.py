@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numba import get_thread_id, njit, prange
 
-from ._connectivity_kernels import enforce_connectivity_nb, enforce_connectivity_py  # noqa: F401
+from ._connectivity_kernels import enforce_connectivity_nb, enforce_connectivity_np  # noqa: F401
 from ._feature_kernels import N_FEAT, features_nb, features_np, features_rgb_nb  # noqa: F401
 from ._graph_kernels import segment_sums_nb, segment_sums_np  # noqa: F401
 from ._smooth_kernels import gaussian_weights, smooth_colour_nb, smooth_colour_np  # noqa: F401
@@ -56,7 +56,7 @@ __all__ = [
     "assign_nb",
     "assign_np",
     "enforce_connectivity_nb",
-    "enforce_connectivity_py",
+    "enforce_connectivity_np",
     "features_nb",
     "features_np",
     "features_rgb_nb",

@@ -1,6 +1,6 @@
 """Numba kernels of the synthetic renderer, each with a pure-numpy twin.
 
-The twins (``*_numpy``) are slow, obvious references that the tests compare
+The twins (``*_np``) are slow, obvious references that the tests compare
 the kernels against; the renderer calls the numba versions.
 """
 
@@ -11,11 +11,11 @@ from numba import njit, prange
 
 __all__ = [
     "rasterize",
-    "rasterize_numpy",
+    "rasterize_np",
     "projector_shadow",
-    "projector_shadow_numpy",
+    "projector_shadow_np",
     "shade",
-    "shade_numpy",
+    "shade_np",
     "PATTERN_NONE",
     "PATTERN_GRAIN",
     "PATTERN_NOISE",
@@ -180,7 +180,7 @@ def rasterize(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):  # pragma: 
             _raster_band(U, Vp, Zc, A, F, FP, znear, r0, r1, zbuf, abuf, pbuf)
 
 
-def rasterize_numpy(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):
+def rasterize_np(V, A, F, FP, fx, fy, cx, cy, znear, zbuf, abuf, pbuf):
     """Pure-numpy twin of :func:`rasterize` (one vectorised pass per triangle)."""
     H, W = zbuf.shape
     for t in range(F.shape[0]):
@@ -254,7 +254,7 @@ def projector_shadow(depth, fb, tol):  # pragma: no cover - numba
     return out
 
 
-def projector_shadow_numpy(depth, fb, tol):
+def projector_shadow_np(depth, fb, tol):
     """Pure-numpy twin of :func:`projector_shadow` (running minimum)."""
     H, W = depth.shape
     ok = np.isfinite(depth) & (depth > 0)
@@ -432,7 +432,7 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, inten
             lum_out[v, u] = 0.3 * r + 0.5 * g + 0.2 * b
 
 
-def _texel_numpy(tex, x, y, z, ph, noise, bw, bd, alb):
+def _texel_np(tex, x, y, z, ph, noise, bw, bd, alb):
     out = alb.copy()
     m = tex == _T_WOOD
     s = 0.9 + 0.1 * np.sin(2 * np.pi * (y * 70 + z * 70 + 0.7 * np.sin(x * 23 + ph) + ph))
@@ -461,7 +461,7 @@ def _texel_numpy(tex, x, y, z, ph, noise, bw, bd, alb):
     return out
 
 
-def _pattern_numpy(q, x, y, z, ph, alb):
+def _pattern_np(q, x, y, z, ph, alb):
     """Pure-numpy twin of :func:`_pattern`: ``q`` (..., 9) per pixel, ``alb`` (..., 3) texels."""
     out = alb.copy()
     kind = q[..., 0]
@@ -483,7 +483,7 @@ def _pattern_numpy(q, x, y, z, ph, alb):
     return out
 
 
-def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, intensity, lcolour, ambient, tint, fx,
+def shade_np(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, intensity, lcolour, ambient, tint, fx,
                 fy, cx, cy, vignette, noise, bw, bd, lut, cnoise, rgb, ndv_out, spec_out, lum_out):
     """Pure-numpy twin of :func:`shade`."""
     H, W = zbuf.shape
@@ -500,9 +500,9 @@ def shade_numpy(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights,
     ndv = (n * Vd).sum(-1)
     n = np.where((ndv < 0)[..., None], -n, n)
     ndv = np.abs(ndv)
-    alb = _texel_numpy(tex[p], abuf[..., 3].astype(np.float64), abuf[..., 4].astype(np.float64),
+    alb = _texel_np(tex[p], abuf[..., 3].astype(np.float64), abuf[..., 4].astype(np.float64),
                        abuf[..., 5].astype(np.float64), phase[p], noise, bw, bd, albedo[p].astype(np.float64))
-    alb = _pattern_numpy(np.asarray(pattern, np.float64)[p], abuf[..., 3].astype(np.float64),
+    alb = _pattern_np(np.asarray(pattern, np.float64)[p], abuf[..., 3].astype(np.float64),
                          abuf[..., 4].astype(np.float64), abuf[..., 5].astype(np.float64), phase[p], alb)
     dif = np.broadcast_to(np.asarray(ambient, np.float64), (H, W, 3)).copy()
     sp = np.zeros((H, W))

@@ -92,7 +92,7 @@ def _tiny_tools() -> tuple:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", (160, 120), 2, _tiny_tools(), 2, 1),
     "demo": Preset("demo", (640, 480), 3, None, 4, N_CLUTTER_SCENES),
-    "umd": Preset("umd", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
+    "thesis": Preset("thesis", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
 }
 
 
@@ -254,11 +254,12 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
 
     Parameters
     ----------
-    preset : {"tiny", "demo", "umd"} or Preset
+    preset : {"tiny", "demo", "thesis"} or Preset
         ``tiny``: 34 tools (one train and one test tool per category of
         ``category_split.txt``) x 2 views at 160x120 plus one clutter scene,
         seconds; ``demo``: all 105 tools x 3 views at 640x480 plus 3 clutter
-        scenes x 4 frames; ``umd``: 105 x 300 views and 3 x 150 clutter frames.
+        scenes x 4 frames; ``thesis``: 105 x 300 views and 3 x 150 clutter frames
+        (the size of the real dataset).
     out : path-like
         Dataset root; created. Existing frames of the same names are replaced.
     seed : int
