@@ -3,7 +3,7 @@
 Run: ``python bench/bench_omp.py`` (``SHMP_BENCH_QUICK=1`` for smaller sizes).
 
 Layer 1: n = 25 features, K = 75 atoms, T = 4, 300,000 signals, float32, and
-T = 5 in float64 (dense codes: the shape of the issue's layer-1 goal).
+T = 5 in float64 (dense codes: the shape of the layer-1 goal).
 Layer 2: n = 2400, K = 1000, T = 10, 20,000 signals, float32. All cores.
 sklearn (``orthogonal_mp_gram``, float64 inside) runs on a subsample and is
 extrapolated linearly. spams (``spams-bin``) computes ORMP, not OMP; in float32

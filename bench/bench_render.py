@@ -1,7 +1,7 @@
 """Rendering throughput of the synthetic dataset generator (frames per second at 640x480).
 
 Measures ``render_tool_frame`` in memory (single process) at each domain
-randomisation level (``none`` is generator 1.0.0), the same with the frames
+randomisation level (``none``: no randomisation), the same with the frames
 written in the UMD format, and a small dataset written with 2 worker
 processes, plus the numpy twin of the rasteriser as the reference the numba
 kernel replaces. Run: ``python bench/bench_render.py [--frames N]``.

@@ -3,7 +3,7 @@
 1. Colour noise: segment count on a 640x480 plane-and-sphere scene (one
    grey, so only depth and normals have edges) with Gaussian colour noise of
    sigma 0 / 2 / 4 / 8 (uint8), ``n_segments = 300``, and the purity of the
-   segments against the sphere's outline (issue 14 item 6).
+   segments against the sphere's outline.
 2. Quality on frames with ground-truth parts (connected regions of the
    affordance label map, background included): boundary recall (share of
    label-edge pixels within 2 px of a segment boundary, higher is better),
@@ -16,8 +16,7 @@
 
    * ``rgbd_slic``: shmp.superpixels.rgbd_slic with its defaults (alpha = 1,
      beta = 0.05, gamma = 0.125, colour smoothed with sigma = 2 px);
-   * ``rgbd_slic sigma=0``: the same on the raw colour (the behaviour
-     before the smoothing);
+   * ``rgbd_slic sigma=0``: the same on the raw colour (no smoothing);
    * ``skimage rgb``: skimage.segmentation.slic on RGB (Lab, compactness 10);
    * ``skimage 9ch``: skimage.segmentation.slic on the 9-channel stack
      (xyz / beta, Lab / alpha, n / gamma; missing values filled from the

@@ -286,7 +286,7 @@ def test_training_set_one_matrix_with_frame_views(tiny_bank_setup):
     feats = [ff for ff, _ in ref.values()]
     cols = np.array([5, 0, 3, 3, 17])
     ts = training_set(feats, cols, "pixels")
-    want = np.concatenate([np.asarray(f.X)[:, cols] for f in feats])  # the former two-copy build
+    want = np.concatenate([np.asarray(f.X)[:, cols] for f in feats])  # a plain copy of each frame's columns
     assert ts.X.dtype == np.float32 and np.array_equal(ts.X, want)
     for i, f in enumerate(feats):
         assert np.shares_memory(ts.frame_X[i], ts.X)

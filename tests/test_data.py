@@ -73,12 +73,12 @@ def test_category_of_frame_ids_and_stems():
     assert split_stem("photo") == ("photo", 0) and split_stem("123") == ("123", 123)
 
 
-def test_public_faces_and_old_paths():
+def test_public_faces_and_module_paths():
     import shmp.io
     import shmp.io.dataset
     import shmp.io.umd
 
-    assert shmp.io.UMDDataset is shmp.io.dataset.UMDDataset  # the old path keeps working
+    assert shmp.io.UMDDataset is shmp.io.dataset.UMDDataset  # the package re-exports its modules' names
     assert shmp.io.category_of is shmp.io.umd.category_of
     for name in shmp.io.__all__:
         assert hasattr(shmp.io, name), name

@@ -130,12 +130,10 @@ def test_fit_features_with_two_domains_gives_a_plain_model(tiny_split):
         SHMP(**m.get_params()).fit_features(feats, encoder=m.encoder_, frame_domain=[0, 1])
 
 
-def test_train_cli_adapt_domains_records_the_domains(tiny_dataset, tmp_path, capsys):
+def test_multidataset_marks_the_second_dataset_as_another_domain(tiny_dataset, tmp_path):
     import shutil
 
-    from shmp.cli import main
     from shmp.io import MultiDataset
-    from shmp.model import SHMP
 
     real = tmp_path / "real"                                    # some tiny tools as a 'real' dataset (no manifest)
     for t in ("mug_03", "knife_02"):
@@ -145,16 +143,19 @@ def test_train_cli_adapt_domains_records_the_domains(tiny_dataset, tmp_path, cap
     d = both.frame_domain
     n_syn = len(both.datasets[0])
     np.testing.assert_array_equal(d, [0] * n_syn + [1] * (len(both) - n_syn))
+
+
+def test_train_cli_has_no_adapt_domains_option(tiny_dataset, tmp_path, capsys):
+    """Two-domain training is an experiment (``python -m shmp.experiments.real --adapt-domains``), not a
+    ``shmp train`` option: the command refuses it as a usage error before any work."""
+    from shmp.cli import main
+
     out = tmp_path / "adapted.npz"
-    argv = ["train", "--data", str(tiny_dataset), "--data", str(real), "--augment", "1", "--adapt-domains",
-            "--split", "category_split", "--out", str(out), "--preset", "tiny", "--n-segments", "60",
-            "--max-frames-per-tool", "1", "--crf-weight", "0.1", "--quiet"]
-    assert main(argv) == 0
-    model = SHMP.load(out)
-    assert model.model_meta_["data"]["adapt_domains"] == {"synthetic_frames": n_syn, "real_frames": 4}
-    assert model.classifier_.n_features_in_ == len(model.columns_)
-    assert main(argv + ["--method", "srf"]) == 2               # S-HMP only
-    assert "--adapt-domains applies to --method shmp" in capsys.readouterr().err
+    argv = ["train", "--data", str(tiny_dataset), "--adapt-domains", "--split", "category_split", "--out", str(out),
+            "--preset", "tiny", "--quiet"]
+    assert main(argv) == 2
+    assert "unrecognized arguments: --adapt-domains" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_recalibrate_fits_the_temperature_on_new_frames(tiny_split):

@@ -302,7 +302,7 @@ def test_all_plus_crf_is_scored_on_what_the_crf_produces(known_novel):
 
 def test_crf_weight_is_chosen_on_the_background_excluded_accuracy():
     """Table 2.2's measure (affordances only) picks the smoothing that repairs a part at the
-    background's expense; the former criterion (background as a class) keeps w = 0."""
+    background's expense; the criterion with the background as a class keeps w = 0."""
     from types import SimpleNamespace
 
     from shmp.evaluation.metrics import class_accuracy
@@ -385,7 +385,7 @@ def test_thesis_values_beside_ours_in_the_tables():
         thesis.accuracy_reference("table99")
 
 
-# ---------------------------------------------------------------- the SRF beside S-HMP (issue 18)
+# ---------------------------------------------------------------- the SRF beside S-HMP
 #: A small forest for the tests (the presets use the thesis's K = 8, D_t = 64).
 _SMALL_SRF = {"n_trees": 2, "max_depth": 8, "patch_size": 16, "n_labels": 10, "n_jobs": 1}
 

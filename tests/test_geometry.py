@@ -648,9 +648,9 @@ def test_support_plane_roi_drops_a_board_but_not_a_flat_tool_blade():
     handle = (np.abs(u - w * 0.45) < w * 0.08) & (np.abs(v - h * 0.55) < h * 0.025)  # rising from the blade
     roi = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0)
     assert roi[blade].mean() > 0.95 and roi[~blade].mean() < 0.01
-    # the rule before ``board_ratio`` and ``board_width`` took the blade for a board and lost it
-    old = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0, board_ratio=0.0, board_width=0.0)
-    assert old[blade].mean() < 0.5
+    # without ``board_ratio`` and ``board_width`` (both 0) the rule takes the blade for a board and loses it
+    bare = g.support_plane_roi(scene([(blade, 0.008), (handle, 0.03)]), dilate=0, board_ratio=0.0, board_width=0.0)
+    assert bare[blade].mean() < 0.5
     # a flat handle with a small knob on it: far more handle than knob, but too narrow for a board
     flat = (np.abs(u - w * 0.45) < w * 0.25) & (np.abs(v - h * 0.55) < h * 0.04)
     knob = (np.abs(u - w * 0.65) < w * 0.03) & (np.abs(v - h * 0.55) < h * 0.03)

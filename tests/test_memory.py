@@ -1,4 +1,4 @@
-"""Bounded-memory training and the compact feature cache (issue 15).
+"""Bounded-memory training and the compact feature cache.
 
 The compact cache keeps a frame's features as float16 within a stated
 tolerance of the float32 ones; training streams over the frames (a
@@ -74,7 +74,7 @@ def test_pack_features_within_float16_tolerance_and_old_entries_round_alike():
     np.testing.assert_array_less(np.abs(back - X)[normal], FEATURE_RTOL * X[normal] * (1 + 1e-6) + 1e-30)
     assert np.abs(back - X)[~normal].max() <= 2.0 ** -25
     assert np.all(back[X == 0] == 0)
-    # an entry of the former format (float32 "X") reads as the compact one would
+    # an entry with a float32 "X" reads as the compact one would
     np.testing.assert_array_equal(unpack_features({"X": X})["X"], back)
     # what float16 cannot hold is kept exactly
     big = X.copy()
@@ -108,7 +108,7 @@ def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setu
         np.testing.assert_array_equal(np.asarray(ff.graph.edges), np.asarray(proxy.graph.edges))
         assert proxy.n_rows == len(ff.X) and proxy.group == ff.group and proxy.name == stem
         assert (ranks is None) == (lranks is None)
-    # an entry in the former layout (np.savez, float32 "X") is read, rounded as a new one
+    # an entry in the plain layout (np.savez, float32 "X") is read, rounded as a compact one
     old = ArrayStore(tmp_path / "old")
     for s in lazy:
         src = lazy._entries[s][0]
@@ -121,7 +121,7 @@ def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setu
     old_feats = FeatureBank(ds, params, old, progress=False).features(recs, enc, key)
     for stem, (ff, _) in eager.items():
         np.testing.assert_array_equal(old_feats[stem][0].X, ff.X)
-    # the compact entries: at most half the bytes of the former ones
+    # the compact entries: at most half the bytes of the plain ones
     size = {name: sum(p.stat().st_size for p in (root / "features").rglob("*.npz"))
             for name, root in (("new", store.root), ("old", old.root))}
     assert size["new"] <= 0.5 * size["old"]

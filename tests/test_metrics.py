@@ -333,7 +333,7 @@ def test_tau_ranked_perfect_is_one_and_reversed_minus_one_on_umd_ranks():
 
 
 def test_tau_all_items_ceiling_below_one_on_umd_ranks():
-    """The former definition: a perfect order tops out at sqrt((21 - tied NA pairs) / 21)."""
+    """items="all": a perfect order tops out at sqrt((21 - tied NA pairs) / 21)."""
     rng = np.random.default_rng(4)
     ranks = _umd_like_ranks(rng)
     tau, mask = pixel_kendall_tau(_perfect_scores(rng, ranks), ranks, items="all")

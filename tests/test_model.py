@@ -303,20 +303,20 @@ def test_frame_weight_scales_superpixel_weights(tiny_split):
         training_set(feats, cols, frame_weight=[1.0, -1.0])
 
 
-def test_model_files_without_new_parameters_load_as_they_were_written(fitted, tmp_path):
-    """Files written before segment_reference / crf_proba existed keep their behaviour."""
-    from shmp.model import SHMP
+def test_model_file_of_format_1_is_refused_with_a_message_to_retrain(fitted, tmp_path):
+    """A format-1 model file is refused: the message names the file and says to retrain it."""
+    from shmp.model import SHMP, load_estimator
 
     path = tmp_path / "m.npz"
     fitted.save(path)
     again = SHMP.load(path)
     assert again.segment_reference == (120, 160) and again.crf_proba is True
-    arrays, meta = load_model(path)
-    for key in ("segment_reference", "crf_proba"):
-        del meta["params"][key]
-    save_model(tmp_path / "old.npz", arrays, meta)
-    old = SHMP.load(tmp_path / "old.npz")
-    assert old.segment_reference is None and old.crf_proba is False
+    _rewrite_meta(path, lambda m: m.update(format_version=1))
+    for load in (SHMP.load, load_estimator):
+        with pytest.raises(ModelFileError) as e:
+            load(path)
+        assert e.value.path == str(path)
+        assert str(e.value).startswith(f"{path}: ") and "version 1" in str(e.value) and "retrain" in str(e.value)
 
 
 def test_fit_predict_shapes_and_probabilities(fitted, tiny_split):

@@ -455,8 +455,8 @@ def test_plots_write_pngs(tmp_path):
 
 
 def test_evaluation_tau_items_ranked_and_all():
-    """Continuous scores in the ranks' order: tau 1 over the ranked affordances; the former
-    definition ('all') tops out at sqrt(11/21) with two ranked affordances, 6/sqrt(126) with one."""
+    """Continuous scores in the ranks' order: tau 1 over the ranked affordances; all seven
+    ('all') tops out at sqrt(11/21) with two ranked affordances, 6/sqrt(126) with one."""
     rng = np.random.default_rng(3)
     frames = _small_frames(rng)
     evs = {items: Evaluation("full", tau_items=items) for items in ("ranked", "all")}

@@ -1,4 +1,4 @@
-"""A corpus of bad inputs, options, signals and concurrent runs against the command line (issue 17).
+"""A corpus of bad inputs, options, signals and concurrent runs against the command line.
 
 Every case ends with a named error or a documented warning, never a
 traceback, and loses nothing: good frames are labelled, bad ones listed in
@@ -211,7 +211,7 @@ def test_input_corpus_one_batch(model_file, tiny_dataset, tmp_path, capsys):
 
 
 def test_pixel_limit_is_read_from_the_header(tmp_path, monkeypatch):
-    from shmp.io import io
+    from shmp.io import umd as io
 
     p = tmp_path / "big_rgb.png"
     p.write_bytes(_png_header_only(30000, 30000))
@@ -255,6 +255,17 @@ def _crafted_model(model_file, dst, **changes):
     return dst
 
 
+def _format_1_model(model_file, dst):
+    """``model_file`` rewritten as model file format version 1 (with a valid content hash)."""
+    from shmp.io.modelfile import _archive_bytes, content_hash, load_model
+
+    arrays, meta = load_model(model_file)
+    meta["format_version"] = 1
+    meta["content_sha256"] = content_hash(arrays, meta)
+    dst.write_bytes(_archive_bytes(arrays, meta))
+    return dst
+
+
 @pytest.mark.parametrize("case, extra, expect", [
     ("intrinsics_empty", ["--intrinsics", ""], "--intrinsics is empty"),
     ("intrinsics_folder", ["--intrinsics", "{tmp}"], "is a folder"),
@@ -276,6 +287,7 @@ def _crafted_model(model_file, dst, **changes):
     ("model_n_segments_1e9", ["--model", "{tmp}/seg.npz"], "n_segments must be at most"),
     ("model_features_mismatch", ["--model", "{tmp}/feat.npz"], "invalid model"),
     ("model_crf_weight_nan", ["--model", "{tmp}/crf.npz"], "crf_weight"),
+    ("model_format_1", ["--model", "{tmp}/v1.npz"], "v1.npz: model file format version 1 is not supported"),
     ("input_empty_folder", ["--input", "{tmp}/empty"], "no RGB images found"),
 ])
 def test_predict_bad_options_exit_2(model_file, tiny_dataset, tmp_path, capsys, case, extra, expect):
@@ -285,6 +297,7 @@ def test_predict_bad_options_exit_2(model_file, tiny_dataset, tmp_path, capsys, 
     _crafted_model(model_file, tmp_path / "seg.npz", n_segments=10**9)
     _crafted_model(model_file, tmp_path / "feat.npz", features="appearance", kinds=["rgb", "gray"])
     _crafted_model(model_file, tmp_path / "crf.npz", crf_weight=-1.0)
+    _format_1_model(model_file, tmp_path / "v1.npz")
     argv = {"--model": str(model_file), "--input": str(src), "--out": str(tmp_path / "out")}
     extra = [e.replace("{tmp}", str(tmp_path)) for e in extra]
     for k in list(argv):
@@ -408,7 +421,7 @@ def _full_disk(real_tempfile, tmp_path):
 def test_full_disk_keeps_the_failure_list(model_file, tiny_dataset, tmp_path, monkeypatch, capsys):
     import tempfile
 
-    from shmp.io import io
+    from shmp.io import umd as io
     from shmp.core.errors import DataError
 
     src = _plain_folder(tiny_dataset, tmp_path / "in", 2)

@@ -190,7 +190,7 @@ def test_ksvd_replaces_unused_and_duplicate_atoms():
     init[4] = out / np.linalg.norm(out)  # orthogonal to all data: never used
     init[5] = init[0]  # duplicate
     D, _ = ksvd(X, 6, 2, n_iter=1, init=init, random_state=0)
-    # every atom now lies in the data subspace and no two are near-identical
+    # after one iteration every atom lies in the data subspace and no two are near-identical
     np.testing.assert_allclose(np.linalg.norm(D @ B, axis=1), 1.0, atol=1e-6)
     C = np.abs(D @ D.T)
     np.fill_diagonal(C, 0)

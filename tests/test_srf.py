@@ -254,7 +254,10 @@ def test_model_file_round_trip_and_flipped_byte(planted, tmp_path):
     path = tmp_path / "srf.npz"
     digest = model.save(path)
     assert len(digest) == 64
-    for loaded in (SRFDetector.load(path), load_estimator(path), SHMP.load(path)):
+    with pytest.raises(ModelFileError, match="not an SHMP model") as e:  # SHMP reads SHMP files only
+        SHMP.load(path)
+    assert e.value.path == str(path)
+    for loaded in (SRFDetector.load(path), load_estimator(path)):  # shmp.srf registered its reader
         assert isinstance(loaded, SRFDetector)
         np.testing.assert_array_equal(loaded.predict_proba(test), model.predict_proba(test))
         assert loaded.get_params() == model.get_params()

@@ -192,7 +192,7 @@ def _purity(labels, mask):
 
 
 def test_segment_count_under_colour_noise():
-    """Issue 14 item 6: Kinect-like colour noise must not collapse the segmentation (default sigma)."""
+    """Kinect-like colour noise must not collapse the segmentation (default sigma)."""
     for noise in (2, 4, 8):
         rgb, p, n, sphere, k = plane_and_sphere(noise)
         labels = sp.rgbd_slic(rgb, p, n, n_segments=300, intrinsics=k)

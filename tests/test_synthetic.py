@@ -429,7 +429,7 @@ def test_randomization_levels_and_the_fixed_level():
         resolve_randomization("wild")
     with pytest.raises(ConfigError):
         generate("tiny", "/nonexistent/never", progress=False, randomize="wild")
-    # "none" leaves the scenes and the sensor of generator 1.0.0 untouched
+    # "none" leaves the fixed scenes and the sensor untouched
     model = build_tool("mug_02", 0)
     a, b = turntable_scene(model, 1, 3, 0), turntable_scene(model, 1, 3, 0, "none")
     np.testing.assert_array_equal(a.camera.position, b.camera.position)

@@ -93,10 +93,8 @@ class SuperpixelClassifier(ClassifierMixin, BaseEstimator):
     least :data:`P_MIN` = 1e-6 before ``-log``, so unseen labels cost
     ``-log 1e-6 = 13.8`` and the CRF never picks them unless forced.
 
-    The class runs past 250 lines for these notes and its model-file state
-    (:meth:`get_state`, :meth:`from_state`); its numerical steps are the
-    module's functions (:func:`segment_targets`, :func:`fit_temperature`)
-    and scikit-learn's ``LinearSVC``.
+    Its numerical steps are the module's functions (:func:`segment_targets`,
+    :func:`fit_temperature`) and scikit-learn's ``LinearSVC``.
 
     References
     ----------

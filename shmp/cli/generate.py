@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="dataset root to write")
     parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
     parser.add_argument("--randomize", choices=list(RANDOMIZATION_LEVELS), default=None,
-                        help="domain randomisation of appearance, lights, camera pose and sensor: none (the fixed "
-                             "scenes of generator 1.0.0), default, strong (default: the preset's, 'default')")
+                        help="domain randomisation of appearance, lights, camera pose and sensor: none (fixed "
+                             "scenes, no randomisation), default, strong (default: the preset's, 'default')")
     parser.add_argument("--views", type=int, default=None, metavar="N",
                         help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 thesis)")
     add_jobs(parser)

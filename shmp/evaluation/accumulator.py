@@ -65,7 +65,7 @@ class Evaluation:
     tau_items : {'ranked', 'all'}, default 'ranked'
         Which affordances Kendall tau ranks at a pixel: those the ground
         truth ranks there (a perfect order scores 1; pixels with a single
-        ranked affordance are left out), or all seven, the former definition
+        ranked affordance are left out), or all seven
         (:func:`shmp.evaluation.metrics.kendall_tau`).
 
     Attributes

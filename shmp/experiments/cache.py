@@ -18,10 +18,9 @@ features are kept as float16 (:func:`pack_features`): HMP's pooled codes
 are non-negative maxima of absolute codes, mostly zero, and float16 keeps
 each within a relative ``2**-11`` (:data:`FEATURE_RTOL`). At the demo preset
 a frame's entry shrinks from about 5 MB to 0.25 MB; the thesis preset's
-(about 230 x 6,350 features) to about 1.1 MB (estimated). Entries written before
-(float32, uncompressed) still read, and are rounded to float16 as they are
-read (:func:`unpack_features`), so old and new entries give the same
-features.
+(about 230 x 6,350 features) to about 1.1 MB (estimated). An entry whose
+``X`` is float32 (uncompressed) reads too, rounded to float16 as it is read
+(:func:`unpack_features`), so both layouts give the same features.
 """
 
 from __future__ import annotations
@@ -73,9 +72,9 @@ def pack_features(arrays: dict) -> dict:
 def unpack_features(arrays: dict) -> dict:
     """The inverse of :func:`pack_features`: ``X`` as float32, rounded through float16.
 
-    An entry written before the compact format (``"X"``, float32) is
+    An entry with a float32 ``"X"`` instead of the compact form is
     rounded to float16 as :func:`pack_features` would have stored it, so
-    the same frame gives the same features whichever wrote its entry.
+    the same frame gives the same features whichever layout its entry has.
     """
     out = dict(arrays)
     if "X16" in out:

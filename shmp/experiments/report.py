@@ -187,7 +187,7 @@ _METHOD_NAMES = {"shmp": "S-HMP", "srf": "SRF"}
 
 
 def _methods(models: dict) -> list[str]:
-    """The methods of a setting's models, S-HMP first (models of old reports: S-HMP)."""
+    """The methods of a setting's models, S-HMP first (a model without a ``method``: S-HMP)."""
     found = {m.get("method", "shmp") for m in models.values()}
     return [k for k in _METHOD_NAMES if k in found]
 

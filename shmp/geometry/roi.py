@@ -220,8 +220,8 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
     the full-resolution frame is read in one pass
     (:func:`~shmp.geometry._roi_kernels.roi_pass_nb`), then box sums
     (:func:`~shmp.geometry._roi_kernels.box_sum_nb`) smooth, open and dilate
-    the region: about 20 ms of CPU time at 640x480 (0.25 s before these
-    changes, same run; ``bench/bench_inference.py``).
+    the region: about 20 ms of CPU time at 640x480
+    (``bench/bench_inference.py``).
     """
     pts = check_points(points)
     H, W = pts.shape[:2]

@@ -80,8 +80,8 @@ def preprocess_patches(patches, mode, min_norm: float):
       map, not by ``curvature``), and loses only a common offset
       (thesis 2.7.1, "normalize the brightness of patches by subtracting
       their mean", with Bo's ``remove_dc`` of the whole patch column);
-    * 1, layer 1 with each channel's mean removed (``"channel"``, shmp
-      0.1 before this option: a uniformly curved trough then codes like a plane);
+    * 1, layer 1 with each channel's mean removed (``"channel"``: a
+      uniformly curved trough then codes like a plane);
     * 0, an upper layer: contrast normalisation ``x / max(||x||, min_norm)``
       (Bo et al. 2013).
 

@@ -213,8 +213,7 @@ class SHMP(BaseEstimator):
     (``SHMP(features=["depth"]).fit_features(cached, encoder=shared)``)
     without recomputing HMP.
 
-    The class is longer than 250 lines only for this documentation of its
-    twenty parameters; its steps are functions of :mod:`shmp.model.training`,
+    Its steps are functions of :mod:`shmp.model.training`,
     :mod:`shmp.model.frame_features` and :mod:`shmp.model.file`.
     """
 

@@ -223,8 +223,8 @@ def rgbd_slic(rgb, points, normals, n_segments=300, alpha=1.0, beta=0.05, gamma=
         Standard deviation in pixels of the Gaussian that smooths the
         CIELAB planes before clustering (skimage's ``slic(sigma=...)``;
         radius ``int(3 sigma + 0.5)``, edges replicated). 0 clusters the
-        raw colour: the behaviour before this parameter existed, for which
-        sensor colour noise fragments the segments (Notes).
+        raw colour, for which sensor colour noise fragments the segments
+        (Notes).
     intrinsics : Intrinsics, optional
         Only used for the pixel size in metres of pixels without depth
         (below); read off ``points`` when omitted.

@@ -36,9 +36,7 @@ __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
            "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
-#: Bumped whenever the bytes a seed produces change. 2.0.0: domain randomisation
-#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0). 2.1.0: part sizes of the
-#: tool builders fitted to the real frames' part geometry (``calibration --parts``).
+#: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
 GENERATOR_VERSION = "2.1.0"
 #: The randomisation level of the presets and of the in-memory renderers.
 DEFAULT_RANDOMIZATION = "default"
@@ -177,8 +175,8 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
     The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
-    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: the
-    scenes of generator 1.0.0). The RGB is before JPEG compression (at
+    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
+    scenes, no randomisation). The RGB is before JPEG compression (at
     :func:`frame_sensor`'s ``jpeg_quality`` when written).
     """
     rz = resolve_randomization(randomize)
@@ -271,7 +269,7 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     randomize : {"none", "default", "strong"}, Randomization or None
         Domain randomisation (:mod:`~shmp.synthetic.randomize`); None:
         the preset's (``default`` in every shipped preset). ``none`` renders
-        the fixed scenes of generator 1.0.0.
+        fixed scenes: no randomisation of appearance, lights, pose or sensor.
     views : int, optional
         Turntable views of each tool, instead of the preset's
         (``views_per_tool``): more training data at the same image size.

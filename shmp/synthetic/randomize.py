@@ -5,7 +5,7 @@ synthetic images vary more than the real ones do, so that the real images
 look like one more variation (Tobin et al. 2017; Tremblay et al. 2018;
 AffNet-DR, Christensen et al. 2022). :class:`Randomization` says how widely
 each frame is drawn; :data:`RANDOMIZATION_LEVELS` holds the named levels
-(``none``: the fixed generator of version 1, ``default``, ``strong``), whose
+(``none``: fixed scenes, no randomisation; ``default``; ``strong``), whose
 ranges were matched against the real UMD frames (``docs/synthetic_calibration.md``).
 
 :func:`randomize_scene` redraws a scene's colours, procedural patterns,
@@ -47,7 +47,7 @@ class Randomization:
     name : str
         The level's name (written to the manifest).
     active : bool
-        False: no randomisation at all (the fixed generator of version 1).
+        False: no randomisation at all (fixed scenes and sensor).
     hue, saturation, value : float
         Spread of a tool's colour: hue shift (fraction of the hue circle) and
         log gains of saturation and value, drawn once per tool and frame.
@@ -198,7 +198,7 @@ class Randomization:
     registration_max: float = 2.5
 
 
-#: The named levels: ``none`` (version 1: no randomisation), ``default`` and ``strong``.
+#: The named levels: ``none`` (no randomisation), ``default`` and ``strong``.
 RANDOMIZATION_LEVELS: dict[str, Randomization] = {
     "none": Randomization(name="none", active=False),
     "default": Randomization(),

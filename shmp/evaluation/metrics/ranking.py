@@ -93,8 +93,8 @@ def pixel_kendall_tau(scores, ranks, chunk: int = 65536, items: str = "ranked") 
         two inapplicable affordances are not compared), so a pixel with a
         single ranked affordance asks whether it scores above the other six;
         a perfect order scores 1 here too. ``"all"``: all ``A`` affordances,
-        "does not apply" taking part as a rank tied among itself (the former
-        definition; its ceiling is below 1, see :func:`kendall_tau`).
+        "does not apply" taking part as a rank tied among itself (its
+        ceiling is below 1, see :func:`kendall_tau`).
 
     Returns
     -------
@@ -143,7 +143,7 @@ def kendall_tau(scores, ranks, items: str = "ranked") -> float:
         allowed, 9 = does not apply, 0 on background.
     items : {"ranked", "ranked_vs_rest", "all"}, default "ranked"
         The affordances ranked at a pixel (default), the pairs with at least
-        one of them, or all seven (the former definition); see Notes and
+        one of them, or all seven; see Notes and
         :func:`pixel_kendall_tau`.
 
     Returns
@@ -184,8 +184,8 @@ def kendall_tau(scores, ranks, items: str = "ranked") -> float:
     than the thesis's text (an order of the inapplicable affordances'
     scores against the ranked ones, which the annotators never gave).
 
-    ``items="all"`` is the former reading: all seven affordances, "does not
-    apply" a rank tied among itself. Continuous scores have no ties, so
+    ``items="all"`` reads all seven affordances, "does not apply" a rank
+    tied among itself. Continuous scores have no ties, so
     ``n_x = 0`` while ``n_y`` counts the pairs of two inapplicable
     affordances, and tau-b cannot reach 1 even for a perfect order: at a
     pixel with one ranked affordance its maximum is

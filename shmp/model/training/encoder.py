@@ -64,8 +64,8 @@ def encoder_columns(encoder, kinds, layers: str = "all") -> np.ndarray:
     layer 3, as M-HMP concatenates its paths (Bo et al. 2013; thesis
     section 2.7.1 gives "a 4600 dimensional feature", which the thesis
     architecture's 1000 + 150 top atoms of the four kinds of *All* make).
-    ``layers="all"``: every layer's pooled codes, layer 1 included (shmp
-    0.1 before this option; 5,050 columns for *All* at the thesis architecture).
+    ``layers="all"``: every layer's pooled codes, layer 1 included (5,050
+    columns for *All* at the thesis architecture).
 
     Raises
     ------

@@ -115,7 +115,7 @@ def choose_crf_weight(unaries, features, frame_groups, grid=None, n_splits: int 
         excluded (default), the "average affordance accuracy" that Table 2.2
         reports (:func:`shmp.evaluation.metrics.class_accuracy` with its default
         ``include_background=False``); or, if True, with the background as
-        an eighth class, the former criterion. Without the background an
+        an eighth class. Without the background an
         affordance label spread into the background costs nothing, so a
         larger ``w`` is chosen where smoothing grows the parts; the
         criterion is nevertheless the thesis's measure, on which the CRF's

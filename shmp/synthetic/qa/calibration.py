@@ -556,7 +556,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--views", type=int, default=3, help="turntable views per tool (of 3, 120 degrees apart)")
     ap.add_argument("--randomize", nargs="+", default=["none", "default"],
-                    help="randomisation levels to measure (none = generator 1.0.0)")
+                    help="randomisation levels to measure (none: no randomisation)")
     ap.add_argument("--parts", action="store_true",
                     help="print the part geometry table (part_geometry, per category and affordance) instead")
     a = ap.parse_args(argv)
