@@ -286,8 +286,8 @@ def _synthetic(args):
 
 
 def _real(args):
-    from shmp.io import UMDDataset
     from shmp.experiments.real import REAL_SAMPLE
+    from shmp.io import UMDDataset
     from shmp.model import default_model_path, load_estimator
 
     model = load_estimator(str(default_model_path()))

@@ -38,8 +38,8 @@ def _maps():
     y, x = np.mgrid[:H, :W].astype(np.float32)
     depth = 0.8 + 0.0004 * y - 0.05 * np.exp(-((x - 320) ** 2 + (y - 240) ** 2) / 5000.0)
     try:
-        from shmp.io import Frame, Intrinsics
         from shmp.geometry import raw_feature_maps
+        from shmp.io import Frame, Intrinsics
 
         frame = Frame(rgb=rgb, depth=depth.astype(np.float32), intrinsics=Intrinsics.primesense(W, H))
         t = time.perf_counter()

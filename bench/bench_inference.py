@@ -81,9 +81,8 @@ def _run(args):
     from sklearn.exceptions import ConvergenceWarning
 
     from shmp.classify import unaries_from_proba
-    from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
-    from shmp.synthetic import sample_frame
     from shmp.core.features import resolve_features
+    from shmp.crf import alpha_expansion, icm_labels, pairwise_weights
     from shmp.geometry import (
         backproject,
         clean_depth,
@@ -94,6 +93,7 @@ def _run(args):
     from shmp.hmp import HMPEncoder, get_architecture
     from shmp.model import SHMP
     from shmp.superpixels import region_adjacency, rgbd_slic
+    from shmp.synthetic import sample_frame
 
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
     size = (640, 480)
@@ -203,7 +203,6 @@ def _run(args):
 
 def _learn(args):
     """``--learn``: dictionary learning at the preset's sizes, as configured and with classic K-SVD."""
-    from shmp.synthetic import sample_frame
     from shmp.geometry import (
         backproject,
         clean_depth,
@@ -214,6 +213,7 @@ def _learn(args):
     from shmp.hmp.coding import make_coders
     from shmp.hmp.learning import layer_samples, offer_frame
     from shmp.sparse import Reservoir, batch_omp_compact, residual_sq_norms
+    from shmp.synthetic import sample_frame
 
     kinds = tuple(args.learn_kinds.split(","))
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]

@@ -22,8 +22,15 @@ def main(argv=None) -> int:
     import numpy as np
 
     from shmp.io import Intrinsics, write_frame
-    from shmp.synthetic import (RANDOMIZATION_LEVELS, Preset, build_tool, frame_sensor, generate,
-                                     render_tool_frame, tool_names)
+    from shmp.synthetic import (
+        RANDOMIZATION_LEVELS,
+        Preset,
+        build_tool,
+        frame_sensor,
+        generate,
+        render_tool_frame,
+        tool_names,
+    )
     from shmp.synthetic import _kernels as K  # the numba rasteriser and its numpy twin
     from shmp.synthetic.render import scene_triangles
     from shmp.synthetic.scenes import turntable_scene

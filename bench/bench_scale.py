@@ -118,10 +118,10 @@ def _dataset(root: Path, preset: str, n_frames: int) -> Path:
 
 
 def _setup(data: Path, preset: str, n_frames: int, enc_dir: Path, roi=None):
-    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(data)
     recs = ds.records[:n_frames]
@@ -197,12 +197,12 @@ def run_train(mode: str, data: Path, preset: str, n_frames: int, enc_dir: Path, 
     import contextlib
     import tracemalloc
 
+    from shmp.core.options import memory_bytes
     from shmp.core.runtime import use_scheduler
     from shmp.evaluation import Evaluation
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.model import SHMP
-    from shmp.core.options import memory_bytes
 
     ds, params, recs, enc, key = _setup(data, preset, n_frames, enc_dir, roi)
     train, test = _split_by_tool(recs)

@@ -58,8 +58,8 @@ from shmp import geometry as g
 from shmp.geometry.color import rgb_to_lab
 from shmp.io import UMDDataset
 from shmp.resources import REAL_SAMPLE
-from shmp.synthetic.analytic import plane_and_sphere
 from shmp.superpixels import rgbd_slic, segments_for_shape
+from shmp.synthetic.analytic import plane_and_sphere
 
 REPO = Path(__file__).resolve().parents[1]
 SYNTH_TOOLS = ("mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "ladle_03", "scissors_01",

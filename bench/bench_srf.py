@@ -67,8 +67,8 @@ def main(argv=None):
     ap.add_argument("--no-peer", action="store_true", help="skip the per_affordance forest")
     args = ap.parse_args(argv)
 
-    from shmp.synthetic import sample_frame
     from shmp.srf import SRFDetector
+    from shmp.synthetic import sample_frame
 
     tools = ["mug_03", "knife_02", "spoon_03", "hammer_02", "turner_01", "scoop_02", "shovel_01", "bowl_01"]
     size = (640, 480)

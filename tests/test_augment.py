@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from shmp.core.errors import ConfigError
+from shmp.geometry import backproject
 from shmp.io import Augmentation, Frame, FrameId, Intrinsics
 from shmp.io.augment import (
     augment_frame,
@@ -17,8 +19,6 @@ from shmp.io.augment import (
     rotate90,
     scale,
 )
-from shmp.core.errors import ConfigError
-from shmp.geometry import backproject
 
 #: label -> (column, row, radius) of its disc, around the principal point
 _BLOBS = {1: (52, 40, 9), 2: (80, 52, 7), 4: (62, 64, 8)}

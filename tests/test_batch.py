@@ -9,11 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from shmp.geometry import extract_parts
 from shmp.io import Intrinsics
 from shmp.io.discover import discover_inputs
-from shmp.geometry import extract_parts
-from shmp.outputs import (LABEL_COLORS, OUTPUT_SUFFIXES, overlay_labels, write_label_png, write_ply,
-                          write_proba_npz)
+from shmp.outputs import LABEL_COLORS, OUTPUT_SUFFIXES, overlay_labels, write_label_png, write_ply, write_proba_npz
 
 
 def _parse_ply(path):
@@ -286,11 +285,11 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     frame's; the setting is part of the record (a rerun with another --roi redoes the frames). The shipped
     model (the tiny test model labels everything background)."""
     from shmp.cli import main
-    from shmp.model.prediction import with_roi
     from shmp.core.errors import ConfigError
-    from shmp.io import read_frame
     from shmp.geometry import backproject, clean_depth, support_plane_roi
+    from shmp.io import read_frame
     from shmp.model import default_model_path, load_estimator
+    from shmp.model.prediction import with_roi
 
     tool = sorted((tiny_dataset / "tools").iterdir())[0]
     a, b = tmp_path / "a", tmp_path / "b"

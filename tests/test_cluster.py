@@ -82,10 +82,10 @@ def client():
 @pytest.fixture(scope="module")
 def tiny_bank_setup(tiny_dataset, tmp_path_factory):
     """The tiny dataset, preset parameters, a few frames, their encoder and the local (reference) store."""
-    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset)
     params = SIZE_PRESETS["tiny"].model_params()

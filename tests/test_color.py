@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import skimage.color
 
+from shmp.core.errors import FrameError
 from shmp.geometry import _color_kernels as colk
 from shmp.geometry import color
-from shmp.core.errors import FrameError
 from shmp.superpixels import slic_features
 
 

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from shmp.core.errors import ConfigError
 from shmp.crf import (
     alpha_expansion,
     brute_force_labels,
@@ -17,7 +18,6 @@ from shmp.crf import (
     segment_distance,
     select_crf_weight,
 )
-from shmp.core.errors import ConfigError
 
 
 def _random_problem(rng, n, L, p_edge=0.5):

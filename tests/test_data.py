@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import scipy.io
 
+from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
 from shmp.io import Frame, FrameId, Intrinsics, UMDDataset, category_of, read_frame, write_frame
 from shmp.io.frame import split_stem
 from shmp.io.inspect import format_summary, summarize
-from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, label_id
 from shmp.io.splits import category_affordances, load_split, tool_names
-from shmp.core.errors import ConfigError, DataError, FrameError
 
 
 # --------------------------------------------------------------------------- helpers

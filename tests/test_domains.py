@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from shmp.classify import SuperpixelClassifier
-from shmp.core.errors import ConfigError
 from shmp.classify.domains import AugmentedFrames, augment_features, check_frame_domain, collapse_classifier
+from shmp.core.errors import ConfigError
 
 
 def test_augment_features_places_the_copy_in_the_domain_block():

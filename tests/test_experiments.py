@@ -11,8 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shmp.resources import EXPERIMENTS
-from shmp.io import UMDDataset
 from shmp.core.errors import ConfigError
 from shmp.experiments.cache import ArrayStore, config_key, frame_key
 from shmp.experiments.config import (
@@ -23,6 +21,8 @@ from shmp.experiments.config import (
 )
 from shmp.experiments.plan import dictionary_groups, two_group_plan
 from shmp.experiments.runner import run_experiment, train_model
+from shmp.io import UMDDataset
+from shmp.resources import EXPERIMENTS
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -257,9 +257,9 @@ def test_config_typos_are_refused_naming_the_file_and_option(tmp_path, options, 
 
 
 def test_shipped_configs_load():
+    from shmp.core.features import resolve_features
     from shmp.experiments.config import TABLE_KINDS
     from shmp.experiments.thesis import TABLE_3_5
-    from shmp.core.features import resolve_features
 
     cfgs = {}
     for p in sorted(EXPERIMENTS.glob("*.json")):

@@ -13,19 +13,19 @@ import numpy as np
 import pytest
 import skimage.color
 
-from shmp.core import features
-from shmp.geometry import color
 from shmp import geometry as g
-from shmp.io.frame import Frame, Intrinsics
-from shmp.io.umd import read_frame
+from shmp.core import features
 from shmp.core.errors import ConfigError, FrameError, ShmpError
 from shmp.geometry import _curvature_kernels as ck
 from shmp.geometry import _depth_kernels as dk
 from shmp.geometry import _normal_kernels as nk
 from shmp.geometry import _quadric_kernels as qk
 from shmp.geometry import _roi_kernels as rk
+from shmp.geometry import color
 from shmp.geometry import roi as roi_module
 from shmp.geometry.normals import _box_moments
+from shmp.io.frame import Frame, Intrinsics
+from shmp.io.umd import read_frame
 
 W, H = 96, 80
 K = Intrinsics.primesense(W, H)

@@ -24,10 +24,10 @@ TINY_KINDS = ("gray", "depth", "normal", "curvature")
 @pytest.fixture(scope="module")
 def tiny_setup(tiny_dataset, tmp_path_factory):
     """Tiny frames of several tools, their encoder, the bank's lazy and eager features."""
-    from shmp.io import UMDDataset
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import ArrayStore
     from shmp.experiments.config import SIZE_PRESETS
+    from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset)
     train, _ = ds.split("category_split")
@@ -276,8 +276,7 @@ def test_memory_budget_bounds_the_matrix_same_seed_same_model(tiny_setup):
 def test_memory_sizes_parse_and_bad_ones_are_refused():
     import argparse
 
-    from shmp.core.options import memory_value
-    from shmp.core.options import memory_bytes
+    from shmp.core.options import memory_bytes, memory_value
 
     assert memory_bytes("4GB") == 4 * 10**9 and memory_bytes("512MiB") == 512 * 2**20
     assert memory_bytes(" 1.5e3 ") == 1500 and memory_bytes(4096) == 4096 and memory_bytes(None) is None

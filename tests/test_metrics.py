@@ -10,8 +10,8 @@ import pytest
 from scipy import stats
 from sklearn import metrics as skm
 
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.evaluation.metrics import (
     EPS,
     class_accuracy,

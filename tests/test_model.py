@@ -9,8 +9,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from shmp.io.modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
 from shmp.core.errors import ConfigError, ModelFileError
+from shmp.io.modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
 
 
 def _arrays():
@@ -265,8 +265,8 @@ def test_segment_count_follows_the_frame_size(fitted, tiny_split):
 
 
 def test_crf_marginals_are_the_scored_maps(fitted, tiny_split):
-    from shmp.crf import crf_marginals
     from shmp.classify import unaries_from_proba
+    from shmp.crf import crf_marginals
 
     _, test = tiny_split
     ff = fitted.extract(test[0])

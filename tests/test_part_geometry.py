@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shmp.geometry.depth import backproject
 from shmp.io import Intrinsics
 from shmp.io.frame import Frame, FrameId
 from shmp.synthetic.qa.calibration import (
@@ -13,7 +14,6 @@ from shmp.synthetic.qa.calibration import (
     part_rows,
     part_table,
 )
-from shmp.geometry.depth import backproject
 
 
 def _rotation(tilt_deg, yaw_deg):

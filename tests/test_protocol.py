@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from sklearn import metrics as skm
 
-from shmp.core.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
 from shmp.core.errors import ConfigError
+from shmp.core.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
 from shmp.evaluation import (
     AUTHORS,
     FULL,
@@ -21,7 +21,6 @@ from shmp.evaluation import (
     prepare,
 )
 from shmp.evaluation.metrics import kendall_tau, rank_weighted_fmeasure, weighted_fmeasure
-
 
 # ----------------------------------------------------------------- imresize
 
@@ -413,8 +412,8 @@ def test_write_csv_round_trip(tmp_path):
 def test_plots_write_pngs(tmp_path):
     from matplotlib.image import imread
 
-    from shmp.experiments import plots as report
     from shmp.evaluation.metrics import confusion_matrix
+    from shmp.experiments import plots as report
 
     rng = np.random.default_rng(0)
     feats = ["rgb", "gray", "depth", "normal", "curvature"]

@@ -27,8 +27,8 @@ import pytest
 import scipy.io
 
 from shmp.cli import main
-from shmp.io.discover import discover_inputs, output_name
 from shmp.core.errors import FrameError, ModelFileError
+from shmp.io.discover import discover_inputs, output_name
 from shmp.outputs import OUTPUT_SUFFIXES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -421,8 +421,8 @@ def _full_disk(real_tempfile, tmp_path):
 def test_full_disk_keeps_the_failure_list(model_file, tiny_dataset, tmp_path, monkeypatch, capsys):
     import tempfile
 
-    from shmp.io import umd as io
     from shmp.core.errors import DataError
+    from shmp.io import umd as io
 
     src = _plain_folder(tiny_dataset, tmp_path / "in", 2)
     out = tmp_path / "out"
@@ -750,9 +750,9 @@ def test_discovery_names_are_stable(tmp_path):
 
 
 def test_errors_name_the_file(tmp_path):
+    from shmp.core.errors import ConfigError, DataError
     from shmp.io import Intrinsics
     from shmp.io.umd import atomic_write_bytes
-    from shmp.core.errors import ConfigError, DataError
 
     with pytest.raises(ConfigError, match="implausible"):
         Intrinsics(1e-300, 1.0, 0.0, 0.0).check()

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from shmp.io import Frame, Intrinsics
 from shmp.core.errors import ConfigError, DataError, FrameError, ModelFileError
+from shmp.io import Frame, Intrinsics
 from shmp.srf import SRFDetector
 from shmp.srf import _kernels as K
 from shmp.srf.features import feature_table, grid_means, label_cells, pool_cells

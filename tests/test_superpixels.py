@@ -8,13 +8,13 @@ from scipy import ndimage
 
 from shmp import geometry as g
 from shmp import superpixels as sp
+from shmp.core.errors import ConfigError, FrameError
 from shmp.geometry.color import rgb_to_lab
 from shmp.io.frame import Intrinsics
 from shmp.io.umd import read_frame
-from shmp.synthetic import analytic
-from shmp.core.errors import ConfigError, FrameError
 from shmp.superpixels import _kernels as sk
 from shmp.superpixels import slic
+from shmp.synthetic import analytic
 
 W, H = 96, 72
 K = Intrinsics.primesense(W, H)

@@ -12,22 +12,44 @@ import cv2
 import numpy as np
 import pytest
 
-from shmp.io import Intrinsics, category_of, read_frame
+from shmp.core.errors import ConfigError
 from shmp.core.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
-from shmp.synthetic import (GENERATOR_VERSION, RANDOMIZATION_LEVELS, Preset, SensorModel, frame_sensor, generate,
-                                 plan, render_tool_frame, sample_frame)
+from shmp.io import Intrinsics, category_of, read_frame
+from shmp.synthetic import (
+    GENERATOR_VERSION,
+    RANDOMIZATION_LEVELS,
+    Preset,
+    SensorModel,
+    frame_sensor,
+    generate,
+    plan,
+    render_tool_frame,
+    sample_frame,
+)
 from shmp.synthetic import _kernels as K
-from shmp.synthetic.qa.calibration import (alignment_statistics, depth_statistics, flat_noise_mm,
-                                             generated_statistics, object_crop, real_statistics, sharpness, summarise)
-from shmp.synthetic.randomize import (kelvin_rgb, pattern_row, randomize_scene, randomize_sensor,
-                                           resolve_randomization)
+from shmp.synthetic.qa.calibration import (
+    alignment_statistics,
+    depth_statistics,
+    flat_noise_mm,
+    generated_statistics,
+    object_crop,
+    real_statistics,
+    sharpness,
+    summarise,
+)
+from shmp.synthetic.randomize import kelvin_rgb, pattern_row, randomize_scene, randomize_sensor, resolve_randomization
 from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
 from shmp.synthetic.scenes import turntable_scene
-from shmp.synthetic.sensor import (colour_blur, depth_from_disparity, disparity_step, fatten_edges,
-                                        primesense_depth, register_shift, warp_edges)
-from shmp.synthetic.tools import (ROLE_RANKS, build_tool, categories, category_affordances, role_label_ranks,
-                                       tool_names)
-from shmp.core.errors import ConfigError
+from shmp.synthetic.sensor import (
+    colour_blur,
+    depth_from_disparity,
+    disparity_step,
+    fatten_edges,
+    primesense_depth,
+    register_shift,
+    warp_edges,
+)
+from shmp.synthetic.tools import ROLE_RANKS, build_tool, categories, category_affordances, role_label_ranks, tool_names
 
 META = resources.files("shmp.resources").joinpath("umd_meta")
 

@@ -25,9 +25,9 @@ refined using a CRF."
 
 from shmp.core.features import resolve_features
 from shmp.model.estimator import SHMP
-from shmp.model.prediction import Prediction, with_roi
 from shmp.model.file import DEFAULT_MODEL, default_model_path, shmp_from_content
 from shmp.model.frame_features import FrameFeatures, extract_frame_features
+from shmp.model.prediction import Prediction, with_roi
 from shmp.model.registry import load_estimator, register_method, registered_methods
 
 __all__ = [

@@ -383,7 +383,6 @@ def shade(zbuf, abuf, pbuf, albedo, ks, shin, tex, pattern, phase, lights, inten
                 lum_out[v, u] = 0.0
                 continue
             rx = (u - cx) / fx
-            z = zbuf[v, u]
             rn = np.sqrt(rx * rx + ry * ry + 1.0)
             vx, vy, vz = -rx / rn, -ry / rn, -1.0 / rn
             nx, ny, nz = abuf[v, u, 0], abuf[v, u, 1], abuf[v, u, 2]
