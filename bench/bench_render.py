@@ -1,7 +1,7 @@
 """Rendering throughput of the synthetic dataset generator (frames per second at 640x480).
 
 Measures ``render_tool_frame`` in memory (single process) at each domain
-randomisation level (``none`` is generator 1.0.0), the same with the frames
+randomisation level (``none``: no randomisation), the same with the frames
 written in the UMD format, and a small dataset written with 2 worker
 processes, plus the numpy twin of the rasteriser as the reference the numba
 kernel replaces. Run: ``python bench/bench_render.py [--frames N]``.
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     ab = np.zeros((480, 640, 6), np.float32)
     pb = np.full((480, 640), -1, np.int32)
     t0 = time.perf_counter()
-    K.rasterize_numpy(Vc, A, F[sub], P[sub], intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
+    K.rasterize_np(Vc, A, F[sub], P[sub], intr.fx, intr.fy, intr.cx, intr.cy, 0.05, z, ab, pb)
     t_np = (time.perf_counter() - t0) * len(F) / (sub.stop - sub.start)
 
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} logical cores; "

@@ -1,4 +1,4 @@
-"""A corpus of bad inputs, options, signals and concurrent runs against the command line (issue 17).
+"""A corpus of bad inputs, options, signals and concurrent runs against the command line.
 
 Every case ends with a named error or a documented warning, never a
 traceback, and loses nothing: good frames are labelled, bad ones listed in
@@ -255,6 +255,17 @@ def _crafted_model(model_file, dst, **changes):
     return dst
 
 
+def _format_1_model(model_file, dst):
+    """``model_file`` rewritten as model file format version 1 (with a valid content hash)."""
+    from shmp.io.modelfile import _archive_bytes, content_hash, load_model
+
+    arrays, meta = load_model(model_file)
+    meta["format_version"] = 1
+    meta["content_sha256"] = content_hash(arrays, meta)
+    dst.write_bytes(_archive_bytes(arrays, meta))
+    return dst
+
+
 @pytest.mark.parametrize("case, extra, expect", [
     ("intrinsics_empty", ["--intrinsics", ""], "--intrinsics is empty"),
     ("intrinsics_folder", ["--intrinsics", "{tmp}"], "is a folder"),
@@ -276,6 +287,7 @@ def _crafted_model(model_file, dst, **changes):
     ("model_n_segments_1e9", ["--model", "{tmp}/seg.npz"], "n_segments must be at most"),
     ("model_features_mismatch", ["--model", "{tmp}/feat.npz"], "invalid model"),
     ("model_crf_weight_nan", ["--model", "{tmp}/crf.npz"], "crf_weight"),
+    ("model_format_1", ["--model", "{tmp}/v1.npz"], "v1.npz: model file format version 1 is not supported"),
     ("input_empty_folder", ["--input", "{tmp}/empty"], "no RGB images found"),
 ])
 def test_predict_bad_options_exit_2(model_file, tiny_dataset, tmp_path, capsys, case, extra, expect):
@@ -285,6 +297,7 @@ def test_predict_bad_options_exit_2(model_file, tiny_dataset, tmp_path, capsys, 
     _crafted_model(model_file, tmp_path / "seg.npz", n_segments=10**9)
     _crafted_model(model_file, tmp_path / "feat.npz", features="appearance", kinds=["rgb", "gray"])
     _crafted_model(model_file, tmp_path / "crf.npz", crf_weight=-1.0)
+    _format_1_model(model_file, tmp_path / "v1.npz")
     argv = {"--model": str(model_file), "--input": str(src), "--out": str(tmp_path / "out")}
     extra = [e.replace("{tmp}", str(tmp_path)) for e in extra]
     for k in list(argv):
@@ -571,7 +584,7 @@ def test_loky_style_worker_ends_with_its_parent(tmp_path):
 def test_guardian_kills_descendants_that_never_ran_shmp(tmp_path):
     """An idle worker (it never imported shmp, so it watches nothing) still ends with the command."""
     code = ("import os, subprocess, sys, time\n"
-            "from shmp.core.runtime import start_guardian\n"
+            "from shmp.core.lifetime import start_guardian\n"
             "os.environ['SHMP_PARENT_PID'] = str(os.getpid())\n"
             "g = start_guardian()\n"
             "c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'])\n"

@@ -36,9 +36,7 @@ __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
            "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
-#: Bumped whenever the bytes a seed produces change. 2.0.0: domain randomisation
-#: (``Preset.randomize``; level ``none`` draws the scenes of 1.0.0). 2.1.0: part sizes of the
-#: tool builders fitted to the real frames' part geometry (``calibration --parts``).
+#: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
 GENERATOR_VERSION = "2.1.0"
 #: The randomisation level of the presets and of the in-memory renderers.
 DEFAULT_RANDOMIZATION = "default"
@@ -92,7 +90,7 @@ def _tiny_tools() -> tuple:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", (160, 120), 2, _tiny_tools(), 2, 1),
     "demo": Preset("demo", (640, 480), 3, None, 4, N_CLUTTER_SCENES),
-    "umd": Preset("umd", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
+    "thesis": Preset("thesis", (640, 480), 300, None, 150, N_CLUTTER_SCENES),
 }
 
 
@@ -177,8 +175,8 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
     The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
-    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: the
-    scenes of generator 1.0.0). The RGB is before JPEG compression (at
+    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
+    scenes, no randomisation). The RGB is before JPEG compression (at
     :func:`frame_sensor`'s ``jpeg_quality`` when written).
     """
     rz = resolve_randomization(randomize)
@@ -254,11 +252,12 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
 
     Parameters
     ----------
-    preset : {"tiny", "demo", "umd"} or Preset
+    preset : {"tiny", "demo", "thesis"} or Preset
         ``tiny``: 34 tools (one train and one test tool per category of
         ``category_split.txt``) x 2 views at 160x120 plus one clutter scene,
         seconds; ``demo``: all 105 tools x 3 views at 640x480 plus 3 clutter
-        scenes x 4 frames; ``umd``: 105 x 300 views and 3 x 150 clutter frames.
+        scenes x 4 frames; ``thesis``: 105 x 300 views and 3 x 150 clutter frames
+        (the size of the real dataset).
     out : path-like
         Dataset root; created. Existing frames of the same names are replaced.
     seed : int
@@ -270,7 +269,7 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     randomize : {"none", "default", "strong"}, Randomization or None
         Domain randomisation (:mod:`~shmp.synthetic.randomize`); None:
         the preset's (``default`` in every shipped preset). ``none`` renders
-        the fixed scenes of generator 1.0.0.
+        fixed scenes: no randomisation of appearance, lights, pose or sensor.
     views : int, optional
         Turntable views of each tool, instead of the preset's
         (``views_per_tool``): more training data at the same image size.
