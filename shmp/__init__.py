@@ -1,14 +1,20 @@
-"""shmp: superpixel hierarchical matching pursuit for tool-part affordances.
+"""shmp: tool-part affordances in RGB-D images (Myers' thesis: S-HMP, structured random forests, the CNN).
 
-The pipeline, stage by stage (each a module or package):
+The pipeline, stage by stage, each one package (``docs/architecture.md``):
+``io`` -> ``geometry`` -> ``superpixels`` -> ``hmp`` (on ``sparse``) ->
+``classify`` -> ``crf`` -> ``evaluation``; ``model`` ties them into the
+:class:`~shmp.model.SHMP` estimator, ``srf`` and ``cnn`` are the other two
+methods, ``outputs`` writes what a robot reads (label PNG, overlay,
+probabilities, PLY, parts JSON), ``experiments`` runs the thesis's tables
+and ``cli`` is the ``shmp`` command.
 
-``data`` -> ``geometry`` -> ``superpixels`` -> ``hmp`` (on ``sparse``) ->
-``classify`` -> ``crf`` -> ``metrics``; ``model`` ties them into the
-:class:`~shmp.model.SHMP` estimator, and ``outputs`` writes what a robot
-reads (label PNG, overlay, probabilities, PLY, parts JSON).
+The names below load on first use (PEP 562), so that ``import shmp`` (and
+``shmp --help``) stays light:
 
-``from shmp import SHMP`` loads the estimator on first use, so that
-``import shmp`` (and ``shmp --help``) stays light.
+- :class:`SHMP`, :class:`SRFDetector`, :class:`CNNDetector`: the three methods;
+- :func:`load_estimator`: the fitted estimator of a model file, whichever the method;
+- :func:`read_frame`: one RGB-D frame from its files;
+- :func:`predict_batch`: label every frame of folders and write every output.
 
 References
 ----------
@@ -16,19 +22,29 @@ References
    Tool Parts from Geometric Features." ICRA 2015.
 """
 
+from importlib import import_module
+
 from shmp.core.version import __version__
 
-__all__ = ["SHMP", "__version__"]
+#: Public name -> the module it lives in (``load_estimator`` through :mod:`shmp.outputs`, which
+#: imports every method's package, so that every method's files load).
+_LAZY = {
+    "SHMP": "shmp.model",
+    "SRFDetector": "shmp.srf",
+    "CNNDetector": "shmp.cnn",
+    "load_estimator": "shmp.outputs",
+    "predict_batch": "shmp.outputs",
+    "read_frame": "shmp.io",
+}
+
+__all__ = [*_LAZY, "__version__"]
 
 
 def __getattr__(name):
-    # PEP 562: the estimator (and scikit-learn, numba, ... behind it) is imported on first use
-    if name == "SHMP":
-        from shmp.model import SHMP
-
-        return SHMP
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'shmp' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | {"SHMP"})
+    return sorted(set(globals()) | set(_LAZY))

@@ -1,7 +1,9 @@
 """The layer contract of the package: every import points down, no cycle, nothing private crosses.
 
-The layers, top to bottom (docs/architecture.md); packages on one line are
-independent of each other:
+:data:`LAYERS` lists the packages top to bottom (docs/architecture.md);
+packages of one layer are independent of each other. :func:`check_layers`
+reads every module's imports (the AST, so imports inside functions too) and
+reports each breach; the planted tests show that it fails on one.
 """
 
 import ast
@@ -112,11 +114,18 @@ def check_layers(root: Path) -> list[str]:
                     if private or (attr and attr.startswith("_") and not attr.startswith("__")):
                         problems.append(f"{where}: private name {mod}{'.' + attr if attr else ''} crosses a package")
                 if id(node) in top:
-                    target = mod + "." + attr if attr and (root.parent / (mod + "." + attr).replace(".", "/")).exists() \
-                        or attr and (root.parent / ((mod + "." + attr).replace(".", "/") + ".py")).exists() else mod
-                    graph[name].add(target)
+                    graph[name].add(_module_of(root, mod, attr))
     problems += [f"import cycle: {' -> '.join(c)}" for c in _cycles(graph)]
     return problems
+
+
+def _module_of(root: Path, mod: str, attr: str | None) -> str:
+    """``mod.attr`` when that names a module or package under ``root``'s parent, else ``mod``."""
+    if attr:
+        sub = root.parent / (mod + "." + attr).replace(".", "/")
+        if sub.is_dir() or sub.with_suffix(".py").is_file():
+            return f"{mod}.{attr}"
+    return mod
 
 
 def _cycles(graph: dict) -> list[list[str]]:

@@ -16,8 +16,6 @@ network of that step. Weights are read into a network built from
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from shmp.cnn._torch import require_torch
@@ -26,21 +24,11 @@ from shmp.cnn.network import AffordanceCNN, CNNConfig
 from shmp.cnn.train import optimizer_arrays
 from shmp.core.errors import ConfigError, ModelFileError
 from shmp.io.augment import Augmentation
-from shmp.io.modelfile import load_model, save_model
+from shmp.io.modelfile import jsonable, load_model, save_model
 
 __all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json"]
 
 
-def _plain(x):
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, os.PathLike):
-        return os.fspath(x)
-    return x
 
 
 def json_params(model) -> dict:
@@ -50,7 +38,7 @@ def json_params(model) -> dict:
         p["augmentation"] = p["augmentation"].to_dict()
     if not isinstance(p["random_state"], (int, type(None))):
         p["random_state"] = None
-    return _plain(p)
+    return jsonable(p)
 
 
 def params_from_json(params: dict) -> dict:
@@ -78,7 +66,7 @@ def write_cnn(model, path, *, optimizer=None, step=None) -> str:
         "config": model.config_.to_dict(),
         "kinds": list(model.kinds_),
         "n_steps_done": int(model.n_steps_done_),
-        "data": _plain(model.data_manifest_),
+        "data": jsonable(model.data_manifest_),
     }
     if optimizer is not None:
         arrays.update(optimizer_arrays(optimizer))

@@ -53,7 +53,9 @@ def _overlay_grid(pred_dir: Path, out_png: Path, title: str, max_n: int = 16) ->
     return save_figure(fig, out_png, dpi=110)
 
 
-def main(argv=None) -> int:
+def _parse_args(argv):
+    """The options of ``python -m shmp.experiments.demo``, parsed from ``argv``."""
+
     p = argparse.ArgumentParser(prog="python -m shmp.experiments.demo", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="demo")
@@ -63,18 +65,25 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real RGB-D frames to label (default: the 47 shipped)")
-    args = p.parse_args(argv)
+    return p.parse_args(argv)
 
-    t0 = time.perf_counter()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    data = Path(args.data) if args.data else synthetic_root(args.preset)
-    print(f"\n== data: {data}", flush=True)
-    print(format_summary(summarize(data, max_frames=60, progress=False)))
+
+def _experiment(args, data: Path, out: Path) -> dict:
+    """Run the demo experiment (Table 2.2 and 3.3 layouts) into ``out/experiment``; return its metrics."""
 
     cfg = load_config("demo")
     print("\n== experiment (Table 2.2 and 3.3 layouts)", flush=True)
-    metrics = run_experiment(cfg, data, out / "experiment", preset=args.preset, n_jobs=args.jobs, seed=args.seed)
+    return run_experiment(cfg, data, out / "experiment", preset=args.preset, n_jobs=args.jobs, seed=args.seed)
+
+
+def _model(args, data: Path, out: Path):
+    """Train All + CRF on the category_split training tools and save it to ``out/model.npz``.
+
+    Returns
+    -------
+    (UMDDataset, SHMP, Path)
+        The dataset, the model and the model file.
+    """
 
     print("\n== model file (All + CRF, category_split training tools)", flush=True)
     ds = UMDDataset(data)
@@ -84,6 +93,17 @@ def main(argv=None) -> int:
     model_path = out / "model.npz"
     model.save(model_path)
     print(f"saved {model_path} (CRF weight w = {model.crf_weight_:g})")
+    return ds, model, model_path
+
+
+def _predictions(args, ds, out: Path, model_path: Path) -> tuple[Path | None, Path | None]:
+    """Predict one test frame per category and the real frames through ``shmp predict``; tile their overlays.
+
+    Returns
+    -------
+    (Path or None, Path or None)
+        The figures of the synthetic and of the real predictions (``None`` where there is none).
+    """
 
     print("\n== predictions", flush=True)
     _, test = ds.split("category_split")
@@ -108,8 +128,13 @@ def main(argv=None) -> int:
                              "S-HMP (All + CRF) on synthetic test tools, one per category")
     grid_real = _overlay_grid(out / "real", out / "real.png",
                               "The same model on the 47 real UMD frames (trained on synthetic data only)") if real_ok else None
+    return grid_syn, grid_real
 
-    # ---------------------------------------------------------------- report
+
+def _report(args, out: Path, data: Path, metrics: dict, model, model_path: Path, grids, t0: float) -> None:
+    """Write ``out/report.md`` (headline, prediction figures, the experiment's report) and print its headline."""
+
+    grid_syn, grid_real = grids
     exp = (out / "experiment" / "report.md").read_text()
     exp = exp.replace("](", "](experiment/")
     known = metrics["settings"]["known"]
@@ -138,8 +163,34 @@ def main(argv=None) -> int:
     print(f"\nreport: {out / 'report.md'}")
     print(f"known categories: {head['known']:.1f}% average class accuracy (All + CRF); "
           f"novel categories: {head['novel']:.1f}%; wall time {wall / 60:.1f} min")
-    return 0
 
+
+def main(argv=None) -> int:
+    """Run ``make demo``: data, experiment, model file, predictions and report (see the module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0.
+    """
+
+    args = _parse_args(argv)
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = Path(args.data) if args.data else synthetic_root(args.preset)
+    print(f"\n== data: {data}", flush=True)
+    print(format_summary(summarize(data, max_frames=60, progress=False)))
+    metrics = _experiment(args, data, out)
+    ds, model, model_path = _model(args, data, out)
+    grids = _predictions(args, ds, out, model_path)
+    _report(args, out, data, metrics, model, model_path, grids, t0)
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import zipfile
 from pathlib import Path
 
@@ -224,7 +225,7 @@ def load_model(path) -> tuple[dict, dict]:
 
 
 def jsonable(x):
-    """Numpy scalars and arrays, tuples and paths in metadata made JSON-friendly."""
+    """Numpy scalars and arrays, tuples and paths (any :class:`os.PathLike`) in metadata made JSON-friendly."""
     if isinstance(x, dict):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -233,8 +234,8 @@ def jsonable(x):
         return x.item()
     if isinstance(x, np.ndarray):
         return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
     return x
 
 

@@ -26,48 +26,26 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from shmp.core.errors import FrameError
-from shmp.core.labels import AFFORDANCES
-from shmp.geometry.depth import backproject
-from shmp.io.frame import Frame, category_of
+from shmp.io.frame import Frame
 from shmp.io.umd import read_frame
 from shmp.resources import REAL_SAMPLE
 from shmp.synthetic.generator import frame_number, frame_sensor, render_tool_frame
+from shmp.synthetic.qa.parts import part_rows, part_table
 from shmp.synthetic.sensor import jpeg_roundtrip
 
-__all__ = [
-    "ALIGNMENT_KEYS",
-    "COLOUR_KEYS",
-    "DEPTH_KEYS",
-    "PART_KEYS",
-    "alignment_statistics",
-    "blockiness",
-    "board_plane",
-    "colour_statistics",
-    "colourfulness",
-    "depth_statistics",
-    "flat_noise_mm",
-    "frame_statistics",
-    "generated_statistics",
-    "height_mask",
-    "main",
-    "noise_sigma",
-    "object_crop",
-    "part_geometry",
-    "part_rows",
-    "part_table",
-    "real_statistics",
-    "sharpness",
-    "summarise",
-]
+__all__ = ["DEPTH_KEYS", "COLOUR_KEYS", "ALIGNMENT_KEYS", "object_crop", "flat_noise_mm", "depth_statistics", "colourfulness", "sharpness", "noise_sigma", "blockiness", "colour_statistics", "height_mask", "alignment_statistics", "frame_statistics", "real_statistics", "summarise", "generated_statistics", "main"]
+
 
 #: The figures of :func:`depth_statistics`, :func:`colour_statistics` and :func:`alignment_statistics`.
 DEPTH_KEYS = ("hole_fraction", "hole_fraction_tool", "z_min", "z_max", "z_median", "flat_noise_mm", "mm_levels",
               "tool_pixels", "part_pixels")
+
+
 COLOUR_KEYS = ("L_mean", "L_std", "a_mean", "a_std", "b_mean", "b_std", "tool_L", "tool_chroma", "bg_L", "bg_a",
                "bg_b", "colourfulness", "sharpness", "noise", "blockiness")
+
+
 ALIGNMENT_KEYS = ("reg_du", "reg_dv", "reg_shift", "depth_iou", "depth_area")
-#: The figures of :func:`part_geometry` (one row per frame and affordance region).
-PART_KEYS = ("length_cm", "width_cm", "height_mm", "area_cm2", "length_to_grasp", "area_to_grasp")
 
 
 def object_crop(frame: Frame, factor: float = 1.3) -> Frame:
@@ -379,113 +357,6 @@ def generated_statistics(tools, seed: int = 0, views=(0, 1), size=(640, 480), n_
     return rows
 
 
-def board_plane(points, labels, inner: int = 5, outer: int = 20):
-    """Plane fitted to the board around the tool: unit normal (towards the camera) and offset.
-
-    The valid 3D points in a ring ``inner`` to ``outer`` px around the
-    labelled pixels get a total-least-squares plane (SVD), re-fitted twice
-    without the points more than 3 robust standard deviations off it.
-
-    Parameters
-    ----------
-    points : ndarray, shape (H, W, 3)
-        Camera-frame points (:func:`~shmp.geometry.depth.backproject`), NaN where missing.
-    labels : ndarray of int, shape (H, W)
-
-    Returns
-    -------
-    (n, d) or None
-        ``n . X + d`` is the height (m) of point ``X`` above the board, ``n``
-        pointing towards the camera (``n_z < 0``). None when the ring has
-        fewer than 30 valid points.
-    """
-    lab = (np.asarray(labels) > 0).astype(np.uint8)
-    ko, ki = 2 * outer + 1, 2 * inner + 1
-    ring = (cv2.dilate(lab, np.ones((ko, ko), np.uint8)) > 0) & ~(cv2.dilate(lab, np.ones((ki, ki), np.uint8)) > 0)
-    ok = ring & np.isfinite(points).all(-1)
-    X = points[ok].astype(np.float64)
-    if len(X) < 30:
-        return None
-    keep = np.ones(len(X), bool)
-    for _ in range(3):
-        c = X[keep].mean(0)
-        n = np.linalg.svd(X[keep] - c, full_matrices=False)[2][-1]
-        r = (X - c) @ n
-        keep = np.abs(r) < 3 * (1.4826 * np.median(np.abs(r[keep])) + 1e-4)
-    if n[2] > 0:
-        n = -n
-    return n, float(-n @ c)
-
-
-def part_geometry(frame: Frame, min_pixels: int = 20) -> list[dict]:
-    """Metric size of each affordance region of a frame: length, width, height, area.
-
-    The labelled pixels are back-projected with the frame's depth and
-    intrinsics (:func:`~shmp.geometry.depth.backproject`); the board is the
-    plane of :func:`board_plane`. Per label ``1..7`` (``frame.labels``) with
-    at least ``min_pixels`` valid points:
-
-    * ``length_cm``, ``width_cm``: extents along the first two principal
-      axes of the 3D points, from the 5th to the 95th percentile, divided by
-      0.9 (a uniform rectangle gives its side lengths);
-    * ``height_mm``: the 95th percentile of the height above the board (how
-      far the part stands up from the board it lies on);
-    * ``area_cm2``: the area of the part's image projected onto the board
-      plane, the sum over its pixels of ``Z^2 / (fx fy |cos a|)``, ``a`` the
-      angle between the pixel's ray and the board normal (pixels without
-      depth take the board's);
-    * ``length_to_grasp``, ``area_to_grasp``: ``length_cm`` and ``area_cm2``
-      over those of the frame's grasp region (label 1); NaN without one.
-
-    Returns
-    -------
-    list of dict
-        One row per region, with ``affordance`` (name) and ``label`` (id)
-        and the :data:`PART_KEYS`. Empty when the frame has no labels or no
-        board around the tool.
-    """
-    if frame.labels is None or not (frame.labels > 0).any():
-        return []
-    P = backproject(frame.depth, frame.intrinsics).astype(np.float64)
-    plane = board_plane(P, frame.labels)
-    if plane is None:
-        return []
-    n, d0 = plane
-    K = frame.intrinsics
-    H, W = frame.shape
-    vv, uu = np.mgrid[:H, :W]
-    ray = np.stack([(uu - K.cx) / K.fx, (vv - K.cy) / K.fy, np.ones((H, W))], -1)
-    rn = ray @ n
-    z_board = np.where(np.abs(rn) > 1e-9, -d0 / np.where(np.abs(rn) > 1e-9, rn, 1.0), np.nan)
-    # |cos a| = |ray . n| / |ray|; a pixel's solid angle times range^2 over |cos a|: its area on a board-parallel plane
-    z = np.where(np.isfinite(frame.depth), frame.depth, z_board)
-    pix_area = z ** 2 / (K.fx * K.fy) * np.linalg.norm(ray, axis=-1) ** 3 / np.maximum(np.abs(rn), 1e-6)
-    valid = np.isfinite(P).all(-1)
-    rows = []
-    for c in range(1, len(AFFORDANCES) + 1):
-        m = frame.labels == c
-        X = P[m & valid]
-        if len(X) < min_pixels:
-            continue
-        h = X @ n + d0
-        Y = X - X.mean(0)
-        axes = np.linalg.svd(Y, full_matrices=False)[2]
-        ext = []
-        for a in axes[:2]:
-            t = Y @ a
-            lo, hi = np.percentile(t, [5, 95])
-            ext.append((hi - lo) / 0.9)
-        a_cm2 = float(np.nansum(pix_area[m]) * 1e4)
-        rows.append({"affordance": AFFORDANCES[c - 1], "label": c, "length_cm": ext[0] * 100,
-                     "width_cm": ext[1] * 100, "height_mm": float(np.percentile(h, 95) * 1000),
-                     "area_cm2": a_cm2})
-    grasp = next((r for r in rows if r["label"] == 1), None)
-    for r in rows:
-        r["length_to_grasp"] = r["length_cm"] / grasp["length_cm"] if grasp else float("nan")
-        r["area_to_grasp"] = r["area_cm2"] / grasp["area_cm2"] if grasp else float("nan")
-    return rows
-
-
 def _real_frames(real_root):
     for p in sorted(glob.glob(str(Path(real_root) / "tools" / "*" / "*_rgb.jpg"))):
         yield read_frame(p)
@@ -498,46 +369,6 @@ def _generated_frames(tools, seed, views, size, n_views, randomize):
             f.rgb = jpeg_roundtrip(f.rgb, frame_sensor(t, frame_number(v), seed, randomize).jpeg_quality)
             f.depth = (np.rint(f.depth * 1000.0) / 1000.0).astype(np.float32)
             yield object_crop(f)
-
-
-def part_rows(frames) -> list[dict]:
-    """:func:`part_geometry` of every frame, each row with the frame's ``tool`` and ``category``."""
-    out = []
-    for f in frames:
-        for r in part_geometry(f):
-            out.append({"tool": f.id.tool, "category": category_of(f.id.tool), **r})
-    return out
-
-
-def part_table(real_rows: list[dict], gen_rows: list[dict], keys=PART_KEYS) -> str:
-    """Markdown table: per category and affordance, the real median / generated median of each figure.
-
-    The last column is the largest relative difference ``gen / real - 1``
-    over ``keys`` (the ratios to the grasp part included).
-    """
-    def groups(rows):
-        g = {}
-        for r in rows:
-            g.setdefault((r["category"], r["label"]), []).append(r)
-        return g
-
-    R, G = groups(real_rows), groups(gen_rows)
-    head = "| category | affordance | n real / gen | " + " | ".join(f"{k} real / gen" for k in keys) + " | worst |"
-    lines = [head, "|" + " --- |" * (len(keys) + 4)]
-    for key in sorted(set(R) | set(G)):
-        r, g = R.get(key, []), G.get(key, [])
-        cells, worst = [], 0.0
-        for k in keys:
-            mr = float(np.nanmedian([x[k] for x in r])) if r and np.isfinite([x[k] for x in r]).any() else np.nan
-            mg = float(np.nanmedian([x[k] for x in g])) if g and np.isfinite([x[k] for x in g]).any() else np.nan
-            if np.isfinite(mr) and np.isfinite(mg) and abs(mr) > 1e-9:
-                rel = mg / mr - 1
-                worst = rel if abs(rel) > abs(worst) else worst
-            fmt = "{:.2f}" if "to_grasp" in k else "{:.1f}"
-            cells.append(" / ".join("-" if not np.isfinite(x) else fmt.format(x) for x in (mr, mg)))
-        name = AFFORDANCES[key[1] - 1]
-        lines.append(f"| {key[0]} | {name} | {len(r)} / {len(g)} | " + " | ".join(cells) + f" | {worst:+.0%} |")
-    return "\n".join(lines)
 
 
 _FORMATS = {"hole_fraction": "{:.3f}", "hole_fraction_tool": "{:.3f}", "z_min": "{:.3f}", "z_max": "{:.3f}",

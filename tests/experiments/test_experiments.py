@@ -24,7 +24,7 @@ from shmp.experiments.runner import run_experiment, train_model
 from shmp.io import UMDDataset
 from shmp.resources import EXPERIMENTS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="session")
@@ -45,6 +45,7 @@ def known_novel(tiny_dataset, cache_dir, tmp_path_factory):
     return cfg, metrics, out
 
 
+@pytest.mark.slow
 def test_experiment_outputs(known_novel, tiny_dataset):
     _, _, out = known_novel
     for f in ("metrics.json", "results.csv", "report.md", "accuracy.png", "affordance_accuracy.png",
@@ -68,6 +69,7 @@ def test_experiment_outputs(known_novel, tiny_dataset):
     assert "| known" in text and "F^w" in text and "overlay_" in text
 
 
+@pytest.mark.slow
 def test_no_test_tool_in_training(known_novel, tiny_dataset):
     _, metrics, _ = known_novel
     ds = UMDDataset(tiny_dataset)
@@ -78,6 +80,7 @@ def test_no_test_tool_in_training(known_novel, tiny_dataset):
         assert not set(train.tools) & set(test.tools)
 
 
+@pytest.mark.slow
 def test_rerun_uses_the_cache(known_novel, tiny_dataset, cache_dir, tmp_path, monkeypatch):
     cfg, metrics, _ = known_novel
     import shmp.model
@@ -107,6 +110,7 @@ def test_cache_keys_follow_content(tiny_dataset, tmp_path):
     assert store.load("ns", "ab12") is None  # recomputed, never trusted
 
 
+@pytest.mark.slow
 def test_known_folds_with_two_dictionary_groups(tiny_dataset, cache_dir, tmp_path):
     """The 10-fold protocol (two folds here) with the thesis's two dictionary groups."""
 
@@ -151,6 +155,8 @@ def test_two_dictionary_groups():
     assert dictionary_groups(tools, seed=0) == (a, b)
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_train_save_evaluate_cli(known_novel, tiny_dataset, cache_dir, tmp_path):
     from shmp.experiments.bank import FeatureBank
 
@@ -196,6 +202,7 @@ def test_feature_bank_keeps_roi_features_apart(tiny_dataset, tmp_path):
     assert all(again[s][0].active is None for s in again)
 
 
+@pytest.mark.slow
 def test_feature_ablation_notebook(tiny_dataset, cache_dir, tmp_path):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
@@ -290,6 +297,7 @@ def test_shipped_configs_load():
     assert set(line.split(":=")[1].split()) == set(cfgs) - {"demo"}
 
 
+@pytest.mark.slow
 def test_all_plus_crf_is_scored_on_what_the_crf_produces(known_novel):
     """"All" scores the SVM's maps, "All + CRF" the CRF's marginals: with w > 0 their F^w differ."""
     _, metrics, _ = known_novel
@@ -344,6 +352,7 @@ def test_clutter_split_trains_on_tools_and_scores_the_scenes(tiny_dataset):
     assert [r.stem for r in te2.records] == [r.stem for r in test.records]
 
 
+@pytest.mark.slow
 def test_clutter_experiment_reports_the_thesis_beside_ours(tiny_dataset, cache_dir, tmp_path):
     """Table 3.4: trained on the tools, scored on the clutter scenes, the thesis's S-HMP column beside ours."""
     cfg = ExperimentConfig(name="clutter", settings={"clutter": ["clutter"]},
@@ -418,6 +427,7 @@ def _assert_same_scores(got, want):
     assert got["mean"]["fw"] == pytest.approx(want["mean"]["fw"])
 
 
+@pytest.mark.slow
 def test_srf_model_is_scored_beside_shmp_by_the_same_evaluation(tiny_dataset, cache_dir, tmp_path, small_srf):
     """An SRF model of a config trains on the split's training frames and its row is what scoring the
     detector's predictions of the test frames with shmp.evaluation gives; the report shows the thesis's
@@ -475,6 +485,7 @@ def test_srf_models_code_no_hmp_kinds():
     assert ModelSpec("SRF", "all", method="srf").kinds() == ("depth", "normal", "curvature", "sicv")
 
 
+@pytest.mark.slow
 def test_evaluate_model_takes_an_srf_file(tiny_dataset, cache_dir, tmp_path, small_srf):
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.evaluate import evaluate_model

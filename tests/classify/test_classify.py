@@ -124,6 +124,7 @@ def test_state_roundtrip_and_determinism():
     assert np.array_equal(c.predict_proba(X), a.predict_proba(X))
 
 
+@pytest.mark.slow
 def test_parallel_fits_give_the_same_classifier():
     """n_jobs fits the folds' and the final SVM in parallel processes; the result is the same."""
     rng = np.random.default_rng(7)

@@ -31,7 +31,7 @@ from shmp.core.errors import FrameError, ModelFileError
 from shmp.io.discover import discover_inputs, output_name
 from shmp.outputs import OUTPUT_SUFFIXES
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 ENV.pop("SHMP_PARENT_PID", None)
 
@@ -169,6 +169,7 @@ def _build_corpus(tiny_dataset, root: Path) -> dict:
     return cases
 
 
+@pytest.mark.slow
 def test_input_corpus_one_batch(model_file, tiny_dataset, tmp_path, capsys):
     root = tmp_path / "in"
     cases = _build_corpus(tiny_dataset, root)
@@ -322,6 +323,7 @@ def test_jobs_capped_at_the_cores(model_file, tiny_dataset, tmp_path, capsys):
 # ---------------------------------------------------------------------------
 # reruns redo exactly the stale or damaged frames
 # ---------------------------------------------------------------------------
+@pytest.mark.slow
 def test_rerun_redoes_stale_and_damaged_frames(model_file, tiny_dataset, tmp_path, capsys):
     from shmp.io.modelfile import load_model, save_model
 
@@ -505,6 +507,8 @@ def _kill_mid_run(proc, out, sig, total, before=0):
     return workers
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc")
 def test_sigkill_and_sigterm_then_rerun(model_file, tiny_dataset, tmp_path):
     n = 24
@@ -552,6 +556,7 @@ def _die_on_3(x):
     return x * x
 
 
+@pytest.mark.slow
 def test_pool_worker_death_fails_only_its_task():
     from shmp.core.parallel import WorkerPool
 
@@ -563,23 +568,25 @@ def test_pool_worker_death_fails_only_its_task():
     assert all(got[i] == (True, i * i) for i in (0, 1, 2, 5, 6, 7))
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc")
 def test_loky_style_worker_ends_with_its_parent(tmp_path):
     """A process started by a ``shmp`` command that imports shmp (as every loky worker does) watches it."""
     code = ("import os, subprocess, sys, time\n"
             "os.environ['SHMP_PARENT_PID'] = str(os.getpid())\n"
-            "c = subprocess.Popen([sys.executable, '-c', 'import shmp.core.runtime, time; time.sleep(120)'])\n"
+            "c = subprocess.Popen([sys.executable, '-c', 'import shmp.core.lifetime, time; time.sleep(120)'])\n"
             "print(c.pid, flush=True)\n"
             "time.sleep(120)\n")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=ENV, cwd=str(REPO))
     child = int(parent.stdout.readline())
-    time.sleep(2.0)  # the child has imported shmp.core.runtime and watches
+    time.sleep(2.0)  # the child has imported shmp.core.lifetime and watches
     assert _alive(child)
     parent.kill()
     parent.wait()
     _all_gone([child])
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc")
 def test_guardian_kills_descendants_that_never_ran_shmp(tmp_path):
     """An idle worker (it never imported shmp, so it watches nothing) still ends with the command."""
@@ -598,6 +605,8 @@ def test_guardian_kills_descendants_that_never_ran_shmp(tmp_path):
     _all_gone([child])
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc")
 def test_sigkill_of_train_ends_its_loky_workers(tiny_dataset, tmp_path):
     out = tmp_path / "m.npz"
@@ -632,6 +641,7 @@ def _mini_dataset(tiny_dataset, dst, tools=("mug_01", "knife_02", "hammer_01")):
     return dst
 
 
+@pytest.mark.slow
 def test_evaluate_exit_status(model_file, tiny_dataset, tmp_path, capsys):
     ds = _mini_dataset(tiny_dataset, tmp_path / "ds")
     rgbs = sorted(ds.glob("tools/*/*_rgb.jpg"))
@@ -658,6 +668,7 @@ def test_evaluate_exit_status(model_file, tiny_dataset, tmp_path, capsys):
         _no_traceback(err)
 
 
+@pytest.mark.slow
 def test_train_skips_bad_frames_refuses_background_and_bad_options(tiny_dataset, tmp_path, capsys):
     from shmp.model import SHMP
 
@@ -697,6 +708,8 @@ def test_train_skips_bad_frames_refuses_background_and_bad_options(tiny_dataset,
     assert not (tmp_path / "bg.npz").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_inspect_exit_status_and_closed_pipe(tiny_dataset, tmp_path, capsys):
     ds = _mini_dataset(tiny_dataset, tmp_path / "ds")
     assert main(["inspect", str(ds), "--quiet"]) == 0

@@ -59,6 +59,7 @@ def test_acos_approx_twin():
     assert np.max(np.abs(sk.acos_approx_np(x) - np.arccos(x.astype(np.float64)))) < 1e-4
 
 
+@pytest.mark.slow
 def test_assign_kernel_matches_twin(real_sample_dir):
     fr, p, n = real_frame(real_sample_dir)
     p = p.copy()

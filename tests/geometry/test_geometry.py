@@ -227,6 +227,7 @@ def test_normals_box_matches_pca_on_smooth_surfaces():
 # --------------------------------------------------------------------------
 # curvature, shape index, curvedness
 # --------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("noise,holes", [(0.0, 0.0), (0.0005, 0.03)])
 @pytest.mark.parametrize("method", METHODS)
 def test_curvature_plane(noise, holes, method):

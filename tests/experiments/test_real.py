@@ -53,6 +53,7 @@ def few_real(real_sample_dir, tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_real_benchmark_scores_each_frame_once_with_unseen_tools(tiny_dataset, few_real, tmp_path, monkeypatch):
     from shmp.model import SHMP
 
@@ -90,6 +91,7 @@ def test_real_benchmark_scores_each_frame_once_with_unseen_tools(tiny_dataset, f
         assert (not vals and mean is None) or np.isclose(np.mean(vals), mean)
 
 
+@pytest.mark.slow
 def test_real_benchmark_adapt_domains_marks_the_real_frames(tiny_dataset, few_real, tmp_path, monkeypatch):
     from shmp.model import SHMP
 
@@ -115,6 +117,7 @@ def test_real_benchmark_adapt_domains_marks_the_real_frames(tiny_dataset, few_re
     assert res["both"]["All + CRF"]["n_frames"] == 12
 
 
+@pytest.mark.slow
 def test_real_benchmark_recal_refits_the_synthetic_svm_on_training_real_frames(tiny_dataset, few_real, tmp_path,
                                                                                monkeypatch):
     from shmp.model import SHMP
@@ -158,6 +161,7 @@ def test_real_benchmark_refuses_bad_options(tiny_dataset, few_real, tmp_path):
                       "--out", str(tmp_path)]) == 2
 
 
+@pytest.mark.slow
 def test_real_benchmark_scores_the_srf_on_the_same_folds(tiny_dataset, few_real, tmp_path, monkeypatch):
     """--method srf: the SRF trains on the same fold frames (no tool of the held group, no HMP
     dictionaries learned) and every real frame is scored once by the same evaluation as S-HMP."""
@@ -219,6 +223,7 @@ def test_real_benchmark_refuses_an_unknown_method(tiny_dataset, few_real, tmp_pa
                    "--out", str(tmp_path)])
 
 
+@pytest.mark.slow
 def test_synthetic_root_renders_the_asked_views_once(tmp_path):
     from shmp.experiments.__main__ import synthetic_root
 

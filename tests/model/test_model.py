@@ -141,6 +141,8 @@ def test_public_names():
     assert default_model_path().name == "default.npz"
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_import_shmp_is_light():
     import subprocess
     import sys
@@ -235,6 +237,7 @@ def _crop_agreement(model, ds, tools):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_crop_is_labelled_like_the_same_region_of_the_full_frame(fitted, tiny_dataset):
     """A native crop with shifted intrinsics gets superpixels of the full frame's size, hence its labels."""
     from shmp.io import UMDDataset
@@ -373,6 +376,7 @@ def test_save_load_same_predictions_and_bytes(fitted, tiny_split, tmp_path):
     assert meta["data"]["split"] == "test" and meta["data"]["n_frames"] > 0
 
 
+@pytest.mark.slow
 def test_same_seed_same_model_bytes(fitted, tiny_split, tmp_path):
     from shmp.model import SHMP
 

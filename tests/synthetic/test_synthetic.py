@@ -335,6 +335,7 @@ def test_generated_frames_read_back_unchanged(tiny_dataset):
         assert ok and (tiny_dataset / "tools" / tool / f"{tool}_00000004_rgb.jpg").read_bytes() == jpg.tobytes()
 
 
+@pytest.mark.slow
 def test_cli_regenerates_identical_bytes_and_writes_the_sheets(tiny_dataset, tmp_path):
     from shmp.cli import main
 
@@ -345,6 +346,8 @@ def test_cli_regenerates_identical_bytes_and_writes_the_sheets(tiny_dataset, tmp
     assert not (tiny_dataset / "contact_sheet.png").exists()  # generate() alone writes no sheets
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_generator_does_not_import_its_consumers():
     import subprocess
     import sys
@@ -355,6 +358,7 @@ def test_generator_does_not_import_its_consumers():
     assert r.stdout.strip() == "[]", r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("level", ["default", "strong"])
 def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path, level):
     p = Preset("unit", (96, 72), 2, ("mug_02", "knife_03", "turner_04"), 1, 1, randomize=level)
@@ -394,6 +398,7 @@ def test_failed_generation_leaves_no_manifest_or_partial_files(tmp_path):
 
 # --- realism: depth statistics against the real samples ------------------------
 
+@pytest.mark.slow
 def test_depth_statistics_within_real_ranges(real_sample_dir):
     real = summarise(real_statistics(real_sample_dir))
     rows = []
@@ -483,6 +488,7 @@ def test_randomized_sensor_draws_stay_in_their_ranges():
     assert frame_sensor("knife_02", 4, 0) == frame_sensor("knife_02", 4, 0)  # same seed, same sensor
 
 
+@pytest.mark.slow
 def test_randomization_spreads_appearance_across_frames():
     keys = ("L_mean", "bg_L", "bg_b", "tool_L", "tool_chroma", "sharpness", "noise")
     spread = {}
@@ -498,6 +504,7 @@ def test_randomization_spreads_appearance_across_frames():
     assert sum(spread["strong"][k] > spread["default"][k] for k in ("L_mean", "bg_L", "bg_b", "tool_L")) >= 3, spread
 
 
+@pytest.mark.slow
 def test_colour_statistics_within_real_ranges(real_sample_dir):
     real = summarise(real_statistics(real_sample_dir, colour=True))
     tools = ("bowl_03", "hammer_01", "knife_05", "spoon_02", "turner_03", "mug_07", "cup_04", "trowel_03", "ladle_02",

@@ -213,6 +213,7 @@ def test_recalibrate_fits_the_temperature_on_new_frames(tiny_split):
         m.recalibrate(new, temperatures=[0.0, 1.0])
 
 
+@pytest.mark.slow
 def test_train_cli_calibration_data_refits_the_temperature_only(tiny_dataset, tmp_path):
     import shutil
 

@@ -8,7 +8,7 @@ import pytest
 from shmp.geometry.depth import backproject
 from shmp.io import Intrinsics
 from shmp.io.frame import Frame, FrameId
-from shmp.synthetic.qa.calibration import (
+from shmp.synthetic.qa.parts import (
     board_plane,
     part_geometry,
     part_rows,

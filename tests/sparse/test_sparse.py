@@ -35,6 +35,7 @@ def _sklearn_codes(X, D, T, tol=None):
                                   norms_squared=np.sum(X64**2, axis=1)).T
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("p,k,T", [(25, 75, 5), (120, 60, 8)])  # kernel-side and BLAS-side correlations
 def test_matches_sklearn_float64(p, k, T):
     rng = np.random.default_rng(1)
@@ -158,6 +159,7 @@ def _planted(seed, n=3000, p=16, k=32, T=3, noise=0.01):
     return C @ D0 + noise * rng.standard_normal((n, p)), D0
 
 
+@pytest.mark.slow
 def test_ksvd_recovers_planted_dictionary_and_error_decreases():
     X, D0 = _planted(0)
     D, err = ksvd(X, 32, 3, n_iter=25, random_state=0)
@@ -197,6 +199,7 @@ def test_ksvd_replaces_unused_and_duplicate_atoms():
     assert C.max() < 0.99
 
 
+@pytest.mark.slow
 def test_ksvd_atom_update_matches_numpy_twin():
     X, _ = _planted(3, n=300)
     D = _dict(np.random.default_rng(0), 32, 16)
@@ -409,6 +412,7 @@ def test_ksvd_tol_stops_early():
         KSVD(32, 3, subsample=2.5).fit(X)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("K", [7, 75, 128, 150, 200, 1000])
 def test_argmax_abs_matches_numpy(dtype, K):

@@ -320,6 +320,7 @@ def test_label_rule_manifest_and_prefix(tmp_path):
         UMDDataset(tmp_path / "nope")
 
 
+@pytest.mark.slow
 def test_listing_30000_frames_reads_no_image(tmp_path, monkeypatch):
     import shmp.io.umd as io
 
@@ -365,6 +366,8 @@ def test_inspect_summary(tmp_path, real_sample_dir):
     assert 0.5 < real["depth_m"]["min"] < real["depth_m"]["max"] < 1.5
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_cli_inspect_and_help(real_sample_dir):
     out = subprocess.run([sys.executable, "-m", "shmp", "inspect", str(real_sample_dir), "--json", "-"],
                          capture_output=True, text=True, check=True)

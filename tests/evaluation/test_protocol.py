@@ -409,6 +409,7 @@ def test_write_csv_round_trip(tmp_path):
     assert rows == [{"tool": "mug_01", "fw": "0.5", "x": ""}, {"tool": "cup_02", "fw": "", "x": "3"}]
 
 
+@pytest.mark.slow
 def test_plots_write_pngs(tmp_path):
     from matplotlib.image import imread
 

@@ -23,6 +23,8 @@ import pytest
 
 from shmp.core.errors import ConfigError, DataError, FrameError, ModelFileError, ShmpError
 
+pytestmark = pytest.mark.cluster
+
 TINY_KINDS = ("gray", "depth")
 
 
@@ -38,6 +40,8 @@ def test_errors_round_trip_through_pickle(err):
         assert getattr(back, attr, None) == getattr(err, attr, None)
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_import_shmp_does_not_import_dask():
     code = ("import sys, shmp, shmp.core.runtime, shmp.core.parallel, shmp.experiments.bank, shmp.core.options; "
             "assert not {'dask', 'distributed'} & set(sys.modules), sorted(m for m in sys.modules if 'dask' in m)")
@@ -110,6 +114,7 @@ def _same_features(a, b) -> None:
         assert (ra is None) == (rb is None)
 
 
+@pytest.mark.slow
 def test_cluster_is_used_and_scheduler_address_works(client):
     from shmp.core.cluster import cluster_client, cluster_slots, use_scheduler
 
@@ -129,6 +134,7 @@ def test_unreachable_scheduler_is_a_config_error():
         pass
 
 
+@pytest.mark.slow
 def test_feature_bank_on_cluster_same_as_local_written_by_workers(client, tiny_bank_setup, tmp_path):
     from shmp.core.cluster import use_scheduler
     from shmp.experiments.bank import FeatureBank
@@ -225,6 +231,7 @@ def test_killed_worker_tasks_redone_cache_intact(client, tiny_bank_setup, tmp_pa
     client.wait_for_workers(2, timeout=120)
 
 
+@pytest.mark.slow
 def test_train_cli_same_model_bytes_on_cluster(client, tiny_dataset, tmp_path):
     from shmp.cli import main
 
@@ -239,6 +246,7 @@ def test_train_cli_same_model_bytes_on_cluster(client, tiny_dataset, tmp_path):
     assert any("extract_batch" in n for n in names) and any("fit_rows_on_worker" in n for n in names)
 
 
+@pytest.mark.slow
 def test_evaluate_cli_same_metrics_on_cluster(client, model_file, tiny_dataset, tmp_path):
     import json
 
@@ -268,12 +276,14 @@ def test_predict_cli_same_labels_on_cluster(client, model_file, tiny_dataset, tm
         assert p.read_bytes() == (tmp_path / "cluster" / p.relative_to(tmp_path / "local")).read_bytes()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_experiments_main_has_scheduler_option(monkeypatch):
     from shmp.core.cluster import SCHEDULER_ENV
 
     monkeypatch.setenv(SCHEDULER_ENV, "tcp://example:8786")
     r = subprocess.run([sys.executable, "-m", "shmp.experiments", "--help"], check=False, capture_output=True,
-                       text=True, cwd=Path(__file__).resolve().parents[1])
+                       text=True, cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 0 and "--scheduler" in r.stdout
 
 
@@ -296,6 +306,7 @@ def test_training_set_one_matrix_with_frame_views(tiny_bank_setup):
         np.testing.assert_array_equal(ts.sample_weight[ts.bounds[i]:ts.bounds[i + 1]], purity * npx)
 
 
+@pytest.mark.slow
 def test_classifier_fit_float32_same_as_float64_cast():
     from shmp.classify import SuperpixelClassifier
 

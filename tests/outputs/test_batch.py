@@ -131,6 +131,7 @@ def test_discover_inputs_naming(tmp_path):
 # ---------------------------------------------------------------------------
 # end to end on the tiny synthetic preset
 # ---------------------------------------------------------------------------
+@pytest.mark.slow
 def test_train_cli_writes_a_loadable_model(model_file, tiny_dataset):
     from shmp.io.splits import load_split
     from shmp.model import SHMP
@@ -152,6 +153,7 @@ def _real_copy(tiny_dataset, dst, tools=("mug_03", "knife_02", "mug_01")):
     return dst
 
 
+@pytest.mark.slow
 def test_train_cli_on_two_datasets_with_weights_and_augmentation(tiny_dataset, tmp_path):
     from shmp.cli import main
     from shmp.io.splits import load_split
@@ -266,6 +268,7 @@ def test_predict_batch_with_broken_inputs(model_file, tiny_dataset, tmp_path, ca
     assert json.loads((out / "errors.json").read_text()) == []
 
 
+@pytest.mark.slow
 def test_predict_parallel_matches_serial(model_file, tiny_dataset, tmp_path):
     from shmp.cli import main
 
@@ -280,6 +283,7 @@ def test_predict_parallel_matches_serial(model_file, tiny_dataset, tmp_path):
         assert (a / n).read_bytes() == (b / n).read_bytes()
 
 
+@pytest.mark.slow
 def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     """--roi support-plane: outside the region every pixel is background, inside the labels are the whole
     frame's; the setting is part of the record (a rerun with another --roi redoes the frames). The shipped
@@ -353,6 +357,7 @@ def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):
     assert "bad.npz" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_evaluate_cli_matches_the_library(model_file, tiny_dataset, tmp_path):
     from shmp.cli import main
     from shmp.experiments.evaluate import evaluate_model

@@ -315,6 +315,7 @@ def test_bad_input_errors(planted):
         SRFDetector().predict_proba(test)
 
 
+@pytest.mark.slow
 def test_train_cli_srf_and_evaluate(tiny_dataset, tmp_path):
     from shmp.cli import main
     from shmp.experiments.evaluate import evaluate_model

@@ -83,6 +83,7 @@ def test_pack_features_within_float16_tolerance_and_old_entries_round_alike():
     np.testing.assert_array_equal(unpack_features(pack_features({"X": big}))["X"], big)
 
 
+@pytest.mark.slow
 def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setup, tmp_path):
     from shmp.experiments.bank import FeatureBank
     from shmp.experiments.cache import FEATURE_RTOL, ArrayStore, unpack_features
@@ -127,6 +128,7 @@ def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setu
     assert size["new"] <= 0.5 * size["old"]
 
 
+@pytest.mark.slow
 def test_float16_features_change_the_svm_decisions_little(tiny_setup):
     """The SVM on float16-rounded features decides as the one on float32 features (tiny data)."""
     from shmp.experiments.cache import FEATURE_DTYPE
@@ -147,7 +149,7 @@ def test_float16_features_change_the_svm_decisions_little(tiny_setup):
 def _old_fit(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf, crf_weight, crf_grid,
              cv, calibration, n_jobs, frame_weight=None):
     """The in-memory training of shmp before streaming: every frame's rows in one matrix, then the steps."""
-    from shmp.model.training import fit as t
+    from shmp.model import training as t
 
     ts = t.training_set(features, columns, sample_weight, frame_weight=frame_weight)
     ts.sample_weight = t.drop_background(ts.y, ts.sample_weight, background_ratio, seed)
@@ -158,7 +160,7 @@ def _old_fit(features, columns, new_classifier, *, seed, sample_weight, backgrou
 
 
 def test_streamed_training_equals_the_in_memory_steps_to_the_byte(tiny_setup):
-    from shmp.model.training import fit as t
+    from shmp.model import training as t
 
     params, enc, lazy, eager = tiny_setup.params, tiny_setup.enc, tiny_setup.lazy, tiny_setup.eager
     feats = [ff for ff, _ in eager.values()]
@@ -182,7 +184,7 @@ def test_streamed_training_equals_the_in_memory_steps_to_the_byte(tiny_setup):
 
 
 def test_crf_weight_from_label_counts_equals_pixels(tiny_setup):
-    from shmp.model.training import fit as t
+    from shmp.model import training as t
 
     eager = tiny_setup.eager
     feats = [ff for ff, _ in eager.values()]
@@ -211,7 +213,7 @@ class _CountingFrame:
 
 
 def test_background_is_drawn_before_the_matrix_and_features_read_a_frame_at_a_time(tiny_setup, monkeypatch):
-    from shmp.model.training import fit as t
+    from shmp.model import training as t
 
     params, enc, eager = tiny_setup.params, tiny_setup.enc, tiny_setup.eager
     log: list = []
@@ -225,7 +227,7 @@ def test_background_is_drawn_before_the_matrix_and_features_read_a_frame_at_a_ti
         seen["rows"] = len(scan.y)
         return real_matrix(features, columns, scan, sample_weight)
 
-    monkeypatch.setattr(t, "training_matrix", spy)
+    monkeypatch.setattr(t.fit, "training_matrix", spy)  # the name fit_classifier_and_crf calls
     model = _model(params, background_ratio=0.5).fit_features(feats, encoder=enc)
     assert seen["reads_before"] == 0  # no feature read before the background was drawn
     assert model.training_info_["n_train"] == seen["weighted"] < seen["rows"]
@@ -252,7 +254,7 @@ def test_subsample_to_budget_keeps_the_same_number_per_tool():
 
 
 def test_memory_budget_bounds_the_matrix_same_seed_same_model(tiny_setup):
-    from shmp.model.training import fit as t
+    from shmp.model import training as t
 
     params, enc, lazy = tiny_setup.params, tiny_setup.enc, tiny_setup.lazy
     free = _model(params).fit_features(lazy.frames(), encoder=enc)
@@ -290,6 +292,7 @@ def test_memory_sizes_parse_and_bad_ones_are_refused():
         _model({}, memory="lots")._validate()
 
 
+@pytest.mark.slow
 def test_fit_with_a_budget_spills_features_and_gives_the_same_model_file(tiny_setup, tmp_path):
     """``SHMP(memory=...).fit`` keeps the features on disk; a budget the data fits in gives the same bytes."""
     ds, recs, params = tiny_setup.ds, tiny_setup.recs, tiny_setup.params

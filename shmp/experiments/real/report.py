@@ -1,0 +1,213 @@
+"""The real-data benchmark's report: ``metrics.json``, ``report.md`` with its tables and figures.
+
+:func:`write_report` writes the metrics, the tables of the means and of
+each affordance beside the thesis's Table 3.3, the reliability diagram,
+the pixel confusion of the last training set and a picture of real
+predictions.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from shmp.core.labels import AFFORDANCES
+from shmp.experiments import thesis
+from shmp.experiments.plots import new_figure, plot_confusion, save_figure
+from shmp.experiments.real.settings import SRF_NAME
+from shmp.experiments.report import json_default
+from shmp.experiments.tables import markdown_table, write_markdown
+from shmp.io.umd import atomic_write_bytes
+from shmp.outputs import overlay_labels
+
+__all__ = ["THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "affordance_text", "write_report"]
+
+#: S-HMP's F^w, R^w and tau per affordance, Table 3.3 of the thesis.
+THESIS_TABLE_33 = {
+    "grasp": (0.367, 0.149, 0.711), "cut": (0.373, 0.043, 0.831), "scoop": (0.415, 0.046, 0.627),
+    "contain": (0.810, 0.168, 0.814), "pound": (0.643, 0.035, 0.787), "support": (0.524, 0.030, 0.717),
+    "wrap-grasp": (0.767, 0.102, 0.867), "mean": (0.557, 0.082, 0.751),
+}
+
+#: The SRF's F^w, R^w and tau per affordance, Table 3.3 of the thesis (keys as :data:`THESIS_TABLE_33`).
+THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in thesis.TABLE_3_3[thesis.SRF_COLUMN].items()}
+
+#: Most real frames in the picture of predictions, and its columns.
+MAX_PICTURED, PICTURE_COLUMNS = 16, 4
+
+
+def _fw_rw(d: dict) -> str:
+    if not d or d.get("fw") is None:
+        return "-"
+    return f"{d['fw']:.3f} / {'-' if d.get('rw') is None else format(d['rw'], '.3f')}"
+
+
+def _cell(d: dict) -> str:
+    if not d or d.get("fw") is None:
+        return "-"
+    acc = d.get("accuracy")
+    return f"{d['fw']:.3f} / {d['rw']:.3f} / {'-' if acc is None else f'{100 * acc:.0f}'}"
+
+
+def affordance_text(results: dict) -> str:
+    """F^w / R^w per affordance of every training set and model, with the thesis's Table 3.3 rows."""
+
+    rows = []
+    for mode, models in results.items():
+        for name, d in models.items():
+            pa = d["affordances"]
+            rows.append([mode, name] + [_fw_rw(pa.get(a, {})) for a in AFFORDANCES] + [_fw_rw(d["mean"])])
+    for name, t in (("S-HMP", THESIS_TABLE_33), ("SRF", THESIS_SRF_TABLE_33)):
+        if any(name == n or (name == "S-HMP" and n != SRF_NAME) for m in results.values() for n in m):
+            rows.append(["thesis", name] + [f"{t[a][0]:.3f} / {t[a][1]:.3f}" for a in AFFORDANCES]
+                        + [f"{t['mean'][0]:.3f} / {t['mean'][1]:.3f}"])
+    return ("F^w / R^w per affordance (thesis: Table 3.3)\n"
+            + markdown_table(rows, ["training", "model", *AFFORDANCES, "mean"], align=["l", "l"] + ["r"] * 8))
+
+
+def _intro_lines(meta: dict, has_shmp: bool, has_srf: bool) -> list[str]:
+    """The title, what was scored how, and the SRF's size and seconds."""
+
+    lines = ["# Real frames of unseen tools", "",
+             (f"{meta['n_real_frames']} real frames (`{meta['real']}`), each scored by models that never saw its "
+              f"tool ({len(meta['folds'])} groups of tools)"
+              + ("; dictionaries learned on the synthetic data only" if has_shmp else "")
+              + f" (`{meta['synthetic']}`, {meta['n_synthetic_frames']} frames, preset `{meta['preset']}`). "
+              f"Whole frames (`full` protocol). {meta['seconds']:.0f} s."), ""]
+    if has_srf:
+        t = meta["srf"]
+        lines += [(f"SRF (thesis section 3.4; {t['params']['n_trees']} trees, depth <= {t['params']['max_depth']}, "
+                   f"features of section 3.3): {t['fit_seconds']:.0f} s training in all, "
+                   f"{t['predict_seconds_per_frame']:.2f} s per scored frame (mean "
+                   f"{t['mean_pixels_per_frame']} pixels), scored by the same evaluation as S-HMP."), ""]
+    return lines
+
+
+def _mean_lines(results: dict, thesis_rows: list) -> list[str]:
+    """The table of the means over the seven affordances, whole frames and the authors' protocol."""
+
+    rows = []
+    for mode, models in results.items():
+        for name, d in models.items():
+            s = d["mean"]
+            au = d.get("authors_protocol", {}).get("mean", {})
+            rows.append([mode, name, f"{s['fw']:.3f}", f"{s['rw']:.3f}", f"{s['tau']:.3f}",
+                         f"{100 * s['class_accuracy']:.1f}", f"{d['calibration']['nll_per_pixel']:.3f}",
+                         "" if au.get("fw") is None else f"{au['fw']:.3f}"])
+    for name, tab in thesis_rows:
+        t = tab["mean"]
+        rows.append(["thesis (8,000 real frames)", name, "", f"{t[1]:.3f}", f"{t[2]:.3f}", "", "", f"{t[0]:.3f}"])
+    return ["## Mean over the seven affordances", "",
+            markdown_table(rows, ["training", "model", "F^w", "R^w", "tau", "accuracy %", "NLL / pixel",
+                                  "F^w, authors' protocol"]), "",
+            ("The last column scores the same maps as the authors' evaluation code does (cropped to the box of "
+             "the labelled pixels, half size; `shmp.evaluation.AUTHORS`), the protocol of the thesis's Table 3.3; "
+             "the other columns score whole frames."), ""]
+
+
+def _affordance_lines(results: dict, thesis_rows: list) -> list[str]:
+    """The table of F^w / R^w / accuracy per affordance, with the thesis's F^w / R^w."""
+
+    rows = []
+    for mode, models in results.items():
+        for name, d in models.items():
+            pa = d["affordances"]
+            rows.append([mode, name] + [_cell(pa.get(a, {})) for a in AFFORDANCES])
+    for name, tab in thesis_rows:
+        rows.append(["thesis", name] + [f"{tab[a][0]:.3f} / {tab[a][1]:.3f}" for a in AFFORDANCES])
+    return ["## Per affordance (F^w / R^w / accuracy %; thesis F^w / R^w)", "",
+            markdown_table(rows, ["training", "model"] + list(AFFORDANCES)), ""]
+
+
+def _reliability_lines(out: Path, results: dict) -> list[str]:
+    """Plot every model's reliability diagram to ``reliability.png``."""
+
+    fig = new_figure((5.2, 4.6))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="perfectly calibrated")
+    for mode, models in results.items():
+        for name, d in models.items():
+            c = d["calibration"]
+            ok = np.asarray(c["count"]) > 0
+            ax.plot(np.asarray(c["confidence"])[ok], np.asarray(c["accuracy"])[ok], marker="o", ms=3,
+                    label=f"{mode}, {name}")
+    ax.set_xlabel("confidence (max probability)")
+    ax.set_ylabel("pixel accuracy")
+    ax.set_title("Reliability of the probability maps")
+    ax.legend(fontsize=7)
+    save_figure(fig, out / "reliability.png")
+    return ["![reliability](reliability.png)", ""]
+
+
+def _confusion_lines(out: Path, results: dict) -> list[str]:
+    """Plot where the pixels of each affordance go, for the last training set's All + CRF (or first model)."""
+
+    mode = list(results)[-1]
+    last = results[mode]
+    best = "All + CRF" if "All + CRF" in last else next(iter(last))
+    if last[best].get("confusion") is None:
+        return []
+    plot_confusion(np.asarray(last[best]["confusion"]), out / "confusion.png",
+                   title=f"Real frames, {mode}, {best}: ground truth (rows) -> prediction")
+    return [f"Pixel confusion, {mode} training, {best} (rows: ground truth, normalised):", "",
+            "![confusion](confusion.png)", ""]
+
+
+def _prediction_lines(out: Path, examples: dict, real_ds, has_shmp: bool) -> list[str]:
+    """Picture the predictions beside the ground truth of up to 16 real frames, one per category first."""
+
+    if not examples:
+        return []
+    by_cat = {}
+    for stem in sorted(examples):
+        by_cat.setdefault(examples[stem][0].category, []).append(stem)
+    stems = [v[0] for v in by_cat.values()] + [x for v in by_cat.values() for x in v[1:]]
+    stems = stems[:MAX_PICTURED]
+    cols = PICTURE_COLUMNS
+    rows_n = (len(stems) + cols - 1) // cols
+    fig = new_figure((3.4 * cols, 1.8 * rows_n))
+    for i, stem in enumerate(stems):
+        rec, lab = examples[stem]
+        frame = real_ds.load_labelled(rec)
+        pair = np.concatenate([overlay_labels(frame.rgb, lab, legend=False),
+                               overlay_labels(frame.rgb, frame.labels, legend=False)], axis=1)
+        ax = fig.add_subplot(rows_n, cols, i + 1)
+        ax.imshow(pair)
+        ax.set_title(stem, fontsize=7)
+        ax.axis("off")
+    save_figure(fig, out / "predictions.png", dpi=110)
+    shown = "All + CRF" if has_shmp else SRF_NAME
+    return [f"Real frames of unseen tools, {shown} (last training set): prediction | ground truth", "",
+            "![predictions](predictions.png)", ""]
+
+
+def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) -> None:
+    """Write ``metrics.json``, the figures and ``report.md`` of a run into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder (created).
+    results : dict
+        ``{mode: {model: metrics}}`` as :func:`~shmp.experiments.real.run_real` returns.
+    meta : dict
+        The run's settings, frames, folds and seconds.
+    examples : dict
+        Stem -> (record, predicted labels) of the frames to picture.
+    real_ds : UMDDataset
+        The real frames (their images and ground truth for the picture).
+    """
+
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"meta": meta, "results": results, "thesis_table_3_3": THESIS_TABLE_33,
+               "thesis_table_3_3_srf": THESIS_SRF_TABLE_33}
+    atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1, default=json_default).encode())
+    has_srf = any(SRF_NAME in m for m in results.values())
+    has_shmp = any(n != SRF_NAME for m in results.values() for n in m)
+    thesis_rows = ([("S-HMP", THESIS_TABLE_33)] if has_shmp else []) + ([("SRF", THESIS_SRF_TABLE_33)] if has_srf else [])
+    lines = (_intro_lines(meta, has_shmp, has_srf) + _mean_lines(results, thesis_rows)
+             + _affordance_lines(results, thesis_rows) + _reliability_lines(out, results)
+             + _confusion_lines(out, results) + _prediction_lines(out, examples, real_ds, has_shmp))
+    write_markdown(out / "report.md", "\n".join(lines))

@@ -1,0 +1,182 @@
+"""The real-data benchmark's run: every training set, every fold, then the report.
+
+:func:`run_real` checks its settings, reads and codes the frames
+(:func:`~shmp.experiments.real.data.load_data`), runs each training set
+over the folds (:func:`run_mode`) and writes ``metrics.json`` and
+``report.md`` (:func:`~shmp.experiments.real.report.write_report`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+from shmp.experiments.real.data import RealData, load_data
+from shmp.experiments.real.fold import ModeScores, SRFTimes, make_fold, run_shmp_fold, run_srf_fold, srf_spec
+from shmp.experiments.real.report import affordance_text, write_report
+from shmp.experiments.real.settings import MODES, RealSettings
+from shmp.resources import REAL_SAMPLE
+
+__all__ = ["RunState", "run_meta", "run_mode", "run_real"]
+
+
+@dataclasses.dataclass
+class RunState:
+    """What the training sets of a run share and gather.
+
+    Attributes
+    ----------
+    t0 : float
+        ``time.perf_counter()`` at the start of the run.
+    synthetic_models : dict
+        Fold index -> the synthetic-only S-HMP, shared by ``synthetic`` and the ``recal`` modes.
+    examples : dict
+        Stem -> (record, predicted labels) of the last training set's scored frames.
+    srf_times : SRFTimes
+        The SRF's seconds over all training sets.
+    """
+
+    t0: float
+    synthetic_models: dict = dataclasses.field(default_factory=dict)
+    examples: dict = dataclasses.field(default_factory=dict)
+    srf_times: SRFTimes = dataclasses.field(default_factory=SRFTimes)
+
+
+def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dict:
+    """Train and score every fold of training set ``mode``; print and return its ``{model: metrics}``."""
+
+    scores = ModeScores(s.names)
+    last = mode == s.modes[-1]
+    srf_fit = 0.0
+    for k, held in enumerate(data.groups):
+        fold = make_fold(s, data, mode, k, held)
+        notes = []
+        if s.use_shmp:
+            notes += run_shmp_fold(s, data, mode, fold, scores, state.synthetic_models,
+                                   state.examples if last else None)
+        if s.use_srf:
+            fit_seconds, note = run_srf_fold(s, data, fold, scores, state.srf_times,
+                                             state.examples if last and not s.use_shmp else None)
+            srf_fit += fit_seconds
+            notes.append(note)
+        if s.progress:
+            print(f"  {mode:9s} fold {k + 1}/{len(data.groups)}: trained on {len(fold.syn_tr)} synthetic + "
+                  f"{len(fold.real_tr)} real frames (weight {fold.real_weight:.3g}), {', '.join(notes)} "
+                  f"({time.perf_counter() - state.t0:.0f} s)", flush=True)
+    state.srf_times.fit += srf_fit
+    out = {}
+    for n in s.names:
+        d = out[n] = scores.to_dict(n, srf_fit)
+        m = d["mean"]
+        print(f"{mode:9s} {n:9s} F^w {m['fw']:.3f}  R^w {m['rw']:.3f}  tau {m['tau']:.3f}  "
+              f"acc {100 * m['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}  "
+              f"(authors' protocol F^w {d['authors_protocol']['mean']['fw']:.3f})", flush=True)
+    return out
+
+
+def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
+    """The ``meta`` entry of ``metrics.json``: the run's settings, frames, folds and seconds."""
+
+    meta = {"synthetic": str(s.synthetic), "real": str(s.real), "preset": s.preset,
+            "folds": [sorted(g) for g in data.groups], "n_real_frames": len(data.real_rec),
+            "n_synthetic_frames": len(data.syn_rec), "real_weight": s.real_weight, "augment": int(s.augment),
+            "method": s.method, "align_domains": bool(s.align_domains), "adapt_domains": bool(s.adapt_domains),
+            "model_params": {k: v for k, v in s.params.items() if k not in ("progress",)},
+            "seconds": round(time.perf_counter() - state.t0, 1)}
+    if s.use_srf:
+        t = state.srf_times
+        n = max(t.frames, 1)
+        meta["srf"] = {"params": {**s.size.srf_params(), "features": srf_spec().features},
+                       "fit_seconds": round(t.fit, 1), "predict_seconds_per_frame": round(t.predict / n, 3),
+                       "mean_pixels_per_frame": round(t.pixels / n)}
+    return meta
+
+
+def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
+             modes=MODES, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
+             cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp",
+             align_domains: bool = False, adapt_domains: bool = False) -> dict:
+    """Score every real frame with models that never saw its tool; write the report.
+
+    Parameters
+    ----------
+    synthetic : path
+        Synthetic dataset root (UMD layout; its tools carry the real names).
+    real : path
+        Real labelled frames in the UMD layout (default: the shipped ones).
+    out : path
+        Output folder: ``metrics.json``, ``report.md``, figures.
+    preset : {"tiny", "demo", "thesis"}
+        Size of every stage (:data:`shmp.experiments.config.SIZE_PRESETS`).
+    folds : int
+        Groups of real tools (``>= 2``); the number of real tools gives
+        leave-one-tool-out.
+    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll"}
+        Training sets to compare. ``recal`` trains the ``synthetic`` SVM
+        (the same one, when both are run) and refits its temperature on the
+        fold's real training frames (copies included) for the highest F^w
+        of their maps (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll``
+        for their lowest negative log-likelihood; the scored frames never
+        take part.
+    real_weight : float or "balanced"
+        In ``both``, the weight of a real frame's superpixels relative to a
+        synthetic frame's; ``"balanced"`` (default, fixed before any real
+        frame was scored) gives the real frames of a fold, copies included,
+        the same total weight as its synthetic frames.
+    augment : int
+        Augmented copies of each real training frame (in ``real`` and
+        ``both``; see :func:`~shmp.experiments.real.data.augmented_dataset`).
+        Copies are never scored.
+    n_jobs, seed, cache_dir, progress
+        As :func:`shmp.experiments.runner.run_experiment`.
+    model_params : dict, optional
+        Extra :class:`~shmp.model.SHMP` parameters (for ablations, e.g.
+        ``{"segment_reference": None}``).
+    method : {"shmp", "srf", "both"}
+        S-HMP ("All" and "All + CRF", the default), the structured random
+        forest ("SRF": :class:`~shmp.srf.SRFDetector` with the features of
+        section 3.3 and the preset's
+        :meth:`~shmp.experiments.config.SizePreset.srf_params`), or both,
+        trained on the same frames with the same weights in every fold. The
+        SRF reads the frames, not the HMP features: ``srf`` alone learns no
+        dictionaries.
+    align_domains : bool
+        In ``both``, map the real frames' features onto the synthetic
+        frames' statistics before training and scoring (per dimension:
+        ``(x - mean_real) / std_real * std_synthetic + mean_synthetic``,
+        the moments taken over the superpixels of the fold's *training*
+        frames only; :func:`~shmp.experiments.real.fold.align_moments`).
+    adapt_domains : bool
+        In ``both``, train the SVM with weights shared by the synthetic and
+        real frames plus a deviation that only the real frames train
+        (feature augmentation, :mod:`shmp.classify.domains`); the real frames
+        are then labelled by the shared weights plus the deviation.
+
+    Returns
+    -------
+    dict
+        ``{mode: {model: Evaluation.to_dict() + calibration}}`` as written
+        to ``metrics.json`` (the SRF's entries also hold ``fit_seconds``,
+        its training seconds over the folds).
+
+    Raises
+    ------
+    ShmpError
+        For an unknown mode or method, or fewer than two folds.
+
+    References
+    ----------
+    Thesis section 3.6.4, Table 3.3 (the reference values); section 3.4 (the SRF).
+    """
+
+    state = RunState(time.perf_counter())
+    s = RealSettings(synthetic, real, out, preset, folds, tuple(modes), real_weight, augment, n_jobs, seed,
+                     cache_dir, progress, model_params, method, align_domains, adapt_domains)
+    data = load_data(s)
+    results = {mode: run_mode(s, data, mode, state) for mode in s.modes}
+    write_report(Path(out), results, run_meta(s, data, state), state.examples, data.rl)
+    if progress:
+        print("\n" + affordance_text(results))
+    return results
+

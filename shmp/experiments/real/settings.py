@@ -1,0 +1,89 @@
+"""The options of the real-data benchmark: modes, methods and one run's settings.
+
+:class:`RealSettings` holds what :func:`shmp.experiments.real.run_real` was
+asked, checked once, with what follows from it (the size preset, the model
+parameters, the names of the scored models).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from shmp.core.errors import ShmpError
+from shmp.experiments.config import SizePreset, get_size_preset
+
+__all__ = ["DEFAULT_VIEWS", "METHODS", "MODES", "RECAL_MODES", "SRF_NAME", "RealSettings"]
+
+#: The training sets compared, in the order they run (the last one is pictured).
+MODES = ("synthetic", "real", "both", "recal-nll", "recal")
+#: The modes that train the synthetic SVM and refit its temperature on the real training frames, by criterion.
+RECAL_MODES = {"recal": "fw", "recal-nll": "nll"}
+#: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
+#: preset's own). Nine views instead of the demo data's three raised real F^w (measured in the README).
+DEFAULT_VIEWS = {"demo": 9}
+#: Which methods are scored: S-HMP ("All", "All + CRF"), the SRF, or both.
+METHODS = ("shmp", "srf", "both")
+#: The name of the SRF's rows.
+SRF_NAME = "SRF"
+
+
+@dataclasses.dataclass(frozen=True)
+class RealSettings:
+    """The settings of one run of the benchmark (the parameters of :func:`~shmp.experiments.real.run_real`).
+
+    Raises
+    ------
+    ShmpError
+        On construction, for an unknown mode or method, or fewer than two folds.
+    """
+
+    synthetic: object
+    real: object
+    out: object
+    preset: str
+    folds: int
+    modes: tuple
+    real_weight: object
+    augment: int
+    n_jobs: int
+    seed: int
+    cache_dir: object
+    progress: bool
+    model_params: dict | None
+    method: str
+    align_domains: bool
+    adapt_domains: bool
+
+    def __post_init__(self):
+        bad_modes = [m for m in self.modes if m not in MODES]
+        if bad_modes:
+            raise ShmpError(f"unknown mode(s) {bad_modes}; choose from {MODES}")
+        if int(self.folds) < 2:
+            raise ShmpError(f"--folds must be at least 2, got {self.folds}")
+        if self.method not in METHODS:
+            raise ShmpError(f"unknown method {self.method!r}; choose from {METHODS}")
+
+    @property
+    def use_shmp(self) -> bool:
+        """Whether S-HMP ("All", "All + CRF") is trained and scored."""
+        return self.method in ("shmp", "both")
+
+    @property
+    def use_srf(self) -> bool:
+        """Whether the SRF is trained and scored."""
+        return self.method in ("srf", "both")
+
+    @property
+    def names(self) -> tuple:
+        """The scored models, in the order of the results: "All", "All + CRF", then "SRF"."""
+        return (("All", "All + CRF") if self.use_shmp else ()) + ((SRF_NAME,) if self.use_srf else ())
+
+    @property
+    def size(self) -> SizePreset:
+        """The size preset of every stage."""
+        return get_size_preset(self.preset)
+
+    @property
+    def params(self) -> dict:
+        """The :class:`~shmp.model.SHMP` parameters: the preset's, updated by ``model_params``."""
+        return {**self.size.model_params(), **(self.model_params or {})}
