@@ -399,11 +399,13 @@ class SHMP(BaseEstimator):
         self.columns_ = training.encoder_columns(self.encoder_, kinds, self.feature_layers)
         _, svm_seed = self._seeds()
         info: dict = {}
-        self.classifier_, self.crf_weight_, self.crf_scores_, self.crf_grid_ = training.fit_classifier_and_crf(
-            feats, self.columns_, partial(self._new_classifier, svm_seed), seed=svm_seed,
-            sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
+        settings = training.FitSettings(
+            seed=svm_seed, sample_weight=self.sample_weight, background_ratio=self.background_ratio, crf=self.crf,
             crf_weight=self.crf_weight, crf_grid=self.crf_grid, cv=self.cv, calibration=self.calibration,
-            n_jobs=self.n_jobs, frame_weight=frame_weight, memory=memory, info=info, frame_domain=frame_domain)
+            n_jobs=self.n_jobs, memory=memory)
+        self.classifier_, self.crf_weight_, self.crf_scores_, self.crf_grid_ = training.fit_classifier_and_crf(
+            feats, self.columns_, partial(self._new_classifier, svm_seed), settings, frame_weight=frame_weight,
+            info=info, frame_domain=frame_domain)
         self.training_info_ = info
         if not hasattr(self, "data_manifest_"):
             self.data_manifest_ = {"n_frames": len(feats)}

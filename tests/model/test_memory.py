@@ -171,7 +171,9 @@ def test_streamed_training_equals_the_in_memory_steps_to_the_byte(tiny_setup):
           "frame_weight": np.linspace(0.5, 2.0, len(feats))}
     ref = _old_fit(feats, cols, partial(m._new_classifier, 5), **kw)
     info: dict = {}
-    got = t.fit_classifier_and_crf(lazy.frames(), cols, partial(m._new_classifier, 5), info=info, **kw)
+    settings = t.FitSettings(**{k: v for k, v in kw.items() if k != "frame_weight"})
+    got = t.fit_classifier_and_crf(lazy.frames(), cols, partial(m._new_classifier, 5), settings,
+                                   frame_weight=kw["frame_weight"], info=info)
     sa, sb = ref[0].get_state(), got[0].get_state()
     assert sa[1] == sb[1] and all(np.array_equal(sa[0][k], sb[0][k]) for k in sa[0])
     assert ref[1] == got[1] and np.array_equal(ref[2], got[2]) and np.array_equal(ref[3], got[3])

@@ -14,7 +14,7 @@
 
 from shmp.model.training.budget import BYTES_PER_VALUE, budget_rows, subsample_to_budget
 from shmp.model.training.encoder import FEATURE_LAYERS, encoder_columns, fit_encoder
-from shmp.model.training.fit import fit_classifier_and_crf
+from shmp.model.training.fit import FitSettings, fit_classifier_and_crf
 from shmp.model.training.folds import calibrate_on_folds, choose_crf_weight, fit_final_and_folds, grouped_folds
 from shmp.model.training.frames import (
     CRFFrame,
@@ -31,6 +31,7 @@ __all__ = [
     "BYTES_PER_VALUE",
     "CRFFrame",
     "FEATURE_LAYERS",
+    "FitSettings",
     "FrameScan",
     "TrainingSet",
     "budget_rows",

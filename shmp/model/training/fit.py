@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,13 +14,42 @@ from shmp.model.training.budget import budget_rows, subsample_to_budget
 from shmp.model.training.folds import calibrate_on_folds, choose_crf_weight, fit_final_and_folds, grouped_folds
 from shmp.model.training.frames import drop_background, scan_frames, training_matrix
 
-__all__ = ["fit_classifier_and_crf"]
+__all__ = ["FitSettings", "fit_classifier_and_crf"]
 
 
-def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
-                           crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight=None,
-                           crf_include_background: bool = False, memory=None, info: dict | None = None,
-                           frame_domain=None, target_domain: int | None = None):
+@dataclass(frozen=True)
+class FitSettings:
+    """How steps 1 to 6 fit the SVM and choose the CRF weight: the :class:`~shmp.model.SHMP` parameters they read.
+
+    Attributes
+    ----------
+    seed : int
+        Seeds the background draw (and the memory budget's).
+    sample_weight, background_ratio, crf, crf_weight, crf_grid, cv, calibration, n_jobs
+        As the :class:`~shmp.model.SHMP` parameters.
+    crf_include_background : bool
+        The criterion of :func:`choose_crf_weight`: average class accuracy
+        without (default, Table 2.2's measure) or with the background class.
+    memory : int or None
+        Bytes for the training matrix and one SVM fit's copies of it
+        (:func:`budget_rows`); None: no bound.
+    """
+
+    seed: int
+    sample_weight: str = "purity"
+    background_ratio: float | None = 4.0
+    crf: bool = True
+    crf_weight: object = "cv"
+    crf_grid: object = None
+    cv: int = 3
+    calibration: str = "softmax"
+    n_jobs: int | None = None
+    crf_include_background: bool = False
+    memory: int | None = None
+
+
+def fit_classifier_and_crf(features, columns, new_classifier, settings: FitSettings, *, frame_weight=None,
+                           info: dict | None = None, frame_domain=None, target_domain: int | None = None):
     """Steps 1 to 6: the SVM of the superpixels and the CRF weight, streamed over the frames.
 
     The frames are read three times, one at a time (so ``features`` may be
@@ -43,19 +73,12 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
     new_classifier : callable
         ``new_classifier(n_jobs=None)`` returns a new, seeded
         :class:`~shmp.classify.SuperpixelClassifier`.
-    seed : int
-        Seeds the background draw (and the budget's).
-    sample_weight, background_ratio, crf, crf_weight, crf_grid, cv, calibration, n_jobs
-        As the :class:`~shmp.model.SHMP` parameters.
+    settings : FitSettings
+        The SVM's, the background draw's, the CRF weight's and the memory
+        budget's parameters.
     frame_weight : array-like of float, shape (n_frames,), optional
         Multiplies the weights of every superpixel of a frame (e.g. real
         frames weighed above synthetic ones); see :func:`training_set`.
-    crf_include_background : bool, default False
-        The criterion of :func:`choose_crf_weight`: average class accuracy
-        without (default, Table 2.2's measure) or with the background class.
-    memory : int or None
-        Bytes for the training matrix and one SVM fit's copies of it
-        (:func:`budget_rows`); None: no bound.
     info : dict, optional
         Filled with ``n_rows`` (superpixels of the frames), ``n_weighted``
         (after the background draw), ``n_train`` (rows of the matrix),
@@ -100,29 +123,24 @@ def fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_we
         n_plain, columns = len(columns), np.arange(features.n_columns, dtype=np.intp)
         if info is not None:
             info.update(domains=np.bincount(domains).tolist(), target_domain=target)
-    out = _fit_classifier_and_crf(features, columns, new_classifier, seed=seed, sample_weight=sample_weight,
-                                  background_ratio=background_ratio, crf=crf, crf_weight=crf_weight,
-                                  crf_grid=crf_grid, cv=cv, calibration=calibration, n_jobs=n_jobs,
-                                  frame_weight=frame_weight, crf_include_background=crf_include_background,
-                                  memory=memory, info=info)
+    out = _fit_one_domain(features, columns, new_classifier, settings, frame_weight, info)
     if domains is None:
         return out
     return (collapse_classifier(out[0], n_plain, target), *out[1:])
 
 
-def _fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_weight, background_ratio, crf,
-                            crf_weight, crf_grid, cv, calibration, n_jobs, frame_weight, crf_include_background,
-                            memory, info):
+def _fit_one_domain(features, columns, new_classifier, s: FitSettings, frame_weight, info):
     """:func:`fit_classifier_and_crf` on the frames as they are (one domain, or already augmented)."""
+    seed, crf, crf_weight, cv, n_jobs = s.seed, s.crf, s.crf_weight, s.cv, s.n_jobs
     want_cv = bool(crf) and crf_weight == "cv"
-    scan = scan_frames(features, sample_weight, frame_weight, crf_terms=want_cv)
-    sw = drop_background(scan.y, scan.sample_weight, background_ratio, seed)
+    scan = scan_frames(features, s.sample_weight, frame_weight, crf_terms=want_cv)
+    sw = drop_background(scan.y, scan.sample_weight, s.background_ratio, seed)
     n_weighted = int(np.count_nonzero(sw > 0))
     max_rows = None
-    if memory is not None:
+    if s.memory is not None:
         share = want_cv and len(np.unique(scan.frame_groups)) >= 2
         n_fits = 1 + (len(grouped_folds(scan.frame_groups, cv)) if share else 0)
-        max_rows = budget_rows(memory, len(columns), n_jobs, n_fits)
+        max_rows = budget_rows(s.memory, len(columns), n_jobs, n_fits)
         sw = subsample_to_budget(sw, scan.frame_of_row, scan.frame_groups, max_rows, seed)
     ts = training_matrix(features, columns, scan, sw)
     if info is not None:
@@ -141,9 +159,9 @@ def _fit_classifier_and_crf(features, columns, new_classifier, *, seed, sample_w
     if crf_weight != "cv":
         return classifier, float(crf_weight), None, None
     if share:
-        U = calibrate_on_folds(classifier, fold_models, folds, ts, calibration)
+        U = calibrate_on_folds(classifier, fold_models, folds, ts, s.calibration)
     else:
         warnings.warn("one tool only: the CRF weight is chosen on in-sample unaries", stacklevel=3)
         U = [classifier.unaries(x) for x in ts.frame_X]
-    return (classifier, *choose_crf_weight(U, scan.crf_frames, ts.frame_groups, grid=crf_grid, n_splits=cv,
-                                           include_background=crf_include_background))
+    return (classifier, *choose_crf_weight(U, scan.crf_frames, ts.frame_groups, grid=s.crf_grid, n_splits=cv,
+                                           include_background=s.crf_include_background))
