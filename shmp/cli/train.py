@@ -62,6 +62,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -308,6 +309,14 @@ def check_training_frames(train, max_bad=None, progress: bool = False):
                         augmentation=train.augmentation), bad
 
 
+@contextmanager
+def _training_run(args, out: Path):
+    """Hold ``out``'s lock, remove a killed run's temporary files; the checked training frames ``(train, bad)``."""
+    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
+        remove_stale_parts(out.parent, prefix=f"{out.name}.")
+        yield check_training_frames(training_frames(args), args.max_bad_frames, progress=not args.quiet)
+
+
 def run(args) -> int:
     """Train on the training side of ``args.split`` and save the model (exit status: module docstring)."""
 
@@ -327,10 +336,7 @@ def _run(args) -> int:
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
     out = check_output_file(args.out)
-    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
-        remove_stale_parts(out.parent, prefix=f"{out.name}.")
-        train = training_frames(args)
-        train, bad = check_training_frames(train, args.max_bad_frames, progress=not args.quiet)
+    with _training_run(args, out) as (train, bad):
         model = SHMP(features=args.features if args.features in FEATURE_SETS else list(features),
                      crf=not args.no_crf, crf_weight=crf_weight, hmp_preset=args.preset, hmp_patches=args.patches,
                      n_segments=int(args.n_segments),
@@ -402,10 +408,7 @@ def _run_srf(args) -> int:
                         n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
                         random_state=int(args.seed))
     model._validate()  # a bad --features fails before any work
-    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
-        remove_stale_parts(out.parent, prefix=f"{out.name}.")
-        train = training_frames(args)
-        train, bad = check_training_frames(train, args.max_bad_frames, progress=not args.quiet)
+    with _training_run(args, out) as (train, bad):
         t0 = time.perf_counter()
         print(f"shmp train: SRF on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
               f"features {','.join(model._validate())}, {args.trees} trees, depth <= {args.max_depth}",
@@ -429,10 +432,7 @@ def _run_cnn(args) -> int:
                         synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint,
                         device=args.device, progress=not args.quiet, random_state=int(args.seed))
     model._validate()  # a bad --features or a missing torch fails before any work
-    with OutputLock(out.parent, name=f".{out.name}.lock", wait=args.wait, command="shmp train"):
-        remove_stale_parts(out.parent, prefix=f"{out.name}.")
-        train = training_frames(args)
-        train, bad = check_training_frames(train, args.max_bad_frames, progress=not args.quiet)
+    with _training_run(args, out) as (train, bad):
         t0 = time.perf_counter()
         print(f"shmp train: CNN on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side) "
               f"and synthetic frames of {len(model.synthetic_tools)} tools, features {','.join(model._validate()[0])}, "
