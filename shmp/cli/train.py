@@ -129,7 +129,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-depth", type=positive_int, default=64, metavar="D",
                         help="--method srf: maximum tree depth (default 64)")
     parser.add_argument("--steps", type=positive_int, default=None, metavar="N",
-                        help="--method cnn: optimiser steps (default 3000)")
+                        help="--method cnn: optimiser steps (default 2000, about 35 minutes on 2 cores)")
     parser.add_argument("--batch-size", type=positive_int, default=8, metavar="B",
                         help="--method cnn: training crops per step (default 8)")
     parser.add_argument("--synthetic-fraction", type=float, default=0.5, metavar="F",
@@ -426,7 +426,7 @@ def _run_cnn(args) -> int:
     checkpoint = out.with_name(out.name + ".ckpt.npz")
     if args.resume and not checkpoint.is_file():
         raise ConfigError(f"--resume: no checkpoint {checkpoint} to go on from")
-    steps = 3000 if args.steps is None else int(args.steps)
+    steps = 2000 if args.steps is None else int(args.steps)
     model = CNNDetector(features=args.features, n_steps=steps, batch_size=int(args.batch_size),
                         synthetic_fraction=float(args.synthetic_fraction),
                         synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint,

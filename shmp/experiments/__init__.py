@@ -1,7 +1,8 @@
 """Experiments: the thesis's tables and figures, from a small JSON config to a report.
 
-An experiment trains models (S-HMP feature sets, with or without the CRF, and
-the structured random forest of section 3.4) on the training tools of some splits and scores them on the test tools, at the size
+An experiment trains models (S-HMP feature sets, with or without the CRF, the
+structured random forest of section 3.4 and the affordance CNN of section 3.5)
+on the training tools of some splits and scores them on the test tools, at the size
 of a *preset* (``tiny``, ``demo``, ``thesis``:
 :class:`~shmp.experiments.config.SizePreset`, whose synthetic dataset and
 HMP architecture have the same name).
@@ -13,7 +14,7 @@ HMP architecture have the same name).
 - :mod:`shmp.experiments.cache` and :mod:`shmp.experiments.bank`: the on-disk
   cache and the :class:`FeatureBank` of dictionaries and per-frame features;
 - :mod:`shmp.experiments.runner`: :func:`run_experiment`, :func:`run_split`,
-  :func:`train_model`, :func:`train_srf`;
+  :func:`train_model`, :func:`train_detector` (the SRF or the CNN);
 - :mod:`shmp.experiments.report`: ``metrics.json``, ``results.csv`` and
   ``report.md``, with the figures of :mod:`shmp.experiments.plots` and the
   tables of :mod:`shmp.experiments.tables`, and the thesis's published values
@@ -21,11 +22,9 @@ HMP architecture have the same name).
 - :mod:`shmp.experiments.demo`: ``make demo``.
 
 The scoring itself (protocols, the :class:`~shmp.evaluation.Evaluation`
-accumulator) is :mod:`shmp.evaluation`; its names are re-exported here, where
-they were first.
+accumulator) is :mod:`shmp.evaluation`.
 """
 
-from shmp.evaluation import PROTOCOLS, Evaluation, Protocol, get_protocol, prepare
 from shmp.experiments.bank import FeatureBank
 from shmp.experiments.config import (
     METHODS,
@@ -35,10 +34,8 @@ from shmp.experiments.config import (
     SizePreset,
     load_config,
 )
-from shmp.experiments.runner import run_experiment, run_split, train_model, train_srf
+from shmp.experiments.runner import run_experiment, run_split, train_detector, train_model, train_srf
 
-__all__ = [  # noqa: RUF022 - grouped: experiments first, then the names re-exported from shmp.evaluation
+__all__ = [
     "ExperimentConfig", "ModelSpec", "SizePreset", "SIZE_PRESETS", "METHODS", "load_config", "FeatureBank",
-    "run_experiment", "run_split", "train_model", "train_srf",
-    # re-exported from shmp.evaluation
-    "Protocol", "PROTOCOLS", "get_protocol", "prepare", "Evaluation"]
+    "run_experiment", "run_split", "train_model", "train_detector", "train_srf"]

@@ -10,9 +10,11 @@ An experiment is a small JSON config (``experiments/<name>.json``)::
      "tables": ["accuracy"], "reference": "table22"}
 
 A model is S-HMP (``"method": "shmp"``, the default: superpixels, HMP
-codes, SVM, optionally the CRF) or the structured random forest of thesis
-section 3.4 (``"method": "srf"``, :class:`shmp.srf.SRFDetector`), trained on
-the same frames of every split and scored by the same evaluation.
+codes, SVM, optionally the CRF), the structured random forest of thesis
+section 3.4 (``"method": "srf"``, :class:`shmp.srf.SRFDetector`) or the
+affordance CNN of section 3.5 (``"method": "cnn"``, :class:`shmp.cnn.CNNDetector`,
+the ``shmp[cnn]`` extra), trained on the same frames of every split and
+scored by the same evaluation.
 
 read by :func:`load_config` into an :class:`ExperimentConfig`, which checks
 every option once, when it is made. How big every stage runs is the
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 from numbers import Integral
 from pathlib import Path
 
+from shmp.cnn.inputs import resolve_kinds as resolve_cnn_kinds
 from shmp.core.errors import ConfigError, DataError
 from shmp.core.features import CHAPTER2_KINDS, RAW_FEATURE_KINDS, resolve_features
 from shmp.evaluation import get_protocol
@@ -37,6 +40,7 @@ from shmp.srf.features import resolve_srf_kinds
 
 __all__ = [
     "DICTIONARY_MODES",
+    "FRAME_METHODS",
     "METHODS",
     "SIZE_PRESETS",
     "TABLE_KINDS",
@@ -55,9 +59,12 @@ TABLE_KINDS = ("accuracy", "metrics", "features", "ablation")
 #: How a setting's dictionaries are learned: on each split's training tools,
 #: or the thesis's two dictionary groups (:mod:`shmp.experiments.plan`).
 DICTIONARY_MODES = ("per-split", "two-groups")
-#: The methods a model can be: S-HMP (chapter 2, with the features of section 3.3) or the
-#: structured random forest (section 3.4, :class:`shmp.srf.SRFDetector`).
-METHODS = ("shmp", "srf")
+#: The methods a model can be: S-HMP (chapter 2, with the features of section 3.3), the
+#: structured random forest (section 3.4, :class:`shmp.srf.SRFDetector`) or the affordance
+#: CNN (section 3.5, :class:`shmp.cnn.CNNDetector`).
+METHODS = ("shmp", "srf", "cnn")
+#: The methods that label whole frames (a detector with ``predict_frame``), not superpixels of HMP codes.
+FRAME_METHODS = ("srf", "cnn")
 
 _CONFIG_KEYS = ("name", "description", "settings", "models", "tables", "protocol", "dictionaries", "overlays",
                 "reference")
@@ -76,17 +83,20 @@ class ModelSpec:
         A feature set or raw kinds: for S-HMP those of
         :func:`shmp.core.features.resolve_features`; for the SRF those of
         :func:`shmp.srf.features.resolve_srf_kinds` (kinds of section 3.3;
-        its ``"all"`` and ``"chapter3"`` are depth, normal, curvature and sicv).
+        its ``"all"`` and ``"chapter3"`` are depth, normal, curvature and sicv);
+        for the CNN those of :func:`shmp.cnn.inputs.resolve_kinds` (``"depth"``,
+        ``"depth+snorm"``, ``"depth+snorm+pcurv"``, ``"all"``: the rows of
+        Table 3.5, or a list of kinds).
     crf : bool
         Label with the CRF (else the arg-max of the SVM); S-HMP only.
-    method : {"shmp", "srf"}
-        S-HMP, or the structured random forest of thesis section 3.4
-        (:data:`METHODS`).
+    method : {"shmp", "srf", "cnn"}
+        S-HMP, the structured random forest of thesis section 3.4 or the
+        affordance CNN of section 3.5 (:data:`METHODS`).
 
     Raises
     ------
     ConfigError
-        On an unknown method, feature set or kind, or a CRF asked of the SRF.
+        On an unknown method, feature set or kind, or a CRF asked of the SRF or the CNN.
     """
 
     name: str
@@ -100,8 +110,9 @@ class ModelSpec:
         if self.method not in METHODS:
             raise ConfigError(f"model {self.name!r}: option 'method' must be one of {list(METHODS)}, "
                               f"got {self.method!r}")
-        if self.method == "srf" and self.crf:
-            raise ConfigError(f"model {self.name!r}: option 'crf': the SRF (method 'srf') has no CRF")
+        if self.method in FRAME_METHODS and self.crf:
+            raise ConfigError(f"model {self.name!r}: option 'crf': the {self.method.upper()} (method "
+                              f"{self.method!r}) has no CRF")
         try:
             self.kinds()
         except ConfigError as e:
@@ -111,6 +122,8 @@ class ModelSpec:
         """The raw feature kinds the model reads, as its method resolves ``features``."""
         if self.method == "srf":
             return tuple(resolve_srf_kinds(self.features))
+        if self.method == "cnn":
+            return tuple(resolve_cnn_kinds(self.features))
         return tuple(resolve_features(self.features))
 
 
@@ -169,6 +182,31 @@ class SizePreset:
         """
         return {"n_trees": 8, "max_depth": 64, "patch_size": 16, "n_labels": 10, "n_jobs": 1}
 
+    def cnn_params(self) -> dict:
+        """The :class:`~shmp.cnn.CNNDetector` parameters of the CNN models at this size.
+
+        ``thesis`` and ``demo`` train the network of Table 3.1 (widths 64,
+        128, 256) on batches of 8 crops of 96 pixels at the working
+        resolution; ``thesis`` for 12000 steps (the full schedule: hours on 2
+        CPU cores, minutes on a GPU), ``demo`` for 2000 (a step of a 640 x 480
+        frame's crops costs about 1 s on 2 CPU cores, 1.8 s with the cores
+        shared, so a model trains in 35 to 60 minutes). ``tiny`` is a small
+        network of a few dozen steps on small crops, on the CPU (the tests). The runner adds ``features``, ``random_state`` and
+        ``synthetic_tools`` (the split's training tools, so that the frames
+        rendered during training never show a test tool).
+        """
+        return dict(_CNN_PARAMS[self.name])
+
+
+#: :meth:`SizePreset.cnn_params` of each preset.
+_CNN_PARAMS = {
+    "tiny": {"widths": (8, 16, 32), "n_steps": 24, "batch_size": 4, "crop_size": 48, "stat_frames": 2,
+             "eval_every": 0, "checkpoint_every": 0, "device": "cpu"},
+    "demo": {"widths": (64, 128, 256), "n_steps": 2000, "batch_size": 8, "crop_size": 96, "stat_frames": 16,
+             "eval_every": 0, "checkpoint_every": 0, "device": "auto"},
+    "thesis": {"widths": (64, 128, 256), "n_steps": 12000, "batch_size": 8, "crop_size": 96, "stat_frames": 64,
+               "eval_every": 0, "checkpoint_every": 0, "device": "auto"},
+}
 
 #: The presets, by name.
 SIZE_PRESETS = {
@@ -210,8 +248,8 @@ class ExperimentConfig:
         Evaluation protocol (:data:`shmp.evaluation.PROTOCOLS`).
     dictionaries : str or dict
         A mode from :data:`DICTIONARY_MODES`, or ``{setting: mode}``
-        (settings not named: ``per-split``); S-HMP only (the SRF learns
-        no dictionaries: it trains on the split's training frames).
+        (settings not named: ``per-split``); S-HMP only (the SRF and the
+        CNN learn no dictionaries: they train on the split's training frames).
     overlays : int
         Example overlays per setting in the report.
     reference : str or None
@@ -274,7 +312,7 @@ class ExperimentConfig:
         experiment's cache) and any other a model needs (e.g. ``sicv``)."""
         kinds = list(CHAPTER2_KINDS)
         for m in self.models:
-            if m.method == "shmp":  # the SRF reads the frames, not the HMP codes
+            if m.method == "shmp":  # the SRF and the CNN read the frames, not the HMP codes
                 kinds += [k for k in m.kinds() if k not in kinds]
         return [k for k in RAW_FEATURE_KINDS if k in kinds]
 

@@ -7,9 +7,10 @@ tau per affordance) for ``metrics``, Table 3.5 (mean F^w per feature set)
 for ``ablation``, and for every setting a confusion matrix and example
 overlays of its last model. When the config names the thesis table it
 reproduces (``reference``), the thesis's values are printed beside ours
-(:mod:`shmp.experiments.thesis`): its S-HMP column, and its SRF column when
-the experiment has SRF models (``"method": "srf"``), which the ablation
-table lists apart from the S-HMP models.
+(:mod:`shmp.experiments.thesis`): its S-HMP column, its SRF column when
+the experiment has SRF models (``"method": "srf"``) and its CNN column when
+it has CNN models (``"method": "cnn"``), which the ablation table lists
+apart from the S-HMP models, one method at a time.
 
 The figures come from :mod:`shmp.experiments.plots` and the tables from
 :mod:`shmp.experiments.tables`.
@@ -183,7 +184,7 @@ def _ablation_section(metrics: dict, reference=None) -> list[str]:
 
 
 #: How the reports name each method.
-_METHOD_NAMES = {"shmp": "S-HMP", "srf": "SRF"}
+_METHOD_NAMES = {"shmp": "S-HMP", "srf": "SRF", "cnn": "CNN"}
 
 
 def _methods(models: dict) -> list[str]:

@@ -7,11 +7,14 @@ learns the HMP dictionaries on training tools only and extracts every
 frame's superpixels and pooled features once (:class:`~shmp.experiments.bank.FeatureBank`,
 cached on disk), fits one SVM per feature set, and scores the test tools
 with :class:`~shmp.evaluation.Evaluation`. Models that differ only by the
-CRF share one SVM. A model of the SRF method (``"method": "srf"``, thesis
-section 3.4) trains a :class:`~shmp.srf.SRFDetector` on the same training
-frames (it reads the frames, not the HMP cache) and its predictions of the
-same test frames are scored by the same :class:`~shmp.evaluation.Evaluation`,
-so its rows sit beside S-HMP's in every table.
+CRF share one SVM. A model of a frame method, the SRF (``"method": "srf"``,
+thesis section 3.4) or the CNN (``"method": "cnn"``, section 3.5), trains a
+frame detector (:class:`~shmp.srf.SRFDetector`, :class:`~shmp.cnn.CNNDetector`:
+:func:`train_detector`) on the same training frames (it reads the frames, not
+the HMP cache; the CNN also renders synthetic frames of the split's training
+tools, never of a test tool) and its predictions of the same test frames are
+scored by the same :class:`~shmp.evaluation.Evaluation`, so its rows sit
+beside S-HMP's in every table.
 :func:`~shmp.experiments.report.write_report` then writes ``metrics.json``,
 ``results.csv`` and ``report.md``.
 
@@ -29,29 +32,33 @@ from pathlib import Path
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
-from shmp.core.errors import FrameError
+from shmp.cnn import CNNDetector
+from shmp.core.errors import ConfigError, FrameError
 from shmp.core.labels import AFFORDANCES
 from shmp.core.options import memory_bytes
 from shmp.evaluation import Evaluation
 from shmp.experiments.bank import FeatureBank, readable_frames
 from shmp.experiments.cache import ArrayStore, default_cache_dir
 from shmp.experiments.config import (
+    FRAME_METHODS,
     ExperimentConfig,
     ModelSpec,
     SizePreset,
     get_size_preset,
     load_config,
 )
-from shmp.experiments.plan import plan_split
+from shmp.experiments.plan import CLUTTER, plan_split
 from shmp.experiments.report import write_report
 from shmp.experiments.tables import fold_std
 from shmp.experiments.thesis import REFERENCES
 from shmp.io import UMDDataset
+from shmp.io.splits import load_split
 from shmp.model import SHMP
 from shmp.model.frame_features import check_roi
 from shmp.srf import SRFDetector
+from shmp.synthetic import tool_names as synthetic_tool_names
 
-__all__ = ["run_experiment", "run_split", "train_model", "train_srf"]
+__all__ = ["run_experiment", "run_split", "train_detector", "train_model", "train_srf"]
 
 #: liblinear stops at :class:`~shmp.classify.SuperpixelClassifier`'s
 #: ``max_iter`` and says so; an experiment fits one SVM (and its calibration
@@ -115,66 +122,127 @@ def _shows_new_category(examples, rec) -> bool:
     return all(r.category != rec.category for r, _ in examples)
 
 
-def train_srf(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
-              frame_weight=None):
-    """A fitted :class:`~shmp.srf.SRFDetector` of ``spec`` (method ``srf``) on the frames of ``train``.
+def _synthetic_tools(split: str, train, test, root=None) -> list[str]:
+    """The tools the CNN's generator may render for ``split``: its training side, never a test tool.
+
+    A named split's training tools (:func:`shmp.io.splits.load_split`, with
+    the dataset's own split files first), or for ``clutter`` (every tool)
+    the tools of the training frames; in the generator's catalogue, less
+    any tool of the test side.
+    """
+    name, _, base = str(split).strip().partition(":")
+    name = base if name == CLUTTER else name
+    tools = load_split(name, root).train if name else train.tools
+    held = set(test.tools) - set(train.tools)  # split "all": both sides hold every tool
+    return [t for t in synthetic_tool_names() if t in set(tools) and t not in held]
+
+
+def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
+                   frame_weight=None, synthetic_tools=None):
+    """A fitted frame detector of ``spec`` (method ``srf`` or ``cnn``) on the frames of ``train``.
 
     Parameters
     ----------
     spec : ModelSpec
-        Its ``features`` name the kinds of section 3.3 the forest reads.
+        Its ``method`` picks :class:`~shmp.srf.SRFDetector` (``"srf"``) or
+        :class:`~shmp.cnn.CNNDetector` (``"cnn"``), its ``features`` the
+        kinds of section 3.3 it reads.
     train : UMDDataset or sequence of Frame
         Labelled training frames (those the S-HMP models of the split learn from).
     preset : str or SizePreset
-        The forest's size (:meth:`~shmp.experiments.config.SizePreset.srf_params`).
+        The detector's size (:meth:`~shmp.experiments.config.SizePreset.srf_params`,
+        :meth:`~shmp.experiments.config.SizePreset.cnn_params`).
     seed : int
-        ``random_state``: the same frames and seed give the same trees.
+        ``random_state``: the same frames and seed give the same trees (or,
+        on the CPU, the same weights).
     n_jobs : int
-        Threads growing the trees.
+        Threads growing the trees (SRF).
     manifest : dict, optional
         Recorded in the model's data manifest.
     frame_weight : array-like, optional
-        Per-frame weights (:meth:`shmp.srf.SRFDetector.fit`: more patches
-        drawn from heavier frames).
+        SRF only: per-frame weights (:meth:`shmp.srf.SRFDetector.fit`: more
+        patches drawn from heavier frames).
+    synthetic_tools : sequence of str, optional
+        CNN only: the tools the generator renders during training; pass the
+        split's training side (None: the tools of ``train``), so that no
+        test tool is ever seen.
+
+    Raises
+    ------
+    ConfigError
+        ``spec`` is not of a frame method (:data:`~shmp.experiments.config.FRAME_METHODS`).
+    MissingDependencyError
+        A CNN without PyTorch (``pip install 'shmp[cnn]'``).
 
     References
     ----------
-    Thesis section 3.4 (K = 8 trees, D_t = 64, N = 16, |L| = 10).
+    Thesis section 3.4 (K = 8 trees, D_t = 64, N = 16, |L| = 10); section 3.5, Table 3.1 (the CNN).
     """
 
     sp = get_size_preset(preset)
-    model = SRFDetector(**{**sp.srf_params(), "features": spec.features, "random_state": seed,
-                           "n_jobs": int(n_jobs)})
-    return model.fit(train, frame_weight=frame_weight, manifest=manifest)
+    if spec.method == "srf":
+        model = SRFDetector(**{**sp.srf_params(), "features": spec.features, "random_state": seed,
+                               "n_jobs": int(n_jobs)})
+        return model.fit(train, frame_weight=frame_weight, manifest=manifest)
+    if spec.method == "cnn":
+        if frame_weight is not None:
+            raise ConfigError(f"model {spec.name!r}: the CNN takes no frame weights")
+        tools = sorted({t for t in getattr(train, "tools", ())}) if synthetic_tools is None else list(synthetic_tools)
+        model = CNNDetector(**{**sp.cnn_params(), "features": spec.features, "random_state": seed,
+                               "synthetic_tools": tools})
+        return model.fit(train, manifest=manifest)
+    raise ConfigError(f"model {spec.name!r}: method {spec.method!r} is not a frame detector; "
+                      f"use one of {list(FRAME_METHODS)}")
 
 
-def _fit_and_score_srf(cfg: ExperimentConfig, ds: UMDDataset, plan, preset: SizePreset, bank: FeatureBank,
-                       seed: int):
-    """The SRF models of ``cfg`` on one split: trained on its training frames, scored on its test frames.
+def train_srf(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
+              frame_weight=None):
+    """A fitted :class:`~shmp.srf.SRFDetector` of ``spec`` (method ``srf``): :func:`train_detector`."""
+    return train_detector(spec, train, preset, seed, n_jobs=n_jobs, manifest=manifest, frame_weight=frame_weight)
+
+
+def _detector_info(spec: ModelSpec, model, n_train: int, seconds: float) -> tuple[dict, str]:
+    """A detector's per-model info for ``metrics.json`` and its progress line."""
+    info = {"method": spec.method, "n_train": n_train, "fit_seconds": round(seconds, 2), "predict_seconds": 0.0}
+    if spec.method == "srf":
+        info["n_patches"] = model.n_patches_
+        what = f"{model.n_patches_} patches"
+    else:
+        info["n_steps"] = int(model.n_steps_done_)
+        info["synthetic_tools"] = list(model.synthetic_tools)
+        info["final_loss"] = float(model.loss_curve_[-1]) if len(model.loss_curve_) else None
+        what = f"{model.n_steps_done_} steps, synthetic frames of {len(model.synthetic_tools)} tools"
+    return info, f"  {spec.method.upper()} {spec.name!r}: {n_train} training frames, {what}, {seconds:.0f} s"
+
+
+def _fit_and_score_detectors(cfg: ExperimentConfig, ds: UMDDataset, plan, preset: SizePreset, bank: FeatureBank,
+                             seed: int):
+    """The frame detectors of ``cfg`` (SRF and CNN models) on one split: trained on its training frames,
+    scored on its test frames.
 
     The frames are those of the S-HMP models (``plan``), less the frames the
     bank found bad; a test frame that cannot be read is recorded as bad and
-    left out. Scores go to the same :class:`Evaluation` as S-HMP's, fed
-    with the detector's :meth:`~shmp.srf.SRFDetector.predict_frame`.
+    left out. A CNN renders synthetic frames of the split's training tools
+    only (:func:`_synthetic_tools`). Scores go to the same :class:`Evaluation`
+    as S-HMP's, fed with each detector's ``predict_frame``.
     Returns ``(evals, examples, infos)``, the last ``{name: per-model info}``.
     """
-    specs = [m for m in cfg.models if m.method == "srf"]
+    specs = [m for m in cfg.models if m.method in FRAME_METHODS]
     evals = {m.name: Evaluation(cfg.protocol) for m in specs}
     examples: dict = {}
     infos: dict = {}
     if not specs:
         return evals, examples, infos
     train = readable_frames(plan.train, bank.bad)
+    tools = _synthetic_tools(plan.split, plan.train, plan.test, ds.root)
     models = {}
     for m in specs:
         t0 = time.perf_counter()
-        models[m.name] = train_srf(m, train, preset, seed, n_jobs=bank.n_jobs,
-                                   manifest={"split": plan.split, "preset": preset.name})
-        infos[m.name] = {"method": "srf", "n_train": len(train), "n_patches": models[m.name].n_patches_,
-                         "fit_seconds": round(time.perf_counter() - t0, 2), "predict_seconds": 0.0}
+        models[m.name] = train_detector(m, train, preset, seed, n_jobs=bank.n_jobs, synthetic_tools=tools,
+                                        manifest={"split": plan.split, "preset": preset.name})
+        infos[m.name], line = _detector_info(m, models[m.name], len(train), time.perf_counter() - t0)
         if bank.progress:
-            print(f"  SRF {m.name!r}: {len(train)} training frames, {models[m.name].n_patches_} patches, "
-                  f"{infos[m.name]['fit_seconds']:.0f} s", flush=True)
+            print(line, flush=True)
     n_test = 0
     for rec in plan.test.records:
         if rec.stem in bank.bad:
@@ -211,7 +279,7 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
         ``{model name: [(record, predicted labels), ...]}`` for the overlays.
     info : dict
         The split's name and frame and tool counts (of the S-HMP models);
-        ``models`` holds, per SRF model, its own counts and times.
+        ``models`` holds, per SRF or CNN model, its own counts and times.
     """
     plan = plan_split(ds, split, preset, dictionaries, seed)
     # One encoder codes every raw kind, whatever the models use: its dictionaries
@@ -232,14 +300,14 @@ def run_split(ds: UMDDataset, split: str, cfg: ExperimentConfig, preset: SizePre
         ftest[key] = bank.features(d.scored, enc, key, desc=f"{split} test features", lazy=True)
     evals, examples = _fit_and_score(cfg, bank.base_params, ftrain, ftest, plan.test.records, seed, encoders,
                                      n_jobs=bank.n_jobs)
-    srf_evals, srf_examples, srf_infos = _fit_and_score_srf(cfg, ds, plan, preset, bank, seed)
-    evals = {m.name: {**evals, **srf_evals}[m.name] for m in cfg.models}  # the config's order
-    examples.update(srf_examples)
+    det_evals, det_examples, det_infos = _fit_and_score_detectors(cfg, ds, plan, preset, bank, seed)
+    evals = {m.name: {**evals, **det_evals}[m.name] for m in cfg.models}  # the config's order
+    examples.update(det_examples)
     info = {"split": split, "n_train": len({stem for v in ftrain.values() for stem in v}),
             "n_train_per_svm": [len(v) for v in ftrain.values()],
             "n_test": sum(len(v) for v in ftest.values()), "train_tools": len(plan.train.tools),
             "test_tools": len(plan.test.tools)}
-    info["models"] = srf_infos
+    info["models"] = det_infos
     return evals, examples, info
 
 
@@ -346,17 +414,20 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
     S-HMP: a :class:`~shmp.model.SHMP` from the bank's cache; ``kinds``
     (default: the spec's) are the kinds the encoder codes; pass
     ``CHAPTER2_KINDS`` to reuse the dictionaries and features cached by
-    the experiments. SRF (``spec.method == "srf"``): a
-    :class:`~shmp.srf.SRFDetector` (:func:`train_srf`) on the same frames.
+    the experiments. SRF or CNN (``spec.method`` in ``"srf"``, ``"cnn"``):
+    a frame detector (:func:`train_detector`) on the same frames; the CNN
+    renders synthetic frames of the split's training tools only.
     """
 
     sp = get_size_preset(preset)
     train, _ = ds.split(split)
     train = train.subsample(per_tool=sp.train_per_tool)
-    if spec.method == "srf":
+    if spec.method in FRAME_METHODS:
+        _, test = ds.split(split)
+        tools = _synthetic_tools(split, train, test, ds.root) if spec.method == "cnn" else None
         train = readable_frames(train, bank.bad)
-        return train_srf(spec, train, sp, seed, n_jobs=bank.n_jobs,
-                         manifest={"split": split, "preset": sp.name, "manifest": ds.manifest})
+        return train_detector(spec, train, sp, seed, n_jobs=bank.n_jobs, synthetic_tools=tools,
+                              manifest={"split": split, "preset": sp.name, "manifest": ds.manifest})
     kinds = list(spec.kinds() if kinds is None else kinds)
     enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")
     feats = bank.features(train.records, enc, key, desc=f"{split} train features", lazy=True)

@@ -11,12 +11,12 @@ then adds the thesis's values to the matching rows or columns:
 ``table33``, ``table34``
     ``(F^w, R^w, tau)`` per affordance and their mean, for the three methods
     of chapter 3; the reports print the S-HMP column (``HMP`` in the thesis)
-    and, when the experiment has an SRF model, the SRF column.
+    and, when the experiment has SRF or CNN models, the SRF or CNN column.
 ``table35``
     Mean F^w per feature set (the ablation), for the same three methods;
-    the reports print the S-HMP column, and the SRF column beside the SRF
-    models (a model's row is the thesis's row of its feature kinds,
-    :data:`TABLE_3_5_KINDS`).
+    the reports print the S-HMP column, and the SRF and CNN columns beside
+    the SRF and CNN models (a model's row is the thesis's row of its feature
+    kinds, :data:`TABLE_3_5_KINDS`).
 
 Figures 2.3 and 2.4 (the per-feature accuracies of ``make features``) are
 bar charts without printed values, so they have no entry here.
@@ -33,6 +33,7 @@ from shmp.core.errors import ConfigError
 from shmp.core.labels import AFFORDANCES
 
 __all__ = [
+    "CNN_COLUMN",
     "METHOD_COLUMNS",
     "REFERENCES",
     "SHMP_COLUMN",
@@ -101,8 +102,10 @@ TABLE_3_5_KINDS = {
 SHMP_COLUMN = "HMP"
 #: The thesis's name of the structured random forest's column in Tables 3.3 to 3.5.
 SRF_COLUMN = "SRF"
+#: The thesis's name of the affordance CNN's column in Tables 3.3 to 3.5.
+CNN_COLUMN = "CNN"
 #: The column of each method of :data:`shmp.experiments.config.METHODS`.
-METHOD_COLUMNS = {"shmp": SHMP_COLUMN, "srf": SRF_COLUMN}
+METHOD_COLUMNS = {"shmp": SHMP_COLUMN, "srf": SRF_COLUMN, "cnn": CNN_COLUMN}
 
 #: The tables a config's ``reference`` option can name.
 REFERENCES = {"table22": TABLE_2_2, "table33": TABLE_3_3, "table34": TABLE_3_4, "table35": TABLE_3_5}

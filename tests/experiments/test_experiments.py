@@ -283,10 +283,14 @@ def test_shipped_configs_load():
     assert srf_spec.kinds() == ("depth", "normal", "curvature", "sicv") and not srf_spec.crf
     # Table 3.5: the thesis's four feature combinations, in its order, for S-HMP and for the SRF
     combos = [("depth",), ("depth", "normal"), ("depth", "normal", "curvature"), ("depth", "normal", "curvature", "sicv")]
-    for method in ("shmp", "srf"):
+    for method, prefix in (("shmp", ""), ("srf", "SRF "), ("cnn", "CNN ")):
         specs = [m for m in cfgs["table35"].models if m.method == method]
-        assert [m.name.removeprefix("SRF ") for m in specs] == list(TABLE_3_5)
+        assert [m.name.removeprefix(prefix) for m in specs] == list(TABLE_3_5)
         assert [m.kinds() for m in specs] == combos
+    # Table 3.3's and Table 3.4's CNN: the network on every feature of section 3.3
+    for name in ("table33", "clutter"):
+        cnn_spec = next(m for m in cfgs[name].models if m.method == "cnn")
+        assert cnn_spec.kinds() == ("depth", "normal", "curvature", "sicv") and not cnn_spec.crf
     assert cfgs["clutter"].settings == {"clutter": ["clutter"]}
     refs = {n: c.reference for n, c in cfgs.items()}
     assert refs["table22"] == refs["known"] == refs["novel"] == "table22"
@@ -524,3 +528,133 @@ def test_ablation_lists_each_method_against_its_thesis_column():
     assert rows["SRF Depth"] == ["0.300", "0.323"]                            # the SRF's own baseline
     assert rows["SRF Depth+SNorm"] == ["0.350 (+0.050)", "0.444 (+0.121)"]    # and the thesis's SRF column
     assert "F^w (thesis SRF)" in text and "F^w (thesis S-HMP)" in text
+
+
+# ---------------------------------------------------------------- the CNN beside S-HMP
+@pytest.mark.parametrize("model, option", [
+    ({"name": "CNN", "method": "cnn", "crf": True}, "crf"),             # the CNN has no CRF
+    ({"name": "CNN", "method": "cnn", "features": "rgb"}, "features"),  # not a kind of section 3.3
+    ({"name": "CNN", "method": "cnns"}, "method"),
+])
+def test_cnn_model_options_are_checked(tmp_path, model, option):
+    p = tmp_path / "cnn.json"
+    p.write_text(json.dumps(_config(models=[model])))
+    with pytest.raises(ConfigError, match=option) as e:
+        load_config(p)
+    assert str(p) in str(e.value)
+
+
+def test_a_config_with_a_cnn_model_loads_and_codes_no_hmp_kinds(tmp_path):
+    from shmp.core.features import CHAPTER2_KINDS
+    from shmp.experiments.config import FRAME_METHODS, METHODS
+
+    assert "cnn" in METHODS and set(FRAME_METHODS) == {"srf", "cnn"}
+    p = tmp_path / "cnn.json"
+    p.write_text(json.dumps(_config(models=[{"name": "All", "features": "all"},
+                                            {"name": "CNN", "method": "cnn", "features": "depth+snorm"}])))
+    cfg = load_config(p)
+    cnn = cfg.models[1]
+    assert cnn.method == "cnn" and not cnn.crf and cnn.kinds() == ("depth", "normal")
+    assert ModelSpec("CNN", "all", method="cnn").kinds() == ("depth", "normal", "curvature", "sicv")
+    assert ModelSpec("CNN", ["SNorm", "depth"], method="cnn").kinds() == ("depth", "normal")
+    assert cfg.coded_kinds() == list(CHAPTER2_KINDS)  # the CNN reads the frames, not HMP codes
+    with pytest.raises(ConfigError, match="has no CRF"):
+        ModelSpec("CNN", "all", True, "cnn")
+
+
+def test_cnn_params_per_preset():
+    """Every preset's CNN parameters are CNNDetector parameters; tiny is small, demo and thesis Table 3.1."""
+    from shmp.cnn import CNNDetector
+
+    names = set(CNNDetector().get_params())
+    p = {k: SIZE_PRESETS[k].cnn_params() for k in ("tiny", "demo", "thesis")}
+    for params in p.values():
+        assert set(params) <= names
+        assert not {"features", "random_state", "synthetic_tools"} & set(params)  # the runner's, per model and split
+        CNNDetector(**params).get_params()  # stores them as given
+    assert max(p["tiny"]["widths"]) <= 32 and p["tiny"]["n_steps"] <= 50 and p["tiny"]["crop_size"] <= 64
+    assert p["tiny"]["device"] == "cpu"  # the tests: the same seed, the same weights
+    assert p["demo"]["widths"] == p["thesis"]["widths"] == (64, 128, 256)  # Table 3.1
+    assert p["demo"]["crop_size"] == 96 and p["demo"]["batch_size"] == 8
+    # the demo fits 2 CPU cores: at about 1 s a step (up to 1.8 s with the cores shared), within an hour
+    assert 1000 <= p["demo"]["n_steps"] <= 60 * 60 / 1.8
+    assert p["thesis"]["n_steps"] > p["demo"]["n_steps"]
+    SIZE_PRESETS["tiny"].cnn_params()["widths"] = (1, 1, 1)  # a copy: the preset is unchanged
+    assert SIZE_PRESETS["tiny"].cnn_params()["widths"] == p["tiny"]["widths"]
+
+
+def test_ablation_lists_the_cnn_against_the_thesis_cnn_column():
+    from shmp.experiments import thesis
+    from shmp.experiments.report import _ablation_section
+
+    assert [v["CNN"][0] for v in thesis.TABLE_3_5.values()] == [0.430, 0.659, 0.663, 0.672]
+    assert thesis.metrics_reference("table33", thesis.METHOD_COLUMNS["cnn"])["mean"] == {
+        "fw": 0.672, "rw": 0.109, "tau": 0.917}
+    assert thesis.metrics_reference("table34", "CNN")["mean"] == {"fw": 0.298, "rw": 0.142, "tau": 0.695}
+
+    def model(method, fw, kinds):
+        return {"method": method, "kinds": kinds, "pooled": {"mean": {"fw": fw}}}
+
+    metrics = {"settings": {"novel": {"Depth": model("shmp", 0.5, ["depth"]),
+                                      "CNN Depth": model("cnn", 0.4, ["depth"]),
+                                      "CNN Depth+SNorm": model("cnn", 0.6, ["depth", "normal"])}}}
+    text = "\n".join(_ablation_section(metrics, "table35"))
+    rows = {ln.split("|")[1].strip(): [c.strip() for c in ln.split("|")[2:-1]] for ln in text.splitlines()
+            if ln.startswith("| ") and not ln.startswith("| Feature")}
+    assert rows["CNN Depth"] == ["0.400", "0.430"]
+    assert rows["CNN Depth+SNorm"] == ["0.600 (+0.200)", "0.659 (+0.228)"]
+    assert "F^w (thesis CNN)" in text and "CNN:" in text
+
+
+@pytest.mark.slow
+def test_cnn_model_is_scored_beside_shmp_and_never_sees_a_test_tool(tiny_dataset, cache_dir, tmp_path,
+                                                                     monkeypatch):
+    """A CNN model of a config trains on the split's training frames and renders synthetic frames of its
+    training tools only; its row in metrics.json and the report is what scoring its predictions of the
+    test frames with shmp.evaluation gives, beside the thesis's CNN column."""
+    pytest.importorskip("torch")
+    from shmp.cnn import CNNDetector
+    from shmp.experiments import runner
+    from shmp.io.splits import load_split
+
+    fitted = []
+
+    class Recording(CNNDetector):
+        def fit(self, frames=(), y=None, **kw):
+            fitted.append((self, sorted({f.name for f in frames}), sorted(frames.tools)))
+            return super().fit(frames, y, **kw)
+
+    monkeypatch.setattr(runner, "CNNDetector", Recording)
+    cfg = ExperimentConfig(name="t33", settings={"novel": ["novel_split"]},
+                           models=(ModelSpec("Geometry", "geometry", False), ModelSpec("CNN", "all", False, "cnn")),
+                           tables=("metrics",), reference="table33", overlays=1)
+    m = run_experiment(cfg, tiny_dataset, tmp_path, preset="tiny", n_jobs=1, cache_dir=cache_dir, progress=False)
+    s = m["settings"]["novel"]
+    assert list(s) == ["Geometry", "CNN"] and s["CNN"]["method"] == "cnn"
+    assert s["CNN"]["kinds"] == ["depth", "normal", "curvature", "sicv"]
+    ds = UMDDataset(tiny_dataset)
+    train, test = ds.split("novel_split")
+    split = load_split("novel_split", ds.root)
+    # one CNN, trained on the training side only; the generator rendered training tools only
+    (model, frame_names, frame_tools), = fitted
+    assert frame_tools == sorted(train.tools) and not set(frame_tools) & set(test.tools)
+    assert len(frame_names) == len(train)
+    assert model.synthetic_tools and set(model.synthetic_tools) <= set(split.train)
+    assert set(train.tools) <= set(model.synthetic_tools) and not set(model.synthetic_tools) & set(split.test)
+    ps = s["CNN"]["per_split"][0]
+    tiny = SIZE_PRESETS["tiny"].cnn_params()
+    assert ps["n_train"] == len(train) and ps["n_test"] == len(test) == s["Geometry"]["per_split"][0]["n_test"]
+    assert ps["n_steps"] == model.n_steps_done_ == tiny["n_steps"] and ps["fit_seconds"] > 0
+    assert ps["synthetic_tools"] == list(model.synthetic_tools)
+    _assert_same_scores(ps, _score_directly(model, ds, test.records))
+    _assert_same_scores(s["CNN"]["pooled"], _score_directly(model, ds, test.records))
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["settings"]["novel"]["CNN"]["pooled"]["mean"]["fw"] == pytest.approx(s["CNN"]["pooled"]["mean"]["fw"])
+    assert saved["thesis"]["CNN"]["Mean"] == [0.672, 0.109, 0.917]
+    text = (tmp_path / "report.md").read_text()
+    assert "thesis S-HMP, Table 3.3" in text and "thesis CNN, Table 3.3" in text
+    header = next(ln for ln in text.splitlines() if ln.startswith("| Affordance"))
+    assert "CNN (F^w, R^w, tau)" in header and "thesis CNN, Table 3.3 (F^w, R^w, tau)" in header
+    mean = next(ln for ln in text.splitlines() if ln.startswith("| Mean"))
+    assert "0.557, 0.082, 0.751" in mean and "0.672, 0.109, 0.917" in mean
+    assert any(r["model"] == "CNN" for r in _csv_rows(tmp_path / "results.csv"))
