@@ -374,6 +374,11 @@ class CNNDetector(BaseEstimator):
                           np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
 
     # ------------------------------------------------------------ model files
+    def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):
+        """Parts a robot can act on (:meth:`Prediction.parts <shmp.model.Prediction.parts>`)."""
+        pred = self.predict_frame(frame) if prediction is None else prediction
+        return pred.parts(frame.intrinsics, min_pixels)
+
     def save(self, path) -> str:
         """Write the fitted network to a no-pickle model file; its SHA-256 content hash (:mod:`shmp.cnn.file`)."""
         check_is_fitted(self, "network_")
