@@ -26,7 +26,6 @@
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
@@ -36,6 +35,11 @@ from pathlib import Path
 
 from shmp.core.errors import DataError, ShmpError
 from shmp.io.umd import PART_SUFFIX, atomic_write_bytes
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: output folders are not locked
+    fcntl = None
 
 __all__ = [
     "RECORD_SUFFIX",
@@ -153,9 +157,7 @@ class OutputLock:
 
     def acquire(self) -> "OutputLock":
         """Take the lock, waiting (``wait``) or raising :class:`DataError` when it is held."""
-        try:
-            pass
-        except ImportError:  # not POSIX: no lock
+        if fcntl is None:  # not POSIX: no lock
             return self
         told = False
         while True:
