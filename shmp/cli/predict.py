@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from shmp.core.cluster import cluster_client, use_scheduler
+from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ConfigError
 from shmp.core.options import (
     add_jobs,
@@ -28,7 +28,7 @@ from shmp.core.options import (
     add_scheduler,
     add_wait,
     apply_max_pixels,
-    resolve_jobs,
+    parallel_slots,
 )
 from shmp.io.frame import Intrinsics
 from shmp.outputs.predict import Batch, predict_batch
@@ -92,9 +92,8 @@ def run(args) -> int:
     apply_max_pixels(args)
     intrinsics = parse_intrinsics(args.intrinsics)
     with use_scheduler(getattr(args, "scheduler", None)):  # --scheduler: one task per frame on the cluster
-        jobs = args.jobs if cluster_client() is not None else resolve_jobs(args.jobs, None, "shmp predict")
         batch = predict_batch(args.input, args.out, args.model, intrinsics=intrinsics, proba_dtype=args.proba_dtype,
-                              roi=args.roi, jobs=jobs, overwrite=args.overwrite, wait=args.wait,
+                              roi=args.roi, jobs=parallel_slots(args, None, "shmp predict"), overwrite=args.overwrite, wait=args.wait,
                               progress=not args.quiet, on_finish=_print_report)
     n_ok = batch.count("labelled") + batch.count("up to date")
     if batch.count("failed") == 0 and not batch.report_problems:
