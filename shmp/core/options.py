@@ -143,7 +143,7 @@ def add_quiet(parser) -> None:
 
 def add_max_pixels(parser) -> None:
     """``--max-pixels N``: refuse images with more pixels, read from their headers before decoding."""
-    from_env = os.environ.get("SHMP_MAX_PIXELS")
+    from_env = os.environ.get(MAX_PIXELS_ENV)
     parser.add_argument("--max-pixels", type=_pixels, default=None, metavar="N",
                         help="refuse images of more than N pixels, checked from the file header before decoding "
                              f"(default {from_env or '20000000'}; also the SHMP_MAX_PIXELS environment variable)")
