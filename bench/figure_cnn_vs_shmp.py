@@ -3,7 +3,7 @@
     python bench/figure_cnn_vs_shmp.py CNN_MODEL OUT.jpg [N]
 
 Rows: N of the 47 shipped real frames (one per category first); columns: RGB,
-ground truth, the CNN (``CNN_MODEL``, e.g. from ``bench/bench_cnn_real.py``),
+ground truth, the CNN (``CNN_MODEL``, e.g. from ``bench/cnn_real.py``),
 the shipped S-HMP model (``shmp.resources.DEFAULT_MODEL``). The shipped
 model's softmax temperature was fitted on these 47 frames; the CNN never saw
 their tools.

@@ -8,7 +8,7 @@ the real frames. Scores: mean F^w over the seven affordances of the
 probability maps and of the one-hot label maps, on whole frames
 (``full``) and under the authors' protocol, side by side.
 
-    python bench/bench_cnn_real.py STEPS OUT.npz     (checkpoints every 250 steps; rerun to resume)
+    python bench/cnn_real.py STEPS OUT.npz     (checkpoints every 250 steps; rerun to resume)
 """
 
 import json
