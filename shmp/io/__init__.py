@@ -1,9 +1,8 @@
-"""Data stage: RGB-D frames in, from files in the UMD layout or from the synthetic generator.
+"""Reading and writing: RGB-D frames and datasets in the UMD layout, and the model-file format.
 
 - :mod:`shmp.io.frame`: :class:`Frame` (RGB, depth in metres, labels,
   ranks), :class:`FrameId` (tool, :func:`category_of`, frame number) and
   :class:`Intrinsics` (0-based principal point);
-- :mod:`shmp.core.labels`: the label table (ids, names, colours);
 - :mod:`shmp.io.umd`: one frame's files (JPEG, uint16 PNG, MAT v5), read
   and written, and atomic writes;
 - :mod:`shmp.io.splits`: the official splits (``category_split``,
@@ -18,7 +17,11 @@
   (:class:`Augmentation`);
 - :mod:`shmp.io.inspect`: statistics of a dataset (``shmp inspect``);
 - :mod:`shmp.io.discover`: RGB-D inputs of ``shmp predict`` in plain folders;
-- :mod:`shmp.synthetic`: the synthetic dataset (``shmp generate``).
+- :mod:`shmp.io.modelfile`: the no-pickle model file (arrays plus JSON, hash
+  checked), whatever the method.
+
+The label table (re-exported here) lives in :mod:`shmp.core.labels`; the
+synthetic dataset (``shmp generate``) in :mod:`shmp.synthetic`, a layer above.
 """
 
 from shmp.core.labels import AFFORDANCES, LABEL_NAMES, N_AFFORDANCES, N_CLASSES
