@@ -11,8 +11,6 @@ the no-pickle model file (:mod:`shmp.cnn.file`).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
@@ -32,6 +30,7 @@ from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, upsample
 from shmp.cnn.train import TARGETS, CropStream, fit_network
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation.metrics import weighted_fmeasure
 from shmp.geometry import backproject, clean_depth, surface_normals
 from shmp.io.augment import Augmentation
@@ -45,12 +44,6 @@ __all__ = ["CNNDetector", "heldout_fmeasure"]
 _RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every")
 
 
-def _is_int(v, lo=None) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and (lo is None or v >= lo)
-
-
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def heldout_fmeasure(model, frames) -> float:
@@ -187,25 +180,23 @@ class CNNDetector(BaseEstimator):
         frac = ("synthetic_fraction", "augment_fraction", "positive_fraction")
         checks = [
             ("widths", isinstance(self.widths, (tuple, list)) and len(self.widths) == 3
-             and all(_is_int(w, 1) for w in self.widths), "3 ints >= 1"),
-            ("n_steps", _is_int(self.n_steps, 0), "an int >= 0"),
-            ("batch_size", _is_int(self.batch_size, 1), "an int >= 1"),
-            ("crop_size", _is_int(self.crop_size, 16), "an int >= 16"),
-            ("learning_rate", _is_num(self.learning_rate) and self.learning_rate > 0, "a number > 0"),
-            ("weight_decay", _is_num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0"),
-            *[(f, _is_num(getattr(self, f)) and 0 <= getattr(self, f) <= 1, "a number in [0, 1]") for f in frac],
+             and all(is_int(w, 1) for w in self.widths), "3 ints >= 1"),
+            ("n_steps", is_int(self.n_steps, 0), "an int >= 0"),
+            ("batch_size", is_int(self.batch_size, 1), "an int >= 1"),
+            ("crop_size", is_int(self.crop_size, 16), "an int >= 16"),
+            ("learning_rate", is_number(self.learning_rate) and self.learning_rate > 0, "a number > 0"),
+            ("weight_decay", is_number(self.weight_decay) and self.weight_decay >= 0, "a number >= 0"),
+            *[(f, is_number(getattr(self, f)) and 0 <= getattr(self, f) <= 1, "a number in [0, 1]") for f in frac],
             ("randomize", self.randomize in RANDOMIZATION_LEVELS, f"one of {tuple(RANDOMIZATION_LEVELS)}"),
             ("augmentation", self.augmentation is None or isinstance(self.augmentation, Augmentation),
              "None or an Augmentation"),
             ("targets", self.targets in TARGETS, f"one of {TARGETS}"),
-            ("stat_frames", _is_int(self.stat_frames, 0), "an int >= 0"),
-            ("checkpoint_every", _is_int(self.checkpoint_every, 0), "an int >= 0"),
-            ("eval_every", _is_int(self.eval_every, 0), "an int >= 0"),
-            ("random_state", _is_int(self.random_state, 0), "an int >= 0"),
+            ("stat_frames", is_int(self.stat_frames, 0), "an int >= 0"),
+            ("checkpoint_every", is_int(self.checkpoint_every, 0), "an int >= 0"),
+            ("eval_every", is_int(self.eval_every, 0), "an int >= 0"),
+            ("random_state", is_int(self.random_state, 0), "an int >= 0"),
         ]
-        for name, ok, what in checks:
-            if not ok:
-                raise ConfigError(f"{name} must be {what}, got {getattr(self, name)!r}")
+        check_params(self, checks)
         tools = tool_names() if self.synthetic_tools is None else tuple(self.synthetic_tools)
         unknown = [t for t in tools if t not in tool_names()]
         if unknown:

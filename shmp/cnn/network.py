@@ -31,6 +31,7 @@ import numpy as np
 from shmp.cnn._torch import require_torch, torch
 from shmp.core.errors import ConfigError
 from shmp.core.labels import N_AFFORDANCES
+from shmp.core.params import is_int
 
 if torch is not None:
     from torch import nn
@@ -58,9 +59,6 @@ LAYERS = (
 )
 
 
-def _is_int(v, lo=1) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo
-
 
 @dataclass(frozen=True)
 class CNNConfig:
@@ -84,11 +82,11 @@ class CNNConfig:
 
     def __post_init__(self):
         w = self.widths
-        if not (isinstance(w, (tuple, list)) and len(w) == 3 and all(_is_int(v) for v in w)):
+        if not (isinstance(w, (tuple, list)) and len(w) == 3 and all(is_int(v, 1) for v in w)):
             raise ConfigError(f"CNNConfig.widths must be 3 ints >= 1, got {w!r}")
         object.__setattr__(self, "widths", tuple(int(v) for v in w))
         for name in ("in_channels", "n_outputs"):
-            if not _is_int(getattr(self, name)):
+            if not is_int(getattr(self, name), 1):
                 raise ConfigError(f"CNNConfig.{name} must be an int >= 1, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict:

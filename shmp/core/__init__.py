@@ -11,5 +11,6 @@
 - :mod:`shmp.core.lifetime`: worker processes that end with their command;
 - :mod:`shmp.core.cluster`: a Dask cluster for the length of a block;
 - :mod:`shmp.core.parallel`: independent fits and task pools, local or on a cluster;
+- :mod:`shmp.core.params`: the estimators' parameter checks;
 - :mod:`shmp.core.version`: the version written into model files.
 """

@@ -23,6 +23,7 @@ from shmp.classify import SuperpixelClassifier, unaries_from_proba
 from shmp.core.errors import ConfigError, DataError
 from shmp.core.features import resolve_features
 from shmp.core.options import memory_bytes
+from shmp.core.params import check_params
 from shmp.crf import alpha_expansion, crf_marginals
 from shmp.evaluation import Evaluation
 from shmp.io.dataset import data_manifest
@@ -70,9 +71,7 @@ def _check_params(est):
         ("dict_frames", df is None or (isinstance(df, (int, np.integer)) and df >= 1), "a positive int or None"),
         ("n_jobs", isinstance(est.n_jobs, (int, np.integer)) and est.n_jobs != 0, "a non-zero int"),
     ]
-    for name, ok, what in checks:
-        if not ok:
-            raise ConfigError(f"{name} must be {what}, got {getattr(est, name)!r}")
+    check_params(est, checks)
     memory_bytes(est.memory)  # ConfigError naming memory
     return kinds
 

@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.params import check_params, is_int, is_number
 from shmp.core.runtime import numba_threads
 from shmp.geometry import backproject, clean_depth, surface_normals
 from shmp.io.dataset import data_manifest
@@ -50,12 +51,6 @@ def _as_sequence(frames):
     return list(frames)
 
 
-def _is_int(v, lo=None) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and (lo is None or v >= lo)
-
-
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and np.isfinite(v)
 
 
 class SRFDetector(BaseEstimator):
@@ -173,31 +168,29 @@ class SRFDetector(BaseEstimator):
         ps, s, g = self.patch_size, self.shrink, self.grid
         mf = self.max_features
         checks = [
-            ("n_trees", _is_int(self.n_trees, 1), "an int >= 1"),
-            ("max_depth", _is_int(self.max_depth, 0), "an int >= 0"),
-            ("shrink", _is_int(s, 1), "an int >= 1"),
-            ("grid", _is_int(g, 1), "an int >= 1"),
-            ("patch_size", _is_int(ps, 2) and _is_int(s, 1) and _is_int(g, 1) and ps % (s * g) == 0,
+            ("n_trees", is_int(self.n_trees, 1), "an int >= 1"),
+            ("max_depth", is_int(self.max_depth, 0), "an int >= 0"),
+            ("shrink", is_int(s, 1), "an int >= 1"),
+            ("grid", is_int(g, 1), "an int >= 1"),
+            ("patch_size", is_int(ps, 2) and is_int(s, 1) and is_int(g, 1) and ps % (s * g) == 0,
              "an int >= 2, a multiple of shrink * grid"),
-            ("n_labels", _is_int(self.n_labels, 2), "an int >= 2"),
+            ("n_labels", is_int(self.n_labels, 2), "an int >= 2"),
             ("mode", self.mode in MODES, f"one of {MODES}"),
-            ("min_samples_leaf", _is_int(self.min_samples_leaf, 1), "an int >= 1"),
-            ("max_features", mf == "sqrt" or _is_int(mf, 1) or (_is_num(mf) and 0 < mf <= 1),
+            ("min_samples_leaf", is_int(self.min_samples_leaf, 1), "an int >= 1"),
+            ("max_features", mf == "sqrt" or is_int(mf, 1) or (is_number(mf) and 0 < mf <= 1),
              "'sqrt', an int >= 1 or a fraction in (0, 1]"),
-            ("patches_per_frame", _is_int(self.patches_per_frame, 1), "an int >= 1"),
-            ("positive_fraction", _is_num(self.positive_fraction) and 0 <= self.positive_fraction <= 1,
+            ("patches_per_frame", is_int(self.patches_per_frame, 1), "an int >= 1"),
+            ("positive_fraction", is_number(self.positive_fraction) and 0 <= self.positive_fraction <= 1,
              "a number in [0, 1]"),
-            ("max_patches", _is_int(self.max_patches, 1), "an int >= 1"),
-            ("sample_fraction", _is_num(self.sample_fraction) and 0 < self.sample_fraction <= 1,
+            ("max_patches", is_int(self.max_patches, 1), "an int >= 1"),
+            ("sample_fraction", is_number(self.sample_fraction) and 0 < self.sample_fraction <= 1,
              "a number in (0, 1]"),
-            ("pi_samples", _is_int(self.pi_samples, 2), "an int >= 2"),
-            ("stride", _is_int(self.stride, 1) and _is_int(s, 1) and _is_int(ps, 2) and self.stride % s == 0
+            ("pi_samples", is_int(self.pi_samples, 2), "an int >= 2"),
+            ("stride", is_int(self.stride, 1) and is_int(s, 1) and is_int(ps, 2) and self.stride % s == 0
              and self.stride <= ps // 2, "a multiple of shrink, at most patch_size / 2"),
-            ("n_jobs", _is_int(self.n_jobs) and self.n_jobs != 0, "a non-zero int"),
+            ("n_jobs", is_int(self.n_jobs) and self.n_jobs != 0, "a non-zero int"),
         ]
-        for name, ok, what in checks:
-            if not ok:
-                raise ConfigError(f"{name} must be {what}, got {getattr(self, name)!r}")
+        check_params(self, checks)
         return kinds
 
     def _cells(self) -> int:
