@@ -34,8 +34,8 @@ from shmp.experiments.config import (
     SizePreset,
     load_config,
 )
-from shmp.experiments.runner import run_experiment, run_split, train_detector, train_model, train_srf
+from shmp.experiments.runner import run_experiment, run_split, train_detector, train_model
 
 __all__ = [
     "ExperimentConfig", "ModelSpec", "SizePreset", "SIZE_PRESETS", "METHODS", "load_config", "FeatureBank",
-    "run_experiment", "run_split", "train_model", "train_detector", "train_srf"]
+    "run_experiment", "run_split", "train_model", "train_detector"]

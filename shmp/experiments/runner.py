@@ -58,7 +58,7 @@ from shmp.model.frame_features import check_roi
 from shmp.srf import SRFDetector
 from shmp.synthetic import tool_names as synthetic_tool_names
 
-__all__ = ["run_experiment", "run_split", "train_detector", "train_model", "train_srf"]
+__all__ = ["run_experiment", "run_split", "train_detector", "train_model"]
 
 #: liblinear stops at :class:`~shmp.classify.SuperpixelClassifier`'s
 #: ``max_iter`` and says so; an experiment fits one SVM (and its calibration
@@ -195,10 +195,6 @@ def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 
                       f"use one of {list(FRAME_METHODS)}")
 
 
-def train_srf(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
-              frame_weight=None):
-    """A fitted :class:`~shmp.srf.SRFDetector` of ``spec`` (method ``srf``): :func:`train_detector`."""
-    return train_detector(spec, train, preset, seed, n_jobs=n_jobs, manifest=manifest, frame_weight=frame_weight)
 
 
 def _detector_info(spec: ModelSpec, model, n_train: int, seconds: float) -> tuple[dict, str]:

@@ -20,7 +20,7 @@ from shmp.evaluation import Evaluation
 from shmp.experiments.config import ModelSpec
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.settings import RECAL_MODES, SRF_NAME, RealSettings
-from shmp.experiments.runner import train_srf
+from shmp.experiments.runner import train_detector
 from shmp.model import SHMP
 
 __all__ = ["Fold", "ModeScores", "Reliability", "SRFTimes", "align_moments", "make_fold", "run_shmp_fold",
@@ -278,7 +278,7 @@ def run_srf_fold(s: RealSettings, data: RealData, fold: Fold, scores: ModeScores
     """
 
     ts = time.perf_counter()
-    srf = train_srf(srf_spec(), FrameList(fold.syn_tr + fold.real_tr), s.size, s.seed, n_jobs=s.n_jobs,
+    srf = train_detector(srf_spec(), FrameList(fold.syn_tr + fold.real_tr), s.size, s.seed, n_jobs=s.n_jobs,
                     frame_weight=fold.weights)
     fit_seconds = time.perf_counter() - ts
     for r in fold.scored:
