@@ -36,6 +36,7 @@ __all__ = [
     "memory_value",
     "MAX_PIXELS_ENV",
     "nonnegative_int",
+    "parallel_jobs",
     "parallel_slots",
     "positive_int",
     "resolve_jobs",
@@ -218,9 +219,14 @@ def add_scheduler(parser) -> None:
                              "--jobs then sizes nothing: the cluster's workers do the work")
 
 
-def parallel_slots(args, n_items: int | None = None, command: str = "shmp") -> int:
-    """Parallel tasks of a command: the cluster's slots inside ``use_scheduler`` (at least 2, so that the
-    pools run, on the cluster, even with ``--jobs 1``), else :func:`resolve_jobs` of ``--jobs``."""
+def parallel_jobs(jobs: int, n_items: int | None = None, command: str = "shmp") -> int:
+    """Parallel tasks: the cluster's slots inside ``use_scheduler`` (at least 2, so that the pools run, on
+    the cluster, even with ``jobs`` 1), else :func:`resolve_jobs` of ``jobs``."""
     if cluster_client() is not None:
         return max(2, cluster_slots())
-    return resolve_jobs(args.jobs, n_items, command)
+    return resolve_jobs(jobs, n_items, command)
+
+
+def parallel_slots(args, n_items: int | None = None, command: str = "shmp") -> int:
+    """:func:`parallel_jobs` of a command's ``--jobs``."""
+    return parallel_jobs(args.jobs, n_items, command)

@@ -60,9 +60,9 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from shmp.core.cluster import cluster_client, cluster_slots
 from shmp.core.errors import DataError, ModelFileError, ShmpError
 from shmp.core.lifetime import parent_gone
+from shmp.core.options import parallel_jobs
 from shmp.core.parallel import WorkerPool
 from shmp.core.version import __version__
 from shmp.io import read_frame
@@ -394,7 +394,7 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
         The region of interest: the model's own setting, none, or the points
         off the support plane.
     jobs : int
-        Worker processes (1: this process), at most one per frame; inside
+        Worker processes (1: this process; -1: one per core), at most one per frame; inside
         :func:`shmp.core.cluster.use_scheduler`, the cluster's slots.
     overwrite : bool
         Redo every frame; otherwise frames whose record and outputs are
@@ -438,7 +438,7 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
                 raise DataError(None, f"no RGB images found in {' '.join(map(str, inputs))}")
             todo = _plan(batch, intrinsics, proba_dtype, overwrite, roi)
             if todo:
-                n = max(2, cluster_slots()) if cluster_client() is not None else max(1, min(int(jobs), len(todo)))
+                n = parallel_jobs(jobs, len(todo), "shmp predict")
                 _run_frames(batch, todo, model_path, intrinsics, n, proba_dtype, roi, progress)
             batch.state = "complete"
         except BaseException as e:
