@@ -76,8 +76,10 @@ clean:
 REAL ?=
 VIEWS ?=
 ADAPT ?=
+METHOD ?=
+CNN_BASE ?=
 real: venv
 	$(PY) -m shmp.experiments.real --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
 	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) $(if $(VIEWS),--views $(VIEWS),) \
-	    $(if $(ADAPT),--adapt-domains,) \
-	    --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))
+	    $(if $(ADAPT),--adapt-domains,) $(if $(METHOD),--method $(METHOD),) $(if $(CNN_BASE),--cnn-base $(CNN_BASE),) \
+	    --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))$(if $(METHOD),-$(METHOD),)

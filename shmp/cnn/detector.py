@@ -11,7 +11,10 @@ the no-pickle model file (:mod:`shmp.cnn.file`).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
+from scipy.optimize import minimize_scalar
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
@@ -31,6 +34,7 @@ from shmp.cnn.train import TARGETS, CropStream, fit_network
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.params import check_params, is_int, is_number
+from shmp.evaluation import Evaluation
 from shmp.evaluation.metrics import weighted_fmeasure
 from shmp.geometry import backproject, clean_depth, surface_normals
 from shmp.io.augment import Augmentation
@@ -38,7 +42,10 @@ from shmp.io.frame import Frame
 from shmp.model.prediction import Prediction
 from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 
-__all__ = ["CNNDetector", "heldout_fmeasure"]
+__all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
+
+#: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 17 values from 0.25 to 4, log-spaced.
+TEMPERATURES = tuple(float(t) for t in np.geomspace(0.25, 4.0, 17))
 
 #: Parameters that may differ between a checkpoint and the run resuming from it.
 _RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every")
@@ -113,6 +120,12 @@ class CNNDetector(BaseEstimator):
     random_state : int, default 0
         Seeds the initial weights and every batch: on the CPU the same seed
         and data give the same weights.
+    warm_start : bool, default False
+        When the estimator is already fitted, :meth:`fit` starts from its
+        network and input standardisation (fine-tuning, e.g. a network
+        trained on synthetic frames, then on a few real ones) with a fresh
+        optimiser and schedule of ``n_steps``; the features and widths must
+        be the fitted ones.
 
     Attributes
     ----------
@@ -125,7 +138,12 @@ class CNNDetector(BaseEstimator):
     loss_curve_ : ndarray of float32
         The training loss of every step.
     n_steps_done_ : int
+    temperature_ : float
+        The logits are divided by it before the sigmoids (1 after :meth:`fit`;
+        :meth:`recalibrate` refits it).
     data_manifest_ : dict
+        What the network trained on; with ``warm_start``, ``"init"`` holds
+        the starting network's steps and manifest.
 
     Notes
     -----
@@ -146,7 +164,8 @@ class CNNDetector(BaseEstimator):
                  synthetic_fraction: float = 0.5, synthetic_tools=None, randomize: str = "default",
                  augment_fraction: float = 0.5, augmentation=None, positive_fraction: float = 0.8,
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
-                 eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0):
+                 eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
+                 warm_start: bool = False):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -168,6 +187,7 @@ class CNNDetector(BaseEstimator):
         self.device = device
         self.progress = progress
         self.random_state = random_state
+        self.warm_start = warm_start
 
     # an SRF and a CNN have no CRF (attributes ``shmp predict`` reads)
     crf = False
@@ -195,6 +215,7 @@ class CNNDetector(BaseEstimator):
             ("checkpoint_every", is_int(self.checkpoint_every, 0), "an int >= 0"),
             ("eval_every", is_int(self.eval_every, 0), "an int >= 0"),
             ("random_state", is_int(self.random_state, 0), "an int >= 0"),
+            ("warm_start", isinstance(self.warm_start, (bool, np.bool_)), "True or False"),
         ]
         check_params(self, checks)
         tools = tool_names() if self.synthetic_tools is None else tuple(self.synthetic_tools)
@@ -257,8 +278,13 @@ class CNNDetector(BaseEstimator):
                 raise DataError(None, f"training item {i} is not a labelled shmp.io.Frame")
         stream = self._stream(frames, kinds, tools)
         config = CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
+        start, opt_state, losses, init = 0, None, [], None
+        if self.warm_start and hasattr(self, "network_") and resume is None:
+            if tuple(self.kinds_) != kinds or self.config_ != config:
+                raise ConfigError(f"warm_start: the fitted network takes {self.kinds_} with widths "
+                                  f"{self.config_.widths}, the parameters ask for {kinds} with {config.widths}")
+            init = {"n_steps": int(self.n_steps_done_), "data": dict(getattr(self, "data_manifest_", {}))}
         self.kinds_, self.config_ = kinds, config
-        start, opt_state, losses = 0, None, []
         deterministic = t.are_deterministic_algorithms_enabled()
         t.use_deterministic_algorithms(True, warn_only=True)
         try:
@@ -271,6 +297,9 @@ class CNNDetector(BaseEstimator):
                     raise ConfigError(f"the checkpoint {resume} was written with other parameters: {diff}")
                 net, mean, std = saved.network_, saved.input_mean_, saved.input_std_
                 losses = list(saved.loss_curve_[:start])
+                init = saved.data_manifest_.get("init")
+            elif init is not None:
+                net, mean, std = copy.deepcopy(self.network_), self.input_mean_, self.input_std_
             else:
                 with t.random.fork_rng(devices=[]):
                     t.manual_seed(int(self.random_state))
@@ -279,6 +308,9 @@ class CNNDetector(BaseEstimator):
             self.network_, self.input_mean_, self.input_std_ = net, mean, std
             self.data_manifest_ = {"n_frames": len(frames), "synthetic_tools": len(tools)
                                    if self.synthetic_fraction > 0 else 0, **(manifest or {})}
+            if init is not None:
+                self.data_manifest_["init"] = init
+            self.temperature_ = 1.0
             self.fw_curve_ = []
 
             def save_checkpoint(step, opt, losses):
@@ -314,16 +346,8 @@ class CNNDetector(BaseEstimator):
         if h < 1 or w < 1:
             raise FrameError(frame.name, f"empty frame ({w}x{h})")
 
-    def predict_proba(self, frame: Frame) -> np.ndarray:
-        """Probability maps, float32 HxWx8 (channel 0 no affordance, 1..7 the independent sigmoids).
-
-        Raises
-        ------
-        FrameError
-            ``frame`` is not a :class:`~shmp.io.Frame`.
-        sklearn.exceptions.NotFittedError
-            Before :meth:`fit`.
-        """
+    def _logits(self, frame: Frame) -> np.ndarray:
+        """The seven output logits upsampled to the frame, float32 (7, H, W), before the temperature."""
         t = require_torch()
         self._check_frame(frame)
         work = working_frame(frame, WORKING_FOCAL)
@@ -336,12 +360,116 @@ class CNNDetector(BaseEstimator):
         dev = next(net.parameters()).device
         with t.no_grad():
             z = net(t.from_numpy(x[None]).to(dev))
-            logits = upsample(z, (h, w), (h / work.shape[0], w / work.shape[1]))
-            p = t.sigmoid(logits)[0].cpu().numpy()
-        P = np.empty((h, w, N_CLASSES), dtype=np.float32)
+            return upsample(z, (h, w), (h / work.shape[0], w / work.shape[1]))[0].cpu().numpy()
+
+    @staticmethod
+    def _proba_from_logits(z: np.ndarray, temperature: float) -> np.ndarray:
+        """HxWx8 maps of :meth:`predict_proba` from the (7, H, W) logits ``z``."""
+        p = 1.0 / (1.0 + np.exp(-np.clip(z / temperature, -60.0, 60.0)))
+        P = np.empty(z.shape[1:] + (N_CLASSES,), dtype=np.float32)
         P[..., 1:] = np.moveaxis(p, 0, 2)
         P[..., 0] = np.prod(1.0 - P[..., 1:], axis=2)
         return np.clip(P, 0.0, 1.0)
+
+    def predict_proba(self, frame: Frame) -> np.ndarray:
+        """Probability maps, float32 HxWx8 (channel 0 no affordance, 1..7 the independent sigmoids).
+
+        Channel ``k`` is ``sigmoid(z_k / temperature_)`` of the network's
+        logit ``z_k`` upsampled to the frame; channel 0 ``prod(1 - p_k)``.
+
+        Raises
+        ------
+        FrameError
+            ``frame`` is not a :class:`~shmp.io.Frame`.
+        sklearn.exceptions.NotFittedError
+            Before :meth:`fit`.
+        """
+        return self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
+
+    def recalibrate(self, frames, *, criterion: str = "fw", temperatures=None):
+        """Refit the temperature of the sigmoids on labelled frames (e.g. a few real ones); the network stays.
+
+        Parameters
+        ----------
+        frames : sequence of Frame
+            With ground truth; frames of the domain the model will label.
+        criterion : {"fw", "nll"}
+            ``"fw"`` (default): the temperature among ``temperatures`` (and
+            the current one) whose probability maps score the highest mean
+            F^w over the seven affordances on these frames (each over the
+            frames that have it, whole frames; thesis section 3.6.3); ties go
+            to the temperature nearest 1. ``"nll"``: the temperature
+            minimising the mean binary cross-entropy of the seven outputs
+            against the label maps (bounded search on ``log T`` in
+            ``[0.05, 20]``).
+        temperatures : sequence of float, optional
+            Candidates of ``"fw"`` (default :data:`TEMPERATURES`).
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ConfigError
+            An unknown criterion or non-positive temperatures.
+        DataError
+            No frames, or a frame without labels.
+
+        Notes
+        -----
+        ``recalibration_`` (also in the model file's data manifest) holds
+        the criterion, the number of frames, the temperature before and
+        after and, for ``"fw"``, the candidates and their scores. Scaling the
+        logits does not move a pixel's arg-max among the affordances, but it
+        moves channel 0 and so may change which pixels are labelled.
+        """
+        check_is_fitted(self, "network_")
+        if criterion not in ("fw", "nll"):
+            raise ConfigError(f"criterion must be 'fw' or 'nll', got {criterion!r}")
+        frames = frames if hasattr(frames, "__len__") and hasattr(frames, "__getitem__") else list(frames)
+        if not len(frames):
+            raise DataError(None, "no frames to recalibrate on")
+        before = float(getattr(self, "temperature_", 1.0))
+        logits, labels = [], []
+        for i in range(len(frames)):
+            f = frames[i]
+            if not isinstance(f, Frame) or f.labels is None:
+                raise DataError(None, f"recalibration item {i} is not a labelled shmp.io.Frame")
+            logits.append(self._logits(f))
+            labels.append(f.labels)
+        info = {"criterion": criterion, "n_frames": len(frames), "temperature_before": before}
+        if criterion == "nll":
+            targets = [np.stack([lab == k for k in range(1, N_AFFORDANCES + 1)]) for lab in labels]
+            n = sum(z.size for z in logits)
+
+            def bce(log_t):
+                T = np.exp(log_t)
+                return sum(float(np.sum(np.logaddexp(0.0, z / T) - y * (z / T))) for z, y in zip(logits, targets)) / n
+
+            res = minimize_scalar(bce, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
+            self.temperature_ = float(np.exp(res.x))
+        else:
+            grid = np.asarray(TEMPERATURES if temperatures is None else temperatures, dtype=float)
+            if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
+                raise ConfigError("temperatures must be positive finite numbers")
+            grid = np.unique(np.append(grid, before))
+            scores = []
+            for T in grid:
+                ev = Evaluation("full")
+                for z, lab in zip(logits, labels):
+                    P = self._proba_from_logits(z, float(T))
+                    ev.add(np.argmax(P, axis=2).astype(np.uint8), P, lab)
+                fw = ev.to_dict()["mean"]["fw"]
+                scores.append(-1.0 if fw is None else float(fw))
+            scores = np.asarray(scores)
+            best = np.flatnonzero(scores >= scores.max() - 1e-12)
+            self.temperature_ = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
+            info.update(temperatures=grid.tolist(), scores=scores.tolist())
+        info["temperature"] = float(self.temperature_)
+        self.recalibration_ = info
+        self.data_manifest_ = {**getattr(self, "data_manifest_", {}), "recalibration": info}
+        return self
 
     def predict(self, frame: Frame) -> np.ndarray:
         """Pixel labels (uint8 HxW, 0..7): the most probable of the eight maps of :meth:`predict_proba`."""

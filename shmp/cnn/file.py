@@ -7,7 +7,7 @@ of section 3.5) and ``cnn/loss`` (float32, the training loss of every step).
 A checkpoint adds Adam's state, ``optim/<i>/exp_avg``, ``optim/<i>/exp_avg_sq``
 and ``optim/<i>/step`` per parameter. Metadata: ``model`` (``"CNN"``),
 ``method`` (``"cnn"``), ``params`` (the estimator's), ``config`` (the
-:class:`~shmp.cnn.network.CNNConfig`), ``kinds``, ``n_steps_done``,
+:class:`~shmp.cnn.network.CNNConfig`), ``kinds``, ``n_steps_done``, ``temperature`` (of the sigmoids),
 ``data`` and, in a checkpoint, ``checkpoint`` (``{"step": ...}``). A
 checkpoint is also a model file: :meth:`CNNDetector.load` reads it as the
 network of that step. Weights are read into a network built from
@@ -66,6 +66,7 @@ def write_cnn(model, path, *, optimizer=None, step=None) -> str:
         "config": model.config_.to_dict(),
         "kinds": list(model.kinds_),
         "n_steps_done": int(model.n_steps_done_),
+        "temperature": float(getattr(model, "temperature_", 1.0)),
         "data": jsonable(model.data_manifest_),
     }
     if optimizer is not None:
@@ -135,6 +136,11 @@ def cnn_from_content(cls, arrays: dict, meta: dict, path, *, with_optimizer: boo
     model.input_std_ = std
     model.loss_curve_ = np.asarray(arrays.get("cnn/loss", np.zeros(0, np.float32)), np.float32)
     model.n_steps_done_ = int(meta.get("n_steps_done", 0))
+    temperature = meta.get("temperature", 1.0)
+    if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not (
+            np.isfinite(temperature) and temperature > 0):
+        raise ModelFileError(path, f"invalid CNN model: temperature {temperature!r} is not a positive number")
+    model.temperature_ = float(temperature)
     model.data_manifest_ = meta.get("data", {})
     model.model_meta_ = meta
     if not with_optimizer:

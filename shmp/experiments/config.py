@@ -197,6 +197,24 @@ class SizePreset:
         """
         return dict(_CNN_PARAMS[self.name])
 
+    def cnn_finetune_params(self) -> dict:
+        """What changes from :meth:`cnn_params` when a trained CNN is fine-tuned on a few real frames.
+
+        The real-data benchmark (:mod:`shmp.experiments.real.cnn`) fine-tunes
+        a network trained on synthetic frames only: fewer steps at a third of
+        the learning rate, half the crops from the real frames (with their
+        augmented copies) and half synthetic, so the network keeps what the
+        synthetic variety taught it.
+        """
+        return dict(_CNN_FINETUNE_PARAMS[self.name])
+
+
+#: :meth:`SizePreset.cnn_finetune_params` of each preset.
+_CNN_FINETUNE_PARAMS = {
+    "tiny": {"n_steps": 6, "learning_rate": 3e-4, "synthetic_fraction": 0.5},
+    "demo": {"n_steps": 600, "learning_rate": 3e-4, "synthetic_fraction": 0.5},
+    "thesis": {"n_steps": 2000, "learning_rate": 3e-4, "synthetic_fraction": 0.5},
+}
 
 #: :meth:`SizePreset.cnn_params` of each preset.
 _CNN_PARAMS = {

@@ -23,6 +23,7 @@ from shmp.cnn import (  # noqa: E402
 from shmp.cnn.inputs import channel_stats, standardize, working_frame  # noqa: E402
 from shmp.cnn.network import bilinear_matrix, output_size  # noqa: E402
 from shmp.core.errors import ConfigError, ModelFileError  # noqa: E402
+from shmp.evaluation import Evaluation  # noqa: E402
 from shmp.io.frame import Frame, Intrinsics  # noqa: E402
 
 torch.set_num_threads(1)
@@ -229,3 +230,78 @@ def test_bad_parameters_and_a_missing_torch_say_what_is_wrong(step_frames, monke
     monkeypatch.setattr(_torch, "torch", None)
     with pytest.raises(MissingDependencyError, match=r"shmp\[cnn\]"):
         _torch.require_torch()
+
+
+# ------------------------------------------------------- fine-tuning, temperature
+def test_warm_start_fine_tunes_the_fitted_network_and_records_where_it_started(fitted, step_frames):
+    import copy
+
+    tuned = copy.deepcopy(fitted).set_params(n_steps=2, warm_start=True, learning_rate=1e-2)
+    first = tuned.network_.state_dict()["conv_1.weight"].clone()
+    tuned.fit(step_frames[:2])
+    assert tuned.n_steps_done_ == 2 and tuned.data_manifest_["init"]["n_steps"] == fitted.n_steps_done_
+    np.testing.assert_array_equal(tuned.input_mean_, fitted.input_mean_)  # the standardisation is kept
+    moved = tuned.network_.state_dict()["conv_1.weight"]
+    assert not torch.equal(moved, first)
+    assert torch.equal(fitted.network_.state_dict()["conv_1.weight"], first)  # the source is untouched
+    # the same start without warm_start is a fresh network
+    fresh = copy.deepcopy(fitted).set_params(n_steps=2, learning_rate=1e-2).fit(step_frames[:2])
+    assert "init" not in fresh.data_manifest_
+    with pytest.raises(ConfigError, match="warm_start"):
+        copy.deepcopy(fitted).set_params(warm_start=True, widths=(4, 4, 4)).fit(step_frames[:2])
+
+
+def test_recalibrate_picks_the_temperature_of_the_best_fw_and_keeps_the_ranking(fitted, step_frames, tmp_path):
+    import copy
+
+    from shmp.cnn.detector import TEMPERATURES
+
+    m = copy.deepcopy(fitted)
+    frames = step_frames[:3]
+    before = m.predict_proba(frames[0])
+    m.recalibrate(frames, temperatures=(0.25, 1.0, 4.0))
+    info = m.recalibration_
+    assert info["criterion"] == "fw" and info["n_frames"] == 3 and info["temperature_before"] == 1.0
+    assert m.temperature_ == info["temperatures"][int(np.argmax(info["scores"]))]
+    # the scores are the held-out F^w of each candidate's maps
+    for T, score in zip(info["temperatures"], info["scores"]):
+        m.temperature_ = T
+        ev = Evaluation("full")
+        for f in frames:
+            P = m.predict_proba(f)
+            ev.add(np.argmax(P, axis=2).astype(np.uint8), P, f.labels)
+        assert ev.to_dict()["mean"]["fw"] == pytest.approx(score, abs=1e-9)
+    assert len(set(np.round(info["scores"], 6))) > 1  # the temperature matters
+    m.temperature_ = info["temperature"]
+    after = m.predict_proba(frames[0])
+    # a temperature scales the logits: the order of the affordances at each pixel is kept
+    np.testing.assert_array_equal(np.argsort(before[..., 1:], axis=2, kind="stable")[..., -1],
+                                  np.argsort(after[..., 1:], axis=2, kind="stable")[..., -1])
+    # saved and read back with the model
+    path = tmp_path / "recal.npz"
+    m.save(path)
+    again = CNNDetector.load(path)
+    assert again.temperature_ == m.temperature_ and again.data_manifest_["recalibration"]["n_frames"] == 3
+    np.testing.assert_array_equal(again.predict_proba(frames[0]), after)
+    # the NLL criterion: a bounded search; sharper maps are chosen for over-soft logits
+    soft = copy.deepcopy(fitted)
+    soft.recalibrate(frames, criterion="nll")
+    assert 0.05 <= soft.temperature_ <= 20
+    assert len(TEMPERATURES) == 17 and min(TEMPERATURES) == pytest.approx(0.25) and max(TEMPERATURES) == pytest.approx(4)
+    with pytest.raises(ConfigError):
+        soft.recalibrate(frames, criterion="brier")
+    with pytest.raises(ConfigError):
+        soft.recalibrate(frames, temperatures=(0.0,))
+
+
+def test_a_temperature_is_applied_to_the_logits_as_sigmoid_of_z_over_t(fitted, step_frames):
+    import copy
+
+    m = copy.deepcopy(fitted)
+    f = step_frames[0]
+    z = m._logits(f)
+    m.temperature_ = 0.5
+    P = m.predict_proba(f)
+    p = 1 / (1 + np.exp(-z / 0.5))
+    np.testing.assert_allclose(P[..., 1:], np.moveaxis(p, 0, 2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(P[..., 0], np.prod(1 - np.moveaxis(p, 0, 2), axis=2), rtol=1e-4, atol=1e-6)

@@ -236,3 +236,63 @@ def test_synthetic_root_renders_the_asked_views_once(tmp_path):
     assert synthetic_root("tiny", base=tmp_path, views=1) == root          # found, not rendered again
     assert (root / "manifest.json").stat().st_mtime_ns == stamp
     assert real.DEFAULT_VIEWS["demo"] == 9
+
+
+def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(few_real, tmp_path, monkeypatch):
+    """--method cnn: the base renders no real frame's tool and trains on no real frame; each fold's fine-tuning
+    and temperature see the other groups' frames only; every frame is scored once; a rerun reuses the networks."""
+    pytest.importorskip("torch")
+    from shmp.cnn import CNNDetector
+    from shmp.core.errors import ShmpError
+    from shmp.io import UMDDataset
+
+    fits, recals = [], []
+    fit, recal = CNNDetector.fit, CNNDetector.recalibrate
+
+    def spy_fit(self, frames=(), *a, **k):
+        fits.append(({r.tool for r in frames.records} if hasattr(frames, "records") else set(),
+                     set(self.synthetic_tools or ()), self.warm_start))
+        return fit(self, frames, *a, **k)
+
+    def spy_recal(self, frames, **k):
+        recals.append({r.tool for r in frames.records})
+        return recal(self, frames, **k)
+
+    monkeypatch.setattr(CNNDetector, "fit", spy_fit)
+    monkeypatch.setattr(CNNDetector, "recalibrate", spy_recal)
+    out = tmp_path / "real"
+    res = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("synthetic", "both", "both-recal"),
+                        augment=1, n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn")
+    real_tools = {r.tool for r in UMDDataset(few_real).records}
+    payload = json.loads((out / "metrics.json").read_text())
+    folds = payload["meta"]["folds"]
+    base_frames, base_tools, base_warm = fits[0]
+    assert not base_frames and not base_warm and base_tools and not base_tools & real_tools
+    assert len(fits) == 1 + len(folds)                         # one base, one fine-tuning per fold (reused)
+    for (trained, rendered, warm), held in zip(fits[1:], folds):
+        assert warm and trained and not trained & set(held) and not rendered & real_tools
+    assert len(recals) == len(folds)
+    for calib, held in zip(recals, folds):
+        assert calib and not calib & set(held)
+    for mode in ("synthetic", "both", "both-recal"):
+        assert list(res[mode]) == ["CNN"] and res[mode]["CNN"]["n_frames"] == 12
+        assert res[mode]["CNN"]["authors_protocol"]["mean"]["fw"] is not None
+    assert payload["thesis_table_3_3_cnn"]["mean"] == [0.672, 0.109, 0.917]
+    assert payload["meta"]["cnn"]["base"]["synthetic_tools"] == len(base_tools)
+    text = (out / "report.md").read_text()
+    assert "| thesis" in text and "CNN" in text
+    # a rerun trains nothing: the base and the fold networks are read back from OUT/cnn
+    fits.clear()
+    again = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both",), augment=1, n_jobs=1,
+                          cache_dir=tmp_path / "cache", progress=False, method="cnn")
+    assert fits == [] and again["both"]["CNN"]["mean"] == res["both"]["CNN"]["mean"]
+    # a base that saw a real tool is refused
+    bad = CNNDetector(widths=(4, 4, 4), n_steps=1, batch_size=1, crop_size=32, synthetic_fraction=1.0,
+                      synthetic_tools=(sorted(real_tools)[0],), stat_frames=1, device="cpu", eval_every=0)
+    fit(bad, ())
+    bad.save(tmp_path / "bad.npz")
+    with pytest.raises(ShmpError, match="synthetic frames only"):
+        real.run_real(None, few_real, tmp_path / "r2", preset="tiny", folds=3, modes=("synthetic",), n_jobs=1,
+                      cache_dir=tmp_path / "cache", progress=False, method="cnn", cnn_base=tmp_path / "bad.npz")
+    with pytest.raises(ShmpError, match="synthetic dataset"):
+        real.run_real(None, few_real, tmp_path / "r3", preset="tiny", method="shmp")

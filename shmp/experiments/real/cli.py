@@ -14,7 +14,7 @@ from shmp.core.errors import ShmpError
 from shmp.experiments.__main__ import synthetic_root
 from shmp.experiments.config import SIZE_PRESETS
 from shmp.experiments.real.run import run_real
-from shmp.experiments.real.settings import DEFAULT_VIEWS, METHODS, MODES
+from shmp.experiments.real.settings import DEFAULT_MODES, DEFAULT_VIEWS, METHODS, MODES
 from shmp.resources import REAL_SAMPLE
 
 __all__ = ["build_parser", "main"]
@@ -32,9 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--real", default=str(REAL_SAMPLE), help="real labelled frames (default: the shipped 47)")
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS))
     p.add_argument("--folds", type=int, default=6, help="groups of real tools (the number of tools: leave one out)")
-    p.add_argument("--modes", default=",".join(MODES),
-                   help="training sets: synthetic, real, both, recal and recal-nll (the synthetic SVM, its temperature "
-                        "refitted on the real training frames for the highest F^w or the lowest NLL)")
+    p.add_argument("--modes", default=None,
+                   help=f"training sets, comma-separated, of {','.join(MODES)}: recal and recal-nll are the synthetic "
+                        "model, its temperature refitted on the real training frames for the highest F^w or the lowest "
+                        "NLL; both-recal that of the 'both' model (default: "
+                        f"{','.join(DEFAULT_MODES['shmp'])}; with --method cnn {','.join(DEFAULT_MODES['cnn'])})")
     p.add_argument("--real-weight", default="balanced",
                    help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "
                         "the same in total; default)")
@@ -42,7 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="augmented copies of each real training frame (default 4, as the shipped default model)")
     p.add_argument("--method", default="shmp", choices=METHODS,
                    help="shmp: S-HMP's All and All + CRF (default); srf: the structured random forest of section 3.4 "
-                        "(features of section 3.3); both: all three, on the same frames")
+                        "(features of section 3.3); both: all three, on the same frames; cnn: the affordance CNN of "
+                        "section 3.5 (needs shmp[cnn]; renders its own synthetic frames, no --data)")
+    p.add_argument("--cnn-base", default=None, metavar="MODEL",
+                   help="--method cnn: a CNN model trained on synthetic frames only, of tools no real frame shows, "
+                        "as the base network (default: train one, written under OUT/cnn/)")
     p.add_argument("--align-domains", action="store_true",
                    help="in 'both', map the real frames' features onto the synthetic frames' moments (per dimension, "
                         "from each fold's training frames)")
@@ -68,12 +74,13 @@ def _run(args) -> None:
         extra[k.strip()] = json.loads(v)
     rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
     views = args.views if args.views is not None else DEFAULT_VIEWS.get(args.preset)
-    data = args.data or synthetic_root(args.preset, views=views)
+    data = args.data if args.data or args.method == "cnn" else synthetic_root(args.preset, views=views)
+    modes = None if args.modes is None else tuple(m.strip() for m in args.modes.split(",") if m.strip())
     run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
-             modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()), real_weight=rw, augment=args.augment,
+             modes=modes, real_weight=rw, augment=args.augment,
              n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
              model_params=extra, method=args.method, align_domains=args.align_domains,
-             adapt_domains=args.adapt_domains)
+             adapt_domains=args.adapt_domains, cnn_base=args.cnn_base)
 
 
 def main(argv=None) -> int:

@@ -106,7 +106,8 @@ class RealData:
     Attributes
     ----------
     syn, rl, aug : UMDDataset or None
-        The synthetic frames, the real frames and their augmented copies (``None`` without ``augment``).
+        The synthetic frames (``None`` for the CNN, which renders its own), the real frames and their
+        augmented copies (``None`` without ``augment``).
     syn_rec, real_rec, aug_rec : list
         Their records that take part: the frames S-HMP could code (or, for the SRF alone, could read).
     features : dict
@@ -142,7 +143,7 @@ def load_data(s: RealSettings) -> RealData:
 
     params = s.params
     store = ArrayStore(s.cache_dir or default_cache_dir())
-    syn = UMDDataset(s.synthetic, frames="labelled")
+    syn = UMDDataset(s.synthetic, frames="labelled") if s.synthetic is not None else None
     rl = UMDDataset(s.real, frames="labelled")
     aug = None
     if s.augment:
@@ -163,7 +164,7 @@ def load_data(s: RealSettings) -> RealData:
         real_rec = [r for r in rl.records if r.stem in real_feats]
         aug_rec = [r for r in aug.records if r.stem in aug_feats] if aug is not None else []
     else:
-        syn_rec, real_rec = readable_records(syn), readable_records(rl)
+        syn_rec, real_rec = (readable_records(syn) if syn is not None else []), readable_records(rl)
         aug_rec = readable_records(aug) if aug is not None else []
     return RealData(syn, rl, aug, syn_rec, real_rec, aug_rec,
                     {id(syn): syn_feats, id(rl): real_feats, id(aug): aug_feats}, encoder,

@@ -128,7 +128,7 @@ class Fold:
     syn_tr, real_tr : list of (UMDDataset, record)
         The synthetic and real frames (copies included) the models train on.
     calib_tr : list of (UMDDataset, record)
-        The real frames that refit the synthetic SVM's temperature (``recal`` modes; else empty).
+        The real frames that refit the model's temperature (:data:`RECAL_MODES`; else empty).
     real_weight : float
         The weight of a real training frame (a synthetic one weighs 1).
     weights : numpy.ndarray
@@ -155,7 +155,9 @@ def make_fold(s: RealSettings, data: RealData, mode: str, index: int, held) -> F
     real_tr = ([(data.rl, r) for r in data.real_rec if r.tool not in held]
                + [(data.aug, r) for r in data.aug_rec if r.tool not in held]) if mode != "synthetic" else []
     calib_tr = []
-    if mode in RECAL_MODES:  # the synthetic SVM; the real training frames only refit its temperature
+    if mode == "both-recal":  # the model of "both", its temperature refitted on the real frames it trained on
+        calib_tr = list(real_tr)
+    elif mode in RECAL_MODES:  # the synthetic model; the real training frames only refit its temperature
         calib_tr, real_tr = real_tr, []
     if s.real_weight == "balanced":
         rw = len(syn_tr) / len(real_tr) if real_tr and syn_tr else 1.0
@@ -222,7 +224,7 @@ def _train_shmp(s: RealSettings, data: RealData, mode: str, fold: Fold, syntheti
     if s.align_domains and fold.syn_tr and fold.real_tr:
         align = align_moments(train[:n_syn], train[n_syn:])
         train = train[:n_syn] + [align(f) for f in train[n_syn:]]
-    shared = mode == "synthetic" or mode in RECAL_MODES
+    shared = mode == "synthetic" or (mode in RECAL_MODES and mode != "both-recal")
     model = synthetic_models.get(fold.index) if shared and align is None else None
     if model is None:
         model = SHMP(**{**s.params, "features": "all", "crf": True, "random_state": s.seed,

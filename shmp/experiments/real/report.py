@@ -16,13 +16,13 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments import thesis
 from shmp.experiments.plots import new_figure, plot_confusion, save_figure
-from shmp.experiments.real.settings import SRF_NAME
+from shmp.experiments.real.settings import CNN_NAME, SRF_NAME
 from shmp.experiments.report import json_default
 from shmp.experiments.tables import markdown_table, write_markdown
 from shmp.io.umd import atomic_write_bytes
 from shmp.outputs import overlay_labels
 
-__all__ = ["THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "affordance_text", "write_report"]
+__all__ = ["THESIS_CNN_TABLE_33", "THESIS_SRF_TABLE_33", "THESIS_TABLE_33", "affordance_text", "write_report"]
 
 #: S-HMP's F^w, R^w and tau per affordance, Table 3.3 of the thesis.
 THESIS_TABLE_33 = {
@@ -33,6 +33,20 @@ THESIS_TABLE_33 = {
 
 #: The SRF's F^w, R^w and tau per affordance, Table 3.3 of the thesis (keys as :data:`THESIS_TABLE_33`).
 THESIS_SRF_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in thesis.TABLE_3_3[thesis.SRF_COLUMN].items()}
+
+#: The CNN's F^w, R^w and tau per affordance, Table 3.3 of the thesis (keys as :data:`THESIS_TABLE_33`).
+THESIS_CNN_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in thesis.TABLE_3_3[thesis.CNN_COLUMN].items()}
+
+#: The names of S-HMP's rows.
+SHMP_NAMES = ("All", "All + CRF")
+
+
+def _thesis_rows(results: dict) -> list:
+    """``(name, table)`` of the thesis's Table 3.3 for each method among ``results``' models."""
+    names = {n for m in results.values() for n in m}
+    return [(label, tab) for label, tab, present in (
+        ("S-HMP", THESIS_TABLE_33, bool(names & set(SHMP_NAMES))), ("SRF", THESIS_SRF_TABLE_33, SRF_NAME in names),
+        ("CNN", THESIS_CNN_TABLE_33, CNN_NAME in names)) if present]
 
 #: Most real frames in the picture of predictions, and its columns.
 MAX_PICTURED, PICTURE_COLUMNS = 16, 4
@@ -59,10 +73,9 @@ def affordance_text(results: dict) -> str:
         for name, d in models.items():
             pa = d["affordances"]
             rows.append([mode, name] + [_fw_rw(pa.get(a, {})) for a in AFFORDANCES] + [_fw_rw(d["mean"])])
-    for name, t in (("S-HMP", THESIS_TABLE_33), ("SRF", THESIS_SRF_TABLE_33)):
-        if any(name == n or (name == "S-HMP" and n != SRF_NAME) for m in results.values() for n in m):
-            rows.append(["thesis", name] + [f"{t[a][0]:.3f} / {t[a][1]:.3f}" for a in AFFORDANCES]
-                        + [f"{t['mean'][0]:.3f} / {t['mean'][1]:.3f}"])
+    for name, t in _thesis_rows(results):
+        rows.append(["thesis", name] + [f"{t[a][0]:.3f} / {t[a][1]:.3f}" for a in AFFORDANCES]
+                    + [f"{t['mean'][0]:.3f} / {t['mean'][1]:.3f}"])
     return ("F^w / R^w per affordance (thesis: Table 3.3)\n"
             + markdown_table(rows, ["training", "model", *AFFORDANCES, "mean"], align=["l", "l"] + ["r"] * 8))
 
@@ -74,8 +87,16 @@ def _intro_lines(meta: dict, has_shmp: bool, has_srf: bool) -> list[str]:
              (f"{meta['n_real_frames']} real frames (`{meta['real']}`), each scored by models that never saw its "
               f"tool ({len(meta['folds'])} groups of tools)"
               + ("; dictionaries learned on the synthetic data only" if has_shmp else "")
-              + f" (`{meta['synthetic']}`, {meta['n_synthetic_frames']} frames, preset `{meta['preset']}`). "
-              f"Whole frames (`full` protocol). {meta['seconds']:.0f} s."), ""]
+              + (f" (`{meta['synthetic']}`, {meta['n_synthetic_frames']} frames, " if meta.get("synthetic") else " (")
+              + f"preset `{meta['preset']}`). Whole frames (`full` protocol). {meta['seconds']:.0f} s."), ""]
+    if "cnn" in meta:
+        c = meta["cnn"]
+        lines += [(f"CNN (thesis section 3.5, Table 3.1): a base network trained {c['base']['n_steps']} steps on "
+                   f"synthetic frames of {c['base']['synthetic_tools']} tools that no real frame shows "
+                   f"({c['seconds']['base']:.0f} s), the same for every fold; `both` fine-tunes it "
+                   f"{c['fine_tune']['n_steps']} steps per fold on the fold's real training frames and synthetic "
+                   f"ones ({c['seconds']['fine_tune']:.0f} s in all); the `recal` modes refit the sigmoids' "
+                   f"temperature on the fold's real training frames."), ""]
     if has_srf:
         t = meta["srf"]
         lines += [(f"SRF (thesis section 3.4; {t['params']['n_trees']} trees, depth <= {t['params']['max_depth']}, "
@@ -155,7 +176,7 @@ def _confusion_lines(out: Path, results: dict) -> list[str]:
             "![confusion](confusion.png)", ""]
 
 
-def _prediction_lines(out: Path, examples: dict, real_ds, has_shmp: bool) -> list[str]:
+def _prediction_lines(out: Path, examples: dict, real_ds, shown: str) -> list[str]:
     """Picture the predictions beside the ground truth of up to 16 real frames, one per category first."""
 
     if not examples:
@@ -178,7 +199,6 @@ def _prediction_lines(out: Path, examples: dict, real_ds, has_shmp: bool) -> lis
         ax.set_title(stem, fontsize=7)
         ax.axis("off")
     save_figure(fig, out / "predictions.png", dpi=110)
-    shown = "All + CRF" if has_shmp else SRF_NAME
     return [f"Real frames of unseen tools, {shown} (last training set): prediction | ground truth", "",
             "![predictions](predictions.png)", ""]
 
@@ -202,12 +222,14 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
 
     out.mkdir(parents=True, exist_ok=True)
     payload = {"meta": meta, "results": results, "thesis_table_3_3": THESIS_TABLE_33,
-               "thesis_table_3_3_srf": THESIS_SRF_TABLE_33}
+               "thesis_table_3_3_srf": THESIS_SRF_TABLE_33, "thesis_table_3_3_cnn": THESIS_CNN_TABLE_33}
     atomic_write_bytes(out / "metrics.json", json.dumps(payload, indent=1, default=json_default).encode())
     has_srf = any(SRF_NAME in m for m in results.values())
-    has_shmp = any(n != SRF_NAME for m in results.values() for n in m)
-    thesis_rows = ([("S-HMP", THESIS_TABLE_33)] if has_shmp else []) + ([("SRF", THESIS_SRF_TABLE_33)] if has_srf else [])
+    has_shmp = any(n in SHMP_NAMES for m in results.values() for n in m)
+    thesis_rows = _thesis_rows(results)
     lines = (_intro_lines(meta, has_shmp, has_srf) + _mean_lines(results, thesis_rows)
              + _affordance_lines(results, thesis_rows) + _reliability_lines(out, results)
-             + _confusion_lines(out, results) + _prediction_lines(out, examples, real_ds, has_shmp))
+             + _confusion_lines(out, results)
+             + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else
+                                 (CNN_NAME if "cnn" in meta else SRF_NAME)))
     write_markdown(out / "report.md", "\n".join(lines))

@@ -12,10 +12,11 @@ import dataclasses
 import time
 from pathlib import Path
 
+from shmp.experiments.real.cnn import CNNModels, base_network, run_cnn_fold
 from shmp.experiments.real.data import RealData, load_data
 from shmp.experiments.real.fold import ModeScores, SRFTimes, make_fold, run_shmp_fold, run_srf_fold, srf_spec
 from shmp.experiments.real.report import affordance_text, write_report
-from shmp.experiments.real.settings import MODES, RealSettings
+from shmp.experiments.real.settings import DEFAULT_MODES, RealSettings
 from shmp.resources import REAL_SAMPLE
 
 __all__ = ["RunState", "run_meta", "run_mode", "run_real"]
@@ -35,9 +36,12 @@ class RunState:
         Stem -> (record, predicted labels) of the last training set's scored frames.
     srf_times : SRFTimes
         The SRF's seconds over all training sets.
+    cnn : CNNModels or None
+        The CNN's networks (``method="cnn"``).
     """
 
     t0: float
+    cnn: CNNModels | None = None
     synthetic_models: dict = dataclasses.field(default_factory=dict)
     examples: dict = dataclasses.field(default_factory=dict)
     srf_times: SRFTimes = dataclasses.field(default_factory=SRFTimes)
@@ -55,14 +59,17 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
         if s.use_shmp:
             notes += run_shmp_fold(s, data, mode, fold, scores, state.synthetic_models,
                                    state.examples if last else None)
+        if s.use_cnn:
+            notes += run_cnn_fold(s, data, mode, fold, scores, state.cnn, state.examples if last else None)
         if s.use_srf:
             fit_seconds, note = run_srf_fold(s, data, fold, scores, state.srf_times,
                                              state.examples if last and not s.use_shmp else None)
             srf_fit += fit_seconds
             notes.append(note)
         if s.progress:
-            print(f"  {mode:9s} fold {k + 1}/{len(data.groups)}: trained on {len(fold.syn_tr)} synthetic + "
-                  f"{len(fold.real_tr)} real frames (weight {fold.real_weight:.3g}), {', '.join(notes)} "
+            trained = (f"{len(fold.real_tr)} real frames and synthetic ones rendered on the fly" if s.use_cnn else
+                       f"{len(fold.syn_tr)} synthetic + {len(fold.real_tr)} real frames (weight {fold.real_weight:.3g})")
+            print(f"  {mode:9s} fold {k + 1}/{len(data.groups)}: trained on {trained}, {', '.join(notes)} "
                   f"({time.perf_counter() - state.t0:.0f} s)", flush=True)
     state.srf_times.fit += srf_fit
     out = {}
@@ -78,12 +85,19 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
 def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
     """The ``meta`` entry of ``metrics.json``: the run's settings, frames, folds and seconds."""
 
-    meta = {"synthetic": str(s.synthetic), "real": str(s.real), "preset": s.preset,
+    meta = {"synthetic": None if s.synthetic is None else str(s.synthetic), "real": str(s.real), "preset": s.preset,
             "folds": [sorted(g) for g in data.groups], "n_real_frames": len(data.real_rec),
             "n_synthetic_frames": len(data.syn_rec), "real_weight": s.real_weight, "augment": int(s.augment),
             "method": s.method, "align_domains": bool(s.align_domains), "adapt_domains": bool(s.adapt_domains),
             "model_params": {k: v for k, v in s.params.items() if k not in ("progress",)},
             "seconds": round(time.perf_counter() - state.t0, 1)}
+    if s.use_cnn:
+        base = state.cnn.base
+        meta["cnn"] = {"base": {"n_steps": int(base.n_steps_done_), "synthetic_tools": len(base.synthetic_tools),
+                                "params": s.size.cnn_params(),
+                                "file": str(s.cnn_base) if s.cnn_base is not None else None},
+                       "fine_tune": s.size.cnn_finetune_params(),
+                       "seconds": {k: round(v, 1) for k, v in state.cnn.seconds.items()}}
     if s.use_srf:
         t = state.srf_times
         n = max(t.frames, 1)
@@ -94,15 +108,17 @@ def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
 
 
 def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
-             modes=MODES, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
+             modes=None, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
              cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp",
-             align_domains: bool = False, adapt_domains: bool = False) -> dict:
+             align_domains: bool = False, adapt_domains: bool = False, cnn_base=None) -> dict:
     """Score every real frame with models that never saw its tool; write the report.
 
     Parameters
     ----------
-    synthetic : path
-        Synthetic dataset root (UMD layout; its tools carry the real names).
+    synthetic : path or None
+        Synthetic dataset root (UMD layout; its tools carry the real names);
+        ``None`` with ``method="cnn"``, which renders its synthetic frames
+        while it trains.
     real : path
         Real labelled frames in the UMD layout (default: the shipped ones).
     out : path
@@ -112,13 +128,15 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     folds : int
         Groups of real tools (``>= 2``); the number of real tools gives
         leave-one-tool-out.
-    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll"}
-        Training sets to compare. ``recal`` trains the ``synthetic`` SVM
-        (the same one, when both are run) and refits its temperature on the
-        fold's real training frames (copies included) for the highest F^w
-        of their maps (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll``
-        for their lowest negative log-likelihood; the scored frames never
-        take part.
+    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll", "both-recal"}, optional
+        Training sets to compare (default: :data:`DEFAULT_MODES` of the
+        method). ``recal`` trains the ``synthetic`` model (the same one,
+        when both are run) and refits its temperature on the fold's real
+        training frames (copies included) for the highest F^w of their maps
+        (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll`` for their
+        lowest negative log-likelihood; ``both-recal`` refits that of the
+        ``both`` model on the real frames it trained on. The scored frames
+        never take part.
     real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
         synthetic frame's; ``"balanced"`` (default, fixed before any real
@@ -140,7 +158,10 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         :meth:`~shmp.experiments.config.SizePreset.srf_params`), or both,
         trained on the same frames with the same weights in every fold. The
         SRF reads the frames, not the HMP features: ``srf`` alone learns no
-        dictionaries.
+        dictionaries. ``"cnn"``: the affordance CNN of section 3.5 alone
+        ("CNN", :mod:`shmp.experiments.real.cnn`): a base network trained on
+        synthetic frames of tools that no real frame shows, fine-tuned and
+        recalibrated per fold.
     align_domains : bool
         In ``both``, map the real frames' features onto the synthetic
         frames' statistics before training and scoring (per dimension:
@@ -152,6 +173,10 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         real frames plus a deviation that only the real frames train
         (feature augmentation, :mod:`shmp.classify.domains`); the real frames
         are then labelled by the shared weights plus the deviation.
+    cnn_base : path, optional
+        With ``method="cnn"``: a CNN model file to use as the base network
+        instead of training one (refused unless it trained on synthetic
+        frames only and rendered none of the real frames' tools).
 
     Returns
     -------
@@ -171,9 +196,13 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     """
 
     state = RunState(time.perf_counter())
+    modes = DEFAULT_MODES.get(method, DEFAULT_MODES["shmp"]) if modes is None else modes
     s = RealSettings(synthetic, real, out, preset, folds, tuple(modes), real_weight, augment, n_jobs, seed,
-                     cache_dir, progress, model_params, method, align_domains, adapt_domains)
+                     cache_dir, progress, model_params, method, align_domains, adapt_domains, cnn_base)
     data = load_data(s)
+    if s.use_cnn:
+        state.cnn = CNNModels(Path(out) / "cnn")
+        base_network(s, data, state.cnn)
     results = {mode: run_mode(s, data, mode, state) for mode in s.modes}
     write_report(Path(out), results, run_meta(s, data, state), state.examples, data.rl)
     if progress:

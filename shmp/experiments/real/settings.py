@@ -12,19 +12,26 @@ import dataclasses
 from shmp.core.errors import ShmpError
 from shmp.experiments.config import SizePreset, get_size_preset
 
-__all__ = ["DEFAULT_VIEWS", "METHODS", "MODES", "RECAL_MODES", "SRF_NAME", "RealSettings"]
+__all__ = ["CNN_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "METHODS", "MODES", "RECAL_MODES", "SRF_NAME",
+           "RealSettings"]
 
-#: The training sets compared, in the order they run (the last one is pictured).
-MODES = ("synthetic", "real", "both", "recal-nll", "recal")
-#: The modes that train the synthetic SVM and refit its temperature on the real training frames, by criterion.
-RECAL_MODES = {"recal": "fw", "recal-nll": "nll"}
+#: The training sets, in the order they run when asked for (the last one run is pictured).
+MODES = ("synthetic", "real", "both", "recal-nll", "recal", "both-recal")
+#: The training sets run by default, per method.
+DEFAULT_MODES = {"shmp": MODES[:5], "srf": MODES[:5], "both": MODES[:5],
+                 "cnn": ("synthetic", "both", "recal", "both-recal")}
+#: The modes that refit the temperature on the fold's real training frames, by criterion: ``recal`` and
+#: ``recal-nll`` that of the synthetic model, ``both-recal`` that of the model trained on both.
+RECAL_MODES = {"recal": "fw", "recal-nll": "nll", "both-recal": "fw"}
 #: Turntable views per synthetic tool of the data ``make real`` generates, per size preset (the others: the
 #: preset's own). Nine views instead of the demo data's three raised real F^w (measured in the README).
 DEFAULT_VIEWS = {"demo": 9}
-#: Which methods are scored: S-HMP ("All", "All + CRF"), the SRF, or both.
-METHODS = ("shmp", "srf", "both")
+#: Which methods are scored: S-HMP ("All", "All + CRF"), the SRF, S-HMP and the SRF ("both"), or the CNN.
+METHODS = ("shmp", "srf", "both", "cnn")
 #: The name of the SRF's rows.
 SRF_NAME = "SRF"
+#: The name of the CNN's rows.
+CNN_NAME = "CNN"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +60,7 @@ class RealSettings:
     method: str
     align_domains: bool
     adapt_domains: bool
+    cnn_base: object = None
 
     def __post_init__(self):
         bad_modes = [m for m in self.modes if m not in MODES]
@@ -62,6 +70,10 @@ class RealSettings:
             raise ShmpError(f"--folds must be at least 2, got {self.folds}")
         if self.method not in METHODS:
             raise ShmpError(f"unknown method {self.method!r}; choose from {METHODS}")
+        if self.synthetic is None and self.method != "cnn":
+            raise ShmpError(f"method {self.method!r} needs a synthetic dataset")
+        if self.cnn_base is not None and self.method != "cnn":
+            raise ShmpError("a CNN base network is only used with method 'cnn'")
 
     @property
     def use_shmp(self) -> bool:
@@ -74,8 +86,15 @@ class RealSettings:
         return self.method in ("srf", "both")
 
     @property
+    def use_cnn(self) -> bool:
+        """Whether the affordance CNN is trained and scored."""
+        return self.method == "cnn"
+
+    @property
     def names(self) -> tuple:
-        """The scored models, in the order of the results: "All", "All + CRF", then "SRF"."""
+        """The scored models, in the order of the results: "All", "All + CRF", then "SRF"; or "CNN"."""
+        if self.use_cnn:
+            return (CNN_NAME,)
         return (("All", "All + CRF") if self.use_shmp else ()) + ((SRF_NAME,) if self.use_srf else ())
 
     @property
