@@ -49,7 +49,9 @@ on stderr.
 frames' features wait in a temporary folder and are read back one frame at a
 time, and the SVM's training matrix with one fit's copies of it stays within
 SIZE (:class:`~shmp.model.SHMP`'s ``memory``); without it everything is held
-in memory, as before.
+in memory. With ``--method cnn`` it bounds the cache of the frames' input
+maps to half of SIZE and refuses a batch that does not fit beside it
+(:class:`~shmp.cnn.CNNDetector`'s ``memory``).
 
 Exit status: 0 when the model was written from every training frame; 1
 when it was written but some frames were skipped; 2 when nothing was
@@ -430,7 +432,8 @@ def _run_cnn(args) -> int:
     model = CNNDetector(features=args.features, n_steps=steps, batch_size=int(args.batch_size),
                         synthetic_fraction=float(args.synthetic_fraction),
                         synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint,
-                        device=args.device, progress=not args.quiet, random_state=int(args.seed))
+                        device=args.device, progress=not args.quiet, random_state=int(args.seed),
+                        memory=getattr(args, "memory", None))
     model._validate()  # a bad --features or a missing torch fails before any work
     with _training_run(args, out) as (train, bad):
         t0 = time.perf_counter()

@@ -29,10 +29,11 @@ from shmp.cnn.inputs import (
     standardize,
     working_frame,
 )
-from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, upsample
+from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, layer_shapes, upsample
 from shmp.cnn.train import TARGETS, CropStream, fit_network
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation import Evaluation
 from shmp.evaluation.metrics import weighted_fmeasure
@@ -48,7 +49,10 @@ __all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
 TEMPERATURES = tuple(float(t) for t in np.geomspace(0.25, 4.0, 17))
 
 #: Parameters that may differ between a checkpoint and the run resuming from it.
-_RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every")
+_RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory")
+#: Bytes the torch runtime holds besides the tensors of training (its libraries and allocator), counted
+#: in the memory bound.
+TORCH_OVERHEAD = 400 * 2**20
 
 
 
@@ -120,6 +124,11 @@ class CNNDetector(BaseEstimator):
     random_state : int, default 0
         Seeds the initial weights and every batch: on the CPU the same seed
         and data give the same weights.
+    memory : int, str or None, default None
+        A bound on training's memory (bytes, or text such as ``"4GB"``): the
+        cache of the given frames' input stacks holds at most half of it,
+        and :meth:`fit` refuses a batch whose activations (estimated from
+        the layer shapes) do not fit beside the cache. None: no bound.
     warm_start : bool, default False
         When the estimator is already fitted, :meth:`fit` starts from its
         network and input standardisation (fine-tuning, e.g. a network
@@ -165,7 +174,7 @@ class CNNDetector(BaseEstimator):
                  augment_fraction: float = 0.5, augmentation=None, positive_fraction: float = 0.8,
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
-                 warm_start: bool = False):
+                 memory=None, warm_start: bool = False):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -187,6 +196,7 @@ class CNNDetector(BaseEstimator):
         self.device = device
         self.progress = progress
         self.random_state = random_state
+        self.memory = memory
         self.warm_start = warm_start
 
     # an SRF and a CNN have no CRF (attributes ``shmp predict`` reads)
@@ -222,14 +232,34 @@ class CNNDetector(BaseEstimator):
         unknown = [t for t in tools if t not in tool_names()]
         if unknown:
             raise ConfigError(f"synthetic_tools: unknown tool(s) {unknown[:5]}")
+        self._memory(kinds)
         return kinds, tools
+
+    def _memory(self, kinds) -> int | None:
+        """The memory bound in bytes (None: none); ConfigError when a training step cannot fit in half of it."""
+        budget = memory_bytes(self.memory)
+        if budget is None:
+            return None
+        config = CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
+        s = int(self.crop_size)
+        acts = config.in_channels * s * s + 2 * N_AFFORDANCES * s * s + sum(
+            c * h * w for _, (c, h, w) in layer_shapes(config, (s, s)))
+        n_params = sum(int(np.prod(v.shape)) for v in AffordanceCNN(config).state_dict().values())
+        # activations kept for the backward pass and their gradients, weights with their gradients and Adam's
+        # two moments, and what torch itself holds
+        need = 4 * (3 * int(self.batch_size) * acts + 4 * n_params) + TORCH_OVERHEAD
+        if need > budget // 2:
+            raise ConfigError(f"memory: a training step of {self.batch_size} crops of {s} pixels needs about "
+                              f"{need / 2**20:.0f} MiB, more than half of memory={budget / 2**20:.0f} MiB; "
+                              "lower batch_size or crop_size, or give more memory")
+        return budget // 2
 
     def _stream(self, frames, kinds, tools) -> CropStream:
         return CropStream(frames, kinds, synthetic_tools=tools if self.synthetic_fraction > 0 else (),
                           synthetic_fraction=self.synthetic_fraction, augment_fraction=self.augment_fraction,
                           augmentation=self.augmentation, crop_size=self.crop_size, batch_size=self.batch_size,
                           positive_fraction=self.positive_fraction, targets=self.targets,
-                          randomize=self.randomize, seed=self.random_state)
+                          randomize=self.randomize, seed=self.random_state, cache_bytes=self._memory(kinds))
 
     # --------------------------------------------------------------- training
     def fit(self, frames=(), y=None, *, validation=None, callback=None, resume=None, manifest=None):

@@ -54,7 +54,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from shmp.cnn._torch import require_torch
-from shmp.cnn.inputs import WORKING_FOCAL, input_stack, working_frame
+from shmp.cnn.inputs import WORKING_FOCAL, input_channels, input_stack, working_frame
 from shmp.core.errors import ConfigError, DataError
 from shmp.core.labels import N_AFFORDANCES
 from shmp.io.augment import Augmentation, random_augment
@@ -120,15 +120,20 @@ class CropStream:
     focal : float
         Focal length of the working resolution.
 
+    cache_bytes : int or None
+        At most this many bytes of cached input stacks (None: no bound).
+
     Notes
     -----
     The working-resolution input stacks of the un-augmented given frames
-    are cached (their memory is about ``32 * pixels`` bytes a frame).
+    are cached (``4 * channels * pixels`` bytes a frame at the working
+    resolution) until ``cache_bytes`` is reached; the frames beyond it are
+    computed again at every draw, on the crop and its margin only.
     """
 
     def __init__(self, frames, kinds, *, synthetic_tools=(), synthetic_fraction=0.5, augment_fraction=0.5,
                  augmentation=None, crop_size=96, batch_size=8, positive_fraction=0.8, targets="label",
-                 randomize="default", seed=0, focal=WORKING_FOCAL):
+                 randomize="default", seed=0, focal=WORKING_FOCAL, cache_bytes=None):
         self.frames = frames
         self.kinds = tuple(kinds)
         self.synthetic_tools = tuple(synthetic_tools)
@@ -148,7 +153,9 @@ class CropStream:
             raise DataError(None, "no training frames: give frames, or synthetic tools with synthetic_fraction 1")
         if self.synthetic_fraction > 0 and not self.synthetic_tools:
             raise ConfigError("synthetic_fraction > 0 needs synthetic tools to render")
+        self.cache_bytes = None if cache_bytes is None else int(cache_bytes)
         self._cache = {}
+        self._cached_bytes = 0
 
     def rng(self, step: int, stream: int = 0) -> np.random.Generator:
         """The generator of batch ``step`` (``stream`` 1 is the input statistics')."""
@@ -178,10 +185,15 @@ class CropStream:
     def _stack(self, frame, key, box):
         """Input maps of ``frame`` on ``box = (y0, x0, y1, x1)`` (cached whole for a given frame)."""
         y0, x0, y1, x1 = box
-        if key is not None:
-            if key not in self._cache:
+        if key is not None and key not in self._cache:
+            need = 4 * input_channels(self.kinds) * frame.shape[0] * frame.shape[1]
+            if self.cache_bytes is None or self._cached_bytes + need <= self.cache_bytes:
                 self._cache[key] = input_stack(frame, self.kinds)
+                self._cached_bytes += self._cache[key].nbytes
+        if key is not None and key in self._cache:
             return self._cache[key][:, y0:y1, x0:x1]
+        if y1 is None:  # a whole frame
+            return input_stack(frame, self.kinds)
         h, w = frame.shape
         Y0, X0 = max(0, y0 - MARGIN), max(0, x0 - MARGIN)
         Y1, X1 = min(h, y1 + MARGIN), min(w, x1 + MARGIN)

@@ -305,3 +305,26 @@ def test_a_temperature_is_applied_to_the_logits_as_sigmoid_of_z_over_t(fitted, s
     p = 1 / (1 + np.exp(-z / 0.5))
     np.testing.assert_allclose(P[..., 1:], np.moveaxis(p, 0, 2), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(P[..., 0], np.prod(1 - np.moveaxis(p, 0, 2), axis=2), rtol=1e-4, atol=1e-6)
+
+
+def test_memory_bounds_the_input_cache_and_refuses_a_batch_that_cannot_fit(step_frames):
+    from shmp.cnn.train import CropStream
+
+    kinds = resolve_kinds("all")
+    one = 4 * 8 * 56 * 56                                   # bytes of one cached 56x56 stack
+    stream = CropStream(step_frames, kinds, synthetic_fraction=0.0, crop_size=32, batch_size=4,
+                        cache_bytes=2 * one + 10, seed=0)
+    free = CropStream(step_frames, kinds, synthetic_fraction=0.0, crop_size=32, batch_size=4, seed=0)
+    for step in range(6):
+        a, b = stream.batch(step), free.batch(step)
+        for x, y in zip(a, b):                               # the bound changes no batch
+            np.testing.assert_allclose(x, y, atol=1e-5)
+    assert len(stream._cache) == 2 and stream._cached_bytes <= 2 * one + 10
+    assert len(free._cache) > 2
+    with pytest.raises(ConfigError, match="memory"):
+        CNNDetector(n_steps=1, memory="64MB", **{**TINY, "widths": (64, 128, 256), "crop_size": 96}).fit(step_frames)
+    with pytest.raises(ConfigError, match="memory"):
+        CNNDetector(n_steps=1, memory="lots", **TINY).fit(step_frames)
+    m = CNNDetector(n_steps=2, memory="2GB", random_state=0, **TINY).fit(step_frames)
+    ref = CNNDetector(n_steps=2, random_state=0, **TINY).fit(step_frames)
+    assert all(torch.equal(v, ref.network_.state_dict()[k]) for k, v in m.network_.state_dict().items())

@@ -93,7 +93,7 @@ def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[C
 
 def _same_params(a: CNNDetector, b: CNNDetector) -> bool:
     """Whether two estimators were (or would be) trained the same way (runtime parameters aside)."""
-    skip = {"checkpoint", "progress", "device", "checkpoint_every", "eval_every"}
+    skip = {"checkpoint", "progress", "device", "checkpoint_every", "eval_every", "memory"}
     pa, pb = a.get_params(), b.get_params()
     return all(pa[k] == pb[k] for k in pa if k not in skip)
 
