@@ -11,6 +11,10 @@ frames mixed with synthetic frames of the split's training tools rendered
 during training (``--synthetic-fraction``), for ``--steps`` steps of
 ``--batch-size`` crops on ``--device``; a checkpoint ``MODEL.ckpt.npz`` is
 written every 500 steps and ``--resume`` goes on from it after a kill.
+``--init MODEL`` fine-tunes a CNN model file instead of a new network (its
+features and widths; ``--learning-rate`` default 3e-4 then), and
+``--calibration-data`` refits the temperature of its sigmoids afterwards
+(:meth:`~shmp.cnn.CNNDetector.recalibrate`).
 
 ``shmp train --data DIR [--data DIR ...] --split SPLIT --out MODEL`` trains an
 :class:`~shmp.model.SHMP` on the training side of ``category_split``,
@@ -24,7 +28,7 @@ once per ``--data`` in the same order, multiplies the SVM weight of every
 superpixel of that dataset's frames; ``--augment N`` adds N augmented copies
 (:mod:`shmp.io.augment`) of every training frame of each real dataset.
 The model file's data manifest lists the datasets with their weights.
-``--calibration-data DIR`` (S-HMP; more than once for several folders)
+``--calibration-data DIR`` (S-HMP and the CNN; more than once for several folders)
 keeps those frames out of the SVM and refits its softmax temperature on
 them after training (:meth:`~shmp.model.SHMP.recalibrate`; the split's
 training side, with ``--augment`` copies of real frames): e.g. an SVM
@@ -88,6 +92,7 @@ from shmp.core.options import (
     resolve_jobs,
     train_roi,
 )
+from shmp.experiments.config import get_size_preset
 from shmp.io import MultiDataset, UMDDataset
 from shmp.io.multi import check_augment, check_weights
 from shmp.io.splits import load_split
@@ -95,6 +100,7 @@ from shmp.model import SHMP
 from shmp.model.file import MAX_SEGMENTS
 from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
 from shmp.srf import SRFDetector
+from shmp.synthetic import sample_frame
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
 
@@ -131,7 +137,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-depth", type=positive_int, default=64, metavar="D",
                         help="--method srf: maximum tree depth (default 64)")
     parser.add_argument("--steps", type=positive_int, default=None, metavar="N",
-                        help="--method cnn: optimiser steps (default 2000, about 35 minutes on 2 cores)")
+                        help="--method cnn: optimiser steps (default the preset's: 2000 at demo, about 15 to 35 "
+                             "minutes on 2 cores)")
     parser.add_argument("--batch-size", type=positive_int, default=8, metavar="B",
                         help="--method cnn: training crops per step (default 8)")
     parser.add_argument("--synthetic-fraction", type=float, default=0.5, metavar="F",
@@ -139,6 +146,17 @@ def add_arguments(parser) -> None:
                              "of the split's training tools (default 0.5; 1: synthetic only)")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="--method cnn: where the network trains (default auto: CUDA when present)")
+    parser.add_argument("--init", default=None, metavar="MODEL",
+                        help="--method cnn: fine-tune this CNN model file (its features and widths) instead of a new "
+                             "network, e.g. one trained on synthetic frames only, then on a few real ones")
+    parser.add_argument("--learning-rate", type=float, default=None, metavar="LR",
+                        help="--method cnn: Adam's base learning rate (default 1e-3; 3e-4 when fine-tuning with --init)")
+    parser.add_argument("--validation-data", default=None, metavar="DIR",
+                        help="--method cnn: labelled frames (the split's test side) whose mean F^w the progress bar "
+                             "shows every --eval-every steps (default: 8 synthetic frames of the split's test tools, "
+                             "rendered once; none when the split has no test tools outside its training side)")
+    parser.add_argument("--eval-every", type=positive_int, default=250, metavar="N",
+                        help="--method cnn: steps between held-out F^w evaluations (default 250)")
     parser.add_argument("--resume", action="store_true",
                         help="--method cnn: go on from the checkpoint MODEL.ckpt.npz of a killed run with the same "
                              "options (written every 500 steps)")
@@ -149,7 +167,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--crf-weight", default="cv", metavar="W|cv",
                         help="CRF weight w, or cv to choose it by tool-grouped cross-validation (default)")
     parser.add_argument("--preset", default="demo", choices=("tiny", "demo", "thesis"),
-                        help="HMP architecture preset (default: demo)")
+                        help="HMP architecture preset (default: demo); with --method cnn the network's size and "
+                             "schedule (tiny: a small network on small crops, for tests; demo and thesis: Table 3.1)")
     parser.add_argument("--patches", type=int, default=None, metavar="N",
                         help="layer-1 patches per feature kind for dictionary learning (default: the preset's)")
     parser.add_argument("--n-segments", type=positive_int, default=300,
@@ -332,8 +351,8 @@ def _run(args) -> int:
     if method in ("srf", "cnn"):
         if getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp, not {method}")
-        if getattr(args, "calibration_data", None):
-            raise ConfigError(f"--calibration-data applies to --method shmp, not {method}")
+        if method == "srf" and getattr(args, "calibration_data", None):
+            raise ConfigError("--calibration-data applies to --method shmp or cnn, not srf")
         return _run_srf(args) if method == "srf" else _run_cnn(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
@@ -421,6 +440,26 @@ def _run_srf(args) -> int:
     return _finish(out, digest, t0, f"{len(model.trees_)} trees, {model.n_patches_} training patches", bad)
 
 
+#: Synthetic frames of the split's test tools that show a CNN's held-out F^w while it trains.
+N_VALIDATION = 8
+
+
+def _validation_frames(args) -> list:
+    """The CNN's held-out frames: the test side of ``--validation-data``, else synthetic frames of the test
+    tools (those not on the training side), one view each of up to :data:`N_VALIDATION` tools."""
+    split = load_split(args.split)
+    if getattr(args, "validation_data", None):
+        ds = UMDDataset(args.validation_data)
+        frames = [ds[i] for i, r in enumerate(ds.records) if r.tool in set(split.test)]
+        if not frames:
+            raise DataError(args.validation_data, f"no labelled frames of the test side of {args.split!r} "
+                                                  "(--validation-data)")
+        return frames
+    tools = sorted(set(split.test) - set(split.train))
+    step = max(1, len(tools) // N_VALIDATION)
+    return [sample_frame(t, seed=10_000 + i, size=(640, 480), view=i) for i, t in enumerate(tools[::step][:N_VALIDATION])]
+
+
 def _run_cnn(args) -> int:
     """``shmp train --method cnn``: the same frames, checks and exit status, a :class:`~shmp.cnn.CNNDetector`."""
     require_torch()  # without shmp[cnn]: exit 2 naming the extra, before any work
@@ -428,19 +467,42 @@ def _run_cnn(args) -> int:
     checkpoint = out.with_name(out.name + ".ckpt.npz")
     if args.resume and not checkpoint.is_file():
         raise ConfigError(f"--resume: no checkpoint {checkpoint} to go on from")
-    steps = 2000 if args.steps is None else int(args.steps)
-    model = CNNDetector(features=args.features, n_steps=steps, batch_size=int(args.batch_size),
-                        synthetic_fraction=float(args.synthetic_fraction),
-                        synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint,
-                        device=args.device, progress=not args.quiet, random_state=int(args.seed),
-                        memory=getattr(args, "memory", None))
+    preset = get_size_preset(args.preset).cnn_params()
+    steps = preset["n_steps"] if args.steps is None else int(args.steps)
+    init = getattr(args, "init", None)
+    lr = getattr(args, "learning_rate", None)
+    if init is None:
+        preset.pop("checkpoint_every")
+    params = dict(preset if init is None else {}, n_steps=steps, batch_size=int(args.batch_size),
+                  synthetic_fraction=float(args.synthetic_fraction),
+                  synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint, device=args.device,
+                  progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
+                  learning_rate=(3e-4 if init else 1e-3) if lr is None else float(lr),
+                  eval_every=int(getattr(args, "eval_every", 250)))
+    if init is not None:  # fine-tuning: the network, its features and widths come from the file
+        model = CNNDetector.load(init).set_params(warm_start=True, **params)
+    else:
+        model = CNNDetector(features=args.features, **params)
     model._validate()  # a bad --features or a missing torch fails before any work
     with _training_run(args, out) as (train, bad):
         t0 = time.perf_counter()
+        start = f", fine-tuning {init} ({model.n_steps_done_} steps)" if init is not None else ""
         print(f"shmp train: CNN on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side) "
               f"and synthetic frames of {len(model.synthetic_tools)} tools, features {','.join(model._validate()[0])}, "
-              f"{steps} steps of {args.batch_size} crops", file=sys.stderr)
-        model.fit(train, resume=checkpoint if args.resume else None, manifest=_manifest(args, bad))
+              f"{steps} steps of {args.batch_size} crops{start}", file=sys.stderr)
+        extra = _manifest(args, bad)
+        calib = None
+        if getattr(args, "calibration_data", None):
+            calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames,
+                                                   progress=not args.quiet)
+            bad += bad_cal
+            extra["calibration_data"] = calib.describe()
+        validation = _validation_frames(args)
+        model.fit(train, validation=validation, resume=checkpoint if args.resume else None, manifest=extra)
+        note = "" if not model.fw_curve_ else f", held-out F^w {model.fw_curve_[-1][1]:.3f} on {len(validation)} frames"
+        if calib is not None:
+            model.recalibrate(calib, criterion=args.calibration_criterion)
+            note = f", temperature {model.temperature_:.3g} on {len(calib)} calibration frames"
         digest = model.save(out)
         checkpoint.unlink(missing_ok=True)
-    return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}", bad)
+    return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}{note}", bad)

@@ -365,6 +365,8 @@ class CNNDetector(BaseEstimator):
         self.loss_curve_ = np.asarray(losses, np.float32)
         self.n_steps_done_ = len(losses)
         self.stopped_ = bool(stopped)
+        if self.fw_curve_:
+            self.data_manifest_["heldout_fw"] = [[int(a), float(b)] for a, b in self.fw_curve_]
         return self
 
     # -------------------------------------------------------------- inference

@@ -34,6 +34,7 @@ __all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json"]
 def json_params(model) -> dict:
     """The estimator's parameters as JSON values."""
     p = model.get_params()
+    p.pop("memory", None)  # a resource of training, not of the model
     if isinstance(p.get("augmentation"), Augmentation):
         p["augmentation"] = p["augmentation"].to_dict()
     if not isinstance(p["random_state"], (int, type(None))):

@@ -238,6 +238,7 @@ def test_synthetic_root_renders_the_asked_views_once(tmp_path):
     assert real.DEFAULT_VIEWS["demo"] == 9
 
 
+@pytest.mark.slow
 def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(few_real, tmp_path, monkeypatch):
     """--method cnn: the base renders no real frame's tool and trains on no real frame; each fold's fine-tuning
     and temperature see the other groups' frames only; every frame is scored once; a rerun reuses the networks."""
