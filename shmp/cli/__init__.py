@@ -21,9 +21,16 @@ Exit status, the same for every command:
 - 2: nothing usable: a bad option, model file, input or output folder (a
   :class:`~shmp.core.errors.ShmpError`, or argparse's usage message), or every
   item failed; the message names the file or option, never a traceback;
-- 130: interrupted (SIGINT, Ctrl-C); 143: terminated (SIGTERM); 141: the
-  reader of standard output went away (``shmp inspect DIR | head``), which
-  ends the command quietly. Whatever ends a command, its worker processes
+- 130: interrupted (SIGINT, Ctrl-C); 143: terminated (SIGTERM); 129: hung
+  up (SIGHUP, the terminal closed), which ends a command as SIGTERM does;
+  141: the reader of standard output went away (``shmp inspect DIR | head``),
+  which ends the command quietly.
+
+A command started with standard input, output or error closed (``>&-``,
+``2>&-``) runs as with them pointed at ``/dev/null``: the outcome and the
+reports are the same, and no file it opens takes their place. The
+environment (``SHMP_MAX_PIXELS``) is checked once, before any work, and a
+bad value ends the command with status 2 naming the variable. Whatever ends a command, its worker processes
   end with it (:mod:`shmp.core.lifetime`), and ``predict`` / ``evaluate`` still
   write their reports of what was done.
 """
@@ -38,9 +45,9 @@ import sys
 import threading
 
 from shmp import __version__
-from shmp.core.errors import ShmpError
+from shmp.core.errors import ConfigError, ShmpError
 from shmp.core.lifetime import PARENT_ENV, start_guardian
-from shmp.core.options import MAX_PIXELS_ENV
+from shmp.core.options import MAX_PIXELS_ENV, max_pixels_from_env
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -79,11 +86,50 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so that ``finally`` blocks run (reports, workers stopped)."""
+    """SIGTERM or SIGHUP, raised in the main thread so that ``finally`` blocks run (reports, workers stopped).
+
+    ``signum`` is the signal received.
+    """
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.signum = int(signum)
 
 
 def _on_sigterm(signum, frame):
-    raise Terminated()
+    raise Terminated(signum)
+
+
+#: The signals that end a command as SIGTERM does, with their exit status and name.
+_ENDING_SIGNALS = {signal.SIGTERM: (143, "terminated (SIGTERM)")}
+if hasattr(signal, "SIGHUP"):
+    _ENDING_SIGNALS[signal.SIGHUP] = (129, "hung up (SIGHUP)")
+
+
+def _reopen_closed_streams() -> None:
+    """Point a closed standard stream (fd 0, 1 or 2) at ``/dev/null`` and give Python a stream object for it.
+
+    Otherwise the first file the command opens would take the closed
+    descriptor and receive what is printed, and ``sys.stdout`` /
+    ``sys.stderr`` would be None.
+    """
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            try:
+                null = os.open(os.devnull, os.O_RDWR)
+            except OSError:
+                continue
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+    for name, fd, mode in (("stdin", 0, "r"), ("stdout", 1, "w"), ("stderr", 2, "w")):
+        if getattr(sys, name) is None:
+            try:
+                setattr(sys, name, open(fd, mode, closefd=False, errors="backslashreplace"))
+            except OSError:
+                pass
 
 
 def _quiet_stdout() -> None:
@@ -107,6 +153,7 @@ def _streams_tolerant() -> None:
 
 def main(argv=None) -> int:
     """Run ``shmp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code (see the module docstring)."""
+    _reopen_closed_streams()
     argv = list(sys.argv[1:] if argv is None else argv)
     name = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only=name if name in COMMANDS else "")
@@ -120,13 +167,19 @@ def main(argv=None) -> int:
 
 
     _streams_tolerant()
+    if getattr(args, "max_pixels", None) is None:
+        try:  # once, before any work, not once per frame
+            max_pixels_from_env()
+        except ConfigError as e:
+            print(f"shmp {args.command}: error: {e}", file=sys.stderr)
+            return 2
     saved_env = {k: os.environ.get(k) for k in (PARENT_ENV, MAX_PIXELS_ENV)}
     os.environ[PARENT_ENV] = str(os.getpid())  # workers end with this process (shmp.core.runtime)
     guardian = start_guardian()
     normal_end = True
-    old_term = None
+    old_handlers = {}
     if threading.current_thread() is threading.main_thread():
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        old_handlers = {sig: signal.signal(sig, _on_sigterm) for sig in _ENDING_SIGNALS}
     try:
         rc = int(args.run(args) or 0)
         sys.stdout.flush()
@@ -134,10 +187,11 @@ def main(argv=None) -> int:
     except ShmpError as e:
         print(f"shmp {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except Terminated:
+    except Terminated as e:
         normal_end = False
-        print(f"shmp {args.command}: terminated (SIGTERM)", file=sys.stderr)
-        return 143
+        rc, what = _ENDING_SIGNALS.get(e.signum, _ENDING_SIGNALS[signal.SIGTERM])
+        print(f"shmp {args.command}: {what}", file=sys.stderr)
+        return rc
     except KeyboardInterrupt:
         normal_end = False
         print(f"shmp {args.command}: interrupted", file=sys.stderr)
@@ -159,8 +213,9 @@ def main(argv=None) -> int:
     finally:
         if guardian is not None:  # after an interruption it cleans up once this process is gone
             guardian.release(normal=normal_end)
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+        for sig, old in old_handlers.items():
+            if old is not None:
+                signal.signal(sig, old)
         for k, v in saved_env.items():
             if v is None:
                 os.environ.pop(k, None)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from shmp.core.options import add_jobs, add_quiet, resolve_jobs
+from shmp.core.options import add_jobs, add_quiet, resolve_jobs, seed_value
 from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS, generate
 from shmp.synthetic.qa.sheets import write_sheets
 
@@ -24,8 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo",
                         help="tiny: unit tests (34 tools x 2 views, 160x120); demo: all 105 tools x 3 views + "
                              "3 clutter scenes at 640x480; thesis: the size of the real dataset")
-    parser.add_argument("--out", required=True, help="dataset root to write")
-    parser.add_argument("--seed", type=int, default=0, help="same seed and preset give the same bytes")
+    parser.add_argument("--out", required=True,
+                        help="dataset root to write: a new or empty folder, or an earlier output of shmp generate")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="write into --out even when it holds other files (frames of the same names are "
+                             "replaced)")
+    parser.add_argument("--seed", type=seed_value, default=0, help="same seed and preset give the same bytes")
     parser.add_argument("--randomize", choices=list(RANDOMIZATION_LEVELS), default=None,
                         help="domain randomisation of appearance, lights, camera pose and sensor: none (fixed "
                              "scenes, no randomisation), default, strong (default: the preset's, 'default')")
@@ -42,7 +46,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
-                   randomize=args.randomize, views=args.views)
+                   randomize=args.randomize, views=args.views, overwrite=args.overwrite)
     if not args.no_sheets:
         write_sheets(out)
     if not args.quiet:

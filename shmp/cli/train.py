@@ -84,6 +84,7 @@ from shmp.core.options import (
     nonnegative_int,
     positive_int,
     resolve_jobs,
+    seed_value,
     train_roi,
 )
 from shmp.io import MultiDataset, UMDDataset
@@ -155,7 +156,7 @@ def add_arguments(parser) -> None:
                              "of the same size in pixels")
     parser.add_argument("--segments-per-frame", action="store_true",
                         help="give every frame --n-segments superpixels, whatever its size")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=seed_value, default=0, help="random seed (default 0)")
     add_jobs(parser, "processes for feature extraction (default 1)")
     parser.add_argument("--max-frames-per-tool", type=positive_int, default=None, metavar="N",
                         help="use at most N frames (N >= 1) of each training tool")

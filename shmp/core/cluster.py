@@ -17,12 +17,14 @@ imported only when a scheduler is named.
 from __future__ import annotations
 
 import os
+import socket
 import sys
 from contextlib import contextmanager
 
 from shmp.core.errors import ConfigError
 
-__all__ = ["SCHEDULER_ENV", "WORKER_ENV", "cluster_client", "cluster_slots", "use_scheduler"]
+__all__ = ["SCHEDULER_ENV", "WORKER_ENV", "check_scheduler_address", "cluster_client", "cluster_slots",
+           "use_scheduler"]
 
 
 # ---------------------------------------------------------------- Dask cluster
@@ -105,6 +107,44 @@ def _prepare_workers(client) -> None:
     client.register_plugin(plugin, name=plugin.name)
 
 
+def check_scheduler_address(address: str, timeout: float = 5.0) -> str:
+    """Refuse, within ``timeout`` seconds, a scheduler address that is malformed or that nothing answers on.
+
+    The address is parsed as ``distributed`` does; for a TCP-like scheme
+    (``tcp``, ``tls``, ``ws``, ``wss``) the port must be given and a plain
+    TCP connection to it must open. No ``distributed.Client`` is made for a
+    refused address, so none is left to stall in its finaliser. An address
+    read from ``SHMP_SCHEDULER`` (a string with an ``env_name`` attribute,
+    as :mod:`shmp.core.options` passes it) is named by that variable,
+    otherwise as ``--scheduler``.
+
+    Returns
+    -------
+    str
+        The address, stripped.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option or variable and the address.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    name = getattr(address, "env_name", None) or "--scheduler"
+    text = str(address).strip()
+    try:
+        scheme, loc = parse_address(text)
+        hostport = parse_host_port(loc) if scheme in ("tcp", "tls", "ws", "wss") else None
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{name}: {text!r} is not a Dask scheduler address such as tcp://host:8786 ({e})") from None
+    if hostport is not None:
+        try:
+            socket.create_connection(hostport, timeout=timeout).close()
+        except (OSError, ValueError, OverflowError) as e:
+            raise ConfigError(f"{name}: cannot reach the Dask scheduler at {text}: {e}") from None
+    return text
+
+
 @contextmanager
 def use_scheduler(scheduler, timeout: float = 30.0):
     """Run shmp's parallel stages on a Dask cluster inside the block.
@@ -125,7 +165,9 @@ def use_scheduler(scheduler, timeout: float = 30.0):
     Raises
     ------
     ConfigError
-        If ``distributed`` is not installed or the scheduler cannot be reached.
+        If ``distributed`` is not installed or the scheduler cannot be reached
+        (a malformed address or a closed port is refused within seconds by
+        :func:`check_scheduler_address`).
 
     Notes
     -----
@@ -145,10 +187,12 @@ def use_scheduler(scheduler, timeout: float = 30.0):
                           "pip install 'shmp[cluster]'") from None
     own = isinstance(scheduler, str)
     if own:
+        address = check_scheduler_address(scheduler, timeout=min(float(timeout), 5.0))
         try:
-            client = distributed.Client(scheduler.strip(), timeout=timeout, set_as_default=False)
+            client = distributed.Client(address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as e:
-            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+            name = getattr(scheduler, "env_name", None) or "--scheduler"
+            raise ConfigError(f"{name}: cannot reach the Dask scheduler at {address}: {e}") from None
     else:
         client = scheduler
     try:

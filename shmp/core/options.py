@@ -35,16 +35,71 @@ __all__ = [
     "memory_bytes",
     "memory_value",
     "MAX_PIXELS_ENV",
+    "MAX_PIXELS_LIMIT",
+    "MEMORY_ENV",
+    "max_pixels_from_env",
     "nonnegative_int",
     "parallel_jobs",
     "parallel_slots",
     "positive_int",
     "resolve_jobs",
+    "seed_value",
 ]
 
 
 #: The environment variable of the per-image pixel limit (``--max-pixels``), read by :mod:`shmp.io.umd`.
 MAX_PIXELS_ENV = "SHMP_MAX_PIXELS"
+#: The largest pixel limit accepted (``--max-pixels``, ``SHMP_MAX_PIXELS``): 1e12.
+MAX_PIXELS_LIMIT = 10**12
+#: The environment variable of the training budget (the default of ``--memory``).
+MEMORY_ENV = "SHMP_MEMORY"
+#: The largest memory budget accepted: 1 EB (10**18 bytes).
+MAX_MEMORY_BYTES = 10**18
+
+
+class _FromEnv(str):
+    """An option's default read from the environment variable ``name``, so that its check can name it."""
+
+    def __new__(cls, name: str, value: str):
+        s = super().__new__(cls, value)
+        s.env_name = name
+        return s
+
+
+def _env_default(name: str):
+    raw = os.environ.get(name)
+    return _FromEnv(name, raw) if raw else None
+
+
+def _pixel_count(text) -> int | None:
+    """``text`` as a whole number of pixels in 1 .. :data:`MAX_PIXELS_LIMIT`, or None."""
+    try:
+        v = float(str(text).strip())
+    except (ValueError, OverflowError):
+        return None
+    if not (1 <= v <= MAX_PIXELS_LIMIT) or v != int(v):
+        return None
+    return int(v)
+
+
+def max_pixels_from_env() -> int | None:
+    """The pixel limit of ``$SHMP_MAX_PIXELS``, or None when it is unset or empty.
+
+    Raises
+    ------
+    ConfigError
+        Naming the variable: not a whole number of pixels in 1 .. 1e12
+        (``abc``, ``-1``, ``1e400`` and ``1e300`` are refused, none is read
+        as "no limit").
+    """
+    raw = os.environ.get(MAX_PIXELS_ENV, "").strip()
+    if not raw:
+        return None
+    n = _pixel_count(raw)
+    if n is None:
+        raise ConfigError(f"{MAX_PIXELS_ENV} must be a whole number of pixels in 1 .. 1e12 (e.g. 20000000 or "
+                          f"2e7), got {raw!r}")
+    return n
 
 
 def memory_bytes(value) -> int | None:
@@ -69,9 +124,14 @@ def memory_bytes(value) -> int | None:
         unit = (m.group(2) or "b").rstrip("b")
         scale = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "t": 10**12,
                  "ki": 2**10, "mi": 2**20, "gi": 2**30, "ti": 2**40}[unit]
-        n = int(float(m.group(1)) * scale)
+        size = float(m.group(1)) * scale
+        if not size <= MAX_MEMORY_BYTES:  # also inf (1e400GB)
+            raise ConfigError(f"memory must be at most 1e18 bytes, got {value!r}")
+        n = int(size)
     if n < 1:
         raise ConfigError(f"memory must be a positive size, got {value!r}")
+    if n > MAX_MEMORY_BYTES:
+        raise ConfigError(f"memory must be at most 1e18 bytes, got {value!r}")
     return n
 
 
@@ -97,6 +157,21 @@ def nonnegative_int(text) -> int:
     return v
 
 
+#: The largest seed (``--seed``): numpy's legacy generators take 32 bits.
+MAX_SEED = 2**32 - 1
+
+
+def seed_value(text) -> int:
+    """argparse type of ``--seed``: a whole number in 0 .. 2**32 - 1."""
+    try:
+        v = int(str(text).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number in 0 .. {MAX_SEED}, got {text!r}") from None
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be in 0 .. {MAX_SEED}, got {text!r}")
+    return v
+
+
 def jobs_value(text) -> int:
     """argparse type of ``--jobs``: a positive integer, or -1 for every core."""
     try:
@@ -109,13 +184,11 @@ def jobs_value(text) -> int:
 
 
 def _pixels(text) -> int:
-    try:
-        v = float(str(text).strip())
-    except ValueError:
-        v = float("nan")
-    if not v >= 1 or v != int(v) or v > 1e12:
-        raise argparse.ArgumentTypeError(f"must be a whole number of pixels >= 1 (e.g. 20000000 or 2e7), got {text!r}")
-    return int(v)
+    v = _pixel_count(text)
+    if v is None:
+        raise argparse.ArgumentTypeError(f"must be a whole number of pixels in 1 .. 1e12 (e.g. 20000000 or 2e7), "
+                                         f"got {text!r}")
+    return v
 
 
 def add_jobs(parser, help_text: str = "worker processes (default 1)") -> None:
@@ -193,16 +266,20 @@ def train_roi(roi: str, preset: str):
 
 
 def memory_value(text) -> int:
-    """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes."""
+    """argparse type of ``--memory``: a size such as ``4GB``, ``512MiB`` or a number of bytes.
+
+    A default read from ``SHMP_MEMORY`` is refused naming that variable.
+    """
     try:
         return memory_bytes(text)
     except ConfigError as e:
-        raise argparse.ArgumentTypeError(str(e).replace("memory must", "must")) from None
+        where = f"{text.env_name}: " if isinstance(text, _FromEnv) else ""
+        raise argparse.ArgumentTypeError(where + str(e).replace("memory must", "must")) from None
 
 
 def add_memory(parser) -> None:
     """``--memory SIZE``: the training budget (:class:`~shmp.model.SHMP`'s ``memory``; default ``$SHMP_MEMORY``)."""
-    parser.add_argument("--memory", type=memory_value, default=os.environ.get("SHMP_MEMORY") or None,
+    parser.add_argument("--memory", type=memory_value, default=_env_default(MEMORY_ENV),
                         metavar="SIZE",
                         help="bound the SVM's training matrix and its fit's copies to SIZE (e.g. 4GB, 512MiB): "
                              "features wait on disk and are read a frame at a time, and superpixels of every tool "
@@ -212,7 +289,7 @@ def add_memory(parser) -> None:
 
 def add_scheduler(parser) -> None:
     """``--scheduler ADDRESS``: a Dask scheduler whose workers do the parallel work (default ``$SHMP_SCHEDULER``)."""
-    parser.add_argument("--scheduler", default=os.environ.get(SCHEDULER_ENV) or None, metavar="ADDRESS",
+    parser.add_argument("--scheduler", default=_env_default(SCHEDULER_ENV), metavar="ADDRESS",
                         help="run feature extraction, SVM fits and scoring on the workers of this Dask scheduler "
                              "(tcp://host:8786; needs shmp[cluster]; data, cache and model files on storage every "
                              f"worker sees at the same paths); default the {SCHEDULER_ENV} environment variable; "

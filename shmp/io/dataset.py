@@ -14,7 +14,6 @@ Layout (with or without a ``part-affordance-tools/`` prefix)::
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import warnings
@@ -25,6 +24,7 @@ from typing import Callable, Iterator
 from tqdm.auto import tqdm
 
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.files import read_json
 from shmp.io.frame import Frame, Intrinsics, category_of
 from shmp.io.splits import Split, load_split
 from shmp.io.umd import SUFFIXES, read_frame
@@ -123,19 +123,31 @@ class UMDDataset:
 
     # ------------------------------------------------------------------ listing
     def _read_manifest(self) -> dict:
+        """``manifest.json`` (a JSON object, :func:`shmp.core.files.read_json`), or ``{}`` without one.
+
+        Raises
+        ------
+        DataError
+            Naming the manifest: not a regular file, too large or deep, not a
+            JSON object, or ``"status": "incomplete"`` (an interrupted
+            ``shmp generate``).
+        """
         for folder in (self.root, self.given_root):
             p = folder / "manifest.json"
-            if p.is_file():
-                try:
-                    return json.loads(p.read_text())
-                except ValueError as e:
-                    raise DataError(p, f"manifest is not valid JSON: {e}") from None
+            if os.path.lexists(p):
+                m = read_json(p, what="manifest", limit=1 << 24)
+                if not isinstance(m, dict):
+                    raise DataError(p, f"manifest is not a JSON object (got a {type(m).__name__})")
+                if m.get("status") == "incomplete":
+                    raise DataError(p, "the dataset is marked incomplete: the shmp generate that wrote it did not "
+                                       "finish (frames, intrinsics or split files may be missing); run it again")
+                return m
         return {}
 
     def _read_intrinsics_file(self) -> Intrinsics | None:
         for folder in (self.root, self.given_root):
             p = folder / "intrinsics.json"
-            if p.is_file():
+            if os.path.lexists(p):  # a FIFO or device there is refused, not skipped
                 return Intrinsics.from_json(p)
         return None
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.files import read_json
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 
 __all__ = ["Intrinsics", "FrameId", "Frame", "category_of", "split_stem"]
@@ -152,20 +152,24 @@ class Intrinsics:
         Raises
         ------
         DataError
-            Naming the file: missing, a folder, unreadable, not such a JSON
-            object, or values that fail :meth:`check` (without a size).
+            Naming the file: missing, a folder or not a regular file,
+            unreadable, larger than 1 MiB, nested too deep, holding NaN or
+            infinite numbers (:func:`shmp.core.files.read_json`), not such a
+            JSON object, or values that fail :meth:`check` (without a size).
         """
         path = Path(path)
         try:
-            d = json.loads(path.read_text())
+            d = read_json(path, what="intrinsics file", limit=1 << 20)
+        except DataError as e:
+            problem = "intrinsics file not found" if e.problem == "file not found" else e.problem
+            raise DataError(path, problem) from None
+        try:
+            if not isinstance(d, dict) or any(isinstance(d[k], bool) for k in ("fx", "fy", "cx", "cy")):
+                raise TypeError("expected a JSON object of four numbers")
             k = cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]))
-        except FileNotFoundError:
-            raise DataError(path, "intrinsics file not found") from None
-        except IsADirectoryError:
-            raise DataError(path, "is a folder, not an intrinsics JSON file") from None
-        except OSError as e:
-            raise DataError(path, f"cannot read the intrinsics file: {e.strerror or e}") from None
-        except (ValueError, KeyError, TypeError) as e:
+            if not all(np.isfinite([k.fx, k.fy, k.cx, k.cy])):
+                raise ValueError("the values must be finite numbers")
+        except (ValueError, KeyError, TypeError, OverflowError) as e:
             raise DataError(path, f"not a valid intrinsics JSON with fx, fy, cx, cy: {e}") from None
         try:
             return k.check()

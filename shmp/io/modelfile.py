@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from shmp.core.errors import ModelFileError
+from shmp.core.files import parse_json, read_limited
 from shmp.core.version import __version__
 from shmp.io.umd import atomic_write_bytes
 
@@ -49,6 +50,8 @@ FORMAT_VERSION = 2
 _META = "__meta__"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _ALLOWED_KINDS = "biufc"  # bool, signed, unsigned, float, complex; never object
+#: The largest model file :func:`load_model` reads (4 GiB).
+MAX_MODEL_BYTES = 4 << 30
 
 
 def _canonical_json(meta: dict) -> bytes:
@@ -158,19 +161,19 @@ def load_model(path) -> tuple[dict, dict]:
     Raises
     ------
     ModelFileError
-        Naming the file and the problem: missing, not an npz/zip file,
-        corrupt member, no metadata, another format or version, or a content
-        hash that does not match (an altered byte).
+        Naming the file and the problem: missing, not a regular file, larger
+        than :data:`MAX_MODEL_BYTES`, not an npz/zip file, a compressed member
+        (never inflated) or one whose declared shape disagrees with its bytes,
+        corrupt member, no metadata, metadata nested too deep or holding NaN
+        (:func:`shmp.core.files.parse_json`), another format or version, or a
+        content hash that does not match (an altered byte).
     """
     path = Path(path)
     if not path.exists():
         raise ModelFileError(path, "model file not found")
     if not path.is_file():
         raise ModelFileError(path, "not a file")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise ModelFileError(path, f"cannot read: {e.strerror}") from None
+    data = read_limited(path, MAX_MODEL_BYTES, error=ModelFileError, what="model file")
     if not zipfile.is_zipfile(io.BytesIO(data)):
         raise ModelFileError(path, "not an shmp model file (not an .npz/zip archive)")
     arrays = {}
@@ -180,8 +183,15 @@ def load_model(path) -> tuple[dict, dict]:
             for info in zf.infolist():
                 if not info.filename.endswith(".npy"):
                     raise ModelFileError(path, f"unexpected member {info.filename!r} (not an shmp model file)")
+                if info.compress_type != zipfile.ZIP_STORED or info.file_size != info.compress_size:
+                    # save_model stores members uncompressed: nothing is ever inflated
+                    raise ModelFileError(path, f"member {info.filename!r} is compressed; shmp model files store "
+                                               "their members uncompressed (not inflated)")
+                if info.header_offset + info.file_size > len(data):
+                    raise ModelFileError(path, f"member {info.filename!r} declares {info.file_size} bytes, beyond "
+                                               "the end of the file")
                 raw = zf.read(info)  # checks the CRC
-                a = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+                a = _read_npy(raw, path, info.filename)
                 name = info.filename[:-4]
                 if name == _META:
                     meta_arr = a
@@ -197,10 +207,7 @@ def load_model(path) -> tuple[dict, dict]:
         raise ModelFileError(path, "no __meta__ entry: not an shmp model file")
     if meta_arr.dtype != np.uint8 or meta_arr.ndim != 1:
         raise ModelFileError(path, "__meta__ entry is not a uint8 byte array")
-    try:
-        meta = json.loads(meta_arr.tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as e:
-        raise ModelFileError(path, f"metadata is not valid JSON ({e})") from None
+    meta = parse_json(meta_arr.tobytes(), path, error=ModelFileError, what="metadata")
     if not isinstance(meta, dict):
         raise ModelFileError(path, "metadata is not a JSON object")
     if meta.get("format") != FORMAT_NAME:
@@ -222,6 +229,26 @@ def load_model(path) -> tuple[dict, dict]:
         raise ModelFileError(path, "file bytes differ from the canonical layout of its content: "
                                    "a zip header was altered or the file was rewritten by another tool")
     return arrays, meta
+
+
+def _read_npy(raw: bytes, path, member: str) -> np.ndarray:
+    """The array of one ``.npy`` member, its declared shape checked against its bytes before anything is allocated."""
+    bio = io.BytesIO(raw)
+    version = np.lib.format.read_magic(bio)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(bio)
+    elif version in ((2, 0), (3, 0)):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(bio)
+    else:
+        raise ModelFileError(path, f"member {member!r} has .npy format version {version}")
+    if dtype.hasobject:
+        raise ModelFileError(path, f"member {member!r} holds Python objects; only numeric arrays are read")
+    need = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+    if need != len(raw) - bio.tell():
+        raise ModelFileError(path, f"member {member!r} declares shape {tuple(shape)} of {dtype} ({need} bytes) "
+                                   f"but holds {len(raw) - bio.tell()} bytes")
+    bio.seek(0)
+    return np.lib.format.read_array(bio, allow_pickle=False)
 
 
 def jsonable(x):

@@ -38,7 +38,11 @@ from shmp.io.dataset import UMDDataset
 from shmp.io.frame import Frame
 from shmp.io.splits import Split, load_split, meta_path
 
-__all__ = ["MultiDataset", "check_weights", "check_augment"]
+__all__ = ["MultiDataset", "check_weights", "check_augment", "MIN_WEIGHT", "MAX_WEIGHT"]
+
+
+#: The range of a dataset's weight (``--data-weight``): beyond it the SVM's sample weights under- or overflow.
+MIN_WEIGHT, MAX_WEIGHT = 1e-6, 1e6
 
 
 def check_weights(weights, n: int, name: str = "weights") -> tuple[float, ...]:
@@ -56,7 +60,7 @@ def check_weights(weights, n: int, name: str = "weights") -> tuple[float, ...]:
     ------
     ConfigError
         Naming ``name``: a count other than ``n``, or a weight that is not a
-        positive finite number.
+        number in :data:`MIN_WEIGHT` .. :data:`MAX_WEIGHT`.
     """
     if weights is None:
         return (1.0,) * n
@@ -72,6 +76,8 @@ def check_weights(weights, n: int, name: str = "weights") -> tuple[float, ...]:
             raise ConfigError(f"{name} must be a positive number, got {w!r}") from None
         if isinstance(w, bool) or not math.isfinite(v) or v <= 0:
             raise ConfigError(f"{name} must be a positive number, got {w!r}")
+        if not MIN_WEIGHT <= v <= MAX_WEIGHT:  # 1e-320 weighs every sample to zero: an all-background SVM
+            raise ConfigError(f"{name} must lie in {MIN_WEIGHT:g} .. {MAX_WEIGHT:g}, got {w!r}")
         out.append(v)
     return tuple(out)
 

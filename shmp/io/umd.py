@@ -8,13 +8,17 @@ Files of a frame ``<stem>`` (``<tool>_<frame:08d>``):
 * ``<stem>_label_rank.mat``: MAT v5, variable ``gt_label``, uint8 HxWx7.
 
 Reading refuses, with a :class:`~shmp.core.errors.FrameError` naming the file:
-an empty, missing or unreadable file; an image that is neither JPEG nor PNG;
+an empty, missing or unreadable file; a path that is not a regular file (a
+FIFO, device or socket, refused by ``fstat`` without blocking); a file larger
+than :func:`file_byte_limit` allows for the pixel limit (refused before it is
+read); an image that is neither JPEG nor PNG;
 an image whose header declares more than :func:`max_pixels` pixels (checked
 from the header, before anything is decoded); a JPEG cut short (no
 end-of-image marker, or a stream that the decoder reports as ending early
 even when ``FF D9`` was appended); a depth PNG that is not 16-bit
 single-channel or holds no valid reading (all zero); label files of the
-wrong shape, type or values. Writing goes through :func:`atomic_write_bytes`.
+wrong shape, type or values, or whose ``gt_label`` is not a numeric array (a
+cell or struct, whose nested arrays are never inflated). Writing goes through :func:`atomic_write_bytes`.
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ import numpy as np
 import scipy.io
 
 from shmp.core.errors import ConfigError, DataError, FrameError
+from shmp.core.files import PART_SUFFIX, check_write_target, part_prefix, read_limited
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
-from shmp.core.options import MAX_PIXELS_ENV
+from shmp.core.options import MAX_PIXELS_ENV, max_pixels_from_env
 from shmp.io.frame import Frame, FrameId, Intrinsics, category_of, split_stem  # category_of: re-exported
 
 __all__ = [
@@ -48,6 +53,7 @@ __all__ = [
     "image_size",
     "max_pixels",
     "DEFAULT_MAX_PIXELS",
+    "file_byte_limit",
     "MAX_PIXELS_ENV",
 ]
 
@@ -69,18 +75,25 @@ def max_pixels() -> int:
     Raises
     ------
     ConfigError
-        When the variable is not a positive integer.
+        When the variable is not a whole number of pixels in 1 .. 1e12
+        (:func:`shmp.core.options.max_pixels_from_env`).
     """
-    raw = os.environ.get(MAX_PIXELS_ENV, "").strip()
-    if not raw:
-        return DEFAULT_MAX_PIXELS
-    try:
-        n = int(float(raw))
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise ConfigError(f"{MAX_PIXELS_ENV} must be a positive number of pixels, got {raw!r}")
-    return n
+    n = max_pixels_from_env()
+    return DEFAULT_MAX_PIXELS if n is None else n
+
+
+def _pixel_limit(given) -> int:
+    """``given`` as a pixel limit, or :func:`max_pixels` when it is None."""
+    return max_pixels() if given is None else int(given)
+
+
+def file_byte_limit(values: int) -> int:
+    """The most bytes read from a file holding ``values`` pixel values: 8 bytes a value and 1 MiB.
+
+    An image or label file of up to ``values`` values takes less even stored
+    uncompressed as float64; a larger file is refused before it is read.
+    """
+    return 8 * int(values) + (1 << 20)
 
 
 def frame_paths(folder, stem: str) -> dict:
@@ -89,15 +102,9 @@ def frame_paths(folder, stem: str) -> dict:
     return {k: folder / f"{stem}{s}" for k, s in SUFFIXES.items()}
 
 
-def _read_bytes(path: Path) -> bytes:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise FrameError(path, "file not found") from None
-    except IsADirectoryError:
-        raise FrameError(path, "is a folder, not a file") from None
-    except OSError as e:
-        raise FrameError(path, f"cannot read: {e.strerror}") from None
+def _read_bytes(path: Path, values: int) -> bytes:
+    """The bytes of a frame's file, read as a regular file to :func:`file_byte_limit` of ``values``."""
+    data = read_limited(path, file_byte_limit(values), error=FrameError)
     if not data:
         raise FrameError(path, "file is empty")
     return data
@@ -227,7 +234,7 @@ def read_rgb(path, *, max_pixels: int | None = None, digests: dict | None = None
         Naming the file and the problem.
     """
     path = Path(path)
-    data = _read_bytes(path)
+    data = _read_bytes(path, 3 * _pixel_limit(max_pixels))
     _digest(digests, "rgb", data)
     kind, _, _ = _check_header(path, data, "RGB image", limit=max_pixels)
     buf = np.frombuffer(data, np.uint8)
@@ -271,7 +278,7 @@ def read_depth(path, *, max_pixels: int | None = None, digests: dict | None = No
         reading at all (every pixel 0).
     """
     path = Path(path)
-    data = _read_bytes(path)
+    data = _read_bytes(path, _pixel_limit(max_pixels))
     _digest(digests, "depth", data)
     _check_header(path, data, "depth image", kinds=("png",), limit=max_pixels)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -286,6 +293,11 @@ def read_depth(path, *, max_pixels: int | None = None, digests: dict | None = No
     depth = img.astype(np.float32) * np.float32(0.001)
     depth[img == 0] = np.nan
     return depth
+
+
+#: MATLAB classes of a numeric ``gt_label`` (what :func:`scipy.io.whosmat` reports).
+_MAT_NUMERIC = frozenset({"double", "single", "logical", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+                          "int64", "uint64"})
 
 
 def read_label_mat(path, shape=None, ranks: bool = False, *, digests: dict | None = None) -> np.ndarray:
@@ -308,22 +320,26 @@ def read_label_mat(path, shape=None, ranks: bool = False, *, digests: dict | Non
         pixel limit (checked before decompressing), wrong shape or values.
     """
     path = Path(path)
-    data = _read_bytes(path)  # existence / emptiness with a clear message
+    limit = max_pixels() * (N_AFFORDANCES if ranks else 1)
+    data = _read_bytes(path, limit)  # a regular file of bounded size, read once
     if digests is not None:
         _digest(digests, "rank" if ranks else "label", data)
-    try:  # the declared shape, before anything is decompressed
-        declared = {name: shape for name, shape, _ in scipy.io.whosmat(str(path))}
+    try:  # the declared shape and class, before anything is decompressed
+        declared = {name: (shape, cls) for name, shape, cls in scipy.io.whosmat(io.BytesIO(data))}
     except Exception as e:  # scipy raises a zoo of types on corrupt input
         raise FrameError(path, f"corrupt or unreadable .mat file ({type(e).__name__}: {e})") from None
     if "gt_label" not in declared:
         raise FrameError(path, ".mat file has no variable 'gt_label'")
-    n_values = int(np.prod(declared["gt_label"], dtype=np.float64))
-    limit = max_pixels() * (N_AFFORDANCES if ranks else 1)
+    shape_declared, mat_class = declared["gt_label"]
+    if mat_class not in _MAT_NUMERIC:
+        # a cell or struct holds arrays whose shapes whosmat does not show: never inflated
+        raise FrameError(path, f"gt_label must be a numeric array, got a MATLAB {mat_class}; not decoded")
+    n_values = int(np.prod(shape_declared, dtype=np.float64))
     if n_values > limit:
-        raise FrameError(path, f"gt_label declares shape {tuple(declared['gt_label'])} ({n_values} values), above "
+        raise FrameError(path, f"gt_label declares shape {tuple(shape_declared)} ({n_values} values), above "
                                f"the pixel limit (--max-pixels or {MAX_PIXELS_ENV}); not decoded")
     try:
-        mat = scipy.io.loadmat(str(path), variable_names=["gt_label"])
+        mat = scipy.io.loadmat(io.BytesIO(data), variable_names=["gt_label"])
     except Exception as e:  # scipy raises a zoo of types on corrupt input
         raise FrameError(path, f"corrupt or unreadable .mat file ({type(e).__name__}: {e})") from None
     if "gt_label" not in mat:
@@ -414,30 +430,32 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-#: Suffix of the temporary files of :func:`atomic_write_bytes` (``.<name>.<random>.part``).
-PART_SUFFIX = ".part"
-
-
 def atomic_write_bytes(path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename.
 
-    A reader sees the old file or the new one, never a part. The temporary
-    file is ``.<name>.<random>.part`` beside ``path``; it is removed on any
-    error, and a process killed with SIGKILL leaves it behind for the next
-    run of the command that owns the folder to remove (``shmp predict``,
-    ``evaluate`` and ``train`` do, under their lock).
+    A reader sees the old file or the new one, never a part. A ``path``
+    that exists and is not a regular file (a device, FIFO, socket, folder
+    or symbolic link) is refused, never replaced
+    (:func:`shmp.core.files.check_write_target`). The temporary file is
+    ``.<name>.<host>-<pid>.<random>.part`` beside ``path``
+    (:func:`shmp.core.files.part_prefix`); it is removed on any error, and a
+    process killed with SIGKILL leaves it behind for a later run of the
+    command that owns the folder to remove once its writer is gone
+    (:func:`shmp.core.files.stale_part`; ``shmp predict``, ``evaluate`` and
+    ``train`` do, under their lock).
 
     Raises
     ------
     DataError
         Naming the file when it cannot be written (no such folder, no
-        permission, disk full, ...).
+        permission, disk full, ...) or is not a regular file.
     """
     path = Path(path)
     tmp = None
+    check_write_target(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=PART_SUFFIX, dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=part_prefix(path.name), suffix=PART_SUFFIX, dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions

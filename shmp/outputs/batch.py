@@ -10,9 +10,14 @@
   ends however it ends (the kernel drops it with the process), so a second
   run waits for it (``--wait``) or refuses with a message naming the pid
   that holds it.
-* :func:`remove_stale_parts`: the ``.<name>.<random>.part`` temporary files
-  of :func:`shmp.io.umd.atomic_write_bytes` that a killed run left behind,
-  removed under the lock.
+  The lock file is opened with ``O_NOFOLLOW`` and used only when it is a
+  regular file with one link (:func:`shmp.core.files.open_lock_file`): one
+  that is a symbolic link, a FIFO or a device is refused, never written.
+* :func:`remove_stale_parts`: the ``.<name>.<host>-<pid>.<random>.part``
+  temporary files of :func:`shmp.io.umd.atomic_write_bytes` whose writer is
+  gone (:func:`shmp.core.files.stale_part`), removed under the lock; those of
+  a live process (another command writing into the same folder under its
+  own lock, such as ``shmp train --out DIR/m.npz``) are left alone.
 * Frame records (:func:`frame_record`, :func:`record_problem`): beside each
   frame's outputs, ``<name>_record.json`` holds the SHA-256 of the model
   (its content hash), of every input file, the settings that shape the
@@ -34,7 +39,8 @@ import tempfile
 from pathlib import Path
 
 from shmp.core.errors import DataError, ShmpError
-from shmp.io.umd import PART_SUFFIX, atomic_write_bytes
+from shmp.core.files import PART_SUFFIX, check_write_target, open_lock_file, read_json, read_limited, stale_part
+from shmp.io.umd import atomic_write_bytes
 
 try:
     import fcntl
@@ -101,13 +107,19 @@ def check_output_file(path, option: str = "--out") -> Path:
     Raises
     ------
     DataError
-        ``path`` is a folder, or its folder cannot be created or written.
+        ``path`` is a folder, exists and is not a regular file (a device,
+        FIFO, socket or symbolic link: :func:`shmp.core.files.check_write_target`),
+        or its folder cannot be created or written.
     """
     p = Path(path)
     if str(path) == "" or p.name in ("", ".", ".."):
         raise DataError(None if str(path) == "" else p, f"{option}: give a file name")
     if p.is_dir():
         raise DataError(p, f"{option}: is a folder; give a file name")
+    try:
+        check_write_target(p)
+    except DataError as e:
+        raise DataError(p, f"{option}: {e.problem}") from None
     prepare_output_dir(p.parent, option)
     return p
 
@@ -150,8 +162,8 @@ class OutputLock:
 
     def _holder(self) -> str:
         try:
-            text = self.path.read_text(errors="replace").strip()
-        except OSError:
+            text = read_limited(self.path, 4096).decode("utf-8", "replace").strip()
+        except DataError:
             return "another shmp command"
         return f"another shmp command (pid {text})" if text else "another shmp command"
 
@@ -162,9 +174,9 @@ class OutputLock:
         told = False
         while True:
             try:
-                f = open(self.path, "a+")
-            except OSError as e:
-                raise DataError(self.path, f"{self.option}: cannot create the lock file: {e.strerror or e}") from None
+                f = open_lock_file(self.path)
+            except DataError as e:
+                raise DataError(self.path, f"{self.option}: {e.problem}") from None
             try:
                 try:
                     fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -187,7 +199,7 @@ class OutputLock:
                 raise
             # the holder before us removes the file as it lets go: lock the file that is there now
             try:
-                same = os.path.samestat(os.fstat(f.fileno()), os.stat(self.path))
+                same = os.path.samestat(os.fstat(f.fileno()), os.lstat(self.path))
             except OSError:
                 same = False
             if same:
@@ -221,15 +233,17 @@ class OutputLock:
 
 
 def remove_stale_parts(folder, prefix: str = "") -> list:
-    """Remove the temporary ``.<prefix>*.part`` files that killed runs left in ``folder``.
+    """Remove the temporary ``.<prefix>*.part`` files in ``folder`` whose writer is gone.
 
-    Call it holding the folder's :class:`OutputLock`: no live writer of this
-    folder can then own them. Returns the paths removed.
+    Only :func:`shmp.core.files.stale_part` files are removed: those naming
+    a process of this host that no longer runs, and untagged ones over an
+    hour old. The temporary file of a live process, whichever command it
+    runs and whichever lock it holds, is kept. Returns the paths removed.
     """
     removed = []
     for p in Path(folder).glob(f".{prefix}*{PART_SUFFIX}"):
         try:
-            if p.is_file():
+            if stale_part(p):
                 p.unlink()
                 removed.append(p)
         except OSError:
@@ -274,10 +288,15 @@ def frame_record(name: str, model: dict, inputs: dict, settings: dict, outputs: 
 
 
 def read_record(path) -> dict | None:
-    """A frame record, or None when it is missing or not a valid record."""
+    """A frame record, or None when it is missing or not a valid record.
+
+    Read with :func:`shmp.core.files.read_json` (a regular file of at most
+    1 MiB, nesting and numbers bounded), so a damaged record only makes its
+    frame be redone.
+    """
     try:
-        rec = json.loads(Path(path).read_bytes())
-    except (OSError, ValueError):
+        rec = read_json(path, what="frame record", limit=1 << 20)
+    except DataError:
         return None
     return rec if isinstance(rec, dict) else None
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import operator
+import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
 from shmp.core.errors import ConfigError, DataError
+from shmp.core.files import read_json
 from shmp.core.runtime import limit_process_threads
 from shmp.io.frame import Frame, FrameId, Intrinsics, category_of
 from shmp.io.splits import load_split, meta_path
@@ -34,6 +36,7 @@ from shmp.synthetic.tools import build_tool, categories, tool_names
 
 __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
+           "GENERATOR_NAME", "OWN_ENTRIES", "check_output_folder",
            "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
 #: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
@@ -43,6 +46,11 @@ DEFAULT_RANDOMIZATION = "default"
 META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
               "tool_type.txt")
 JPEG_QUALITY = 90
+#: ``generator`` field of the manifest that :func:`generate` writes.
+GENERATOR_NAME = "shmp.synthetic"
+#: What :func:`generate` writes at the top of its folder (besides dot files); anything else stops it.
+OWN_ENTRIES = frozenset({"tools", "clutter", "manifest.json", "intrinsics.json", "contact_sheet.png",
+                         "comparison.png", *META_FILES})
 
 
 @dataclass(frozen=True)
@@ -246,8 +254,47 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
     return len(frames)
 
 
+def check_output_folder(out, overwrite: bool = False) -> None:
+    """Refuse to write a dataset into ``out`` unless it is missing, empty or :func:`generate`'s own earlier output.
+
+    Earlier output is a folder whose ``manifest.json`` names
+    :data:`GENERATOR_NAME` (complete or not) and that holds nothing at its
+    top but :data:`OWN_ENTRIES` and dot files.
+
+    Raises
+    ------
+    DataError
+        Naming ``out``: it is not a folder, or (without ``overwrite``) holds
+        other files, such as a copy of a real dataset.
+    """
+    out = Path(out)
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise DataError(out, "output path exists and is not a folder")
+    try:
+        names = sorted(e.name for e in os.scandir(out))
+    except OSError as e:
+        raise DataError(out, f"cannot list the output folder: {e.strerror or e}") from None
+    if not names or overwrite:
+        return
+    advice = "choose an empty or new folder, or pass --overwrite (overwrite=True) to replace its frames"
+    others = [n for n in names if n not in OWN_ENTRIES and not n.startswith(".")]
+    if others:
+        raise DataError(out, f"holds files that shmp generate does not write ({', '.join(others[:5])}"
+                             f"{', ...' if len(others) > 5 else ''}); not overwritten: {advice}")
+    manifest = out / "manifest.json"
+    try:
+        earlier = read_json(manifest, what="manifest", limit=1 << 24)
+    except DataError:
+        earlier = None
+    if not (isinstance(earlier, dict) and earlier.get("generator") == GENERATOR_NAME):
+        raise DataError(out, f"is not a dataset written by shmp generate (no manifest.json of it); not "
+                             f"overwritten: {advice}")
+
+
 def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
-             randomize=None, views: int | None = None) -> Path:
+             randomize=None, views: int | None = None, overwrite: bool = False) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -259,7 +306,9 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         scenes x 4 frames; ``thesis``: 105 x 300 views and 3 x 150 clutter frames
         (the size of the real dataset).
     out : path-like
-        Dataset root; created. Existing frames of the same names are replaced.
+        Dataset root; created. It must be missing, empty or hold an earlier
+        output of :func:`generate` (:func:`check_output_folder`), whose frames
+        of the same names are replaced.
     seed : int
         Same seed and preset give the same bytes, for any ``jobs``.
     progress : bool
@@ -275,18 +324,27 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         (``views_per_tool``): more training data at the same image size.
         The views are spread over the turntable, so view ``i`` of a run with
         ``views=n`` is not view ``i`` of the preset.
+    overwrite : bool
+        Write into ``out`` whatever it holds (frames of the same names are
+        replaced).
 
     Returns
     -------
     pathlib.Path
         The dataset root, holding ``tools/``, ``clutter/``, the five split
-        files, ``intrinsics.json`` and ``manifest.json`` (written last).
+        files, ``intrinsics.json`` and ``manifest.json``. The manifest is
+        written first with ``"status": "incomplete"`` and last with
+        ``"status": "complete"``, so an interrupted run leaves a dataset
+        that :class:`~shmp.io.UMDDataset` refuses.
 
     Raises
     ------
     ConfigError
         Unknown preset or randomisation level, negative seed, ``jobs < 1``
         or ``views < 1``.
+    DataError
+        ``out`` holds something other than an earlier output and
+        ``overwrite`` is False.
 
     See Also
     --------
@@ -311,32 +369,18 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     if int(jobs) < 1:
         raise ConfigError(f"jobs must be >= 1, got {jobs}")
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise DataError(out, "output path exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    manifest = out / "manifest.json"
-    if manifest.exists():
-        manifest.unlink()  # an interrupted run must not look complete
-    units = plan(p)
-
-    bar = tqdm(total=sum(len(u[3]) for u in units), desc=f"generate {p.name}", unit="frame", disable=not progress)
+    check_output_folder(out, overwrite)
     try:
-        if jobs == 1:
-            for kind, name, _, frames in units:
-                bar.update(_write_unit(kind, name, frames, p, seed, out))
-        else:
-            par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
-            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
-                bar.update(n)
-    finally:
-        bar.close()
-    for name in META_FILES:
-        atomic_write_bytes(out / name, meta_path(name).read_bytes())
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise DataError(out, f"cannot create the output folder: {e.strerror or e}") from None
+    manifest = out / "manifest.json"
+    units = plan(p)
     intr = intrinsics_for(p.size)
-    atomic_write_bytes(out / "intrinsics.json", (json.dumps(intr.to_dict(), indent=2) + "\n").encode())
     info = {
-        "generator": "shmp.synthetic",
+        "generator": GENERATOR_NAME,
         "generator_version": GENERATOR_VERSION,
+        "status": "incomplete",
         "preset": p.name,
         "seed": int(seed),
         "image_size": {"width": p.size[0], "height": p.size[1]},
@@ -353,5 +397,23 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         "randomization_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rz).items()},
         "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,
     }
+    # first as incomplete: an interrupted run leaves a dataset that readers refuse
+    atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
+
+    bar = tqdm(total=sum(len(u[3]) for u in units), desc=f"generate {p.name}", unit="frame", disable=not progress)
+    try:
+        if jobs == 1:
+            for kind, name, _, frames in units:
+                bar.update(_write_unit(kind, name, frames, p, seed, out))
+        else:
+            par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
+            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
+                bar.update(n)
+    finally:
+        bar.close()
+    for name in META_FILES:
+        atomic_write_bytes(out / name, meta_path(name).read_bytes())
+    atomic_write_bytes(out / "intrinsics.json", (json.dumps(intr.to_dict(), indent=2) + "\n").encode())
+    info["status"] = "complete"
     atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
     return out
