@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from shmp.core.errors import ConfigError, DataError, FrameError
-from shmp.core.files import read_json
+from shmp.core.files import parse_json, read_limited
 from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 
 __all__ = ["Intrinsics", "FrameId", "Frame", "category_of", "split_stem"]
@@ -154,15 +154,19 @@ class Intrinsics:
         DataError
             Naming the file: missing, a folder or not a regular file,
             unreadable, larger than 1 MiB, nested too deep, holding NaN or
-            infinite numbers (:func:`shmp.core.files.read_json`), not such a
+            infinite numbers (:func:`shmp.core.files.parse_json`), not such a
             JSON object, or values that fail :meth:`check` (without a size).
         """
         path = Path(path)
         try:
-            d = read_json(path, what="intrinsics file", limit=1 << 20)
+            data = read_limited(path, 1 << 20, what="intrinsics file")
         except DataError as e:
             problem = "intrinsics file not found" if e.problem == "file not found" else e.problem
             raise DataError(path, problem) from None
+        try:
+            d = parse_json(data, path, what="the file")
+        except DataError as e:
+            raise DataError(path, f"not a valid intrinsics JSON with fx, fy, cx, cy: {e.problem}") from None
         try:
             if not isinstance(d, dict) or any(isinstance(d[k], bool) for k in ("fx", "fy", "cx", "cy")):
                 raise TypeError("expected a JSON object of four numbers")

@@ -28,6 +28,7 @@ import scipy.io
 
 from shmp.cli import main
 from shmp.core.errors import FrameError, ModelFileError
+from shmp.core.files import PART_SUFFIX, part_prefix
 from shmp.io.discover import discover_inputs, output_name
 from shmp.outputs import OUTPUT_SUFFIXES
 
@@ -400,13 +401,25 @@ def test_stale_part_files_are_removed(model_file, tiny_dataset, tmp_path, capsys
     src = _plain_folder(tiny_dataset, tmp_path / "in", 1)
     out = tmp_path / "out"
     out.mkdir()
-    stale = [out / ".x_label.png.abc123.part", out / ".summary.json.zz.part"]
+    stale = [out / _dead_part("x_label.png"), out / ".summary.json.zz.part"]
     for p in stale:
         p.write_bytes(b"half")
+    old = time.time() - 7200  # a temporary file that names no writer (an older shmp's) counts once an hour old
+    os.utime(stale[1], (old, old))
     (out / "keep.part").write_bytes(b"not ours")  # not a temporary file of shmp
+    (out / ".recent.json.zz.part").write_bytes(b"maybe someone's")  # untagged and recent: kept
     assert _predict(model_file, [src], out) == 0
     assert not any(p.exists() for p in stale) and (out / "keep.part").exists()
+    assert (out / ".recent.json.zz.part").exists()
     assert "removed 2 temporary file(s)" in capsys.readouterr().err
+
+
+def _dead_part(name: str) -> str:
+    """The temporary file name of ``name`` that a process of this host, now gone, would have written."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = part_prefix(name).split(".")[-2].split("-")[0]
+    return f".{name}.{host}-{dead.pid}.x1{PART_SUFFIX}"
 
 
 def _full_disk(real_tempfile, tmp_path):
@@ -537,7 +550,7 @@ def test_sigkill_and_sigterm_then_rerun(model_file, tiny_dataset, tmp_path):
     assert s["state"] == "interrupted" and s["counts"]["up to date"] >= after_kill
     assert s["counts"]["not run"] > 0
     # the rerun finishes the job: nothing redone that was done, nothing left half-written
-    (out / ".leftover_label.png.x1.part").write_bytes(b"")  # what a SIGKILL between write and rename leaves
+    (out / _dead_part("leftover_label.png")).write_bytes(b"")  # what a SIGKILL between write and rename leaves
     done = _records(out)
     assert main(["predict", "--model", str(model_file), "--input", str(src), "--out", str(out), "--quiet"]) == 0
     s = _summary(out)

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from shmp.core.errors import ConfigError
+from shmp.core.errors import ConfigError, DataError
 from shmp.core.labels import BACKGROUND, N_AFFORDANCES, NOT_APPLICABLE_RANK, label_id
-from shmp.io import Intrinsics, category_of, read_frame
+from shmp.io import Intrinsics, UMDDataset, category_of, read_frame
 from shmp.resources import UMD_META
 from shmp.synthetic import (
     GENERATOR_VERSION,
@@ -388,7 +388,10 @@ def test_failed_generation_leaves_no_manifest_or_partial_files(tmp_path):
     p = Preset("broken", (64, 48), 1, ("mug_02", "bogus_01"), 0, 0)
     with pytest.raises(ConfigError):
         generate(p, tmp_path / "x", progress=False)
-    assert not (tmp_path / "x" / "manifest.json").exists()
+    # the manifest written first says "incomplete" until the last frame is written; readers refuse it
+    assert json.loads((tmp_path / "x" / "manifest.json").read_text())["status"] == "incomplete"
+    with pytest.raises(DataError, match="manifest.json: the dataset is marked incomplete"):
+        UMDDataset(tmp_path / "x")
     assert not list((tmp_path / "x").rglob("*.part"))
     for bad in (dict(preset="huge"), dict(preset="tiny", jobs=0), dict(preset="tiny", seed=-1),
                 dict(preset="tiny", views=0), dict(preset="tiny", views=2.5), dict(preset="tiny", views=True)):
