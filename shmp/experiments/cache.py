@@ -9,7 +9,12 @@ Two kinds of entries, both plain ``.npz`` (never pickle), written atomically:
   configuration.
 
 A key is a SHA-1 over what determines the result, so a changed frame, a
-different seed or another preset can never pick up a stale entry. Every key
+different seed or another preset can never pick up a stale entry. Each entry
+records its own key (``"cache_key"`` in its metadata), checked whenever it is
+looked up (:meth:`ArrayStore.has`, :meth:`ArrayStore.load`): an entry found
+under another key's name (copied, renamed, or of an older shmp that did not
+record it) is not served, and is recomputed, with a warning naming it when it
+records another key. Every key
 also holds the shmp version and :data:`CACHE_VERSION`, which is raised
 whenever a change to the code alters cached dictionaries or features.
 
@@ -29,11 +34,15 @@ import hashlib
 import io
 import json
 import os
+import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from shmp import __version__
+from shmp.core.errors import DataError
+from shmp.core.files import parse_json
 from shmp.io.umd import atomic_write_bytes
 
 __all__ = ["CACHE_VERSION", "FEATURE_DTYPE", "FEATURE_RTOL", "ArrayStore", "config_key", "default_cache_dir",
@@ -132,26 +141,60 @@ class ArrayStore:
         return self.root / namespace / key[:2] / f"{key}.npz"
 
     def has(self, namespace: str, key: str) -> bool:
-        return self.path(namespace, key).is_file()
+        """Whether the entry exists and records ``key`` as its own (only its metadata is read)."""
+        p = self.path(namespace, key)
+        if not p.is_file():
+            return False
+        try:
+            with zipfile.ZipFile(p) as z:
+                meta = _meta_of(z, p)
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile, DataError):
+            return False
+        return _own_key(meta, key, p)
 
     def save(self, namespace: str, key: str, arrays: dict, meta: dict | None = None) -> Path:
+        """Write the entry ``key``: the arrays, and ``meta`` with ``"cache_key": key`` added."""
         bio = io.BytesIO()
         payload = {k: np.asarray(v) for k, v in arrays.items()}
-        payload["__meta__"] = np.frombuffer(json.dumps(meta or {}, sort_keys=True).encode(), np.uint8)
+        payload["__meta__"] = np.frombuffer(json.dumps({**(meta or {}), "cache_key": key}, sort_keys=True).encode(),
+                                            np.uint8)
         np.savez_compressed(bio, **payload)
         p = self.path(namespace, key)
         atomic_write_bytes(p, bio.getvalue())
         return p
 
     def load(self, namespace: str, key: str):
-        """``(arrays, meta)`` or ``None`` if absent or unreadable (then recomputed)."""
+        """``(arrays, meta)``, or ``None`` if absent, unreadable or recording another key (then recomputed)."""
         p = self.path(namespace, key)
         if not p.is_file():
             return None
         try:
             with np.load(p, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
-            meta = json.loads(bytes(arrays.pop("__meta__")).decode())
-            return arrays, meta
+            meta = parse_json(bytes(arrays.pop("__meta__")), p)
         except Exception:  # noqa: BLE001 - a damaged cache entry is recomputed, never trusted
             return None
+        if not _own_key(meta, key, p):
+            return None
+        meta = dict(meta)
+        meta.pop("cache_key")
+        return arrays, meta
+
+
+def _meta_of(z: zipfile.ZipFile, path) -> dict:
+    """The metadata of an open entry archive, read from its ``__meta__`` member alone."""
+    with z.open("__meta__.npy") as f:
+        a = np.lib.format.read_array(f, allow_pickle=False)
+    return parse_json(a.tobytes(), path)
+
+
+def _own_key(meta, key: str, path) -> bool:
+    """Whether ``meta`` records ``key``; a warning names the entry when it records another."""
+    recorded = meta.get("cache_key") if isinstance(meta, dict) else None
+    if recorded == key:
+        return True
+    if recorded is not None:
+        warnings.warn(f"{path}: cache entry records the key {str(recorded)[:12]}..., not its own "
+                      f"{key[:12]}... (another frame's or configuration's entry); not used, recomputed",
+                      stacklevel=3)
+    return False
