@@ -21,12 +21,14 @@ Files
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 from shmp.core.errors import ConfigError, DataError
+from shmp.core.files import read_limited
 from shmp.core.labels import N_AFFORDANCES
 from shmp.io.frame import category_of
 from shmp.resources import UMD_META
@@ -63,19 +65,29 @@ class Split:
 
 
 def meta_path(filename: str, root=None) -> Path:
-    """The metadata file ``filename``: the dataset's own copy if it has one."""
+    """The metadata file ``filename``: the dataset's own copy if it has one.
+
+    Anything at the dataset's name counts as its copy (a FIFO or folder
+    there is then refused when read, not passed over for the shipped file).
+    """
     if root is not None:
         for cand in (Path(root) / filename, Path(root) / "part-affordance-tools" / filename):
-            if cand.is_file():
+            if os.path.lexists(cand):
                 return cand
     return META_DIR / filename
 
 
 def _lines(path: Path) -> list[str]:
+    """The non-blank, non-comment lines of a split or metadata file (a regular file of at most 16 MiB)."""
     try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise DataError(path, "split/metadata file not found") from None
+        if isinstance(path, (str, os.PathLike)):
+            text = read_limited(path, 1 << 24, what="split/metadata file").decode("utf-8")
+        else:  # package data inside an archive (importlib.resources): shipped, trusted
+            text = path.read_text()
+    except DataError as e:
+        if e.problem == "file not found":
+            raise DataError(path, "split/metadata file not found") from None
+        raise
     except UnicodeDecodeError:
         raise DataError(path, "not a text file") from None
     return [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]

@@ -16,7 +16,8 @@ an image whose header declares more than :func:`max_pixels` pixels (checked
 from the header, before anything is decoded); a JPEG cut short (no
 end-of-image marker, or a stream that the decoder reports as ending early
 even when ``FF D9`` was appended); a depth PNG that is not 16-bit
-single-channel or holds no valid reading (all zero); label files of the
+single-channel, holds valid readings at under :data:`MIN_VALID_DEPTH` of its
+pixels (none: all zero) or only the format's maximum (65535 mm); label files of the
 wrong shape, type or values, or whose ``gt_label`` is not a numeric array (a
 cell or struct, whose nested arrays are never inflated). Writing goes through :func:`atomic_write_bytes`.
 """
@@ -53,6 +54,7 @@ __all__ = [
     "image_size",
     "max_pixels",
     "DEFAULT_MAX_PIXELS",
+    "MIN_VALID_DEPTH",
     "file_byte_limit",
     "MAX_PIXELS_ENV",
 ]
@@ -64,6 +66,8 @@ SUFFIXES = {
     "rank": "_label_rank.mat",
 }
 
+#: The least share of a depth image's pixels that must hold a reading (1%); fewer is refused.
+MIN_VALID_DEPTH = 0.01
 #: Default limit on the pixels of one image (20 megapixels: a 4K RGB-D frame is 8.3).
 DEFAULT_MAX_PIXELS = 20_000_000
 #: Environment variable that overrides :data:`DEFAULT_MAX_PIXELS` (``shmp ... --max-pixels`` sets it).
@@ -274,8 +278,9 @@ def read_depth(path, *, max_pixels: int | None = None, digests: dict | None = No
     Raises
     ------
     FrameError
-        Not a 16-bit single-channel PNG, above the pixel limit, or no valid
-        reading at all (every pixel 0).
+        Not a 16-bit single-channel PNG, above the pixel limit, readings at
+        fewer than :data:`MIN_VALID_DEPTH` of the pixels (none at all: every
+        pixel 0), or every reading at 65535 mm (saturated).
     """
     path = Path(path)
     data = _read_bytes(path, _pixel_limit(max_pixels))
@@ -290,6 +295,14 @@ def read_depth(path, *, max_pixels: int | None = None, digests: dict | None = No
         raise FrameError(path, f"depth PNG must be 16-bit (millimetres), got {img.dtype}")
     if not img.any():
         raise FrameError(path, "depth has no valid reading: every pixel is 0 (missing)")
+    valid = img != 0
+    share = float(valid.mean())
+    if share < MIN_VALID_DEPTH:
+        raise FrameError(path, f"depth has valid readings at {int(valid.sum())} of {img.size} pixels "
+                               f"({100 * share:.2g}%), under the {100 * MIN_VALID_DEPTH:g}% a frame needs")
+    if np.all(img[valid] == np.iinfo(np.uint16).max):
+        raise FrameError(path, "depth is saturated: every valid pixel is 65535 mm, the format's maximum "
+                               "(a depth PNG of another scale or a blank image)")
     depth = img.astype(np.float32) * np.float32(0.001)
     depth[img == 0] = np.nan
     return depth
