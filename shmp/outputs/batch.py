@@ -353,7 +353,8 @@ def write_reports(folder, summary: dict, failures: list) -> list:
     failures : list of dict
         ``{"input", "stem", "name", "error"}`` each: ``errors.json`` (always, ``[]``
         when nothing failed) and ``failures.txt`` (one ``input<TAB>error``
-        line each; removed when nothing failed).
+        line each, a tab inside a field written ``\\t``; removed when nothing
+        failed).
 
     Returns
     -------
@@ -380,4 +381,5 @@ def write_reports(folder, summary: dict, failures: list) -> list:
 
 
 def _one_line(text) -> str:
-    return " ".join(str(text).splitlines())
+    """``text`` as one ``failures.txt`` field: line breaks made spaces, tabs written ``\\t``."""
+    return " ".join(str(text).splitlines()).replace("\t", "\\t")

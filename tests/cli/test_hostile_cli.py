@@ -351,3 +351,16 @@ def test_sighup_ends_a_command_as_sigterm_does(tiny_dataset, monkeypatch, capsys
     rc, err = _cli(["inspect", str(tiny_dataset)], capsys)
     assert rc == 129 and "shmp inspect: hung up (SIGHUP)" in err and time.monotonic() - t0 < 4
     assert signal.getsignal(signal.SIGHUP) == before
+
+
+def test_a_tab_in_a_file_name_keeps_failures_txt_two_fields(model_file, tiny_dataset, tmp_path, capsys):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "odd\tname_rgb.jpg").write_bytes(b"not a jpeg")
+    shutil.copy(_pair(tiny_dataset, 0)[1], src / "odd\tname_depth.png")
+    out = tmp_path / "out"
+    rc, err = _cli(["predict", "--model", str(model_file), "--input", str(src), "--out", str(out), "--quiet"], capsys)
+    assert rc == 2, err
+    lines = (out / "failures.txt").read_text().splitlines()
+    assert len(lines) == 1 and lines[0].count("\t") == 1 and "odd\\tname_rgb.jpg" in lines[0]
+    assert json.loads((out / "errors.json").read_text())[0]["input"].endswith("odd\tname_rgb.jpg")
