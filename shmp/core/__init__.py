@@ -2,6 +2,9 @@
 
 - :mod:`shmp.core.errors`: the :class:`~shmp.core.errors.ShmpError` family;
   every error a user can cause names the file or option and what is wrong;
+- :mod:`shmp.core.files`: inputs opened as regular files and read to a
+  limit, writes that never go through what is not a regular file, lock
+  files, temporary files named by their writer, bounded JSON;
 - :mod:`shmp.core.labels`: the UMD label table (ids, names, colours, ranks);
 - :mod:`shmp.core.features`: the raw feature kinds, their channels and the
   named feature sets;

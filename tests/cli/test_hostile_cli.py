@@ -230,7 +230,8 @@ def test_model_files_are_bounded_before_inflating_or_parsing(tiny_dataset, tmp_p
 def test_damaged_json_around_a_dataset_is_named(tiny_dataset, tmp_path, capsys):
     cases = {
         "manifest.json": (b"[1, 2]", "manifest is not a JSON object"),
-        "intrinsics.json": (b'{"fx": ' + b"[" * 100_000 + b"]" * 100_000 + b"}", "not a valid intrinsics JSON with fx, fy, cx, cy: the file is nested 100001 levels deep"),
+        "intrinsics.json": (b'{"fx": ' + b"[" * 100_000 + b"]" * 100_000 + b"}",
+                            "not a valid intrinsics JSON with fx, fy, cx, cy: the file is nested 100001 levels deep"),
     }
     for i, (name, (data, expect)) in enumerate(cases.items()):
         ds = _mini_dataset(tiny_dataset, tmp_path / f"ds{i}")
@@ -240,7 +241,8 @@ def test_damaged_json_around_a_dataset_is_named(tiny_dataset, tmp_path, capsys):
     ds = _mini_dataset(tiny_dataset, tmp_path / "nan")
     (ds / "intrinsics.json").write_text('{"fx": NaN, "fy": 1, "cx": 1, "cy": 1}')
     rc, err = _cli(["inspect", str(ds), "--quiet"], capsys)
-    assert rc == 2 and "intrinsics.json: not a valid intrinsics JSON with fx, fy, cx, cy: the file is not valid JSON: NaN is not a finite number" in err
+    assert rc == 2 and ("intrinsics.json: not a valid intrinsics JSON with fx, fy, cx, cy: the file is not valid "
+                        "JSON: NaN is not a finite number") in err
     intr = tmp_path / "k.json"
     intr.write_text('{"fx": 1e400, "fy": 100, "cx": 80, "cy": 60}')
     rc, err = _cli(["predict", "--input", str(tmp_path / "none"), "--out", str(tmp_path / "o"), "--intrinsics",
