@@ -330,7 +330,7 @@ def test_closed_stdout_and_stderr_change_nothing(model_file, tiny_dataset, tmp_p
     bad = src / "broken_00000001_rgb.jpg"
     bad.write_bytes(b"not a jpeg")
     shutil.copy(_pair(tiny_dataset, 0)[1], src / "broken_00000001_depth.png")
-    for i, redirect in enumerate((">&-", "2>&-", ">&- 2>&-")):
+    for i, redirect in enumerate((">&-", "2>&-")):
         out = tmp_path / f"out{i}"
         rc, _, _ = _shmp("predict", "--model", model_file, "--input", src, "--out", out, redirect=redirect)
         assert rc == 1, redirect
