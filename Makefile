@@ -17,7 +17,7 @@ MEMORY ?=
 ROI ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter real clean data default-model
+.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter real clean data default-model default-cnn
 
 $(VENV)/.installed: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
@@ -65,7 +65,18 @@ bench: venv
 # on the 47 shipped real frames (4 augmented copies each) for the highest F^w of their maps
 default-model: data_synth/demo-v9/manifest.json
 	$(SHMP) train --data data_synth/demo-v9 --calibration-data shmp/resources/real_sample --augment 4 \
-	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/resources/models/default.npz
+	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/resources/models/shmp.npz
+
+# the shipped CNN (the model of shmp predict with shmp[cnn]): a base network trained on synthetic frames only,
+# of the 51 test tools of category_split (about 17 minutes on 2 cores), then fine-tuned on the 47 shipped real
+# frames with 4 augmented copies each and its temperature fitted on them (about 3 minutes)
+build/cnn-base.npz: | venv
+	mkdir -p build
+	$(PY) bench/cnn_real.py 4000 build/cnn-base.npz
+default-cnn: build/cnn-base.npz
+	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
+	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
+	    --out shmp/resources/models/cnn.npz
 
 clean:
 	rm -rf demo experiments/runs .cache

@@ -29,7 +29,7 @@ dictionaries' effect from that of the CRF weight each model chose.
 Two more sections compare whole frame and ROI on the same model:
 
 4. the 47 real frames of ``shmp/resources/real_sample`` labelled by the shipped
-   default model (``shmp/resources/models/default.npz``, demo architecture); that model
+   S-HMP model (``shmp/resources/models/shmp.npz``, demo architecture); that model
    saw these frames in training, so the figures compare ROI with whole
    frame only;
 5. the synthetic clutter scenes ``scene_01`` .. ``scene_03`` (several views
@@ -288,9 +288,10 @@ def _synthetic(args):
 def _real(args):
     from shmp.experiments.real import REAL_SAMPLE
     from shmp.io import UMDDataset
-    from shmp.model import default_model_path, load_estimator
+    from shmp.model import load_estimator
+    from shmp.resources import SHMP_MODEL
 
-    model = load_estimator(str(default_model_path()))
+    model = load_estimator(str(SHMP_MODEL))
     ds = UMDDataset(REAL_SAMPLE, frames="labelled")
     with warnings.catch_warnings():  # 120x120 crops without intrinsics.json: Primesense f, centred
         warnings.simplefilter("ignore", UserWarning)

@@ -4,7 +4,7 @@
 
 Rows: N of the 47 shipped real frames (one per category first); columns: RGB,
 ground truth, the CNN (``CNN_MODEL``, e.g. from ``bench/cnn_real.py``),
-the shipped S-HMP model (``shmp.resources.DEFAULT_MODEL``). The shipped
+the shipped S-HMP model (``shmp.resources.SHMP_MODEL``). The shipped
 model's softmax temperature was fitted on these 47 frames; the CNN never saw
 their tools.
 """
@@ -17,11 +17,11 @@ import numpy as np
 import shmp
 from shmp.experiments.plots import overlay_labels
 from shmp.io import UMDDataset
-from shmp.resources import DEFAULT_MODEL, REAL_SAMPLE
+from shmp.resources import SHMP_MODEL, REAL_SAMPLE
 
 cnn_path, out = sys.argv[1], sys.argv[2]
 n = int(sys.argv[3]) if len(sys.argv) > 3 else 8
-models = {"CNN": shmp.load_estimator(cnn_path), "S-HMP (shipped)": shmp.load_estimator(DEFAULT_MODEL)}
+models = {"CNN": shmp.load_estimator(cnn_path), "S-HMP (shipped)": shmp.load_estimator(SHMP_MODEL)}
 ds = UMDDataset(REAL_SAMPLE)
 picks, seen = [], set()
 for i, r in enumerate(ds.records):

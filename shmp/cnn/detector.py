@@ -37,16 +37,17 @@ from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation import Evaluation
 from shmp.evaluation.metrics import weighted_fmeasure
-from shmp.geometry import backproject, clean_depth, surface_normals
+from shmp.geometry import backproject, clean_depth, support_plane_roi, surface_normals
 from shmp.io.augment import Augmentation
 from shmp.io.frame import Frame
+from shmp.model.frame_features import ROI_MODES
 from shmp.model.prediction import Prediction
 from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 
 __all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
 
-#: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 17 values from 0.25 to 4, log-spaced.
-TEMPERATURES = tuple(float(t) for t in np.geomspace(0.25, 4.0, 17))
+#: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 22 values from 0.02 to 4, log-spaced.
+TEMPERATURES = tuple(float(t) for t in np.geomspace(0.02, 4.0, 22))
 
 #: Parameters that may differ between a checkpoint and the run resuming from it.
 _RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory")
@@ -124,6 +125,12 @@ class CNNDetector(BaseEstimator):
     random_state : int, default 0
         Seeds the initial weights and every batch: on the CPU the same seed
         and data give the same weights.
+    roi : {None, "support-plane"}, default None
+        The region of interest at prediction: None, the whole frame;
+        ``"support-plane"``, the points off the support plane
+        (:func:`shmp.geometry.support_plane_roi`), everything outside it
+        background (``--roi`` of ``shmp predict`` and ``evaluate``). Training
+        is not changed.
     memory : int, str or None, default None
         A bound on training's memory (bytes, or text such as ``"4GB"``): the
         cache of the given frames' input stacks holds at most half of it,
@@ -174,7 +181,7 @@ class CNNDetector(BaseEstimator):
                  augment_fraction: float = 0.5, augmentation=None, positive_fraction: float = 0.8,
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
-                 memory=None, warm_start: bool = False):
+                 roi=None, memory=None, warm_start: bool = False):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -196,6 +203,7 @@ class CNNDetector(BaseEstimator):
         self.device = device
         self.progress = progress
         self.random_state = random_state
+        self.roi = roi
         self.memory = memory
         self.warm_start = warm_start
 
@@ -226,6 +234,7 @@ class CNNDetector(BaseEstimator):
             ("eval_every", is_int(self.eval_every, 0), "an int >= 0"),
             ("random_state", is_int(self.random_state, 0), "an int >= 0"),
             ("warm_start", isinstance(self.warm_start, (bool, np.bool_)), "True or False"),
+            ("roi", self.roi in ROI_MODES, f"one of {ROI_MODES}"),
         ]
         check_params(self, checks)
         tools = tool_names() if self.synthetic_tools is None else tuple(self.synthetic_tools)
@@ -416,7 +425,11 @@ class CNNDetector(BaseEstimator):
         sklearn.exceptions.NotFittedError
             Before :meth:`fit`.
         """
-        return self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
+        P = self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
+        if self.roi == "support-plane":  # outside the region of interest: certain background
+            out = ~support_plane_roi(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
+            P[out] = np.eye(N_CLASSES, dtype=np.float32)[0]
+        return P
 
     def recalibrate(self, frames, *, criterion: str = "fw", temperatures=None):
         """Refit the temperature of the sigmoids on labelled frames (e.g. a few real ones); the network stays.

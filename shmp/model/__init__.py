@@ -17,18 +17,18 @@ refined using a CRF."
   CRF-weight selection, dictionary learning).
 * :mod:`~shmp.classify.domains`: training on synthetic and real frames with
   shared weights plus a deviation per domain (feature augmentation).
-* :mod:`~shmp.model.file`: the SHMP layout of the no-pickle model file and
-  the shipped default model (:func:`default_model_path`).
+* :mod:`~shmp.model.file`: the SHMP layout of the no-pickle model file.
 * :mod:`~shmp.model.registry`: :func:`load_estimator` reads a model file of
-  any method whose package registered a reader (:func:`register_method`).
+  any method whose package registered a reader (:func:`register_method`);
+  :func:`default_model_path`, the shipped model used without ``--model``.
 """
 
 from shmp.core.features import resolve_features
 from shmp.model.estimator import SHMP
-from shmp.model.file import DEFAULT_MODEL, default_model_path, shmp_from_content
+from shmp.model.file import shmp_from_content
 from shmp.model.frame_features import FrameFeatures, extract_frame_features
 from shmp.model.prediction import Prediction, with_roi
-from shmp.model.registry import load_estimator, register_method, registered_methods
+from shmp.model.registry import default_model_path, load_estimator, register_method, registered_methods
 
 __all__ = [
     "SHMP",
@@ -39,7 +39,6 @@ __all__ = [
     "load_estimator",
     "register_method",
     "registered_methods",
-    "DEFAULT_MODEL",
     "resolve_features",
 ]
 

@@ -23,17 +23,8 @@ from shmp.core.labels import N_CLASSES
 from shmp.hmp import HMPEncoder
 from shmp.io.modelfile import jsonable, load_model, save_model
 from shmp.model.training import encoder_columns
-from shmp.resources import DEFAULT_MODEL
 
-__all__ = ["write_shmp", "read_shmp", "DEFAULT_MODEL", "default_model_path", "MAX_SEGMENTS"]
-
-
-def default_model_path() -> Path:
-    """Path of the shipped default model; :class:`ModelFileError` if it is absent."""
-    if not DEFAULT_MODEL.is_file():
-        raise ModelFileError(DEFAULT_MODEL, "the default model is not installed; build it with "
-                                            "`make default-model` or pass --model")
-    return DEFAULT_MODEL
+__all__ = ["write_shmp", "read_shmp", "MAX_SEGMENTS"]
 
 
 

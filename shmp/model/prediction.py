@@ -51,11 +51,11 @@ def with_roi(model, roi: str):
     Raises
     ------
     ConfigError
-        ``roi`` set for a model without a region of interest (the SRF).
+        ``roi`` set for a model without a region of interest (the SRF; S-HMP and the CNN have one).
     """
 
     if roi in (None, "model"):
         return model
     if "roi" not in model.get_params():
-        raise ConfigError(f"--roi {roi} applies to S-HMP models, not to a {type(model).__name__}")
+        raise ConfigError(f"--roi {roi} applies to S-HMP and CNN models, not to a {type(model).__name__}")
     return copy.copy(model).set_params(roi=None if roi == "none" else roi)

@@ -11,12 +11,15 @@ imports every method's package, so through it (``shmp predict``,
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
+from pathlib import Path
 
 from shmp.core.errors import ModelFileError
 from shmp.io.modelfile import load_model
+from shmp.resources import CNN_MODEL, SHMP_MODEL
 
-__all__ = ["register_method", "registered_methods", "load_estimator"]
+__all__ = ["register_method", "registered_methods", "load_estimator", "default_model_path"]
 
 #: ``model`` field -> reader(arrays, meta, path) -> fitted estimator.
 _READERS: dict[str, Callable] = {}
@@ -63,3 +66,24 @@ def load_estimator(path):
         known = ", ".join(registered_methods()) or "none"
         raise ModelFileError(path, f"holds a {name!r} model, which no imported method reads (registered: {known})")
     return reader(arrays, meta, path)
+
+
+def default_model_path() -> Path:
+    """The shipped model that ``shmp predict`` and :func:`shmp.outputs.predict_batch` use without a model.
+
+    The affordance CNN (``shmp.resources.CNN_MODEL``: synthetic frames, then
+    fine-tuned and calibrated on the 47 shipped real frames; ``make
+    default-cnn``) when PyTorch is installed (``pip install 'shmp[cnn]'``),
+    else the S-HMP model (``shmp.resources.SHMP_MODEL``; ``make
+    default-model``), which needs nothing beyond the core dependencies.
+
+    Raises
+    ------
+    ModelFileError
+        The chosen file is not installed.
+    """
+    path = CNN_MODEL if importlib.util.find_spec("torch") is not None and CNN_MODEL.is_file() else SHMP_MODEL
+    if not path.is_file():
+        raise ModelFileError(path, "the shipped model is not installed; build it with `make default-model` "
+                                   "(S-HMP) or `make default-cnn` (the CNN), or pass --model")
+    return path

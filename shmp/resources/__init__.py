@@ -1,6 +1,8 @@
 """Package data of shmp, found through :mod:`importlib.resources`.
 
-- ``models/default.npz``: the model ``shmp predict`` uses without ``--model``;
+- ``models/cnn.npz``: the shipped affordance CNN, the model ``shmp predict``
+  uses without ``--model`` when PyTorch is installed (``shmp[cnn]``);
+- ``models/shmp.npz``: the shipped S-HMP model, the default without PyTorch;
 - ``umd_meta/``: the UMD dataset's split files and tool metadata;
 - ``real_sample/``: 47 real labelled UMD frames (one per ``category_split``
   training tool, cropped around the tool), in the UMD layout;
@@ -11,7 +13,7 @@
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["resource_path", "DEFAULT_MODEL", "UMD_META", "REAL_SAMPLE", "SAMPLES_RGB", "EXPERIMENTS"]
+__all__ = ["resource_path", "CNN_MODEL", "SHMP_MODEL", "UMD_META", "REAL_SAMPLE", "SAMPLES_RGB", "EXPERIMENTS"]
 
 
 def resource_path(*parts: str) -> Path:
@@ -19,7 +21,8 @@ def resource_path(*parts: str) -> Path:
     return Path(str(resources.files(__name__).joinpath(*parts)))
 
 
-DEFAULT_MODEL = resource_path("models", "default.npz")
+CNN_MODEL = resource_path("models", "cnn.npz")
+SHMP_MODEL = resource_path("models", "shmp.npz")
 UMD_META = resource_path("umd_meta")
 REAL_SAMPLE = resource_path("real_sample")
 SAMPLES_RGB = resource_path("samples_rgb")

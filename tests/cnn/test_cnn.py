@@ -287,7 +287,7 @@ def test_recalibrate_picks_the_temperature_of_the_best_fw_and_keeps_the_ranking(
     soft = copy.deepcopy(fitted)
     soft.recalibrate(frames, criterion="nll")
     assert 0.05 <= soft.temperature_ <= 20
-    assert len(TEMPERATURES) == 17 and min(TEMPERATURES) == pytest.approx(0.25) and max(TEMPERATURES) == pytest.approx(4)
+    assert len(TEMPERATURES) == 22 and min(TEMPERATURES) == pytest.approx(0.02) and max(TEMPERATURES) == pytest.approx(4)
     with pytest.raises(ConfigError):
         soft.recalibrate(frames, criterion="brier")
     with pytest.raises(ConfigError):
@@ -328,3 +328,23 @@ def test_memory_bounds_the_input_cache_and_refuses_a_batch_that_cannot_fit(step_
     m = CNNDetector(n_steps=2, memory="2GB", random_state=0, **TINY).fit(step_frames)
     ref = CNNDetector(n_steps=2, random_state=0, **TINY).fit(step_frames)
     assert all(torch.equal(v, ref.network_.state_dict()[k]) for k, v in m.network_.state_dict().items())
+
+
+def test_roi_support_plane_makes_everything_off_the_tool_certain_background(fitted):
+    import copy
+
+    from shmp.geometry import backproject, clean_depth, support_plane_roi
+    from shmp.model.prediction import with_roi
+    from shmp.synthetic import sample_frame
+
+    frame = sample_frame("mug_01", seed=3, size=(160, 120))
+    whole = fitted.predict_proba(frame)
+    m = with_roi(copy.deepcopy(fitted), "support-plane")
+    assert m.roi == "support-plane" and fitted.roi is None
+    P = m.predict_proba(frame)
+    roi = support_plane_roi(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
+    assert 0 < roi.mean() < 0.5
+    np.testing.assert_array_equal(P[roi], whole[roi])
+    assert (P[~roi][:, 0] == 1).all() and (P[~roi][:, 1:] == 0).all()
+    with pytest.raises(ConfigError, match="roi"):
+        CNNDetector(roi="table", **TINY).fit([frame])

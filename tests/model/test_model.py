@@ -138,7 +138,20 @@ def test_public_names():
     assert shmp.SHMP is SHMP and "SHMP" in dir(shmp)
     assert resolve_features is shmp.core.features.resolve_features
     assert callable(extract_frame_features) and FrameFeatures.__module__ == "shmp.model.frame_features"
-    assert default_model_path().name == "default.npz"
+    # the shipped CNN with PyTorch (these tests have it), the shipped S-HMP model without
+    assert default_model_path().name == "cnn.npz"
+
+
+def test_without_pytorch_the_default_model_is_the_shipped_shmp_one(monkeypatch):
+    import importlib.util
+
+    from shmp.model import SHMP, default_model_path, load_estimator
+    from shmp.resources import CNN_MODEL, SHMP_MODEL
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else find_spec(name, *a))
+    assert default_model_path() == SHMP_MODEL and isinstance(load_estimator(default_model_path()), SHMP)
+    assert CNN_MODEL.is_file()
 
 
 @pytest.mark.slow
@@ -153,9 +166,10 @@ def test_import_shmp_is_light():
 
 
 def test_shipped_default_model_loads():
-    from shmp.model import SHMP, default_model_path
+    from shmp.model import SHMP
+    from shmp.resources import SHMP_MODEL
 
-    m = SHMP.load(default_model_path())
+    m = SHMP.load(SHMP_MODEL)
     assert m.model_meta_["model"] == "SHMP" and m.kinds_ == ("gray", "depth", "normal", "curvature")
     assert m.classifier_.n_features_in_ == len(m.columns_) and m.crf_weight_ >= 0
     # README: the SVM on synthetic frames, its temperature refitted on the shipped real frames (make default-model)

@@ -292,17 +292,19 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     from shmp.core.errors import ConfigError
     from shmp.geometry import backproject, clean_depth, support_plane_roi
     from shmp.io import read_frame
-    from shmp.model import default_model_path, load_estimator
+    from shmp.model import load_estimator
     from shmp.model.prediction import with_roi
+    from shmp.resources import SHMP_MODEL
 
     tool = sorted((tiny_dataset / "tools").iterdir())[0]
     a, b = tmp_path / "a", tmp_path / "b"
-    assert main(["predict", "--input", str(tool), "--out", str(a), "--quiet"]) == 0
-    assert main(["predict", "--input", str(tool), "--out", str(b), "--quiet",
+    shmp = ["--model", str(SHMP_MODEL)]
+    assert main(["predict", "--input", str(tool), "--out", str(a), "--quiet", *shmp]) == 0
+    assert main(["predict", "--input", str(tool), "--out", str(b), "--quiet", *shmp,
                  "--roi", "support-plane"]) == 0
     rec = json.loads(next(b.glob("*_record.json")).read_text())
     assert rec["settings"]["roi"] == "support-plane"
-    model = with_roi(load_estimator(default_model_path()), "support-plane")
+    model = with_roi(load_estimator(SHMP_MODEL), "support-plane")
     for rec_file in sorted(b.glob("*_record.json")):
         rec = json.loads(rec_file.read_text())
         intr = Intrinsics.from_json(rec["settings"]["intrinsics"]["source"])
@@ -322,11 +324,11 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
         # everywhere there (its sharp temperature rounds many float16 values to 1)
         assert (p_roi[..., 0] == 1.0)[~coded].all() and (p_all[..., 0] == 1.0)[~coded].mean() < 0.9
     # the whole-frame outputs are not "up to date" for --roi support-plane
-    out = main(["predict", "--input", str(tool), "--out", str(a), "--quiet",
+    out = main(["predict", "--input", str(tool), "--out", str(a), "--quiet", *shmp,
                 "--roi", "support-plane"])
     assert out == 0 and json.loads(next(a.glob("*_record.json")).read_text())["settings"]["roi"] == "support-plane"
     ev = tmp_path / "ev"
-    assert main(["evaluate", "--model", str(default_model_path()), "--data", str(tiny_dataset), "--out", str(ev),
+    assert main(["evaluate", "--model", str(SHMP_MODEL), "--data", str(tiny_dataset), "--out", str(ev),
                  "--max-frames", "2", "--no-progress", "--roi", "support-plane"]) == 0
     with pytest.raises(ConfigError, match="--roi"):
         with_roi(type("SRFLike", (), {"get_params": lambda self: {"n_trees": 8}})(), "support-plane")
