@@ -17,7 +17,7 @@ import numpy as np
 import shmp
 from shmp.experiments.plots import overlay_labels
 from shmp.io import UMDDataset
-from shmp.resources import SHMP_MODEL, REAL_SAMPLE
+from shmp.resources import REAL_SAMPLE, SHMP_MODEL
 
 cnn_path, out = sys.argv[1], sys.argv[2]
 n = int(sys.argv[3]) if len(sys.argv) > 3 else 8

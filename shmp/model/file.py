@@ -12,8 +12,6 @@ trained on).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from shmp.classify import SuperpixelClassifier
