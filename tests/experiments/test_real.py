@@ -281,7 +281,21 @@ def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(f
     assert payload["thesis_table_3_3_cnn"]["mean"] == [0.672, 0.109, 0.917]
     assert payload["meta"]["cnn"]["base"]["synthetic_tools"] == len(base_tools)
     text = (out / "report.md").read_text()
-    assert "| thesis" in text and "CNN" in text
+    assert "| thesis" in text and "CNN" in text and "F^w one-hot" in text
+    # the one-hot column is the score of the one-hot maps of the same labels
+    from shmp.core.labels import N_CLASSES
+    from shmp.evaluation import Evaluation
+
+    rl = UMDDataset(few_real)
+    ev = Evaluation("full")
+    for held in folds:
+        m = CNNDetector.load(next((out / "cnn").glob("base.npz")))
+        for r in rl.records:
+            if r.tool in held:
+                f = rl.load_labelled(r)
+                lab = m.predict(f)
+                ev.add(lab, np.eye(N_CLASSES, dtype=np.float32)[lab], f.labels, f.ranks)
+    assert res["synthetic"]["CNN"]["one_hot"]["mean"]["fw"] == pytest.approx(ev.to_dict()["mean"]["fw"])
     # a rerun trains nothing: the base and the fold networks are read back from OUT/cnn
     fits.clear()
     again = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both",), augment=1, n_jobs=1,

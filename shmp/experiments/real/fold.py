@@ -83,12 +83,18 @@ class ModeScores:
         self.full = {n: Evaluation("full") for n in names}
         # the authors' protocol too: Table 3.3's figures were scored that way (cropped to the labels' box)
         self.authors = {n: Evaluation("authors") for n in names}
+        # the one-hot maps of the labels, as AffordanceNet, AffContext and AffNet-DR are scored
+        self.one_hot = {n: (Evaluation("full"), Evaluation("authors")) for n in names}
         self.calib = {n: Reliability(RELIABILITY_BINS) for n in names}
 
     def add(self, name, labels, proba, gt, ranks, record):
-        """Score one frame's prediction of model ``name`` under both protocols (not its calibration)."""
+        """Score one frame's prediction of model ``name`` under both protocols, its probability maps and the
+        one-hot maps of its labels (not its calibration)."""
         for ev in (self.full[name], self.authors[name]):
             ev.add(labels, proba, gt, ranks, tool=record.tool, category=record.category)
+        hot = np.eye(N_CLASSES, dtype=np.float32)[np.asarray(labels, dtype=np.intp)]
+        for ev in self.one_hot[name]:
+            ev.add(labels, hot, gt, ranks, tool=record.tool, category=record.category)
 
     def to_dict(self, name, srf_fit: float) -> dict:
         """Model ``name``'s entry of ``metrics.json``: its scores, calibration and per-frame rows.
@@ -98,6 +104,9 @@ class ModeScores:
         d = self.full[name].to_dict()
         d["calibration"] = self.calib[name].to_dict()
         d["authors_protocol"] = self.authors[name].to_dict()
+        full, authors = (ev.to_dict() for ev in self.one_hot[name])
+        d["one_hot"] = {"mean": full["mean"], "affordances": full["affordances"],
+                        "authors_protocol": {"mean": authors["mean"], "affordances": authors["affordances"]}}
         # each scored frame's own figures (NaN where its ground truth lacks the affordance): the mean of
         # an affordance rests on the few frames that have it
         d["frames"] = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}

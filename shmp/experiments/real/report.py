@@ -58,6 +58,11 @@ def _fw_rw(d: dict) -> str:
     return f"{d['fw']:.3f} / {'-' if d.get('rw') is None else format(d['rw'], '.3f')}"
 
 
+def _fw(d) -> str:
+    """A mean F^w, or empty."""
+    return "" if not d or d.get("fw") is None else f"{d['fw']:.3f}"
+
+
 def _cell(d: dict) -> str:
     if not d or d.get("fw") is None:
         return "-"
@@ -91,9 +96,10 @@ def _intro_lines(meta: dict, has_shmp: bool, has_srf: bool) -> list[str]:
               + f"preset `{meta['preset']}`). Whole frames (`full` protocol). {meta['seconds']:.0f} s."), ""]
     if "cnn" in meta:
         c = meta["cnn"]
+        made = f"given, `{c['base']['file']}`" if c["base"]["file"] else f"{c['seconds']['base']:.0f} s"
         lines += [(f"CNN (thesis section 3.5, Table 3.1): a base network trained {c['base']['n_steps']} steps on "
                    f"synthetic frames of {c['base']['synthetic_tools']} tools that no real frame shows "
-                   f"({c['seconds']['base']:.0f} s), the same for every fold; `both` fine-tunes it "
+                   f"({made}), the same for every fold; `both` fine-tunes it "
                    f"{c['fine_tune']['n_steps']} steps per fold on the fold's real training frames and synthetic "
                    f"ones ({c['seconds']['fine_tune']:.0f} s in all); the `recal` modes refit the sigmoids' "
                    f"temperature on the fold's real training frames."), ""]
@@ -114,18 +120,22 @@ def _mean_lines(results: dict, thesis_rows: list) -> list[str]:
         for name, d in models.items():
             s = d["mean"]
             au = d.get("authors_protocol", {}).get("mean", {})
-            rows.append([mode, name, f"{s['fw']:.3f}", f"{s['rw']:.3f}", f"{s['tau']:.3f}",
+            hot = d.get("one_hot", {})
+            rows.append([mode, name, f"{s['fw']:.3f}", _fw(hot.get("mean")), f"{s['rw']:.3f}", f"{s['tau']:.3f}",
                          f"{100 * s['class_accuracy']:.1f}", f"{d['calibration']['nll_per_pixel']:.3f}",
-                         "" if au.get("fw") is None else f"{au['fw']:.3f}"])
+                         _fw(au), _fw(hot.get("authors_protocol", {}).get("mean"))])
     for name, tab in thesis_rows:
         t = tab["mean"]
-        rows.append(["thesis (8,000 real frames)", name, "", f"{t[1]:.3f}", f"{t[2]:.3f}", "", "", f"{t[0]:.3f}"])
+        rows.append(["thesis (8,000 real frames)", name, "", "", f"{t[1]:.3f}", f"{t[2]:.3f}", "", "",
+                     f"{t[0]:.3f}", ""])
     return ["## Mean over the seven affordances", "",
-            markdown_table(rows, ["training", "model", "F^w", "R^w", "tau", "accuracy %", "NLL / pixel",
-                                  "F^w, authors' protocol"]), "",
-            ("The last column scores the same maps as the authors' evaluation code does (cropped to the box of "
-             "the labelled pixels, half size; `shmp.evaluation.AUTHORS`), the protocol of the thesis's Table 3.3; "
-             "the other columns score whole frames."), ""]
+            markdown_table(rows, ["training", "model", "F^w", "F^w one-hot", "R^w", "tau", "accuracy %",
+                                  "NLL / pixel", "F^w, authors' protocol", "one-hot, authors' protocol"]), "",
+            ("F^w scores the probability maps; \"one-hot\" the one-hot maps of the predicted labels, as "
+             "AffordanceNet, AffContext and AffNet-DR are scored. The last two columns score the same maps as "
+             "the authors' evaluation code does (cropped to the box of the labelled pixels, half size; "
+             "`shmp.evaluation.AUTHORS`), the protocol of the thesis's Table 3.3; the others score whole frames."),
+            ""]
 
 
 def _affordance_lines(results: dict, thesis_rows: list) -> list[str]:

@@ -76,9 +76,11 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
     for n in s.names:
         d = out[n] = scores.to_dict(n, srf_fit)
         m = d["mean"]
-        print(f"{mode:9s} {n:9s} F^w {m['fw']:.3f}  R^w {m['rw']:.3f}  tau {m['tau']:.3f}  "
-              f"acc {100 * m['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}  "
-              f"(authors' protocol F^w {d['authors_protocol']['mean']['fw']:.3f})", flush=True)
+        hot = d["one_hot"]
+        print(f"{mode:9s} {n:9s} F^w {m['fw']:.3f} (one-hot {hot['mean']['fw']:.3f})  R^w {m['rw']:.3f}  "
+              f"tau {m['tau']:.3f}  acc {100 * m['class_accuracy']:.1f} %  NLL {d['calibration']['nll_per_pixel']:.3f}"
+              f"  (authors' protocol F^w {d['authors_protocol']['mean']['fw']:.3f}, one-hot "
+              f"{hot['authors_protocol']['mean']['fw']:.3f})", flush=True)
     return out
 
 
