@@ -267,6 +267,17 @@ def _calibration_frames(args):
     return side.augmented(check_augment(args.augment, datasets, "--augment"))
 
 
+def _checked_calibration(args, bad: list, manifest: dict):
+    """The checked ``--calibration-data`` frames (None without the option); their bad frames are added to
+    ``bad`` and their description to ``manifest``."""
+    if not getattr(args, "calibration_data", None):
+        return None
+    calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames, progress=not args.quiet)
+    bad += bad_cal
+    manifest["calibration_data"] = calib.describe()
+    return calib
+
+
 def check_training_frames(train, max_bad=None, progress: bool = False):
     """Read every training frame once; drop the bad ones, refuse too many or only background.
 
@@ -375,12 +386,7 @@ def _run(args) -> int:
                 print(f"shmp train:   {path}: {len(ds)} frames of {len(ds.tools)} tools, weight {w:g}{copies}",
                       file=sys.stderr)
         extra = _manifest(args, bad)
-        calib = None
-        if getattr(args, "calibration_data", None):
-            calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames,
-                                                   progress=not args.quiet)
-            bad += bad_cal
-            extra["calibration_data"] = calib.describe()
+        calib = _checked_calibration(args, bad, extra)
         model.fit(train, frame_weight=train.frame_weight, manifest=extra)
         if calib is not None:
             model.recalibrate(model.extract_all(calib), criterion=args.calibration_criterion)
@@ -492,12 +498,7 @@ def _run_cnn(args) -> int:
               f"and synthetic frames of {len(model.synthetic_tools)} tools, features {','.join(model._validate()[0])}, "
               f"{steps} steps of {args.batch_size} crops{start}", file=sys.stderr)
         extra = _manifest(args, bad)
-        calib = None
-        if getattr(args, "calibration_data", None):
-            calib, bad_cal = check_training_frames(_calibration_frames(args), args.max_bad_frames,
-                                                   progress=not args.quiet)
-            bad += bad_cal
-            extra["calibration_data"] = calib.describe()
+        calib = _checked_calibration(args, bad, extra)
         validation = _validation_frames(args)
         model.fit(train, validation=validation, resume=checkpoint if args.resume else None, manifest=extra)
         note = "" if not model.fw_curve_ else f", held-out F^w {model.fw_curve_[-1][1]:.3f} on {len(validation)} frames"
