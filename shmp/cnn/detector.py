@@ -253,7 +253,10 @@ class CNNDetector(BaseEstimator):
         s = int(self.crop_size)
         acts = config.in_channels * s * s + 2 * N_AFFORDANCES * s * s + sum(
             c * h * w for _, (c, h, w) in layer_shapes(config, (s, s)))
-        n_params = sum(int(np.prod(v.shape)) for v in AffordanceCNN(config).state_dict().values())
+        c_in, n_params = config.in_channels, 0
+        for k, c_out in zip((7, 5, 3, 1), (*config.widths, config.n_outputs)):  # Table 3.1's kernels
+            n_params += k * k * c_in * c_out + c_out
+            c_in = c_out
         # activations kept for the backward pass and their gradients, weights with their gradients and Adam's
         # two moments, and what torch itself holds
         need = 4 * (3 * int(self.batch_size) * acts + 4 * n_params) + TORCH_OVERHEAD

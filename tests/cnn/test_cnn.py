@@ -348,3 +348,19 @@ def test_roi_support_plane_makes_everything_off_the_tool_certain_background(fitt
     assert (P[~roi][:, 0] == 1).all() and (P[~roi][:, 1:] == 0).all()
     with pytest.raises(ConfigError, match="roi"):
         CNNDetector(roi="table", **TINY).fit([frame])
+
+
+def test_the_memory_estimate_counts_the_parameters_of_table_31():
+    import shmp.cnn.detector as det
+
+    m = CNNDetector(memory="64GB", batch_size=1, crop_size=96)
+    net = AffordanceCNN(CNNConfig(8))
+    n = sum(int(np.prod(v.shape)) for v in net.state_dict().values())
+    got = m._memory(resolve_kinds("all"))
+    assert got == (64 * 10**9) // 2
+    # the refusal's threshold moves with the parameter count: 16 bytes a parameter
+    acts = 8 * 96 * 96 + 2 * 7 * 96 * 96 + sum(c * h * w for _, (c, h, w) in layer_shapes(CNNConfig(8), (96, 96)))
+    need = 4 * (3 * acts + 4 * n) + det.TORCH_OVERHEAD
+    CNNDetector(memory=2 * need + 2, batch_size=1, crop_size=96)._memory(resolve_kinds("all"))
+    with pytest.raises(ConfigError, match="memory"):
+        CNNDetector(memory=2 * need - 200, batch_size=1, crop_size=96)._memory(resolve_kinds("all"))
