@@ -13,12 +13,15 @@ of ``metrics.json``.
 - :mod:`shmp.evaluation.resize`: :func:`imresize`, MATLAB's ``imresize`` as
   the authors' evaluation code calls it;
 - :mod:`shmp.evaluation.accumulator`: :class:`Evaluation`, the per-test-set
-  accumulator.
+  accumulator;
+- :mod:`shmp.evaluation.bootstrap`: :func:`bootstrap_intervals`, intervals
+  over frames (tools) of its per-affordance means.
 """
 
 from shmp.evaluation.accumulator import Evaluation
+from shmp.evaluation.bootstrap import bootstrap_intervals
 from shmp.evaluation.protocol import AUTHORS, FULL, PROTOCOLS, Protocol, get_protocol, label_box, prepare
 from shmp.evaluation.resize import imresize
 
 __all__ = ["Protocol", "AUTHORS", "FULL", "PROTOCOLS", "get_protocol", "prepare", "label_box", "imresize",
-           "Evaluation"]
+           "Evaluation", "bootstrap_intervals"]

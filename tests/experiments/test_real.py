@@ -281,7 +281,9 @@ def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(f
     assert payload["thesis_table_3_3_cnn"]["mean"] == [0.672, 0.109, 0.917]
     assert payload["meta"]["cnn"]["base"]["synthetic_tools"] == len(base_tools)
     text = (out / "report.md").read_text()
-    assert "| thesis" in text and "CNN" in text and "F^w one-hot" in text
+    assert "| thesis" in text and "CNN" in text and "F^w one-hot" in text and "bootstrap intervals" in text
+    iv = res["both"]["CNN"]["bootstrap"]
+    assert iv["n_frames"] == 12 and iv["mean"][0] <= res["both"]["CNN"]["mean"]["fw"] <= iv["mean"][1]
     # the one-hot column is the score of the one-hot maps of the same labels
     from shmp.core.labels import N_CLASSES
     from shmp.evaluation import Evaluation

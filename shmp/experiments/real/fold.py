@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from shmp.core.labels import N_CLASSES
-from shmp.evaluation import Evaluation
+from shmp.evaluation import Evaluation, bootstrap_intervals
 from shmp.experiments.config import ModelSpec
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.settings import RECAL_MODES, SRF_NAME, RealSettings
@@ -104,6 +104,9 @@ class ModeScores:
         d = self.full[name].to_dict()
         d["calibration"] = self.calib[name].to_dict()
         d["authors_protocol"] = self.authors[name].to_dict()
+        # how far each affordance's figure would move on another draw of tools (one frame per tool)
+        d["bootstrap"] = bootstrap_intervals(self.full[name].rows(), seed=0)
+        d["authors_protocol"]["bootstrap"] = bootstrap_intervals(self.authors[name].rows(), seed=0)
         full, authors = (ev.to_dict() for ev in self.one_hot[name])
         d["one_hot"] = {"mean": full["mean"], "affordances": full["affordances"],
                         "authors_protocol": {"mean": authors["mean"], "affordances": authors["affordances"]}}

@@ -152,6 +152,23 @@ def _affordance_lines(results: dict, thesis_rows: list) -> list[str]:
             markdown_table(rows, ["training", "model"] + list(AFFORDANCES)), ""]
 
 
+def _interval_lines(results: dict) -> list[str]:
+    """The table of the bootstrap intervals over tools of F^w per affordance and of the mean, whole frames."""
+
+    def cell(iv):
+        return "-" if not iv else f"{iv[0]:.2f} to {iv[1]:.2f}"
+
+    rows = [[mode, name] + [cell(d["bootstrap"].get(a)) for a in AFFORDANCES] + [cell(d["bootstrap"]["mean"])]
+            for mode, models in results.items() for name, d in models.items() if "bootstrap" in d]
+    if not rows:
+        return []
+    level = next(d["bootstrap"]["level"] for m in results.values() for d in m.values() if "bootstrap" in d)
+    return [f"## {100 * level:.0f} % bootstrap intervals over tools (F^w, probability maps, whole frames)", "",
+            markdown_table(rows, ["training", "model", *AFFORDANCES, "mean"]), "",
+            ("Percentile intervals of 2,000 resamples of the scored frames (one per tool) with replacement "
+             "(`shmp.evaluation.bootstrap_intervals`); `metrics.json` has them for the authors' protocol too."), ""]
+
+
 def _reliability_lines(out: Path, results: dict) -> list[str]:
     """Plot every model's reliability diagram to ``reliability.png``."""
 
@@ -238,7 +255,7 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
     has_shmp = any(n in SHMP_NAMES for m in results.values() for n in m)
     thesis_rows = _thesis_rows(results)
     lines = (_intro_lines(meta, has_shmp, has_srf) + _mean_lines(results, thesis_rows)
-             + _affordance_lines(results, thesis_rows) + _reliability_lines(out, results)
+             + _affordance_lines(results, thesis_rows) + _interval_lines(results) + _reliability_lines(out, results)
              + _confusion_lines(out, results)
              + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else
                                  (CNN_NAME if "cnn" in meta else SRF_NAME)))
