@@ -294,16 +294,19 @@ class HMPEncoder(TransformerMixin, BaseEstimator):
         return encoder_state(self)
 
     @classmethod
-    def from_state(cls, arrays, meta) -> "HMPEncoder":
+    def from_state(cls, arrays, meta, prefix: str = "") -> "HMPEncoder":
         """Rebuild a fitted encoder from :meth:`get_state`'s output.
+
+        ``prefix`` is how the arrays are named where they are stored
+        (``"hmp/"`` in an SHMP model file), for the messages.
 
         Raises
         ------
         ModelFileError
-            Another format or version, or dictionaries missing or of the wrong
-            shape.
+            Another format or version, or dictionaries missing, of the wrong
+            dtype or shape (:func:`~shmp.hmp.state.read_state`).
         """
-        cfg, kinds, channels, params, dictionaries = read_state(arrays, meta)
+        cfg, kinds, channels, params, dictionaries = read_state(arrays, meta, prefix)
         enc = cls(config=cfg, **params)
         enc.config_, enc.kinds_, enc.channels_, enc.dictionaries_ = cfg, kinds, channels, dictionaries
         enc._finish()

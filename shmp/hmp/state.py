@@ -39,8 +39,16 @@ def encoder_state(enc):
     return arrays, meta
 
 
-def read_state(arrays, meta):
+def read_state(arrays, meta, prefix: str = ""):
     """Check a state and unpack it.
+
+    Parameters
+    ----------
+    arrays : dict of str to ndarray
+    meta : dict
+    prefix : str
+        How the arrays are named where they are stored (``"hmp/"`` in an
+        SHMP model file), for the messages.
 
     Returns
     -------
@@ -55,8 +63,11 @@ def read_state(arrays, meta):
     Raises
     ------
     ModelFileError
-        Another format or version, or dictionaries missing or of the wrong
-        shape.
+        Another format or version, or a dictionary missing, not of a real
+        floating-point dtype, with non-finite values or of another shape than
+        the config gives it (``(n_atoms, channels * patch_size**2)`` on
+        layer 1, ``(n_atoms, atoms below * patch_size**2)`` above), naming
+        the array and the shape expected.
     """
     try:
         if meta.get("format") != STATE_FORMAT or meta.get("version") != STATE_VERSION:
@@ -77,10 +88,16 @@ def read_state(arrays, meta):
         for li, L in enumerate(layers):
             key = f"D/{k}/L{li + 1}"
             if key not in arrays:
-                raise ModelFileError(None, f"HMP encoder state lacks array {key!r}")
-            D = np.asarray(arrays[key], dtype=np.float32)
-            if D.ndim != 2 or D.shape[1] != n_in or not np.isfinite(D).all():
-                raise ModelFileError(None, f"array {key!r} has shape {D.shape}, expected (*, {n_in})")
+                raise ModelFileError(None, f"HMP encoder state lacks array {prefix}{key}")
+            raw = np.asarray(arrays[key])
+            expected = (L.atoms_for(channels[k]) if li == 0 else L.n_atoms, n_in)
+            if raw.dtype.kind != "f":
+                raise ModelFileError(None, f"array {prefix}{key} is {raw.dtype}, expected floating-point")
+            if raw.shape != expected:
+                raise ModelFileError(None, f"array {prefix}{key} has shape {raw.shape}, expected {expected}")
+            D = raw.astype(np.float32)
+            if not np.isfinite(D).all():
+                raise ModelFileError(None, f"array {prefix}{key} has NaN or inf values")
             dictionaries[(k, li + 1)] = np.ascontiguousarray(D)
             n_in = D.shape[0] * (layers[li + 1].patch_size ** 2 if li + 1 < len(layers) else 0)
     return cfg, kinds, channels, params, dictionaries

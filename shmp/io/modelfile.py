@@ -3,7 +3,8 @@
 A model file is a zip archive in the ``.npz`` layout that :func:`numpy.load`
 reads with ``allow_pickle=False``:
 
-* one ``<name>.npy`` member per array (numeric or bool dtypes only);
+* one ``<name>.npy`` member per array (bool, integer or real floating-point
+  dtypes only: never complex, strings, structured records or objects);
 * ``__meta__.npy``: the metadata as UTF-8 JSON stored in a uint8 array.
 
 The metadata holds ``format`` (:data:`FORMAT_NAME`), ``format_version``
@@ -49,7 +50,8 @@ FORMAT_VERSION = 2
 
 _META = "__meta__"
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-_ALLOWED_KINDS = "biufc"  # bool, signed, unsigned, float, complex; never object
+_ALLOWED_KINDS = "biuf"  # bool, signed, unsigned, float; never complex, strings, records or objects
+_DTYPES_STORED = "shmp model files hold bool, integer and real floating-point arrays only"
 #: The largest model file :func:`load_model` reads (4 GiB).
 MAX_MODEL_BYTES = 4 << 30
 
@@ -107,7 +109,8 @@ def save_model(path, arrays: dict, meta: dict) -> str:
     path : path-like
         Destination, conventionally ``*.npz``.
     arrays : dict of str -> ndarray
-        Numeric or boolean arrays. Names may contain ``/`` but not ``__meta__``.
+        Boolean, integer or real floating-point arrays. Names may contain
+        ``/`` but not ``__meta__``.
     meta : dict
         JSON-serialisable metadata (no NaN or inf). ``format``,
         ``format_version`` and ``content_sha256`` are set here.
@@ -120,7 +123,8 @@ def save_model(path, arrays: dict, meta: dict) -> str:
     Raises
     ------
     ModelFileError
-        If an array is not numeric or the metadata is not valid JSON.
+        If an array is of another dtype (complex, strings, records,
+        objects) or the metadata is not valid JSON.
     """
     path = Path(path)
     clean = {}
@@ -129,7 +133,7 @@ def save_model(path, arrays: dict, meta: dict) -> str:
         if not isinstance(name, str) or not name or name == _META or name.endswith(".npy"):
             raise ModelFileError(path, f"invalid array name {name!r}")
         if a.dtype.kind not in _ALLOWED_KINDS:
-            raise ModelFileError(path, f"array {name!r} has dtype {a.dtype}; only numeric arrays are stored")
+            raise ModelFileError(path, f"array {name!r} has dtype {a.dtype}; {_DTYPES_STORED}")
         clean[name] = np.ascontiguousarray(a)
     meta = dict(meta)
     meta["format"] = FORMAT_NAME
@@ -163,8 +167,9 @@ def load_model(path) -> tuple[dict, dict]:
     ModelFileError
         Naming the file and the problem: missing, not a regular file, larger
         than :data:`MAX_MODEL_BYTES`, not an npz/zip file, a compressed member
-        (never inflated) or one whose declared shape disagrees with its bytes,
-        corrupt member, no metadata, metadata nested too deep or holding NaN
+        (never inflated), one whose declared shape disagrees with its bytes or
+        whose dtype is not bool, integer or real floating-point (complex,
+        strings, records, objects), corrupt member, no metadata, metadata nested too deep or holding NaN
         (:func:`shmp.core.files.parse_json`), another format or version, or a
         content hash that does not match (an altered byte).
     """
@@ -242,7 +247,9 @@ def _read_npy(raw: bytes, path, member: str) -> np.ndarray:
     else:
         raise ModelFileError(path, f"member {member!r} has .npy format version {version}")
     if dtype.hasobject:
-        raise ModelFileError(path, f"member {member!r} holds Python objects; only numeric arrays are read")
+        raise ModelFileError(path, f"member {member!r} holds Python objects; {_DTYPES_STORED}")
+    if dtype.kind not in _ALLOWED_KINDS:
+        raise ModelFileError(path, f"member {member!r} has dtype {dtype} ({dtype.name}); {_DTYPES_STORED}")
     need = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
     if need != len(raw) - bio.tell():
         raise ModelFileError(path, f"member {member!r} declares shape {tuple(shape)} of {dtype} ({need} bytes) "

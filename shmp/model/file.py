@@ -73,10 +73,13 @@ def read_shmp(cls, path):
     ------
     ModelFileError
         As :func:`load_model`, or when the content does not make one working
-        SHMP model: parameters out of range (``n_segments`` above
-        :data:`MAX_SEGMENTS`, ...), a feature set or columns that do not
-        match the encoder, an SVM over another number of features or of
-        classes outside 0..7, or non-finite weights.
+        SHMP model: arrays that are not the layout's (an unexpected or
+        missing name, another dtype, or a shape other than the encoder's
+        config and the SVM's classes and features give it: the message names
+        the array and the shape expected), parameters out of range
+        (``n_segments`` above :data:`MAX_SEGMENTS`, ...), a feature set or
+        columns that do not match the encoder, an SVM over another number of
+        features or of classes outside 0..7, or non-finite weights.
     """
     return shmp_from_content(cls, *load_model(path), path)
 
@@ -95,7 +98,8 @@ def shmp_from_content(cls, arrays: dict, meta: dict, path):
         model = cls(**params)
         enc = {k[4:]: v for k, v in arrays.items() if k.startswith("hmp/")}
         svm = {k[4:]: v for k, v in arrays.items() if k.startswith("svm/")}
-        model.encoder_ = HMPEncoder.from_state(enc, meta["hmp"])
+        model.encoder_ = HMPEncoder.from_state(enc, meta["hmp"], prefix="hmp/")
+        _check_arrays(arrays, model.encoder_)
         model.classifier_ = SuperpixelClassifier.from_state(svm, meta["svm"])
         model.columns_ = np.asarray(arrays["columns"], dtype=np.int64)
         model.kinds_ = tuple(meta["kinds"])
@@ -112,6 +116,47 @@ def shmp_from_content(cls, arrays: dict, meta: dict, path):
         raise ModelFileError(path, "feature columns exceed the encoder's output")
     _check_loaded(model, path)
     return model
+
+
+#: The SVM's arrays: name -> (dtype kinds, shape in K classes and F features).
+_SVM_ARRAYS = {"classes": ("iu", ("K",)), "mean": ("f", ("F",)), "scale": ("f", ("F",)),
+               "coef": ("f", ("K", "F")), "intercept": ("f", ("K",))}
+
+
+def _check_arrays(arrays: dict, encoder) -> None:
+    """Refuse arrays that are not the layout's: unexpected names, other dtypes, other shapes.
+
+    ``columns`` must be a 1-D integer array; with K the length of
+    ``svm/classes`` and F that of ``columns``, the SVM's arrays must be
+    ``svm/classes`` (K,), ``svm/mean`` and ``svm/scale`` (F,), ``svm/coef``
+    (K, F) and ``svm/intercept`` (K,), floating-point but for the integer
+    classes; ``hmp/`` holds the encoder's dictionaries only (their shapes
+    are :meth:`HMPEncoder.from_state`'s to check). Raises
+    :class:`ModelFileError` (without a path) naming the array and the dtype
+    or shape expected.
+    """
+    known = {"columns", "crf/scores", "crf/grid"} | {f"svm/{n}" for n in _SVM_ARRAYS} | {
+        f"hmp/D/{k}/L{layer}" for k, layer in encoder.dictionaries_}
+    unexpected = sorted(set(arrays) - known)
+    if unexpected:
+        raise ModelFileError(None, f"invalid model: arrays {unexpected} are not part of an SHMP model file")
+    for name in ("columns", *(f"svm/{n}" for n in _SVM_ARRAYS)):
+        if name not in arrays:
+            raise ModelFileError(None, f"invalid model: array {name} is missing")
+    for name in ("columns", "svm/classes"):
+        a = np.asarray(arrays[name])
+        if a.dtype.kind not in "iu" or a.ndim != 1:
+            raise ModelFileError(None, f"invalid model: array {name} is {a.dtype} of shape {a.shape}, "
+                                       "expected a 1-D integer array")
+    sizes = {"K": len(arrays["svm/classes"]), "F": len(arrays["columns"])}
+    for n, (kinds, dims) in _SVM_ARRAYS.items():
+        a = np.asarray(arrays[f"svm/{n}"])
+        expected = tuple(sizes[d] for d in dims)
+        if a.shape != expected or a.dtype.kind not in kinds:
+            what = "integer" if kinds == "iu" else "floating-point"
+            shape = " x ".join(f"{sizes[d]} {'classes' if d == 'K' else 'features'}" for d in dims)
+            raise ModelFileError(None, f"invalid model: array svm/{n} is {a.dtype} of shape {a.shape}, expected "
+                                       f"{what} of shape {expected} ({shape})")
 
 
 #: The most superpixels per frame a model may ask for (``n_segments``).

@@ -366,3 +366,47 @@ def test_a_tab_in_a_file_name_keeps_failures_txt_two_fields(model_file, tiny_dat
     lines = (out / "failures.txt").read_text().splitlines()
     assert len(lines) == 1 and lines[0].count("\t") == 1 and "odd\\tname_rgb.jpg" in lines[0]
     assert json.loads((out / "errors.json").read_text())[0]["input"].endswith("odd\tname_rgb.jpg")
+
+
+# --------------------------------------------------------------- what a model file holds and what it learned
+def test_model_arrays_of_another_shape_or_dtype_are_refused_at_load(model_file, tiny_dataset, tmp_path, capsys,
+                                                                    monkeypatch):
+    import shmp.io.modelfile
+    from shmp.io.modelfile import load_model, save_model
+
+    src = _good_folder(tiny_dataset, tmp_path / "in")
+    arrays, meta = load_model(model_file)
+    n_features, n_classes = len(arrays["columns"]), len(arrays["svm/classes"])
+    dictionary = next(k for k in sorted(arrays) if k.startswith("hmp/D/"))
+    rows, cols = arrays[dictionary].shape
+    cases = {
+        "scale.npz": ({"svm/scale": arrays["svm/scale"][:-1]},
+                      f"array svm/scale is float64 of shape ({n_features - 1},), expected floating-point of shape "
+                      f"({n_features},) ({n_features} features)"),
+        "coef.npz": ({"svm/coef": np.zeros((n_classes, n_features + 2))},
+                     f"array svm/coef is float64 of shape ({n_classes}, {n_features + 2}), expected floating-point "
+                     f"of shape ({n_classes}, {n_features})"),
+        "intcoef.npz": ({"svm/coef": arrays["svm/coef"].astype(np.int64)}, "array svm/coef is int64"),
+        "dictionary.npz": ({dictionary: arrays[dictionary][:-1]},
+                           f"array {dictionary} has shape ({rows - 1}, {cols}), expected ({rows}, {cols})"),
+        "extra.npz": ({"svm/extra": np.zeros(3)}, "arrays ['svm/extra'] are not part of an SHMP model file"),
+    }
+    for name, (change, expect) in cases.items():
+        save_model(tmp_path / name, {**arrays, **change}, meta)
+    with monkeypatch.context() as m:  # a writer that stores complex arrays, with a valid content hash
+        m.setattr(shmp.io.modelfile, "_ALLOWED_KINDS", "biufc")
+        save_model(tmp_path / "complex.npz", {**arrays, "svm/coef": arrays["svm/coef"] + 1j}, meta)
+    cases["complex.npz"] = (None, "member 'svm/coef.npy' has dtype complex128 (complex128); shmp model files hold "
+                                  "bool, integer and real floating-point arrays only")
+    strings = _zip_with({"__meta__.npy": _npy(np.frombuffer(b"{}", np.uint8)), "svm/coef.npy": _npy(np.array(["a"]))})
+    (tmp_path / "strings.npz").write_bytes(strings)
+    cases["strings.npz"] = (None, "member 'svm/coef.npy' has dtype <U1")
+    with pytest.raises(DataError, match="has dtype complex128"):
+        save_model(tmp_path / "refused.npz", {"w": np.zeros(2, complex)}, {})
+    for name, (_, expect) in cases.items():
+        m = tmp_path / name
+        rc, err = _cli(["predict", "--model", str(m), "--input", str(src), "--out", str(tmp_path / "o"), "--quiet"],
+                       capsys)
+        assert rc == 2 and f"{m}: " in err and expect in err, (name, err)
+    assert not (tmp_path / "o").exists()
+
