@@ -5,7 +5,9 @@ and hole fraction, and every bad frame with its reason
 (:func:`shmp.io.inspect.summarize`).
 
 Exit status: 0 when every frame read was good; 1 when some were bad (they
-are listed); 2 when the folder is not a dataset or no frame could be read.
+are listed); 2 when the folder is not a dataset, its ``tools/`` (and
+``clutter/``) hold no frames (the message names them), or no frame could be
+read.
 Piped into a reader that stops early (``shmp inspect DIR | head``) it ends
 quietly (status 141).
 """

@@ -15,7 +15,8 @@ Files named ``*_depth.png``, files inside a ``depth/`` folder, and outputs of
 colour images. An RGB file without its depth partner is a bad input.
 
 Each frame's output name (:func:`output_name`) depends on its RGB file
-alone: the stem (non-ASCII and unsafe characters replaced) and a short hash
+alone: the stem (non-ASCII and unsafe characters replaced, never a leading
+``-``) and a short hash
 of the file's absolute path, so two inputs never share outputs (``f_rgb.jpg``
 beside ``f.png``, or ``A/cam/f`` and ``B/cam/f``) and a frame keeps its name
 whatever else is in the batch.
@@ -42,8 +43,10 @@ def output_name(rgb_path, stem: str | None = None) -> str:
     """The output name of the frame whose colour image is ``rgb_path``.
 
     ``<stem>-<10 hex digits>``: the stem with every run of characters other
-    than ASCII letters, digits and ``._+-`` replaced by ``_`` (at most 80
-    characters kept), then the first 10 hex digits of the SHA-256 of the
+    than ASCII letters, digits and ``._+-`` replaced by ``_`` and leading or
+    trailing ``.`` and ``_`` removed, ``_`` put before a stem that starts
+    with ``-`` (so no output name reads as a command-line option), at most
+    80 characters kept, then the first 10 hex digits of the SHA-256 of the
     file's absolute path (symbolic links resolved). It depends on this input
     alone, so it is the same in every batch and unique among inputs.
 
@@ -62,6 +65,8 @@ def output_name(rgb_path, stem: str | None = None) -> str:
     if stem is None:
         stem = _partner(p)[0] if p.suffix.lower() in _IMAGE_EXT else (p.stem or p.name)
     safe = _UNSAFE.sub("_", stem).strip("._") or "frame"
+    if safe.startswith("-"):  # `rm -x-3fa2...` would read it as options
+        safe = "_" + safe
     digest = hashlib.sha256(os.fsencode(str(key))).hexdigest()[:10]
     return f"{safe[:80]}-{digest}"
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from shmp.core.errors import DataError
 from shmp.core.labels import LABEL_NAMES, N_CLASSES
 from shmp.io.dataset import UMDDataset
 
@@ -84,11 +85,28 @@ def summarize(root, frames: str = "all", max_frames: int | None = None, progress
         Which frames to list (see :class:`~shmp.io.dataset.UMDDataset`).
     max_frames : int, optional
         Read at most this many frames, evenly spread (listing counts all).
+    include_clutter : bool
+        List ``clutter/`` scenes too.
+
+    Raises
+    ------
+    DataError
+        As :class:`~shmp.io.dataset.UMDDataset`; or, naming the folders
+        listed, when they hold no frame
+        (``<tool>/<tool>_<frame:08d>_rgb.jpg``), or none with reference
+        labels for ``frames="labelled"``.
     """
 
     ds = UMDDataset(root, frames=frames, include_clutter=include_clutter)
     labelled = UMDDataset(root, frames="labelled", include_clutter=include_clutter)
     labelled_stems = {r.stem for r in labelled.records}
+    if not ds.records:
+        subs = ("tools", "clutter") if include_clutter else ("tools",)
+        listed = [ds.root / sub for sub in subs if (ds.root / sub).is_dir()] or [ds.root / "tools"]
+        where = " and ".join(map(str, listed))
+        if frames == "labelled" and UMDDataset(root, frames="all", include_clutter=include_clutter).records:
+            raise DataError(where, "no frame has reference labels (--frames labelled); try --frames all")
+        raise DataError(where, "holds no frames (<tool>/<tool>_<frame:08d>_rgb.jpg): an empty dataset")
     s = DatasetSummary(str(ds.given_root), ds.manifest, n_frames=len(ds), n_labelled=len(labelled_stems))
     for r in ds.records:
         d = s.per_category.setdefault(r.category, {"tools": set(), "frames": 0, "labelled": 0})

@@ -28,7 +28,8 @@ output file matches its hash; a new model, new intrinsics, a changed input,
 or a missing or damaged output redoes it. ``--overwrite`` redoes every frame.
 
 Safety. ``--out`` is checked (a folder, created, writable) before any work,
-and locked: a second ``shmp`` run into the same folder refuses at once
+refused when it is an ``--input`` folder or holds one (the output folder is
+never searched for inputs: :func:`check_out_apart`), and locked: a second ``shmp`` run into the same folder refuses at once
 naming the pid holding it (exit status 2), or waits with ``--wait``. The
 temporary ``.part`` files of a killed run are removed under the lock. Each
 image's pixel count is read from its header before decoding and refused
@@ -60,7 +61,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from shmp.core.errors import DataError, ModelFileError, ShmpError
+from shmp.core.errors import ConfigError, DataError, ModelFileError, ShmpError
 from shmp.core.lifetime import parent_gone
 from shmp.core.options import parallel_jobs
 from shmp.core.parallel import WorkerPool
@@ -85,7 +86,7 @@ from shmp.outputs.batch import (
 from shmp.outputs.files import OUTPUT_SUFFIXES, write_label_png, write_overlay_png, write_ply, write_proba_npz
 from shmp.outputs.parts import write_parts_json
 
-__all__ = ["predict_batch", "predict_one", "output_paths", "Batch", "OUTPUT_KINDS"]
+__all__ = ["predict_batch", "predict_one", "output_paths", "check_out_apart", "Batch", "OUTPUT_KINDS"]
 
 
 #: Output kinds of a frame, in the order they are written (the record comes after them).
@@ -371,6 +372,43 @@ def _run_frames(batch: Batch, todo, model_path, intrinsics, jobs, proba_dtype, r
         bar.close()
 
 
+def check_out_apart(inputs, out_dir) -> None:
+    """Refuse an output folder that is an input folder or holds one.
+
+    The output folder is never searched for inputs
+    (:func:`shmp.io.discover.discover_inputs` excludes it), so an ``--input``
+    folder that is ``--out`` or lies inside it would give no frame at all.
+    An ``--out`` inside an ``--input`` folder is accepted: the frames beside
+    it are found.
+
+    Raises
+    ------
+    ConfigError
+        Naming the ``--input`` folder and the ``--out`` folder.
+    """
+    out = Path(os.path.abspath(out_dir)).resolve()
+    for raw in inputs:
+        p = Path(raw)
+        if not p.is_dir():
+            continue
+        folder = p.resolve()
+        if folder == out:
+            raise ConfigError(f"--out {out_dir} is the --input folder {raw}: shmp predict never reads its own output "
+                              "folder; give another --out (a folder beside the inputs, or one inside the --input folder)")
+        if out in folder.parents:
+            raise ConfigError(f"--input {raw} is inside the --out folder {out_dir}, which shmp predict never reads; "
+                              "give another --out")
+
+
+def _no_images(inputs, out_dir) -> str:
+    """The message of a batch without inputs; it names the --out folder when one of the inputs holds it."""
+    msg = f"no RGB images found in {' '.join(map(str, inputs))}"
+    out = Path(out_dir).resolve()
+    if any(Path(raw).is_dir() and Path(raw).resolve() in out.parents for raw in inputs):
+        msg += f" (outside the --out folder {out_dir}, which is never searched)"
+    return msg
+
+
 def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: str = "float16", roi: str = "model",
                   jobs: int = 1, overwrite: bool = False, wait: bool = False, progress: bool = True,
                   on_finish=None) -> Batch:
@@ -419,8 +457,10 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
     ------
     ShmpError
         A bad model file, output folder or lock held (nothing is labelled),
-        or no inputs found (the reports say so).
+        an ``out_dir`` that is an input folder or holds one
+        (:func:`check_out_apart`), or no inputs found (the reports say so).
     """
+    check_out_apart(inputs, out_dir)
     model_path = str(Path(default_model_path() if model is None else model).resolve())
     estimator = _get_model(model_path) if Path(model_path).is_file() else load_estimator(model_path)
     model_sha = estimator.model_meta_["content_sha256"]
@@ -435,7 +475,7 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
         batch = Batch(out_dir, items, model_path, model_sha)
         try:
             if not items:
-                raise DataError(None, f"no RGB images found in {' '.join(map(str, inputs))}")
+                raise DataError(None, _no_images(inputs, out_dir))
             todo = _plan(batch, intrinsics, proba_dtype, overwrite, roi)
             if todo:
                 n = parallel_jobs(jobs, len(todo), "shmp predict")

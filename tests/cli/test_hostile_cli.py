@@ -410,3 +410,58 @@ def test_model_arrays_of_another_shape_or_dtype_are_refused_at_load(model_file, 
         assert rc == 2 and f"{m}: " in err and expect in err, (name, err)
     assert not (tmp_path / "o").exists()
 
+
+def test_an_out_that_is_an_input_folder_is_named(model_file, tiny_dataset, tmp_path, capsys):
+    src = _good_folder(tiny_dataset, tmp_path / "in")
+    before = _tree_digest(src)
+    predict = ["predict", "--model", str(model_file), "--quiet"]
+    rc, err = _cli([*predict, "--input", str(src), "--out", str(src)], capsys)
+    assert rc == 2 and f"--out {src} is the --input folder {src}" in err, err
+    rc, err = _cli([*predict, "--input", str(src), "--out", str(tmp_path)], capsys)
+    assert rc == 2 and f"--input {src} is inside the --out folder {tmp_path}" in err, err
+    assert _tree_digest(src) == before  # no lock, no report written into the inputs
+    holder = tmp_path / "holder"
+    inner = _good_folder(tiny_dataset, holder / "out")  # the only frames lie in --out, inside --input
+    rc, err = _cli([*predict, "--input", str(holder), "--out", str(inner)], capsys)
+    assert rc == 2 and f"no RGB images found in {holder} (outside the --out folder {inner}" in err, err
+    rc, err = _cli([*predict, "--input", str(tmp_path), "--out", str(tmp_path / "labels")], capsys)
+    assert rc == 0, err  # an --out inside the --input folder: the frames beside it are labelled
+
+
+def test_inspect_of_a_dataset_without_frames_names_its_folder(tiny_dataset, tmp_path, capsys):
+    empty = tmp_path / "empty"
+    (empty / "tools").mkdir(parents=True)
+    rc, err = _cli(["inspect", str(empty), "--quiet"], capsys)
+    assert rc == 2 and f"{empty / 'tools'}: holds no frames" in err, err
+    (empty / "tools" / "mug_01").mkdir()
+    (empty / "clutter").mkdir()
+    rc, err = _cli(["inspect", str(empty), "--quiet"], capsys)
+    assert rc == 2 and f"{empty / 'tools'} and {empty / 'clutter'}: holds no frames" in err, err
+    ds = _mini_dataset(tiny_dataset, tmp_path / "ds")
+    for label in ds.glob("tools/*/*_label.mat"):
+        label.unlink()
+    rc, err = _cli(["inspect", str(ds), "--frames", "labelled", "--quiet"], capsys)
+    assert rc == 2 and f"{ds / 'tools'}: no frame has reference labels" in err, err
+    rc, err = _cli(["inspect", str(ds), "--quiet"], capsys)
+    assert rc == 0, err
+
+
+def test_output_names_never_start_with_a_dash(model_file, tiny_dataset, tmp_path, capsys):
+    from shmp.io.discover import output_name
+
+    src = tmp_path / "in"
+    src.mkdir()
+    rgb, depth = _pair(tiny_dataset, 0)
+    shutil.copy(rgb, src / "-x_rgb.jpg")
+    shutil.copy(depth, src / "-x_depth.png")
+    out = tmp_path / "out"
+    rc, err = _cli(["predict", "--model", str(model_file), "--input", str(src), "--out", str(out), "--quiet"], capsys)
+    assert rc == 0, err
+    names = sorted(p.name for p in out.iterdir())
+    assert not [n for n in names if n.startswith("-")], names
+    label = next(n for n in names if n.endswith("_label.png"))
+    assert label.startswith("_-x-") and label == output_name(src / "-x_rgb.jpg") + "_label.png"
+    entry = json.loads((out / "summary.json").read_text())["frames"][0]
+    assert entry["input"].endswith("-x_rgb.jpg") and entry["name"] == label[: -len("_label.png")]
+    assert output_name(src / "--_rgb.jpg").startswith("_--") and output_name(src / "x_rgb.jpg").startswith("x-")
+
