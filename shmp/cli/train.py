@@ -47,7 +47,11 @@ reported on stderr and skipped, and listed in the model's data manifest
 Training frames whose labels are all background are refused: there would be
 nothing to learn; when every superpixel's majority label is one class (the
 parts are smaller than the superpixels) the model is written with a warning
-on stderr.
+on stderr. After fitting, the model labels a few of its own training frames
+(:meth:`~shmp.model.SHMP.training_check`, from the features already
+extracted); when it labels them all background it is written with a
+warning on stderr naming the model file, and its data manifest records the
+check (``training_check``).
 
 ``--memory SIZE`` (e.g. ``4GB``; or ``$SHMP_MEMORY``) bounds training's memory: the
 frames' features wait in a temporary folder and are read back one frame at a
@@ -399,6 +403,11 @@ def _run(args) -> int:
                   "(superpixels too large for the labelled parts? try --segments-per-frame or more --n-segments)",
                   file=sys.stderr)
         digest = model.save(out)
+    check = model.data_manifest_.get("training_check", {})
+    if check.get("all_background"):
+        print(f"shmp train: warning: {out}: the model labels every training frame background ({check['n_frames']} "
+              "checked; recorded in its data manifest as training_check): it has learned nothing it can use "
+              "(a --crf-weight too large, a --data-weight too small, or superpixels larger than the parts?)", file=sys.stderr)
     info = model.training_info_
     if info.get("max_rows") is not None:
         print(f"shmp train: --memory {args.memory:,} bytes: {info['n_train']} of {info['n_weighted']} weighted superpixels "

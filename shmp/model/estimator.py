@@ -33,7 +33,10 @@ from shmp.model.file import read_shmp, write_shmp
 from shmp.model.frame_features import ROI_MODES, FrameFeatures, SpilledFeatures, _features_and_geometry, extract_frames
 from shmp.model.prediction import Prediction
 
-__all__ = ["SHMP"]
+__all__ = ["SHMP", "TRAINING_CHECK_FRAMES"]
+
+#: Training frames :meth:`SHMP.fit` labels with the fitted model (:meth:`SHMP.training_check`).
+TRAINING_CHECK_FRAMES = 4
 
 
 def _as_sequence(frames):
@@ -190,6 +193,12 @@ class SHMP(BaseEstimator):
     crf_grid_ : ndarray or None
         The sorted candidate weights (rows of ``crf_scores_``).
     data_manifest_ : dict
+        What the model was trained on (:func:`shmp.io.dataset.data_manifest`
+        and :meth:`fit`'s ``manifest``); after :meth:`fit`, also
+        ``training_check``: what the fitted model labels on up to
+        :data:`TRAINING_CHECK_FRAMES` of its own training frames
+        (:meth:`training_check`), ``all_background`` true when that is
+        background only.
     training_info_ : dict
         Superpixels seen, weighted after the background draw, and kept in
         the training matrix (``n_rows``, ``n_weighted``, ``n_train``), the
@@ -342,16 +351,52 @@ class SHMP(BaseEstimator):
         base.update(manifest or {})
         self.fit_encoder(frames)
         if self.memory is None:
-            self.fit_features(self.extract_all(frames), frame_weight=frame_weight, frame_domain=frame_domain)
+            feats = self.extract_all(frames)
+            self.fit_features(feats, frame_weight=frame_weight, frame_domain=frame_domain)
+            base["training_check"] = self.training_check(feats)
         else:  # bounded: the features wait on disk, training reads them one frame at a time
-
-
             with tempfile.TemporaryDirectory(prefix="shmp-train-features-") as tmp:
                 feats = SpilledFeatures.extract(frames, self.encoder_, tmp, n_jobs=self.n_jobs,
                                                 progress=self.progress, roi=self.roi, **self._segmentation())
                 self.fit_features(feats, frame_weight=frame_weight, frame_domain=frame_domain)
+                base["training_check"] = self.training_check(feats)
         self.data_manifest_ = base
         return self
+
+    def training_check(self, features, n_frames: int | None = None) -> dict:
+        """What the fitted model labels on a few of the frames whose features are ``features``.
+
+        Meant for the model's own training frames: a model that labels them
+        all background has learned nothing it can use (e.g. an SVM whose
+        weights vanished). Costs :meth:`predict_features` on at most
+        ``n_frames`` frames; no feature is extracted.
+
+        Parameters
+        ----------
+        features : sequence of FrameFeatures
+        n_frames : int, optional
+            Frames checked, evenly spread (default
+            :data:`TRAINING_CHECK_FRAMES`).
+
+        Returns
+        -------
+        dict
+            ``n_frames`` (checked), ``frames`` (their names), ``labels``
+            (the labels the model gives their superpixels, sorted) and
+            ``all_background`` (``labels`` is ``[0]``).
+        """
+        check_is_fitted(self, "classifier_")
+        n = TRAINING_CHECK_FRAMES if n_frames is None else int(n_frames)
+        k = min(max(n, 1), len(features))
+        idx = np.unique(np.linspace(0, len(features) - 1, k).round().astype(int)) if k else []
+        labels, names = set(), []
+        for i in idx:
+            ff = features[int(i)]
+            _, c = self.predict_features(ff)
+            labels.update(int(v) for v in np.unique(c))
+            names.append(ff.name)
+        return {"n_frames": len(names), "frames": names, "labels": sorted(labels),
+                "all_background": bool(names) and labels <= {0}}
 
     def _new_classifier(self, seed, n_jobs=None):
         return SuperpixelClassifier(C=self.C, class_weight=self.class_weight, calibration=self.calibration,

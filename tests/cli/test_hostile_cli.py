@@ -465,3 +465,19 @@ def test_output_names_never_start_with_a_dash(model_file, tiny_dataset, tmp_path
     assert entry["input"].endswith("-x_rgb.jpg") and entry["name"] == label[: -len("_label.png")]
     assert output_name(src / "--_rgb.jpg").startswith("_--") and output_name(src / "x_rgb.jpg").startswith("x-")
 
+
+def test_a_model_that_labels_its_training_frames_background_is_flagged(tiny_dataset, tmp_path, capsys):
+    from shmp.io.modelfile import load_model
+
+    train = ["train", "--data", str(tiny_dataset), "--split", "category_split", "--preset", "tiny", "--n-segments",
+             "60", "--segments-per-frame", "--max-frames-per-tool", "1", "--quiet"]
+    smooth = tmp_path / "smooth.npz"  # a CRF so strong that every frame becomes one region: background
+    rc, err = _cli([*train, "--crf-weight", "1000", "--out", str(smooth)], capsys)
+    assert rc == 0 and f"warning: {smooth}: the model labels every training frame background (4 checked" in err, err
+    check = load_model(smooth)[1]["data"]["training_check"]
+    assert check["all_background"] and check["labels"] == [0] and check["n_frames"] == 4
+    fine = tmp_path / "fine.npz"
+    rc, err = _cli([*train, "--crf-weight", "0.1", "--out", str(fine)], capsys)
+    assert rc == 0 and "labels every training frame background" not in err, err
+    check = load_model(fine)[1]["data"]["training_check"]
+    assert not check["all_background"] and len(check["labels"]) > 1 and len(check["frames"]) == 4
