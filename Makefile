@@ -68,11 +68,11 @@ default-model: data_synth/demo-v9/manifest.json
 	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/resources/models/shmp.npz
 
 # the shipped CNN (the model of shmp predict with shmp[cnn]): a base network trained on synthetic frames only,
-# of the 51 test tools of category_split (about 17 minutes on 2 cores), then fine-tuned on the 47 shipped real
+# of the 51 test tools of category_split (8000 steps, about 35 minutes on 2 cores), then fine-tuned on the 47 shipped real
 # frames with 4 augmented copies each and its temperature fitted on them (about 3 minutes)
 build/cnn-base.npz: | venv
 	mkdir -p build
-	$(PY) bench/cnn_real.py 4000 build/cnn-base.npz
+	$(PY) bench/cnn_real.py 8000 build/cnn-base.npz
 default-cnn: build/cnn-base.npz
 	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
 	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
