@@ -127,7 +127,7 @@ def _build_corpus(tiny_dataset, root: Path) -> dict:
     (f / "depth_is_folder_depth.png").mkdir()
     one = np.zeros((h, w), np.uint16)
     one[h // 2, w // 2] = 700
-    pair("depth_one_pixel", depth_bytes=cv2.imencode(".png", one)[1].tobytes(), expect=None)
+    pair("depth_one_pixel", depth_bytes=cv2.imencode(".png", one)[1].tobytes(), expect="valid readings at 1 of")
     pair("frame_1x1", cv2.imencode(".png", rgb[:1, :1])[1].tobytes(),
          cv2.imencode(".png", np.full((1, 1), 800, np.uint16))[1].tobytes(), ext=".png", expect=None)
     link = f / "dangling_rgb.jpg"

@@ -109,7 +109,8 @@ def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setu
         np.testing.assert_array_equal(np.asarray(ff.graph.edges), np.asarray(proxy.graph.edges))
         assert proxy.n_rows == len(ff.X) and proxy.group == ff.group and proxy.name == stem
         assert (ranks is None) == (lranks is None)
-    # an entry in the plain layout (np.savez, float32 "X") is read, rounded as a compact one
+    # an entry in the plain layout (np.savez, float32 "X") that records no key (an older cache) is
+    # recomputed: the same features
     old = ArrayStore(tmp_path / "old")
     for s in lazy:
         src = lazy._entries[s][0]
@@ -119,13 +120,13 @@ def test_cached_features_compact_lazy_equal_eager_and_old_entries_read(tiny_setu
         dst = old.path("features", src.stem)
         dst.parent.mkdir(parents=True, exist_ok=True)
         np.savez(dst, **arrays, __meta__=np.frombuffer(b"{}", np.uint8))
-    old_feats = FeatureBank(ds, params, old, progress=False).features(recs, enc, key)
-    for stem, (ff, _) in eager.items():
-        np.testing.assert_array_equal(old_feats[stem][0].X, ff.X)
     # the compact entries: at most half the bytes of the plain ones
     size = {name: sum(p.stat().st_size for p in (root / "features").rglob("*.npz"))
             for name, root in (("new", store.root), ("old", old.root))}
     assert size["new"] <= 0.5 * size["old"]
+    old_feats = FeatureBank(ds, params, old, progress=False).features(recs, enc, key)
+    for stem, (ff, _) in eager.items():
+        np.testing.assert_array_equal(old_feats[stem][0].X, ff.X)
 
 
 @pytest.mark.slow
