@@ -11,9 +11,10 @@ Three measurements in one run, on the CPU threads torch has (2 here):
    process's peak resident memory;
 2. the network alone: forward and backward of one batch (the same shapes),
    its FLOPs counted from the layer shapes (a convolution's forward
-   ``2 * C_in * k^2 * C_out * H_out * W_out``, its backward twice that), as
-   GFLOP/s;
-3. the machine's float32 GEMM peak: ``torch.mm`` of 2048 x 2048 matrices.
+   ``2 * C_in * k^2 * C_out * H_out * W_out``, its backward twice that, once
+   for conv_1, whose input needs no gradient), as GFLOP/s;
+3. the machine's float32 GEMM peak: the best ``torch.mm`` of square
+   matrices of 1024, 2048 and 4096.
 
 The ratio of (2) to (3) is the share of the GEMM peak the convolutions
 reach; the ratio of (1)'s step time to (2)'s is what the data (rendering,
@@ -71,9 +72,11 @@ shapes = layer_shapes(cfg, (S, S))
 c_in, flops = cfg.in_channels, 0
 for name, (c, h, w) in shapes:
     if name in kernels:
-        flops += 2 * c_in * kernels[name] ** 2 * c * h * w
+        fwd = 2 * c_in * kernels[name] ** 2 * c * h * w
+        # backward: the weights' gradient, and the input's except for conv_1 (its input needs none)
+        flops += fwd * (2 if name == "conv_1" else 3)
     c_in = c
-flops *= 3 * B  # forward + backward (twice the forward) per crop
+flops *= B
 
 
 def net_step():
@@ -92,16 +95,17 @@ for _ in range(10):
     ts.append(time.perf_counter() - t1)
 net_s = float(np.median(ts))
 
-# 3. the float32 GEMM peak
-a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
-for _ in range(2):
+# 3. the float32 GEMM peak: the best of square products of three sizes
+peak = 0.0
+for n in (1024, 2048, 4096):
+    a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b
-ts = []
-for _ in range(8):
-    t1 = time.perf_counter()
-    a @ b
-    ts.append(time.perf_counter() - t1)
-peak = 2 * 2048**3 / min(ts) / 1e9
+    ts = []
+    for _ in range(4):
+        t1 = time.perf_counter()
+        a @ b
+        ts.append(time.perf_counter() - t1)
+    peak = max(peak, 2 * n**3 / min(ts) / 1e9)
 
 frame_px = 280 * 210
 print(f"torch threads: {torch.get_num_threads()}; {n_steps} steps of {B} crops of {S} x {S} "
@@ -114,6 +118,6 @@ print(f"| 640x480-frame equivalents per second (280 x 210 at the working resolut
       f"{B * S * S / frame_px / step:.2f} |")
 print(f"| peak resident memory of the process | {peak_mb:.0f} MB |")
 print(f"| network alone: forward + backward + Adam of one batch | {net_s:.3f} s ({flops / net_s / 1e9:.1f} GFLOP/s) |")
-print(f"| float32 GEMM peak (torch.mm 2048^2) | {peak:.1f} GFLOP/s |")
+print(f"| float32 GEMM peak (torch.mm, best of 1024^2, 2048^2, 4096^2) | {peak:.1f} GFLOP/s |")
 print(f"| convolutions' share of the GEMM peak | {flops / net_s / 1e9 / peak:.0%} |")
 print(f"| data's share of a training step (rendering, maps, augmentation) | {max(0.0, 1 - net_s / step):.0%} |")
