@@ -12,20 +12,26 @@ tool, in any dataset:
    robin); for each group, models are trained without the group's tools —
    neither their real frames nor the synthetic frames of the same tool name
    — and score the group's real frames;
-3. four training sets are compared: ``synthetic`` only, ``real`` only (the
-   other groups' real frames), ``both`` (synthetic + real in one SVM) and
-   ``recal`` (the synthetic SVM, its softmax temperature refitted on the
-   other groups' real frames: :meth:`shmp.model.SHMP.recalibrate`); each
-   trains "All"
-   and "All + CRF" (the thesis's best models, sections 2.7 and 3.6) and,
-   with ``--method srf`` or ``both``, the structured random forest of
-   section 3.4 ("SRF", :class:`shmp.srf.SRFDetector`, the features of
-   section 3.3) on the same frames with the same weights.
+3. training sets are compared: ``synthetic`` only, ``real`` only (the
+   other groups' real frames), ``both`` (synthetic + real in one model),
+   ``recal`` (the synthetic model, its temperature refitted on the other
+   groups' real frames: :meth:`shmp.model.SHMP.recalibrate`) and
+   ``both-recal`` (the ``both`` model, its temperature refitted so); each
+   trains "All" and "All + CRF" (the thesis's best models, sections 2.7 and
+   3.6) and, with ``--method srf`` or ``both``, the structured random forest
+   of section 3.4 ("SRF", :class:`shmp.srf.SRFDetector`, the features of
+   section 3.3) on the same frames with the same weights;
+4. ``--method cnn`` scores the affordance CNN of section 3.5 instead
+   (:mod:`shmp.experiments.real.cnn`): one base network trained on
+   synthetic frames of tools no real frame shows, fine-tuned (``both``)
+   and recalibrated inside each fold.
 
 Scores are those of chapter 3 on whole frames (``protocol="full"``): F^w,
 R^w, Kendall tau and class accuracy per affordance, beside the thesis's
-S-HMP and SRF figures of Table 3.3 (trained on about 8,000 real frames); the
-SRF is scored by the same :class:`~shmp.evaluation.Evaluation` as S-HMP. The report
+S-HMP, SRF and CNN figures of Table 3.3 (trained on about 8,000 real
+frames), with the one-hot maps' F^w beside the probability maps' and
+bootstrap intervals over tools; every method is scored by the same
+:class:`~shmp.evaluation.Evaluation`. The report
 also gives the held-out negative log-likelihood of the probability maps and
 their reliability diagram (are they as confident as they are right?), and a
 picture of real predictions.
