@@ -19,7 +19,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from shmp.cnn._torch import require_torch, resolve_device
-from shmp.cnn.file import json_params, read_cnn, write_cnn
+from shmp.cnn.file import read_cnn, training_params, write_cnn
 from shmp.cnn.inputs import (
     WORKING_FOCAL,
     channel_stats,
@@ -49,8 +49,6 @@ __all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
 #: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 22 values from 0.02 to 4, log-spaced.
 TEMPERATURES = tuple(float(t) for t in np.geomspace(0.02, 4.0, 22))
 
-#: Parameters that may differ between a checkpoint and the run resuming from it.
-_RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory")
 #: Bytes the torch runtime holds besides the tensors of training (its libraries and allocator), counted
 #: in the memory bound.
 TORCH_OVERHEAD = 400 * 2**20
@@ -332,8 +330,7 @@ class CNNDetector(BaseEstimator):
         try:
             if resume is not None:
                 saved, opt_state, start = read_cnn(type(self), resume, with_optimizer=True)
-                mine = {k: v for k, v in json_params(self).items() if k not in _RUNTIME_PARAMS}
-                theirs = {k: v for k, v in json_params(saved).items() if k not in _RUNTIME_PARAMS}
+                mine, theirs = training_params(self), training_params(saved)
                 diff = sorted(k for k in mine if mine[k] != theirs.get(k))
                 if diff:
                     raise ConfigError(f"the checkpoint {resume} was written with other parameters: {diff}")
@@ -408,12 +405,11 @@ class CNNDetector(BaseEstimator):
 
     @staticmethod
     def _proba_from_logits(z: np.ndarray, temperature: float) -> np.ndarray:
-        """HxWx8 maps of :meth:`predict_proba` from the (7, H, W) logits ``z``."""
-        p = 1.0 / (1.0 + np.exp(-np.clip(z / temperature, -60.0, 60.0)))
-        P = np.empty(z.shape[1:] + (N_CLASSES,), dtype=np.float32)
-        P[..., 1:] = np.moveaxis(p, 0, 2)
-        P[..., 0] = np.prod(1.0 - P[..., 1:], axis=2)
-        return np.clip(P, 0.0, 1.0)
+        """HxWx8 maps of :meth:`predict_proba` from the (7, H, W) logits ``z`` (torch's threads do the maths)."""
+        t = require_torch()
+        p = t.sigmoid(t.from_numpy(z) / float(temperature))
+        P = t.cat([t.prod(1.0 - p, dim=0, keepdim=True), p]).clamp_(0.0, 1.0)
+        return np.ascontiguousarray(P.permute(1, 2, 0).numpy())
 
     def predict_proba(self, frame: Frame) -> np.ndarray:
         """Probability maps, float32 HxWx8 (channel 0 no affordance, 1..7 the independent sigmoids).
@@ -428,10 +424,15 @@ class CNNDetector(BaseEstimator):
         sklearn.exceptions.NotFittedError
             Before :meth:`fit`.
         """
+        return self._proba(frame)
+
+    def _proba(self, frame: Frame, points=None) -> np.ndarray:
+        """:meth:`predict_proba`, with the frame's 3D points when the caller has them (the region of interest's)."""
         P = self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
         if self.roi == "support-plane":  # outside the region of interest: certain background
-            out = ~support_plane_roi(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
-            P[out] = np.eye(N_CLASSES, dtype=np.float32)[0]
+            if points is None:
+                points = backproject(clean_depth(frame.depth)[0], frame.intrinsics)
+            P[~support_plane_roi(points, frame.rgb)] = np.eye(N_CLASSES, dtype=np.float32)[0]
         return P
 
     def recalibrate(self, frames, *, criterion: str = "fw", temperatures=None):
@@ -530,9 +531,9 @@ class CNNDetector(BaseEstimator):
         and ``segment_proba`` the frame's majority label and mean probabilities.
         """
         self._check_frame(frame)
-        P = self.predict_proba(frame)
         filled, _ = clean_depth(frame.depth)
         points = backproject(filled, frame.intrinsics)
+        P = self._proba(frame, points)
         normals = surface_normals(points)
         labels = np.argmax(P, axis=2).astype(np.uint8)
         seg_p = P.reshape(-1, N_CLASSES).mean(axis=0, dtype=np.float64)[None]

@@ -26,7 +26,11 @@ from shmp.core.errors import ConfigError, ModelFileError
 from shmp.io.augment import Augmentation
 from shmp.io.modelfile import jsonable, load_model, save_model
 
-__all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json"]
+__all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json", "training_params", "RUNTIME_PARAMS"]
+
+#: Parameters that say where and how visibly a network trains, not what it learns: a checkpoint resumed, or
+#: a network reused, may differ in them.
+RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory")
 
 
 
@@ -40,6 +44,11 @@ def json_params(model) -> dict:
     if not isinstance(p["random_state"], (int, type(None))):
         p["random_state"] = None
     return jsonable(p)
+
+
+def training_params(model) -> dict:
+    """The JSON parameters that decide what the network learns: :func:`json_params` but :data:`RUNTIME_PARAMS`."""
+    return {k: v for k, v in json_params(model).items() if k not in RUNTIME_PARAMS}
 
 
 def params_from_json(params: dict) -> dict:

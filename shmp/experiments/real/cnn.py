@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from shmp.cnn import CNNDetector
+from shmp.cnn.file import training_params
 from shmp.core.errors import ShmpError
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
@@ -74,7 +75,7 @@ def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[C
         if _same_params(saved, model):
             return saved, 0.0
     if start is not None:
-        model = copy.deepcopy(start).set_params(**{k: v for k, v in model.get_params().items()})
+        model = copy.deepcopy(start).set_params(**model.get_params())
     model.set_params(checkpoint=ckpt)
     resume = None
     if ckpt.is_file():
@@ -92,10 +93,8 @@ def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[C
 
 
 def _same_params(a: CNNDetector, b: CNNDetector) -> bool:
-    """Whether two estimators were (or would be) trained the same way (runtime parameters aside)."""
-    skip = {"checkpoint", "progress", "device", "checkpoint_every", "eval_every", "memory"}
-    pa, pb = a.get_params(), b.get_params()
-    return all(pa[k] == pb[k] for k in pa if k not in skip)
+    """Whether two estimators were (or would be) trained the same way (:func:`shmp.cnn.file.training_params`)."""
+    return training_params(a) == training_params(b)
 
 
 def base_network(s: RealSettings, data: RealData, models: CNNModels) -> CNNDetector:
