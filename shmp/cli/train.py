@@ -487,9 +487,9 @@ def _run_cnn(args) -> int:
     steps = preset["n_steps"] if args.steps is None else int(args.steps)
     init = getattr(args, "init", None)
     lr = getattr(args, "learning_rate", None)
-    if init is None:
-        preset.pop("checkpoint_every")
-    params = dict(preset if init is None else {}, n_steps=steps, batch_size=int(args.batch_size),
+    # a new network takes the preset's size; a fine-tuned one keeps its file's
+    size = {} if init is not None else {k: v for k, v in preset.items() if k != "checkpoint_every"}
+    params = dict(size, n_steps=steps, batch_size=int(args.batch_size),
                   synthetic_fraction=float(args.synthetic_fraction),
                   synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint, device=args.device,
                   progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
@@ -513,7 +513,7 @@ def _run_cnn(args) -> int:
         note = "" if not model.fw_curve_ else f", held-out F^w {model.fw_curve_[-1][1]:.3f} on {len(validation)} frames"
         if calib is not None:
             model.recalibrate(calib, criterion=args.calibration_criterion)
-            note = f", temperature {model.temperature_:.3g} on {len(calib)} calibration frames"
+            note += f", temperature {model.temperature_:.3g} on {len(calib)} calibration frames"
         digest = model.save(out)
         checkpoint.unlink(missing_ok=True)
     return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}{note}", bad)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from shmp.core.errors import FrameError
 from shmp.core.features import CHAPTER2_KINDS
+from shmp.core.files import read_json
 from shmp.experiments.bank import FeatureBank
 from shmp.experiments.cache import ArrayStore, default_cache_dir, file_digest
 from shmp.experiments.real.settings import RealSettings
@@ -55,7 +56,8 @@ def augmented_dataset(real, n_copies: int, seed: int, folder):
             "frames": sorted(file_digest(p) for r in src.records for p in (r.paths.get("rgb"), r.paths.get("depth"))
                              if p is not None)}
     man = folder / "manifest.json"
-    if not (man.is_file() and json.loads(man.read_text()).get("augmented") == want):
+    saved = read_json(man, what="manifest of augmented copies") if man.is_file() else None
+    if not (isinstance(saved, dict) and saved.get("augmented") == want):
         for rec in src.records:
             frame = src.load_labelled(rec)
             for k, dup in enumerate(augment_frame(frame, n_copies, seed=[int(seed), rec.frame])):
