@@ -365,8 +365,8 @@ def _run(args) -> int:
     apply_max_pixels(args)
     method = getattr(args, "method", "shmp")
     if method in ("srf", "cnn"):
-        if getattr(args, "roi", "none") not in ("none", "auto"):
-            raise ConfigError(f"--roi {args.roi} applies to --method shmp, not {method}")
+        if method == "srf" and getattr(args, "roi", "none") not in ("none", "auto"):
+            raise ConfigError(f"--roi {args.roi} applies to --method shmp or cnn, not srf (it labels whole frames)")
         if method == "srf" and getattr(args, "calibration_data", None):
             raise ConfigError("--calibration-data applies to --method shmp or cnn, not srf")
         return _run_srf(args) if method == "srf" else _run_cnn(args)
@@ -380,7 +380,7 @@ def _run(args) -> int:
                      segment_reference=None if args.segments_per_frame else (480, 640),
                      n_jobs=resolve_jobs(args.jobs, None, "shmp train"), progress=not args.quiet,
                      random_state=int(args.seed), memory=getattr(args, "memory", None),
-                     roi=train_roi(getattr(args, "roi", "none"), args.preset))
+                     roi=train_roi(getattr(args, "roi", "none")))
         t0 = time.perf_counter()
         print(f"shmp train: {len(train)} frames of {len(train.tools)} tools ({args.split}, training side), "
               f"features {','.join(features)}, preset {args.preset}", file=sys.stderr)
@@ -494,7 +494,7 @@ def _run_cnn(args) -> int:
                   synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint, device=args.device,
                   progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
                   learning_rate=(3e-4 if init else 1e-3) if lr is None else float(lr),
-                  eval_every=int(getattr(args, "eval_every", 250)))
+                  eval_every=int(getattr(args, "eval_every", 250)), roi=train_roi(getattr(args, "roi", "none")))
     if init is not None:  # fine-tuning: the network, its features and widths come from the file
         model = CNNDetector.load(init).set_params(warm_start=True, **params)
     else:

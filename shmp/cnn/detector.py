@@ -37,10 +37,9 @@ from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation import Evaluation
 from shmp.evaluation.metrics import weighted_fmeasure
-from shmp.geometry import backproject, clean_depth, support_plane_roi, surface_normals
+from shmp.geometry import ROI_MODES, backproject, clean_depth, region_of_interest, surface_normals
 from shmp.io.augment import Augmentation
 from shmp.io.frame import Frame
-from shmp.model.frame_features import ROI_MODES
 from shmp.model.prediction import Prediction
 from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 
@@ -123,12 +122,13 @@ class CNNDetector(BaseEstimator):
     random_state : int, default 0
         Seeds the initial weights and every batch: on the CPU the same seed
         and data give the same weights.
-    roi : {None, "support-plane"}, default None
+    roi : {None, "auto", "support-plane"}, default None
         The region of interest at prediction: None, the whole frame;
-        ``"support-plane"``, the points off the support plane
-        (:func:`shmp.geometry.support_plane_roi`), everything outside it
-        background (``--roi`` of ``shmp predict`` and ``evaluate``). Training
-        is not changed.
+        ``"support-plane"``, the points off the support plane, everything
+        outside it background; ``"auto"``, that region only where it serves,
+        else the whole frame (:func:`shmp.geometry.region_of_interest`;
+        ``--roi`` of ``shmp predict`` and ``evaluate``; ``Prediction.region``
+        says which a frame got). Training is not changed.
     memory : int, str or None, default None
         A bound on training's memory (bytes, or text such as ``"4GB"``): the
         cache of the given frames' input stacks holds at most half of it,
@@ -424,16 +424,20 @@ class CNNDetector(BaseEstimator):
         sklearn.exceptions.NotFittedError
             Before :meth:`fit`.
         """
-        return self._proba(frame)
+        return self._proba(frame)[0]
 
-    def _proba(self, frame: Frame, points=None) -> np.ndarray:
-        """:meth:`predict_proba`, with the frame's 3D points when the caller has them (the region of interest's)."""
+    def _proba(self, frame: Frame, points=None):
+        """:meth:`predict_proba` and the region labelled (``Prediction.region``), with the frame's 3D points
+        when the caller has them (the region of interest's)."""
         P = self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
-        if self.roi == "support-plane":  # outside the region of interest: certain background
-            if points is None:
-                points = backproject(clean_depth(frame.depth)[0], frame.intrinsics)
-            P[~support_plane_roi(points, frame.rgb)] = np.eye(N_CLASSES, dtype=np.float32)[0]
-        return P
+        if self.roi is None:
+            return P, "whole-frame"
+        if points is None:
+            points = backproject(clean_depth(frame.depth)[0], frame.intrinsics)
+        mask, region = region_of_interest(points, frame.rgb, self.roi)
+        if mask is not None:  # outside the region of interest: certain background
+            P[~mask] = np.eye(N_CLASSES, dtype=np.float32)[0]
+        return P, region
 
     def recalibrate(self, frames, *, criterion: str = "fw", temperatures=None):
         """Refit the temperature of the sigmoids on labelled frames (e.g. a few real ones); the network stays.
@@ -533,13 +537,14 @@ class CNNDetector(BaseEstimator):
         self._check_frame(frame)
         filled, _ = clean_depth(frame.depth)
         points = backproject(filled, frame.intrinsics)
-        P = self._proba(frame, points)
+        P, region = self._proba(frame, points)
         normals = surface_normals(points)
         labels = np.argmax(P, axis=2).astype(np.uint8)
         seg_p = P.reshape(-1, N_CLASSES).mean(axis=0, dtype=np.float64)[None]
         seg_l = np.array([int(np.bincount(labels.ravel(), minlength=N_CLASSES).argmax())], dtype=np.int64)
         return Prediction(labels, P, np.zeros(frame.shape, dtype=np.int32), seg_l, seg_p,
-                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32))
+                          np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32),
+                          region=region)
 
     # ------------------------------------------------------------ model files
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):

@@ -28,9 +28,9 @@ from shmp.io.modelfile import jsonable, load_model, save_model
 
 __all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json", "training_params", "RUNTIME_PARAMS"]
 
-#: Parameters that say where and how visibly a network trains, not what it learns: a checkpoint resumed, or
-#: a network reused, may differ in them.
-RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory")
+#: Parameters that say where and how visibly a network trains, or what it labels, not what it learns: a
+#: checkpoint resumed, or a network reused, may differ in them.
+RUNTIME_PARAMS = ("device", "progress", "checkpoint", "checkpoint_every", "eval_every", "memory", "roi")
 
 
 

@@ -236,30 +236,54 @@ def add_wait(parser) -> None:
                              "(default: refuse at once, exit status 2)")
 
 
-#: ``--roi`` values: the model's own setting (predict and evaluate only), none, or the support plane's.
-ROI_CHOICES = ("model", "none", "support-plane")
+#: ``--roi`` values of a command that applies a model: ``auto`` (the default), the model's own setting,
+#: none or the support plane's region (:func:`shmp.geometry.region_of_interest`).
+ROI_CHOICES = ("auto", "model", "none", "support-plane")
+
+_ROI_HELP = ("'auto': label only the points off the support plane (a table, a board) when one is found and the "
+             "region off it looks like objects on it, else the whole frame (a hand-held tool, a frame that is all "
+             "tool), the choice recorded per frame; 'support-plane': that region whenever a plane is found; "
+             "'none': the whole frame")
 
 
-def add_roi(parser, model_default: bool = False) -> None:
-    """``--roi``: code only the region of interest (:class:`~shmp.model.SHMP`'s ``roi``).
+def add_roi(parser, model_default: bool = False, experiments: bool = False) -> None:
+    """``--roi``: label only the region of interest (the ``roi`` of :class:`~shmp.model.SHMP` and the CNN).
 
-    ``model_default``: the option of a command that applies a model (default
-    ``model``, its own setting); otherwise of ``shmp train`` (default
-    ``none``; the value is stored in the model file).
+    ``model_default``: the option of a command that applies a model
+    (``shmp predict``, ``evaluate``: default ``auto``; ``model`` keeps the
+    model's own setting). Otherwise of ``shmp train`` (default ``auto``,
+    stored in the model file), or with ``experiments`` of the experiments
+    (default ``auto``: :func:`experiment_roi`).
     """
-    choices = ROI_CHOICES if model_default else ("auto",) + ROI_CHOICES[1:]
-    parser.add_argument("--roi", default=choices[0], choices=choices,
-                        help="code only the superpixels touching the points off the dominant support plane and "
-                             "label the rest background ('support-plane': the tool's window instead of the whole "
-                             "frame, with the same features there; about 4x faster at --preset thesis); "
-                             + ("default 'model': the model's own setting" if model_default else
-                                "default 'auto': 'support-plane' at --preset thesis (where it saves 4x at the same "
-                                "accuracy, bench/bench_accuracy.py), else 'none'; stored in the model file, so "
-                                "shmp predict uses it too"))
+    if model_default:
+        parser.add_argument("--roi", default="auto", choices=ROI_CHOICES,
+                            help=_ROI_HELP + "; 'model': the model's own setting; default 'auto' (the SRF always "
+                                             "labels the whole frame)")
+    elif experiments:
+        parser.add_argument("--roi", default="auto", choices=("auto", "none", "support-plane"),
+                            help="code only the superpixels off the dominant support plane and label the rest "
+                                 "background; default 'auto': 'support-plane' at --preset thesis (where it saves "
+                                 "4x at the same accuracy, bench/bench_accuracy.py), else 'none' (the thesis's "
+                                 "tables score whole frames)")
+    else:
+        parser.add_argument("--roi", default="auto", choices=("auto", "none", "support-plane"),
+                            help=_ROI_HELP + "; default 'auto'; stored in the model file, so shmp predict "
+                                             "--roi model uses it too; S-HMP codes only the region's superpixels "
+                                             "(about 4x faster at --preset thesis)")
 
 
-def train_roi(roi: str, preset: str):
-    """The ``roi`` of a model that ``shmp train --roi ROI --preset PRESET`` trains: None or ``"support-plane"``."""
+def train_roi(roi: str):
+    """The ``roi`` of a model that ``shmp train --roi ROI`` trains: None (``"none"``), ``"auto"`` or ``"support-plane"``."""
+    return None if roi == "none" else roi
+
+
+def experiment_roi(roi: str, preset: str):
+    """The ``roi`` of the experiments' S-HMP models for ``--roi ROI --preset PRESET``: None or ``"support-plane"``.
+
+    ``"auto"`` is ``"support-plane"`` at the thesis architecture, where it
+    saves 4x at the same accuracy, and None (whole frames, as the thesis's
+    tables are scored) at the others.
+    """
     if roi == "auto":
         roi = "support-plane" if preset == "thesis" else "none"
     return None if roi == "none" else roi

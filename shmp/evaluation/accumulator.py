@@ -124,7 +124,8 @@ class Evaluation:
         self._tau_n = np.zeros(N_CLASSES, dtype=np.int64)
 
     # ---------------------------------------------------------------- adding
-    def add(self, pred_labels, prob_maps, gt_labels, gt_ranks=None, tool=None, category=None) -> dict:
+    def add(self, pred_labels, prob_maps, gt_labels, gt_ranks=None, tool=None, category=None,
+            region=None) -> dict:
         """Score one frame and add it to the totals.
 
         Parameters
@@ -140,13 +141,19 @@ class Evaluation:
             Ground-truth ranks; without them R^w and tau are not scored.
         tool, category : str, optional
             Recorded with the frame's row (for per-tool breakdowns).
+        region : str, optional
+            What the detector labelled (``Prediction.region``:
+            ``"support-plane"`` or ``"whole-frame"``), recorded with the row.
 
         Returns
         -------
         dict
             The frame's row: ``fw`` and ``rw`` (7 values each, NaN where not
             scored), its own class ``accuracy``, ``tau`` (mean over its
-            labelled pixels), ``shape`` after the protocol.
+            labelled pixels), ``shape`` after the protocol, and
+            ``background_fp``, the pixels labelled an affordance where the
+            ground truth is background (what the background costs, in the
+            protocol's window).
         """
         prob_maps, gt_labels, gt_ranks, pred_labels = _check_frame_arrays(prob_maps, gt_labels, gt_ranks,
                                                                           pred_labels)
@@ -186,6 +193,8 @@ class Evaluation:
             "tau": tau_frame,
             "accuracy": class_accuracy_from_confusion(cm),
             "present": present,
+            "background_fp": int(cm[0, 1:].sum()),
+            "region": region,
         }
         self._rows.append(row)
         return row
@@ -247,7 +256,8 @@ class Evaluation:
         return mean
 
     def rows(self) -> list[dict]:
-        """One flat dict per frame (for CSV): tool, category, fw_<aff>, rw_<aff>, tau, accuracy."""
+        """One flat dict per frame (for CSV): tool, category, fw_<aff>, rw_<aff>, tau, accuracy, background_fp
+        and, where recorded, region."""
         out = []
         for r in self._rows:
             d = {"tool": r["tool"], "category": r["category"], "height": r["shape"][0], "width": r["shape"][1]}
@@ -257,6 +267,9 @@ class Evaluation:
                 d[f"rw_{name}"] = float(r["rw"][i])
             d["tau"] = r["tau"]
             d["accuracy"] = r["accuracy"]
+            d["background_fp"] = r.get("background_fp")
+            if r.get("region") is not None:
+                d["region"] = r["region"]
             out.append(d)
         return out
 

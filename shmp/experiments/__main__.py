@@ -12,7 +12,7 @@ from pathlib import Path
 
 from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ShmpError
-from shmp.core.options import add_memory, add_roi, add_scheduler, train_roi
+from shmp.core.options import add_memory, add_roi, add_scheduler, experiment_roi
 from shmp.experiments.config import SIZE_PRESETS, load_config
 from shmp.experiments.runner import run_experiment
 from shmp.synthetic import generate
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
 
     add_scheduler(p)
     add_memory(p)
-    add_roi(p)
+    add_roi(p, experiments=True)
     args = p.parse_args(argv)
 
     try:
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
         with use_scheduler(args.scheduler):
             run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,
                            cache_dir=args.cache, progress=not args.no_progress, memory=args.memory,
-                           roi=train_roi(args.roi, SIZE_PRESETS[args.preset].architecture))
+                           roi=experiment_roi(args.roi, SIZE_PRESETS[args.preset].architecture))
     except ShmpError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -70,7 +70,8 @@ def _task(model_path, root, records, protocol, keep: int, roi: str = "model"):
             try:
                 frame = ds.load_labelled(rec)
                 pred = model.predict_frame(frame)
-                ev.add(pred.labels, pred.proba, frame.labels, frame.ranks, tool=rec.tool, category=rec.category)
+                ev.add(pred.labels, pred.proba, frame.labels, frame.ranks, tool=rec.tool, category=rec.category,
+                       region=pred.region)
             except ShmpError as e:
                 bad.append((rec.stem, str(e)))
                 continue
@@ -87,7 +88,7 @@ def _task(model_path, root, records, protocol, keep: int, roi: str = "model"):
 
 
 def evaluate_model(model_path, data, split: str = "category_split", protocol: str = "authors", n_jobs: int = 1,
-                   max_frames: int | None = None, progress: bool = True, overlays: int = 0, roi: str = "model"):
+                   max_frames: int | None = None, progress: bool = True, overlays: int = 0, roi: str = "auto"):
     """Score a saved model on the test side of ``split``.
 
     Parameters
@@ -111,9 +112,11 @@ def evaluate_model(model_path, data, split: str = "category_split", protocol: st
         Show a progress bar.
     overlays : int
         How many predictions to keep for figures, one per category first.
-    roi : {"model", "none", "support-plane"}
-        The region of interest coded (``shmp evaluate --roi``): the model's
-        own setting, the whole frame, or the points off the support plane.
+    roi : {"auto", "model", "none", "support-plane"}
+        The region of interest labelled (``shmp evaluate --roi``, :func:`shmp.model.with_roi`): by
+        default the support plane's region where it serves, else the whole frame; the model's own
+        setting, the whole frame, or the points off the support plane. Each frame's choice is the
+        ``region`` column of ``per_frame.csv``.
 
     Returns
     -------

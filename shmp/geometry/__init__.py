@@ -18,7 +18,8 @@ Modules: :mod:`~shmp.geometry.depth` (:func:`clean_depth`,
 (:func:`principal_curvatures`, :func:`shape_index`, :func:`curvedness`; the
 curvature sign convention is stated there) and :mod:`~shmp.geometry.maps`
 (:func:`raw_feature_maps`); :mod:`~shmp.geometry.roi`
-(:func:`support_plane_roi`) finds the points off the support plane. Their numba kernels sit beside them in
+(:func:`support_plane_roi`) finds the points off the support plane, and
+:func:`region_of_interest` decides whether a frame's detector labels them or the whole frame. Their numba kernels sit beside them in
 ``_depth_kernels``, ``_normal_kernels``, ``_curvature_kernels``,
 ``_quadric_kernels`` and ``_window_kernels``, each with its numpy twin.
 
@@ -36,9 +37,10 @@ from shmp.geometry.depth import backproject, clean_depth, hog_depth
 from shmp.geometry.maps import CURVATURE_SCALE, raw_feature_maps
 from shmp.geometry.normals import surface_normals
 from shmp.geometry.parts import Part, extract_parts
-from shmp.geometry.roi import fit_support_plane, segments_in_roi, support_plane_roi
+from shmp.geometry.roi import ROI_MODES, fit_support_plane, region_of_interest, segments_in_roi, support_plane_roi
 
 __all__ = [
+    "ROI_MODES",
     "clean_depth",
     "Part",
     "extract_parts",
@@ -55,6 +57,7 @@ __all__ = [
     "RAW_FEATURE_CHANNELS",
     "CURVATURE_SCALE",
     "fit_support_plane",
+    "region_of_interest",
     "support_plane_roi",
     "segments_in_roi",
 ]

@@ -29,7 +29,11 @@ from shmp.geometry._roi_kernels import (
     roi_pass_nb,
 )
 
-__all__ = ["fit_support_plane", "segments_in_roi", "support_plane_roi"]
+__all__ = ["ROI_MODES", "fit_support_plane", "region_of_interest", "segments_in_roi", "support_plane_roi"]
+
+#: The detectors' ``roi`` settings: None (the whole frame), ``"auto"`` and
+#: ``"support-plane"`` (the modes of :func:`region_of_interest`).
+ROI_MODES = (None, "auto", "support-plane")
 
 
 def fit_support_plane(points, *, inlier_tol: float = 0.006, n_iter: int = 200, max_samples: int = 4000,
@@ -223,6 +227,65 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
     the region: about 20 ms of CPU time at 640x480
     (``bench/bench_inference.py``).
     """
+    roi = _support_region(points, rgb, height=height, max_height=max_height, dilate=dilate, min_plane=min_plane,
+                          board_ratio=board_ratio, board_width=board_width, flat_height=flat_height,
+                          colour_tol=colour_tol, random_state=random_state, **plane)
+    return np.ones(np.shape(points)[:2], dtype=bool) if roi is None else roi
+
+
+def region_of_interest(points, rgb=None, mode: str = "auto", *, min_share: float = 5e-4, max_share: float = 0.6,
+                       random_state=0):
+    """The region a detector labels, and which one it is: the support plane's region or the whole frame.
+
+    ``mode="support-plane"`` takes :func:`support_plane_roi`'s region
+    whenever a support plane is found. ``mode="auto"`` takes it only where
+    it serves: a plane is found and the region off it covers between
+    ``min_share`` and ``max_share`` of the frame. Otherwise (a hand-held
+    tool with nothing behind it, a frame that is all tool, a tool too close
+    to tell from its support) the whole frame is labelled. Thesis section
+    2.6 restricts labelling to the points off the support plane in the
+    same way.
+
+    Parameters
+    ----------
+    points : ndarray (H, W, 3) float32
+        :func:`~shmp.geometry.backproject` of the cleaned depth (NaN where missing).
+    rgb : ndarray (H, W, 3) uint8, optional
+        The frame's colour (:func:`support_plane_roi`'s ``rgb``).
+    mode : {"auto", "support-plane"}
+    min_share, max_share : float
+        ``"auto"``: the fractions of the frame's pixels between which the
+        region is used (a region of 5e-4 of a 640x480 frame is 154 pixels;
+        one over 60 % of it is no tool lying on a support).
+    random_state : int, RandomState or None
+
+    Returns
+    -------
+    roi : ndarray (H, W) bool or None
+        None: the whole frame.
+    choice : {"support-plane", "whole-frame"}
+
+    Raises
+    ------
+    ConfigError
+        ``mode`` not one of the two, or the shares not ``0 <= min_share < max_share <= 1``.
+    FrameError
+        As :func:`support_plane_roi`.
+    """
+    if mode not in ("auto", "support-plane"):
+        raise ConfigError(f"region of interest mode must be 'auto' or 'support-plane', got {mode!r}")
+    if not 0.0 <= min_share < max_share <= 1.0:
+        raise ConfigError(f"need 0 <= min_share < max_share <= 1, got {min_share!r}, {max_share!r}")
+    roi = _support_region(points, rgb, random_state=random_state)
+    if roi is not None and mode == "auto" and not min_share <= roi.mean() <= max_share:
+        roi = None
+    return roi, ("whole-frame" if roi is None else "support-plane")
+
+
+def _support_region(points, rgb=None, *, height: float = 0.004, max_height: float = 0.4, dilate: int = 6,
+                    min_plane: float = 0.2, board_ratio: float = 5.0, board_width: float = 0.12,
+                    flat_height: float | None = 0.002, colour_tol: float | None = 16.0, random_state=0, **plane):
+    """:func:`support_plane_roi`'s region, or None when the frame has no support plane."""
     pts = check_points(points)
     H, W = pts.shape[:2]
     if rgb is not None:
@@ -240,11 +303,11 @@ def support_plane_roi(points, rgb=None, *, height: float = 0.004, max_height: fl
     gvalid = np.isfinite(grid).all(axis=2)
     G = grid[gvalid].astype(np.float64)
     if len(G) < 3:
-        return np.ones((H, W), dtype=bool)
+        return None
     rng = check_random_state(random_state)
     n, offset, frac = fit_support_plane(G, random_state=rng, **plane)
     if frac < min_plane:
-        return np.ones((H, W), dtype=bool)
+        return None
     # the decisions are taken on the grid; the region itself in one full-resolution pass
     gpts = np.ascontiguousarray(grid)
     groi = (_above(gpts, gpts, n, offset, tol, height, max_height)[1] & GEOMETRY) > 0

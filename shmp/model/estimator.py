@@ -26,11 +26,12 @@ from shmp.core.options import memory_bytes
 from shmp.core.params import check_params
 from shmp.crf import alpha_expansion, crf_marginals
 from shmp.evaluation import Evaluation
+from shmp.geometry import ROI_MODES
 from shmp.io.dataset import data_manifest
 from shmp.io.frame import Frame
 from shmp.model import training
 from shmp.model.file import read_shmp, write_shmp
-from shmp.model.frame_features import ROI_MODES, FrameFeatures, SpilledFeatures, _features_and_geometry, extract_frames
+from shmp.model.frame_features import FrameFeatures, SpilledFeatures, _features_and_geometry, extract_frames
 from shmp.model.prediction import Prediction
 
 __all__ = ["SHMP", "TRAINING_CHECK_FRAMES"]
@@ -109,12 +110,15 @@ class SHMP(BaseEstimator):
         section 2.7.1 reports; or ``"all"`` layers, layer 1 included (5,050).
     hmp_preset : {"thesis", "demo", "tiny"}
         Architecture of the HMP encoder (:class:`shmp.hmp.HMPEncoder`).
-    roi : None or "support-plane", default None
+    roi : {None, "auto", "support-plane"}, default None
         Code only the superpixels touching the points off the dominant
         support plane and label the rest background
         (:func:`shmp.model.frame_features.extract_frame_features`): the
         coded superpixels get exactly their whole-frame features, at the
-        cost of the tool's window alone. Off by default; its effect on
+        cost of the tool's window alone. ``"auto"``: only where the region
+        serves, else the whole frame (:func:`shmp.geometry.region_of_interest`);
+        :attr:`Prediction.region <shmp.model.Prediction>` says which a frame got.
+        None here (``shmp train`` stores ``"auto"``); its effect on
         accuracy is measured in ``bench/bench_inference.py``.
     hmp_patches : int or None
         Layer-1 training patches per kind for dictionary learning (default:
@@ -573,7 +577,7 @@ class SHMP(BaseEstimator):
         seg = ff.segments
         return Prediction(c[seg].astype(np.uint8), P[seg].astype(np.float32), seg, c, P,
                           np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32),
-                          per_segment=True)
+                          per_segment=True, region="whole-frame" if ff.active is None else "support-plane")
 
     def predict(self, frame: Frame) -> np.ndarray:
         """Pixel labels (uint8 HxW, 0..7): SVM then, with ``crf``, the CRF."""

@@ -27,11 +27,12 @@ from shmp.core.parallel import cluster_tasks
 from shmp.core.runtime import limit_process_threads
 from shmp.crf import pairwise_weights
 from shmp.geometry import (
+    ROI_MODES,
     backproject,
     clean_depth,
     raw_feature_maps,
+    region_of_interest,
     segments_in_roi,
-    support_plane_roi,
     surface_normals,
 )
 from shmp.geometry.color import rgb_to_lab
@@ -185,18 +186,13 @@ def segment_frame(frame: Frame, n_segments: int = 300, slic_alpha: float = 1.0, 
     return segments, graph, points, normals
 
 
-#: Region-of-interest options of :func:`extract_frame_features` (and
-#: :class:`~shmp.model.SHMP`'s ``roi``).
-ROI_MODES = (None, "support-plane")
-
-
 def check_roi(roi):
-    """``roi`` if it is None, ``"support-plane"`` or an (H, W) bool mask; ConfigError otherwise."""
+    """``roi`` if it is one of :data:`~shmp.geometry.ROI_MODES` or an (H, W) bool mask; ConfigError otherwise."""
     if roi is None or (isinstance(roi, str) and roi in ROI_MODES):
         return roi
     if isinstance(roi, np.ndarray) and roi.ndim == 2 and roi.dtype == bool:
         return roi
-    raise ConfigError(f"roi must be None, 'support-plane' or an (H, W) boolean mask, got {roi!r}")
+    raise ConfigError(f"roi must be None, 'auto', 'support-plane' or an (H, W) boolean mask, got {roi!r}")
 
 
 def _features_and_geometry(frame: Frame, encoder, index: int = 0, roi=None, **segmentation):
@@ -207,10 +203,10 @@ def _features_and_geometry(frame: Frame, encoder, index: int = 0, roi=None, **se
     maps = raw_feature_maps(frame, tuple(encoder.kinds_), points=points, normals=normals)
     active = None
     if roi is not None:
-        mask = support_plane_roi(points, frame.rgb) if isinstance(roi, str) else roi
-        if mask.shape != segments.shape:
+        mask = region_of_interest(points, frame.rgb, roi)[0] if isinstance(roi, str) else roi
+        if mask is not None and mask.shape != segments.shape:
             raise ConfigError(f"roi mask {mask.shape} does not match the frame {segments.shape}")
-        active = segments_in_roi(segments, mask)
+        active = None if mask is None else segments_in_roi(segments, mask)
     X = np.asarray(encoder.encode(maps, segments, keep=active), dtype=np.float32)
     ff = FrameFeatures(X, segments, graph, frame.labels, frame_group(frame, index), frame.name, active)
     return ff, points, normals
@@ -231,11 +227,12 @@ def extract_frame_features(frame: Frame, encoder, *, n_segments: int = 300, slic
         :class:`~shmp.model.SHMP` parameters of the same names.
     index : int
         The frame's position, naming its group when it has no tool id.
-    roi : None, "support-plane" or ndarray (H, W) bool
+    roi : None, "auto", "support-plane" or ndarray (H, W) bool
         Code only the superpixels with at least 5 % of their pixels in a
         region of interest (:func:`shmp.geometry.segments_in_roi`): the
         points off the dominant support plane
-        (:func:`shmp.geometry.support_plane_roi`) or a given mask. Their rows
+        (:func:`shmp.geometry.region_of_interest` in that mode: ``"auto"``
+        only where the region serves, else the whole frame) or a given mask. Their rows
         are those of the whole frame (:meth:`shmp.hmp.HMPEncoder.encode`
         with ``keep``), the others are zero and marked inactive
         (``FrameFeatures.active``): a model labels them background. None

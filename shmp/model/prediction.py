@@ -25,6 +25,7 @@ class Prediction:
     points: np.ndarray          # float32 (H, W, 3), metres, NaN missing
     normals: np.ndarray         # float32 (H, W, 3)
     per_segment: bool = False   # proba is segment_proba[segments] (through float32), as S-HMP's is
+    region: str = "whole-frame"  # what was labelled: "whole-frame" or "support-plane" (the rest background)
 
     def proba_as(self, dtype) -> np.ndarray:
         """``proba`` in ``dtype``: the same array as ``proba.astype(dtype)``.
@@ -46,15 +47,20 @@ class Prediction:
 
 def with_roi(model, roi: str):
     """``model`` with a region of interest set: itself for ``"model"`` (or None), else a shallow copy with
-    ``roi`` set (``"none"``: the whole frame; ``"support-plane"``); ``--roi`` of ``shmp predict|evaluate``.
+    ``roi`` set (``"none"``: the whole frame; ``"auto"``, ``"support-plane"``: the modes of
+    :func:`shmp.geometry.region_of_interest`); ``--roi`` of ``shmp predict|evaluate``.
+
+    ``"auto"`` leaves a model without a region of interest (the SRF) as it
+    is: it labels the whole frame.
 
     Raises
     ------
     ConfigError
-        ``roi`` set for a model without a region of interest (the SRF; S-HMP and the CNN have one).
+        ``"support-plane"`` or ``"none"`` for a model without a region of interest (the SRF; S-HMP and the CNN
+        have one).
     """
 
-    if roi in (None, "model"):
+    if roi in (None, "model") or (roi == "auto" and "roi" not in model.get_params()):
         return model
     if "roi" not in model.get_params():
         raise ConfigError(f"--roi {roi} applies to S-HMP and CNN models, not to a {type(model).__name__}")

@@ -142,17 +142,16 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     intrinsics : Intrinsics, optional
         Default: the input folder's ``intrinsics.json``, else Primesense.
     proba_dtype : {"float16", "float32"}
-    roi : {"model", "none", "support-plane"}
-        Code only the region of interest (:class:`~shmp.model.SHMP`'s
-        ``roi``): the model's own setting, none, or the points off the
-        support plane.
+    roi : {"auto", "model", "none", "support-plane"}
+        Label only the region of interest (:func:`shmp.model.with_roi`).
 
     Returns
     -------
     dict
         ``inputs`` (per input kind its path and the SHA-256 of the bytes
-        decoded), ``settings`` and ``outputs`` (per kind its file name and
-        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`.
+        decoded), ``settings``, ``outputs`` (per kind its file name and
+        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`, and
+        ``region``, what was labelled (``Prediction.region``).
 
     Raises
     ------
@@ -181,6 +180,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
             "image_size": [int(frame.shape[1]), int(frame.shape[0])],
             "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
             "crf_weight": float(model.crf_weight_) if getattr(model, "crf", False) else 0.0,
+            "region": pred.region,
         }),
         "overlay": lambda p: write_overlay_png(p, frame.rgb, pred.labels),
         "label": lambda p: write_label_png(p, pred.labels),
@@ -191,7 +191,8 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
         outputs[kind] = {"file": paths[kind].name, "sha256": file_sha256(paths[kind])}
     inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
               "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
-    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs}
+    return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs,
+            "region": pred.region}
 
 
 _MODEL_CACHE: dict = {}
@@ -242,6 +243,7 @@ class Batch:
         self.state = "running"
         self.report_problems: list = []
         self.seconds = 0.0
+        self.regions: dict = {}
 
     def set(self, i: int, status: str, error: str | None = None) -> None:
         self.status[i] = status
@@ -260,7 +262,8 @@ class Batch:
         frames = []
         for i, it in enumerate(self.items):
             frames.append({"input": str(it.rgb), "depth": None if it.depth is None else str(it.depth),
-                           "name": it.name, "status": self.status[i], "error": self.errors.get(i)})
+                           "name": it.name, "status": self.status[i], "error": self.errors.get(i),
+                           **({"region": self.regions[i]} if i in self.regions else {})})
         return {"command": "shmp predict", "state": self.state, "model": self.model,
                 "started": _iso(self.started), "updated": _iso(time.time()),
                 "seconds": round(time.time() - self.started, 1),
@@ -320,13 +323,16 @@ def _finish_frame(batch: Batch, i: int, out: dict) -> None:
 
     it = batch.items[i]
     rec = frame_record(it.name, {"sha256": batch.model["sha256"]}, out["inputs"], out["settings"], out["outputs"],
-                       model_path=batch.model["path"], seconds=out.get("seconds"), written=_iso(time.time()))
+                       model_path=batch.model["path"], region=out.get("region"), seconds=out.get("seconds"),
+                       written=_iso(time.time()))
     try:
         write_json(output_paths(batch.out_dir, it.name)["record"], rec)
     except ShmpError as e:
         batch.set(i, "failed", str(e))
         return
     batch.set(i, "labelled")
+    if out.get("region"):
+        batch.regions[i] = out["region"]
 
 
 def _run_frames(batch: Batch, todo, model_path, intrinsics, jobs, proba_dtype, roi, progress) -> None:
@@ -409,7 +415,7 @@ def _no_images(inputs, out_dir) -> str:
     return msg
 
 
-def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: str = "float16", roi: str = "model",
+def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: str = "float16", roi: str = "auto",
                   jobs: int = 1, overwrite: bool = False, wait: bool = False, progress: bool = True,
                   on_finish=None) -> Batch:
     """Label every RGB-D frame found in ``inputs`` and write its outputs and record into ``out_dir``.
@@ -428,9 +434,11 @@ def predict_batch(inputs, out_dir, model=None, *, intrinsics=None, proba_dtype: 
         Default: each input folder's ``intrinsics.json``, else Primesense.
     proba_dtype : {"float16", "float32"}
         dtype of the stored probabilities.
-    roi : {"model", "none", "support-plane"}
-        The region of interest: the model's own setting, none, or the points
-        off the support plane.
+    roi : {"auto", "model", "none", "support-plane"}
+        The region of interest (:func:`shmp.model.with_roi`): by default the
+        points off the support plane where they serve, else the whole frame
+        (each frame's record says which, ``region``); the model's own
+        setting, none, or the points off the support plane.
     jobs : int
         Worker processes (1: this process; -1: one per core), at most one per frame; inside
         :func:`shmp.core.cluster.use_scheduler`, the cluster's slots.

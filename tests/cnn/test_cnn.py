@@ -350,6 +350,29 @@ def test_roi_support_plane_makes_everything_off_the_tool_certain_background(fitt
         CNNDetector(roi="table", **TINY).fit([frame])
 
 
+def test_roi_auto_records_the_region_labelled(fitted):
+    """``roi="auto"``: the support plane's region of a tool on its board, recorded in the prediction; a
+    frame with no support plane (every depth the same distance off a wall-less void: random depths) is
+    labelled whole, as the network alone labels it."""
+    import copy
+
+    from shmp.geometry import backproject, clean_depth, region_of_interest
+    from shmp.model.prediction import with_roi
+    from shmp.synthetic import sample_frame
+
+    frame = sample_frame("mug_01", seed=3, size=(160, 120))
+    m = with_roi(copy.deepcopy(fitted), "auto")
+    pred = m.predict_frame(frame)
+    roi, choice = region_of_interest(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
+    assert pred.region == choice == "support-plane"
+    assert (pred.labels[~roi] == 0).all() and fitted.predict_frame(frame).region == "whole-frame"
+    rng = np.random.default_rng(0)
+    frame.depth = rng.uniform(0.5, 1.5, frame.depth.shape).astype(np.float32)
+    pred = m.predict_frame(frame)
+    assert pred.region == "whole-frame"
+    np.testing.assert_array_equal(pred.proba, fitted.predict_proba(frame))
+
+
 def test_the_memory_estimate_counts_the_parameters_of_table_31():
     import shmp.cnn.detector as det
 

@@ -729,3 +729,75 @@ def test_normals_box_kernel_matches_eigh():
     ok = np.isfinite(a[..., 0])
     assert ok.sum() > 1000 and angle_deg(a[ok], b[ok]).max() < 0.05
     assert np.all(np.sum(a[ok] * p[ok], axis=1) < 0)
+
+
+def test_region_of_interest_auto_uses_the_support_plane_only_where_it_serves():
+    """``auto``: the support plane's region for an object on a table (the same mask as
+    :func:`support_plane_roi`); the whole frame (None) for a table with nothing on it, for a frame
+    that is all object (the region off the plane over 60 % of it) and for points on no plane;
+    ``support-plane`` keeps the big region."""
+    rng = np.random.default_rng(4)
+    table, n_true = render_plane((0.0, -0.5, -1.0), -0.9)
+    x0 = np.array([0.005, 0.0, 0.0])
+    x0[2] = (-0.9 - n_true @ x0) / n_true[2]
+
+    def on_table(r):
+        sphere = render_sphere(x0 + r * n_true, r)
+        return g.backproject(np.where(np.isfinite(sphere) & (sphere < table), sphere, table).astype(np.float32), K)
+
+    p = on_table(0.015)
+    roi, choice = g.region_of_interest(p, mode="auto")
+    assert choice == "support-plane" and 0 < roi.mean() < 0.6
+    np.testing.assert_array_equal(roi, g.support_plane_roi(p))
+    assert g.region_of_interest(g.backproject(table.astype(np.float32), K)) == (None, "whole-frame")
+    big = on_table(0.06)                      # a ball filling most of the frame, table around it
+    assert g.support_plane_roi(big).mean() > 0.6
+    assert g.region_of_interest(big, mode="auto") == (None, "whole-frame")
+    roi, choice = g.region_of_interest(big, mode="support-plane")
+    assert choice == "support-plane" and roi.mean() > 0.6
+    noise = g.backproject(rng.uniform(0.5, 1.5, (H, W)).astype(np.float32), K)   # no plane at all
+    assert g.region_of_interest(noise) == (None, "whole-frame")
+    assert g.region_of_interest(np.full((H, W, 3), np.nan, np.float32)) == (None, "whole-frame")
+    with pytest.raises(ConfigError, match="mode"):
+        g.region_of_interest(p, mode="table")
+    with pytest.raises(ConfigError, match="share"):
+        g.region_of_interest(p, min_share=0.7)
+
+
+@pytest.mark.parametrize("tool,view", [("knife_01", 0), ("mug_03", 37), ("ladle_02", 296), ("turner_03", 148),
+                                       ("shears_01", 218)])
+def test_region_of_interest_on_synthetic_whole_frames_keeps_the_tool_not_the_board(tool, view):
+    """On whole 640x480 synthetic frames (a tool on a board with markers, on a table, a wall behind) the
+    ``auto`` region holds the whole tool and none of the board's side faces, of the table, rim, wall or
+    floor, and almost none of the board's top (its markers) away from the tool."""
+    import cv2
+
+    from shmp.synthetic.generator import (
+        DEFAULT_RANDOMIZATION,
+        build_tool,
+        frame_number,
+        frame_sensor,
+        intrinsics_for,
+        randomize_scene,
+        render_scene,
+        resolve_randomization,
+        rng_for,
+        turntable_scene,
+    )
+    from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+
+    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
+    fn = frame_number(view)
+    scene = randomize_scene(turntable_scene(build_tool(tool, 0), view, 300, 0, rz),
+                            rng_for(0, "dr-scene", tool, fn), rz)
+    intr = intrinsics_for((640, 480))
+    frame = render_scene(scene, intr, (640, 480), rng_for(0, "sensor", tool, fn), frame_sensor(tool, fn, 0, rz))
+    part = rasterize_scene(scene, intr, (640, 480))[2]
+    roi, choice = g.region_of_interest(g.backproject(g.clean_depth(frame.depth)[0], intr), frame.rgb)
+    assert choice == "support-plane"
+    assert roi[frame.labels > 0].mean() > 0.99
+    near_tool = cv2.dilate((part >= len(SCENE_PARTS)).astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
+    side = part == SCENE_PARTS.index("board_side")
+    assert not side.any() or roi[side].mean() < 0.01
+    assert roi[(part == SCENE_PARTS.index("board")) & ~near_tool].mean() < 0.03
+    assert roi[(part >= 0) & (part < SCENE_PARTS.index("board_side"))].mean() < 0.01

@@ -299,11 +299,12 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
     tool = sorted((tiny_dataset / "tools").iterdir())[0]
     a, b = tmp_path / "a", tmp_path / "b"
     shmp = ["--model", str(SHMP_MODEL)]
-    assert main(["predict", "--input", str(tool), "--out", str(a), "--quiet", *shmp]) == 0
+    assert main(["predict", "--input", str(tool), "--out", str(a), "--quiet", *shmp, "--roi", "none"]) == 0
     assert main(["predict", "--input", str(tool), "--out", str(b), "--quiet", *shmp,
                  "--roi", "support-plane"]) == 0
     rec = json.loads(next(b.glob("*_record.json")).read_text())
-    assert rec["settings"]["roi"] == "support-plane"
+    assert rec["settings"]["roi"] == "support-plane" and rec["region"] == "support-plane"
+    assert json.loads(next(a.glob("*_record.json")).read_text())["region"] == "whole-frame"
     model = with_roi(load_estimator(SHMP_MODEL), "support-plane")
     for rec_file in sorted(b.glob("*_record.json")):
         rec = json.loads(rec_file.read_text())
@@ -334,19 +335,30 @@ def test_predict_and_evaluate_roi_option(tiny_dataset, tmp_path):
         with_roi(type("SRFLike", (), {"get_params": lambda self: {"n_trees": 8}})(), "support-plane")
 
 
-def test_train_roi_default_is_on_at_the_thesis_preset_only():
-    """shmp train --roi auto (the default): the ROI at --preset thesis, where it costs no accuracy and saves 4x."""
+def test_roi_defaults_auto_for_train_predict_and_evaluate_and_the_experiments_keep_theirs():
+    """shmp train, predict and evaluate take --roi auto by default (stored as "auto" by train); the
+    experiments' auto is the support plane at the thesis architecture only (the thesis's tables score
+    whole frames); an SRF model given auto labels the whole frame, given support-plane refuses."""
     import argparse
 
-    from shmp.cli import train
-    from shmp.core.options import train_roi
+    from shmp.cli import evaluate, predict, train
+    from shmp.core.errors import ConfigError
+    from shmp.core.options import experiment_roi, train_roi
+    from shmp.model.prediction import with_roi
 
-    p = argparse.ArgumentParser()
-    train.add_arguments(p)
-    args = p.parse_args(["--data", "d", "--split", "all", "--out", "m.npz"])
-    assert args.roi == "auto"
-    assert train_roi("auto", "thesis") == "support-plane" and train_roi("auto", "demo") is None
-    assert train_roi("none", "thesis") is None and train_roi("support-plane", "tiny") == "support-plane"
+    for mod, argv in ((train, ["--data", "d", "--split", "all", "--out", "m.npz"]),
+                      (predict, ["--input", "x", "--out", "o"]),
+                      (evaluate, ["--model", "m.npz", "--data", "d", "--out", "o"])):
+        p = argparse.ArgumentParser()
+        mod.add_arguments(p)
+        assert p.parse_args(argv).roi == "auto"
+    assert train_roi("auto") == "auto" and train_roi("none") is None and train_roi("support-plane") == "support-plane"
+    assert experiment_roi("auto", "thesis") == "support-plane" and experiment_roi("auto", "demo") is None
+    assert experiment_roi("none", "thesis") is None and experiment_roi("support-plane", "tiny") == "support-plane"
+    srf = type("SRFLike", (), {"get_params": lambda self: {"n_trees": 8}})()
+    assert with_roi(srf, "auto") is srf
+    with pytest.raises(ConfigError, match="--roi"):
+        with_roi(srf, "support-plane")
 
 
 def test_predict_refuses_bad_model(tmp_path, tiny_dataset, capsys):

@@ -1,0 +1,99 @@
+"""``shmp predict`` on whole 640x480 frames: the tool labelled, the board's sides, its markers, the table
+and the wall left alone (the default ``--roi auto``), each frame's choice of region recorded."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from shmp.cli import main
+from shmp.io.umd import write_frame
+from shmp.synthetic.generator import (
+    DEFAULT_RANDOMIZATION,
+    build_tool,
+    frame_number,
+    frame_sensor,
+    intrinsics_for,
+    randomize_scene,
+    render_scene,
+    resolve_randomization,
+    rng_for,
+    turntable_scene,
+)
+from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+
+pytestmark = pytest.mark.slow
+
+#: Whole frames of tools of the category_split test side (the shipped models never saw them).
+TOOLS = (("knife_12", 10), ("mug_15", 120), ("turner_07", 200))
+
+
+def _whole_frame(tool, view):
+    """A synthetic 640x480 frame of ``tool`` on its board and the part id of each pixel."""
+    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
+    fn = frame_number(view)
+    scene = randomize_scene(turntable_scene(build_tool(tool, 0), view, 300, 0, rz), rng_for(0, "dr-scene", tool, fn),
+                            rz)
+    intr = intrinsics_for((640, 480))
+    frame = render_scene(scene, intr, (640, 480), rng_for(0, "sensor", tool, fn), frame_sensor(tool, fn, 0, rz))
+    return frame, rasterize_scene(scene, intr, (640, 480))[2]
+
+
+@pytest.fixture(scope="module")
+def whole_frames(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("whole")
+    parts = {}
+    for tool, view in TOOLS:
+        frame, part = _whole_frame(tool, view)
+        stem = f"{tool}_{frame_number(view):08d}"
+        write_frame(frame, folder, stem)
+        parts[stem] = (part, frame.labels)
+    return folder, parts
+
+
+def _labels(out, stem):
+    return cv2.imread(str(next(out.glob(f"{stem}*_label.png"))), cv2.IMREAD_UNCHANGED)
+
+
+def test_predict_labels_the_tool_and_leaves_the_board_markers_and_table_alone(whole_frames, tmp_path):
+    folder, parts = whole_frames
+    auto, none = tmp_path / "auto", tmp_path / "none"
+    assert main(["predict", "--input", str(folder), "--out", str(auto), "--quiet"]) == 0
+    assert main(["predict", "--input", str(folder), "--out", str(none), "--quiet", "--roi", "none"]) == 0
+    off_auto = off_none = 0
+    for stem, (part, truth) in parts.items():
+        rec = json.loads(next(auto.glob(f"{stem}*_record.json")).read_text())
+        assert rec["region"] == "support-plane" and rec["settings"]["roi"] == "auto"
+        assert json.loads(next(none.glob(f"{stem}*_record.json")).read_text())["region"] == "whole-frame"
+        lab, whole = _labels(auto, stem), _labels(none, stem)
+        near = cv2.dilate((truth > 0).astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
+        scene = (part >= 0) & (part < len(SCENE_PARTS))          # table, rim, wall, floor, board sides, board
+        side = part == SCENE_PARTS.index("board_side")
+        assert (lab[side] == 0).all()                              # the board's side faces
+        assert (lab[scene & ~near] > 0).mean() < 0.002             # markers, board, table, wall, floor
+        assert (lab[truth > 0] > 0).mean() > 0.5                   # the tool itself is labelled
+        off_auto += int((lab[~near] > 0).sum())
+        off_none += int((whole[~near] > 0).sum())
+    assert off_auto <= off_none
+    summary = json.loads((auto / "summary.json").read_text())
+    assert {f["region"] for f in summary["frames"]} == {"support-plane"}
+
+
+def test_evaluate_records_each_frames_region_and_what_the_background_costs(tmp_path):
+    from shmp.model import default_model_path
+    from shmp.synthetic import generate
+
+    data = tmp_path / "data"
+    generate("tiny", data, seed=0, progress=False)
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--model", str(default_model_path()), "--data", str(data), "--split", "all", "--out", str(out), "--max-frames", "3",
+                 "--no-progress"]) == 0
+    rows = (out / "per_frame.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    assert "region" in head and "background_fp" in head
+    regions = {r.split(",")[head.index("region")] for r in rows[1:]}
+    assert regions <= {"support-plane", "whole-frame"} and regions
+    assert all(int(r.split(",")[head.index("background_fp")]) >= 0 for r in rows[1:])
