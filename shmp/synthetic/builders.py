@@ -2,8 +2,11 @@
 
 Each builder draws one tool instance's parts (handles, blades, heads, shells)
 into a :class:`ToolBuilder`, with sizes, proportions, curvatures and colours
-drawn per instance from ranges that fit real tools; :data:`BUILDERS` maps a
-category to its builder. Tools are built in their own frame: x along the
+drawn per instance from the catalogue's ranges (typical sizes of the
+kitchen and workshop tools, ``docs/synthetic_calibration.md``); a
+:class:`~shmp.synthetic.ranges.PartRanges` replaces the ranges of the main part
+dimensions it names (:data:`~shmp.synthetic.ranges.DIMENSIONS`), through
+:meth:`ToolBuilder.dim`. :data:`BUILDERS` maps a category to its builder. Tools are built in their own frame: x along the
 tool, z up, lying at rest on the plane z = 0 and centred on the origin in
 plan. :func:`shmp.synthetic.tools.build_tool` is the entry point.
 """
@@ -14,6 +17,7 @@ import numpy as np
 
 from shmp.synthetic.catalog import Part, ToolModel
 from shmp.synthetic.mesh import Mesh, box, concat, grid, lathe, plate, tube
+from shmp.synthetic.ranges import PartRanges
 
 __all__ = ["BUILDERS", "ToolBuilder"]
 
@@ -25,10 +29,16 @@ class ToolBuilder:
     ----------
     rng : numpy Generator
         Every shape and colour draw of the instance (seeded by ``(seed, name)``).
+    category : str, optional
+        The tool's category (what :meth:`dim` looks up in ``ranges``).
+    ranges : PartRanges, optional
+        Ranges that replace the catalogue's for the dimensions they name.
     """
 
-    def __init__(self, rng):
+    def __init__(self, rng, category: str | None = None, ranges: PartRanges | None = None):
         self.rng = rng
+        self.category = category
+        self.ranges = ranges
         self.meshes: list[Mesh] = []
         self.parts: list[Part] = []
 
@@ -42,6 +52,14 @@ class ToolBuilder:
     def u(self, lo, hi):
         """A uniform draw in ``[lo, hi)``."""
         return float(self.rng.uniform(lo, hi))
+
+    def dim(self, dimension: str, lo, hi):
+        """A uniform draw of a named part dimension: from ``ranges`` when it has one for the category, else ``[lo, hi)``.
+
+        One draw of the generator either way, so the other draws of the instance keep their values.
+        """
+        r = self.ranges.get(self.category, dimension) if self.ranges is not None else None
+        return self.u(*(r if r is not None else (lo, hi)))
 
     def choice(self, seq):
         """One element of ``seq``."""
@@ -129,7 +147,7 @@ def _lathe_shell(b, r_out, z_out, thick, roles, materials, colours, n_around=40,
 # --- the 17 categories ------------------------------------------------------
 
 def _bowl(b):
-    R, H = b.u(0.05, 0.075), b.u(0.045, 0.08)
+    R, H = b.dim("contain.length", 0.065, 0.10), b.u(0.045, 0.08)
     rf = R * b.u(0.35, 0.5)
     p = b.u(0.8, 1.4)
     a = np.linspace(0, np.pi / 2, 16)
@@ -141,7 +159,7 @@ def _bowl(b):
 
 
 def _cup(b):
-    Rt, H = b.u(0.033, 0.045), b.u(0.075, 0.11)
+    Rt, H = b.dim("contain.length", 0.033, 0.045), b.u(0.075, 0.11)
     Rb = Rt * b.u(0.65, 0.85)
     s = np.linspace(0, 1, 10)
     mat = b.choice(["paper", "paper", "plastic"])
@@ -153,7 +171,7 @@ def _cup(b):
 
 
 def _mug(b):
-    R, H = b.u(0.032, 0.045), b.u(0.075, 0.105)
+    R, H = b.dim("contain.length", 0.035, 0.05), b.u(0.08, 0.12)
     taper = b.choice([1.0, 1.0, b.u(0.75, 0.9), b.u(1.05, 1.15)])
     s = np.linspace(0, 1, 10)
     r = R * (taper + (1 - taper) * s)
@@ -165,13 +183,13 @@ def _mug(b):
     b.parts[-3].texture = tex
     # handle in the xz plane on the +x side
     zt, zb = H * b.u(0.75, 0.88), H * b.u(0.18, 0.32)
-    w = b.u(0.03, 0.045)
+    w = b.u(0.025, 0.04)
     xr = R - 0.003
     if b.rng.random() < 0.5:  # round (C shaped)
         t = np.linspace(-np.pi / 2, np.pi / 2, 24)
         zc, hz = (zt + zb) / 2, (zt - zb) / 2
         path = np.stack([xr + w * np.cos(t), np.zeros_like(t), zc - hz * np.sin(t)], 1)
-        ry, rz, sq = b.u(0.006, 0.01), b.u(0.004, 0.006), 2.0
+        ry, rz, sq = b.u(0.005, 0.008), b.u(0.004, 0.006), 2.0
     else:  # angular (D shaped with rounded corners)
         pts = np.array([[xr, zt], [xr + w, zt], [xr + w, zb], [xr, zb]])
         seg = [np.linspace(pts[i], pts[i + 1], 8, endpoint=i == 2) for i in range(3)]
@@ -180,12 +198,12 @@ def _mug(b):
         for _ in range(3):
             pz[1:-1] = k[0] * pz[:-2] + k[1] * pz[1:-1] + k[2] * pz[2:]
         path = np.stack([pz[:, 0], np.zeros(len(pz)), pz[:, 1]], 1)
-        ry, rz, sq = b.u(0.007, 0.011), b.u(0.003, 0.005), 3.0
+        ry, rz, sq = b.u(0.006, 0.009), b.u(0.003, 0.005), 3.0
     b.add(tube(path, ry, rz, 12, squareness=sq), "handle_mug", mat, c)
 
 
 def _pot(b):
-    Rt, H = b.u(0.055, 0.075), b.u(0.08, 0.12)
+    Rt, H = b.dim("contain.length", 0.055, 0.075), b.u(0.08, 0.12)
     Rb = Rt * b.u(0.65, 0.8)
     rim_h = H * b.u(0.12, 0.2)
     s = np.linspace(0, 1, 10)
@@ -197,11 +215,11 @@ def _pot(b):
 
 
 def _hammer(b):
-    L = b.u(0.27, 0.36)
-    hr = b.u(0.011, 0.015)
-    head_r = b.u(0.010, 0.013)
-    head_w = head_r * b.u(1.5, 1.9)  # half-size of the head along the handle (its height when upright)
-    head_len = b.u(0.115, 0.15)
+    L = b.u(0.22, 0.30)
+    hr = b.dim("grasp.width", 0.011, 0.015)
+    head_r = b.u(0.011, 0.014)
+    head_w = head_r  # half-size of the head along the handle (its height when upright)
+    head_len = b.dim("pound.length", 0.09, 0.12)
     dark = b.rng.random() < 0.5
     metal_c = np.array((0.22, 0.22, 0.24)) if dark else _colour(b, "metal")
     zh = max(head_r * 1.3, hr * 1.2)  # the handle rests on the board beside the head
@@ -223,9 +241,9 @@ def _hammer(b):
 
 def _mallet(b):
     L = b.u(0.20, 0.30)
-    hr = b.u(0.009, 0.013)
-    R = b.u(0.022, 0.032)
-    hl = b.u(0.08, 0.12)
+    hr = b.dim("grasp.width", 0.009, 0.013)
+    R = b.dim("pound.width", 0.025, 0.035)
+    hl = b.dim("pound.length", 0.08, 0.12)
     _handle(b, -L / 2, L / 2 - R, hr, z=hr, z1=R, shape="round", role="handle",
             material=b.choice(["wood", "wood", "plastic"]))
     mat = b.choice(["wood", "rubber", "plastic"])
@@ -241,7 +259,7 @@ def _mallet(b):
 def _tenderizer(b):
     L = b.u(0.15, 0.22)
     hr = b.u(0.008, 0.012)
-    hx, hy, hz = b.u(0.035, 0.05), b.u(0.05, 0.07), b.u(0.03, 0.04)
+    hx, hy, hz = b.dim("pound.width", 0.035, 0.05), b.dim("pound.length", 0.05, 0.07), b.u(0.03, 0.04)
     mat = b.choice(["metal", "metal", "wood"])
     _handle(b, -L / 2, L / 2, hr, z=hz / 2, role="handle",
             material=b.choice(["metal", "plastic", "wood"]), shape=b.choice(["round", "flat"]))
@@ -250,12 +268,12 @@ def _tenderizer(b):
 
 
 def _knife(b):
-    kind = b.choice(["paring", "utility", "utility", "chef", "chef", "bread"])
-    BL = {"paring": (0.10, 0.13), "utility": (0.15, 0.19), "chef": (0.18, 0.23), "bread": (0.19, 0.25)}[kind]
-    BW = {"paring": (0.025, 0.032), "utility": (0.03, 0.04), "chef": (0.042, 0.055), "bread": (0.03, 0.04)}[kind]
-    L, W = b.u(*BL), b.u(*BW)
+    kind = b.choice(["paring", "utility", "chef", "bread"])
+    BL = {"paring": (0.08, 0.10), "utility": (0.12, 0.15), "chef": (0.18, 0.22), "bread": (0.20, 0.25)}[kind]
+    BW = {"paring": (0.015, 0.02), "utility": (0.018, 0.025), "chef": (0.035, 0.045), "bread": (0.022, 0.03)}[kind]
+    L, W = b.dim("cut.length", *BL), b.dim("cut.width", *BW)
     HL = b.u(0.09, 0.13)
-    hr = b.u(0.012, 0.018)
+    hr = b.dim("grasp.width", 0.009, 0.012)
     hz = _handle(b, -HL, 0.0, hr, shape=b.choice(["oval", "flat"]),
                  material=b.choice(["plastic", "wood", "rubber"]))
     # bolster (unlabelled)
@@ -285,7 +303,7 @@ def _knife(b):
 
 
 def _saw(b):
-    L = b.u(0.25, 0.35)
+    L = b.dim("cut.length", 0.25, 0.35)
     W0, W1 = b.u(0.07, 0.10), b.u(0.025, 0.04)
     tooth = b.u(0.003, 0.005)
     t = 0.001
@@ -318,13 +336,13 @@ def _scissors_like(b, blade_len, handle_len, loops):
             cx = -handle_len + a
             cy = side * (bb + gap)
             path = np.stack([cx + a * np.cos(tt), cy + bb * np.sin(tt), np.full(32, z)], 1)
-            b.add(tube(path, 0.005, 0.004, 8, closed=True), "handle", mat, c)
+            b.add(tube(path, 0.003, 0.004, 8, closed=True), "handle", mat, c)
         else:
             s = np.linspace(0, 1, 20)
             path = np.stack([-handle_len * (1 - s), side * (gap * 2 + 0.012 * (1 - s) ** 0.5), np.full(20, z)], 1)
             b.add(tube(path, 0.008, 0.007, 12, squareness=2.5), "handle", mat, c)
     b.add(tube(np.array([[0.0, 0, 0.0], [0.0, 0, 0.012]]), 0.005, 0.005, 10), "none", "metal", (0.5, 0.5, 0.52))
-    W = b.u(0.008, 0.013) * (1.5 if not loops else 1.0)
+    W = b.u(0.006, 0.010) * (1.5 if not loops else 1.0)
     mc = _colour(b, "metal")
     for k, side in enumerate((-1, 1)):
         bl = plate(blade_len, lambda u: W * (1 - u ** 2) * 0.5 + 0.0005, lambda u: W * (1 - u ** 2) * 0.5 + 0.0005,
@@ -334,25 +352,25 @@ def _scissors_like(b, blade_len, handle_len, loops):
 
 
 def _scissors(b):
-    _scissors_like(b, b.u(0.09, 0.13), b.u(0.06, 0.08), True)
+    _scissors_like(b, b.dim("cut.length", 0.07, 0.11), b.dim("grasp.length", 0.07, 0.09), True)
 
 
 def _shears(b):
-    _scissors_like(b, b.u(0.07, 0.11), b.u(0.09, 0.14), False)
+    _scissors_like(b, b.dim("cut.length", 0.05, 0.08), b.dim("grasp.length", 0.12, 0.18), False)
 
 
 def _spoon(b):
     mat = b.choice(["metal", "wood", "plastic"])
     c = _colour(b, mat)
-    BL, BW = b.u(0.085, 0.115), b.u(0.055, 0.075)
-    depth = b.u(0.012, 0.022) if mat == "metal" else b.u(0.015, 0.03)
+    BL, BW = b.dim("scoop.length", 0.05, 0.075), b.dim("scoop.width", 0.035, 0.05)
+    depth = b.u(0.008, 0.015) if mat == "metal" else b.u(0.010, 0.02)
     a = np.linspace(0, np.pi / 2, 12)
     r = 0.5 * np.sin(a) ** 0.8
     z = depth * (1 - np.cos(a))
     _lathe_shell(b, r, z, 0.04, ("scoop_head", "scoop_head"), (mat, mat), (c, c), 36, sx=BL, sy=BW,
                  thick_z=0.002)
     HL = b.u(0.12, 0.19)
-    hw = b.u(0.008, 0.013)
+    hw = b.dim("grasp.width", 0.006, 0.01)
     s = np.linspace(0, 1, 24)
     path = np.stack([-BL / 2 + 0.004 - HL * s, np.zeros(24), depth * (1 - s) + 0.003 * s], 1)
     b.add(tube(path, hw * (0.7 + 0.5 * s), b.u(0.002, 0.004) + 0.001 * s, 10, squareness=3.0), "handle", mat, c)
@@ -361,7 +379,7 @@ def _spoon(b):
 def _ladle(b):
     mat = b.choice(["metal", "plastic", "plastic"])
     c = _colour(b, mat)
-    R, D = b.u(0.032, 0.045), b.u(0.035, 0.055)
+    R, D = b.dim("contain.length", 0.04, 0.05), b.u(0.035, 0.055)
     a = np.linspace(0, np.pi / 2, 14)
     r = R * np.sin(a) ** 0.7
     z = D * (1 - np.cos(a))
@@ -373,13 +391,13 @@ def _ladle(b):
     z0 = D * 0.55
     gm = b.choice([mat, "rubber", "plastic"])
     path = np.stack([-R - NL - HL * s, np.zeros(16), z0 * (1 - s) + 0.005 * s], 1)
-    b.add(tube(path, b.u(0.012, 0.017), 0.005, 12, squareness=2.5), "handle", gm, _colour(b, gm))
+    b.add(tube(path, b.dim("grasp.width", 0.008, 0.012), 0.005, 12, squareness=2.5), "handle", gm, _colour(b, gm))
 
 
 def _scoop(b):
     mat = b.choice(["metal", "plastic"])
     c = _colour(b, mat)
-    L, R = b.u(0.08, 0.13), b.u(0.03, 0.045)
+    L, R = b.dim("scoop.length", 0.08, 0.13), b.dim("scoop.width", 0.03, 0.045)
     th = np.linspace(-np.pi * 0.55, np.pi * 0.55, 17)
     x = np.linspace(0, L, 14)
     taper = 1 - 0.25 * (x / L)
@@ -401,18 +419,19 @@ def _scoop(b):
 def _flat_head(b, role, kind):
     """Turner / shovel / trowel heads: ``(length, material, height of the head's base above its lowest point)``."""
     if kind == "turner":
-        L, W = b.u(0.09, 0.13), b.u(0.05, 0.08)
+        L, W = b.dim("support.length", 0.08, 0.11), b.dim("support.width", 0.06, 0.09)
         mat = b.choice(["metal", "plastic", "wood"])
         slotted = b.rng.random() < 0.5 and mat != "wood"
         t = 0.006 if mat == "wood" else 0.002
         wl = lambda u: W / 2 * (0.55 + 0.45 * np.minimum(u * 2.5, 1))
-        lift = b.u(0.025, 0.055)  # the blade rests on its tip and rises towards the neck
+        # flat (catalogue); a height range raises the neck end: the blade rests on its tip and rises
+        lift = max(b.dim("support.height", t, t) - t, 0.0)
         bend = lambda X, Y: 0.004 * (X / L) ** 2 + lift * (1 - X / L) + t / 2
         mask = (lambda U, V: ~((np.abs(V) < 0.6) & (U > 0.3) & (U < 0.85) & (((V + 1) * 4) % 1 < 0.5))) if slotted else None
         m = plate(L, wl, wl, t, n_u=30, n_v=17, bend=bend, mask=mask)
         z0 = lift
     elif kind == "shovel":
-        L, W = b.u(0.08, 0.12), b.u(0.06, 0.09)
+        L, W = b.dim("support.length", 0.10, 0.14), b.dim("support.width", 0.08, 0.12)
         mat = b.choice(["metal", "plastic"])
         t = 0.003
         wl = lambda u: W / 2 * (0.8 + 0.2 * np.minimum(u * 4, 1)) * (1 - 0.2 * u ** 4)
@@ -420,12 +439,13 @@ def _flat_head(b, role, kind):
         m = plate(L, wl, wl, t, n_u=20, n_v=13, bend=lambda X, Y: c * Y ** 2 + 0.01 * (1 - X / L) + t)
         z0 = 0.0
     else:  # trowel: pointed, strongly curved
-        L, W = b.u(0.11, 0.15), b.u(0.06, 0.085)
+        L, W = b.dim("scoop.length", 0.11, 0.15), b.dim("scoop.width", 0.06, 0.085)
         mat = "metal"
         t = 0.002
         wl = lambda u: W / 2 * np.sin(np.pi * np.clip(0.15 + 0.85 * u, 0, 1) ** 0.8) * (1 - u ** 3) + 0.001
         c = b.u(6.0, 12.0)
-        lift = b.u(0.01, 0.03)  # resting on its tip, rising towards the neck
+        flat = c * (W / 2) ** 2 + t  # the height of the curved blade's edges when it lies flat
+        lift = max(b.dim("scoop.height", flat, flat) - flat, 0.0)  # resting on its tip, rising towards the neck
         m = plate(L, wl, wl, t, n_u=24, n_v=13, bend=lambda X, Y: c * Y ** 2 + lift * (1 - X / L) + t)
         z0 = lift
     b.add(m, role, mat, _colour(b, mat))
@@ -435,10 +455,9 @@ def _flat_head(b, role, kind):
 def _with_neck_and_handle(b, head_role, kind):
     _, mat, z0 = _flat_head(b, head_role, kind)
     NL = b.u(0.03, 0.06) if mat != "wood" else 0.0
-    # trowel handles are short and thick; turner handles lie nearly flat (the neck arches up to the raised blade)
-    HL = b.u(0.08, 0.12) if kind == "trowel" else b.u(0.10, 0.16)
-    hr = b.u(0.012, 0.017) if kind == "trowel" else b.u(0.009, 0.014)
-    rise = 0.004 if kind == "turner" else 0.01
+    HL = b.u(0.10, 0.16)
+    hr = b.dim("grasp.width", 0.009, 0.014)
+    rise = 0.01
     if NL > 0:
         s = np.linspace(0, 1, 10)
         neck = np.stack([0.005 - NL * s, np.zeros(10), 0.004 + z0 + (hr + rise - 0.004 - z0) * s ** 2], 1)

@@ -28,6 +28,7 @@ from shmp.synthetic.randomize import (
     randomize_sensor,
     resolve_randomization,
 )
+from shmp.synthetic.ranges import PartRanges, resolve_part_ranges
 from shmp.synthetic.render import render_scene
 from shmp.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
 from shmp.synthetic.seeding import rng_for
@@ -40,7 +41,7 @@ __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame",
            "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
 
 #: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
-GENERATOR_VERSION = "2.1.0"
+GENERATOR_VERSION = "2.2.0"
 #: The randomisation level of the presets and of the in-memory renderers.
 DEFAULT_RANDOMIZATION = "default"
 META_FILES = ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
@@ -73,6 +74,11 @@ class Preset:
         Domain randomisation: a level of :data:`RANDOMIZATION_LEVELS`
         (``none``, ``default``, ``strong``) or a
         :class:`~shmp.synthetic.randomize.Randomization`.
+    part_ranges : PartRanges or None
+        Ranges of part dimensions that replace the catalogue's
+        (:mod:`~shmp.synthetic.ranges`; e.g. computed from labelled real
+        frames by :func:`shmp.synthetic.qa.parts.part_ranges_from_frames`);
+        None: the catalogue's own (every shipped preset).
     """
 
     name: str
@@ -82,6 +88,7 @@ class Preset:
     clutter_frames: int
     n_scenes: int = N_CLUTTER_SCENES
     randomize: str | Randomization = DEFAULT_RANDOMIZATION
+    part_ranges: PartRanges | None = None
 
 
 def _tiny_tools() -> tuple:
@@ -179,16 +186,19 @@ def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMI
 
 
 def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
-                      sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+                      sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
+                      part_ranges: PartRanges | None = None) -> Frame:
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
     The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
     of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
     scenes, no randomisation). The RGB is before JPEG compression (at
-    :func:`frame_sensor`'s ``jpeg_quality`` when written).
+    :func:`frame_sensor`'s ``jpeg_quality`` when written). ``part_ranges``
+    sizes the tool (:func:`~shmp.synthetic.tools.build_tool`; None: the
+    catalogue's ranges).
     """
     rz = resolve_randomization(randomize)
-    model = build_tool(tool, seed)
+    model = build_tool(tool, seed, part_ranges)
     fn = frame_number(view)
     scene = turntable_scene(model, view, n_views, seed, rz)
     scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
@@ -198,17 +208,18 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
 
 
 def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
-                         sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+                         sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
+                         part_ranges: PartRanges | None = None) -> Frame:
     """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory.
 
-    ``randomize`` and the RGB as in :func:`render_tool_frame`.
+    ``randomize``, ``part_ranges`` and the RGB as in :func:`render_tool_frame`.
     """
     if not 0 <= scene < N_CLUTTER_SCENES:
         raise ConfigError(f"clutter scene must be 0..{N_CLUTTER_SCENES - 1}, got {scene}")
     rz = resolve_randomization(randomize)
     fn = frame_number(index)
     name = scene_name(scene)
-    sc = clutter_scene(scene, index, n_frames, seed, rz)
+    sc = clutter_scene(scene, index, n_frames, seed, rz, part_ranges)
     sc = randomize_scene(sc, rng_for(seed, "dr-scene", name, fn), rz)
     fid = FrameId(name, fn)
     return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn),
@@ -247,9 +258,10 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
     rz = resolve_randomization(p.randomize)
     for i, fn in enumerate(frames):
         if kind == "tool":
-            fr = render_tool_frame(name, i, len(frames), seed, p.size, randomize=rz)
+            fr = render_tool_frame(name, i, len(frames), seed, p.size, randomize=rz, part_ranges=p.part_ranges)
         else:
-            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, randomize=rz)
+            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, randomize=rz,
+                                      part_ranges=p.part_ranges)
         write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz).jpeg_quality)
     return len(frames)
 
@@ -294,7 +306,8 @@ def check_output_folder(out, overwrite: bool = False) -> None:
 
 
 def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
-             randomize=None, views: int | None = None, overwrite: bool = False) -> Path:
+             randomize=None, views: int | None = None, overwrite: bool = False, part_ranges=None,
+             tools=None) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -327,6 +340,14 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     overwrite : bool
         Write into ``out`` whatever it holds (frames of the same names are
         replaced).
+    part_ranges : PartRanges, dict, path or None
+        Ranges of part dimensions that replace the catalogue's
+        (:class:`~shmp.synthetic.ranges.PartRanges`, its JSON form or a JSON
+        file of it); None: the preset's (the catalogue's in every shipped
+        preset). Written to the manifest (``part_ranges``).
+    tools : sequence of str, optional
+        The tools to render instead of the preset's (e.g. a fold's training
+        tools only).
 
     Returns
     -------
@@ -361,6 +382,13 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         if isinstance(views, bool) or n_views < 1:
             raise ConfigError(f"views must be a positive integer, got {views!r}")
         p = replace(p, views_per_tool=n_views)
+    if part_ranges is not None:
+        p = replace(p, part_ranges=resolve_part_ranges(part_ranges))
+    if tools is not None:
+        unknown = sorted(set(tools) - set(tool_names()))
+        if unknown:
+            raise ConfigError(f"unknown tool(s) {unknown[:5]}")
+        p = replace(p, tools=tuple(sorted(set(tools))))
     rz = resolve_randomization(p.randomize)
     if out is None:
         raise ConfigError("generate needs an output folder (out=...)")
@@ -392,7 +420,8 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         "frames": {u[1]: len(u[3]) for u in units},
         "n_frames": sum(len(u[3]) for u in units),
         "preset_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()
-                              if k != "randomize"},
+                              if k not in ("randomize", "part_ranges")},
+        "part_ranges": p.part_ranges.to_dict() if p.part_ranges else None,
         "randomization": rz.name,
         "randomization_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rz).items()},
         "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,

@@ -120,11 +120,11 @@ def clutter_tools(k: int, seed: int = 0) -> list[str]:
     return out
 
 
-def _clutter_layout(k: int, seed: int):
+def _clutter_layout(k: int, seed: int, part_ranges=None):
     rng = rng_for(seed, "clutter-layout", k)
     placed = []
     for name in clutter_tools(k, seed):
-        model = build_tool(name, seed)
+        model = build_tool(name, seed, part_ranges)
         for _ in range(60):
             p = rng.uniform(-0.17, 0.17, 2)
             ok = all(np.hypot(*(p - q)) > 0.55 * (model.extent + e) for q, e in ((q, e) for q, e, _, _ in placed))
@@ -134,14 +134,17 @@ def _clutter_layout(k: int, seed: int):
     return placed
 
 
-def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None) -> Scene:
+def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None,
+                  part_ranges=None) -> Scene:
     """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
 
     The tools stay put on the table; the camera moves along an arc of about
     80 degrees of azimuth while its elevation and distance swing. An active
-    ``randomization`` adds its roll spread and an in-plane aim offset.
+    ``randomization`` adds its roll spread and an in-plane aim offset;
+    ``part_ranges`` (a :class:`~shmp.synthetic.ranges.PartRanges` or None)
+    sizes the tools (:func:`~shmp.synthetic.tools.build_tool`).
     """
-    placed = _clutter_layout(k, seed)
+    placed = _clutter_layout(k, seed, part_ranges)
     s = rng_for(seed, "clutter-session", k)
     lights = _lights(s)
     palette = _palette(s)

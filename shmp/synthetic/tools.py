@@ -30,6 +30,7 @@ from shmp.synthetic.catalog import (  # noqa: F401 - re-exported, see __all__
     role_label_ranks,
     tool_names,
 )
+from shmp.synthetic.ranges import PartRanges
 from shmp.synthetic.seeding import rng_for
 
 #: The catalogue's names, re-exported (this module was their home), and the entry point.
@@ -37,7 +38,7 @@ __all__ = [*catalog.__all__, "build_tool"]
 
 
 @lru_cache(maxsize=256)
-def build_tool(name: str, seed: int = 0) -> ToolModel:
+def build_tool(name: str, seed: int = 0, part_ranges: PartRanges | None = None) -> ToolModel:
     """Build the parametric model of one tool instance.
 
     Parameters
@@ -46,12 +47,16 @@ def build_tool(name: str, seed: int = 0) -> ToolModel:
         One of :func:`tool_names` (``"mug_03"``); any ``<category>_<id>`` of a
         known category also works.
     seed : int
-        Dataset seed; the instance's shape depends only on ``(seed, name)``.
+        Dataset seed; the instance's shape depends only on ``(seed, name)``
+        and ``part_ranges``.
+    part_ranges : PartRanges, optional
+        Ranges of part dimensions that replace the catalogue's
+        (:mod:`~shmp.synthetic.ranges`); None: the catalogue's.
 
     Returns
     -------
     ToolModel
-        Cached: the same object for the same ``(name, seed)``; do not modify.
+        Cached: the same object for the same ``(name, seed, part_ranges)``; do not modify.
 
     Raises
     ------
@@ -61,7 +66,7 @@ def build_tool(name: str, seed: int = 0) -> ToolModel:
     cat = category_of(name)
     if cat not in BUILDERS:
         raise ConfigError(f"unknown tool {name!r}: category {cat!r} is not one of {', '.join(BUILDERS)}")
-    b = ToolBuilder(rng_for(seed, "tool", name))
+    b = ToolBuilder(rng_for(seed, "tool", name), cat, part_ranges or None)
     BUILDERS[cat](b)
     model = b.finish(name, cat)
     allowed = set(category_affordances().get(cat, ())) | {0}

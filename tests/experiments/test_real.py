@@ -313,3 +313,81 @@ def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(f
                       cache_dir=tmp_path / "cache", progress=False, method="cnn", cnn_base=tmp_path / "bad.npz")
     with pytest.raises(ShmpError, match="synthetic dataset"):
         real.run_real(None, few_real, tmp_path / "r3", preset="tiny", method="shmp")
+
+
+@pytest.fixture(scope="module")
+def all_real(real_sample_dir, tmp_path_factory):
+    """A writable copy of the 47 shipped real frames (frames are perturbed in place by the tests)."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("allreal") / "real_sample"
+    shutil.copytree(real_sample_dir / "tools", root / "tools")
+    return root
+
+
+def _scale_depth(root, tool, factor):
+    """Rewrite the depth of ``tool``'s frame scaled by ``factor`` (its parts measure ``factor`` times larger)."""
+    from shmp.io import UMDDataset
+    from shmp.io.umd import write_frame
+
+    ds = UMDDataset(root, frames="labelled")
+    rec = next(r for r in ds.records if r.tool == tool)
+    frame = ds.load_labelled(rec)
+    frame.depth = frame.depth * np.float32(factor)
+    write_frame(frame, root / "tools" / tool)
+
+
+def test_nested_fold_ranges_come_from_the_training_frames_only(all_real):
+    from shmp.experiments.real.data import tool_folds
+    from shmp.experiments.real.nested import fold_part_ranges
+    from shmp.io import UMDDataset
+
+    ds = UMDDataset(all_real, frames="labelled")
+    groups = tool_folds([r.tool for r in ds.records], 6)
+    held = next(g for g in groups if "knife_03" in g)
+    train_knife = next(r.tool for r in ds.records if r.category == "knife" and r.tool not in held)
+    before = fold_part_ranges(ds, ds.records, held)
+    assert set(before.frames) == {r.stem for r in ds.records if r.tool not in held}
+    assert before.get("knife", "cut.length") is not None
+    _scale_depth(all_real, "knife_03", 1.5)                    # a held-out frame changes: the fold's ranges do not
+    ds = UMDDataset(all_real, frames="labelled")
+    assert fold_part_ranges(ds, ds.records, held) == before
+    _scale_depth(all_real, train_knife, 1.5)                   # a training frame changes: they do
+    ds = UMDDataset(all_real, frames="labelled")
+    after = fold_part_ranges(ds, ds.records, held)
+    assert after != before and after.get("knife", "cut.length") != before.get("knife", "cut.length")
+    assert after.get("mug", "contain.length") == before.get("mug", "contain.length")
+
+
+@pytest.mark.slow
+def test_real_benchmark_nested_generates_each_fold_from_its_training_frames(tiny_dataset, few_real, tmp_path):
+    from pathlib import Path
+
+    from shmp.core.errors import ShmpError
+    from shmp.experiments.real.nested import fold_part_ranges
+    from shmp.io import UMDDataset
+
+    out = tmp_path / "nested"
+    res = real.run_real(tiny_dataset, few_real, out, preset="tiny", folds=3, modes=("optimistic", "nested"),
+                        augment=0, n_jobs=1, cache_dir=tmp_path / "cache", progress=False)
+    meta = json.loads((out / "metrics.json").read_text())["meta"]
+    ds = UMDDataset(few_real, frames="labelled")
+    every = {r.stem for r in ds.records}
+    assert len(meta["nested"]["nested"]) == len(meta["folds"]) == 3
+    for fold, held in zip(meta["nested"]["nested"], meta["folds"]):
+        assert fold["held"] == sorted(held)
+        train = {r.stem for r in ds.records if r.tool not in held}
+        assert set(fold["part_ranges"]["frames"]) == train            # computed from the training frames only
+        assert fold["part_ranges"]["digest"] == fold_part_ranges(ds, ds.records, held).digest
+        man = json.loads((Path(fold["data"]) / "manifest.json").read_text())
+        assert man["part_ranges"]["digest"] == fold["part_ranges"]["digest"]   # the fold's generator used them
+        assert not set(man["frames"]) & set(held)                     # held-out tools never rendered
+        assert any("temperature" in n for n in fold["notes"]) and any("CRF weight" in n for n in fold["notes"])
+    for fold in meta["nested"]["optimistic"]:
+        assert set(fold["part_ranges"]["frames"]) == every             # the optimistic row: every frame
+    for mode in ("optimistic", "nested"):                             # every real frame scored once
+        assert sorted(f["tool"] for f in res[mode]["All + CRF"]["frames"]) == sorted(r.tool for r in ds.records)
+    report = (out / "report.md").read_text()
+    assert "## Headline: nested" in report and "Optimistic, not the headline" in report
+    with pytest.raises(ShmpError):
+        real.run_real(None, few_real, tmp_path / "x", preset="tiny", folds=2, modes=("nested",), method="cnn")

@@ -281,7 +281,7 @@ def test_tiny_dataset_layout_and_manifest(tiny_dataset):
     man = json.loads((root / "manifest.json").read_text())
     assert man["preset"] == "tiny" and man["seed"] == 0 and man["all_frames_labelled"] is True
     assert man["image_size"] == {"width": 160, "height": 120}
-    assert man["generator_version"] == "2.1.0" and man["randomization"] == "default"
+    assert man["generator_version"] == "2.2.0" and man["randomization"] == "default"
     for name in ("category_split.txt", "novel_split.txt", "category_10_fold.txt", "tool_categories.txt",
                  "tool_type.txt"):
         assert (root / name).read_bytes() == META.joinpath(name).read_bytes()
@@ -370,7 +370,7 @@ def test_parallel_generation_is_byte_identical_and_seed_matters(tmp_path, level)
     frames = [k for k in ha if k.endswith(".png") and "depth" in k]
     assert all(ha[k] != hc[k] for k in frames)
     man = json.loads((a / "manifest.json").read_text())
-    assert man["randomization"] == level and man["generator_version"] == GENERATOR_VERSION == "2.1.0"
+    assert man["randomization"] == level and man["generator_version"] == GENERATOR_VERSION == "2.2.0"
     assert man["randomization_definition"]["name"] == level
 
 

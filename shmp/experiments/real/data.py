@@ -116,6 +116,8 @@ class RealData:
         ``id(dataset) -> {stem: (FrameFeatures, ranks)}`` (empty dicts when S-HMP is not scored).
     encoder : HMPEncoder or None
         The dictionaries learned on the synthetic frames.
+    encoder_key : str or None
+        Their cache key (codes other synthetic data with the same dictionaries).
     groups : list of list of str
         The real tools of each fold (:func:`tool_folds`).
     """
@@ -129,6 +131,7 @@ class RealData:
     features: dict
     encoder: object
     groups: list
+    encoder_key: str | None = None
 
     @property
     def real_features(self) -> dict:
@@ -151,7 +154,7 @@ def load_data(s: RealSettings) -> RealData:
     if s.augment:
         aug = augmented_dataset(s.real, int(s.augment), s.seed,
                                 store.root / "augmented" / f"{Path(s.real).name}-{s.augment}")
-    syn_feats, real_feats, aug_feats, encoder = {}, {}, {}, None
+    syn_feats, real_feats, aug_feats, encoder, enc_key = {}, {}, {}, None, None
     if s.use_shmp:
         syn_bank = FeatureBank(syn, params, store, n_jobs=s.n_jobs, progress=s.progress)
         real_bank = FeatureBank(rl, params, store, n_jobs=s.n_jobs, progress=s.progress)
@@ -170,4 +173,4 @@ def load_data(s: RealSettings) -> RealData:
         aug_rec = readable_records(aug) if aug is not None else []
     return RealData(syn, rl, aug, syn_rec, real_rec, aug_rec,
                     {id(syn): syn_feats, id(rl): real_feats, id(aug): aug_feats}, encoder,
-                    tool_folds([r.tool for r in real_rec], s.folds))
+                    tool_folds([r.tool for r in real_rec], s.folds), enc_key)

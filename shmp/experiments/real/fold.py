@@ -19,7 +19,7 @@ from shmp.core.labels import N_CLASSES
 from shmp.evaluation import Evaluation, bootstrap_intervals
 from shmp.experiments.config import ModelSpec
 from shmp.experiments.real.data import FrameList, RealData
-from shmp.experiments.real.settings import RECAL_MODES, SRF_NAME, RealSettings
+from shmp.experiments.real.settings import NESTED_MODES, RECAL_MODES, SRF_NAME, RealSettings
 from shmp.experiments.runner import train_detector
 from shmp.model import SHMP
 
@@ -227,7 +227,9 @@ def _train_shmp(s: RealSettings, data: RealData, mode: str, fold: Fold, syntheti
 
     Returns the model, the feature alignment of the real frames (or ``None``) and notes for the progress
     line. The synthetic-only model of a fold is trained once and kept in ``synthetic_models`` for the
-    ``synthetic`` and ``recal`` modes; a ``recal`` mode refits the temperature of a copy.
+    ``synthetic`` and ``recal`` modes; a ``recal`` mode refits the temperature of a copy. A nested mode
+    (:data:`NESTED_MODES`) trains its own model on the fold's own synthetic data and refits its temperature
+    for F^w on the fold's real training frames.
     """
 
     n_syn = len(fold.syn_tr)
@@ -247,7 +249,8 @@ def _train_shmp(s: RealSettings, data: RealData, mode: str, fold: Fold, syntheti
             synthetic_models[fold.index] = model
     notes = []
     if fold.calib_tr:
-        model = copy.deepcopy(model).recalibrate(data.frame_features(fold.calib_tr), criterion=RECAL_MODES[mode])
+        criterion = "fw" if mode in NESTED_MODES else RECAL_MODES[mode]
+        model = copy.deepcopy(model).recalibrate(data.frame_features(fold.calib_tr), criterion=criterion)
         notes.append(f"temperature {model.recalibration_['temperature_before']:.3g} -> "
                      f"{model.classifier_.temperature_:.3g} on {len(fold.calib_tr)} real frames")
     return model, align, notes

@@ -1,7 +1,8 @@
 """The real-data benchmark's report: ``metrics.json``, ``report.md`` with its tables and figures.
 
-:func:`write_report` writes the metrics, the tables of the means and of
-each affordance beside the thesis's Table 3.3, the reliability diagram,
+:func:`write_report` writes the metrics, the headline (the ``nested``
+training set when it ran, the ``optimistic`` one labelled beside it), the
+tables of the means and of each affordance beside the thesis's Table 3.3, the reliability diagram,
 the pixel confusion of the last training set and a picture of real
 predictions.
 """
@@ -16,7 +17,7 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments import thesis
 from shmp.experiments.plots import new_figure, plot_confusion, save_figure
-from shmp.experiments.real.settings import CNN_NAME, SRF_NAME
+from shmp.experiments.real.settings import CNN_NAME, HEADLINE_MODE, SRF_NAME
 from shmp.experiments.report import json_default
 from shmp.experiments.tables import markdown_table, write_markdown
 from shmp.io.umd import atomic_write_bytes
@@ -39,6 +40,32 @@ THESIS_CNN_TABLE_33 = {("mean" if a == "Mean" else a): v for a, v in thesis.TABL
 
 #: The names of S-HMP's rows.
 SHMP_NAMES = ("All", "All + CRF")
+
+#: How the tables name a training set where its name alone would mislead.
+MODE_LABELS = {"optimistic": "optimistic (part ranges fitted on the scored frames too)",
+               "nested": "nested (all fitting inside the fold)"}
+
+
+def _headline_lines(results: dict) -> list[str]:
+    """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such."""
+
+    nested = results.get(HEADLINE_MODE, {}).get("All + CRF")
+    if nested is None:
+        return []
+
+    def fig(d):
+        return (f"F^w {d['mean']['fw']:.3f} (one-hot {d['one_hot']['mean']['fw']:.3f}) on whole frames; "
+                f"authors' protocol {d['authors_protocol']['mean']['fw']:.3f} "
+                f"(one-hot {d['one_hot']['authors_protocol']['mean']['fw']:.3f})")
+
+    lines = ["## Headline: nested", "", f"**All + CRF, nested: {fig(nested)}.** Every fold's synthetic part "
+             "ranges were computed by code from its training frames only, its SVM and CRF weight fitted on that "
+             "synthetic data, its temperature on its real training frames; no scored frame took part.", ""]
+    opt = results.get("optimistic", {}).get("All + CRF")
+    if opt is not None:
+        lines += [f"Optimistic, not the headline: {fig(opt)}, with part ranges computed from every real frame, "
+                  "the scored ones included (as the former figure was).", ""]
+    return lines
 
 
 def _thesis_rows(results: dict) -> list:
@@ -121,7 +148,7 @@ def _mean_lines(results: dict, thesis_rows: list) -> list[str]:
             s = d["mean"]
             au = d.get("authors_protocol", {}).get("mean", {})
             hot = d.get("one_hot", {})
-            rows.append([mode, name, f"{s['fw']:.3f}", _fw(hot.get("mean")), f"{s['rw']:.3f}", f"{s['tau']:.3f}",
+            rows.append([MODE_LABELS.get(mode, mode), name, f"{s['fw']:.3f}", _fw(hot.get("mean")), f"{s['rw']:.3f}", f"{s['tau']:.3f}",
                          f"{100 * s['class_accuracy']:.1f}", f"{d['calibration']['nll_per_pixel']:.3f}",
                          _fw(au), _fw(hot.get("authors_protocol", {}).get("mean"))])
     for name, tab in thesis_rows:
@@ -254,7 +281,7 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
     has_srf = any(SRF_NAME in m for m in results.values())
     has_shmp = any(n in SHMP_NAMES for m in results.values() for n in m)
     thesis_rows = _thesis_rows(results)
-    lines = (_intro_lines(meta, has_shmp, has_srf) + _mean_lines(results, thesis_rows)
+    lines = (_intro_lines(meta, has_shmp, has_srf) + _headline_lines(results) + _mean_lines(results, thesis_rows)
              + _affordance_lines(results, thesis_rows) + _interval_lines(results) + _reliability_lines(out, results)
              + _confusion_lines(out, results)
              + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else

@@ -15,8 +15,9 @@ from pathlib import Path
 from shmp.experiments.real.cnn import CNNModels, base_network, run_cnn_fold
 from shmp.experiments.real.data import RealData, load_data
 from shmp.experiments.real.fold import ModeScores, SRFTimes, make_fold, run_shmp_fold, run_srf_fold, srf_spec
+from shmp.experiments.real.nested import make_nested_fold
 from shmp.experiments.real.report import affordance_text, write_report
-from shmp.experiments.real.settings import DEFAULT_MODES, RealSettings
+from shmp.experiments.real.settings import DEFAULT_MODES, NESTED_MODES, RealSettings
 from shmp.resources import REAL_SAMPLE
 
 __all__ = ["RunState", "run_meta", "run_mode", "run_real"]
@@ -38,6 +39,10 @@ class RunState:
         The SRF's seconds over all training sets.
     cnn : CNNModels or None
         The CNN's networks (``method="cnn"``).
+    nested : dict
+        Nested mode -> per fold: its held-out tools, the part ranges its synthetic data was generated with
+        (:meth:`~shmp.synthetic.ranges.PartRanges.to_dict`, with the stems they were computed from), the
+        data's folder and frames, and the temperature and CRF weight fitted in the fold.
     """
 
     t0: float
@@ -45,6 +50,7 @@ class RunState:
     synthetic_models: dict = dataclasses.field(default_factory=dict)
     examples: dict = dataclasses.field(default_factory=dict)
     srf_times: SRFTimes = dataclasses.field(default_factory=SRFTimes)
+    nested: dict = dataclasses.field(default_factory=dict)
 
 
 def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dict:
@@ -54,13 +60,22 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
     last = mode == s.modes[-1]
     srf_fit = 0.0
     for k, held in enumerate(data.groups):
-        fold = make_fold(s, data, mode, k, held)
+        fd = None
+        if mode in NESTED_MODES:
+            fold, fd = make_nested_fold(s, data, mode, k, held)
+        else:
+            fold = make_fold(s, data, mode, k, held)
         notes = []
         if s.use_shmp:
             notes += run_shmp_fold(s, data, mode, fold, scores, state.synthetic_models,
                                    state.examples if last else None)
         if s.use_cnn:
             notes += run_cnn_fold(s, data, mode, fold, scores, state.cnn, state.examples if last else None)
+        if fd is not None:
+            state.nested.setdefault(mode, []).append(
+                {"fold": k + 1, "held": sorted(held), "part_ranges": fd.ranges.to_dict(), "data": str(fd.root),
+                 "n_synthetic_frames": len(fold.syn_tr), "notes": list(notes)})
+            notes.append(f"part ranges {fd.ranges.digest} from {len(fd.ranges.frames)} real frames")
         if s.use_srf:
             fit_seconds, note = run_srf_fold(s, data, fold, scores, state.srf_times,
                                              state.examples if last and not s.use_shmp else None)
@@ -93,6 +108,8 @@ def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
             "method": s.method, "align_domains": bool(s.align_domains), "adapt_domains": bool(s.adapt_domains),
             "model_params": {k: v for k, v in s.params.items() if k not in ("progress",)},
             "seconds": round(time.perf_counter() - state.t0, 1)}
+    if state.nested:
+        meta["nested"] = state.nested
     if s.use_cnn:
         base = state.cnn.base
         meta["cnn"] = {"base": {"n_steps": int(base.n_steps_done_), "synthetic_tools": len(base.synthetic_tools),

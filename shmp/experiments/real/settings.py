@@ -12,14 +12,23 @@ import dataclasses
 from shmp.core.errors import ShmpError
 from shmp.experiments.config import SizePreset, get_size_preset
 
-__all__ = ["CNN_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "METHODS", "MODES", "RECAL_MODES", "SRF_NAME",
-           "RealSettings"]
+__all__ = ["CNN_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "METHODS", "MODES", "NESTED_MODES",
+           "RECAL_MODES", "SRF_NAME", "RealSettings"]
 
 #: The training sets, in the order they run when asked for (the last one run is pictured).
-MODES = ("synthetic", "real", "both", "recal-nll", "recal", "both-recal")
-#: The training sets run by default, per method.
-DEFAULT_MODES = {"shmp": MODES[:5], "srf": MODES[:5], "both": MODES[:5],
+MODES = ("synthetic", "real", "both", "recal-nll", "recal", "both-recal", "optimistic", "nested")
+#: The training sets run by default, per method. S-HMP: ``recal`` on the run's synthetic data (catalogue part
+#: ranges), ``optimistic`` (part ranges from every real frame, the scored ones included) and ``nested`` (part
+#: ranges from the fold's training frames: the headline).
+DEFAULT_MODES = {"shmp": ("recal", "optimistic", "nested"), "srf": MODES[:5], "both": MODES[:5],
                  "cnn": ("synthetic", "both", "recal", "both-recal")}
+#: The S-HMP modes whose synthetic data is generated per fold, with part ranges computed by
+#: :func:`shmp.synthetic.qa.parts.part_ranges_from_frames` from the fold's training frames (``"train"``) or from
+#: every real frame (``"all"``); both refit the temperature on the fold's real training frames for F^w
+#: (:mod:`shmp.experiments.real.nested`).
+NESTED_MODES = {"nested": "train", "optimistic": "all"}
+#: The mode of the report's headline when it was run: every fitted thing inside the fold.
+HEADLINE_MODE = "nested"
 #: The modes that refit the temperature on the fold's real training frames, by criterion: ``recal`` and
 #: ``recal-nll`` that of the synthetic model, ``both-recal`` that of the model trained on both.
 RECAL_MODES = {"recal": "fw", "recal-nll": "nll", "both-recal": "fw"}
@@ -72,6 +81,9 @@ class RealSettings:
             raise ShmpError(f"unknown method {self.method!r}; choose from {METHODS}")
         if self.synthetic is None and self.method != "cnn":
             raise ShmpError(f"method {self.method!r} needs a synthetic dataset")
+        nested = [m for m in self.modes if m in NESTED_MODES]
+        if nested and not self.use_shmp:
+            raise ShmpError(f"mode(s) {nested} generate S-HMP's synthetic data per fold: method 'shmp' or 'both' only")
         if self.cnn_base is not None and self.method != "cnn":
             raise ShmpError("a CNN base network is only used with method 'cnn'")
 

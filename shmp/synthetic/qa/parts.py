@@ -3,7 +3,9 @@
 :func:`part_geometry` measures the labelled parts of one frame against the
 support board's plane (:func:`board_plane`); :func:`part_rows` and
 :func:`part_table` compare real frames with generated ones, category by
-category (``python -m shmp.synthetic.qa.calibration --parts``).
+category (``python -m shmp.synthetic.qa.calibration --parts``);
+:func:`part_ranges_from_frames` turns the measurements of labelled real frames
+into the generator's part ranges by a fixed rule (:data:`RANGE_RULE`).
 
 """
 
@@ -15,8 +17,10 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.geometry.depth import backproject
 from shmp.io.frame import Frame, category_of
+from shmp.synthetic.ranges import DIMENSIONS, PartRanges
 
-__all__ = ["PART_KEYS", "board_plane", "part_geometry", "part_rows", "part_table"]
+__all__ = ["PART_KEYS", "RANGE_RULE", "board_plane", "part_geometry", "part_ranges_from_frames", "part_rows",
+           "part_table"]
 
 
 #: The figures of :func:`part_geometry` (one row per frame and affordance region).
@@ -168,3 +172,78 @@ def part_table(real_rows: list[dict], gen_rows: list[dict], keys=PART_KEYS) -> s
         name = AFFORDANCES[key[1] - 1]
         lines.append(f"| {key[0]} | {name} | {len(r)} / {len(g)} | " + " | ".join(cells) + f" | {worst:+.0%} |")
     return "\n".join(lines)
+
+
+#: The rule of :func:`part_ranges_from_frames`: the relative margin on each side of the measured span, the
+#: fewest frames of a category that set its ranges (fewer: the catalogue's ranges stay), and the factor off the
+#: category's median beyond which a measurement is a failure (stray depth pixels) and left out.
+RANGE_RULE = {"margin": 0.15, "min_frames": 2, "outlier": 2.0}
+
+#: Figure of :func:`part_geometry` and its metres per unit, per dimension suffix of :data:`DIMENSIONS`.
+_FIGURES = {"length": ("length_cm", 0.01), "width": ("width_cm", 0.01), "height": ("height_mm", 0.001)}
+
+
+def part_ranges_from_frames(frames, margin: float = RANGE_RULE["margin"],
+                            min_frames: int = RANGE_RULE["min_frames"], outlier: float = RANGE_RULE["outlier"],
+                            rows=None) -> PartRanges:
+    """The generator's part ranges computed from labelled real frames, by a fixed rule.
+
+    For each category and each of its dimensions (:data:`DIMENSIONS`, e.g.
+    the knife's ``"cut.length"``), the figure of :func:`part_geometry` that
+    names it (``length_cm``, ``width_cm``, ``height_mm`` of the affordance
+    part) is read on every frame of the category that has the part, turned
+    into the builder's parameter (metres times the dimension's factor: a
+    radius is half the measured diameter over
+    :data:`~shmp.synthetic.ranges.DISC`); values more than a factor
+    ``outlier`` off their median are measurement failures (a few stray depth
+    pixels made one real knife's blade 77 cm long) and are left out; the
+    range is the span of the others widened by ``margin`` on each side::
+
+        (min(v) * (1 - margin), max(v) * (1 + margin))
+
+    A category with fewer than ``min_frames`` frames that have the part
+    keeps the catalogue's range (one tool is no category: the rule that
+    generator 2.1.0 applied by hand, here without exception). The rule uses
+    nothing but the given frames, so ranges computed from a fold's training
+    frames never depend on its held-out ones.
+
+    Parameters
+    ----------
+    frames : iterable of Frame
+        Labelled frames (their tool names give the category).
+    margin : float
+        Relative widening of the measured span on each side (default 0.15).
+    min_frames : int
+        Fewest frames of a category that set its ranges (default 2).
+    outlier : float
+        Factor off the median beyond which a value is left out (default 2).
+    rows : list of dict, optional
+        Their :func:`part_rows`, if already measured (then ``frames`` only names them).
+
+    Returns
+    -------
+    PartRanges
+        With ``source`` saying the rule and the number of frames, and
+        ``frames`` the stems used.
+    """
+    frames = list(frames)
+    rows = part_rows(frames) if rows is None else rows
+    by = {}
+    for r in rows:
+        by.setdefault((r["category"], r["affordance"]), []).append(r)
+    out = {}
+    for cat, dims in DIMENSIONS.items():
+        for dim, (_, factor) in dims.items():
+            aff, suffix = dim.split(".")
+            key, unit = _FIGURES[suffix]
+            vals = [r[key] for r in by.get((cat, aff), []) if np.isfinite(r[key])]
+            if len({r["tool"] for r in by.get((cat, aff), [])}) < max(int(min_frames), 1) or not vals:
+                continue
+            v = np.asarray(vals, float) * unit * factor
+            med = float(np.median(v))
+            v = v[(v >= med / outlier) & (v <= med * outlier)]
+            out.setdefault(cat, {})[dim] = (float(v.min() * (1 - margin)), float(v.max() * (1 + margin)))
+    stems = tuple(sorted(f.id.stem for f in frames))
+    return PartRanges(out, f"part_ranges_from_frames (margin {margin:g}, min_frames {int(min_frames)}, outlier "
+                           f"{outlier:g}) on "
+                           f"{len(stems)} labelled frames", stems)
