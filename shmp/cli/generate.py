@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "scenes, no randomisation), default, strong (default: the preset's, 'default')")
     parser.add_argument("--views", type=int, default=None, metavar="N",
                         help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 thesis)")
+    parser.add_argument("--part-ranges", default=None, metavar="JSON",
+                        help="part ranges that replace the catalogue's (a file written by python -m "
+                             "shmp.synthetic.qa.calibration --write-ranges; default: the catalogue's)")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)
@@ -46,7 +49,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
-                   randomize=args.randomize, views=args.views, overwrite=args.overwrite)
+                   randomize=args.randomize, views=args.views, overwrite=args.overwrite,
+                   part_ranges=args.part_ranges)
     if not args.no_sheets:
         write_sheets(out)
     if not args.quiet:

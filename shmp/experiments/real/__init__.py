@@ -15,8 +15,12 @@ tool, in any dataset:
 3. training sets are compared: ``synthetic`` only, ``real`` only (the
    other groups' real frames), ``both`` (synthetic + real in one model),
    ``recal`` (the synthetic model, its temperature refitted on the other
-   groups' real frames: :meth:`shmp.model.SHMP.recalibrate`) and
-   ``both-recal`` (the ``both`` model, its temperature refitted so); each
+   groups' real frames: :meth:`shmp.model.SHMP.recalibrate`),
+   ``both-recal`` (the ``both`` model, its temperature refitted so),
+   ``nested`` (the headline: each fold's synthetic data generated with
+   part ranges computed from its training frames,
+   :mod:`shmp.experiments.real.nested`, temperature as ``recal``) and
+   ``optimistic`` (the same, part ranges from every real frame); each
    trains "All" and "All + CRF" (the thesis's best models, sections 2.7 and
    3.6) and, with ``--method srf`` or ``both``, the structured random forest
    of section 3.4 ("SRF", :class:`shmp.srf.SRFDetector`, the features of

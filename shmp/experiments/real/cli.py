@@ -35,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", default=None,
                    help=f"training sets, comma-separated, of {','.join(MODES)}: recal and recal-nll are the synthetic "
                         "model, its temperature refitted on the real training frames for the highest F^w or the lowest "
-                        "NLL; both-recal that of the 'both' model (default: "
+                        "NLL; both-recal that of the 'both' model; nested: each fold's synthetic data generated with "
+                        "part ranges computed from its training frames, temperature refitted in the fold (the "
+                        "headline); optimistic: the same with part ranges from every real frame (default: "
                         f"{','.join(DEFAULT_MODES['shmp'])}; with --method cnn {','.join(DEFAULT_MODES['cnn'])})")
     p.add_argument("--real-weight", default="balanced",
                    help="weight of a real frame in 'both': a number, or balanced (real and synthetic frames weigh "

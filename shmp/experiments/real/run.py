@@ -147,7 +147,7 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     folds : int
         Groups of real tools (``>= 2``); the number of real tools gives
         leave-one-tool-out.
-    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll", "both-recal"}, optional
+    modes : sequence of {"synthetic", "real", "both", "recal", "recal-nll", "both-recal", "optimistic", "nested"}, optional
         Training sets to compare (default: :data:`DEFAULT_MODES` of the
         method). ``recal`` trains the ``synthetic`` model (the same one,
         when both are run) and refits its temperature on the fold's real
@@ -155,7 +155,12 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll`` for their
         lowest negative log-likelihood; ``both-recal`` refits that of the
         ``both`` model on the real frames it trained on. The scored frames
-        never take part.
+        never take part. ``nested`` (S-HMP; the report's headline) generates
+        each fold's synthetic data with part ranges computed from the fold's
+        training frames (:mod:`shmp.experiments.real.nested`), trains the SVM
+        and CRF weight on it and refits the temperature as ``recal`` does;
+        ``optimistic`` the same with part ranges from every real frame, the
+        scored ones included (labelled optimistic).
     real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
         synthetic frame's; ``"balanced"`` (default, fixed before any real

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+import json
 from pathlib import Path
 
 import cv2
@@ -27,10 +28,10 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from shmp.core.errors import FrameError
 from shmp.io.frame import Frame
-from shmp.io.umd import read_frame
+from shmp.io.umd import atomic_write_bytes, read_frame
 from shmp.resources import REAL_SAMPLE
 from shmp.synthetic.generator import frame_number, frame_sensor, render_tool_frame
-from shmp.synthetic.qa.parts import part_rows, part_table
+from shmp.synthetic.qa.parts import part_ranges_from_frames, part_rows, part_table
 from shmp.synthetic.sensor import jpeg_roundtrip
 
 __all__ = ["DEPTH_KEYS", "COLOUR_KEYS", "ALIGNMENT_KEYS", "object_crop", "flat_noise_mm", "depth_statistics", "colourfulness", "sharpness", "noise_sigma", "blockiness", "colour_statistics", "height_mask", "alignment_statistics", "frame_statistics", "real_statistics", "summarise", "generated_statistics", "main"]
@@ -390,7 +391,15 @@ def main(argv=None) -> int:
                     help="randomisation levels to measure (none: no randomisation)")
     ap.add_argument("--parts", action="store_true",
                     help="print the part geometry table (part_geometry, per category and affordance) instead")
+    ap.add_argument("--write-ranges", default=None, metavar="JSON",
+                    help="write the part ranges computed from the real frames by the rule of "
+                         "shmp.synthetic.qa.parts.part_ranges_from_frames (for shmp generate --part-ranges)")
     a = ap.parse_args(argv)
+    if a.write_ranges:
+        pr = part_ranges_from_frames(_real_frames(a.real))
+        atomic_write_bytes(a.write_ranges, (json.dumps(pr.to_dict(), indent=1, sort_keys=True) + "\n").encode())
+        print(f"wrote the part ranges of {len(pr.frames)} frames to {a.write_ranges} (digest {pr.digest})")
+        return 0
     if a.parts:
         frames = list(_real_frames(a.real))
         real = part_rows(frames)
