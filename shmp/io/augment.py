@@ -68,10 +68,12 @@ def _new_id(frame: Frame) -> FrameId | None:
     return None if frame.id is None else FrameId(frame.id.tool, frame.id.frame)
 
 
-def _made(frame: Frame, rgb, depth, intrinsics, labels, ranks) -> Frame:
+def _made(frame: Frame, rgb, depth, intrinsics, labels, ranks, materials=None) -> Frame:
+    def u8(a):
+        return None if a is None else np.ascontiguousarray(a, dtype=np.uint8)
+
     return Frame(np.ascontiguousarray(rgb, dtype=np.uint8), np.ascontiguousarray(depth, dtype=np.float32),
-                 intrinsics, None if labels is None else np.ascontiguousarray(labels, dtype=np.uint8),
-                 None if ranks is None else np.ascontiguousarray(ranks, dtype=np.uint8), _new_id(frame))
+                 intrinsics, u8(labels), u8(ranks), _new_id(frame), u8(materials))
 
 
 def _check_frame(frame) -> Frame:
@@ -110,7 +112,7 @@ def rotate90(frame: Frame, k: int = 1) -> Frame:
     def r(a):
         return None if a is None else np.rot90(a, k, axes=(0, 1))
 
-    return _made(frame, r(frame.rgb), r(frame.depth), out_k, r(frame.labels), r(frame.ranks))
+    return _made(frame, r(frame.rgb), r(frame.depth), out_k, r(frame.labels), r(frame.ranks), r(frame.materials))
 
 
 def flip(frame: Frame, axis: str = "horizontal") -> Frame:
@@ -141,14 +143,14 @@ def flip(frame: Frame, axis: str = "horizontal") -> Frame:
     def f(a):
         return None if a is None else np.flip(a, axis=ax)
 
-    return _made(frame, f(frame.rgb), f(frame.depth), out_k, f(frame.labels), f(frame.ranks))
+    return _made(frame, f(frame.rgb), f(frame.depth), out_k, f(frame.labels), f(frame.ranks), f(frame.materials))
 
 
 # ------------------------------------------------------------------ resampling
 def _resample(frame: Frame, src_u, src_v, depth_of=None):
     """Gather every map of ``frame`` at source coordinates ``(src_u, src_v)`` (float HxW).
 
-    Labels, ranks and depth: the nearest source pixel; RGB: bilinear. Target
+    Labels, ranks, materials and depth: the nearest source pixel; RGB: bilinear. Target
     pixels whose nearest source lies outside the frame get no data.
     ``depth_of`` (callable) maps the gathered depth (e.g. a shift).
     """
@@ -168,10 +170,11 @@ def _resample(frame: Frame, src_u, src_v, depth_of=None):
         depth = depth_of(depth)
     labels = None if frame.labels is None else nearest(frame.labels, 0)
     ranks = None if frame.ranks is None else nearest(frame.ranks, 0)
+    materials = None if frame.materials is None else nearest(frame.materials, 0)
     rgb = cv2.remap(frame.rgb, src_u.astype(np.float32), src_v.astype(np.float32), cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
     rgb[~inside] = 0
-    return rgb, depth, labels, ranks
+    return rgb, depth, labels, ranks, materials
 
 
 def rotate(frame: Frame, angle: float) -> Frame:
@@ -206,8 +209,8 @@ def rotate(frame: Frame, angle: float) -> Frame:
     c, s = math.cos(a), math.sin(a)
     # target x' = Rz(-a) x  =>  source x = Rz(a) x'
     xs, ys = c * xn - s * yn, s * xn + c * yn
-    rgb, depth, labels, ranks = _resample(frame, K.cx + K.fx * xs, K.cy + K.fy * ys)
-    return _made(frame, rgb, depth, K, labels, ranks)
+    rgb, depth, labels, ranks, materials = _resample(frame, K.cx + K.fx * xs, K.cy + K.fy * ys)
+    return _made(frame, rgb, depth, K, labels, ranks, materials)
 
 
 def _reference_depth(frame: Frame) -> float:
@@ -283,10 +286,10 @@ def scale(frame: Frame, factor: float, mode: str = "distance") -> Frame:
 
     v2, u2 = np.mgrid[0:h2, 0:w2].astype(np.float64)
     src_u, src_v = (u2 + 0.5) / sx - 0.5, (v2 + 0.5) / sy - 0.5
-    _, depth, labels, ranks = _resample(frame, src_u, src_v, depth_of)
+    _, depth, labels, ranks, materials = _resample(frame, src_u, src_v, depth_of)
     interp = cv2.INTER_AREA if sx * sy < 1 else cv2.INTER_LINEAR
     rgb = cv2.resize(frame.rgb, (w2, h2), interpolation=interp)
-    return _made(frame, rgb, depth, out_k, labels, ranks)
+    return _made(frame, rgb, depth, out_k, labels, ranks, materials)
 
 
 # ---------------------------------------------------------------------- colour
@@ -345,7 +348,8 @@ def color_jitter(frame: Frame, brightness: float = 1.0, contrast: float = 1.0, s
     rgb = np.clip(np.rint(x), 0, 255).astype(np.uint8)
     return _made(frame, rgb, frame.depth.copy(), frame.intrinsics,
                  None if frame.labels is None else frame.labels.copy(),
-                 None if frame.ranks is None else frame.ranks.copy())
+                 None if frame.ranks is None else frame.ranks.copy(),
+                 None if frame.materials is None else frame.materials.copy())
 
 
 # ---------------------------------------------------------------------- random

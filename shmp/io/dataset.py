@@ -6,6 +6,7 @@ Layout (with or without a ``part-affordance-tools/`` prefix)::
                         <tool>_<frame:08d>_depth.png
                         <tool>_<frame:08d>_label.mat
                         <tool>_<frame:08d>_label_rank.mat
+                        <tool>_<frame:08d>_material.png   optional: material ids (thesis 4.4.1)
     <root>/clutter/scene_0N/scene_0N_<frame:08d>_...
     <root>/intrinsics.json      optional: {"fx", "fy", "cx", "cy"}, 0-based
     <root>/manifest.json        optional: {"all_frames_labelled": true, ...}

@@ -11,8 +11,9 @@ Each path given is a file or a folder, searched recursively, holding
 * single RGB files, whose depth partner is found by the same rules.
 
 Files named ``*_depth.png``, files inside a ``depth/`` folder, and outputs of
-``shmp predict`` (``*_label.png``, ``*_overlay.png``) are never taken as
-colour images. An RGB file without its depth partner is a bad input.
+``shmp predict`` (``*_label.png``, ``*_overlay.png``) and material maps of a
+synthetic extended dataset (``*_material.png``) are never taken as colour
+images. An RGB file without its depth partner is a bad input.
 
 Each frame's output name (:func:`output_name`) depends on its RGB file
 alone: the stem (non-ASCII and unsafe characters replaced, never a leading
@@ -35,7 +36,7 @@ from shmp.io.frame import Intrinsics
 __all__ = ["PredictItem", "discover_inputs", "folder_intrinsics", "intrinsics_file", "output_name"]
 
 _IMAGE_EXT = (".jpg", ".jpeg", ".png")
-_NOT_RGB_SUFFIXES = ("_depth.png", "_label.png", "_overlay.png")
+_NOT_RGB_SUFFIXES = ("_depth.png", "_label.png", "_overlay.png", "_material.png")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.files import parse_json, read_limited
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.labels import MATERIAL_NAMES, N_AFFORDANCES, N_CLASSES, N_MATERIAL_CLASSES
 
 __all__ = ["Intrinsics", "FrameId", "Frame", "category_of", "split_stem"]
 
@@ -192,7 +192,8 @@ class FrameId:
     frame : int
         Frame number in the file names.
     paths : dict
-        Source files by kind: ``rgb``, ``depth``, ``label``, ``rank``.
+        Source files by kind: ``rgb``, ``depth``, ``label``, ``rank`` and
+        ``material``.
     """
 
     tool: str
@@ -225,6 +226,10 @@ class Frame:
         ``ranks[..., k]`` is the rank of affordance ``k + 1`` (1 = most
         likely, 9 = does not apply, 0 = background).
     id : FrameId or None
+    materials : ndarray of uint8, shape (H, W), or None
+        Material id per pixel (:data:`shmp.core.labels.MATERIAL_NAMES`:
+        0 none, 1 ceramic .. 9 wood; thesis section 4.4.1); None when the
+        frame has no material labels (the UMD dataset has none).
     """
 
     rgb: np.ndarray
@@ -233,6 +238,7 @@ class Frame:
     labels: np.ndarray | None = None
     ranks: np.ndarray | None = None
     id: FrameId | None = None
+    materials: np.ndarray | None = None
 
     def __post_init__(self):
         where = None if self.id is None else self.id.paths.get("rgb")
@@ -274,6 +280,13 @@ class Frame:
             rk = self.ranks
             if not isinstance(rk, np.ndarray) or rk.dtype != np.uint8 or rk.shape != depth.shape + (N_AFFORDANCES,):
                 raise FrameError(where, f"ranks must be uint8 of shape {depth.shape + (N_AFFORDANCES,)}, got {_desc(rk)}")
+        if self.materials is not None:
+            mt = self.materials
+            if not isinstance(mt, np.ndarray) or mt.dtype != np.uint8 or mt.shape != depth.shape:
+                raise FrameError(where, f"materials must be uint8 of shape {depth.shape}, got {_desc(mt)}")
+            if mt.size and mt.max() >= N_MATERIAL_CLASSES:
+                raise FrameError(where, f"material ids outside 0..{N_MATERIAL_CLASSES - 1} "
+                                        f"({', '.join(MATERIAL_NAMES)}; max {int(mt.max())})")
 
     @property
     def valid(self) -> np.ndarray:

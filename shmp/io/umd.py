@@ -6,6 +6,12 @@ Files of a frame ``<stem>`` (``<tool>_<frame:08d>``):
 * ``<stem>_depth.png``: single-channel uint16 PNG, millimetres, 0 = missing.
 * ``<stem>_label.mat``: MAT v5, variable ``gt_label``, uint8 HxW, ids 0..7.
 * ``<stem>_label_rank.mat``: MAT v5, variable ``gt_label``, uint8 HxWx7.
+* ``<stem>_material.png`` (optional; not in the UMD dataset): single-channel
+  uint8 PNG of material ids 0..9 (:data:`shmp.core.labels.MATERIAL_NAMES`,
+  0 = none), the per-pixel material labels of the extended dataset of thesis
+  section 4.4.1. A PNG rather than a key in ``label.mat``, so that the UMD
+  label files stay as they are and readers that know nothing of materials
+  never see it; a frame without one has no material labels.
 
 Reading refuses, with a :class:`~shmp.core.errors.FrameError` naming the file:
 an empty, missing or unreadable file; a path that is not a regular file (a
@@ -17,7 +23,8 @@ from the header, before anything is decoded); a JPEG cut short (no
 end-of-image marker, or a stream that the decoder reports as ending early
 even when ``FF D9`` was appended); a depth PNG that is not 16-bit
 single-channel, holds valid readings at under :data:`MIN_VALID_DEPTH` of its
-pixels (none: all zero) or only the format's maximum (65535 mm); label files of the
+pixels (none: all zero) or only the format's maximum (65535 mm); a material PNG that
+is not 8-bit single-channel, of another size than the frame, or with ids above 9; label files of the
 wrong shape, type or values, or whose ``gt_label`` is not a numeric array (a
 cell or struct, whose nested arrays are never inflated). Writing goes through :func:`atomic_write_bytes`.
 """
@@ -37,7 +44,7 @@ import scipy.io
 
 from shmp.core.errors import ConfigError, DataError, FrameError
 from shmp.core.files import PART_SUFFIX, check_write_target, part_prefix, read_limited
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.labels import MATERIAL_NAMES, N_AFFORDANCES, N_CLASSES, N_MATERIAL_CLASSES
 from shmp.core.options import MAX_PIXELS_ENV, max_pixels_from_env
 from shmp.io.frame import Frame, FrameId, Intrinsics, category_of, split_stem  # category_of: re-exported
 
@@ -45,6 +52,7 @@ __all__ = [
     "read_rgb",
     "read_depth",
     "read_label_mat",
+    "read_material_png",
     "read_frame",
     "write_frame",
     "frame_paths",
@@ -64,6 +72,7 @@ SUFFIXES = {
     "depth": "_depth.png",
     "label": "_label.mat",
     "rank": "_label_rank.mat",
+    "material": "_material.png",
 }
 
 #: The least share of a depth image's pixels that must hold a reading (1%); fewer is refused.
@@ -101,7 +110,7 @@ def file_byte_limit(values: int) -> int:
 
 
 def frame_paths(folder, stem: str) -> dict:
-    """The four file paths of frame ``stem`` inside ``folder``."""
+    """The file paths of frame ``stem`` inside ``folder`` by kind (:data:`SUFFIXES`: rgb, depth, label, rank, material)."""
     folder = Path(folder)
     return {k: folder / f"{stem}{s}" for k, s in SUFFIXES.items()}
 
@@ -376,9 +385,53 @@ def read_label_mat(path, shape=None, ranks: bool = False, *, digests: dict | Non
     return np.ascontiguousarray(a.astype(np.uint8))
 
 
+def read_material_png(path, shape=None, *, digests: dict | None = None) -> np.ndarray:
+    """Read a ``<stem>_material.png``: uint8 HxW material ids (0 none, 1 ceramic .. 9 wood).
+
+    Parameters
+    ----------
+    path : path-like
+    shape : (H, W) or None
+        Expected image size; a mismatch raises :class:`FrameError`.
+    digests : dict, optional
+        Receives ``"material"``: the SHA-256 (hex) of the file.
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W)
+        Ids of :data:`shmp.core.labels.MATERIAL_NAMES` (thesis section 4.4.1).
+
+    Raises
+    ------
+    FrameError
+        Naming the file: empty, unreadable, not a PNG, above the pixel
+        limit, not 8-bit single-channel, of another size than the frame, or
+        holding ids above ``N_MATERIAL_CLASSES - 1``.
+    """
+    path = Path(path)
+    data = _read_bytes(path, max_pixels())
+    _digest(digests, "material", data)
+    _check_header(path, data, "material image", kinds=("png",))
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise FrameError(path, "corrupt or truncated PNG")
+    if img.ndim != 2 or img.dtype != np.uint8:
+        chans = 1 if img.ndim == 2 else img.shape[2]
+        raise FrameError(path, f"material PNG must be 8-bit single-channel ids, got {img.dtype} with {chans} "
+                               "channel(s)")
+    if shape is not None and img.shape != tuple(shape):
+        raise FrameError(path, f"material map is {img.shape[1]}x{img.shape[0]} but the RGB-D frame is "
+                               f"{shape[1]}x{shape[0]}")
+    if img.size and img.max() >= N_MATERIAL_CLASSES:
+        raise FrameError(path, f"material ids outside 0..{N_MATERIAL_CLASSES - 1} ({', '.join(MATERIAL_NAMES)}); "
+                               f"max {int(img.max())}")
+    return np.ascontiguousarray(img)
+
+
 def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
                intrinsics: Intrinsics | None = None, tool=None, frame=None,
-               load_labels: bool = True, max_pixels: int | None = None, digests: dict | None = None) -> Frame:
+               load_labels: bool = True, max_pixels: int | None = None, digests: dict | None = None,
+               material_path=None) -> Frame:
     """Read one frame from its files.
 
     Parameters
@@ -395,14 +448,17 @@ def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
     tool, frame : str, int or None
         Identity; parsed from the file name when omitted.
     load_labels : bool
-        Read ``label.mat`` / ``label_rank.mat`` when they exist.
+        Read ``label.mat`` / ``label_rank.mat`` and ``material.png`` when
+        they exist (a frame without ``material.png`` gets ``materials=None``).
     max_pixels : int, optional
         Pixel limit per image, checked from the headers before decoding;
         default :func:`max_pixels`.
     digests : dict, optional
         Receives the SHA-256 (hex) of each file read, by kind (``"rgb"``,
-        ``"depth"``, ``"label"``, ``"rank"``): the hashes of the very bytes
-        decoded.
+        ``"depth"``, ``"label"``, ``"rank"``, ``"material"``): the hashes of
+        the very bytes decoded.
+    material_path : path-like or None
+        Explicit ``<stem>_material.png`` (:func:`read_material_png`).
 
     Raises
     ------
@@ -416,6 +472,7 @@ def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
     depth_path = Path(depth_path) if depth_path is not None else defaults["depth"]
     label_path = Path(label_path) if label_path is not None else defaults["label"]
     rank_path = Path(rank_path) if rank_path is not None else defaults["rank"]
+    material_path = Path(material_path) if material_path is not None else defaults["material"]
     if not depth_path.exists():
         raise FrameError(rgb_path, f"partner depth file missing: {depth_path.name}")
     if tool is None or frame is None:
@@ -431,12 +488,16 @@ def read_frame(rgb_path, depth_path=None, label_path=None, rank_path=None, *,
         labels = read_label_mat(label_path, depth.shape, digests=digests)
     if load_labels and rank_path.exists():
         ranks = read_label_mat(rank_path, depth.shape, ranks=True, digests=digests)
+    materials = None
+    if load_labels and material_path.exists():
+        materials = read_material_png(material_path, depth.shape, digests=digests)
     if intrinsics is None:
         intrinsics = Intrinsics.primesense(depth.shape[1], depth.shape[0])
     else:
         intrinsics.check(depth.shape[1], depth.shape[0], where=rgb_path)
-    fid = FrameId(tool, int(frame), {"rgb": rgb_path, "depth": depth_path, "label": label_path, "rank": rank_path})
-    return Frame(rgb, depth, intrinsics, labels, ranks, fid)
+    fid = FrameId(tool, int(frame), {"rgb": rgb_path, "depth": depth_path, "label": label_path, "rank": rank_path,
+                                     "material": material_path})
+    return Frame(rgb, depth, intrinsics, labels, ranks, fid, materials)
 
 
 _UMASK = os.umask(0)
@@ -501,7 +562,8 @@ def _mat_bytes(array: np.ndarray) -> bytes:
 def write_frame(frame: Frame, folder, stem: str | None = None, jpeg_quality: int = 90) -> dict:
     """Write a frame's files in the UMD format into ``folder``.
 
-    Depth is rounded to whole millimetres (NaN -> 0); labels and ranks are
+    Depth is rounded to whole millimetres (NaN -> 0); labels, ranks and
+    material ids (``<stem>_material.png``, uint8 single-channel PNG) are
     written only when present. Each file is written atomically.
 
     Returns
@@ -534,4 +596,10 @@ def write_frame(frame: Frame, folder, stem: str | None = None, jpeg_quality: int
     if frame.ranks is not None:
         atomic_write_bytes(paths["rank"], _mat_bytes(frame.ranks))
         out["rank"] = paths["rank"]
+    if frame.materials is not None:
+        ok, mpng = cv2.imencode(".png", frame.materials)
+        if not ok:
+            raise FrameError(paths["material"], "PNG encoding failed")
+        atomic_write_bytes(paths["material"], mpng.tobytes())
+        out["material"] = paths["material"]
     return out
