@@ -3,7 +3,12 @@
 Each builder draws one tool instance's parts (handles, blades, heads, shells)
 into a :class:`ToolBuilder`, with sizes, proportions, curvatures and colours
 drawn per instance from ranges that fit real tools; :data:`BUILDERS` maps a
-category to its builder. Tools are built in their own frame: x along the
+category to its builder. Every part is added with its material (a key of
+:data:`~shmp.synthetic.catalog.MATERIALS`), which fixes its material label.
+:data:`OBJECT_BUILDERS` draws the non-tool objects of the extended dataset
+(thesis section 4.4.1: fruit, food boxes, office and cleaning supplies,
+cloth), whose parts afford nothing (role ``none``: label 0, ranks 0) but
+carry their material. Tools are built in their own frame: x along the
 tool, z up, lying at rest on the plane z = 0 and centred on the origin in
 plan. :func:`shmp.synthetic.tools.build_tool` is the entry point.
 """
@@ -15,7 +20,7 @@ import numpy as np
 from shmp.synthetic.catalog import Part, ToolModel
 from shmp.synthetic.mesh import Mesh, box, concat, grid, lathe, plate, tube
 
-__all__ = ["BUILDERS", "ToolBuilder"]
+__all__ = ["BUILDERS", "OBJECT_BUILDERS", "ToolBuilder"]
 
 
 class ToolBuilder:
@@ -463,4 +468,112 @@ BUILDERS = {
     "bowl": _bowl, "cup": _cup, "hammer": _hammer, "knife": _knife, "ladle": _ladle, "mallet": _mallet,
     "mug": _mug, "pot": _pot, "saw": _saw, "scissors": _scissors, "scoop": _scoop, "shears": _shears,
     "shovel": _shovel, "spoon": _spoon, "tenderizer": _tenderizer, "trowel": _trowel, "turner": _turner,
+}
+
+
+# --- non-tool objects (thesis section 4.4.1): afford nothing, labelled by material ---
+
+def _sphere_profile(R, squash, n=14):
+    a = np.linspace(0, np.pi, n)
+    return R * np.sin(a), R * squash * (1 - np.cos(a))
+
+
+def _apple(b):
+    R = b.u(0.033, 0.045)
+    r, z = _sphere_profile(R, b.u(0.85, 0.95))
+    r = r * (1 + 0.06 * np.sin(np.linspace(0, np.pi, len(r))) ** 4)
+    c = _jitter(b.rng, b.choice([(0.70, 0.08, 0.06), (0.45, 0.70, 0.15), (0.85, 0.70, 0.15), (0.60, 0.15, 0.10)]), 0.04)
+    b.add(lathe(r, z, 32), "none", "food", c)
+    top = z.max()
+    b.add(tube(np.array([[0.0, 0.0, top - 0.004], [0.002, 0.0, top + 0.012]]), 0.0018, 0.0018, 6), "none", "food",
+          (0.30, 0.20, 0.08))
+
+
+def _orange(b):
+    R = b.u(0.032, 0.042)
+    r, z = _sphere_profile(R, b.u(0.92, 1.0))
+    c = _jitter(b.rng, b.choice([(0.95, 0.50, 0.05), (0.98, 0.62, 0.10), (0.95, 0.85, 0.20)]), 0.03)
+    b.add(lathe(r, z, 32), "none", "food", c, texture="dots")
+
+
+def _banana(b):
+    L, r0 = b.u(0.17, 0.22), b.u(0.015, 0.02)
+    t = np.linspace(0, 1, 24)
+    bend = b.u(0.03, 0.05)
+    path = np.stack([L * (t - 0.5), bend * (1 - (2 * t - 1) ** 2), np.full(24, r0)], 1)
+    rr = r0 * (0.35 + 0.65 * np.sin(np.pi * np.clip(t * 1.1 - 0.05, 0, 1)) ** 0.5)
+    c = _jitter(b.rng, b.choice([(0.95, 0.85, 0.20), (0.85, 0.80, 0.25), (0.75, 0.80, 0.25)]), 0.03)
+    b.add(tube(path, rr, rr * 0.9, 10, squareness=2.6), "none", "food", c)
+
+
+def _box(b):
+    """A food box lying on one of its large faces."""
+    w, d, h = b.u(0.16, 0.26), b.u(0.10, 0.19), b.u(0.04, 0.075)
+    b.add(box((w, d, h), (0.0, 0.0, h / 2)), "none", "paper", _colour(b, "plastic"), texture="plain")
+
+
+def _notebook(b):
+    w, d, h = b.u(0.18, 0.23), b.u(0.13, 0.17), b.u(0.006, 0.02)
+    b.add(box((w, d, h), (0.0, 0.0, h / 2)), "none", "paper", _colour(b, b.choice(["plastic", "paper"])))
+
+
+def _tape(b):
+    """A roll of tape lying flat: a ring."""
+    Ro, Ri, H = b.u(0.04, 0.055), b.u(0.018, 0.026), b.u(0.018, 0.05)
+    r = np.array([Ri, Ro, Ro, Ri, Ri])
+    z = np.array([0.0, 0.0, H, H, 0.0])
+    c = _colour(b, "plastic") if b.rng.random() < 0.6 else _jitter(b.rng, (0.75, 0.72, 0.62), 0.03)
+    b.add(lathe(r, z, 32), "none", "plastic", c)
+
+
+def _marker(b):
+    L, r = b.u(0.11, 0.145), b.u(0.007, 0.0105)
+    body = np.stack([np.linspace(-L / 2, L / 2 - 0.03, 8), np.zeros(8), np.full(8, r)], 1)
+    b.add(tube(body, r, r, 12), "none", "plastic", _jitter(b.rng, (0.9, 0.9, 0.88), 0.03))
+    cap = np.stack([np.linspace(L / 2 - 0.032, L / 2, 4), np.zeros(4), np.full(4, r)], 1)
+    b.add(tube(cap, r * 1.08, r * 1.08, 12), "none", "plastic", _colour(b, "plastic"))
+
+
+def _sponge(b):
+    w, d, h = b.u(0.085, 0.115), b.u(0.055, 0.075), b.u(0.02, 0.035)
+    c = _jitter(b.rng, b.choice([(0.95, 0.85, 0.25), (0.90, 0.55, 0.30), (0.55, 0.75, 0.90), (0.95, 0.60, 0.70)]), 0.04)
+    b.add(box((w, d, h), (0.0, 0.0, h / 2)), "none", "sponge", c)
+    if b.rng.random() < 0.6:  # the scouring layer on top
+        t = b.u(0.004, 0.008)
+        b.add(box((w, d, t), (0.0, 0.0, h + t / 2)), "none", "sponge", _jitter(b.rng, (0.15, 0.45, 0.20), 0.04))
+
+
+def _spray_bottle(b):
+    """A cleaning spray bottle lying on its side."""
+    L, R = b.u(0.15, 0.2), b.u(0.032, 0.042)
+    s = np.linspace(0, 1, 12)
+    path = np.stack([L * (s - 0.5), np.zeros(12), np.full(12, R)], 1)
+    rr = R * (1 - 0.35 * np.clip((s - 0.8) / 0.2, 0, 1))
+    b.add(tube(path, rr, rr * b.u(0.75, 1.0), 16, squareness=2.4), "none", "plastic", _colour(b, "plastic"))
+    hx = b.u(0.035, 0.05)
+    b.add(box((hx, 0.03, 0.045), (L / 2 + hx / 2, 0.0, R)), "none", "plastic", _colour(b, "plastic"))
+
+
+def _cloth(b):
+    """A dish cloth or towel lying on the board in soft folds."""
+    W, D = b.u(0.2, 0.32), b.u(0.16, 0.26)
+    x = np.linspace(-W / 2, W / 2, 22)
+    y = np.linspace(-D / 2, D / 2, 18)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    Z = np.full_like(X, 0.002)
+    for _ in range(3):  # folds: ridges of random direction and height
+        a = b.u(0, np.pi)
+        d = np.cos(a) * X + np.sin(a) * Y - b.u(-0.06, 0.06)
+        Z += b.u(0.004, 0.02) * np.exp(-(d / b.u(0.01, 0.03)) ** 2)
+    c = _jitter(b.rng, b.choice([(0.85, 0.85, 0.82), (0.70, 0.15, 0.15), (0.20, 0.35, 0.70), (0.90, 0.75, 0.40),
+                                 (0.35, 0.60, 0.35)]), 0.04)
+    b.add(grid(np.stack([X, Y, Z], -1)), "none", "fabric", c, texture="felt")
+
+
+#: Non-tool object kind -> its builder: fruit (apple, orange, banana), food
+#: boxes, office supplies (notebook, tape, marker), cleaning supplies
+#: (sponge, spray bottle) and cloth, as in the extended dataset.
+OBJECT_BUILDERS = {
+    "apple": _apple, "banana": _banana, "box": _box, "cloth": _cloth, "marker": _marker, "notebook": _notebook,
+    "orange": _orange, "sponge": _sponge, "spray_bottle": _spray_bottle, "tape": _tape,
 }

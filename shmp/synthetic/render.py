@@ -4,8 +4,9 @@ Pure numpy/numba (no OpenGL): the scene's triangle meshes are z-buffered by
 :func:`shmp.synthetic._kernels.rasterize` into camera depth, normals,
 object-local texture coordinates and part ids; colour is shaded per pixel
 (an ambient term plus two lights, Blinn-Phong specular, per-material texture),
-depth goes through the Primesense model of :mod:`~shmp.synthetic.sensor`,
-and labels and ranks are looked up from the parts' roles.
+depth goes through the sensor model of :mod:`~shmp.synthetic.sensor`
+(Primesense or time of flight, failing by material), labels and ranks are
+looked up from the parts' roles and material ids from their materials.
 """
 
 from __future__ import annotations
@@ -16,12 +17,12 @@ from functools import lru_cache
 import numpy as np
 
 from shmp.core.errors import ConfigError
-from shmp.core.labels import N_AFFORDANCES
+from shmp.core.labels import N_AFFORDANCES, NO_MATERIAL
 from shmp.io.frame import Frame, FrameId, Intrinsics
 from shmp.synthetic._kernels import rasterize, shade
 from shmp.synthetic.catalog import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.synthetic.mesh import Mesh, box, concat, grid, tube
-from shmp.synthetic.sensor import GAMMA_LUT, SensorModel, colour_sensor, primesense_depth
+from shmp.synthetic.sensor import GAMMA_LUT, SensorModel, colour_sensor, sensor_depth
 
 __all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR",
            "VIGNETTE", "PATTERN_WIDTH", "SCENE_PARTS"]
@@ -97,7 +98,8 @@ class Scene:
 
 # --- background ---------------------------------------------------------------
 
-#: The background parts, first in the part table (global part ids 0 .. 5).
+#: The background parts, first in the part table (global part ids 0 .. 5); their
+#: material label is 0 (``none``), as the board's markers painted on it.
 SCENE_PARTS = ("table", "rim", "wall", "floor", "board_side", "board")
 _SCENE_ALBEDO = {
     "table": (0.50, 0.50, 0.52), "rim": (0.55, 0.32, 0.13), "wall": (0.58, 0.56, 0.57),
@@ -165,34 +167,34 @@ PATTERN_WIDTH = 9
 
 
 def _part_table(scene: Scene):
-    """Per-part arrays: albedo, specular, shininess, texture, pattern, dropout rate, label, ranks, object."""
+    """Per-part arrays: albedo, specular, shininess, texture, pattern, material id, label, ranks, object."""
     rows = []
     for name in SCENE_PARTS:
         alb = scene.palette.get(name, _SCENE_ALBEDO[name])
-        rows.append((alb, _SCENE_MAT[name], _SCENE_TEX[name], scene.patterns.get(name), "none", -1))
+        rows.append((alb, _SCENE_MAT[name], _SCENE_TEX[name], scene.patterns.get(name), "none", -1, NO_MATERIAL))
     for k, pl in enumerate(scene.tools):
         for part in pl.model.parts:
-            tex = part.texture or MATERIALS[part.material][3]
-            rows.append((part.albedo, part.material, tex, part.pattern, part.role, k))
+            tex = part.texture or MATERIALS[part.material].texture
+            rows.append((part.albedo, part.material, tex, part.pattern, part.role, k, part.material_id))
     n = len(rows)
     albedo = np.zeros((n, 3), np.float32)
     ks = np.zeros(n, np.float32)
     shin = np.zeros(n, np.float32)
     tex = np.zeros(n, np.int32)
     pattern = np.zeros((n, PATTERN_WIDTH), np.float32)
-    fail = np.zeros(n, np.float32)
+    mat_id = np.zeros(n, np.uint8)
     label = np.zeros(n, np.uint8)
     ranks = np.zeros((n, N_AFFORDANCES), np.uint8)
     obj = np.zeros(n, np.int32)
-    for i, (alb, mat, tx, pat, role, k) in enumerate(rows):
+    for i, (alb, mat, tx, pat, role, k, mid) in enumerate(rows):
         albedo[i] = alb
-        ks[i], shin[i], fail[i], _ = MATERIALS[mat]
+        ks[i], shin[i], mat_id[i] = MATERIALS[mat].specular, MATERIALS[mat].shininess, mid
         tex[i] = TEXTURES[tx]
         if pat is not None:
             pattern[i] = pat
         label[i], ranks[i] = role_label_ranks(role)
         obj[i] = k
-    return albedo, ks, shin, tex, pattern, fail, label, ranks, obj
+    return albedo, ks, shin, tex, pattern, mat_id, label, ranks, obj
 
 
 def _light_arrays(scene: Scene):
@@ -292,13 +294,16 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
         RGB (shaded, noisy, blurred; JPEG is applied by ``write_frame``),
         depth in metres with NaN where the sensor model lost it, labels (the
         rank-1 affordance of each tool pixel, 0 elsewhere) and ranks (9 for
-        affordances that do not apply, 0 on background and unlabelled parts).
+        affordances that do not apply, 0 on background and unlabelled parts)
+        and materials (each part's material id,
+        :data:`shmp.core.labels.MATERIAL_NAMES`; 0 on the table, wall,
+        floor, board and wherever nothing was hit).
     """
     W, H = int(size[0]), int(size[1])
     if W < 8 or H < 8:
         raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
     zbuf, abuf, pbuf = rasterize_scene(scene, intrinsics, (W, H))
-    albedo_t, ks_t, shin_t, tex_t, pattern_t, fail_t, label_t, ranks_t, obj_t = _part_table(scene)
+    albedo_t, ks_t, shin_t, tex_t, pattern_t, mat_t, label_t, ranks_t, obj_t = _part_table(scene)
     hit = pbuf >= 0
     part = np.where(hit, pbuf, 0)
     lights, inten, lcolour, ambient = _light_arrays(scene)
@@ -315,10 +320,11 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
           intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, float(scene.vignette), noise, bw, bd, GAMMA_LUT,
           cnoise, rgb, ndv, spec, lum)
     rgb = colour_sensor(rgb, rng, sensor, intrinsics.fx)
-    # depth through the sensor model; the dark-surface term applies to tools only
+    # depth through the sensor model, driven by the material map; the dark-surface term applies to tools only
     ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
-    depth = primesense_depth(zbuf, ndv, ir_lum, spec, fail_t[part], intrinsics.fx, rng, sensor)
-    # part 0 (the table) has label 0 and ranks 0, like pixels that hit nothing
+    materials = np.take(mat_t, part)
+    depth = sensor_depth(zbuf, ndv, ir_lum, spec, materials, intrinsics.fx, rng, sensor)
+    # part 0 (the table) has label 0, ranks 0 and material 0, like pixels that hit nothing
     labels = np.take(label_t, part)
     ranks = np.take(ranks_t, part, axis=0)
-    return Frame(rgb, depth, intrinsics, labels, ranks, frame_id)
+    return Frame(rgb, depth, intrinsics, labels, ranks, frame_id, materials)

@@ -1,9 +1,16 @@
-"""A Primesense / Kinect v1 structured-light depth sensor model.
+"""The depth sensors: a Primesense / Kinect v1 structured-light model and a close-range time-of-flight one.
 
 Applied to the ideal z-buffer of the renderer; every effect is a plain
 function of arrays so that it can be tested and calibrated alone (see
 ``docs/synthetic_calibration.md`` for the figures matched against the real
-UMD samples).
+UMD samples). :func:`primesense_depth` is the Kinect-like sensor of the UMD
+captures; :func:`tof_depth` the close-range time-of-flight camera of the
+extended dataset (thesis section 4.4.1: a SoftKinetic camera, minimum range
+about 0.3 m against the Kinect's 0.8 m). Both fail by material, through
+:data:`MATERIAL_DEPTH` (the one table of how each material of
+:data:`shmp.core.labels.MATERIAL_NAMES` returns depth), looked up on the
+rendered material map (:func:`material_dropout`, :func:`material_noise_gain`).
+:data:`SENSORS` names the two.
 """
 
 from __future__ import annotations
@@ -14,11 +21,96 @@ import cv2
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from shmp.core.errors import FrameError
+from shmp.core.errors import ConfigError, FrameError
+from shmp.core.labels import MATERIAL_NAMES
 from shmp.synthetic._kernels import projector_shadow
 
-__all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "colour_blur", "colour_sensor",
-           "register_shift", "fatten_edges", "warp_edges", "jpeg_roundtrip", "GAMMA_LUT"]
+__all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "tof_depth", "colour_blur",
+           "colour_sensor", "register_shift", "fatten_edges", "warp_edges", "jpeg_roundtrip", "GAMMA_LUT",
+           "MATERIAL_DEPTH", "DARK_NOISE", "material_dropout", "material_noise_gain", "SENSORS", "sensor_model",
+           "sensor_depth"]
+
+#: How each material returns depth: material name -> (base dropout rate, noise gain).
+#:
+#: * The dropout rate is the probability that a pixel of the material has no
+#:   reading before the dark, specular and grazing terms of the sensor are
+#:   added (scaled by ``SensorModel.material_holes``). Metal 0.02 and rubber
+#:   0.01, as in generator version 2.1 (so the shipped presets keep their
+#:   bytes); not measured: the real UMD samples are hole-filled (0.00 % holes
+#:   inside every labelled region of the 47 frames of ``real_sample``, 0.22 %
+#:   on background; ``docs/synthetic_calibration.md``).
+#: * The noise gain multiplies the depth noise on the material when
+#:   ``SensorModel.material_noise`` is on (1 = as the sensor's own noise).
+#:   Metal 2.0 was matched to the real samples: the mean deviation from a
+#:   5x5 median inside cut regions (nearly all metal blades) is 0.55 mm,
+#:   against 0.23 mm on grasp regions (handles: plastic, wood, rubber) and
+#:   0.25 mm on contain regions, a ratio of 2.2 to 2.4 (an upper bound: the
+#:   blades are narrow, so edges weigh more). The others are guesses: glossy
+#:   ceramic and rubber, which swallows the infrared pattern, 1.3; porous
+#:   sponge and food (infrared enters the skin) 1.2; fabric 1.1.
+#:
+#: Row ``none`` (id 0) is the background: the table, wall, board and
+#: markers, which keep the sensor's own behaviour.
+MATERIAL_DEPTH: dict[str, tuple[float, float]] = {
+    "none": (0.0, 1.0),
+    "ceramic": (0.0, 1.3),
+    "fabric": (0.0, 1.1),
+    "food": (0.0, 1.2),
+    "metal": (0.02, 2.0),
+    "paper": (0.0, 1.0),
+    "plastic": (0.0, 1.0),
+    "rubber": (0.01, 1.3),
+    "sponge": (0.0, 1.2),
+    "wood": (0.0, 1.0),
+}
+#: Extra noise gain on black surfaces when ``material_noise`` is on: the gain
+#: rises by this much as the albedo luminance falls from ``dark_level`` to 0
+#: (thesis section 4.4.2: dark spatulas and mallets give noisy depth).
+DARK_NOISE = 1.0
+
+_DROPOUT_BY_ID = np.array([MATERIAL_DEPTH[n][0] for n in MATERIAL_NAMES], np.float32)
+_NOISE_BY_ID = np.array([MATERIAL_DEPTH[n][1] for n in MATERIAL_NAMES], np.float32)
+_DROPOUT_BY_ID.setflags(write=False)
+_NOISE_BY_ID.setflags(write=False)
+
+
+def material_dropout(materials) -> np.ndarray:
+    """Base dropout rate per pixel from a material map (:data:`MATERIAL_DEPTH`).
+
+    Parameters
+    ----------
+    materials : uint8 (H, W)
+        Material ids (:data:`shmp.core.labels.MATERIAL_NAMES`).
+
+    Returns
+    -------
+    float32 (H, W)
+    """
+    return _DROPOUT_BY_ID[np.asarray(materials)]
+
+
+def material_noise_gain(materials, albedo_lum, strength: float = 1.0, dark_level: float = 0.15) -> np.ndarray:
+    """Gain on the depth noise per pixel: the material's noise gain plus the dark-surface term.
+
+    ``1 + strength ((g_m - 1) + DARK_NOISE clip((dark_level - lum) / dark_level, 0, 1))``
+    with ``g_m`` the noise gain of :data:`MATERIAL_DEPTH`.
+
+    Parameters
+    ----------
+    materials : uint8 (H, W)
+    albedo_lum : float32 (H, W)
+        Surface albedo luminance in [0, 1].
+    strength : float
+        ``SensorModel.material_noise`` (0: gain 1 everywhere).
+    dark_level : float
+
+    Returns
+    -------
+    float32 (H, W)
+    """
+    dark = np.clip((np.float32(dark_level) - albedo_lum) / np.float32(dark_level), 0, 1)
+    g = _NOISE_BY_ID[np.asarray(materials)] - np.float32(1.0) + np.float32(DARK_NOISE) * dark
+    return (np.float32(1.0) + np.float32(strength) * g).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -101,6 +193,24 @@ class SensorModel:
     material_holes : float
         Gain on the materials' base dropout rates (``fail`` of
         :func:`primesense_depth`).
+    material_noise : float
+        Strength of the material-driven depth noise (:func:`material_noise_gain`:
+        metal, glossy and dark surfaces noisier). 0 (the Kinect default, as
+        in generator version 2.1): off; 1: the gains of :data:`MATERIAL_DEPTH`.
+        Needs the material map (``materials`` of :func:`primesense_depth`).
+    kind : {"kinect", "tof"}
+        Which depth model :func:`sensor_depth` applies: structured light
+        (:func:`primesense_depth`) or time of flight (:func:`tof_depth`).
+    tof_noise : float
+        Time of flight: axial noise std (m) at 1 m on a white surface facing
+        the camera; it grows linearly with depth and with
+        ``1 / sqrt(albedo cos)`` (less returned light).
+    tof_flying : float
+        Time of flight: probability that a pixel at a depth discontinuity
+        reads a mixture of the near and the far depth ("flying pixels").
+    tof_amplitude : float
+        Time of flight: below this returned amplitude (albedo luminance times
+        |cos|) the reading is lost with a probability rising to 1.
     """
 
     baseline: float = 0.075
@@ -132,6 +242,11 @@ class SensorModel:
     edge_warp: float = 0.0
     edge_warp_corr: float = 3.0
     material_holes: float = 1.0
+    material_noise: float = 0.0
+    kind: str = "kinect"
+    tof_noise: float = 0.004
+    tof_flying: float = 0.3
+    tof_amplitude: float = 0.03
 
 
 def disparity_step(z, fx: float = 570.3, baseline: float = 0.075, subpixel: int = 8):
@@ -172,7 +287,8 @@ def _smooth_noise(rng, shape, sigma, corr):
     return n * np.float32(sigma)
 
 
-def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: SensorModel = SensorModel()):
+def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: SensorModel = SensorModel(),
+                     materials=None):
     """Turn an ideal z-buffer into a Primesense-like depth map.
 
     Parameters
@@ -186,11 +302,15 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     specular : float32 (H, W)
         Specular highlight strength towards the camera, >= 0 (shiny metal).
     fail : float32 (H, W)
-        Material base dropout rate.
+        Material base dropout rate (:func:`material_dropout` of the material map).
     fx : float
         Focal length (px) of the image (scaled with the image).
     rng : numpy Generator
     model : SensorModel
+    materials : uint8 (H, W) or None
+        Material ids; with ``model.material_noise > 0`` they scale the
+        disparity noise (:func:`material_noise_gain`). Draws nothing more
+        from ``rng``.
 
     Returns
     -------
@@ -248,6 +368,8 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
         shadow = band | (shadow & keep)
     # --- disparity noise and quantisation ---------------------------------
     noise = _smooth_noise(rng, (H, W), model.disparity_noise, model.noise_corr * min(scale, 1.0))
+    if model.material_noise > 0 and materials is not None:
+        noise *= material_noise_gain(materials, albedo_lum, model.material_noise, model.dark_level)
     d = depth_from_disparity(z, model.fx_ref, model.baseline, model.subpixel, noise)
     # --- registration resampling (optional 2x2 blend on continuous surfaces) --
     out = np.where(np.isfinite(d), d, np.float32(0.0)).astype(np.float32)
@@ -277,6 +399,138 @@ def primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: 
     if du or dv:
         out = register_shift(out, du, dv)
     return out
+
+
+def tof_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: SensorModel = SensorModel(),
+              materials=None):
+    """Turn an ideal z-buffer into a close-range time-of-flight depth map.
+
+    The close-range camera of the extended dataset (thesis section 4.4.1: a
+    SoftKinetic time-of-flight camera, minimum range about 0.3 m; the Intel
+    F200 of the same class senses 0.2 to 1.2 m). Unlike structured light it
+    measures depth per pixel: no disparity quantisation, no projector shadow,
+    no block-matching fattening of edges, but flying pixels at depth
+    discontinuities and noise that follows the returned light.
+
+    Parameters
+    ----------
+    z, normal_cos, albedo_lum, specular, fail, fx, rng, materials
+        As :func:`primesense_depth`.
+    model : SensorModel
+        ``z_min`` / ``z_max`` the working range (:data:`SENSORS` ``"tof"``:
+        0.3 to 1.2 m), ``tof_noise``, ``tof_flying``, ``tof_amplitude``,
+        ``material_noise``; the rates of missing depth (``dark_rate``,
+        ``specular_rate``, ``grazing_cos``, ``dropout``, ``material_holes``)
+        as in :func:`primesense_depth`.
+
+    Returns
+    -------
+    depth : float32 (H, W), m, NaN where missing; never below ``z_min``.
+
+    Notes
+    -----
+    Order of effects: flying pixels (a pixel at a discontinuity of more than
+    2 % takes ``w z_near + (1 - w) z_far`` with ``w`` uniform, with
+    probability ``tof_flying``), axial noise of std ``tof_noise z /
+    sqrt(amplitude)`` (amplitude = albedo luminance times |cos|, floored at
+    ``tof_amplitude``) times :func:`material_noise_gain`, white (per
+    pixel); then missing depth where the amplitude is low,
+    on specular highlights (saturation; metal), grazing surfaces, by
+    material (:func:`material_dropout`) and sparse dropouts; last the
+    working range.
+    """
+    H, W = z.shape
+    z = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
+    # --- flying pixels --------------------------------------------------------
+    zf = np.where(np.isfinite(z), z, np.float32(1e4)).astype(np.float32)
+    k3 = np.ones((3, 3), np.uint8)
+    near = cv2.erode(zf, k3, borderType=cv2.BORDER_REPLICATE)
+    far = cv2.dilate(zf, k3, borderType=cv2.BORDER_REPLICATE)
+    edge = (far - near) > np.float32(0.02) * near
+    edge &= far < np.float32(1e3)  # a mixture with "nothing" has no depth
+    ev, eu = np.nonzero(edge)
+    if len(ev) and model.tof_flying > 0:
+        pick = rng.random(len(ev)) < model.tof_flying
+        w = rng.random(len(ev)).astype(np.float32)
+        ev, eu, w = ev[pick], eu[pick], w[pick]
+        z = z.copy()
+        z[ev, eu] = w * near[ev, eu] + (np.float32(1.0) - w) * far[ev, eu]
+    # --- noise ------------------------------------------------------------------
+    amp = np.maximum(albedo_lum * normal_cos, np.float32(model.tof_amplitude)).astype(np.float32)
+    sigma = np.float32(model.tof_noise) * np.where(np.isfinite(z), z, np.float32(0.0)) / np.sqrt(amp)
+    if model.material_noise > 0 and materials is not None:
+        sigma = sigma * material_noise_gain(materials, albedo_lum, model.material_noise, model.dark_level)
+    out = (z + _smooth_noise(rng, (H, W), 1.0, 0.0) * sigma).astype(np.float32)
+    out = np.where(np.isfinite(out), out, np.float32(0.0)).astype(np.float32)
+    # --- missing depth ------------------------------------------------------------
+    lum_cos = (albedo_lum * normal_cos).astype(np.float32)
+    p = fail.astype(np.float32) * np.float32(model.material_holes)
+    p += np.clip((np.float32(model.tof_amplitude) - lum_cos) / np.float32(model.tof_amplitude), 0, 1)
+    p += model.dark_rate * np.clip((model.dark_level - albedo_lum) / model.dark_level, 0, 1)
+    p += model.specular_rate * np.clip(specular - 0.35, 0, 1)
+    p += np.clip((model.grazing_cos - normal_cos) / model.grazing_cos, 0, 1) if model.grazing_cos > 0 else 0
+    p += model.dropout
+    blobs = _smooth_noise(rng, (H, W), 1.0, 1.2)
+    missing = ndtr(-blobs) < p
+    missing |= (out <= 0) | (out < model.z_min) | (out > model.z_max)
+    out[missing] = np.nan
+    du, dv = (int(round(c * fx / model.fx_ref)) for c in model.registration_shift)
+    if du or dv:
+        out = register_shift(out, du, dv)
+    return out
+
+
+#: The two sensors the generator offers, by name: ``kinect`` (the Primesense
+#: model of the UMD captures, 0.45 to 4 m; :func:`primesense_depth`) and
+#: ``tof`` (a close-range time-of-flight camera, 0.3 to 1.2 m, material
+#: noise on; :func:`tof_depth`).
+SENSORS: dict[str, SensorModel] = {
+    "kinect": SensorModel(),
+    "tof": SensorModel(kind="tof", z_min=0.3, z_max=1.2, material_noise=1.0, shadow_fill=0.0, edge_jitter=0.0),
+}
+
+
+def sensor_model(sensor) -> SensorModel:
+    """A :class:`SensorModel` from a name of :data:`SENSORS` or an instance.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name.
+    """
+    if isinstance(sensor, SensorModel):
+        return sensor
+    if sensor not in SENSORS:
+        raise ConfigError(f"unknown sensor {sensor!r}; choose one of {', '.join(SENSORS)}")
+    return SENSORS[sensor]
+
+
+def sensor_depth(z, normal_cos, albedo_lum, specular, materials, fx, rng, model: SensorModel = SensorModel()):
+    """The depth map of ``model``'s kind from an ideal z-buffer and the material map.
+
+    :func:`primesense_depth` (``kind="kinect"``) or :func:`tof_depth`
+    (``kind="tof"``), with the base dropout rates of :func:`material_dropout`.
+
+    Parameters
+    ----------
+    z, normal_cos, albedo_lum, specular : float32 (H, W)
+        As :func:`primesense_depth`.
+    materials : uint8 (H, W)
+        Material ids (:data:`shmp.core.labels.MATERIAL_NAMES`).
+    fx : float
+    rng : numpy Generator
+    model : SensorModel
+
+    Returns
+    -------
+    float32 (H, W), m, NaN where missing
+    """
+    fail = material_dropout(materials)
+    if model.kind == "tof":
+        return tof_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model, materials)
+    if model.kind != "kinect":
+        raise ConfigError(f"unknown sensor kind {model.kind!r}; choose kinect or tof")
+    return primesense_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model, materials)
 
 
 def fatten_edges(z, k: int):

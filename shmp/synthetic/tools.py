@@ -18,15 +18,19 @@ from functools import lru_cache
 from shmp.core.errors import ConfigError
 from shmp.io.frame import category_of
 from shmp.synthetic import catalog
-from shmp.synthetic.builders import BUILDERS, ToolBuilder
+from shmp.synthetic.builders import BUILDERS, OBJECT_BUILDERS, ToolBuilder
 from shmp.synthetic.catalog import (  # noqa: F401 - re-exported, see __all__
     MATERIALS,
+    OBJECT_KINDS,
     ROLE_RANKS,
     TEXTURES,
+    Material,
     Part,
     ToolModel,
     categories,
     category_affordances,
+    is_object,
+    object_names,
     role_label_ranks,
     tool_names,
 )
@@ -38,13 +42,15 @@ __all__ = [*catalog.__all__, "build_tool"]
 
 @lru_cache(maxsize=256)
 def build_tool(name: str, seed: int = 0) -> ToolModel:
-    """Build the parametric model of one tool instance.
+    """Build the parametric model of one tool instance, or of a non-tool object.
 
     Parameters
     ----------
     name : str
-        One of :func:`tool_names` (``"mug_03"``); any ``<category>_<id>`` of a
-        known category also works.
+        One of :func:`tool_names` (``"mug_03"``) or of :func:`object_names`
+        (``"apple_01"``, thesis section 4.4.1: every part of it affords
+        nothing); any ``<category>_<id>`` of a known category or object kind
+        also works.
     seed : int
         Dataset seed; the instance's shape depends only on ``(seed, name)``.
 
@@ -59,12 +65,14 @@ def build_tool(name: str, seed: int = 0) -> ToolModel:
         For an unknown category.
     """
     cat = category_of(name)
-    if cat not in BUILDERS:
-        raise ConfigError(f"unknown tool {name!r}: category {cat!r} is not one of {', '.join(BUILDERS)}")
+    builder = BUILDERS.get(cat) or OBJECT_BUILDERS.get(cat)
+    if builder is None:
+        raise ConfigError(f"unknown tool {name!r}: category {cat!r} is not one of {', '.join(BUILDERS)} "
+                          f"nor an object kind ({', '.join(OBJECT_BUILDERS)})")
     b = ToolBuilder(rng_for(seed, "tool", name))
-    BUILDERS[cat](b)
+    builder(b)
     model = b.finish(name, cat)
-    allowed = set(category_affordances().get(cat, ())) | {0}
+    allowed = ({0} if cat in OBJECT_BUILDERS else set(category_affordances().get(cat, ()))) | {0}
     bad = {p.label for p in model.parts} - allowed
     if bad:  # a programming error in the builders, caught at build time
         raise ConfigError(f"{name}: part labels {sorted(bad)} are not affordances of {cat} in tool_type.txt")
