@@ -3,7 +3,11 @@
 The dataset is :func:`shmp.synthetic.generate`; the QA sheets
 (``contact_sheet.png``, ``comparison.png`` against the bundled real samples)
 are :func:`shmp.synthetic.qa.sheets.write_sheets`, run on the finished
-dataset unless ``--no-sheets``.
+dataset unless ``--no-sheets``. ``--extended`` adds the synthetic data of
+thesis chapter 4 (material maps ``<stem>_material.png``, non-tool objects,
+material-aware depth noise); ``--materials`` only the material maps;
+``--sensor tof`` the close-range time-of-flight camera instead of the
+Kinect-like one.
 """
 
 from __future__ import annotations
@@ -12,8 +16,9 @@ import argparse
 import time
 
 from shmp.core.options import add_jobs, add_quiet, resolve_jobs, seed_value
-from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS, generate
+from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS, data_options, generate
 from shmp.synthetic.qa.sheets import write_sheets
+from shmp.synthetic.sensor import SENSORS
 
 __all__ = ["add_arguments", "run"]
 
@@ -35,6 +40,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "scenes, no randomisation), default, strong (default: the preset's, 'default')")
     parser.add_argument("--views", type=int, default=None, metavar="N",
                         help="turntable views of each tool (default: the preset's: 2 tiny, 3 demo, 300 thesis)")
+    parser.add_argument("--extended", action="store_true",
+                        help="the synthetic extended dataset of thesis chapter 4: material maps "
+                             "(<stem>_material.png), non-tool objects that afford nothing (alone on the turntable, "
+                             "beside half the tools and in the clutter scenes) and material-aware depth noise")
+    parser.add_argument("--materials", action="store_true",
+                        help="write the per-pixel material maps (<stem>_material.png) without the rest of "
+                             "--extended")
+    parser.add_argument("--sensor", choices=list(SENSORS), default="kinect",
+                        help="depth sensor: kinect (structured light, as the UMD captures; default) or tof "
+                             "(close-range time of flight, 0.3 to 1.2 m, the camera nearer)")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)
@@ -46,7 +61,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
-                   randomize=args.randomize, views=args.views, overwrite=args.overwrite)
+                   randomize=args.randomize, views=args.views, overwrite=args.overwrite,
+                   options=data_options(args.extended, True if args.materials else None, sensor=args.sensor))
     if not args.no_sheets:
         write_sheets(out)
     if not args.quiet:

@@ -1,5 +1,14 @@
 """Write a synthetic dataset in the UMD layout: presets, frame plan, parallel generation.
 
+Beside the UMD-like tool data, the generator writes the synthetic stand-in
+for the extended dataset of thesis chapter 4 (section 4.4.1) when asked
+(:class:`DataOptions`, ``shmp generate --extended``): per-pixel material
+labels (``<stem>_material.png``), non-tool objects that afford nothing, alone
+on the turntable and beside tools, and the material-aware depth noise; and
+either sensor of :data:`~shmp.synthetic.sensor.SENSORS` (``--sensor kinect``
+or the close-range ``tof``). Without them the output is byte for byte that
+of generator version 2.1.
+
 The QA sheets (:mod:`~shmp.synthetic.qa.sheets`) are consumers of a
 generated dataset, written by ``shmp generate`` after :func:`generate`.
 """
@@ -29,15 +38,22 @@ from shmp.synthetic.randomize import (
     resolve_randomization,
 )
 from shmp.synthetic.render import render_scene
-from shmp.synthetic.scenes import N_CLUTTER_SCENES, clutter_scene, scene_index, scene_name, turntable_scene
+from shmp.synthetic.scenes import (
+    N_CLUTTER_SCENES,
+    clutter_scene,
+    scene_index,
+    scene_name,
+    turntable_companions,
+    turntable_scene,
+)
 from shmp.synthetic.seeding import rng_for
-from shmp.synthetic.sensor import SensorModel
-from shmp.synthetic.tools import build_tool, categories, tool_names
+from shmp.synthetic.sensor import SENSORS, SensorModel, sensor_model
+from shmp.synthetic.tools import build_tool, categories, object_names, tool_names
 
 __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
            "GENERATOR_NAME", "OWN_ENTRIES", "check_output_folder",
-           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION"]
+           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION", "DataOptions", "CLOSE_RANGE_SCALE", "data_options"]
 
 #: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
 GENERATOR_VERSION = "2.1.0"
@@ -51,6 +67,80 @@ GENERATOR_NAME = "shmp.synthetic"
 #: What :func:`generate` writes at the top of its folder (besides dot files); anything else stops it.
 OWN_ENTRIES = frozenset({"tools", "clutter", "manifest.json", "intrinsics.json", "contact_sheet.png",
                          "comparison.png", *META_FILES})
+
+
+#: Camera distance factor of the close-range (``tof``) sensor: the turntable's
+#: 0.58 to 1.0 m become 0.35 to 0.6 m, inside its 0.3 to 1.2 m range.
+CLOSE_RANGE_SCALE = 0.6
+
+
+@dataclass(frozen=True)
+class DataOptions:
+    """What a dataset holds beyond the UMD-like tool frames (thesis chapter 4, section 4.4.1).
+
+    Attributes
+    ----------
+    materials : bool
+        Write ``<stem>_material.png`` (material ids,
+        :data:`shmp.core.labels.MATERIAL_NAMES`) beside the label files.
+    objects : bool
+        Add the non-tool objects (:func:`~shmp.synthetic.catalog.object_names`:
+        one of each kind in the tiny preset, three in the others) on the
+        turntable alone (``tools/<object>/``, affordance 0 everywhere), one
+        beside half of the tools on the board
+        (:func:`~shmp.synthetic.scenes.turntable_companions`) and 2 or 3
+        among the tools of each clutter scene.
+    sensor : str
+        A name of :data:`~shmp.synthetic.sensor.SENSORS`: ``kinect`` (the
+        UMD captures' structured light) or ``tof`` (close-range time of
+        flight: 0.3 to 1.2 m, the camera at :data:`CLOSE_RANGE_SCALE` of its
+        distance).
+    material_noise : float
+        Strength of the material-driven depth noise
+        (``SensorModel.material_noise``) on the Kinect sensor: 0 off (as in
+        version 2.1), 1 the gains of
+        :data:`~shmp.synthetic.sensor.MATERIAL_DEPTH`. The ``tof`` sensor
+        has it on whatever this says.
+    """
+
+    materials: bool = False
+    objects: bool = False
+    sensor: str = "kinect"
+    material_noise: float = 0.0
+
+    @property
+    def default(self) -> bool:
+        """Whether these are the options of version 2.1 (UMD-like data only)."""
+        return self == DataOptions()
+
+    def sensor_model(self) -> SensorModel:
+        """The base sensor of every frame."""
+        base = sensor_model(self.sensor)
+        if base.kind == "kinect" and self.material_noise != base.material_noise:
+            base = replace(base, material_noise=float(self.material_noise))
+        return base
+
+    @property
+    def distance_scale(self) -> float:
+        return CLOSE_RANGE_SCALE if sensor_model(self.sensor).kind == "tof" else 1.0
+
+
+def data_options(extended: bool = False, materials=None, objects=None, sensor: str = "kinect") -> DataOptions:
+    """The :class:`DataOptions` of ``shmp generate``'s flags.
+
+    ``extended`` turns on materials, objects and the material noise; an
+    explicit ``materials`` or ``objects`` overrides it.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown sensor name.
+    """
+    if sensor not in SENSORS:
+        raise ConfigError(f"unknown sensor {sensor!r}; choose one of {', '.join(SENSORS)}")
+    return DataOptions(materials=bool(extended if materials is None else materials),
+                       objects=bool(extended if objects is None else objects), sensor=sensor,
+                       material_noise=1.0 if extended else 0.0)
 
 
 @dataclass(frozen=True)
@@ -127,18 +217,27 @@ def intrinsics_for(size) -> Intrinsics:
     return k
 
 
-def plan(preset) -> list[tuple]:
+def plan(preset, objects: bool = False) -> list[tuple]:
     """The frames a preset writes, without rendering them.
+
+    Parameters
+    ----------
+    preset : str or Preset
+    objects : bool
+        Add the non-tool objects (:attr:`DataOptions.objects`), after the tools.
 
     Returns
     -------
     list of (kind, name, category, frames)
-        ``kind`` is ``"tool"`` or ``"clutter"``; ``frames`` the frame numbers.
+        ``kind`` is ``"tool"``, ``"object"`` or ``"clutter"``; ``frames`` the frame numbers.
     """
     p = _preset(preset)
     tools = p.tools if p.tools is not None else tool_names()
     frames = [frame_number(i) for i in range(p.views_per_tool)]
     out = [("tool", t, category_of(t), frames) for t in tools]
+    if objects:
+        objs = object_names(1) if p.name == "tiny" else object_names()
+        out += [("object", o, category_of(o), frames) for o in objs]
     if p.clutter_frames:
         cf = [frame_number(i) for i in range(p.clutter_frames)]
         out += [("clutter", scene_name(k), "clutter", cf) for k in range(p.n_scenes)]
@@ -179,18 +278,28 @@ def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMI
 
 
 def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
-                      sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+                      sensor: SensorModel | str = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
+                      companions: bool = False) -> Frame:
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
-    The frame number in its id is ``1 + 3 view``. ``randomize`` is a level
-    of :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
-    scenes, no randomisation). The RGB is before JPEG compression (at
-    :func:`frame_sensor`'s ``jpeg_quality`` when written).
+    The frame number in its id is ``1 + 3 view``. ``tool`` may also be a
+    non-tool object (``"apple_01"``). ``randomize`` is a level of
+    :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
+    scenes, no randomisation). ``sensor`` is a SensorModel or a name of
+    :data:`~shmp.synthetic.sensor.SENSORS`; a ``tof`` one brings the camera to
+    :data:`CLOSE_RANGE_SCALE` of its distance. ``companions``: lay the
+    tool's non-tool objects (:func:`~shmp.synthetic.scenes.turntable_companions`)
+    beside it. The RGB is before JPEG compression (at :func:`frame_sensor`'s
+    ``jpeg_quality`` when written); the frame's ``materials`` holds the
+    material ids.
     """
     rz = resolve_randomization(randomize)
+    sensor = sensor_model(sensor)
     model = build_tool(tool, seed)
     fn = frame_number(view)
-    scene = turntable_scene(model, view, n_views, seed, rz)
+    others = [build_tool(o, seed) for o in turntable_companions(tool, seed)] if companions else []
+    scale = CLOSE_RANGE_SCALE if sensor.kind == "tof" else 1.0
+    scene = turntable_scene(model, view, n_views, seed, rz, others, scale)
     scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
     fid = FrameId(tool, fn)
     return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
@@ -198,17 +307,22 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
 
 
 def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
-                         sensor: SensorModel = SensorModel(), randomize=DEFAULT_RANDOMIZATION) -> Frame:
+                         sensor: SensorModel | str = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
+                         objects: bool = False) -> Frame:
     """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory.
 
-    ``randomize`` and the RGB as in :func:`render_tool_frame`.
+    ``randomize``, ``sensor`` and the RGB as in :func:`render_tool_frame`;
+    ``objects``: non-tool objects lie among the tools
+    (:func:`~shmp.synthetic.scenes.clutter_objects`).
     """
     if not 0 <= scene < N_CLUTTER_SCENES:
         raise ConfigError(f"clutter scene must be 0..{N_CLUTTER_SCENES - 1}, got {scene}")
     rz = resolve_randomization(randomize)
+    sensor = sensor_model(sensor)
     fn = frame_number(index)
     name = scene_name(scene)
-    sc = clutter_scene(scene, index, n_frames, seed, rz)
+    scale = CLOSE_RANGE_SCALE if sensor.kind == "tof" else 1.0
+    sc = clutter_scene(scene, index, n_frames, seed, rz, objects, scale)
     sc = randomize_scene(sc, rng_for(seed, "dr-scene", name, fn), rz)
     fid = FrameId(name, fn)
     return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn),
@@ -239,18 +353,22 @@ def sample_frame(tool: str = "mug_03", seed: int = 0, size=(640, 480), view: int
     return render_tool_frame(tool, view, 300, seed, size, randomize=randomize)
 
 
-def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0) -> int:
-    """Render and write the frames of one tool or scene; ``threads``: the worker's thread limit (0: leave)."""
+def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, threads: int = 0,
+                options: DataOptions = DataOptions()) -> int:
+    """Render and write the frames of one tool, object or scene; ``threads``: the worker's thread limit (0: leave)."""
     limit_process_threads(threads)  # one thread per worker process: the processes already fill the cores
-    folder = out / ("tools" if kind == "tool" else "clutter") / name
+    folder = out / ("clutter" if kind == "clutter" else "tools") / name
     folder.mkdir(parents=True, exist_ok=True)
     rz = resolve_randomization(p.randomize)
+    sensor = options.sensor_model()
     for i, fn in enumerate(frames):
-        if kind == "tool":
-            fr = render_tool_frame(name, i, len(frames), seed, p.size, randomize=rz)
+        if kind == "clutter":
+            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, sensor, rz, options.objects)
         else:
-            fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, randomize=rz)
-        write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz).jpeg_quality)
+            fr = render_tool_frame(name, i, len(frames), seed, p.size, sensor, rz, options.objects)
+        if not options.materials:
+            fr.materials = None
+        write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz, sensor).jpeg_quality)
     return len(frames)
 
 
@@ -294,7 +412,8 @@ def check_output_folder(out, overwrite: bool = False) -> None:
 
 
 def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = True, jobs: int = 1,
-             randomize=None, views: int | None = None, overwrite: bool = False) -> Path:
+             randomize=None, views: int | None = None, overwrite: bool = False,
+             options: DataOptions | None = None) -> Path:
     """Write a synthetic RGB-D tool dataset in the UMD layout.
 
     Parameters
@@ -327,6 +446,11 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     overwrite : bool
         Write into ``out`` whatever it holds (frames of the same names are
         replaced).
+    options : DataOptions or None
+        The chapter-4 additions (material maps, non-tool objects, material
+        noise, sensor; :func:`data_options`); None: none of them, and the
+        bytes of generator version 2.1. Non-default options are written to
+        the manifest (``data_options``, ``objects``).
 
     Returns
     -------
@@ -351,6 +475,10 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     shmp.synthetic.qa.sheets.write_sheets : the QA sheets of the written dataset.
     """
     p = _preset(preset)
+    options = DataOptions() if options is None else options
+    if not isinstance(options, DataOptions):
+        raise ConfigError(f"options must be a DataOptions, got {type(options).__name__}")
+    sensor_model(options.sensor)  # an unknown sensor fails before anything is written
     if randomize is not None:
         p = replace(p, randomize=randomize)
     if views is not None:
@@ -375,7 +503,7 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     except OSError as e:
         raise DataError(out, f"cannot create the output folder: {e.strerror or e}") from None
     manifest = out / "manifest.json"
-    units = plan(p)
+    units = plan(p, objects=options.objects)
     intr = intrinsics_for(p.size)
     info = {
         "generator": GENERATOR_NAME,
@@ -397,6 +525,9 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         "randomization_definition": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rz).items()},
         "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,
     }
+    if not options.default:  # only then: the manifest of the UMD-like data keeps its bytes
+        info["data_options"] = asdict(options)
+        info["objects"] = [u[1] for u in units if u[0] == "object"]
     # first as incomplete: an interrupted run leaves a dataset that readers refuse
     atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
 
@@ -404,10 +535,10 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     try:
         if jobs == 1:
             for kind, name, _, frames in units:
-                bar.update(_write_unit(kind, name, frames, p, seed, out))
+                bar.update(_write_unit(kind, name, frames, p, seed, out, 0, options))
         else:
             par = Parallel(n_jobs=int(jobs), return_as="generator_unordered")
-            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1) for k, nm, _, fr in units):
+            for n in par(delayed(_write_unit)(k, nm, fr, p, seed, out, 1, options) for k, nm, _, fr in units):
                 bar.update(n)
     finally:
         bar.close()

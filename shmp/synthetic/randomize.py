@@ -409,6 +409,10 @@ def randomize_scene(scene: Scene, rng, rz: Randomization) -> Scene:
 def randomize_sensor(base: SensorModel, rng, rz: Randomization) -> SensorModel:
     """One frame's sensor drawn around ``base``: colour noise, blur, JPEG, depth noise, holes, registration.
 
+    The depth-noise gain applies to the structured-light disparity noise and
+    the time-of-flight noise alike; ``kind``, the working range and
+    ``material_noise`` are kept.
+
     ``rz.active`` False returns ``base`` itself.
     """
     if not rz.active:
@@ -430,7 +434,8 @@ def randomize_sensor(base: SensorModel, rng, rz: Randomization) -> SensorModel:
         motion_blur=float(motion),
         motion_angle=float(rng.uniform(0, np.pi)),
         jpeg_quality=int(rng.integers(rz.jpeg[0], rz.jpeg[1] + 1)),
-        disparity_noise=float(base.disparity_noise * rng.uniform(*rz.disparity_noise)),
+        disparity_noise=float(base.disparity_noise * (noise_gain := rng.uniform(*rz.disparity_noise))),
+        tof_noise=float(base.tof_noise * noise_gain),
         dark_rate=float(base.dark_rate * holes),
         specular_rate=float(base.specular_rate * holes),
         dropout=float(base.dropout * max(holes, 0.05)),

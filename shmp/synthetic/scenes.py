@@ -4,7 +4,11 @@ Turntable: one tool on the blue board, which turns through 360 degrees over
 the views of the tool; the camera looks down from 40 to 60 degrees of
 elevation, 0.6 to 1.0 m away, with small jitter in aim, distance, elevation
 and roll. Clutter: several tools on the table, touching and occluding each
-other, seen by a camera that moves along an arc.
+other, seen by a camera that moves along an arc. For the extended dataset
+(thesis section 4.4.1) non-tool objects lie beside the tool on the board
+(:func:`turntable_companions`) and among the tools of the clutter scenes
+(``objects=True``); a close-range sensor brings the camera nearer
+(``distance_scale``).
 
 Every random draw comes from a generator seeded by ``(seed, names...)``
 (:func:`~shmp.synthetic.seeding.rng_for`), never from the order of
@@ -21,12 +25,49 @@ from shmp.synthetic.mesh import rot_z
 from shmp.synthetic.randomize import Randomization, resolve_randomization
 from shmp.synthetic.render import Placement, Scene, look_at
 from shmp.synthetic.seeding import rng_for
-from shmp.synthetic.tools import ToolModel, build_tool, categories, tool_names
+from shmp.synthetic.tools import ToolModel, build_tool, categories, is_object, object_names, tool_names
 
-__all__ = ["turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name", "scene_index"]
+__all__ = ["turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name", "scene_index",
+           "turntable_companions", "clutter_objects", "COMPANION_RATE"]
 
 N_CLUTTER_SCENES = 3
 BOARD_SIZE = (0.50, 0.38, 0.05)
+#: Share of the tools that get a non-tool object beside them on the board in the extended dataset.
+COMPANION_RATE = 0.5
+
+
+def turntable_companions(tool: str, seed: int = 0) -> list[str]:
+    """The non-tool objects lying beside ``tool`` on the board in the extended dataset.
+
+    One object of :func:`~shmp.synthetic.catalog.object_names` for a share
+    :data:`COMPANION_RATE` of the tools (drawn from ``(seed, tool)``), none
+    for the others and for objects themselves.
+    """
+    if is_object(tool):
+        return []
+    rng = rng_for(seed, "companion", tool)
+    if rng.random() >= COMPANION_RATE:
+        return []
+    names = object_names()
+    return [names[int(rng.integers(len(names)))]]
+
+
+def _companion_offset(model: ToolModel, yaw: float, centre, other: ToolModel, rng):
+    """Where ``other`` lies beside ``model`` (board coordinates), or None when it finds no room on the board.
+
+    ``model`` lies at ``centre`` turned by ``yaw`` on the board; ``other``'s
+    disc (0.8 of its extent) must clear every vertex of ``model`` in plan by
+    1 cm and lie on the board.
+    """
+    hw, hd = BOARD_SIZE[0] / 2, BOARD_SIZE[1] / 2
+    V = model.mesh.V[:, :2] @ rot_z(yaw)[:2, :2].T + np.asarray(centre[:2])
+    r = 0.8 * other.extent
+    m = 0.6 * other.extent
+    for _ in range(40):
+        p = np.array([rng.uniform(-hw + m, hw - m), rng.uniform(-hd + m, hd - m)])
+        if np.sqrt(((V - p) ** 2).sum(1).min()) > r + 0.01:
+            return p
+    return None
 
 
 def scene_name(k: int) -> str:
@@ -61,7 +102,8 @@ def _pose(rng, rz: Randomization):
     return el, d, roll, aim
 
 
-def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, randomization=None) -> Scene:
+def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, randomization=None,
+                    companions=(), distance_scale: float = 1.0) -> Scene:
     """The scene of view ``view`` (0-based) of ``n_views`` of a tool on the turntable.
 
     The session (camera distance and elevation, where the tool lies on the
@@ -71,7 +113,11 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
     camera's elevation, distance and roll per view from its wider ranges and
     moves the aim point in the board plane (the tool lies off the image
     centre); the scene's appearance is drawn by
-    :func:`~shmp.synthetic.randomize.randomize_scene`.
+    :func:`~shmp.synthetic.randomize.randomize_scene`. ``companions``
+    (ToolModels, the extended dataset's non-tool objects) lie beside the tool
+    where they fit on the board, at a place and turn fixed per session;
+    ``distance_scale`` multiplies the camera distance (0.6 for the
+    close-range sensor).
     """
     s = rng_for(seed, "session", model.name)
     el0 = np.deg2rad(40 + 20 * s.beta(1.3, 3.0))
@@ -87,7 +133,7 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
     spacing = 2 * np.pi / max(n_views, 1)
     phi = phase + spacing * view + f.normal(0, min(0.2 * spacing, np.deg2rad(3.0)))
     el = el0 + np.deg2rad(f.normal(0, 1.5))
-    d = d0 + f.normal(0, 0.01)
+    d = (d0 + f.normal(0, 0.01)) * distance_scale
     h = BOARD_SIZE[2]
     Rb = rot_z(phi)
     centre = Rb @ np.array([off[0], off[1], 0.0]) + np.array([0.0, 0.0, h])
@@ -98,11 +144,18 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
     rz = resolve_randomization(randomization)
     if rz.active:
         el, d, roll, aim = _pose(rng_for(seed, "dr-pose", model.name, view), rz)
+        d = d * distance_scale
         target = target + np.array([aim[0], aim[1], 0.0])
         pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     cam = look_at(pos, target, roll=roll)
-    tool = Placement(model, rot_z(phi + yaw0), centre)
-    return Scene([tool], cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
+    placed = [Placement(model, rot_z(phi + yaw0), centre)]
+    for other in companions:
+        c = rng_for(seed, "companion-place", model.name, other.name)
+        p = _companion_offset(model, yaw0, off, other, c)
+        if p is not None:
+            at = Rb @ np.array([p[0], p[1], 0.0]) + np.array([0.0, 0.0, h])
+            placed.append(Placement(other, rot_z(phi + c.uniform(0, 2 * np.pi)), at))
+    return Scene(placed, cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
                  palette=palette, exposure=exposure)
 
 
@@ -120,28 +173,46 @@ def clutter_tools(k: int, seed: int = 0) -> list[str]:
     return out
 
 
-def _clutter_layout(k: int, seed: int):
+def clutter_objects(k: int, seed: int = 0) -> list[str]:
+    """The non-tool objects among the tools of clutter scene ``k`` in the extended dataset (2 or 3)."""
+    rng = rng_for(seed, "clutter-objects", k)
+    names = object_names()
+    return [names[i] for i in sorted(rng.choice(len(names), int(rng.integers(2, 4)), replace=False))]
+
+
+def _place(rng, model, placed):
+    for _ in range(60):
+        p = rng.uniform(-0.17, 0.17, 2)
+        ok = all(np.hypot(*(p - q)) > 0.55 * (model.extent + e) for q, e in ((q, e) for q, e, _, _ in placed))
+        if ok:
+            break
+    placed.append((p, model.extent, rng.uniform(0, 2 * np.pi), model))
+
+
+def _clutter_layout(k: int, seed: int, objects: bool = False):
     rng = rng_for(seed, "clutter-layout", k)
     placed = []
     for name in clutter_tools(k, seed):
-        model = build_tool(name, seed)
-        for _ in range(60):
-            p = rng.uniform(-0.17, 0.17, 2)
-            ok = all(np.hypot(*(p - q)) > 0.55 * (model.extent + e) for q, e in ((q, e) for q, e, _, _ in placed))
-            if ok:
-                break
-        placed.append((p, model.extent, rng.uniform(0, 2 * np.pi), model))
+        _place(rng, build_tool(name, seed), placed)
+    if objects:  # after the tools, from their own generator: the tools stay where they were
+        orng = rng_for(seed, "clutter-object-layout", k)
+        for name in clutter_objects(k, seed):
+            _place(orng, build_tool(name, seed), placed)
     return placed
 
 
-def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None) -> Scene:
+def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None,
+                  objects: bool = False, distance_scale: float = 1.0) -> Scene:
     """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
 
     The tools stay put on the table; the camera moves along an arc of about
     80 degrees of azimuth while its elevation and distance swing. An active
     ``randomization`` adds its roll spread and an in-plane aim offset.
+    ``objects``: the extended dataset's non-tool objects
+    (:func:`clutter_objects`) lie among the tools; ``distance_scale``
+    multiplies the camera distance.
     """
-    placed = _clutter_layout(k, seed)
+    placed = _clutter_layout(k, seed, objects)
     s = rng_for(seed, "clutter-session", k)
     lights = _lights(s)
     palette = _palette(s)
@@ -149,7 +220,7 @@ def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, random
     f = rng_for(seed, "clutter-view", k, frame_index)
     az = -np.pi / 2 + np.deg2rad(-40 + 80 * t + f.normal(0, 1.0))
     el = np.deg2rad(50 + 9 * np.sin(2 * np.pi * t + s.uniform(0, 6.3)) + f.normal(0, 1.0))
-    d = 0.8 + 0.12 * np.cos(2 * np.pi * t) + f.normal(0, 0.01)
+    d = (0.8 + 0.12 * np.cos(2 * np.pi * t) + f.normal(0, 0.01)) * distance_scale
     target = np.array([0.0, 0.0, 0.03]) + f.normal(0, 0.01, 3)
     pos = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     roll = np.deg2rad(f.normal(0, 1.5))
