@@ -9,7 +9,7 @@ Modules, bottom up: :mod:`~.mesh` (triangle meshes), :mod:`~.catalog` (tool
 names, part roles, materials), :mod:`~.builders` (the shapes of the 17
 categories), :mod:`~.tools` (:func:`build_tool`), :mod:`~.render` and its
 numba :mod:`~._kernels` (z-buffer, shading), :mod:`~.sensor` (Primesense
-depth model), :mod:`~.randomize` (domain randomisation: appearance, lights,
+and time-of-flight depth models, failing by material), :mod:`~.randomize` (domain randomisation: appearance, lights,
 pose and sensor per frame), :mod:`~.scenes` (turntable and clutter),
 :mod:`~.generator` (presets, :func:`generate`); on top, consumers of a written dataset:
 :mod:`~.calibration` (depth statistics against the real samples) and
@@ -19,7 +19,9 @@ pose and sensor per frame), :mod:`~.scenes` (turntable and clutter),
 from shmp.synthetic.generator import (
     GENERATOR_VERSION,
     PRESETS,
+    DataOptions,
     Preset,
+    data_options,
     frame_sensor,
     generate,
     intrinsics_for,
@@ -29,7 +31,7 @@ from shmp.synthetic.generator import (
     sample_frame,
 )
 from shmp.synthetic.randomize import RANDOMIZATION_LEVELS, Randomization
-from shmp.synthetic.sensor import SensorModel
+from shmp.synthetic.sensor import SENSORS, SensorModel
 from shmp.synthetic.tools import build_tool, tool_names
 
 __all__ = [
@@ -46,6 +48,9 @@ __all__ = [
     "Randomization",
     "RANDOMIZATION_LEVELS",
     "SensorModel",
+    "SENSORS",
+    "DataOptions",
+    "data_options",
     "build_tool",
     "tool_names",
 ]
