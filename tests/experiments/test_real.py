@@ -276,12 +276,18 @@ def test_real_benchmark_cnn_is_nested_every_fitted_thing_sees_only_other_tools(f
     for calib, held in zip(recals, folds):
         assert calib and not calib & set(held)
     for mode in ("synthetic", "both", "both-recal"):
-        assert list(res[mode]) == ["CNN"] and res[mode]["CNN"]["n_frames"] == 12
+        assert list(res[mode]) == ["CNN", "CNN, ROI auto"] and res[mode]["CNN"]["n_frames"] == 12
         assert res[mode]["CNN"]["authors_protocol"]["mean"]["fw"] is not None
+        # the ROI rows: the same network, nothing labelled off the region, so no more background cost
+        whole, roi = res[mode]["CNN"]["frames"], res[mode]["CNN, ROI auto"]["frames"]
+        assert {f["region"] for f in whole} == {"whole-frame"} and {f["region"] for f in roi} <= {
+            "whole-frame", "support-plane"}
+        assert all(b["background_fp"] <= a["background_fp"] for a, b in zip(whole, roi))
     assert payload["thesis_table_3_3_cnn"]["mean"] == [0.672, 0.109, 0.917]
     assert payload["meta"]["cnn"]["base"]["synthetic_tools"] == len(base_tools)
     text = (out / "report.md").read_text()
     assert "| thesis" in text and "CNN" in text and "F^w one-hot" in text and "bootstrap intervals" in text
+    assert "Headline: nested" in text and "What the background costs" in text
     iv = res["both"]["CNN"]["bootstrap"]
     assert iv["n_frames"] == 12 and iv["mean"][0] <= res["both"]["CNN"]["mean"]["fw"] <= iv["mean"][1]
     # the one-hot column is the score of the one-hot maps of the same labels

@@ -87,14 +87,15 @@ class ModeScores:
         self.one_hot = {n: (Evaluation("full"), Evaluation("authors")) for n in names}
         self.calib = {n: Reliability(RELIABILITY_BINS) for n in names}
 
-    def add(self, name, labels, proba, gt, ranks, record):
+    def add(self, name, labels, proba, gt, ranks, record, region=None):
         """Score one frame's prediction of model ``name`` under both protocols, its probability maps and the
-        one-hot maps of its labels (not its calibration)."""
+        one-hot maps of its labels (not its calibration); ``region``: what the model labelled
+        (``Prediction.region``), kept with the frame's rows."""
         for ev in (self.full[name], self.authors[name]):
-            ev.add(labels, proba, gt, ranks, tool=record.tool, category=record.category)
+            ev.add(labels, proba, gt, ranks, tool=record.tool, category=record.category, region=region)
         hot = np.eye(N_CLASSES, dtype=np.float32)[np.asarray(labels, dtype=np.intp)]
         for ev in self.one_hot[name]:
-            ev.add(labels, hot, gt, ranks, tool=record.tool, category=record.category)
+            ev.add(labels, hot, gt, ranks, tool=record.tool, category=record.category, region=region)
 
     def to_dict(self, name, srf_fit: float) -> dict:
         """Model ``name``'s entry of ``metrics.json``: its scores, calibration and per-frame rows.

@@ -17,7 +17,7 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments import thesis
 from shmp.experiments.plots import new_figure, plot_confusion, save_figure
-from shmp.experiments.real.settings import CNN_NAME, HEADLINE_MODE, SRF_NAME
+from shmp.experiments.real.settings import CNN_HEADLINE_MODE, CNN_NAME, CNN_ROI_NAME, HEADLINE_MODE, SRF_NAME
 from shmp.experiments.report import json_default
 from shmp.experiments.tables import markdown_table, write_markdown
 from shmp.io.umd import atomic_write_bytes
@@ -46,24 +46,36 @@ MODE_LABELS = {"optimistic": "optimistic (part ranges fitted on the scored frame
                "nested": "nested (all fitting inside the fold)"}
 
 
-def _headline_lines(results: dict) -> list[str]:
-    """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such."""
+def _fig(d) -> str:
+    return (f"F^w {d['mean']['fw']:.3f} (one-hot {d['one_hot']['mean']['fw']:.3f}) on whole frames; "
+            f"authors' protocol {d['authors_protocol']['mean']['fw']:.3f} "
+            f"(one-hot {d['one_hot']['authors_protocol']['mean']['fw']:.3f})")
 
+
+def _headline_lines(results: dict) -> list[str]:
+    """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such; or the
+    CNN's fine-tuned and recalibrated network."""
+
+    cnn = results.get(CNN_HEADLINE_MODE, {}).get(CNN_NAME)
+    if cnn is not None:
+        lines = ["## Headline: nested", "", f"**CNN, {CNN_HEADLINE_MODE}: {_fig(cnn)}.** The base network "
+                 "trained on synthetic frames of tools that no real frame shows, with the catalogue's part ranges; "
+                 "each fold's network fine-tuned on its training frames (and synthetic ones) and its temperature "
+                 "fitted on them; no scored frame took part.", ""]
+        roi = results.get(CNN_HEADLINE_MODE, {}).get(CNN_ROI_NAME)
+        if roi is not None:
+            lines += [f"The same networks labelling only the region of interest (`--roi auto`, the default of "
+                      f"`shmp predict`): {_fig(roi)}.", ""]
+        return lines
     nested = results.get(HEADLINE_MODE, {}).get("All + CRF")
     if nested is None:
         return []
-
-    def fig(d):
-        return (f"F^w {d['mean']['fw']:.3f} (one-hot {d['one_hot']['mean']['fw']:.3f}) on whole frames; "
-                f"authors' protocol {d['authors_protocol']['mean']['fw']:.3f} "
-                f"(one-hot {d['one_hot']['authors_protocol']['mean']['fw']:.3f})")
-
-    lines = ["## Headline: nested", "", f"**All + CRF, nested: {fig(nested)}.** Every fold's synthetic part "
+    lines = ["## Headline: nested", "", f"**All + CRF, nested: {_fig(nested)}.** Every fold's synthetic part "
              "ranges were computed by code from its training frames only, its SVM and CRF weight fitted on that "
              "synthetic data, its temperature on its real training frames; no scored frame took part.", ""]
     opt = results.get("optimistic", {}).get("All + CRF")
     if opt is not None:
-        lines += [f"Optimistic, not the headline: {fig(opt)}, with part ranges computed from every real frame, "
+        lines += [f"Optimistic, not the headline: {_fig(opt)}, with part ranges computed from every real frame, "
                   "the scored ones included (as the former figure was).", ""]
     return lines
 
@@ -196,6 +208,30 @@ def _interval_lines(results: dict) -> list[str]:
              "(`shmp.evaluation.bootstrap_intervals`); `metrics.json` has them for the authors' protocol too."), ""]
 
 
+def _background_lines(results: dict) -> list[str]:
+    """The table of what the background costs: pixels labelled an affordance where the truth is background."""
+
+    rows = []
+    for mode, models in results.items():
+        for name, d in models.items():
+            fp = [f["background_fp"] for f in d.get("frames", ()) if f.get("background_fp") is not None]
+            if not fp:
+                continue
+            px = [f["height"] * f["width"] for f in d["frames"] if f.get("background_fp") is not None]
+            regions = [f.get("region") for f in d["frames"]]
+            roi = sum(r == "support-plane" for r in regions)
+            rows.append([mode, name, f"{np.mean(fp):.0f}", f"{np.median(fp):.0f}",
+                         f"{100 * np.sum(fp) / np.sum(px):.2f}", f"{roi} / {len(regions)}" if any(regions) else "-"])
+    if not rows:
+        return []
+    return ["## What the background costs (whole frames)", "",
+            markdown_table(rows, ["training", "model", "false-positive pixels per frame, mean", "median",
+                                  "% of all pixels", "frames labelled in the support plane's region"]), "",
+            ("Pixels labelled an affordance where the ground truth is background, per scored frame. "
+             "\"ROI auto\" rows label only the region of interest (`shmp.geometry.region_of_interest`, the "
+             "default `--roi auto` of `shmp predict`), the whole frame where none serves."), ""]
+
+
 def _reliability_lines(out: Path, results: dict) -> list[str]:
     """Plot every model's reliability diagram to ``reliability.png``."""
 
@@ -282,7 +318,8 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
     has_shmp = any(n in SHMP_NAMES for m in results.values() for n in m)
     thesis_rows = _thesis_rows(results)
     lines = (_intro_lines(meta, has_shmp, has_srf) + _headline_lines(results) + _mean_lines(results, thesis_rows)
-             + _affordance_lines(results, thesis_rows) + _interval_lines(results) + _reliability_lines(out, results)
+             + _affordance_lines(results, thesis_rows) + _interval_lines(results) + _background_lines(results)
+             + _reliability_lines(out, results)
              + _confusion_lines(out, results)
              + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else
                                  (CNN_NAME if "cnn" in meta else SRF_NAME)))

@@ -12,7 +12,7 @@ import dataclasses
 from shmp.core.errors import ShmpError
 from shmp.experiments.config import SizePreset, get_size_preset
 
-__all__ = ["CNN_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "METHODS", "MODES", "NESTED_MODES",
+__all__ = ["CNN_HEADLINE_MODE", "CNN_NAME", "CNN_ROI_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "METHODS", "MODES", "NESTED_MODES",
            "RECAL_MODES", "SRF_NAME", "RealSettings"]
 
 #: The training sets, in the order they run when asked for (the last one run is pictured).
@@ -41,6 +41,12 @@ METHODS = ("shmp", "srf", "both", "cnn")
 SRF_NAME = "SRF"
 #: The name of the CNN's rows.
 CNN_NAME = "CNN"
+#: The name of the rows of the same CNN labelling only its region of interest (``roi="auto"``,
+#: :func:`shmp.geometry.region_of_interest`; the rest background).
+CNN_ROI_NAME = "CNN, ROI auto"
+#: The mode of the report's headline of a CNN run: the network fine-tuned on the fold's real training frames
+#: and its temperature fitted on them; the base network saw no real frame (pre-registered, not chosen by score).
+CNN_HEADLINE_MODE = "both-recal"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,9 +110,10 @@ class RealSettings:
 
     @property
     def names(self) -> tuple:
-        """The scored models, in the order of the results: "All", "All + CRF", then "SRF"; or "CNN"."""
+        """The scored models, in the order of the results: "All", "All + CRF", then "SRF"; or "CNN" and
+        "CNN, ROI auto"."""
         if self.use_cnn:
-            return (CNN_NAME,)
+            return (CNN_NAME, CNN_ROI_NAME)
         return (("All", "All + CRF") if self.use_shmp else ()) + ((SRF_NAME,) if self.use_srf else ())
 
     @property
