@@ -19,7 +19,8 @@ Modules: :mod:`~shmp.geometry.depth` (:func:`clean_depth`,
 curvature sign convention is stated there) and :mod:`~shmp.geometry.maps`
 (:func:`raw_feature_maps`); :mod:`~shmp.geometry.roi`
 (:func:`support_plane_roi`) finds the points off the support plane, and
-:func:`region_of_interest` decides whether a frame's detector labels them or the whole frame. Their numba kernels sit beside them in
+:func:`region_of_interest` decides whether a frame's detector labels them or the whole frame;
+:mod:`~shmp.geometry.capture` (:func:`capture_problems`) tells a frame captured unlike the training data. Their numba kernels sit beside them in
 ``_depth_kernels``, ``_normal_kernels``, ``_curvature_kernels``,
 ``_quadric_kernels`` and ``_window_kernels``, each with its numpy twin.
 
@@ -31,6 +32,7 @@ already import them from.
 from __future__ import annotations
 
 from shmp.core.features import RAW_FEATURE_CHANNELS, RAW_FEATURE_KINDS
+from shmp.geometry.capture import capture_problems, registration_offset
 from shmp.geometry.color import rgb_to_gray, rgb_to_lab
 from shmp.geometry.curvature import curvedness, principal_curvatures, shape_index
 from shmp.geometry.depth import backproject, clean_depth, hog_depth
@@ -41,6 +43,7 @@ from shmp.geometry.roi import ROI_MODES, fit_support_plane, region_of_interest, 
 
 __all__ = [
     "ROI_MODES",
+    "capture_problems",
     "clean_depth",
     "Part",
     "extract_parts",
@@ -58,6 +61,7 @@ __all__ = [
     "CURVATURE_SCALE",
     "fit_support_plane",
     "region_of_interest",
+    "registration_offset",
     "support_plane_roi",
     "segments_in_roi",
 ]

@@ -66,6 +66,7 @@ from shmp.core.lifetime import parent_gone
 from shmp.core.options import parallel_jobs
 from shmp.core.parallel import WorkerPool
 from shmp.core.version import __version__
+from shmp.geometry import capture_problems, region_of_interest
 from shmp.io import read_frame
 from shmp.io.discover import discover_inputs, intrinsics_file
 from shmp.io.frame import Intrinsics
@@ -150,8 +151,11 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     dict
         ``inputs`` (per input kind its path and the SHA-256 of the bytes
         decoded), ``settings``, ``outputs`` (per kind its file name and
-        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`, and
-        ``region``, what was labelled (``Prediction.region``).
+        SHA-256), ready for :func:`shmp.outputs.batch.frame_record`,
+        ``region``, what was labelled (``Prediction.region``), and
+        ``warnings``, the frame's capture problems
+        (:func:`shmp.geometry.capture_problems`: depth not registered to
+        colour, the tool's distance or size unlike the training frames').
 
     Raises
     ------
@@ -168,6 +172,9 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     model = with_roi(model, roi)
     pred = model.predict_frame(frame)
     parts = pred.parts(frame.intrinsics)
+    # the same region the detector used (seeded), where it used one: the tool's depth and size are checked there
+    mask = region_of_interest(pred.points, frame.rgb)[0] if pred.region == "support-plane" else None
+    problems = capture_problems(frame.rgb, frame.depth, frame.intrinsics, mask)
     if parent_gone():  # an orphaned worker writes nothing
         raise ShmpError("the shmp command that started this worker is gone")
     paths = output_paths(out_dir, item.name)
@@ -192,7 +199,7 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
     inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
               "depth": {"path": str(Path(item.depth).resolve()), "sha256": digests["depth"]}}
     return {"inputs": inputs, "settings": _settings(intr_setting, proba_dtype, roi), "outputs": outputs,
-            "region": pred.region}
+            "region": pred.region, "warnings": problems}
 
 
 _MODEL_CACHE: dict = {}
@@ -244,6 +251,7 @@ class Batch:
         self.report_problems: list = []
         self.seconds = 0.0
         self.regions: dict = {}
+        self.warnings: dict = {}
 
     def set(self, i: int, status: str, error: str | None = None) -> None:
         self.status[i] = status
@@ -263,7 +271,8 @@ class Batch:
         for i, it in enumerate(self.items):
             frames.append({"input": str(it.rgb), "depth": None if it.depth is None else str(it.depth),
                            "name": it.name, "status": self.status[i], "error": self.errors.get(i),
-                           **({"region": self.regions[i]} if i in self.regions else {})})
+                           **({"region": self.regions[i]} if i in self.regions else {}),
+                           **({"warnings": self.warnings[i]} if i in self.warnings else {})})
         return {"command": "shmp predict", "state": self.state, "model": self.model,
                 "started": _iso(self.started), "updated": _iso(time.time()),
                 "seconds": round(time.time() - self.started, 1),
@@ -323,8 +332,8 @@ def _finish_frame(batch: Batch, i: int, out: dict) -> None:
 
     it = batch.items[i]
     rec = frame_record(it.name, {"sha256": batch.model["sha256"]}, out["inputs"], out["settings"], out["outputs"],
-                       model_path=batch.model["path"], region=out.get("region"), seconds=out.get("seconds"),
-                       written=_iso(time.time()))
+                       model_path=batch.model["path"], region=out.get("region"), warnings=out.get("warnings", []),
+                       seconds=out.get("seconds"), written=_iso(time.time()))
     try:
         write_json(output_paths(batch.out_dir, it.name)["record"], rec)
     except ShmpError as e:
@@ -333,6 +342,9 @@ def _finish_frame(batch: Batch, i: int, out: dict) -> None:
     batch.set(i, "labelled")
     if out.get("region"):
         batch.regions[i] = out["region"]
+    for problem in out.get("warnings", ()):
+        batch.warnings.setdefault(i, []).append(problem)
+        tqdm.write(f"shmp predict: warning: {it.rgb}: {problem}", file=sys.stderr)
 
 
 def _run_frames(batch: Batch, todo, model_path, intrinsics, jobs, proba_dtype, roi, progress) -> None:

@@ -66,7 +66,7 @@ def test_predict_labels_the_tool_and_leaves_the_board_markers_and_table_alone(wh
     off_auto = off_none = 0
     for stem, (part, truth) in parts.items():
         rec = json.loads(next(auto.glob(f"{stem}*_record.json")).read_text())
-        assert rec["region"] == "support-plane" and rec["settings"]["roi"] == "auto"
+        assert rec["region"] == "support-plane" and rec["settings"]["roi"] == "auto" and rec["warnings"] == []
         assert json.loads(next(none.glob(f"{stem}*_record.json")).read_text())["region"] == "whole-frame"
         lab, whole = _labels(auto, stem), _labels(none, stem)
         near = cv2.dilate((truth > 0).astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
@@ -97,3 +97,22 @@ def test_evaluate_records_each_frames_region_and_what_the_background_costs(tmp_p
     regions = {r.split(",")[head.index("region")] for r in rows[1:]}
     assert regions <= {"support-plane", "whole-frame"} and regions
     assert all(int(r.split(",")[head.index("background_fp")]) >= 0 for r in rows[1:])
+
+
+def test_predict_warns_naming_the_frame_whose_depth_is_not_registered(tmp_path, capsys):
+    """A pair whose depth is moved 24 px off its colour: shmp predict labels it, warns on stderr naming its
+    RGB file, and records the warning; the registered frame beside it gets none."""
+    frame, _ = _whole_frame("hammer_05", 40)
+    folder = tmp_path / "in"
+    write_frame(frame, folder, "good_00000001")
+    frame.depth = np.roll(frame.depth, 24, axis=1)
+    write_frame(frame, folder, "moved_00000001")
+    out = tmp_path / "out"
+    assert main(["predict", "--input", str(folder), "--out", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "moved_00000001_rgb.jpg" in err and "registered" in err and "good_00000001" not in err
+    rec = json.loads(next(out.glob("moved*_record.json")).read_text())
+    assert len(rec["warnings"]) == 1 and "registered" in rec["warnings"][0]
+    assert json.loads(next(out.glob("good*_record.json")).read_text())["warnings"] == []
+    frames = {f["name"]: f for f in json.loads((out / "summary.json").read_text())["frames"]}
+    assert any("warnings" in f for n, f in frames.items() if n.startswith("moved"))
