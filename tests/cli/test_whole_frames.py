@@ -11,19 +11,8 @@ import pytest
 
 from shmp.cli import main
 from shmp.io.umd import write_frame
-from shmp.synthetic.generator import (
-    DEFAULT_RANDOMIZATION,
-    build_tool,
-    frame_number,
-    frame_sensor,
-    intrinsics_for,
-    randomize_scene,
-    render_scene,
-    resolve_randomization,
-    rng_for,
-    turntable_scene,
-)
-from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+from shmp.synthetic.generator import frame_number
+from shmp.synthetic.render import SCENE_PARTS
 
 pytestmark = pytest.mark.slow
 
@@ -31,23 +20,12 @@ pytestmark = pytest.mark.slow
 TOOLS = (("knife_12", 10), ("mug_15", 120), ("turner_07", 200))
 
 
-def _whole_frame(tool, view):
-    """A synthetic 640x480 frame of ``tool`` on its board and the part id of each pixel."""
-    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
-    fn = frame_number(view)
-    scene = randomize_scene(turntable_scene(build_tool(tool, 0), view, 300, 0, rz), rng_for(0, "dr-scene", tool, fn),
-                            rz)
-    intr = intrinsics_for((640, 480))
-    frame = render_scene(scene, intr, (640, 480), rng_for(0, "sensor", tool, fn), frame_sensor(tool, fn, 0, rz))
-    return frame, rasterize_scene(scene, intr, (640, 480))[2]
-
-
 @pytest.fixture(scope="module")
-def whole_frames(tmp_path_factory):
+def whole_frames(tmp_path_factory, whole_synthetic_frame):
     folder = tmp_path_factory.mktemp("whole")
     parts = {}
     for tool, view in TOOLS:
-        frame, part = _whole_frame(tool, view)
+        frame, part = whole_synthetic_frame(tool, view)
         stem = f"{tool}_{frame_number(view):08d}"
         write_frame(frame, folder, stem)
         parts[stem] = (part, frame.labels)
@@ -99,10 +77,10 @@ def test_evaluate_records_each_frames_region_and_what_the_background_costs(tmp_p
     assert all(int(r.split(",")[head.index("background_fp")]) >= 0 for r in rows[1:])
 
 
-def test_predict_warns_naming_the_frame_whose_depth_is_not_registered(tmp_path, capsys):
+def test_predict_warns_naming_the_frame_whose_depth_is_not_registered(tmp_path, capsys, whole_synthetic_frame):
     """A pair whose depth is moved 24 px off its colour: shmp predict labels it, warns on stderr naming its
     RGB file, and records the warning; the registered frame beside it gets none."""
-    frame, _ = _whole_frame("hammer_05", 40)
+    frame, _ = whole_synthetic_frame("hammer_05", 40)
     folder = tmp_path / "in"
     write_frame(frame, folder, "good_00000001")
     frame.depth = np.roll(frame.depth, 24, axis=1)

@@ -766,33 +766,16 @@ def test_region_of_interest_auto_uses_the_support_plane_only_where_it_serves():
 
 @pytest.mark.parametrize("tool,view", [("knife_01", 0), ("mug_03", 37), ("ladle_02", 296), ("turner_03", 148),
                                        ("shears_01", 218)])
-def test_region_of_interest_on_synthetic_whole_frames_keeps_the_tool_not_the_board(tool, view):
+def test_region_of_interest_on_synthetic_whole_frames_keeps_the_tool_not_the_board(tool, view, whole_synthetic_frame):
     """On whole 640x480 synthetic frames (a tool on a board with markers, on a table, a wall behind) the
     ``auto`` region holds the whole tool and none of the board's side faces, of the table, rim, wall or
     floor, and almost none of the board's top (its markers) away from the tool."""
     import cv2
 
-    from shmp.synthetic.generator import (
-        DEFAULT_RANDOMIZATION,
-        build_tool,
-        frame_number,
-        frame_sensor,
-        intrinsics_for,
-        randomize_scene,
-        render_scene,
-        resolve_randomization,
-        rng_for,
-        turntable_scene,
-    )
-    from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+    from shmp.synthetic.render import SCENE_PARTS
 
-    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
-    fn = frame_number(view)
-    scene = randomize_scene(turntable_scene(build_tool(tool, 0), view, 300, 0, rz),
-                            rng_for(0, "dr-scene", tool, fn), rz)
-    intr = intrinsics_for((640, 480))
-    frame = render_scene(scene, intr, (640, 480), rng_for(0, "sensor", tool, fn), frame_sensor(tool, fn, 0, rz))
-    part = rasterize_scene(scene, intr, (640, 480))[2]
+    frame, part = whole_synthetic_frame(tool, view)
+    intr = frame.intrinsics
     roi, choice = g.region_of_interest(g.backproject(g.clean_depth(frame.depth)[0], intr), frame.rgb)
     assert choice == "support-plane"
     assert roi[frame.labels > 0].mean() > 0.99
