@@ -1,0 +1,88 @@
+"""What the background costs on whole 640x480 frames, with and without the region of interest.
+
+Synthetic whole frames (a tool on its board with markers, on a table, a wall behind) of tools the shipped
+model never rendered, labelled by the shipped CNN and S-HMP models through ``predict_frame`` with
+``roi=None`` (every pixel) and ``roi="auto"`` (the default of ``shmp predict``): mean F^w over the
+affordances present (whole frames) and the pixels labelled an affordance off the tool per frame,
+split into the board's sides and top (markers included) and the rest (table, rim, wall, floor).
+
+    python bench/bench_whole_frames.py [N_FRAMES]      (default 12)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from shmp import load_estimator
+from shmp.evaluation import Evaluation
+from shmp.io.splits import load_split
+from shmp.model.prediction import with_roi
+from shmp.resources import CNN_MODEL, SHMP_MODEL
+from shmp.synthetic.generator import (
+    DEFAULT_RANDOMIZATION,
+    build_tool,
+    frame_number,
+    frame_sensor,
+    intrinsics_for,
+    randomize_scene,
+    render_scene,
+    resolve_randomization,
+    rng_for,
+    turntable_scene,
+)
+from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+
+
+def whole_frame(tool: str, view: int):
+    """A 640x480 synthetic frame of ``tool`` and the scene part id of each pixel."""
+    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
+    fn = frame_number(view)
+    scene = randomize_scene(turntable_scene(build_tool(tool, 7), view, 300, 7, rz), rng_for(7, "dr-scene", tool, fn),
+                            rz)
+    intr = intrinsics_for((640, 480))
+    frame = render_scene(scene, intr, (640, 480), rng_for(7, "sensor", tool, fn), frame_sensor(tool, fn, 7, rz))
+    return frame, rasterize_scene(scene, intr, (640, 480))[2]
+
+
+def main(n_frames: int = 12) -> None:
+    split = load_split("category_split")
+    models = []
+    try:
+        # the shipped CNN's base rendered the split's test tools: its unseen synthetic tools are the training ones
+        models.append(("CNN (shipped)", load_estimator(CNN_MODEL), sorted(split.train)))
+    except Exception as e:  # noqa: BLE001 - without torch only S-HMP is measured
+        print(f"CNN not measured: {e}")
+    # the shipped S-HMP model was trained on synthetic frames of the training tools: its unseen ones are the test tools
+    models.append(("S-HMP (shipped)", load_estimator(SHMP_MODEL), sorted(split.test)))
+    print(f"{'model':16s} {'roi':5s} {'F^w':>6s} {'off-tool px/frame':>18s} {'board':>8s} {'table/wall':>10s} "
+          f"{'region=support-plane':>21s} {'s/frame':>8s}")
+    for name, model, tools in models:
+        picks = [tools[(7 * i) % len(tools)] for i in range(n_frames)]
+        frames = [whole_frame(t, (37 * i) % 300) for i, t in enumerate(picks)]
+        for roi in (None, "auto"):
+            m = with_roi(model, "none" if roi is None else roi)
+            ev = Evaluation("full")
+            off = board = rest = 0
+            chosen = 0
+            t0 = time.perf_counter()
+            for frame, part in frames:
+                pred = m.predict_frame(frame)
+                ev.add(pred.labels, pred.proba, frame.labels, frame.ranks)
+                near = cv2.dilate((frame.labels > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+                lab = (pred.labels > 0) & ~near
+                off += int(lab.sum())
+                board += int((lab & (part >= SCENE_PARTS.index("board_side")) & (part < len(SCENE_PARTS))).sum())
+                rest += int((lab & (part >= 0) & (part < SCENE_PARTS.index("board_side"))).sum())
+                chosen += pred.region == "support-plane"
+            dt = (time.perf_counter() - t0) / len(frames)
+            fw = ev.to_dict()["mean"]["fw"]
+            print(f"{name:16s} {str(roi):5s} {fw:6.3f} {off / len(frames):18.0f} {board / len(frames):8.0f} "
+                  f"{rest / len(frames):10.0f} {chosen:>14d} / {len(frames):<4d} {dt:8.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)
