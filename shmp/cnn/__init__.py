@@ -20,13 +20,25 @@ install.
   estimator (``fit``, ``predict_proba`` -> HxWx8, ``predict``,
   ``predict_frame``, ``save`` / ``load``).
 * :mod:`~shmp.cnn.file`: the CNN layout of the no-pickle model file.
+* :mod:`~shmp.cnn.material`: :class:`CNNMaterialDetector`, the two-stream
+  network of thesis chapter 4 (Fig. 4.1b: a geometry stream and a material
+  stream on RGB, ``y_A = y_A0 + F(y_A0) + F(y_M)``), model ``"CNN-material"``.
 """
 
 from shmp.cnn._torch import DEVICES, require_torch
 from shmp.cnn.detector import CNNDetector, heldout_fmeasure
 from shmp.cnn.file import cnn_from_content
 from shmp.cnn.inputs import FEATURE_SETS, INPUT_KINDS, WORKING_FOCAL, input_stack, resolve_kinds, working_frame
-from shmp.cnn.network import TABLE_31_INPUT, AffordanceCNN, CNNConfig, layer_shapes
+from shmp.cnn.material import CNNMaterialDetector
+from shmp.cnn.network import (
+    TABLE_31_INPUT,
+    AffordanceCNN,
+    CNNConfig,
+    MaterialCNNConfig,
+    TwoStreamCNN,
+    layer_shapes,
+    two_stream_shapes,
+)
 from shmp.cnn.train import TARGETS, CropStream
 from shmp.core.errors import MissingDependencyError
 from shmp.model import register_method
@@ -35,6 +47,10 @@ __all__ = [
     "AffordanceCNN",
     "CNNConfig",
     "CNNDetector",
+    "CNNMaterialDetector",
+    "MaterialCNNConfig",
+    "TwoStreamCNN",
+    "two_stream_shapes",
     "CropStream",
     "DEVICES",
     "FEATURE_SETS",
@@ -52,3 +68,4 @@ __all__ = [
 ]
 
 register_method("CNN", lambda arrays, meta, path: cnn_from_content(CNNDetector, arrays, meta, path))
+register_method("CNN-material", lambda arrays, meta, path: cnn_from_content(CNNMaterialDetector, arrays, meta, path))

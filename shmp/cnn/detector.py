@@ -42,6 +42,7 @@ from shmp.io.augment import Augmentation
 from shmp.io.frame import Frame
 from shmp.model.prediction import Prediction
 from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
+from shmp.synthetic.catalog import object_names
 
 __all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
 
@@ -53,6 +54,18 @@ TEMPERATURES = tuple(float(t) for t in np.geomspace(0.02, 4.0, 22))
 TORCH_OVERHEAD = 400 * 2**20
 
 
+
+
+def _network_bytes(config: CNNConfig, s: int, batch: int) -> int:
+    """Bytes of a training step of one Table 3.1 network on ``batch`` crops of ``s`` pixels: activations kept
+    for the backward pass and their gradients, weights with their gradients and Adam's two moments."""
+    acts = config.in_channels * s * s + 2 * config.n_outputs * s * s + sum(
+        c * h * w for _, (c, h, w) in layer_shapes(config, (s, s)))
+    c_in, n_params = config.in_channels, 0
+    for k, c_out in zip((7, 5, 3, 1), (*config.widths, config.n_outputs)):  # Table 3.1's kernels
+        n_params += k * k * c_in * c_out + c_out
+        c_in = c_out
+    return 4 * (3 * batch * acts + 4 * n_params)
 
 
 def heldout_fmeasure(model, frames) -> float:
@@ -140,6 +153,17 @@ class CNNDetector(BaseEstimator):
         trained on synthetic frames, then on a few real ones) with a fresh
         optimiser and schedule of ``n_steps``; the features and widths must
         be the fitted ones.
+    extended : bool, default False
+        Render the synthetic frames of the extended dataset of thesis section
+        4.4.1 (material-aware sensor, non-tool objects alone and beside the
+        tools; :mod:`shmp.cnn.train`), as ``shmp generate --extended`` writes them.
+    synthetic_objects : sequence of str or None, default None
+        With ``extended``: the non-tool objects the generator may render (None:
+        every one of :func:`shmp.synthetic.catalog.object_names`). Pass the
+        training side of a split by object to keep its test objects unseen.
+    object_fraction : float, default 0.2
+        With ``extended``: share of the synthetic frames that show a non-tool
+        object alone.
 
     Attributes
     ----------
@@ -179,7 +203,8 @@ class CNNDetector(BaseEstimator):
                  augment_fraction: float = 0.5, augmentation=None, positive_fraction: float = 0.8,
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
-                 roi=None, memory=None, warm_start: bool = False):
+                 roi=None, memory=None, warm_start: bool = False, extended: bool = False, synthetic_objects=None,
+                 object_fraction: float = 0.2):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -204,6 +229,15 @@ class CNNDetector(BaseEstimator):
         self.roi = roi
         self.memory = memory
         self.warm_start = warm_start
+        self.extended = extended
+        self.synthetic_objects = synthetic_objects
+        self.object_fraction = object_fraction
+
+    #: ``model`` and ``method`` fields of the model file (:mod:`shmp.cnn.file`).
+    MODEL_NAME = "CNN"
+    METHOD = "cnn"
+    #: Whether the network reads RGB channels after the geometric ones (the material stream).
+    USES_RGB = False
 
     # an SRF and a CNN have no CRF (attributes ``shmp predict`` reads)
     crf = False
@@ -213,7 +247,7 @@ class CNNDetector(BaseEstimator):
     def _validate(self):
         """Check the parameters (:class:`ConfigError` naming the bad one); the kinds."""
         kinds = resolve_kinds(self.features)
-        frac = ("synthetic_fraction", "augment_fraction", "positive_fraction")
+        frac = ("synthetic_fraction", "augment_fraction", "positive_fraction", "object_fraction")
         checks = [
             ("widths", isinstance(self.widths, (tuple, list)) and len(self.widths) == 3
              and all(is_int(w, 1) for w in self.widths), "3 ints >= 1"),
@@ -233,31 +267,54 @@ class CNNDetector(BaseEstimator):
             ("random_state", is_int(self.random_state, 0), "an int >= 0"),
             ("warm_start", isinstance(self.warm_start, (bool, np.bool_)), "True or False"),
             ("roi", self.roi in ROI_MODES, f"one of {ROI_MODES}"),
+            ("extended", isinstance(self.extended, (bool, np.bool_)), "True or False"),
+            *self._extra_checks(),
         ]
         check_params(self, checks)
         tools = tool_names() if self.synthetic_tools is None else tuple(self.synthetic_tools)
         unknown = [t for t in tools if t not in tool_names()]
         if unknown:
             raise ConfigError(f"synthetic_tools: unknown tool(s) {unknown[:5]}")
+        unknown = [o for o in self._objects() if o not in object_names()]
+        if unknown:
+            raise ConfigError(f"synthetic_objects: unknown non-tool object(s) {unknown[:5]}")
         self._memory(kinds)
         return kinds, tools
+
+    def _extra_checks(self) -> list:
+        """More ``(name, ok, what)`` parameter checks of a subclass."""
+        return []
+
+    def _objects(self) -> tuple:
+        """The non-tool objects the synthetic stream renders (none unless ``extended``)."""
+        if not self.extended:
+            return ()
+        return object_names() if self.synthetic_objects is None else tuple(self.synthetic_objects)
+
+    def _config(self, kinds):
+        """The network's architecture for the input ``kinds``."""
+        return CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
+
+    def _new_network(self, config):
+        """A freshly initialised network of ``config`` (under the caller's seed)."""
+        return AffordanceCNN(config)
+
+    def _loss(self):
+        """The training loss (:func:`shmp.cnn.train.fit_network`'s ``loss``; None: the affordance BCE)."""
+        return None
+
+    def _step_bytes(self, kinds) -> int:
+        """Bytes of one training step's activations and parameters (float32) in :meth:`_memory`'s estimate."""
+        return _network_bytes(CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES),
+                              int(self.crop_size), int(self.batch_size))
 
     def _memory(self, kinds) -> int | None:
         """The memory bound in bytes (None: none); ConfigError when a training step cannot fit in half of it."""
         budget = memory_bytes(self.memory)
         if budget is None:
             return None
-        config = CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
         s = int(self.crop_size)
-        acts = config.in_channels * s * s + 2 * N_AFFORDANCES * s * s + sum(
-            c * h * w for _, (c, h, w) in layer_shapes(config, (s, s)))
-        c_in, n_params = config.in_channels, 0
-        for k, c_out in zip((7, 5, 3, 1), (*config.widths, config.n_outputs)):  # Table 3.1's kernels
-            n_params += k * k * c_in * c_out + c_out
-            c_in = c_out
-        # activations kept for the backward pass and their gradients, weights with their gradients and Adam's
-        # two moments, and what torch itself holds
-        need = 4 * (3 * int(self.batch_size) * acts + 4 * n_params) + TORCH_OVERHEAD
+        need = self._step_bytes(kinds) + TORCH_OVERHEAD
         if need > budget // 2:
             raise ConfigError(f"memory: a training step of {self.batch_size} crops of {s} pixels needs about "
                               f"{need / 2**20:.0f} MiB, more than half of memory={budget / 2**20:.0f} MiB; "
@@ -269,7 +326,9 @@ class CNNDetector(BaseEstimator):
                           synthetic_fraction=self.synthetic_fraction, augment_fraction=self.augment_fraction,
                           augmentation=self.augmentation, crop_size=self.crop_size, batch_size=self.batch_size,
                           positive_fraction=self.positive_fraction, targets=self.targets,
-                          randomize=self.randomize, seed=self.random_state, cache_bytes=self._memory(kinds))
+                          randomize=self.randomize, seed=self.random_state, cache_bytes=self._memory(kinds),
+                          extended=bool(self.extended), synthetic_objects=self._objects(),
+                          object_fraction=float(self.object_fraction), materials=self.USES_RGB)
 
     # --------------------------------------------------------------- training
     def fit(self, frames=(), y=None, *, validation=None, callback=None, resume=None, manifest=None):
@@ -317,7 +376,7 @@ class CNNDetector(BaseEstimator):
             if not isinstance(fr, Frame) or fr.labels is None:
                 raise DataError(None, f"training item {i} is not a labelled shmp.io.Frame")
         stream = self._stream(frames, kinds, tools)
-        config = CNNConfig(input_channels(kinds), tuple(self.widths), N_AFFORDANCES)
+        config = self._config(kinds)
         start, opt_state, losses, init = 0, None, [], None
         if self.warm_start and hasattr(self, "network_") and resume is None:
             if tuple(self.kinds_) != kinds or self.config_ != config:
@@ -331,7 +390,8 @@ class CNNDetector(BaseEstimator):
             if resume is not None:
                 saved, opt_state, start = read_cnn(type(self), resume, with_optimizer=True)
                 mine, theirs = training_params(self), training_params(saved)
-                diff = sorted(k for k in mine if mine[k] != theirs.get(k))
+                defaults = training_params(type(self)())  # a parameter newer than the checkpoint: its default
+                diff = sorted(k for k in mine if mine[k] != theirs.get(k, defaults.get(k)))
                 if diff:
                     raise ConfigError(f"the checkpoint {resume} was written with other parameters: {diff}")
                 net, mean, std = saved.network_, saved.input_mean_, saved.input_std_
@@ -342,7 +402,7 @@ class CNNDetector(BaseEstimator):
             else:
                 with t.random.fork_rng(devices=[]):
                     t.manual_seed(int(self.random_state))
-                    net = AffordanceCNN(config)
+                    net = self._new_network(config)
                 mean, std = channel_stats(stream.stat_stacks(self.stat_frames))
             self.network_, self.input_mean_, self.input_std_ = net, mean, std
             self.data_manifest_ = {"n_frames": len(frames), "synthetic_tools": len(tools)
@@ -367,7 +427,8 @@ class CNNDetector(BaseEstimator):
                 weight_decay=float(self.weight_decay), device=device, start_step=start, optimizer_state=opt_state,
                 checkpoint=save_checkpoint if self.checkpoint is not None else None,
                 checkpoint_every=int(self.checkpoint_every), evaluate=evaluate if validation else None,
-                eval_every=int(self.eval_every), callback=callback, progress=bool(self.progress), losses=losses)
+                eval_every=int(self.eval_every), callback=callback, progress=bool(self.progress), losses=losses,
+                loss=self._loss())
         finally:
             t.use_deterministic_algorithms(deterministic)
         net.to("cpu").eval()
@@ -387,21 +448,31 @@ class CNNDetector(BaseEstimator):
         if h < 1 or w < 1:
             raise FrameError(frame.name, f"empty frame ({w}x{h})")
 
-    def _logits(self, frame: Frame) -> np.ndarray:
-        """The seven output logits upsampled to the frame, float32 (7, H, W), before the temperature."""
+    def _outputs(self, frame: Frame) -> dict:
+        """The network's output maps upsampled to the frame, float32 (C, H, W) by name; ``"affordance"``: the
+        seven logits before the temperature."""
         t = require_torch()
         self._check_frame(frame)
         work = working_frame(frame, WORKING_FOCAL)
-        x = standardize(input_stack(work, self.kinds_), self.input_mean_, self.input_std_)
+        x = standardize(input_stack(work, self.kinds_, self.USES_RGB), self.input_mean_, self.input_std_)
         h, w = frame.shape
         pad = max(0, MIN_INPUT - min(x.shape[1:]))  # pad frames smaller than the network takes
         if pad:
             x = np.pad(x, ((0, 0), (0, pad), (0, pad)), mode="edge")
         net = self.network_
         dev = next(net.parameters()).device
+        scale = (h / work.shape[0], w / work.shape[1])
         with t.no_grad():
-            z = net(t.from_numpy(x[None]).to(dev))
-            return upsample(z, (h, w), (h / work.shape[0], w / work.shape[1]))[0].cpu().numpy()
+            out = self._forward(net, t.from_numpy(x[None]).to(dev))
+            return {k: upsample(z, (h, w), scale)[0].cpu().numpy() for k, z in out.items()}
+
+    def _forward(self, net, x) -> dict:
+        """The output maps of ``net`` for the input batch ``x``, by name (at the network's output grid)."""
+        return {"affordance": net(x)}
+
+    def _logits(self, frame: Frame) -> np.ndarray:
+        """The seven output logits upsampled to the frame, float32 (7, H, W), before the temperature."""
+        return self._outputs(frame)["affordance"]
 
     @staticmethod
     def _proba_from_logits(z: np.ndarray, temperature: float) -> np.ndarray:
@@ -426,10 +497,11 @@ class CNNDetector(BaseEstimator):
         """
         return self._proba(frame)[0]
 
-    def _proba(self, frame: Frame, points=None):
+    def _proba(self, frame: Frame, points=None, logits=None):
         """:meth:`predict_proba` and the region labelled (``Prediction.region``), with the frame's 3D points
-        when the caller has them (the region of interest's)."""
-        P = self._proba_from_logits(self._logits(frame), float(getattr(self, "temperature_", 1.0)))
+        when the caller has them (the region of interest's) and the logits when already computed."""
+        z = self._logits(frame) if logits is None else logits
+        P = self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0)))
         if self.roi is None:
             return P, "whole-frame"
         if points is None:
@@ -537,14 +609,19 @@ class CNNDetector(BaseEstimator):
         self._check_frame(frame)
         filled, _ = clean_depth(frame.depth)
         points = backproject(filled, frame.intrinsics)
-        P, region = self._proba(frame, points)
+        outs = self._outputs(frame)
+        P, region = self._proba(frame, points, outs["affordance"])
         normals = surface_normals(points)
         labels = np.argmax(P, axis=2).astype(np.uint8)
         seg_p = P.reshape(-1, N_CLASSES).mean(axis=0, dtype=np.float64)[None]
         seg_l = np.array([int(np.bincount(labels.ravel(), minlength=N_CLASSES).argmax())], dtype=np.int64)
         return Prediction(labels, P, np.zeros(frame.shape, dtype=np.int32), seg_l, seg_p,
                           np.asarray(points, dtype=np.float32), np.asarray(normals, dtype=np.float32),
-                          region=region)
+                          region=region, **self._prediction_extras(outs))
+
+    def _prediction_extras(self, outputs: dict) -> dict:
+        """More :class:`~shmp.model.Prediction` fields from the output maps (a subclass's)."""
+        return {}
 
     # ------------------------------------------------------------ model files
     def predict_parts(self, frame: Frame, min_pixels: int = 20, prediction: Prediction | None = None):

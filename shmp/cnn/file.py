@@ -12,6 +12,13 @@ and ``optim/<i>/step`` per parameter. Metadata: ``model`` (``"CNN"``),
 checkpoint is also a model file: :meth:`CNNDetector.load` reads it as the
 network of that step. Weights are read into a network built from
 ``config`` (never ``torch.load``).
+
+The two-stream network of thesis section 4.3 (:class:`~shmp.cnn.CNNMaterialDetector`)
+has the same layout with ``model`` ``"CNN-material"``, ``method``
+``"cnn-material"``, ``config`` a :class:`~shmp.cnn.network.MaterialCNNConfig`
+and the tensors of both streams and of the fusion (``cnn/geometry.conv_1.weight``,
+``cnn/material.conv_1.weight``, ``cnn/fuse_material.weight``, ...);
+``cnn/input_mean`` and ``cnn/input_std`` then cover the geometric channels and RGB.
 """
 
 from __future__ import annotations
@@ -19,8 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from shmp.cnn._torch import require_torch
-from shmp.cnn.inputs import input_channels, resolve_kinds
-from shmp.cnn.network import AffordanceCNN, CNNConfig
+from shmp.cnn.inputs import resolve_kinds
 from shmp.cnn.train import optimizer_arrays
 from shmp.core.errors import ConfigError, ModelFileError
 from shmp.io.augment import Augmentation
@@ -56,7 +62,7 @@ def params_from_json(params: dict) -> dict:
     p = dict(params)
     if isinstance(p.get("augmentation"), dict):
         p["augmentation"] = Augmentation(**p["augmentation"])
-    for k in ("widths", "synthetic_tools"):
+    for k in ("widths", "material_widths", "synthetic_tools", "synthetic_objects"):
         if isinstance(p.get(k), list):
             p[k] = tuple(p[k])
     return p
@@ -70,8 +76,8 @@ def write_cnn(model, path, *, optimizer=None, step=None) -> str:
     arrays["cnn/input_std"] = np.asarray(model.input_std_, np.float32)
     arrays["cnn/loss"] = np.asarray(model.loss_curve_, np.float32)
     meta = {
-        "model": "CNN",
-        "method": "cnn",
+        "model": model.MODEL_NAME,
+        "method": model.METHOD,
         "params": json_params(model),
         "config": model.config_.to_dict(),
         "kinds": list(model.kinds_),
@@ -103,8 +109,8 @@ def read_cnn(cls, path, *, with_optimizer: bool = False):
 def cnn_from_content(cls, arrays: dict, meta: dict, path, *, with_optimizer: bool = False):
     """A fitted ``cls`` from the arrays and metadata of a CNN model file (:func:`read_cnn`)."""
     t = require_torch()
-    if meta.get("model") != "CNN":
-        raise ModelFileError(path, f"holds a {meta.get('model')!r}, not a CNN model")
+    if meta.get("model") != cls.MODEL_NAME:
+        raise ModelFileError(path, f"holds a {meta.get('model')!r}, not a {cls.MODEL_NAME} model")
 
     def bad(problem):
         return ModelFileError(path, f"invalid CNN model: {problem}")
@@ -114,11 +120,10 @@ def cnn_from_content(cls, arrays: dict, meta: dict, path, *, with_optimizer: boo
         kinds = resolve_kinds(model.features)
         if tuple(meta["kinds"]) != kinds:
             raise bad(f"features {model.features!r} are {kinds}, the file says {meta['kinds']}")
-        c = dict(meta["config"])
-        config = CNNConfig(int(c["in_channels"]), tuple(c["widths"]), int(c["n_outputs"]))
-        if config.in_channels != input_channels(kinds) or config.widths != tuple(model.widths):
+        config = model._config(kinds)
+        if config.to_dict() != dict(meta["config"]):
             raise bad("the network config does not match the parameters")
-        net = AffordanceCNN(config)
+        net = model._new_network(config)
         sd = net.state_dict()
         stored = {k[4:]: v for k, v in arrays.items() if k.startswith("cnn/") and k[4:] in sd}
         others = {k for k in arrays if k.startswith("cnn/")} - {f"cnn/{k}" for k in sd} - {

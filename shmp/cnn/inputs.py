@@ -26,6 +26,11 @@ Resolution: a frame is resampled (:func:`shmp.io.augment.scale`, mode
 focal length is :data:`WORKING_FOCAL` pixels, 7/16 of the Primesense 570.3
 px: a 640 x 480 frame becomes 280 x 210, the input size of Table 3.1.
 Frames of any size and crop are seen at the same pixel density.
+
+The material stream of the two-stream network (thesis section 4.3) takes
+RGB: ``rgb=True`` appends the three colour channels (``rgb / 255``) after
+the geometric ones, standardised as they are (per-channel mean and standard
+deviation over the training pixels).
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from shmp.io.augment import scale as scale_frame
 from shmp.io.frame import Frame
 
 __all__ = ["INPUT_KINDS", "FEATURE_SETS", "WORKING_FOCAL", "DEMEAN_WINDOW", "resolve_kinds", "input_channels",
-           "working_scale", "working_frame", "input_stack", "channel_stats", "standardize"]
+           "working_scale", "working_frame", "input_stack", "channel_stats", "standardize", "RGB_CHANNELS"]
 
 #: The geometric kinds of section 3.3, in stacking order.
 INPUT_KINDS = ("depth", "normal", "curvature", "sicv")
@@ -53,6 +58,8 @@ FEATURE_SETS = {
 _ALIASES = {"snorm": "normal", "pcurv": "curvature", "si+cv": "sicv", "si/cv": "sicv"}
 #: Focal length (pixels) of the network's input: 7/16 of the Primesense 570.3 px (640 x 480 -> 280 x 210).
 WORKING_FOCAL = 570.3 * 7 / 16
+#: Channels the material stream's RGB adds to the input stack.
+RGB_CHANNELS = 3
 #: Side (pixels at the working resolution) of the box the depth is de-meaned over: the receptive field of Table 3.1.
 DEMEAN_WINDOW = 51
 
@@ -85,9 +92,9 @@ def resolve_kinds(features) -> tuple[str, ...]:
     return tuple(k for k in INPUT_KINDS if k in names)
 
 
-def input_channels(kinds) -> int:
-    """Channels of the stack of ``kinds`` (8 for all four)."""
-    return sum(RAW_FEATURE_CHANNELS[k] for k in kinds)
+def input_channels(kinds, rgb: bool = False) -> int:
+    """Channels of the stack of ``kinds`` (8 for all four), plus :data:`RGB_CHANNELS` with ``rgb``."""
+    return sum(RAW_FEATURE_CHANNELS[k] for k in kinds) + (RGB_CHANNELS if rgb else 0)
 
 
 def working_scale(frame: Frame, focal: float = WORKING_FOCAL) -> float:
@@ -106,7 +113,7 @@ def working_frame(frame: Frame, focal: float = WORKING_FOCAL) -> Frame:
     return scale_frame(frame, s, mode="resolution")
 
 
-def input_stack(frame: Frame, kinds=INPUT_KINDS) -> np.ndarray:
+def input_stack(frame: Frame, kinds=INPUT_KINDS, rgb: bool = False) -> np.ndarray:
     """The raw maps of ``kinds`` of a frame at its own resolution, stacked: float32 (C, H, W), finite.
 
     Parameters
@@ -115,11 +122,14 @@ def input_stack(frame: Frame, kinds=INPUT_KINDS) -> np.ndarray:
         Already at the working resolution (:func:`working_frame`) for the network.
     kinds : sequence of str
         A selection of :data:`INPUT_KINDS` (:func:`resolve_kinds`).
+    rgb : bool, default False
+        Append the frame's RGB divided by 255 (the material stream's input,
+        thesis section 4.3).
 
     Returns
     -------
     ndarray of float32, shape (C, H, W)
-        The channels in :data:`INPUT_KINDS` order, not yet standardised.
+        The channels in :data:`INPUT_KINDS` order (then R, G, B), not yet standardised.
     """
     kinds = resolve_kinds(kinds)
     maps = raw_feature_maps(frame, kinds)
@@ -131,6 +141,8 @@ def input_stack(frame: Frame, kinds=INPUT_KINDS) -> np.ndarray:
             local = cv2.blur(d, (DEMEAN_WINDOW, DEMEAN_WINDOW), borderType=cv2.BORDER_REFLECT)
             m = (d - local)[..., None]
         chans.append(np.moveaxis(m, 2, 0))
+    if rgb:
+        chans.append(np.moveaxis(frame.rgb, 2, 0).astype(np.float32) / 255.0)
     return np.ascontiguousarray(np.concatenate(chans, axis=0), dtype=np.float32)
 
 

@@ -1,4 +1,4 @@
-"""The affordance CNN of thesis section 3.5, layer by layer as Table 3.1.
+"""The affordance CNN of thesis section 3.5, layer by layer as Table 3.1, and the two-stream network of Fig. 4.1b.
 
 =========  ===================  ======  =========================  ==========================
 name       kernel (dilation)    stride  padding                    output at 210 x 280 input
@@ -19,6 +19,11 @@ paddings are the ones that reproduce every size of Table 3.1 from a
 padded by 3 gives ``ceil(H / 2)``; ``pool_1`` only gives 52 x 70 from
 105 x 140 when rounding up, as Caffe's pooling does; ``conv_2`` and
 ``conv_3`` keep the size, ``pool_2`` trims one pixel a side.
+
+:class:`TwoStreamCNN` (thesis section 4.3, Fig. 4.1b) is two networks of
+these layers side by side, one on the geometric maps and one on RGB, whose
+outputs are combined as ``y_A = y_A0 + F(y_A0) + F(y_M)``
+(:class:`MaterialCNNConfig`).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 
 from shmp.cnn._torch import require_torch, torch
 from shmp.core.errors import ConfigError
-from shmp.core.labels import N_AFFORDANCES
+from shmp.core.labels import N_AFFORDANCES, N_MATERIAL_CLASSES
 from shmp.core.params import is_int
 
 if torch is not None:
@@ -40,7 +45,8 @@ else:  # without shmp[cnn]: AffordanceCNN() raises MissingDependencyError
     nn = F = None
 
 __all__ = ["CNNConfig", "LAYERS", "AffordanceCNN", "TABLE_31_INPUT", "layer_shapes", "output_size",
-           "bilinear_matrix", "upsample", "OUTPUT_STRIDE", "OUTPUT_OFFSET", "MIN_INPUT"]
+           "bilinear_matrix", "upsample", "OUTPUT_STRIDE", "OUTPUT_OFFSET", "MIN_INPUT", "MaterialCNNConfig",
+           "TwoStreamCNN", "two_stream_shapes"]
 
 #: The input size (H, W) at which every layer has the output size of Table 3.1.
 TABLE_31_INPUT = (210, 280)
@@ -267,3 +273,178 @@ def upsample(z, output_size, scale=1.0):
     Ah = t.from_numpy(bilinear_matrix(H, z.shape[2], sh)).to(z.device, z.dtype)
     Aw = t.from_numpy(bilinear_matrix(W, z.shape[3], sw)).to(z.device, z.dtype)
     return t.matmul(t.matmul(Ah, z), Aw.T)
+
+
+@dataclass(frozen=True)
+class MaterialCNNConfig:
+    """Architecture of :class:`TwoStreamCNN` (thesis section 4.3, Fig. 4.1b).
+
+    Parameters
+    ----------
+    geometry_channels : int, default 4
+        Channels of the geometric input stack (Depth + SNorm, the input of
+        Table 4.1's networks, is 4; all of section 3.3 is 8).
+    widths : tuple of 3 int, default (64, 128, 256)
+        ``conv_1``..``conv_3`` of the geometry stream (Table 3.1).
+    material_widths : tuple of 3 int, default (64, 128, 256)
+        The same layers of the material stream ("the second material stream
+        follows the same structure as the first").
+    n_outputs : int, default 7
+        Affordance logits (one sigmoid each, as Table 3.1).
+    n_materials : int, default 10
+        Material classes of the material softmax: ``none`` (id 0) and the
+        nine materials of section 4.4.1 (:data:`shmp.core.labels.MATERIAL_NAMES`).
+    rgb_channels : int, default 3
+        Channels of the material stream's input (RGB).
+    fuse_kernel : int, default 1
+        Side of the convolutions ``F`` (odd).
+    material_gradient : bool, default True
+        Whether the affordance loss reaches the material stream through
+        ``F(y_M)`` (end-to-end training); False detaches ``y_M`` there, the
+        thesis's alternative where "gradients are not passed to the material
+        stream" by the affordance loss (the material loss still trains it).
+    """
+
+    geometry_channels: int = 4
+    widths: tuple = (64, 128, 256)
+    material_widths: tuple = (64, 128, 256)
+    n_outputs: int = N_AFFORDANCES
+    n_materials: int = N_MATERIAL_CLASSES
+    rgb_channels: int = 3
+    fuse_kernel: int = 1
+    material_gradient: bool = True
+
+    def __post_init__(self):
+        for name in ("widths", "material_widths"):
+            w = getattr(self, name)
+            if not (isinstance(w, (tuple, list)) and len(w) == 3 and all(is_int(v, 1) for v in w)):
+                raise ConfigError(f"MaterialCNNConfig.{name} must be 3 ints >= 1, got {w!r}")
+            object.__setattr__(self, name, tuple(int(v) for v in w))
+        for name in ("geometry_channels", "n_outputs", "n_materials", "rgb_channels", "fuse_kernel"):
+            if not is_int(getattr(self, name), 1):
+                raise ConfigError(f"MaterialCNNConfig.{name} must be an int >= 1, got {getattr(self, name)!r}")
+        if self.fuse_kernel % 2 != 1:
+            raise ConfigError(f"MaterialCNNConfig.fuse_kernel must be odd, got {self.fuse_kernel}")
+        if not isinstance(self.material_gradient, (bool, np.bool_)):
+            raise ConfigError(f"MaterialCNNConfig.material_gradient must be True or False, "
+                              f"got {self.material_gradient!r}")
+        object.__setattr__(self, "material_gradient", bool(self.material_gradient))
+
+    @property
+    def in_channels(self) -> int:
+        """Channels of the whole input: the geometric stack, then RGB."""
+        return self.geometry_channels + self.rgb_channels
+
+    def geometry(self) -> CNNConfig:
+        """The geometry stream's :class:`CNNConfig`."""
+        return CNNConfig(self.geometry_channels, self.widths, self.n_outputs)
+
+    def material(self) -> CNNConfig:
+        """The material stream's :class:`CNNConfig` (RGB in, one logit per material class out)."""
+        return CNNConfig(self.rgb_channels, self.material_widths, self.n_materials)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["widths"], d["material_widths"] = list(self.widths), list(self.material_widths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> MaterialCNNConfig:
+        """Inverse of :meth:`to_dict`; ConfigError on unknown or bad keys."""
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ConfigError(f"MaterialCNNConfig: unknown keys {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+class TwoStreamCNN(_Module):
+    """The two-stream affordance and material network of thesis section 4.3 (Fig. 4.1b).
+
+    * ``geometry``: an :class:`AffordanceCNN` (Table 3.1) on the geometric
+      maps, whose ``conv_class`` gives the initial affordance map ``y_A0``
+      (7 logits a pixel);
+    * ``material``: an :class:`AffordanceCNN` of the same layers on RGB,
+      whose ``conv_class`` gives the material map ``y_M`` (one logit per
+      material class, :attr:`MaterialCNNConfig.n_materials`), trained by its
+      own pixel-wise softmax and cross-entropy;
+    * ``fuse_affordance``, ``fuse_material``: the convolutions ``F`` of
+      ``y_A = y_A0 + F(y_A0) + F(y_M)``.
+
+    The thesis writes one ``F`` for "convolutions of the two stream's
+    outputs", which have different depths (7 and 10), so there are two
+    convolutions, one from each stream's output to the 7 affordance
+    channels; their size is not given: :attr:`MaterialCNNConfig.fuse_kernel`
+    (1 x 1 by default: a pixel's material logits shift its affordance
+    logits, the "relationships between materials and affordances"), with
+    a bias each. ``F`` takes the streams' outputs before their softmax or
+    sigmoid (the thesis has the softmax layers after the outputs). Both
+    ``F`` start at zero weights and biases, so an untrained fusion is the
+    geometry stream's own prediction (``y_A = y_A0``) and training moves
+    it only where the material cue helps. The final ``y_A`` is followed by
+    the sigmoids of Table 3.1 (see :class:`shmp.cnn.CNNMaterialDetector`
+    for the loss), not a softmax.
+
+    The input is one tensor, the geometric channels then the three RGB
+    channels (each standardised, :mod:`shmp.cnn.inputs`); both streams
+    see the same pixels, so their outputs share the grid of Table 3.1.
+
+    Parameters
+    ----------
+    config : MaterialCNNConfig, optional
+
+    References
+    ----------
+    Thesis section 4.3 and Fig. 4.1b; Table 3.1 for each stream.
+    """
+
+    def __init__(self, config: MaterialCNNConfig | None = None):
+        require_torch()
+        super().__init__()
+        cfg = MaterialCNNConfig() if config is None else config
+        if not isinstance(cfg, MaterialCNNConfig):
+            raise ConfigError(f"config must be a MaterialCNNConfig, got {type(cfg).__name__}")
+        self.config = cfg
+        self.geometry = AffordanceCNN(cfg.geometry())
+        self.material = AffordanceCNN(cfg.material())
+        k = cfg.fuse_kernel
+        self.fuse_affordance = nn.Conv2d(cfg.n_outputs, cfg.n_outputs, k, padding=k // 2)
+        self.fuse_material = nn.Conv2d(cfg.n_materials, cfg.n_outputs, k, padding=k // 2)
+        for conv in (self.fuse_affordance, self.fuse_material):
+            nn.init.zeros_(conv.weight)
+            nn.init.zeros_(conv.bias)
+
+    def _check(self, x):
+        if x.ndim != 4 or x.shape[1] != self.config.in_channels or min(x.shape[2:]) < MIN_INPUT:
+            raise ConfigError(f"input must be (N, {self.config.in_channels}, H >= {MIN_INPUT}, W >= {MIN_INPUT}) "
+                              f"(geometric channels then RGB), got {tuple(x.shape)}")
+
+    def streams(self, x, output_size=None, scale=1.0) -> dict:
+        """Every output, at the output map or upsampled to ``output_size`` (as :meth:`AffordanceCNN.forward`).
+
+        Returns
+        -------
+        dict
+            ``"affordance0"``: ``y_A0``, the geometry stream's logits
+            ``(N, 7, h, w)``; ``"material"``: ``y_M``, the material logits
+            ``(N, n_materials, h, w)``; ``"affordance"``: ``y_A = y_A0 +
+            F(y_A0) + F(y_M)``.
+        """
+        self._check(x)
+        g = self.config.geometry_channels
+        ya0 = self.geometry.features(x[:, :g])[-1][1]
+        ym = self.material.features(x[:, g:])[-1][1]
+        ym_in = ym if self.config.material_gradient else ym.detach()
+        ya = ya0 + self.fuse_affordance(ya0) + self.fuse_material(ym_in)
+        out = {"affordance0": ya0, "material": ym, "affordance": ya}
+        if output_size is None:
+            return out
+        return {k: upsample(v, output_size, scale) for k, v in out.items()}
+
+    def forward(self, x, output_size=None, scale=1.0):
+        """The final affordance logits ``y_A`` ``(N, 7, h, w)``, as :meth:`AffordanceCNN.forward`."""
+        return self.streams(x, output_size, scale)["affordance"]
+
+
+def two_stream_shapes(config: MaterialCNNConfig, size) -> dict:
+    """(name, (C, H, W)) after every layer of each stream (``"geometry"``, ``"material"``) for ``size = (H, W)``."""
+    return {"geometry": layer_shapes(config.geometry(), size), "material": layer_shapes(config.material(), size)}

@@ -44,6 +44,19 @@ default.
 
 Optimiser: Adam, learning rate warmed up linearly over the first 5 % of the
 steps, then a cosine decay to 5 % of it (a pure function of the step).
+
+Chapter 4 (``extended``, ``materials``): with ``extended`` the synthetic
+frames are those of the extended dataset of section 4.4.1 (``shmp generate
+--extended``): the material-aware sensor (dropouts and noise on metal and
+dark surfaces), a non-tool object of ``synthetic_objects`` rendered alone
+on the turntable for a share ``object_fraction`` of the synthetic draws
+(affordance 0 everywhere: the "no affordance" pixels) and, beside a tool,
+the non-tool object the generator lays there when it is one of
+``synthetic_objects`` (so no held-out object is ever rendered). With
+``materials`` every crop also carries its RGB (three more input channels,
+:func:`shmp.cnn.inputs.input_stack`) and its material ids (int64, ``-1``
+where the frame has no material labels, e.g. a real UMD frame, and in the
+padding): the targets of the material stream (:func:`material_loss`).
 """
 
 from __future__ import annotations
@@ -59,10 +72,11 @@ from shmp.core.errors import ConfigError, DataError
 from shmp.core.labels import N_AFFORDANCES
 from shmp.io.augment import Augmentation, random_augment
 from shmp.io.frame import Frame
-from shmp.synthetic import render_tool_frame
+from shmp.synthetic import data_options, render_tool_frame
+from shmp.synthetic.scenes import turntable_companions
 
 __all__ = ["CropStream", "TARGETS", "MARGIN", "learning_rate_at", "fit_network", "optimizer_arrays",
-           "load_optimizer_arrays"]
+           "load_optimizer_arrays", "affordance_loss", "material_loss", "IGNORE_MATERIAL"]
 
 #: ``label``: binary maps ``labels == k``; ``rank``: soft targets ``2^-(r - 1)`` of the rank maps.
 TARGETS = ("label", "rank")
@@ -70,6 +84,8 @@ TARGETS = ("label", "rank")
 MARGIN = 32
 #: Turntable views the synthetic stream draws from (the ``umd`` preset's).
 N_VIEWS = 300
+#: Material target of a pixel without a material label (no loss there).
+IGNORE_MATERIAL = -1
 
 
 def target_maps(frame: Frame, targets: str = "label") -> np.ndarray:
@@ -87,7 +103,8 @@ def _crop(frame: Frame, y0: int, x0: int, y1: int, x1: int) -> Frame:
     return Frame(np.ascontiguousarray(frame.rgb[s]), np.ascontiguousarray(frame.depth[s]),
                  frame.intrinsics.cropped(x0, y0),
                  None if frame.labels is None else np.ascontiguousarray(frame.labels[s]),
-                 None if frame.ranks is None else np.ascontiguousarray(frame.ranks[s]), frame.id)
+                 None if frame.ranks is None else np.ascontiguousarray(frame.ranks[s]), frame.id,
+                 None if frame.materials is None else np.ascontiguousarray(frame.materials[s]))
 
 
 class CropStream:
@@ -122,6 +139,14 @@ class CropStream:
 
     cache_bytes : int or None
         At most this many bytes of cached input stacks (None: no bound).
+    extended : bool, default False
+        Render the extended data of chapter 4 (module notes).
+    synthetic_objects : sequence of str, default ()
+        Non-tool objects the extended stream may render (alone, or beside a tool).
+    object_fraction : float, default 0.0
+        Share of the extended stream's synthetic draws that show an object alone.
+    materials : bool, default False
+        Crops carry RGB channels and material targets (module notes).
 
     Notes
     -----
@@ -133,7 +158,8 @@ class CropStream:
 
     def __init__(self, frames, kinds, *, synthetic_tools=(), synthetic_fraction=0.5, augment_fraction=0.5,
                  augmentation=None, crop_size=96, batch_size=8, positive_fraction=0.8, targets="label",
-                 randomize="default", seed=0, focal=WORKING_FOCAL, cache_bytes=None):
+                 randomize="default", seed=0, focal=WORKING_FOCAL, cache_bytes=None, extended=False,
+                 synthetic_objects=(), object_fraction=0.0, materials=False):
         self.frames = frames
         self.kinds = tuple(kinds)
         self.synthetic_tools = tuple(synthetic_tools)
@@ -153,6 +179,11 @@ class CropStream:
             raise DataError(None, "no training frames: give frames, or synthetic tools with synthetic_fraction 1")
         if self.synthetic_fraction > 0 and not self.synthetic_tools:
             raise ConfigError("synthetic_fraction > 0 needs synthetic tools to render")
+        self.extended = bool(extended)
+        self.synthetic_objects = tuple(synthetic_objects)
+        self.object_fraction = float(object_fraction) if self.synthetic_objects else 0.0
+        self.materials = bool(materials)
+        self.sensor = data_options(extended=True).sensor_model() if self.extended else None
         self.cache_bytes = None if cache_bytes is None else int(cache_bytes)
         self._cache = {}
         self._cached_bytes = 0
@@ -170,10 +201,13 @@ class CropStream:
         i = int(rng.integers(len(self.frames))) if len(self.frames) else -1
         aug = rng.uniform() < self.augment_fraction
         aseed = int(rng.integers(2**63 - 1))
+        if self.extended:  # drawn after the rest, so that the plain stream's draws stay as they were
+            obj = rng.uniform() < self.object_fraction
+            k = int(rng.integers(max(len(self.synthetic_objects), 1)))
+            if synth and obj:
+                tool = self.synthetic_objects[k]
         if synth:
-            size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
-            return working_frame(render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize),
-                                 self.focal), None
+            return working_frame(self._render(tool, view, rseed), self.focal), None
         frame = self.frames[i]
         if not isinstance(frame, Frame) or frame.labels is None:
             raise DataError(None, f"training item {i} is not a labelled shmp.io.Frame")
@@ -182,26 +216,37 @@ class CropStream:
                                  self.focal), None
         return working_frame(frame, self.focal), i
 
+    def _render(self, tool: str, view: int, rseed: int) -> Frame:
+        """A synthetic frame of ``tool`` (or object), at the working resolution's size."""
+        size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
+        if not self.extended:
+            return render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize)
+        allowed = set(self.synthetic_objects)
+        companions = bool(allowed) and all(o in allowed for o in turntable_companions(tool, rseed))
+        return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=self.sensor, randomize=self.randomize,
+                                 companions=companions)
+
     def _stack(self, frame, key, box):
         """Input maps of ``frame`` on ``box = (y0, x0, y1, x1)`` (cached whole for a given frame)."""
         y0, x0, y1, x1 = box
         if key is not None and key not in self._cache:
-            need = 4 * input_channels(self.kinds) * frame.shape[0] * frame.shape[1]
+            need = 4 * input_channels(self.kinds, self.materials) * frame.shape[0] * frame.shape[1]
             if self.cache_bytes is None or self._cached_bytes + need <= self.cache_bytes:
-                self._cache[key] = input_stack(frame, self.kinds)
+                self._cache[key] = input_stack(frame, self.kinds, self.materials)
                 self._cached_bytes += self._cache[key].nbytes
         if key is not None and key in self._cache:
             return self._cache[key][:, y0:y1, x0:x1]
         if y1 is None:  # a whole frame
-            return input_stack(frame, self.kinds)
+            return input_stack(frame, self.kinds, self.materials)
         h, w = frame.shape
         Y0, X0 = max(0, y0 - MARGIN), max(0, x0 - MARGIN)
         Y1, X1 = min(h, y1 + MARGIN), min(w, x1 + MARGIN)
-        st = input_stack(_crop(frame, Y0, X0, Y1, X1), self.kinds)
+        st = input_stack(_crop(frame, Y0, X0, Y1, X1), self.kinds, self.materials)
         return st[:, y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
 
     def crop(self, rng: np.random.Generator):
-        """One training crop: inputs (C, s, s), targets (7, s, s) and loss mask (s, s), float32."""
+        """One training crop: inputs (C, s, s), targets (7, s, s) and loss mask (s, s), float32; with
+        ``materials`` also the material targets (s, s) int64 (:data:`IGNORE_MATERIAL` where unknown)."""
         frame, key = self.draw_frame(rng)
         s = self.crop_size
         h, w = frame.shape
@@ -223,13 +268,21 @@ class CropStream:
             x = np.pad(x, ((0, 0),) + pad, mode="edge")
             t = np.pad(t, ((0, 0),) + pad)
             m = np.pad(m, pad)
-        return x, t, m
+        if not self.materials:
+            return x, t, m
+        if frame.materials is None:
+            mt = np.full((s, s), IGNORE_MATERIAL, np.int64)
+        else:
+            mt = np.pad(frame.materials[y0:y1, x0:x1].astype(np.int64), ((0, ph), (0, pw)),
+                        constant_values=IGNORE_MATERIAL)
+        return x, t, m, mt
 
     def batch(self, step: int):
-        """Batch ``step``: inputs (B, C, s, s), targets (B, 7, s, s), mask (B, s, s), float32 numpy."""
+        """Batch ``step``: inputs (B, C, s, s), targets (B, 7, s, s), mask (B, s, s), float32 numpy; with
+        ``materials`` also the material targets (B, s, s), int64."""
         rng = self.rng(step)
-        xs, ts, ms = zip(*(self.crop(rng) for _ in range(self.batch_size)))
-        return np.stack(xs), np.stack(ts), np.stack(ms)
+        crops = [self.crop(rng) for _ in range(self.batch_size)]
+        return tuple(np.stack(a) for a in zip(*crops))
 
     def stat_stacks(self, n_synthetic: int):
         """Input stacks the standardisation is computed on: every given frame (whole) and ``n_synthetic``
@@ -240,10 +293,8 @@ class CropStream:
             rng = self.rng(0, stream=1)
             for j in range(int(n_synthetic)):
                 tool = self.synthetic_tools[j % len(self.synthetic_tools)]
-                size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
-                fr = render_tool_frame(tool, int(rng.integers(N_VIEWS)), N_VIEWS, int(rng.integers(2**31 - 1)),
-                                       size, randomize=self.randomize)
-                yield input_stack(working_frame(fr, self.focal), self.kinds)
+                fr = self._render(tool, int(rng.integers(N_VIEWS)), int(rng.integers(2**31 - 1)))
+                yield input_stack(working_frame(fr, self.focal), self.kinds, self.materials)
 
 
 def learning_rate_at(step: int, n_steps: int, base: float, warmup: float = 0.05, final: float = 0.05) -> float:
@@ -281,10 +332,42 @@ def load_optimizer_arrays(opt, arrays: dict) -> None:
     opt.load_state_dict(sd)
 
 
+def affordance_loss(net, x, y, m):
+    """The loss of section 3.5's network: binary cross-entropy of the 7 logits, averaged over the labelled
+    crop pixels (``m``) and the outputs."""
+    t = require_torch()
+    logits = net(x, output_size=x.shape[2:])
+    bce = t.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")
+    return (bce.mean(dim=1) * m).sum() / m.sum().clamp_min(1.0)
+
+
+def material_loss(weight: float = 1.0):
+    """The loss of the two-stream network (thesis section 4.3), ``loss(net, x, y, m, materials)``.
+
+    :func:`affordance_loss` on the final ``y_A``, plus ``weight`` times the
+    auxiliary pixel-wise softmax cross-entropy of the material logits ``y_M``
+    against the material ids, averaged over the pixels that have one (ids
+    :data:`IGNORE_MATERIAL` add nothing; a batch without any adds 0).
+    """
+    t = require_torch()
+    w = float(weight)
+
+    def loss(net, x, y, m, materials):
+        out = net.streams(x, output_size=x.shape[2:])
+        bce = t.nn.functional.binary_cross_entropy_with_logits(out["affordance"], y, reduction="none")
+        la = (bce.mean(dim=1) * m).sum() / m.sum().clamp_min(1.0)
+        ce = t.nn.functional.cross_entropy(out["material"], materials, ignore_index=IGNORE_MATERIAL,
+                                           reduction="sum")
+        n = (materials != IGNORE_MATERIAL).sum().clamp_min(1)
+        return la + w * ce / n
+
+    return loss
+
+
 def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_rate: float = 1e-3,
                 weight_decay: float = 0.0, device=None, start_step: int = 0, optimizer_state=None,
                 checkpoint=None, checkpoint_every: int = 0, evaluate=None, eval_every: int = 0,
-                callback=None, progress: bool = False, losses=None):
+                callback=None, progress: bool = False, losses=None, loss=None):
     """Train ``net`` in place on ``stream`` from ``start_step`` to ``n_steps``.
 
     Parameters
@@ -313,6 +396,10 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
         A tqdm bar with the loss and the held-out F^w.
     losses : list of float, optional
         The losses of the steps before ``start_step`` (a resumed run).
+    loss : callable(net, x, *targets) -> tensor, optional
+        The loss of a batch: ``x`` the standardised inputs, ``targets`` the
+        rest of :meth:`CropStream.batch` as tensors on the device (default
+        :func:`affordance_loss`; :func:`material_loss` for the two-stream net).
 
     Returns
     -------
@@ -323,6 +410,7 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
     """
     t = require_torch()
 
+    loss_fn = affordance_loss if loss is None else loss
     dev = device if device is not None else t.device("cpu")
     net.to(dev)
     net.train()
@@ -339,16 +427,13 @@ def fit_network(net, stream: CropStream, mean, std, *, n_steps: int, learning_ra
             lr = learning_rate_at(step, n_steps, learning_rate)
             for g in opt.param_groups:
                 g["lr"] = lr
-            x, y, m = stream.batch(step)
+            x, *targets = stream.batch(step)
             x = (t.from_numpy(x).to(dev) - mean_t) / std_t
-            y, m = t.from_numpy(y).to(dev), t.from_numpy(m).to(dev)
-            logits = net(x, output_size=x.shape[2:])
-            bce = t.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")
-            loss = (bce.mean(dim=1) * m).sum() / m.sum().clamp_min(1.0)
+            value = loss_fn(net, x, *(t.from_numpy(a).to(dev) for a in targets))
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            value.backward()
             opt.step()
-            lv = float(loss.detach())
+            lv = float(value.detach())
             losses.append(lv)
             ema = lv if ema is None else 0.95 * ema + 0.05 * lv
             done = step + 1

@@ -26,6 +26,7 @@ class Prediction:
     normals: np.ndarray         # float32 (H, W, 3)
     per_segment: bool = False   # proba is segment_proba[segments] (through float32), as S-HMP's is
     region: str = "whole-frame"  # what was labelled: "whole-frame" or "support-plane" (the rest background)
+    materials: np.ndarray | None = None  # uint8 (H, W) material ids (a network with a material stream), else None
 
     def proba_as(self, dtype) -> np.ndarray:
         """``proba`` in ``dtype``: the same array as ``proba.astype(dtype)``.
