@@ -32,6 +32,17 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_extended_dataset(tmp_path_factory) -> Path:
+    """Root of the ``tiny`` preset with the chapter-4 data (``shmp generate --extended``: materials, non-tool
+    objects, the material-aware sensor; seed 0), shared by all tests."""
+    from shmp.synthetic import data_options, generate
+
+    out = tmp_path_factory.mktemp("tinyx") / "tinyx"
+    generate("tiny", out, seed=0, progress=False, options=data_options(extended=True))
+    return out
+
+
+@pytest.fixture(scope="session")
 def model_file(tiny_dataset, tmp_path_factory) -> Path:
     """A small All + CRF model file trained by ``shmp train`` on the tiny preset (read only)."""
     from shmp.cli import main

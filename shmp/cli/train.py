@@ -14,7 +14,14 @@ written every 500 steps and ``--resume`` goes on from it after a kill.
 ``--init MODEL`` fine-tunes a CNN model file instead of a new network (its
 features and widths; ``--learning-rate`` default 3e-4 then), and
 ``--calibration-data`` refits the temperature of its sigmoids afterwards
-(:meth:`~shmp.cnn.CNNDetector.recalibrate`).
+(:meth:`~shmp.cnn.CNNDetector.recalibrate`). ``--method cnn-material``
+trains the two-stream network of thesis chapter 4 (section 4.3, Fig. 4.1b:
+:class:`shmp.cnn.CNNMaterialDetector`) with the same options: a geometry
+stream on ``--features`` and a material stream on RGB, learning the
+materials from the frames' ``_material.png`` (``shmp generate --extended``)
+and from the extended synthetic frames it renders (non-tool objects alone
+and beside the tools); frames without material labels train its affordance
+output only.
 
 ``shmp train --data DIR [--data DIR ...] --split SPLIT --out MODEL`` trains an
 :class:`~shmp.model.SHMP` on the training side of ``category_split``,
@@ -78,7 +85,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from shmp.cnn import CNNDetector, require_torch
+from shmp.cnn import CNNDetector, CNNMaterialDetector, require_torch
 from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ConfigError, DataError, ShmpError
 from shmp.core.features import FEATURE_SETS, resolve_features
@@ -133,7 +140,7 @@ def add_arguments(parser) -> None:
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
                              "selected by tool name in every --data")
     parser.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.npz)")
-    parser.add_argument("--method", default="shmp", choices=("shmp", "srf", "cnn"),
+    parser.add_argument("--method", default="shmp", choices=("shmp", "srf", "cnn", "cnn-material"),
                         help="shmp: superpixel HMP + SVM + CRF (chapter 2, default); srf: the structured random "
                              "forest of thesis section 3.4; cnn: the affordance CNN of section 3.5 (needs "
                              "shmp[cnn]), on the --data frames and synthetic frames rendered during training")
@@ -364,7 +371,7 @@ def run(args) -> int:
 def _run(args) -> int:
     apply_max_pixels(args)
     method = getattr(args, "method", "shmp")
-    if method in ("srf", "cnn"):
+    if method in ("srf", "cnn", "cnn-material"):
         if method == "srf" and getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp or cnn, not srf (it labels whole frames)")
         if method == "srf" and getattr(args, "calibration_data", None):
@@ -477,7 +484,8 @@ def _validation_frames(args) -> list:
 
 
 def _run_cnn(args) -> int:
-    """``shmp train --method cnn``: the same frames, checks and exit status, a :class:`~shmp.cnn.CNNDetector`."""
+    """``shmp train --method cnn`` (or ``cnn-material``): the same frames, checks and exit status, a
+    :class:`~shmp.cnn.CNNDetector` (or :class:`~shmp.cnn.CNNMaterialDetector`)."""
     require_torch()  # without shmp[cnn]: exit 2 naming the extra, before any work
     out = check_output_file(args.out)
     checkpoint = out.with_name(out.name + ".ckpt.npz")
@@ -495,15 +503,16 @@ def _run_cnn(args) -> int:
                   progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
                   learning_rate=(3e-4 if init else 1e-3) if lr is None else float(lr),
                   eval_every=int(getattr(args, "eval_every", 250)), roi=train_roi(getattr(args, "roi", "none")))
+    cls = CNNMaterialDetector if getattr(args, "method", "cnn") == "cnn-material" else CNNDetector
     if init is not None:  # fine-tuning: the network, its features and widths come from the file
-        model = CNNDetector.load(init).set_params(warm_start=True, **params)
+        model = cls.load(init).set_params(warm_start=True, **params)
     else:
-        model = CNNDetector(features=args.features, **params)
+        model = cls(features=args.features, **params)
     model._validate()  # a bad --features or a missing torch fails before any work
     with _training_run(args, out) as (train, bad):
         t0 = time.perf_counter()
         start = f", fine-tuning {init} ({model.n_steps_done_} steps)" if init is not None else ""
-        print(f"shmp train: CNN on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side) "
+        print(f"shmp train: {cls.MODEL_NAME} on {len(train)} frames of {len(train.tools)} tools ({args.split}, training side) "
               f"and synthetic frames of {len(model.synthetic_tools)} tools, features {','.join(model._validate()[0])}, "
               f"{steps} steps of {args.batch_size} crops{start}", file=sys.stderr)
         extra = _manifest(args, bad)

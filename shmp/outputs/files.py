@@ -12,6 +12,15 @@
 * ``<stem>_parts.json``: the parts of :func:`shmp.geometry.extract_parts`
   (:func:`shmp.outputs.parts.write_parts_json`).
 
+A model with a material stream (the two-stream CNN of thesis chapter 4,
+:class:`shmp.cnn.CNNMaterialDetector`) adds (:data:`MATERIAL_SUFFIXES`):
+
+* ``<stem>_material.png``: the material map in :data:`MATERIAL_COLORS`
+  (RGB, ``none`` black), with a legend of the materials present;
+* ``<stem>_material_ids.png``: uint8 single-channel PNG of the material ids
+  (0 none, 1 ceramic .. 9 wood: :data:`shmp.core.labels.MATERIAL_NAMES`),
+  the layout of a dataset's ``_material.png``.
+
 Each writer builds the file's bytes in memory and hands them to
 :func:`shmp.io.umd.atomic_write_bytes` (temporary file + rename), so a kill
 never leaves a half-written output.
@@ -26,12 +35,17 @@ import cv2
 import numpy as np
 
 from shmp.core.errors import ConfigError, ShmpError
-from shmp.core.labels import LABEL_COLORS, LABEL_NAMES, N_CLASSES
+from shmp.core.labels import LABEL_COLORS, LABEL_NAMES, MATERIAL_COLORS, MATERIAL_NAMES, N_CLASSES, N_MATERIAL_CLASSES
 from shmp.io.umd import atomic_write_bytes
 
 __all__ = [
     "LABEL_COLORS",
     "OUTPUT_SUFFIXES",
+    "MATERIAL_SUFFIXES",
+    "MATERIAL_COLORS",
+    "colorize_materials",
+    "write_material_png",
+    "write_material_ids_png",
     "colorize_labels",
     "overlay_labels",
     "write_label_png",
@@ -47,6 +61,11 @@ OUTPUT_SUFFIXES = {
     "proba": "_proba.npz",
     "ply": ".ply",
     "parts": "_parts.json",
+}
+#: The material maps' suffixes (written only for a model with a material stream).
+MATERIAL_SUFFIXES = {
+    "material": "_material.png",
+    "material_ids": "_material_ids.png",
 }
 
 
@@ -200,4 +219,50 @@ def write_ply(path, points, colors, labels, binary: bool = True) -> Path:
                  for r in v]
         body = ("\n".join(lines) + ("\n" if lines else "")).encode("ascii")
     atomic_write_bytes(path, header + body)
+    return path
+
+
+def _check_materials(materials) -> np.ndarray:
+    materials = np.asarray(materials)
+    if materials.ndim != 2:
+        raise ConfigError(f"materials must be HxW, got shape {materials.shape}")
+    if materials.size and (materials.min() < 0 or materials.max() >= N_MATERIAL_CLASSES):
+        raise ConfigError(f"material ids must lie in 0..{N_MATERIAL_CLASSES - 1}")
+    return materials.astype(np.uint8, copy=False)
+
+
+def colorize_materials(materials, legend: bool = True) -> np.ndarray:
+    """RGB image (uint8 HxWx3) of a material map in :data:`MATERIAL_COLORS`, with a legend of the materials
+    present (not ``none``) in the top-left corner when the image is at least 96 px wide."""
+    materials = _check_materials(materials)
+    out = np.ascontiguousarray(MATERIAL_COLORS[materials])
+    present = [int(k) for k in np.unique(materials) if k > 0]
+    h, w = materials.shape
+    if legend and present and w >= 96:
+        scale = 0.35 if w < 320 else 0.5
+        row = 11 if w < 320 else 16
+        box_w, box_h = int(80 if w < 320 else 110), row * len(present) + 4
+        if box_h < h:
+            out[:box_h, :box_w] = (0.4 * out[:box_h, :box_w].astype(np.float32)).astype(np.uint8)
+            for i, k in enumerate(present):
+                y0 = 2 + i * row
+                c = tuple(int(v) for v in MATERIAL_COLORS[k])
+                cv2.rectangle(out, (3, y0 + 1), (3 + row - 4, y0 + row - 3), c, thickness=-1)
+                cv2.putText(out, MATERIAL_NAMES[k], (row + 2, y0 + row - 3), cv2.FONT_HERSHEY_SIMPLEX,
+                            scale, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def write_material_png(path, materials) -> Path:
+    """Write the colour-coded material map (:func:`colorize_materials`) as an RGB PNG."""
+    path = Path(path)
+    img = colorize_materials(materials)
+    atomic_write_bytes(path, _png_bytes(np.ascontiguousarray(img[..., ::-1]), path))
+    return path
+
+
+def write_material_ids_png(path, materials) -> Path:
+    """Write material ids (uint8 HxW, 0..9) as a single-channel PNG (a dataset's ``_material.png`` layout)."""
+    path = Path(path)
+    atomic_write_bytes(path, _png_bytes(_check_materials(materials), path))
     return path

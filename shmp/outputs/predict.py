@@ -16,7 +16,10 @@ absolute path, e.g. ``mug_01_00000001-3fa2b1c94e``), so no two inputs share
 outputs and a frame keeps its name in any batch. For a frame ``<name>`` the
 output folder gets ``<name>_label.png``, ``<name>_overlay.png``,
 ``<name>_proba.npz``, ``<name>.ply`` and ``<name>_parts.json``
-(:mod:`shmp.outputs`), each written atomically (temporary file + rename),
+(:mod:`shmp.outputs`) and, for a model with a material stream (the
+two-stream CNN of thesis chapter 4), ``<name>_material.png`` (colour-coded),
+``<name>_material_ids.png`` (the ids) and each part's ``material`` in the
+parts JSON (the majority material over its pixels), each written atomically (temporary file + rename),
 then ``<name>_record.json``: the model's content hash, the SHA-256 of the
 input files as they were decoded, the settings (intrinsics, probability
 dtype, shmp version) and the SHA-256 of each output
@@ -83,7 +86,16 @@ from shmp.outputs.batch import (
     write_json,
     write_reports,
 )
-from shmp.outputs.files import OUTPUT_SUFFIXES, write_label_png, write_overlay_png, write_ply, write_proba_npz
+from shmp.outputs.files import (
+    MATERIAL_SUFFIXES,
+    OUTPUT_SUFFIXES,
+    write_label_png,
+    write_material_ids_png,
+    write_material_png,
+    write_overlay_png,
+    write_ply,
+    write_proba_npz,
+)
 from shmp.outputs.parts import write_parts_json
 
 __all__ = ["predict_batch", "predict_one", "output_paths", "check_out_apart", "Batch", "OUTPUT_KINDS"]
@@ -91,16 +103,18 @@ __all__ = ["predict_batch", "predict_one", "output_paths", "check_out_apart", "B
 
 #: Output kinds of a frame, in the order they are written (the record comes after them).
 OUTPUT_KINDS = ("proba", "ply", "parts", "overlay", "label")
+#: The material maps, written after them by a model with a material stream.
+MATERIAL_KINDS = tuple(MATERIAL_SUFFIXES)
 
 
 _REPORT_EVERY_S = 60.0
 
 
 def output_paths(out_dir, name) -> dict:
-    """The five output files and the record of frame ``name`` in ``out_dir``, by kind."""
+    """The five output files, the material maps and the record of frame ``name`` in ``out_dir``, by kind."""
 
     out_dir = Path(out_dir)
-    paths = {k: out_dir / f"{name}{s}" for k, s in OUTPUT_SUFFIXES.items()}
+    paths = {k: out_dir / f"{name}{s}" for k, s in {**OUTPUT_SUFFIXES, **MATERIAL_SUFFIXES}.items()}
     paths["record"] = out_dir / f"{name}{RECORD_SUFFIX}"
     return paths
 
@@ -181,12 +195,15 @@ def predict_one(model, item, out_dir, intrinsics=None, proba_dtype="float16", ro
             "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
             "crf_weight": float(model.crf_weight_) if getattr(model, "crf", False) else 0.0,
             "region": pred.region,
-        }),
+        }, materials=pred.materials),
         "overlay": lambda p: write_overlay_png(p, frame.rgb, pred.labels),
         "label": lambda p: write_label_png(p, pred.labels),
     }
+    if pred.materials is not None:
+        writers["material"] = lambda p: write_material_png(p, pred.materials)
+        writers["material_ids"] = lambda p: write_material_ids_png(p, pred.materials)
     outputs = {}
-    for kind in OUTPUT_KINDS:
+    for kind in OUTPUT_KINDS + (MATERIAL_KINDS if pred.materials is not None else ()):
         writers[kind](paths[kind])
         outputs[kind] = {"file": paths[kind].name, "sha256": file_sha256(paths[kind])}
     inputs = {"rgb": {"path": str(item.rgb.resolve()), "sha256": digests["rgb"]},
@@ -311,7 +328,9 @@ def _plan(batch: Batch, intrinsics, proba_dtype, overwrite: bool, roi="model") -
                     "inputs": {"rgb": {"path": str(it.rgb.resolve()), "sha256": file_sha256(it.rgb)},
                                "depth": {"path": str(Path(it.depth).resolve()), "sha256": file_sha256(it.depth)}},
                     "settings": _settings(setting, proba_dtype, roi)}
-        if record_problem(record, expected, batch.out_dir, OUTPUT_KINDS) is None:
+        listed = record.get("outputs") if isinstance(record.get("outputs"), dict) else {}
+        kinds = OUTPUT_KINDS + tuple(k for k in MATERIAL_KINDS if k in listed)
+        if record_problem(record, expected, batch.out_dir, kinds) is None:
             batch.set(i, "up to date")
         else:
             todo.append(i)
