@@ -17,7 +17,7 @@ MEMORY ?=
 ROI ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter real clean data default-model default-cnn
+.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter table41 real clean data default-model default-cnn
 
 $(VENV)/.installed: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
@@ -47,7 +47,8 @@ data_synth/%/manifest.json: | venv
 data: data_synth/$(PRESET)/manifest.json
 
 # experiments: DATA=<UMD root> to run on real data, PRESET=tiny|demo|thesis for size
-EXPERIMENTS := known novel features table22 table33 table35 clutter
+# table41 (CNN against CNN + material, thesis chapter 4) runs on the extended synthetic data (data_synth/<preset>-extended)
+EXPERIMENTS := known novel features table22 table33 table35 clutter table41
 $(EXPERIMENTS): venv
 	$(PY) -m shmp.experiments $@ --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
 	    $(if $(SCHEDULER),--scheduler $(SCHEDULER),) $(if $(MEMORY),--memory $(MEMORY),) $(if $(ROI),--roi $(ROI),) \

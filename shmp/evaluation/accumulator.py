@@ -67,6 +67,15 @@ class Evaluation:
         truth ranks there (a perfect order scores 1; pixels with a single
         ranked affordance are left out), or all seven
         (:func:`shmp.evaluation.metrics.kendall_tau`).
+    no_affordance : bool, default False
+        Also score the "no affordance" row of Table 4.1 (thesis section
+        4.4.2), channel 0 of the probability maps against the pixels whose
+        ground truth is label 0 (background and non-tool objects): ``fw``,
+        the mean over images of ``weighted_fmeasure(P[..., 0], labels == 0)``;
+        ``rw``, the same map scored by eq. 3.4 with those pixels at rank 1
+        (the thesis does not say how it ranks "no affordance"; a single
+        rank is our reading); ``tau`` is not defined there (no ranks) and
+        left out. In :meth:`to_dict` as ``no_affordance``.
 
     Attributes
     ----------
@@ -105,7 +114,8 @@ class Evaluation:
     .. [1] Thesis, sections 2.7 and 3.6.3 (eq. 3.3, 3.4), Tables 2.2 and 3.3.
     """
 
-    def __init__(self, protocol="authors", beta: float = 1.0, rw_images: str = "all", tau_items: str = "ranked"):
+    def __init__(self, protocol="authors", beta: float = 1.0, rw_images: str = "all", tau_items: str = "ranked",
+                 no_affordance: bool = False):
         self.protocol = get_protocol(protocol)
         beta = float(beta)
         if not (math.isfinite(beta) and beta > 0):
@@ -117,6 +127,8 @@ class Evaluation:
         self.beta = beta
         self.rw_images = rw_images
         self.tau_items = tau_items
+        self.no_affordance = bool(no_affordance)
+        self._none: list[tuple[float, float]] = []
         self.confusion_ = np.zeros((N_CLASSES, N_CLASSES), dtype=np.int64)
         self.n_frames_ = 0
         self._rows: list[dict] = []
@@ -174,6 +186,10 @@ class Evaluation:
                     fw[i] = weighted_fmeasure(probs[..., k], gt == k, beta=self.beta)
                 if ranks is not None and (present[i] or self.rw_images == "all"):
                     rw[i] = rank_weighted_fmeasure(probs[..., k], ranks[..., i], beta=self.beta)
+            if self.no_affordance and (gt == 0).any():
+                bg = gt == 0
+                self._none.append((weighted_fmeasure(probs[..., 0], bg, beta=self.beta),
+                                   rank_weighted_fmeasure(probs[..., 0], bg.astype(np.uint8), beta=self.beta)))
             if ranks is not None:
                 taus, mask = pixel_kendall_tau(probs[..., 1:], ranks, items=self.tau_items)
                 ok = np.isfinite(taus)
@@ -213,11 +229,12 @@ class Evaluation:
         if not isinstance(other, Evaluation):
             raise ConfigError(f"can only merge an Evaluation, got {type(other).__name__}")
         if (other.protocol != self.protocol or other.beta != self.beta or other.rw_images != self.rw_images
-                or other.tau_items != self.tau_items):
+                or other.tau_items != self.tau_items or other.no_affordance != self.no_affordance):
             raise ConfigError("cannot merge evaluations with different protocol, beta, rw_images or tau_items")
         self.confusion_ += other.confusion_
         self.n_frames_ += other.n_frames_
         self._rows.extend(other._rows)
+        self._none.extend(other._none)
         self._tau_sum += other._tau_sum
         self._tau_n += other._tau_n
         return self
@@ -284,7 +301,7 @@ class Evaluation:
         ``labels`` (names by id) and ``confusion`` (pooled pixel counts, rows
         ground truth).
         """
-        return _nan_to_none({
+        out = {
             "protocol": self.protocol.name,
             "beta": self.beta,
             "rw_images": self.rw_images,
@@ -294,7 +311,12 @@ class Evaluation:
             "mean": self.summary(),
             "labels": list(LABEL_NAMES),
             "confusion": self.confusion_.tolist(),
-        })
+        }
+        if self.no_affordance:
+            v = np.array(self._none, dtype=float).reshape(-1, 2)
+            out["no_affordance"] = {"fw": _nanmean(v[:, 0]), "rw": _nanmean(v[:, 1]), "tau": float("nan"),
+                                    "n_images": int(len(v))}
+        return _nan_to_none(out)
 
     def __repr__(self) -> str:
         return (f"Evaluation(protocol={self.protocol.name!r}, beta={self.beta}, "

@@ -15,27 +15,31 @@ from shmp.core.errors import ShmpError
 from shmp.core.options import add_memory, add_roi, add_scheduler, experiment_roi
 from shmp.experiments.config import SIZE_PRESETS, load_config
 from shmp.experiments.runner import run_experiment
-from shmp.synthetic import generate
+from shmp.synthetic import data_options, generate
 
 
-def synthetic_root(preset: str, base="data_synth", views: int | None = None) -> Path:
+def synthetic_root(preset: str, base="data_synth", views: int | None = None, extended: bool = False) -> Path:
     """The synthetic dataset of ``preset`` under ``base``, generated if absent.
 
     ``views`` (optional) renders that many turntable views of each tool
     instead of the preset's (:func:`shmp.synthetic.generate`), in
-    ``<base>/<preset>-v<views>``.
+    ``<base>/<preset>-v<views>``. ``extended``: the extended data of thesis
+    chapter 4 (``shmp generate --extended``), in ``<base>/<preset>-extended``.
     """
-    root = Path(base) / (preset if views is None else f"{preset}-v{int(views)}")
+    name = preset if views is None else f"{preset}-v{int(views)}"
+    root = Path(base) / (f"{name}-extended" if extended else name)
     if not (root / "manifest.json").is_file():
-        what = f"'{preset}'" + ("" if views is None else f" ({int(views)} views per tool)")
+        what = f"'{preset}'" + ("" if views is None else f" ({int(views)} views per tool)") + \
+            (" extended" if extended else "")
         print(f"generating the synthetic {what} dataset in {root} ...", flush=True)
-        generate(preset, root, seed=0, progress=True, jobs=2, views=views)
+        generate(preset, root, seed=0, progress=True, jobs=2, views=views,
+                 options=data_options(extended=True) if extended else None)
     return root
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m shmp.experiments", description=__doc__)
-    p.add_argument("experiment", help="config name in experiments/ (known, novel, features, table22, table33, table35, clutter) or a JSON path")
+    p.add_argument("experiment", help="config name in experiments/ (known, novel, features, table22, table33, table35, clutter, table41) or a JSON path")
     p.add_argument("--data", default=None, help="dataset root (default: the synthetic dataset of --preset)")
     p.add_argument("--preset", default="demo", choices=tuple(SIZE_PRESETS),
                    help="the experiment's preset: size of every stage, and the synthetic dataset used without --data")
@@ -52,7 +56,9 @@ def main(argv=None) -> int:
 
     try:
         cfg = load_config(args.experiment)
-        data = args.data or synthetic_root(args.preset)
+        # Table 4.1's experiment (materials, "no affordance"): the extended data of chapter 4
+        extended = cfg.no_affordance or any(m.method == "cnn-material" for m in cfg.models)
+        data = args.data or synthetic_root(args.preset, extended=extended)
         out = Path(args.out or Path("experiments") / "runs" / cfg.name)
         with use_scheduler(args.scheduler):
             run_experiment(cfg, data, out, preset=args.preset, n_jobs=args.jobs, seed=args.seed,

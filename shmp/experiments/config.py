@@ -62,12 +62,13 @@ DICTIONARY_MODES = ("per-split", "two-groups")
 #: The methods a model can be: S-HMP (chapter 2, with the features of section 3.3), the
 #: structured random forest (section 3.4, :class:`shmp.srf.SRFDetector`) or the affordance
 #: CNN (section 3.5, :class:`shmp.cnn.CNNDetector`).
-METHODS = ("shmp", "srf", "cnn")
-#: The methods that label whole frames (a detector with ``predict_frame``), not superpixels of HMP codes.
-FRAME_METHODS = ("srf", "cnn")
+METHODS = ("shmp", "srf", "cnn", "cnn-material")
+#: The methods that label whole frames (a detector with ``predict_frame``), not superpixels of HMP codes;
+#: ``cnn-material`` is the two-stream network of chapter 4 (:class:`shmp.cnn.CNNMaterialDetector`).
+FRAME_METHODS = ("srf", "cnn", "cnn-material")
 
 _CONFIG_KEYS = ("name", "description", "settings", "models", "tables", "protocol", "dictionaries", "overlays",
-                "reference")
+                "reference", "no_affordance")
 _MODEL_KEYS = ("name", "features", "crf", "method")
 
 
@@ -122,7 +123,7 @@ class ModelSpec:
         """The raw feature kinds the model reads, as its method resolves ``features``."""
         if self.method == "srf":
             return tuple(resolve_srf_kinds(self.features))
-        if self.method == "cnn":
+        if self.method in ("cnn", "cnn-material"):
             return tuple(resolve_cnn_kinds(self.features))
         return tuple(resolve_features(self.features))
 
@@ -272,8 +273,11 @@ class ExperimentConfig:
         Example overlays per setting in the report.
     reference : str or None
         The thesis table the experiment reproduces (``table22``, ``table33``,
-        ``table34``, ``table35``; :data:`shmp.experiments.thesis.REFERENCES`):
+        ``table34``, ``table35``, ``table41``; :data:`shmp.experiments.thesis.REFERENCES`):
         the report prints its values beside ours.
+    no_affordance : bool
+        Also score the "no affordance" row of Table 4.1 (section 4.4):
+        :class:`~shmp.evaluation.Evaluation`'s ``no_affordance``.
 
     Raises
     ------
@@ -291,6 +295,7 @@ class ExperimentConfig:
     dictionaries: object = "per-split"  # or {setting: mode}
     overlays: int = 4
     reference: str | None = None
+    no_affordance: bool = False
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -359,7 +364,8 @@ class ExperimentConfig:
             return cls(name=d["name"], settings={k: list(v) for k, v in d["settings"].items()}, models=tuple(models),
                        description=d.get("description", ""), tables=tuple(d.get("tables", ("accuracy",))),
                        protocol=d.get("protocol", "authors"), dictionaries=d.get("dictionaries", "per-split"),
-                       overlays=int(d.get("overlays", 4)), reference=d.get("reference"))
+                       overlays=int(d.get("overlays", 4)), reference=d.get("reference"),
+                       no_affordance=bool(d.get("no_affordance", False)))
         except (KeyError, TypeError, AttributeError) as e:
             raise ConfigError(f"experiment config is missing or mistypes {e}") from None
 

@@ -81,8 +81,10 @@ def write_report(cfg, metrics: dict, examples: dict, ds, out: Path) -> None:
               (f"Size preset: `{metrics['preset']}`; protocol: `{metrics['protocol']}`; dictionaries: "
               f"`{metrics['dictionaries']}`; wall time {metrics['seconds']:.0f} s."), ""]
     if cfg.reference:
+        where = ("the Extended RGB-D Part Affordance dataset (not published)" if cfg.reference == "table41"
+                 else "the real UMD data")
         lines += [(f"Rows and columns marked *thesis* quote the thesis ({_THESIS_TABLE[cfg.reference]}) "
-                   "on the real UMD data; ours are on the data above."), ""]
+                   f"on {where}; ours are on the data above."), ""]
     if "accuracy" in cfg.tables or "features" in cfg.tables:
         lines += _accuracy_section(metrics, out, cfg.reference)
     if "metrics" in cfg.tables:
@@ -113,7 +115,8 @@ def _result_rows(metrics: dict) -> list[dict]:
     return rows
 
 
-_THESIS_TABLE = {"table22": "Table 2.2", "table33": "Table 3.3", "table34": "Table 3.4", "table35": "Table 3.5"}
+_THESIS_TABLE = {"table22": "Table 2.2", "table33": "Table 3.3", "table34": "Table 3.4", "table35": "Table 3.5",
+                 "table41": "Table 4.1"}
 
 
 def _accuracy_section(metrics: dict, out: Path, reference=None) -> list[str]:
@@ -184,7 +187,7 @@ def _ablation_section(metrics: dict, reference=None) -> list[str]:
 
 
 #: How the reports name each method.
-_METHOD_NAMES = {"shmp": "S-HMP", "srf": "SRF", "cnn": "CNN"}
+_METHOD_NAMES = {"shmp": "S-HMP", "srf": "SRF", "cnn": "CNN", "cnn-material": "CNN + material"}
 
 
 def _methods(models: dict) -> list[str]:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
-from shmp.cnn import CNNDetector
+from shmp.cnn import CNNDetector, CNNMaterialDetector
 from shmp.core.errors import ConfigError, FrameError
 from shmp.core.labels import AFFORDANCES
 from shmp.core.options import memory_bytes
@@ -57,6 +57,7 @@ from shmp.model import SHMP
 from shmp.model.frame_features import check_roi
 from shmp.srf import SRFDetector
 from shmp.synthetic import tool_names as synthetic_tool_names
+from shmp.synthetic.catalog import object_names
 
 __all__ = ["run_experiment", "run_split", "train_detector", "train_model"]
 
@@ -79,7 +80,7 @@ def _fit_and_score(cfg: ExperimentConfig, base_params, ftrain, ftest, test_recor
     """One SVM per distinct feature set; scores with and without the CRF as the specs ask."""
 
     specs_shmp = [m for m in cfg.models if m.method == "shmp"]
-    evals = {m.name: Evaluation(cfg.protocol) for m in specs_shmp}
+    evals = {m.name: Evaluation(cfg.protocol, no_affordance=cfg.no_affordance) for m in specs_shmp}
     examples = {}
     by_features: dict[str, list[ModelSpec]] = {}
     for m in specs_shmp:
@@ -130,15 +131,28 @@ def _synthetic_tools(split: str, train, test, root=None) -> list[str]:
     the tools of the training frames; in the generator's catalogue, less
     any tool of the test side.
     """
-    name, _, base = str(split).strip().partition(":")
-    name = base if name == CLUTTER else name
+    head, _, base = str(split).strip().partition(":")
+    name = base if head == CLUTTER else str(split).strip()  # "fold:3" is a split name of its own
     tools = load_split(name, root).train if name else train.tools
     held = set(test.tools) - set(train.tools)  # split "all": both sides hold every tool
     return [t for t in synthetic_tool_names() if t in set(tools) and t not in held]
 
 
+def _synthetic_objects(split: str, test, root=None) -> list[str]:
+    """The non-tool objects the extended stream may render for ``split``: every one of the generator's
+    catalogue but those on its test side (an object fold's held-out objects)."""
+    held = set(test.tools)
+    return [o for o in object_names() if o not in held]
+
+
+def _extended(ds) -> bool:
+    """Whether ``ds`` is extended synthetic data (``shmp generate --extended``: non-tool objects)."""
+    opts = (getattr(ds, "manifest", None) or {}).get("data_options") or {}
+    return bool(opts.get("objects"))
+
+
 def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
-                   frame_weight=None, synthetic_tools=None):
+                   frame_weight=None, synthetic_tools=None, synthetic_objects=None, extended: bool = False):
     """A fitted frame detector of ``spec`` (method ``srf`` or ``cnn``) on the frames of ``train``.
 
     Parameters
@@ -166,6 +180,14 @@ def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 
         CNN only: the tools the generator renders during training; pass the
         split's training side (None: the tools of ``train``), so that no
         test tool is ever seen.
+    synthetic_objects : sequence of str, optional
+        CNNs with ``extended``: the non-tool objects the generator may render
+        (None: all); pass those off the split's test side.
+    extended : bool
+        CNNs: render the extended synthetic data of chapter 4 (always for
+        ``cnn-material``, :class:`~shmp.cnn.CNNMaterialDetector`; for
+        ``cnn`` when the experiment's data is extended, so that the two
+        networks of Table 4.1 see the same frames).
 
     Raises
     ------
@@ -184,12 +206,16 @@ def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 
         model = SRFDetector(**{**sp.srf_params(), "features": spec.features, "random_state": seed,
                                "n_jobs": int(n_jobs)})
         return model.fit(train, frame_weight=frame_weight, manifest=manifest)
-    if spec.method == "cnn":
+    if spec.method in ("cnn", "cnn-material"):
         if frame_weight is not None:
             raise ConfigError(f"model {spec.name!r}: the CNN takes no frame weights")
-        tools = sorted({t for t in getattr(train, "tools", ())}) if synthetic_tools is None else list(synthetic_tools)
-        model = CNNDetector(**{**sp.cnn_params(), "features": spec.features, "random_state": seed,
-                               "synthetic_tools": tools})
+        tools = sorted({t for t in getattr(train, "tools", ()) if t in set(synthetic_tool_names())}) \
+            if synthetic_tools is None else list(synthetic_tools)
+        cls = CNNMaterialDetector if spec.method == "cnn-material" else CNNDetector
+        objects = None if synthetic_objects is None else list(synthetic_objects)
+        model = cls(**{**sp.cnn_params(), "features": spec.features, "random_state": seed,
+                       "synthetic_tools": tools, "extended": bool(extended or spec.method == "cnn-material"),
+                       "synthetic_objects": objects})
         return model.fit(train, manifest=manifest)
     raise ConfigError(f"model {spec.name!r}: method {spec.method!r} is not a frame detector; "
                       f"use one of {list(FRAME_METHODS)}")
@@ -224,17 +250,19 @@ def _fit_and_score_detectors(cfg: ExperimentConfig, ds: UMDDataset, plan, preset
     Returns ``(evals, examples, infos)``, the last ``{name: per-model info}``.
     """
     specs = [m for m in cfg.models if m.method in FRAME_METHODS]
-    evals = {m.name: Evaluation(cfg.protocol) for m in specs}
+    evals = {m.name: Evaluation(cfg.protocol, no_affordance=cfg.no_affordance) for m in specs}
     examples: dict = {}
     infos: dict = {}
     if not specs:
         return evals, examples, infos
     train = readable_frames(plan.train, bank.bad)
     tools = _synthetic_tools(plan.split, plan.train, plan.test, ds.root)
+    objects = _synthetic_objects(plan.split, plan.test, ds.root)
     models = {}
     for m in specs:
         t0 = time.perf_counter()
         models[m.name] = train_detector(m, train, preset, seed, n_jobs=bank.n_jobs, synthetic_tools=tools,
+                                        synthetic_objects=objects, extended=_extended(ds),
                                         manifest={"split": plan.split, "preset": preset.name})
         infos[m.name], line = _detector_info(m, models[m.name], len(train), time.perf_counter() - t0)
         if bank.progress:
@@ -382,7 +410,7 @@ def _summarise(cfg, results, ds, preset, seed, seconds, bad) -> dict:
         s = out["settings"][setting] = {}
         for name, runs in models.items():
             accs = [ev.summary()["class_accuracy"] for _, ev in runs]
-            pooled = Evaluation(cfg.protocol)
+            pooled = Evaluation(cfg.protocol, no_affordance=cfg.no_affordance)
             for _, ev in runs:
                 pooled.merge(ev)
             per_aff = {a: [ev.per_affordance()[a]["accuracy"] for _, ev in runs] for a in AFFORDANCES}
@@ -420,9 +448,12 @@ def train_model(ds: UMDDataset, split: str, spec: ModelSpec, preset: str, bank: 
     train = train.subsample(per_tool=sp.train_per_tool)
     if spec.method in FRAME_METHODS:
         _, test = ds.split(split)
-        tools = _synthetic_tools(split, train, test, ds.root) if spec.method == "cnn" else None
+        cnn = spec.method in ("cnn", "cnn-material")
+        tools = _synthetic_tools(split, train, test, ds.root) if cnn else None
+        objects = _synthetic_objects(split, test, ds.root) if cnn else None
         train = readable_frames(train, bank.bad)
         return train_detector(spec, train, sp, seed, n_jobs=bank.n_jobs, synthetic_tools=tools,
+                              synthetic_objects=objects, extended=_extended(ds),
                               manifest={"split": split, "preset": sp.name, "manifest": ds.manifest})
     kinds = list(spec.kinds() if kinds is None else kinds)
     enc, key = bank.encoder(train, kinds, seed, label=f"for {split}")

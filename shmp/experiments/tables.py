@@ -153,6 +153,8 @@ def metrics_table(metrics: Mapping, names: Sequence[str] = ("fw", "rw", "tau"), 
     rows = []
     for a in AFFORDANCES:
         rows.append([a] + [cell(r.get("affordances", {}).get(a, {})) for r in runs.values()])
+    if any("no_affordance" in r for r in runs.values()):  # Table 4.1's row (Evaluation's no_affordance)
+        rows.append(["no affordance"] + [cell(r.get("no_affordance", {})) for r in runs.values()])
     rows.append(["Mean"] + [cell(r.get("mean", {})) for r in runs.values()])
     return markdown_table(rows, headers)
 

@@ -18,13 +18,20 @@ then adds the thesis's values to the matching rows or columns:
     the SRF and CNN models (a model's row is the thesis's row of its feature
     kinds, :data:`TABLE_3_5_KINDS`).
 
+``table41``
+    ``(F^w, R^w, tau)`` per affordance, the "no affordance" row and the mean
+    on the Extended RGB-D Part Affordance dataset (chapter 4, 5 folds split
+    by object), for the CNN and the CNN with material information (the
+    two-stream network of section 4.3); the reports print the CNN column
+    beside ``cnn`` models and the CNN+Material column beside ``cnn-material`` ones.
+
 Figures 2.3 and 2.4 (the per-feature accuracies of ``make features``) are
 bar charts without printed values, so they have no entry here.
 
 References
 ----------
 .. [1] Thesis, section 2.7.3, Table 2.2; section 3.6.4, Table 3.3;
-   section 3.6.5, Table 3.4; section 3.6.6, Table 3.5.
+   section 3.6.5, Table 3.4; section 3.6.6, Table 3.5; section 4.4.2, Table 4.1.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ __all__ = [
     "TABLE_3_4",
     "TABLE_3_5",
     "TABLE_3_5_KINDS",
+    "TABLE_4_1",
     "ablation_reference",
     "accuracy_reference",
     "metrics_reference",
@@ -98,6 +106,20 @@ TABLE_3_5_KINDS = {
     "Depth+SNorm+PCurv+SI+CV": ("depth", "normal", "curvature", "sicv"),
 }
 
+#: Table 4.1 (Extended RGB-D Part Affordance dataset, mean of 5 folds split by object):
+#: ``method -> {affordance, "no affordance" or "Mean": (F^w, R^w, tau)}``, as printed (its CNN+Material
+#: mean F^w has four decimals, 0.4551).
+TABLE_4_1 = {
+    "CNN": {"grasp": (0.211, 0.088, 0.950), "cut": (0.111, 0.013, 0.989), "scoop": (0.167, 0.029, 0.947),
+            "contain": (0.711, 0.153, 0.963), "pound": (0.123, 0.008, 0.957), "support": (0.134, 0.009, 0.969),
+            "wrap-grasp": (0.776, 0.103, 0.987), "no affordance": (0.991, 0.290, 0.991),
+            "Mean": (0.403, 0.087, 0.969)},
+    "CNN+Material": {"grasp": (0.282, 0.117, 0.950), "cut": (0.335, 0.039, 0.986), "scoop": (0.271, 0.047, 0.959),
+                     "contain": (0.628, 0.135, 0.970), "pound": (0.186, 0.012, 0.965),
+                     "support": (0.225, 0.016, 0.967), "wrap-grasp": (0.723, 0.096, 0.990),
+                     "no affordance": (0.992, 0.290, 0.991), "Mean": (0.4551, 0.094, 0.972)},
+}
+
 #: The thesis's name of S-HMP's column in Tables 3.3 to 3.5.
 SHMP_COLUMN = "HMP"
 #: The thesis's name of the structured random forest's column in Tables 3.3 to 3.5.
@@ -105,10 +127,13 @@ SRF_COLUMN = "SRF"
 #: The thesis's name of the affordance CNN's column in Tables 3.3 to 3.5.
 CNN_COLUMN = "CNN"
 #: The column of each method of :data:`shmp.experiments.config.METHODS`.
-METHOD_COLUMNS = {"shmp": SHMP_COLUMN, "srf": SRF_COLUMN, "cnn": CNN_COLUMN}
+#: The thesis's name of the two-stream network's column in Table 4.1.
+CNN_MATERIAL_COLUMN = "CNN+Material"
+METHOD_COLUMNS = {"shmp": SHMP_COLUMN, "srf": SRF_COLUMN, "cnn": CNN_COLUMN, "cnn-material": CNN_MATERIAL_COLUMN}
 
 #: The tables a config's ``reference`` option can name.
-REFERENCES = {"table22": TABLE_2_2, "table33": TABLE_3_3, "table34": TABLE_3_4, "table35": TABLE_3_5}
+REFERENCES = {"table22": TABLE_2_2, "table33": TABLE_3_3, "table34": TABLE_3_4, "table35": TABLE_3_5,
+              "table41": TABLE_4_1}
 
 
 def _table(reference):
@@ -130,21 +155,25 @@ def accuracy_reference(reference) -> dict:
 
 
 def metrics_reference(reference, method: str = SHMP_COLUMN) -> dict | None:
-    """One method's column of Table 3.3 or 3.4 in the form of ``Evaluation.to_dict()``.
+    """One method's column of Table 3.3, 3.4 or 4.1 in the form of ``Evaluation.to_dict()``.
 
     Returns ``{"affordances": {a: {"fw", "rw", "tau"}}, "mean": {...}}`` (what
-    :func:`shmp.experiments.tables.metrics_table` takes), or None when
-    ``reference`` is not one of those tables.
+    :func:`shmp.experiments.tables.metrics_table` takes; Table 4.1 adds
+    ``"no_affordance"``), or None when ``reference`` is not one of those
+    tables or has no column for ``method``.
     """
     t = _table(reference)
-    if t is None or t[0] not in ("table33", "table34"):
+    if t is None or t[0] not in ("table33", "table34", "table41") or method not in t[1]:
         return None
     col = t[1][method]
 
     def entry(v):
         return dict(zip(("fw", "rw", "tau"), v))
 
-    return {"affordances": {a: entry(col[a]) for a in AFFORDANCES}, "mean": entry(col["Mean"])}
+    out = {"affordances": {a: entry(col[a]) for a in AFFORDANCES}, "mean": entry(col["Mean"])}
+    if "no affordance" in col:
+        out["no_affordance"] = entry(col["no affordance"])
+    return out
 
 
 def ablation_reference(reference, method: str = SHMP_COLUMN) -> dict:

@@ -44,11 +44,15 @@ __all__ = [
     "tool_names",
     "categories",
     "category_affordances",
+    "object_fold",
+    "N_OBJECT_FOLDS",
 ]
 
 META_DIR = UMD_META
-SPLIT_NAMES = ("category_split", "novel_split", "fold:K (K = 1..10)", "all")
+SPLIT_NAMES = ("category_split", "novel_split", "fold:K (K = 1..10)", "object-fold:K (K = 1..5)", "all")
 N_FOLDS = 10
+#: Folds of the by-object split of the extended dataset (thesis section 4.4.2, Table 4.1).
+N_OBJECT_FOLDS = 5
 
 
 @dataclass(frozen=True)
@@ -176,7 +180,9 @@ def load_split(name: str, root=None) -> Split:
         ``"category_split"`` (known categories, 2-way), ``"novel_split"``
         (novel categories), ``"fold:K"`` with K in 1..10 (known-category
         10-fold of ``category_10_fold.txt``: fold K tests one tool per
-        category) or ``"all"``.
+        category), ``"object-fold:K"`` with K in 1..5 (the 5 folds split by
+        object of thesis section 4.4.2: :func:`object_fold` over the tools
+        and the dataset's non-tool objects) or ``"all"``.
     root : path-like, optional
         Dataset folder whose own split files take precedence.
 
@@ -194,6 +200,15 @@ def load_split(name: str, root=None) -> Split:
         if bad:
             raise DataError(meta_path(f"{name}.txt", root), f"side must be 1 (train) or 2 (test), found {bad[0]}")
         return Split(name, tuple(t for s, t in rows if s == 1), tuple(t for s, t in rows if s == 2))
+    m = re.fullmatch(r"object-fold[:_-]?(\d+)", name)
+    if m:
+        k = int(m.group(1))
+        if not 1 <= k <= N_OBJECT_FOLDS:
+            raise ConfigError(f"object fold must be 1..{N_OBJECT_FOLDS}, got {k}")
+        names = sorted(set(tool_names(root)) | set(_dataset_names(root)))
+        folds = object_fold(names)
+        return Split(f"object-fold:{k}", tuple(n for n in names if folds[n] != k),
+                     tuple(n for n in names if folds[n] == k))
     m = re.fullmatch(r"fold[:_-]?(\d+)", name)
     if m:
         k = int(m.group(1))
@@ -204,3 +219,31 @@ def load_split(name: str, root=None) -> Split:
         train = tuple(t for t, bits in rows if bits[k - 1] == 0)
         return Split(f"fold:{k}", train, test)
     raise ConfigError(f"unknown split {name!r}; use one of: {', '.join(SPLIT_NAMES)}")
+
+
+def _dataset_names(root) -> list[str]:
+    """The tools and objects that have a folder under ``root/tools`` (none without a root)."""
+    if root is None:
+        return []
+    d = Path(root) / "tools"
+    return [p.name for p in d.iterdir() if p.is_dir()] if d.is_dir() else []
+
+
+def object_fold(names) -> dict[str, int]:
+    """The fold (1..:data:`N_OBJECT_FOLDS`) of every tool or object name: the 5-fold split by object.
+
+    Names ``<kind>_<nn>`` are grouped by kind (a tool category or a kind of
+    non-tool object); within a kind the names, sorted, take folds in turn,
+    starting at a fold that moves on by one from kind to kind (kinds sorted).
+    So each fold tests about a fifth of the instances of every kind with
+    five or more, and the kinds with fewer are spread over the folds. A
+    pure function of the names.
+    """
+    kinds: dict[str, list[str]] = {}
+    for n in sorted(set(names)):
+        kinds.setdefault(category_of(n), []).append(n)
+    out = {}
+    for j, kind in enumerate(sorted(kinds)):
+        for i, n in enumerate(kinds[kind]):
+            out[n] = (i + j) % N_OBJECT_FOLDS + 1
+    return out

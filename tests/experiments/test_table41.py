@@ -1,0 +1,48 @@
+"""``make table41`` (thesis Table 4.1): CNN against CNN + material over folds split by object, at the tiny preset."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+pytest.importorskip("torch")
+
+from shmp.experiments import thesis  # noqa: E402
+from shmp.experiments.config import load_config  # noqa: E402
+from shmp.experiments.runner import run_experiment  # noqa: E402
+from shmp.io import UMDDataset  # noqa: E402
+from shmp.io.splits import N_OBJECT_FOLDS, object_fold  # noqa: E402
+
+
+def test_the_object_folds_split_tools_and_objects_by_name(tiny_extended_dataset):
+    ds = UMDDataset(tiny_extended_dataset)
+    seen = set()
+    for k in range(1, N_OBJECT_FOLDS + 1):
+        train, test = ds.split(f"object-fold:{k}")
+        assert test.tools and not set(train.tools) & set(test.tools)
+        seen |= set(test.tools)
+    assert seen == set(ds.tools) - {t for t in ds.tools if t.startswith("clutter")}
+    assert any(t.startswith("apple") for t in seen)  # the non-tool objects are split too
+    assert object_fold(["knife_01", "apple_01"]) == object_fold(["apple_01", "knife_01"])
+
+
+def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset, tmp_path):
+    cfg = load_config("table41")
+    assert cfg.settings["extended"] == [f"object-fold:{k}" for k in range(1, 6)] and cfg.no_affordance
+    assert [m.method for m in cfg.models] == ["cnn", "cnn-material"]
+    one = dataclasses.replace(cfg, settings={"extended": ["object-fold:2"]})  # one fold: the test's time
+    metrics = run_experiment(one, tiny_extended_dataset, tmp_path / "out", preset="tiny", n_jobs=1,
+                             cache_dir=tmp_path / "cache", progress=False)
+    models = metrics["settings"]["extended"]
+    for name in ("CNN", "CNN + material"):
+        pooled = models[name]["pooled"]
+        assert pooled["mean"]["fw"] is not None
+        assert 0 <= pooled["no_affordance"]["fw"] <= 1 and pooled["no_affordance"]["n_images"] > 0
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "no affordance" in report and "thesis CNN + material, Table 4.1" in report
+    assert "0.4551" in report or "0.455" in report
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["reference"] == "table41"
+    assert thesis.metrics_reference("table41", "CNN+Material")["no_affordance"] == {"fw": 0.992, "rw": 0.290,
+                                                                                    "tau": 0.991}
