@@ -23,7 +23,7 @@ def test_the_object_folds_split_tools_and_objects_by_name(tiny_extended_dataset)
         train, test = ds.split(f"object-fold:{k}")
         assert test.tools and not set(train.tools) & set(test.tools)
         seen |= set(test.tools)
-    assert seen == set(ds.tools) - {t for t in ds.tools if t.startswith("clutter")}
+    assert seen == {t for t in ds.tools if not t.startswith("scene_")}  # every tool and object, no clutter scene
     assert any(t.startswith("apple") for t in seen)  # the non-tool objects are split too
     assert object_fold(["knife_01", "apple_01"]) == object_fold(["apple_01", "knife_01"])
 
