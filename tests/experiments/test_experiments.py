@@ -548,7 +548,7 @@ def test_a_config_with_a_cnn_model_loads_and_codes_no_hmp_kinds(tmp_path):
     from shmp.core.features import CHAPTER2_KINDS
     from shmp.experiments.config import FRAME_METHODS, METHODS
 
-    assert "cnn" in METHODS and set(FRAME_METHODS) == {"srf", "cnn"}
+    assert "cnn" in METHODS and set(FRAME_METHODS) == {"srf", "cnn", "cnn-material"}
     p = tmp_path / "cnn.json"
     p.write_text(json.dumps(_config(models=[{"name": "All", "features": "all"},
                                             {"name": "CNN", "method": "cnn", "features": "depth+snorm"}])))
