@@ -7,7 +7,11 @@ dataset unless ``--no-sheets``. ``--extended`` adds the synthetic data of
 thesis chapter 4 (material maps ``<stem>_material.png``, non-tool objects,
 material-aware depth noise); ``--materials`` only the material maps;
 ``--sensor tof`` the close-range time-of-flight camera instead of the
-Kinect-like one.
+Kinect-like one, ``--sensor other`` another lab's close-range camera (ripple
+noise, thin parts missing from the depth). Capture conditions beyond UMD's:
+``--support cloth`` (a folded cloth or towel instead of the board),
+``--depth-offset`` (depth not registered to colour) and
+``--distance-scale`` (the camera nearer or farther).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from shmp.core.options import add_jobs, add_quiet, resolve_jobs, seed_value
 from shmp.synthetic.generator import PRESETS, RANDOMIZATION_LEVELS, data_options, generate
 from shmp.synthetic.qa.sheets import write_sheets
 from shmp.synthetic.sensor import SENSORS
+from shmp.synthetic.support import SUPPORTS
 
 __all__ = ["add_arguments", "run"]
 
@@ -51,8 +56,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write the per-pixel material maps (<stem>_material.png) without the rest of "
                              "--extended")
     parser.add_argument("--sensor", choices=list(SENSORS), default="kinect",
-                        help="depth sensor: kinect (structured light, as the UMD captures; default) or tof "
-                             "(close-range time of flight, 0.3 to 1.2 m, the camera nearer)")
+                        help="depth sensor: kinect (structured light, as the UMD captures; default), tof "
+                             "(close-range time of flight, 0.3 to 1.2 m, the camera nearer) or other (another "
+                             "lab's close-range camera: ripple noise, parts thinner than 1 cm merged into the "
+                             "support, the camera nearer)")
+    parser.add_argument("--support", choices=list(SUPPORTS), default="board",
+                        help="what the tools lie on: board (the UMD captures' blue board; default) or cloth (a "
+                             "folded cloth or towel, over a box or on the table)")
+    parser.add_argument("--distance-scale", type=float, default=0.0, metavar="F",
+                        help="factor on the camera's distance (default 0: the sensor's own, 0.6 for tof and other, "
+                             "1 for kinect, whose range starts at 0.45 m)")
+    parser.add_argument("--depth-offset", type=float, default=0.0, metavar="M",
+                        help="render the depth from a second camera this many metres to the right of the colour "
+                             "camera, not registered to it (0.025: an uncalibrated Kinect pair; default 0)")
     add_jobs(parser)
     parser.add_argument("--no-sheets", action="store_true", help="skip contact_sheet.png and comparison.png")
     add_quiet(parser)
@@ -65,7 +81,9 @@ def run(args) -> int:
     jobs = resolve_jobs(args.jobs, None, "shmp generate")
     out = generate(args.preset, args.out, seed=args.seed, progress=not args.quiet, jobs=jobs,
                    randomize=args.randomize, views=args.views, overwrite=args.overwrite,
-                   options=data_options(args.extended, True if args.materials else None, sensor=args.sensor),
+                   options=data_options(args.extended, True if args.materials else None, sensor=args.sensor,
+                                        support=args.support, distance_scale=args.distance_scale,
+                                        depth_offset=args.depth_offset),
                    part_ranges=args.part_ranges)
     if not args.no_sheets:
         write_sheets(out)

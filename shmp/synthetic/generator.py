@@ -49,12 +49,14 @@ from shmp.synthetic.scenes import (
 )
 from shmp.synthetic.seeding import rng_for
 from shmp.synthetic.sensor import SENSORS, SensorModel, sensor_model
+from shmp.synthetic.support import SUPPORTS
 from shmp.synthetic.tools import build_tool, categories, object_names, tool_names
 
 __all__ = ["GENERATOR_VERSION", "Preset", "PRESETS", "generate", "sample_frame", "render_tool_frame",
            "render_clutter_frame", "frame_sensor", "plan", "intrinsics_for", "frame_number", "META_FILES",
            "GENERATOR_NAME", "OWN_ENTRIES", "check_output_folder",
-           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION", "DataOptions", "CLOSE_RANGE_SCALE", "data_options"]
+           "RANDOMIZATION_LEVELS", "DEFAULT_RANDOMIZATION", "DataOptions", "CLOSE_RANGE_SCALE", "data_options",
+           "default_distance_scale"]
 
 #: Bumped whenever the bytes a seed produces change; the manifest's ``generator_version``.
 GENERATOR_VERSION = "2.2.0"
@@ -102,12 +104,32 @@ class DataOptions:
         version 2.1), 1 the gains of
         :data:`~shmp.synthetic.sensor.MATERIAL_DEPTH`. The ``tof`` sensor
         has it on whatever this says.
+    support : {"board", "cloth"}
+        What the tools lie on: the UMD captures' blue board (clutter: the
+        bare table) or a folded cloth or towel
+        (:func:`~shmp.synthetic.scenes.session_cloth`; over a box or on the
+        table).
+    distance_scale : float
+        Factor on the camera's distance (0: the sensor's own,
+        :func:`default_distance_scale`: :data:`CLOSE_RANGE_SCALE` for the
+        close-range ``tof`` and ``other``, 1 for ``kinect``). The Kinect-like
+        sensor's range starts at 0.45 m, so below about 0.75 it loses the
+        near part of the scene; ``other`` is the Kinect-like model that
+        senses from 0.2 m.
+    depth_offset : float
+        Position (m) of the depth camera along the colour camera's x axis:
+        the depth is rendered from there and not registered to the colour
+        (``SensorModel.depth_offset``; 0.025 is the Kinect's colour to
+        infrared baseline). 0: registered.
     """
 
     materials: bool = False
     objects: bool = False
     sensor: str = "kinect"
     material_noise: float = 0.0
+    support: str = "board"
+    distance_scale: float = 0.0
+    depth_offset: float = 0.0
 
     @property
     def default(self) -> bool:
@@ -119,29 +141,56 @@ class DataOptions:
         base = sensor_model(self.sensor)
         if base.kind == "kinect" and self.material_noise != base.material_noise:
             base = replace(base, material_noise=float(self.material_noise))
+        if self.depth_offset:
+            base = replace(base, depth_offset=(float(self.depth_offset), 0.0, 0.0))
         return base
 
-    @property
-    def distance_scale(self) -> float:
-        return CLOSE_RANGE_SCALE if sensor_model(self.sensor).kind == "tof" else 1.0
+    def camera_scale(self) -> float:
+        """The factor on the camera's distance of every frame (``distance_scale`` or the sensor's own)."""
+        return float(self.distance_scale) if self.distance_scale else default_distance_scale(self.sensor_model())
+
+    def manifest(self) -> dict:
+        """The manifest's ``data_options``: every field of version 2.2.0, and the later ones where not default."""
+        d = asdict(self)
+        return {k: v for k, v in d.items() if k not in _LATER_FIELDS or v != _LATER_FIELDS[k]}
 
 
-def data_options(extended: bool = False, materials=None, objects=None, sensor: str = "kinect") -> DataOptions:
+#: Fields of :class:`DataOptions` added after version 2.2.0 and their defaults:
+#: the manifest names them only when set, so earlier options keep their bytes.
+_LATER_FIELDS = {"support": "board", "distance_scale": 0.0, "depth_offset": 0.0}
+
+
+def default_distance_scale(sensor: SensorModel) -> float:
+    """:data:`CLOSE_RANGE_SCALE` for a close-range sensor (``tof``, or one sensing from 0.3 m or nearer), else 1."""
+    return CLOSE_RANGE_SCALE if sensor.kind == "tof" or sensor.z_min <= 0.3 else 1.0
+
+
+def data_options(extended: bool = False, materials=None, objects=None, sensor: str = "kinect",
+                 support: str = "board", distance_scale: float = 0.0, depth_offset: float = 0.0) -> DataOptions:
     """The :class:`DataOptions` of ``shmp generate``'s flags.
 
     ``extended`` turns on materials, objects and the material noise; an
-    explicit ``materials`` or ``objects`` overrides it.
+    explicit ``materials`` or ``objects`` overrides it. ``support``,
+    ``distance_scale`` and ``depth_offset`` as in :class:`DataOptions`.
 
     Raises
     ------
     ConfigError
-        For an unknown sensor name.
+        For an unknown sensor or support name, a negative distance scale or
+        a depth offset beyond 0.2 m.
     """
     if sensor not in SENSORS:
         raise ConfigError(f"unknown sensor {sensor!r}; choose one of {', '.join(SENSORS)}")
+    if support not in SUPPORTS:
+        raise ConfigError(f"unknown support {support!r}; choose one of {', '.join(SUPPORTS)}")
+    if not (distance_scale == 0 or 0.2 <= distance_scale <= 3.0):
+        raise ConfigError(f"distance scale must be 0 (the sensor's own) or 0.2 to 3, got {distance_scale}")
+    if abs(depth_offset) > 0.2:
+        raise ConfigError(f"depth offset must be within 0.2 m, got {depth_offset}")
     return DataOptions(materials=bool(extended if materials is None else materials),
                        objects=bool(extended if objects is None else objects), sensor=sensor,
-                       material_noise=1.0 if extended else 0.0)
+                       material_noise=1.0 if extended else 0.0, support=support,
+                       distance_scale=float(distance_scale), depth_offset=float(depth_offset))
 
 
 @dataclass(frozen=True)
@@ -286,15 +335,19 @@ def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMI
 
 def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
                       sensor: SensorModel | str = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
-                      companions: bool = False, part_ranges: PartRanges | None = None) -> Frame:
+                      companions: bool = False, part_ranges: PartRanges | None = None, support: str = "board",
+                      distance_scale: float | None = None) -> Frame:
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
     The frame number in its id is ``1 + 3 view``. ``tool`` may also be a
     non-tool object (``"apple_01"``). ``randomize`` is a level of
     :data:`RANDOMIZATION_LEVELS` or a Randomization (``none``: fixed
     scenes, no randomisation). ``sensor`` is a SensorModel or a name of
-    :data:`~shmp.synthetic.sensor.SENSORS`; a ``tof`` one brings the camera to
-    :data:`CLOSE_RANGE_SCALE` of its distance. ``companions``: lay the
+    :data:`~shmp.synthetic.sensor.SENSORS`; a close-range one (``tof``,
+    ``other``) brings the camera to :data:`CLOSE_RANGE_SCALE` of its
+    distance unless ``distance_scale`` says otherwise
+    (:func:`default_distance_scale`). ``support``: ``board`` or ``cloth``
+    (:func:`~shmp.synthetic.scenes.turntable_scene`). ``companions``: lay the
     tool's non-tool objects (:func:`~shmp.synthetic.scenes.turntable_companions`)
     beside it. ``part_ranges`` sizes the tool
     (:func:`~shmp.synthetic.tools.build_tool`; None: the catalogue's ranges).
@@ -307,8 +360,8 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     model = build_tool(tool, seed, part_ranges)
     fn = frame_number(view)
     others = [build_tool(o, seed) for o in turntable_companions(tool, seed)] if companions else []
-    scale = CLOSE_RANGE_SCALE if sensor.kind == "tof" else 1.0
-    scene = turntable_scene(model, view, n_views, seed, rz, others, scale)
+    scale = default_distance_scale(sensor) if distance_scale is None else float(distance_scale)
+    scene = turntable_scene(model, view, n_views, seed, rz, others, scale, support)
     scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
     fid = FrameId(tool, fn)
     return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
@@ -317,10 +370,11 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
 
 def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
                          sensor: SensorModel | str = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
-                         objects: bool = False, part_ranges: PartRanges | None = None) -> Frame:
+                         objects: bool = False, part_ranges: PartRanges | None = None, support: str = "board",
+                         distance_scale: float | None = None) -> Frame:
     """Render frame ``index`` of ``n_frames`` of clutter scene ``scene`` (0-based) in memory.
 
-    ``randomize``, ``sensor``, ``part_ranges`` and the RGB as in
+    ``randomize``, ``sensor``, ``part_ranges``, ``support``, ``distance_scale`` and the RGB as in
     :func:`render_tool_frame`; ``objects``: non-tool objects lie among the
     tools (:func:`~shmp.synthetic.scenes.clutter_objects`).
     """
@@ -330,8 +384,8 @@ def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: 
     sensor = sensor_model(sensor)
     fn = frame_number(index)
     name = scene_name(scene)
-    scale = CLOSE_RANGE_SCALE if sensor.kind == "tof" else 1.0
-    sc = clutter_scene(scene, index, n_frames, seed, rz, objects, scale, part_ranges)
+    scale = default_distance_scale(sensor) if distance_scale is None else float(distance_scale)
+    sc = clutter_scene(scene, index, n_frames, seed, rz, objects, scale, part_ranges, support)
     sc = randomize_scene(sc, rng_for(seed, "dr-scene", name, fn), rz)
     fid = FrameId(name, fn)
     return render_scene(sc, intrinsics_for(size), size, rng_for(seed, "sensor", name, fn),
@@ -373,9 +427,10 @@ def _write_unit(kind: str, name: str, frames, p: Preset, seed: int, out: Path, t
     for i, fn in enumerate(frames):
         if kind == "clutter":
             fr = render_clutter_frame(scene_index(name), i, len(frames), seed, p.size, sensor, rz, options.objects,
-                                      p.part_ranges)
+                                      p.part_ranges, options.support, options.camera_scale())
         else:
-            fr = render_tool_frame(name, i, len(frames), seed, p.size, sensor, rz, options.objects, p.part_ranges)
+            fr = render_tool_frame(name, i, len(frames), seed, p.size, sensor, rz, options.objects, p.part_ranges,
+                                   options.support, options.camera_scale())
         if not options.materials:
             fr.materials = None
         write_frame(fr, folder, jpeg_quality=frame_sensor(name, fn, seed, rz, sensor).jpeg_quality)
@@ -496,7 +551,9 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
     options = DataOptions() if options is None else options
     if not isinstance(options, DataOptions):
         raise ConfigError(f"options must be a DataOptions, got {type(options).__name__}")
-    sensor_model(options.sensor)  # an unknown sensor fails before anything is written
+    sensor_model(options.sensor)  # an unknown sensor or support fails before anything is written
+    if options.support not in SUPPORTS:
+        raise ConfigError(f"unknown support {options.support!r}; choose one of {', '.join(SUPPORTS)}")
     if randomize is not None:
         p = replace(p, randomize=randomize)
     if views is not None:
@@ -552,7 +609,7 @@ def generate(preset: str = "demo", out=None, seed: int = 0, progress: bool = Tru
         "jpeg_quality": "per frame" if rz.active else JPEG_QUALITY,
     }
     if not options.default:  # only then: the manifest of the UMD-like data keeps its bytes
-        info["data_options"] = asdict(options)
+        info["data_options"] = options.manifest()
         info["objects"] = [u[1] for u in units if u[0] == "object"]
     # first as incomplete: an interrupted run leaves a dataset that readers refuse
     atomic_write_bytes(manifest, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())

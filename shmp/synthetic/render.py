@@ -11,7 +11,7 @@ looked up from the parts' roles and material ids from their materials.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -23,9 +23,10 @@ from shmp.synthetic._kernels import rasterize, shade
 from shmp.synthetic.catalog import MATERIALS, TEXTURES, ToolModel, role_label_ranks
 from shmp.synthetic.mesh import Mesh, box, concat, grid, tube
 from shmp.synthetic.sensor import GAMMA_LUT, SensorModel, colour_sensor, sensor_depth
+from shmp.synthetic.support import Support
 
 __all__ = ["Camera", "Placement", "Scene", "look_at", "render_scene", "rasterize_scene", "scene_triangles", "ZNEAR",
-           "VIGNETTE", "PATTERN_WIDTH", "SCENE_PARTS"]
+           "VIGNETTE", "PATTERN_WIDTH", "SCENE_PARTS", "depth_camera", "merge_thin_parts"]
 
 #: Triangles with a vertex closer than this (m) are dropped; the background
 #: is tessellated so that such triangles are never in view.
@@ -78,7 +79,10 @@ class Scene:
     and ``exposure`` its gain. ``palette`` and ``patterns`` override the
     albedo and give a procedural overlay (a ``Part.pattern`` tuple) of the
     background parts by name (:data:`SCENE_PARTS`); ``vignette`` is the
-    brightness fall-off towards the corners.
+    brightness fall-off towards the corners. ``support`` is a cloth or towel
+    (:class:`~shmp.synthetic.support.Support`) the tools lie on, rendered
+    after the tools' parts as one more part (material ``fabric``, affordance
+    0); None (every default scene): none.
     """
 
     tools: list[Placement]
@@ -94,6 +98,7 @@ class Scene:
     palette: dict = field(default_factory=dict)
     patterns: dict = field(default_factory=dict)
     vignette: float = VIGNETTE
+    support: Support | None = None
 
 
 # --- background ---------------------------------------------------------------
@@ -176,6 +181,9 @@ def _part_table(scene: Scene):
         for part in pl.model.parts:
             tex = part.texture or MATERIALS[part.material].texture
             rows.append((part.albedo, part.material, tex, part.pattern, part.role, k, part.material_id))
+    if scene.support is not None:  # last, so that the parts before it keep their ids (and texture phases)
+        sup = scene.support
+        rows.append((sup.albedo, "fabric", "felt", sup.pattern, "none", -1, MATERIALS["fabric"].id))
     n = len(rows)
     albedo = np.zeros((n, 3), np.float32)
     ks = np.zeros(n, np.float32)
@@ -233,6 +241,8 @@ def _gather(scene: Scene):
     for pl in scene.tools:
         put(pl.model.mesh, np.asarray(pl.R), np.asarray(pl.t), poff)
         poff += len(pl.model.parts)
+    if scene.support is not None:
+        put(scene.support.mesh, np.asarray(scene.support.R), np.asarray(scene.support.t), poff)
     if scene.board_pose is not None:
         R, t = scene.board_pose
         put(_board(tuple(scene.board_size)), np.asarray(R), np.asarray(t), 0)
@@ -297,19 +307,60 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
         affordances that do not apply, 0 on background and unlabelled parts)
         and materials (each part's material id,
         :data:`shmp.core.labels.MATERIAL_NAMES`; 0 on the table, wall,
-        floor, board and wherever nothing was hit).
+        floor, board and wherever nothing was hit; ``fabric`` on a cloth
+        support).
+
+    Notes
+    -----
+    Labels, ranks and materials always belong to the colour image. With
+    ``sensor.unregistered`` the depth is rendered from a second camera
+    (:func:`depth_camera` at ``sensor.depth_offset``, focal lengths times
+    ``sensor.depth_fx_scale``) and written unregistered, as an uncalibrated
+    Kinect pair gives it; with ``sensor.thin_parts`` thin object surfaces take
+    the depth of what lies behind them (:func:`merge_thin_parts`). Both
+    draw nothing from ``rng``.
     """
     W, H = int(size[0]), int(size[1])
     if W < 8 or H < 8:
         raise ConfigError(f"image size must be at least 8x8, got {W}x{H}")
     zbuf, abuf, pbuf = rasterize_scene(scene, intrinsics, (W, H))
-    albedo_t, ks_t, shin_t, tex_t, pattern_t, mat_t, label_t, ranks_t, obj_t = _part_table(scene)
+    table = _part_table(scene)
+    albedo_t, ks_t, shin_t, tex_t, pattern_t, mat_t, label_t, ranks_t, obj_t = table
     hit = pbuf >= 0
     part = np.where(hit, pbuf, 0)
-    lights, inten, lcolour, ambient = _light_arrays(scene)
-    phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
     noise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.46)
     cnoise = (rng.random((H, W), dtype=np.float32) - np.float32(0.5)) * np.float32(3.464 * sensor.colour_noise)
+    rgb, ndv, spec, lum = _shade(scene, intrinsics, zbuf, abuf, pbuf, table, noise, cnoise)
+    rgb = colour_sensor(rgb, rng, sensor, intrinsics.fx)
+    materials = np.take(mat_t, part)
+    if sensor.unregistered:  # the depth as a second camera sees the scene
+        dscene = replace(scene, camera=depth_camera(scene.camera, sensor.depth_offset))
+        dintr = Intrinsics(intrinsics.fx * sensor.depth_fx_scale, intrinsics.fy * sensor.depth_fx_scale,
+                           intrinsics.cx, intrinsics.cy)
+        zeros = np.zeros((H, W), np.float32)
+        zbuf, abuf, pbuf = rasterize_scene(dscene, dintr, (W, H))
+        _, ndv, spec, lum = _shade(dscene, dintr, zbuf, abuf, pbuf, table, zeros, zeros)
+        dpart = np.where(pbuf >= 0, pbuf, 0)
+    else:
+        dscene, dintr, dpart = scene, intrinsics, part
+    if sensor.thin_parts > 0:
+        zbuf = merge_thin_parts(dscene, dintr, (W, H), zbuf, obj_t[dpart] >= 0, sensor.thin_parts)
+    # depth through the sensor model, driven by the material map; the dark-surface term applies to tools only
+    ir_lum = np.where(obj_t[dpart] < 0, np.float32(1.0), lum)
+    dmaterials = materials if dpart is part else np.take(mat_t, dpart)
+    depth = sensor_depth(zbuf, ndv, ir_lum, spec, dmaterials, intrinsics.fx, rng, sensor)
+    # part 0 (the table) has label 0, ranks 0 and material 0, like pixels that hit nothing
+    labels = np.take(label_t, part)
+    ranks = np.take(ranks_t, part, axis=0)
+    return Frame(rgb, depth, intrinsics, labels, ranks, frame_id, materials)
+
+
+def _shade(scene: Scene, intrinsics: Intrinsics, zbuf, abuf, pbuf, table, noise, cnoise):
+    """Shade a rasterised view: 8-bit RGB and the |cos|, specular and albedo luminance maps the depth sensor needs."""
+    H, W = zbuf.shape
+    albedo_t, ks_t, shin_t, tex_t, pattern_t = table[:5]
+    lights, inten, lcolour, ambient = _light_arrays(scene)
+    phase = (np.arange(len(albedo_t)) % 7).astype(np.float64) * 1.7
     rgb = np.empty((H, W, 3), np.uint8)
     ndv = np.empty((H, W), np.float32)
     spec = np.empty((H, W), np.float32)
@@ -319,12 +370,40 @@ def render_scene(scene: Scene, intrinsics: Intrinsics, size, rng, sensor: Sensor
     shade(zbuf, abuf, pbuf, albedo_t, ks_t, shin_t, tex_t, pattern_t, phase, lights, inten, lcolour, ambient, tint,
           intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, float(scene.vignette), noise, bw, bd, GAMMA_LUT,
           cnoise, rgb, ndv, spec, lum)
-    rgb = colour_sensor(rgb, rng, sensor, intrinsics.fx)
-    # depth through the sensor model, driven by the material map; the dark-surface term applies to tools only
-    ir_lum = np.where(obj_t[part] < 0, np.float32(1.0), lum)
-    materials = np.take(mat_t, part)
-    depth = sensor_depth(zbuf, ndv, ir_lum, spec, materials, intrinsics.fx, rng, sensor)
-    # part 0 (the table) has label 0, ranks 0 and material 0, like pixels that hit nothing
-    labels = np.take(label_t, part)
-    ranks = np.take(ranks_t, part, axis=0)
-    return Frame(rgb, depth, intrinsics, labels, ranks, frame_id, materials)
+    return rgb, ndv, spec, lum
+
+
+def depth_camera(camera: Camera, offset) -> Camera:
+    """The camera at ``offset`` (m, in ``camera``'s own frame: x right, y down, z forward) with its orientation."""
+    return Camera(np.asarray(camera.position, np.float64) + np.asarray(camera.R).T @ np.asarray(offset, np.float64),
+                  np.asarray(camera.R))
+
+
+def merge_thin_parts(scene: Scene, intrinsics: Intrinsics, size, zbuf, on_object, thin: float):
+    """Give the depth of what lies behind to object surfaces less than ``thin`` m in front of it.
+
+    The scene is rasterised a second time without its tools and objects (the
+    support, board and room only); where a pixel of an object
+    (``on_object``) lies less than ``thin`` in front of that background
+    along the camera's axis, it takes the background's depth: a thin
+    blade lying on a cloth is missing from the depth, merged into the
+    support, as some sensors show it.
+
+    Parameters
+    ----------
+    scene : Scene
+    intrinsics : Intrinsics
+    size : (width, height)
+    zbuf : float32 (H, W)
+        The scene's z-buffer (inf = nothing).
+    on_object : bool (H, W)
+        Pixels whose nearest surface belongs to a tool or object.
+    thin : float
+
+    Returns
+    -------
+    float32 (H, W)
+    """
+    zbg, _, _ = rasterize_scene(replace(scene, tools=[]), intrinsics, size)
+    merge = on_object & np.isfinite(zbg) & (zbg - zbuf < np.float32(thin))
+    return np.where(merge, zbg, zbuf).astype(np.float32)

@@ -20,15 +20,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from shmp.core.errors import ConfigError
 from shmp.io.frame import category_of
+from shmp.synthetic._kernels import PATTERN_NOISE, PATTERN_STRIPES
 from shmp.synthetic.mesh import rot_z
-from shmp.synthetic.randomize import Randomization, resolve_randomization
+from shmp.synthetic.randomize import Randomization, jitter_colour, pattern_row, resolve_randomization
 from shmp.synthetic.render import Placement, Scene, look_at
 from shmp.synthetic.seeding import rng_for
+from shmp.synthetic.support import SUPPORTS, Support, cloth_support, rest_on, turned
 from shmp.synthetic.tools import ToolModel, build_tool, categories, is_object, object_names, tool_names
 
 __all__ = ["turntable_scene", "clutter_tools", "clutter_scene", "N_CLUTTER_SCENES", "scene_name", "scene_index",
-           "turntable_companions", "clutter_objects", "COMPANION_RATE"]
+           "turntable_companions", "clutter_objects", "COMPANION_RATE", "session_cloth", "CLOTH_COLOURS"]
 
 N_CLUTTER_SCENES = 3
 BOARD_SIZE = (0.50, 0.38, 0.05)
@@ -70,6 +73,39 @@ def _companion_offset(model: ToolModel, yaw: float, centre, other: ToolModel, rn
     return None
 
 
+#: Fabric colours of the cloth and towel supports (linear albedo; jittered per session): navy as the
+#: other lab's cloth, white, red, green, beige, grey and light blue towels.
+CLOTH_COLOURS = ((0.06, 0.13, 0.42), (0.82, 0.82, 0.78), (0.55, 0.08, 0.08), (0.15, 0.35, 0.18),
+                 (0.70, 0.60, 0.42), (0.35, 0.35, 0.37), (0.35, 0.50, 0.70))
+
+
+def session_cloth(seed: int, *names) -> Support:
+    """The cloth or towel of one session (:func:`~shmp.synthetic.support.cloth_support`), drawn from ``(seed, names)``.
+
+    Its colour is one of :data:`CLOTH_COLOURS`, jittered; a third of the
+    cloths are striped towels (stripes of a second colour, 8 to 25 cycles
+    per metre), a third mottled (smooth noise of 5 to 12 %), the rest plain;
+    the texture is the felt of the fabric material.
+    """
+    rng = rng_for(seed, "cloth", *names)
+    albedo = jitter_colour(CLOTH_COLOURS[int(rng.integers(len(CLOTH_COLOURS)))], rng, 0.02, 0.15, 0.15)
+    r = rng.random()
+    d = (np.cos(rng.uniform(0, np.pi)), np.sin(rng.uniform(0, np.pi)), 0.0)
+    if r < 1 / 3:
+        c2 = jitter_colour(CLOTH_COLOURS[int(rng.integers(len(CLOTH_COLOURS)))], rng, 0.05, 0.2, 0.2)
+        pattern = pattern_row(PATTERN_STRIPES, rng.uniform(8, 25), rng.uniform(0.4, 0.9), d, c2)
+    elif r < 2 / 3:
+        pattern = pattern_row(PATTERN_NOISE, rng.uniform(10, 40), rng.uniform(0.05, 0.12), d)
+    else:
+        pattern = None
+    return cloth_support(rng, albedo, pattern)
+
+
+def _check_support(support: str) -> None:
+    if support not in SUPPORTS:
+        raise ConfigError(f"unknown support {support!r}; choose one of {', '.join(SUPPORTS)}")
+
+
 def scene_name(k: int) -> str:
     """``scene_01`` .. ``scene_03`` for the 0-based scene ``k``."""
     return f"scene_{k + 1:02d}"
@@ -103,7 +139,7 @@ def _pose(rng, rz: Randomization):
 
 
 def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, randomization=None,
-                    companions=(), distance_scale: float = 1.0) -> Scene:
+                    companions=(), distance_scale: float = 1.0, support: str = "board") -> Scene:
     """The scene of view ``view`` (0-based) of ``n_views`` of a tool on the turntable.
 
     The session (camera distance and elevation, where the tool lies on the
@@ -117,8 +153,14 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
     (ToolModels, the extended dataset's non-tool objects) lie beside the tool
     where they fit on the board, at a place and turn fixed per session;
     ``distance_scale`` multiplies the camera distance (0.6 for the
-    close-range sensor).
+    close-range sensor). ``support="cloth"`` lays the tool (and its
+    companions) on a folded cloth or towel of the session
+    (:func:`session_cloth`) that turns with the turntable instead of the
+    board: its folds are pressed flat under each object, and each object
+    rests on the pressed cloth (:func:`~shmp.synthetic.support.rest_on`);
+    the aim point follows the tool's height.
     """
+    _check_support(support)
     s = rng_for(seed, "session", model.name)
     el0 = np.deg2rad(40 + 20 * s.beta(1.3, 3.0))
     d0 = 0.62 + 0.38 * s.beta(2.0, 7.0)
@@ -136,6 +178,9 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
     d = (d0 + f.normal(0, 0.01)) * distance_scale
     h = BOARD_SIZE[2]
     Rb = rot_z(phi)
+    cloth = None
+    if support == "cloth":
+        cloth, h = rest_on(session_cloth(seed, model.name), model.mesh, rot_z(yaw0), off)
     centre = Rb @ np.array([off[0], off[1], 0.0]) + np.array([0.0, 0.0, h])
     target = centre + f.normal(0, 0.012, 3) + np.array([0.0, 0.0, 0.02])
     az = -np.pi / 2 + f.normal(0, 0.02)
@@ -153,8 +198,15 @@ def turntable_scene(model: ToolModel, view: int, n_views: int, seed: int = 0, ra
         c = rng_for(seed, "companion-place", model.name, other.name)
         p = _companion_offset(model, yaw0, off, other, c)
         if p is not None:
-            at = Rb @ np.array([p[0], p[1], 0.0]) + np.array([0.0, 0.0, h])
-            placed.append(Placement(other, rot_z(phi + c.uniform(0, 2 * np.pi)), at))
+            turn = c.uniform(0, 2 * np.pi)
+            hp = h
+            if cloth is not None:
+                cloth, hp = rest_on(cloth, other.mesh, rot_z(turn), p)
+            at = Rb @ np.array([p[0], p[1], 0.0]) + np.array([0.0, 0.0, hp])
+            placed.append(Placement(other, rot_z(phi + turn), at))
+    if cloth is not None:
+        return Scene(placed, cam, board_pose=None, board_size=BOARD_SIZE, lights=lights, palette=palette,
+                     exposure=exposure, support=turned(cloth, phi))
     return Scene(placed, cam, board_pose=(Rb, np.zeros(3)), board_size=BOARD_SIZE, lights=lights,
                  palette=palette, exposure=exposure)
 
@@ -202,7 +254,8 @@ def _clutter_layout(k: int, seed: int, objects: bool = False, part_ranges=None):
 
 
 def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, randomization=None,
-                  objects: bool = False, distance_scale: float = 1.0, part_ranges=None) -> Scene:
+                  objects: bool = False, distance_scale: float = 1.0, part_ranges=None,
+                  support: str = "board") -> Scene:
     """Frame ``frame_index`` of ``n_frames`` of clutter scene ``k`` (0-based).
 
     The tools stay put on the table; the camera moves along an arc of about
@@ -212,8 +265,13 @@ def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, random
     (:func:`clutter_objects`) lie among the tools; ``distance_scale``
     multiplies the camera distance; ``part_ranges`` (a
     :class:`~shmp.synthetic.ranges.PartRanges` or None) sizes the tools
-    (:func:`~shmp.synthetic.tools.build_tool`).
+    (:func:`~shmp.synthetic.tools.build_tool`). ``support="cloth"``: the
+    tools lie on a folded cloth or towel of the scene (:func:`session_cloth`)
+    instead of the bare table, each resting on it with the folds under it
+    pressed flat; the default ``"board"`` keeps the bare table (the clutter
+    scenes have no board).
     """
+    _check_support(support)
     placed = _clutter_layout(k, seed, objects, part_ranges)
     s = rng_for(seed, "clutter-session", k)
     lights = _lights(s)
@@ -231,6 +289,16 @@ def clutter_scene(k: int, frame_index: int, n_frames: int, seed: int = 0, random
         _, _, roll, aim = _pose(rng_for(seed, "dr-clutter-pose", k, frame_index), rz)
         target = target + np.array([aim[0], aim[1], 0.0])
         pos = pos + np.array([aim[0], aim[1], 0.0])
+    if support == "cloth":  # aimed at the cloth's top (a plateau when it lies over a box)
+        cloth = session_cloth(seed, scene_name(k))
+        lift = np.array([0.0, 0.0, float(cloth.base[len(cloth.x) // 2, len(cloth.y) // 2])])
+        pos, target = pos + lift, target + lift
     cam = look_at(pos, target, roll=roll)
+    if support == "cloth":
+        tools = []
+        for p, _, yaw, m in placed:
+            cloth, z = rest_on(cloth, m.mesh, rot_z(yaw), p)
+            tools.append(Placement(m, rot_z(yaw), np.array([p[0], p[1], z])))
+        return Scene(tools, cam, board_pose=None, lights=lights, palette=palette, exposure=0.8, support=cloth)
     tools = [Placement(m, rot_z(yaw), np.array([p[0], p[1], 0.0])) for p, _, yaw, m in placed]
     return Scene(tools, cam, board_pose=None, lights=lights, palette=palette, exposure=0.8)

@@ -28,7 +28,7 @@ from shmp.synthetic._kernels import projector_shadow
 __all__ = ["SensorModel", "depth_from_disparity", "disparity_step", "primesense_depth", "tof_depth", "colour_blur",
            "colour_sensor", "register_shift", "fatten_edges", "warp_edges", "jpeg_roundtrip", "GAMMA_LUT",
            "MATERIAL_DEPTH", "DARK_NOISE", "material_dropout", "material_noise_gain", "SENSORS", "sensor_model",
-           "sensor_depth"]
+           "sensor_depth", "ripple", "OTHER_RIPPLE"]
 
 #: How each material returns depth: material name -> (base dropout rate, noise gain).
 #:
@@ -211,6 +211,29 @@ class SensorModel:
     tof_amplitude : float
         Time of flight: below this returned amplitude (albedo luminance times
         |cos|) the reading is lost with a probability rising to 1.
+    ripple_amplitude : float
+        Ripple noise (m): a banded, low-frequency depth error, two sinusoidal
+        waves of this amplitude each across the image (:func:`ripple`; its
+        std is ``ripple_amplitude``), added to the ideal depth before the
+        sensor's own noise. 0 (every default): none.
+    ripple_period : float
+        Wavelength of the ripple waves, px at 640x480.
+    thin_parts : float
+        Surfaces of an object that lie less than this (m, along the camera's
+        axis) in front of what is behind them (the support) take the depth of
+        what is behind them (:func:`shmp.synthetic.render.render_scene`): a
+        knife's blade lying on a cloth vanishes from the depth, a handle
+        thicker than this stays a bump. 0 (every default): off.
+    depth_offset : (x, y, z)
+        Position of the depth camera in the colour camera's frame (m; x
+        right, y down, z forward): the depth is rendered from there, with the
+        colour camera's orientation, and written as it is, not registered to
+        the colour (:func:`shmp.synthetic.render.render_scene`). (0, 0, 0):
+        the registered pair of every default.
+    depth_fx_scale : float
+        The depth camera's focal length over the colour camera's (an
+        unregistered Kinect's infrared camera has a narrower field of view:
+        about 1.1); 1: the same.
     """
 
     baseline: float = 0.075
@@ -247,6 +270,46 @@ class SensorModel:
     tof_noise: float = 0.004
     tof_flying: float = 0.3
     tof_amplitude: float = 0.03
+    ripple_amplitude: float = 0.0
+    ripple_period: float = 80.0
+    thin_parts: float = 0.0
+    depth_offset: tuple = (0.0, 0.0, 0.0)
+    depth_fx_scale: float = 1.0
+
+    @property
+    def unregistered(self) -> bool:
+        """Whether the depth comes from a camera other than the colour camera (``depth_offset``, ``depth_fx_scale``)."""
+        return any(float(c) != 0.0 for c in self.depth_offset) or float(self.depth_fx_scale) != 1.0
+
+
+def ripple(shape, rng, amplitude: float, period: float):
+    """Ripple noise: two sinusoidal waves of ``amplitude`` and wavelength ``period`` px across the image.
+
+    Directions and phases are drawn from ``rng``: the first direction
+    uniform, the second 60 to 120 degrees from it, phases uniform. The sum
+    has a standard deviation of ``amplitude`` over whole periods.
+
+    Parameters
+    ----------
+    shape : (H, W)
+    rng : numpy Generator
+    amplitude : float
+        Amplitude of each wave (m).
+    period : float
+        Wavelength, px (of this image).
+
+    Returns
+    -------
+    float32 (H, W)
+    """
+    H, W = shape
+    a1 = rng.uniform(0, np.pi)
+    a2 = a1 + np.deg2rad(rng.uniform(60, 120))
+    p1, p2 = rng.uniform(0, 2 * np.pi, 2)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    k = 2 * np.pi / max(float(period), 1e-6)
+    out = np.sin(k * (np.cos(a1) * u + np.sin(a1) * v) + p1) + np.sin(k * (np.cos(a2) * u + np.sin(a2) * v) + p2)
+    return (amplitude * out).astype(np.float32)
 
 
 def disparity_step(z, fx: float = 570.3, baseline: float = 0.075, subpixel: int = 8):
@@ -480,13 +543,27 @@ def tof_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model: SensorM
     return out
 
 
-#: The two sensors the generator offers, by name: ``kinect`` (the Primesense
-#: model of the UMD captures, 0.45 to 4 m; :func:`primesense_depth`) and
+#: Ripple of the ``other`` sensor: amplitude (m) and wavelength (px at
+#: 640x480). Measured on the cloth of ``../shared/other_lab/`` (Knife001 and
+#: Hammer1001, flat cloth patches at 0.36 to 0.44 m, a quadratic surface
+#: removed): the residual's std is 0.6 to 1.0 mm once the cloth's own shape
+#: beyond 150 px is removed, most of its power at wavelengths of 70 to 200 px.
+#: The cloth's own unevenness is in that figure too, so it is an upper bound.
+OTHER_RIPPLE = (0.0008, 80.0)
+
+#: The sensors the generator offers, by name: ``kinect`` (the Primesense
+#: model of the UMD captures, 0.45 to 4 m; :func:`primesense_depth`),
 #: ``tof`` (a close-range time-of-flight camera, 0.3 to 1.2 m, material
-#: noise on; :func:`tof_depth`).
+#: noise on; :func:`tof_depth`) and ``other`` (another lab's close-range
+#: stereo/structured-light camera, as in ``../shared/other_lab/``: the
+#: Kinect-like model with a range of 0.2 to 3 m, ripple noise of
+#: :data:`OTHER_RIPPLE` and thin parts (under 1 cm) merged into what lies
+#: behind them).
 SENSORS: dict[str, SensorModel] = {
     "kinect": SensorModel(),
     "tof": SensorModel(kind="tof", z_min=0.3, z_max=1.2, material_noise=1.0, shadow_fill=0.0, edge_jitter=0.0),
+    "other": SensorModel(z_min=0.2, z_max=3.0, ripple_amplitude=OTHER_RIPPLE[0], ripple_period=OTHER_RIPPLE[1],
+                         thin_parts=0.01),
 }
 
 
@@ -509,7 +586,9 @@ def sensor_depth(z, normal_cos, albedo_lum, specular, materials, fx, rng, model:
     """The depth map of ``model``'s kind from an ideal z-buffer and the material map.
 
     :func:`primesense_depth` (``kind="kinect"``) or :func:`tof_depth`
-    (``kind="tof"``), with the base dropout rates of :func:`material_dropout`.
+    (``kind="tof"``), with the base dropout rates of :func:`material_dropout`,
+    after the ripple noise (:func:`ripple`) when ``model.ripple_amplitude``
+    is set.
 
     Parameters
     ----------
@@ -526,6 +605,8 @@ def sensor_depth(z, normal_cos, albedo_lum, specular, materials, fx, rng, model:
     float32 (H, W), m, NaN where missing
     """
     fail = material_dropout(materials)
+    if model.ripple_amplitude > 0:  # drawn first, only when on: the other sensors draw what they drew before
+        z = z + ripple(z.shape, rng, model.ripple_amplitude, model.ripple_period * fx / model.fx_ref)
     if model.kind == "tof":
         return tof_depth(z, normal_cos, albedo_lum, specular, fail, fx, rng, model, materials)
     if model.kind != "kinect":
