@@ -5,11 +5,12 @@ unchanged; ``sample_frame(tool, seed, size)`` renders one labelled frame in
 memory. See ``docs/synthetic_calibration.md`` for how the sensor model was
 matched to the real Primesense samples.
 
-Modules, bottom up: :mod:`~.mesh` (triangle meshes), :mod:`~.catalog` (tool
+Modules, bottom up: :mod:`~.mesh` (triangle meshes), :mod:`~.support` (cloth and towel
+supports with folds), :mod:`~.catalog` (tool
 names, part roles, materials), :mod:`~.builders` (the shapes of the 17
 categories), :mod:`~.tools` (:func:`build_tool`), :mod:`~.render` and its
-numba :mod:`~._kernels` (z-buffer, shading), :mod:`~.sensor` (Primesense
-and time-of-flight depth models, failing by material), :mod:`~.randomize` (domain randomisation: appearance, lights,
+numba :mod:`~._kernels` (z-buffer, shading), :mod:`~.sensor` (Primesense,
+time-of-flight and another lab's depth models, failing by material), :mod:`~.randomize` (domain randomisation: appearance, lights,
 pose and sensor per frame), :mod:`~.scenes` (turntable and clutter),
 :mod:`~.generator` (presets, :func:`generate`); on top, consumers of a written dataset:
 :mod:`~.calibration` (depth statistics against the real samples) and

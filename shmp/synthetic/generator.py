@@ -6,8 +6,12 @@ for the extended dataset of thesis chapter 4 (section 4.4.1) when asked
 labels (``<stem>_material.png``), non-tool objects that afford nothing, alone
 on the turntable and beside tools, and the material-aware depth noise; and
 either sensor of :data:`~shmp.synthetic.sensor.SENSORS` (``--sensor kinect``
-or the close-range ``tof``). Without them the output is byte for byte that
-of generator version 2.1.
+or the close-range ``tof``). Capture conditions beyond UMD's
+(``DataOptions.support``, ``distance_scale``, ``depth_offset`` and the
+``other`` sensor): a folded cloth or towel instead of the board, the camera
+nearer, depth not registered to colour, ripple noise and thin parts missing
+from the depth. Without them the output is byte for byte that of generator
+version 2.1.
 
 The QA sheets (:mod:`~shmp.synthetic.qa.sheets`) are consumers of a
 generated dataset, written by ``shmp generate`` after :func:`generate`.

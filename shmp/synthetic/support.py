@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from shmp.synthetic.mesh import Mesh, grid, rot_z
@@ -200,8 +201,6 @@ def rest_on(support: Support, mesh: Mesh, R_local, centre_xy) -> tuple[Support, 
         its lowest point on the pressed cloth: the maximum over the vertices
         of the cloth's height under the vertex minus the vertex's own height.
     """
-    import cv2
-
     V = np.asarray(mesh.V, np.float64) @ np.asarray(R_local, np.float64).T
     V[:, :2] += np.asarray(centre_xy, np.float64)[:2]
     s = support.x[1] - support.x[0]
