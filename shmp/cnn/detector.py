@@ -37,7 +37,7 @@ from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation import Evaluation
 from shmp.evaluation.metrics import weighted_fmeasure
-from shmp.geometry import ROI_MODES, backproject, clean_depth, region_of_interest, surface_normals
+from shmp.geometry import ROI_MODES, backproject, clean_depth, grow_to_labels, region_of_interest, surface_normals
 from shmp.io.augment import Augmentation
 from shmp.io.frame import Frame
 from shmp.model.prediction import Prediction
@@ -138,8 +138,9 @@ class CNNDetector(BaseEstimator):
     roi : {None, "auto", "support-plane"}, default None
         The region of interest at prediction: None, the whole frame;
         ``"support-plane"``, the points off the support plane, everything
-        outside it background; ``"auto"``, that region only where it serves,
-        else the whole frame (:func:`shmp.geometry.region_of_interest`;
+        outside it background; ``"auto"``, that region grown by the labelled
+        regions touching it (:meth:`restrict`) only where it serves, else
+        the whole frame (:func:`shmp.geometry.region_of_interest`;
         ``--roi`` of ``shmp predict`` and ``evaluate``; ``Prediction.region``
         says which a frame got). Training is not changed.
     memory : int, str or None, default None
@@ -501,13 +502,37 @@ class CNNDetector(BaseEstimator):
         """:meth:`predict_proba` and the region labelled (``Prediction.region``), with the frame's 3D points
         when the caller has them (the region of interest's) and the logits when already computed."""
         z = self._logits(frame) if logits is None else logits
-        P = self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0)))
+        return self.restrict(self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0))), frame, points)
+
+    def restrict(self, P, frame: Frame, points=None):
+        """Probability maps ``P`` of ``frame`` made certain background outside the region of interest (``roi``).
+
+        ``roi="support-plane"``: outside the support plane's region;
+        ``roi="auto"``: outside that region grown by every connected region of
+        the labels (``argmax P``) that touches it
+        (:func:`shmp.geometry.grow_to_labels`: a thin blade joined to its
+        handle stays), or nowhere when no region serves; None: nowhere.
+
+        Parameters
+        ----------
+        P : ndarray (H, W, 8) float32
+            Changed in place.
+        frame : Frame
+        points : ndarray (H, W, 3), optional
+            The frame's 3D points, when the caller has them.
+
+        Returns
+        -------
+        (P, region) : the maps and ``"support-plane"`` or ``"whole-frame"`` (``Prediction.region``).
+        """
         if self.roi is None:
             return P, "whole-frame"
         if points is None:
             points = backproject(clean_depth(frame.depth)[0], frame.intrinsics)
         mask, region = region_of_interest(points, frame.rgb, self.roi)
         if mask is not None:  # outside the region of interest: certain background
+            if self.roi == "auto":
+                mask = grow_to_labels(mask, np.argmax(P, axis=2))
             P[~mask] = np.eye(N_CLASSES, dtype=np.float32)[0]
         return P, region
 

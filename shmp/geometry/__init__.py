@@ -39,7 +39,14 @@ from shmp.geometry.depth import backproject, clean_depth, hog_depth
 from shmp.geometry.maps import CURVATURE_SCALE, raw_feature_maps
 from shmp.geometry.normals import surface_normals
 from shmp.geometry.parts import Part, extract_parts
-from shmp.geometry.roi import ROI_MODES, fit_support_plane, region_of_interest, segments_in_roi, support_plane_roi
+from shmp.geometry.roi import (
+    ROI_MODES,
+    fit_support_plane,
+    grow_to_labels,
+    region_of_interest,
+    segments_in_roi,
+    support_plane_roi,
+)
 
 __all__ = [
     "ROI_MODES",
@@ -60,6 +67,7 @@ __all__ = [
     "RAW_FEATURE_CHANNELS",
     "CURVATURE_SCALE",
     "fit_support_plane",
+    "grow_to_labels",
     "region_of_interest",
     "registration_offset",
     "support_plane_roi",

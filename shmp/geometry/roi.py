@@ -13,6 +13,7 @@ once by the kernels of :mod:`shmp.geometry._roi_kernels`.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
@@ -29,7 +30,8 @@ from shmp.geometry._roi_kernels import (
     roi_pass_nb,
 )
 
-__all__ = ["ROI_MODES", "fit_support_plane", "region_of_interest", "segments_in_roi", "support_plane_roi"]
+__all__ = ["ROI_MODES", "fit_support_plane", "grow_to_labels", "region_of_interest", "segments_in_roi",
+           "support_plane_roi"]
 
 #: The detectors' ``roi`` settings: None (the whole frame), ``"auto"`` and
 #: ``"support-plane"`` (the modes of :func:`region_of_interest`).
@@ -280,6 +282,39 @@ def region_of_interest(points, rgb=None, mode: str = "auto", *, min_share: float
     if roi is not None and mode == "auto" and not min_share <= roi.mean() <= max_share:
         roi = None
     return roi, ("whole-frame" if roi is None else "support-plane")
+
+
+def grow_to_labels(roi, labels) -> np.ndarray:
+    """``roi`` and every connected region of labelled pixels that touches it.
+
+    A detector that labels every pixel and keeps only its region of
+    interest would cut a thin flat part (a knife's blade, a spoon's handle)
+    that lies too close to the support for the region, though joined to the
+    part that rises from it; the labels' connected regions (``labels > 0``,
+    8-connected) that overlap the region are kept whole, those that do not
+    (markers, a board's sides, a wall socket) are not.
+
+    Parameters
+    ----------
+    roi : ndarray (H, W) bool
+    labels : ndarray (H, W) int
+        0 background, > 0 an affordance.
+
+    Returns
+    -------
+    ndarray (H, W) bool
+    """
+    roi = np.asarray(roi, dtype=bool)
+    on = np.asarray(labels) > 0
+    if roi.shape != on.shape:
+        raise ConfigError(f"roi {roi.shape} and labels {on.shape} differ in shape")
+    n, comp = cv2.connectedComponents(on.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return roi.copy()
+    keep = np.zeros(n, dtype=bool)
+    keep[np.unique(comp[roi & on])] = True
+    keep[0] = False
+    return roi | keep[comp]
 
 
 def _support_region(points, rgb=None, *, height: float = 0.004, max_height: float = 0.4, dilate: int = 6,

@@ -356,7 +356,7 @@ def test_roi_auto_records_the_region_labelled(fitted):
     labelled whole, as the network alone labels it."""
     import copy
 
-    from shmp.geometry import backproject, clean_depth, region_of_interest
+    from shmp.geometry import backproject, clean_depth, grow_to_labels, region_of_interest
     from shmp.model.prediction import with_roi
     from shmp.synthetic import sample_frame
 
@@ -365,7 +365,10 @@ def test_roi_auto_records_the_region_labelled(fitted):
     pred = m.predict_frame(frame)
     roi, choice = region_of_interest(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
     assert pred.region == choice == "support-plane"
-    assert (pred.labels[~roi] == 0).all() and fitted.predict_frame(frame).region == "whole-frame"
+    whole = fitted.predict_frame(frame)
+    kept = grow_to_labels(roi, whole.labels)  # the region, and the labelled regions that touch it
+    assert (pred.labels[~kept] == 0).all() and whole.region == "whole-frame"
+    np.testing.assert_array_equal(pred.proba[kept], whole.proba[kept])
     rng = np.random.default_rng(0)
     frame.depth = rng.uniform(0.5, 1.5, frame.depth.shape).astype(np.float32)
     pred = m.predict_frame(frame)

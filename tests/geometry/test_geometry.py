@@ -784,3 +784,21 @@ def test_region_of_interest_on_synthetic_whole_frames_keeps_the_tool_not_the_boa
     assert not side.any() or roi[side].mean() < 0.01
     assert roi[(part == SCENE_PARTS.index("board")) & ~near_tool].mean() < 0.03
     assert roi[(part >= 0) & (part < SCENE_PARTS.index("board_side"))].mean() < 0.01
+
+
+def test_grow_to_labels_keeps_the_labelled_regions_touching_the_region_whole():
+    """A handle in the region and a blade joined to it outside: the blade is kept; a separate blob (a marker)
+    is not; with no label the region is unchanged; shapes must agree."""
+    labels = np.zeros((40, 60), np.uint8)
+    labels[10:14, 5:20] = 1            # handle
+    labels[11:13, 20:50] = 2           # blade, 8-connected to the handle, different affordance
+    labels[30:34, 50:55] = 2           # a marker, apart
+    roi = np.zeros_like(labels, dtype=bool)
+    roi[8:16, 3:22] = True
+    out = g.grow_to_labels(roi, labels)
+    assert out[roi].all() and out[11:13, 20:50].all()
+    assert not out[30:34, 50:55].any()
+    assert out.sum() == roi.sum() + int(((labels > 0) & ~roi)[:20].sum())
+    np.testing.assert_array_equal(g.grow_to_labels(roi, np.zeros_like(labels)), roi)
+    with pytest.raises(ConfigError):
+        g.grow_to_labels(roi, labels[:-1])

@@ -31,11 +31,10 @@ import numpy as np
 from shmp.cnn import CNNDetector
 from shmp.cnn.file import training_params
 from shmp.core.errors import ShmpError
-from shmp.core.labels import N_CLASSES
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
 from shmp.experiments.real.settings import CNN_NAME, CNN_ROI_NAME, RECAL_MODES, RealSettings
-from shmp.geometry import backproject, clean_depth, region_of_interest
+from shmp.model.prediction import with_roi
 from shmp.synthetic import tool_names
 
 __all__ = ["CNNModels", "base_tools", "base_network", "cnn_fold_model", "run_cnn_fold", "weights_digest"]
@@ -172,11 +171,8 @@ def run_cnn_fold(s: RealSettings, data: RealData, mode: str, fold: Fold, scores:
         if examples is not None:
             examples[r.stem] = (r, labels)
         # the same maps with everything off the region of interest certain background, as roi="auto" labels
-        roi, region = region_of_interest(backproject(clean_depth(frame.depth)[0], frame.intrinsics), frame.rgb)
-        if roi is not None:
-            P = P.copy()
-            P[~roi] = np.eye(N_CLASSES, dtype=np.float32)[0]
-            labels = np.argmax(P, axis=2).astype(np.uint8)
+        P, region = with_roi(model, "auto").restrict(P.copy(), frame)
+        labels = np.argmax(P, axis=2).astype(np.uint8)
         scores.add(CNN_ROI_NAME, labels, P, frame.labels, frame.ranks, r, region=region)
         scores.calib[CNN_ROI_NAME].add_pixels(P, frame.labels)
     notes = [f"CNN {model.n_steps_done_} steps" + (f" after {model.data_manifest_['init']['n_steps']}"
