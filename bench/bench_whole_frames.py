@@ -22,30 +22,13 @@ from shmp.evaluation import Evaluation
 from shmp.io.splits import load_split
 from shmp.model.prediction import with_roi
 from shmp.resources import CNN_MODEL, SHMP_MODEL
-from shmp.synthetic.generator import (
-    DEFAULT_RANDOMIZATION,
-    build_tool,
-    frame_number,
-    frame_sensor,
-    intrinsics_for,
-    randomize_scene,
-    render_scene,
-    resolve_randomization,
-    rng_for,
-    turntable_scene,
-)
-from shmp.synthetic.render import SCENE_PARTS, rasterize_scene
+from shmp.synthetic.generator import render_tool_frame
+from shmp.synthetic.render import SCENE_PARTS
 
 
 def whole_frame(tool: str, view: int):
-    """A 640x480 synthetic frame of ``tool`` and the scene part id of each pixel."""
-    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
-    fn = frame_number(view)
-    scene = randomize_scene(turntable_scene(build_tool(tool, 7), view, 300, 7, rz), rng_for(7, "dr-scene", tool, fn),
-                            rz)
-    intr = intrinsics_for((640, 480))
-    frame = render_scene(scene, intr, (640, 480), rng_for(7, "sensor", tool, fn), frame_sensor(tool, fn, 7, rz))
-    return frame, rasterize_scene(scene, intr, (640, 480))[2]
+    """A 640x480 synthetic frame of ``tool`` (seed 7) and the scene part id of each pixel."""
+    return render_tool_frame(tool, view, 300, 7, (640, 480), return_parts=True)
 
 
 def main(n_frames: int = 12) -> None:

@@ -58,27 +58,9 @@ def model_file(tiny_dataset, tmp_path_factory) -> Path:
 def _whole_synthetic_frame(tool: str, view: int):
     """A synthetic 640x480 frame of ``tool`` (view ``view`` of 300) and the scene part id of each pixel
     (:data:`shmp.synthetic.render.SCENE_PARTS` first, then the tool's parts; -1 nothing)."""
-    from shmp.synthetic.generator import (
-        DEFAULT_RANDOMIZATION,
-        build_tool,
-        frame_number,
-        frame_sensor,
-        intrinsics_for,
-        randomize_scene,
-        render_scene,
-        resolve_randomization,
-        rng_for,
-        turntable_scene,
-    )
-    from shmp.synthetic.render import rasterize_scene
+    from shmp.synthetic.generator import render_tool_frame
 
-    rz = resolve_randomization(DEFAULT_RANDOMIZATION)
-    fn = frame_number(view)
-    scene = randomize_scene(turntable_scene(build_tool(tool, 0), view, 300, 0, rz), rng_for(0, "dr-scene", tool, fn),
-                            rz)
-    intr = intrinsics_for((640, 480))
-    frame = render_scene(scene, intr, (640, 480), rng_for(0, "sensor", tool, fn), frame_sensor(tool, fn, 0, rz))
-    return frame, rasterize_scene(scene, intr, (640, 480))[2]
+    return render_tool_frame(tool, view, 300, 0, (640, 480), return_parts=True)
 
 
 @pytest.fixture(scope="session")

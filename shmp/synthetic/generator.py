@@ -42,7 +42,7 @@ from shmp.synthetic.randomize import (
     resolve_randomization,
 )
 from shmp.synthetic.ranges import PartRanges, resolve_part_ranges
-from shmp.synthetic.render import render_scene
+from shmp.synthetic.render import rasterize_scene, render_scene
 from shmp.synthetic.scenes import (
     N_CLUTTER_SCENES,
     clutter_scene,
@@ -340,7 +340,7 @@ def frame_sensor(name: str, frame: int, seed: int = 0, randomize=DEFAULT_RANDOMI
 def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 0, size=(640, 480),
                       sensor: SensorModel | str = SensorModel(), randomize=DEFAULT_RANDOMIZATION,
                       companions: bool = False, part_ranges: PartRanges | None = None, support: str = "board",
-                      distance_scale: float | None = None) -> Frame:
+                      distance_scale: float | None = None, return_parts: bool = False):
     """Render view ``view`` (0-based) of ``n_views`` turntable views of ``tool`` in memory.
 
     The frame number in its id is ``1 + 3 view``. ``tool`` may also be a
@@ -357,7 +357,10 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     (:func:`~shmp.synthetic.tools.build_tool`; None: the catalogue's ranges).
     The RGB is before JPEG compression (at :func:`frame_sensor`'s
     ``jpeg_quality`` when written); the frame's ``materials`` holds the
-    material ids.
+    material ids. ``return_parts``: return ``(frame, parts)``, ``parts`` the
+    scene part id of each colour pixel (int32; the background parts
+    :data:`~shmp.synthetic.render.SCENE_PARTS` first, the objects' after them,
+    -1 where nothing is hit), e.g. to tell the board's sides and markers apart.
     """
     rz = resolve_randomization(randomize)
     sensor = sensor_model(sensor)
@@ -368,8 +371,9 @@ def render_tool_frame(tool: str, view: int = 0, n_views: int = 300, seed: int = 
     scene = turntable_scene(model, view, n_views, seed, rz, others, scale, support)
     scene = randomize_scene(scene, rng_for(seed, "dr-scene", tool, fn), rz)
     fid = FrameId(tool, fn)
-    return render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
-                        frame_sensor(tool, fn, seed, rz, sensor), fid)
+    frame = render_scene(scene, intrinsics_for(size), size, rng_for(seed, "sensor", tool, fn),
+                         frame_sensor(tool, fn, seed, rz, sensor), fid)
+    return (frame, rasterize_scene(scene, intrinsics_for(size), size)[2]) if return_parts else frame
 
 
 def render_clutter_frame(scene: int, index: int = 0, n_frames: int = 150, seed: int = 0, size=(640, 480),
