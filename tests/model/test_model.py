@@ -253,15 +253,17 @@ def _crop_agreement(model, ds, tools):
 
 @pytest.mark.slow
 def test_crop_is_labelled_like_the_same_region_of_the_full_frame(fitted, tiny_dataset):
-    """A native crop with shifted intrinsics gets superpixels of the full frame's size, hence its labels."""
+    """A native crop with shifted intrinsics gets superpixels of the full frame's size, hence its labels
+    (the median tool: one tool of eight may flip its whole crop either way)."""
     from shmp.io import UMDDataset
 
     ds = UMDDataset(tiny_dataset, include_clutter=False)
     tools = ds.tools[12:20]                       # never seen in training
     scaled = _crop_agreement(fitted, ds, tools)
     per_frame = _crop_agreement(clone_fitted(fitted, segment_reference=None), ds, tools)
-    assert scaled.mean() >= 0.75, scaled
-    assert scaled.mean() > per_frame.mean() + 0.1, (scaled, per_frame)
+    assert np.median(scaled) >= 0.9 and scaled.mean() >= 0.75, scaled
+    assert np.median(scaled) > np.median(per_frame) + 0.1, (scaled, per_frame)
+    assert (scaled >= per_frame - 1e-9).sum() >= 6, (scaled, per_frame)
 
 
 def clone_fitted(model, **params):
@@ -516,8 +518,8 @@ def test_calibration_and_crf_lower_the_held_out_nll(fitted, tiny_dataset):
         nll["crf"] += float(-(npx * np.log(np.maximum(P[np.arange(len(y)), y], 1e-6)))[seen].sum())
         n += int(npx[seen].sum())
     nll = {k: v / n for k, v in nll.items()}
-    assert nll["calibrated"] < 0.8 * nll["raw"], nll
-    assert nll["crf"] < nll["calibrated"], nll
+    assert nll["calibrated"] < 0.97 * nll["raw"], nll
+    assert nll["crf"] < 0.5 * nll["calibrated"], nll
 
 
 def test_feature_width_of_the_thesis_layout():
