@@ -122,23 +122,30 @@ def overlay_labels(rgb, labels, alpha: float = 0.55, legend: bool = True,
     out[fg] = (1 - alpha) * out[fg] + alpha * LABEL_COLORS[labels[fg]]
     out[~fg] *= 1 - dim_background
     out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
-    present = [int(k) for k in np.unique(labels) if k > 0]
-    h, w = labels.shape
-    if legend and present and w >= 96:
-        scale = 0.35 if w < 320 else 0.5
-        row = 11 if w < 320 else 16
-        box_w = int(95 if w < 320 else 130)
-        box_h = row * len(present) + 4
-        if box_h < h:
-            region = out[:box_h, :box_w].astype(np.float32)
-            out[:box_h, :box_w] = (0.4 * region).astype(np.uint8)
-            for i, k in enumerate(present):
-                y0 = 2 + i * row
-                c = tuple(int(v) for v in LABEL_COLORS[k])
-                cv2.rectangle(out, (3, y0 + 1), (3 + row - 4, y0 + row - 3), c, thickness=-1)
-                cv2.putText(out, LABEL_NAMES[k], (row + 2, y0 + row - 3), cv2.FONT_HERSHEY_SIMPLEX,
-                            scale, (255, 255, 255), 1, cv2.LINE_AA)
+    if legend:
+        _draw_legend(out, [int(k) for k in np.unique(labels) if k > 0], LABEL_COLORS, LABEL_NAMES, (95, 130))
     return out
+
+
+def _draw_legend(out, present, colors, names, widths) -> None:
+    """Draw, in place, a legend of the ids ``present`` (their ``colors`` and ``names``) in the top-left corner
+    of ``out`` (uint8 HxWx3) on a dimmed box ``widths`` (small image, from 320 px wide) px wide, when the
+    image is at least 96 px wide and the box fits its height."""
+    h, w = out.shape[:2]
+    if not present or w < 96:
+        return
+    scale = 0.35 if w < 320 else 0.5
+    row = 11 if w < 320 else 16
+    box_w, box_h = int(widths[0] if w < 320 else widths[1]), row * len(present) + 4
+    if box_h >= h:
+        return
+    out[:box_h, :box_w] = (0.4 * out[:box_h, :box_w].astype(np.float32)).astype(np.uint8)
+    for i, k in enumerate(present):
+        y0 = 2 + i * row
+        c = tuple(int(v) for v in colors[k])
+        cv2.rectangle(out, (3, y0 + 1), (3 + row - 4, y0 + row - 3), c, thickness=-1)
+        cv2.putText(out, names[k], (row + 2, y0 + row - 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
+                    cv2.LINE_AA)
 
 
 def write_label_png(path, labels) -> Path:
@@ -236,20 +243,9 @@ def colorize_materials(materials, legend: bool = True) -> np.ndarray:
     present (not ``none``) in the top-left corner when the image is at least 96 px wide."""
     materials = _check_materials(materials)
     out = np.ascontiguousarray(MATERIAL_COLORS[materials])
-    present = [int(k) for k in np.unique(materials) if k > 0]
-    h, w = materials.shape
-    if legend and present and w >= 96:
-        scale = 0.35 if w < 320 else 0.5
-        row = 11 if w < 320 else 16
-        box_w, box_h = int(80 if w < 320 else 110), row * len(present) + 4
-        if box_h < h:
-            out[:box_h, :box_w] = (0.4 * out[:box_h, :box_w].astype(np.float32)).astype(np.uint8)
-            for i, k in enumerate(present):
-                y0 = 2 + i * row
-                c = tuple(int(v) for v in MATERIAL_COLORS[k])
-                cv2.rectangle(out, (3, y0 + 1), (3 + row - 4, y0 + row - 3), c, thickness=-1)
-                cv2.putText(out, MATERIAL_NAMES[k], (row + 2, y0 + row - 3), cv2.FONT_HERSHEY_SIMPLEX,
-                            scale, (255, 255, 255), 1, cv2.LINE_AA)
+    if legend:
+        _draw_legend(out, [int(k) for k in np.unique(materials) if k > 0], MATERIAL_COLORS, MATERIAL_NAMES,
+                     (80, 110))
     return out
 
 
