@@ -43,6 +43,7 @@ from shmp.io.frame import Frame
 from shmp.model.prediction import Prediction
 from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 from shmp.synthetic.catalog import object_names
+from shmp.synthetic.ranges import resolve_part_ranges
 
 __all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
 
@@ -165,6 +166,13 @@ class CNNDetector(BaseEstimator):
     object_fraction : float, default 0.2
         With ``extended``: share of the synthetic frames that show a non-tool
         object alone.
+    part_ranges : PartRanges, dict, path or None, default None
+        The part sizes of the synthetic tools rendered during training
+        (:class:`shmp.synthetic.ranges.PartRanges`, its dict form or a JSON
+        file, as ``shmp generate --part-ranges``; None: the catalogue's
+        ranges, from published tool dimensions). The real-data benchmark's
+        ``nested`` mode fine-tunes with ranges computed from a fold's
+        training frames only.
 
     Attributes
     ----------
@@ -205,7 +213,7 @@ class CNNDetector(BaseEstimator):
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
                  roi=None, memory=None, warm_start: bool = False, extended: bool = False, synthetic_objects=None,
-                 object_fraction: float = 0.2):
+                 object_fraction: float = 0.2, part_ranges=None):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -233,6 +241,7 @@ class CNNDetector(BaseEstimator):
         self.extended = extended
         self.synthetic_objects = synthetic_objects
         self.object_fraction = object_fraction
+        self.part_ranges = part_ranges
 
     #: ``model`` and ``method`` fields of the model file (:mod:`shmp.cnn.file`).
     MODEL_NAME = "CNN"
@@ -280,6 +289,7 @@ class CNNDetector(BaseEstimator):
         if unknown:
             raise ConfigError(f"synthetic_objects: unknown non-tool object(s) {unknown[:5]}")
         self._memory(kinds)
+        resolve_part_ranges(self.part_ranges)
         return kinds, tools
 
     def _extra_checks(self) -> list:
@@ -329,7 +339,8 @@ class CNNDetector(BaseEstimator):
                           positive_fraction=self.positive_fraction, targets=self.targets,
                           randomize=self.randomize, seed=self.random_state, cache_bytes=self._memory(kinds),
                           extended=bool(self.extended), synthetic_objects=self._objects(),
-                          object_fraction=float(self.object_fraction), materials=self.USES_RGB)
+                          object_fraction=float(self.object_fraction), materials=self.USES_RGB,
+                          part_ranges=resolve_part_ranges(self.part_ranges))
 
     # --------------------------------------------------------------- training
     def fit(self, frames=(), y=None, *, validation=None, callback=None, resume=None, manifest=None):

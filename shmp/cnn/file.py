@@ -31,6 +31,7 @@ from shmp.cnn.train import optimizer_arrays
 from shmp.core.errors import ConfigError, ModelFileError
 from shmp.io.augment import Augmentation
 from shmp.io.modelfile import jsonable, load_model, save_model
+from shmp.synthetic.ranges import PartRanges, resolve_part_ranges
 
 __all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json", "training_params", "RUNTIME_PARAMS"]
 
@@ -47,6 +48,9 @@ def json_params(model) -> dict:
     p.pop("memory", None)  # a resource of training, not of the model
     if isinstance(p.get("augmentation"), Augmentation):
         p["augmentation"] = p["augmentation"].to_dict()
+    if p.get("part_ranges") is not None:
+        ranges = resolve_part_ranges(p["part_ranges"])  # None when empty: the catalogue's ranges
+        p["part_ranges"] = None if ranges is None else ranges.to_dict()
     if not isinstance(p["random_state"], (int, type(None))):
         p["random_state"] = None
     return jsonable(p)
@@ -62,6 +66,8 @@ def params_from_json(params: dict) -> dict:
     p = dict(params)
     if isinstance(p.get("augmentation"), dict):
         p["augmentation"] = Augmentation(**p["augmentation"])
+    if isinstance(p.get("part_ranges"), dict):
+        p["part_ranges"] = PartRanges.from_dict(p["part_ranges"])
     for k in ("widths", "material_widths", "synthetic_tools", "synthetic_objects"):
         if isinstance(p.get(k), list):
             p[k] = tuple(p[k])

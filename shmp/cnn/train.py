@@ -147,6 +147,8 @@ class CropStream:
         Share of the extended stream's synthetic draws that show an object alone.
     materials : bool, default False
         Crops carry RGB channels and material targets (module notes).
+    part_ranges : PartRanges or None, default None
+        Part sizes of the rendered tools (None: the catalogue's ranges).
 
     Notes
     -----
@@ -159,7 +161,7 @@ class CropStream:
     def __init__(self, frames, kinds, *, synthetic_tools=(), synthetic_fraction=0.5, augment_fraction=0.5,
                  augmentation=None, crop_size=96, batch_size=8, positive_fraction=0.8, targets="label",
                  randomize="default", seed=0, focal=WORKING_FOCAL, cache_bytes=None, extended=False,
-                 synthetic_objects=(), object_fraction=0.0, materials=False):
+                 synthetic_objects=(), object_fraction=0.0, materials=False, part_ranges=None):
         self.frames = frames
         self.kinds = tuple(kinds)
         self.synthetic_tools = tuple(synthetic_tools)
@@ -183,6 +185,7 @@ class CropStream:
         self.synthetic_objects = tuple(synthetic_objects)
         self.object_fraction = float(object_fraction) if self.synthetic_objects else 0.0
         self.materials = bool(materials)
+        self.part_ranges = part_ranges
         self.sensor = data_options(extended=True).sensor_model() if self.extended else None
         self.cache_bytes = None if cache_bytes is None else int(cache_bytes)
         self._cache = {}
@@ -220,11 +223,12 @@ class CropStream:
         """A synthetic frame of ``tool`` (or object), at the working resolution's size."""
         size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
         if not self.extended:
-            return render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize)
+            return render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize,
+                                     part_ranges=self.part_ranges)
         allowed = set(self.synthetic_objects)
         companions = bool(allowed) and all(o in allowed for o in turntable_companions(tool, rseed))
         return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=self.sensor, randomize=self.randomize,
-                                 companions=companions)
+                                 companions=companions, part_ranges=self.part_ranges)
 
     def _stack(self, frame, key, box):
         """Input maps of ``frame`` on ``box = (y0, x0, y1, x1)`` (cached whole for a given frame)."""

@@ -170,6 +170,29 @@ def test_synthetic_frames_are_rendered_on_the_fly_and_differ_every_batch():
     assert m.n_steps_done_ == 2 and np.all(np.isfinite(m.loss_curve_))
 
 
+def test_part_ranges_size_the_tools_rendered_during_training_and_are_kept_in_the_model_file(tmp_path):
+    """part_ranges reach the renderer (a longer blade: more cut pixels), survive the model file, and a bad one is
+    refused before training."""
+    from shmp.synthetic.ranges import PartRanges
+
+    def cut_pixels(ranges):
+        m = CNNDetector(n_steps=1, widths=(4, 4, 4), batch_size=1, crop_size=32, synthetic_fraction=1.0,
+                        synthetic_tools=("knife_01",), stat_frames=1, device="cpu", eval_every=0, part_ranges=ranges)
+        stream = m._stream((), *m._validate())
+        return int((stream._render("knife_01", 0, 7).labels == 2).sum()), m
+
+    short, _ = cut_pixels({"knife": {"cut.length": (0.06, 0.061)}})
+    long, m = cut_pixels(PartRanges({"knife": {"cut.length": (0.22, 0.221)}}, "test"))
+    base, _ = cut_pixels(None)
+    assert long > 2 * short and short < base < long
+    m.fit()
+    m.save(tmp_path / "m.npz")
+    again = CNNDetector.load(tmp_path / "m.npz")
+    assert again.part_ranges == m.part_ranges and again.part_ranges.get("knife", "cut.length") == (0.22, 0.221)
+    with pytest.raises(ConfigError, match="part ranges"):
+        CNNDetector(part_ranges={"knife": {"cut.length": (0.3, 0.1)}}).fit()
+
+
 def test_resume_from_a_checkpoint_equals_an_uninterrupted_run(step_frames, tmp_path):
     params = dict(n_steps=6, checkpoint_every=3, random_state=3, **TINY)
     full = CNNDetector(checkpoint=tmp_path / "full.npz", **params).fit(step_frames)

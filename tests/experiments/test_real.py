@@ -395,5 +395,43 @@ def test_real_benchmark_nested_generates_each_fold_from_its_training_frames(tiny
         assert sorted(f["tool"] for f in res[mode]["All + CRF"]["frames"]) == sorted(r.tool for r in ds.records)
     report = (out / "report.md").read_text()
     assert "## Headline: nested" in report and "Optimistic, not the headline" in report
-    with pytest.raises(ShmpError):
-        real.run_real(None, few_real, tmp_path / "x", preset="tiny", folds=2, modes=("nested",), method="cnn")
+    with pytest.raises(ShmpError, match="method 'shmp' or 'cnn'"):
+        real.run_real(tiny_dataset, few_real, tmp_path / "x", preset="tiny", folds=2, modes=("nested",),
+                      method="srf")
+
+
+@pytest.mark.slow
+def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_training_frames(few_real, tmp_path,
+                                                                                            monkeypatch):
+    """--method cnn, mode nested: each fold's fine-tuning renders tools sized by the ranges of its training frames
+    (never a held-out one), its temperature is fitted on them, and the headline is the nested row."""
+    pytest.importorskip("torch")
+    from shmp.cnn import CNNDetector
+    from shmp.experiments.real.nested import fold_part_ranges
+    from shmp.io import UMDDataset
+
+    fits = []
+    fit = CNNDetector.fit
+
+    def spy_fit(self, frames=(), *a, **k):
+        fits.append((self.warm_start, self.part_ranges))
+        return fit(self, frames, *a, **k)
+
+    monkeypatch.setattr(CNNDetector, "fit", spy_fit)
+    out = tmp_path / "real"
+    res = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both-recal", "nested"), augment=0,
+                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn")
+    meta = json.loads((out / "metrics.json").read_text())["meta"]
+    ds = UMDDataset(few_real, frames="labelled")
+    tuned = [r for w, r in fits if w]
+    assert fits[0] == (False, None) and len(tuned) == 2 * len(meta["folds"])   # both-recal's, then nested's
+    assert tuned[:2] == [None, None]                                           # both-recal: catalogue ranges
+    for ranges, fold, held in zip(tuned[2:], meta["nested"]["nested"], meta["folds"]):
+        assert ranges == fold_part_ranges(ds, ds.records, held)
+        assert set(ranges.frames) == {r.stem for r in ds.records if r.tool not in held}
+        assert fold["part_ranges"]["digest"] == ranges.digest and fold["data"] is None
+        assert any("temperature" in n for n in fold["notes"])
+        assert any((out / "cnn").glob(f"fold{fold['fold']}-nested-*-ranges-{ranges.digest}.npz"))
+    assert sorted(f["tool"] for f in res["nested"]["CNN"]["frames"]) == sorted(r.tool for r in ds.records)
+    report = (out / "report.md").read_text()
+    assert "**CNN, nested:" in report and "part ranges computed by rule from the fold's training frames" in report

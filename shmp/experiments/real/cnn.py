@@ -13,6 +13,11 @@ Nothing fitted with a real frame sees the frames it scores:
   (:meth:`shmp.cnn.CNNDetector.recalibrate`) on the fold's real training
   frames, ``both-recal`` that of the fine-tuned network, for the highest
   F^w; ``recal-nll`` for the lowest binary cross-entropy.
+* ``nested`` (the headline) fine-tunes as ``both`` with the synthetic
+  frames' part sizes computed by rule from the fold's training frames
+  (:func:`shmp.experiments.real.nested.fold_part_ranges`) and refits the
+  temperature as ``both-recal``; ``optimistic`` the same with ranges from
+  every real frame, the scored ones included.
 
 Every network is written under ``<out>/cnn/`` (with checkpoints while it
 trains), and a rerun of the benchmark reuses a file written with the same
@@ -33,7 +38,7 @@ from shmp.cnn.file import training_params
 from shmp.core.errors import ShmpError
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
-from shmp.experiments.real.settings import CNN_NAME, CNN_ROI_NAME, RECAL_MODES, RealSettings
+from shmp.experiments.real.settings import CNN_NAME, CNN_ROI_NAME, NESTED_MODES, RECAL_MODES, RealSettings
 from shmp.model.prediction import with_roi
 from shmp.synthetic import tool_names
 
@@ -141,19 +146,24 @@ def cnn_fold_model(s: RealSettings, data: RealData, mode: str, fold: Fold, model
     if mode == "synthetic" or (mode in RECAL_MODES and mode != "both-recal"):
         model = base
     else:
-        kind = "real" if mode == "real" else "both"
+        kind = "real" if mode == "real" else mode if mode in NESTED_MODES else "both"
         if (fold.index, kind) not in models.tuned:
             tune = s.size.cnn_finetune_params()
             params = {**base.get_params(), **tune, "synthetic_fraction": 0.0 if kind == "real" else
                       tune["synthetic_fraction"], "warm_start": True, "random_state": s.seed + 1 + fold.index,
                       "progress": s.progress, "checkpoint": None, "checkpoint_every": 250}
-            path = models.folder / f"fold{fold.index + 1}-{kind}-{weights_digest(base)}.npz"
-            tuned, seconds = _fit_or_reuse(CNNDetector(**params), path, FrameList(fold.real_tr), start=base)
+            name = f"fold{fold.index + 1}-{kind}-{weights_digest(base)}"
+            if kind in NESTED_MODES:
+                params["part_ranges"] = fold.part_ranges
+                name += f"-ranges-{fold.part_ranges.digest}"
+            tuned, seconds = _fit_or_reuse(CNNDetector(**params), models.folder / f"{name}.npz",
+                                           FrameList(fold.real_tr), start=base)
             models.tuned[(fold.index, kind)] = tuned
             models.seconds["fine_tune"] += seconds
         model = models.tuned[(fold.index, kind)]
     if fold.calib_tr:
-        model = copy.deepcopy(model).recalibrate(FrameList(fold.calib_tr), criterion=RECAL_MODES[mode])
+        criterion = "fw" if mode in NESTED_MODES else RECAL_MODES[mode]
+        model = copy.deepcopy(model).recalibrate(FrameList(fold.calib_tr), criterion=criterion)
     return model
 
 

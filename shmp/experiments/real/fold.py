@@ -148,6 +148,9 @@ class Fold:
         The weights of ``syn_tr + real_tr``.
     scored : list
         The records of the held-out real frames.
+    part_ranges : PartRanges or None
+        The part sizes of the fold's synthetic frames in a nested mode
+        (:data:`NESTED_MODES`; None: the catalogue's).
     """
 
     index: int
@@ -157,6 +160,7 @@ class Fold:
     real_weight: float
     weights: np.ndarray
     scored: list
+    part_ranges: object = None
 
 
 def make_fold(s: RealSettings, data: RealData, mode: str, index: int, held) -> Fold:

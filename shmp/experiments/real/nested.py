@@ -23,6 +23,11 @@ in anything the fold's model is made of:
 The recipe itself (this sequence, the preset's SLIC and HMP parameters) is
 fixed: it is not chosen inside the fold.
 
+For the CNN (``method="cnn"``), the nested modes fine-tune the base network
+per fold on the fold's real training frames and on synthetic frames rendered
+during training with the fold's part ranges (:func:`make_nested_cnn_fold`);
+its temperature is refitted on the same real frames.
+
 ``optimistic`` runs the same pipeline with part ranges computed from *every*
 real frame, the scored ones included: the by-code form of the fit that
 generator 2.1.0 made by hand on the same 47 frames, and the figure that
@@ -41,14 +46,15 @@ from shmp.core.files import read_json
 from shmp.experiments.bank import FeatureBank
 from shmp.experiments.cache import ArrayStore, default_cache_dir
 from shmp.experiments.real.data import RealData
-from shmp.experiments.real.fold import Fold
+from shmp.experiments.real.fold import Fold, make_fold
 from shmp.experiments.real.settings import NESTED_MODES, RealSettings
 from shmp.io import UMDDataset
 from shmp.synthetic import GENERATOR_VERSION, RANDOMIZATION_LEVELS, Preset, Randomization, generate, tool_names
 from shmp.synthetic.qa.parts import part_ranges_from_frames
 from shmp.synthetic.ranges import PartRanges
 
-__all__ = ["FoldData", "fold_dataset", "fold_part_ranges", "make_nested_fold", "synthetic_preset"]
+__all__ = ["FoldData", "fold_dataset", "fold_part_ranges", "make_nested_cnn_fold", "make_nested_fold",
+           "synthetic_preset"]
 
 
 def fold_part_ranges(real: UMDDataset, records, held, scope: str = "train") -> PartRanges:
@@ -155,4 +161,17 @@ def make_nested_fold(s: RealSettings, data: RealData, mode: str, index: int, hel
     calib_tr = ([(data.rl, r) for r in data.real_rec if r.tool not in held]
                 + [(data.aug, r) for r in data.aug_rec if r.tool not in held])
     scored = [r for r in data.real_rec if r.tool in held]
-    return Fold(index, syn_tr, [], calib_tr, 1.0, np.ones(len(syn_tr)), scored), fd
+    return Fold(index, syn_tr, [], calib_tr, 1.0, np.ones(len(syn_tr)), scored, ranges), fd
+
+
+def make_nested_cnn_fold(s: RealSettings, data: RealData, mode: str, index: int, held) -> Fold:
+    """Fold ``index`` of a nested mode for the CNN: the frames of ``both-recal``, and the fold's part ranges.
+
+    The CNN renders its synthetic frames while it trains, so no dataset is
+    generated: the fold's network is fine-tuned from the base on its real
+    training frames (copies included) and on synthetic frames drawn with
+    the part ranges of :func:`fold_part_ranges`, and its temperature is
+    refitted on the same real frames (:func:`shmp.experiments.real.cnn.cnn_fold_model`).
+    """
+    ranges = fold_part_ranges(data.rl, data.real_rec, held, NESTED_MODES[mode])
+    return dataclasses.replace(make_fold(s, data, "both-recal", index, held), part_ranges=ranges)

@@ -17,7 +17,7 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments import thesis
 from shmp.experiments.plots import new_figure, plot_confusion, save_figure
-from shmp.experiments.real.settings import CNN_HEADLINE_MODE, CNN_NAME, CNN_ROI_NAME, HEADLINE_MODE, SRF_NAME
+from shmp.experiments.real.settings import CNN_HEADLINE_MODES, CNN_NAME, CNN_ROI_NAME, HEADLINE_MODE, SRF_NAME
 from shmp.experiments.report import json_default
 from shmp.experiments.tables import markdown_table, write_markdown
 from shmp.io.umd import atomic_write_bytes
@@ -56,16 +56,22 @@ def _headline_lines(results: dict) -> list[str]:
     """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such; or the
     CNN's fine-tuned and recalibrated network."""
 
-    cnn = results.get(CNN_HEADLINE_MODE, {}).get(CNN_NAME)
-    if cnn is not None:
-        lines = ["## Headline: nested", "", f"**CNN, {CNN_HEADLINE_MODE}: {_fig(cnn)}.** The base network "
+    mode = next((m for m in CNN_HEADLINE_MODES if CNN_NAME in results.get(m, {})), None)
+    if mode is not None:
+        ranges = ("part ranges computed by rule from the fold's training frames" if mode == "nested"
+                  else "the catalogue's part ranges")
+        lines = ["## Headline: nested", "", f"**CNN, {mode}: {_fig(results[mode][CNN_NAME])}.** The base network "
                  "trained on synthetic frames of tools that no real frame shows, with the catalogue's part ranges; "
-                 "each fold's network fine-tuned on its training frames (and synthetic ones) and its temperature "
-                 "fitted on them; no scored frame took part.", ""]
-        roi = results.get(CNN_HEADLINE_MODE, {}).get(CNN_ROI_NAME)
+                 f"each fold's network fine-tuned on its training frames and on synthetic ones ({ranges}), and its "
+                 "temperature fitted on those real frames; no scored frame took part.", ""]
+        roi = results[mode].get(CNN_ROI_NAME)
         if roi is not None:
             lines += [f"The same networks labelling only the region of interest (`--roi auto`, the default of "
                       f"`shmp predict`): {_fig(roi)}.", ""]
+        opt = results.get("optimistic", {}).get(CNN_NAME)
+        if opt is not None:
+            lines += [f"Optimistic, not the headline: {_fig(opt)}, with part ranges computed from every real "
+                      "frame, the scored ones included.", ""]
         return lines
     nested = results.get(HEADLINE_MODE, {}).get("All + CRF")
     if nested is None:

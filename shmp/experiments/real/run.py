@@ -15,7 +15,7 @@ from pathlib import Path
 from shmp.experiments.real.cnn import CNNModels, base_network, run_cnn_fold
 from shmp.experiments.real.data import RealData, load_data
 from shmp.experiments.real.fold import ModeScores, SRFTimes, make_fold, run_shmp_fold, run_srf_fold, srf_spec
-from shmp.experiments.real.nested import make_nested_fold
+from shmp.experiments.real.nested import make_nested_cnn_fold, make_nested_fold
 from shmp.experiments.real.report import affordance_text, write_report
 from shmp.experiments.real.settings import DEFAULT_MODES, NESTED_MODES, RealSettings
 from shmp.resources import REAL_SAMPLE
@@ -61,7 +61,9 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
     srf_fit = 0.0
     for k, held in enumerate(data.groups):
         fd = None
-        if mode in NESTED_MODES:
+        if mode in NESTED_MODES and s.use_cnn:
+            fold = make_nested_cnn_fold(s, data, mode, k, held)
+        elif mode in NESTED_MODES:
             fold, fd = make_nested_fold(s, data, mode, k, held)
         else:
             fold = make_fold(s, data, mode, k, held)
@@ -71,11 +73,12 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
                                    state.examples if last else None)
         if s.use_cnn:
             notes += run_cnn_fold(s, data, mode, fold, scores, state.cnn, state.examples if last else None)
-        if fd is not None:
+        if fold.part_ranges is not None:
             state.nested.setdefault(mode, []).append(
-                {"fold": k + 1, "held": sorted(held), "part_ranges": fd.ranges.to_dict(), "data": str(fd.root),
-                 "n_synthetic_frames": len(fold.syn_tr), "notes": list(notes)})
-            notes.append(f"part ranges {fd.ranges.digest} from {len(fd.ranges.frames)} real frames")
+                {"fold": k + 1, "held": sorted(held), "part_ranges": fold.part_ranges.to_dict(),
+                 "data": None if fd is None else str(fd.root),
+                 "n_synthetic_frames": None if s.use_cnn else len(fold.syn_tr), "notes": list(notes)})
+            notes.append(f"part ranges {fold.part_ranges.digest} from {len(fold.part_ranges.frames)} real frames")
         if s.use_srf:
             fit_seconds, note = run_srf_fold(s, data, fold, scores, state.srf_times,
                                              state.examples if last and not s.use_shmp else None)
@@ -155,12 +158,14 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         (:meth:`~shmp.model.SHMP.recalibrate`); ``recal-nll`` for their
         lowest negative log-likelihood; ``both-recal`` refits that of the
         ``both`` model on the real frames it trained on. The scored frames
-        never take part. ``nested`` (S-HMP; the report's headline) generates
+        never take part. ``nested`` (the report's headline) generates
         each fold's synthetic data with part ranges computed from the fold's
         training frames (:mod:`shmp.experiments.real.nested`), trains the SVM
-        and CRF weight on it and refits the temperature as ``recal`` does;
-        ``optimistic`` the same with part ranges from every real frame, the
-        scored ones included (labelled optimistic).
+        and CRF weight on it and refits the temperature as ``recal`` does
+        (the CNN: fine-tunes as ``both`` on synthetic frames drawn with those
+        ranges, temperature as ``both-recal``); ``optimistic`` the same with
+        part ranges from every real frame, the scored ones included
+        (labelled optimistic).
     real_weight : float or "balanced"
         In ``both``, the weight of a real frame's superpixels relative to a
         synthetic frame's; ``"balanced"`` (default, fixed before any real

@@ -12,7 +12,7 @@ import dataclasses
 from shmp.core.errors import ShmpError
 from shmp.experiments.config import SizePreset, get_size_preset
 
-__all__ = ["CNN_HEADLINE_MODE", "CNN_NAME", "CNN_ROI_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "METHODS", "MODES", "NESTED_MODES",
+__all__ = ["CNN_HEADLINE_MODES", "CNN_NAME", "CNN_ROI_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "METHODS", "MODES", "NESTED_MODES",
            "RECAL_MODES", "SRF_NAME", "RealSettings"]
 
 #: The training sets, in the order they run when asked for (the last one run is pictured).
@@ -21,7 +21,7 @@ MODES = ("synthetic", "real", "both", "recal-nll", "recal", "both-recal", "optim
 #: ranges), ``optimistic`` (part ranges from every real frame, the scored ones included) and ``nested`` (part
 #: ranges from the fold's training frames: the headline).
 DEFAULT_MODES = {"shmp": ("recal", "optimistic", "nested"), "srf": MODES[:5], "both": MODES[:5],
-                 "cnn": ("synthetic", "both", "recal", "both-recal")}
+                 "cnn": ("synthetic", "both", "recal", "both-recal", "nested")}
 #: The S-HMP modes whose synthetic data is generated per fold, with part ranges computed by
 #: :func:`shmp.synthetic.qa.parts.part_ranges_from_frames` from the fold's training frames (``"train"``) or from
 #: every real frame (``"all"``); both refit the temperature on the fold's real training frames for F^w
@@ -44,9 +44,11 @@ CNN_NAME = "CNN"
 #: The name of the rows of the same CNN labelling only its region of interest (``roi="auto"``,
 #: :func:`shmp.geometry.region_of_interest`; the rest background).
 CNN_ROI_NAME = "CNN, ROI auto"
-#: The mode of the report's headline of a CNN run: the network fine-tuned on the fold's real training frames
-#: and its temperature fitted on them; the base network saw no real frame (pre-registered, not chosen by score).
-CNN_HEADLINE_MODE = "both-recal"
+#: The modes of the report's headline of a CNN run, the first one run: ``nested`` (the network fine-tuned on the
+#: fold's real training frames and on synthetic frames with part ranges from them, its temperature fitted on the
+#: real ones), else ``both-recal`` (the same with the catalogue's part ranges). The base network saw no real frame.
+#: Fixed before either was scored, not chosen by score.
+CNN_HEADLINE_MODES = ("nested", "both-recal")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,8 +90,9 @@ class RealSettings:
         if self.synthetic is None and self.method != "cnn":
             raise ShmpError(f"method {self.method!r} needs a synthetic dataset")
         nested = [m for m in self.modes if m in NESTED_MODES]
-        if nested and not self.use_shmp:
-            raise ShmpError(f"mode(s) {nested} generate S-HMP's synthetic data per fold: method 'shmp' or 'both' only")
+        if nested and self.use_srf:
+            raise ShmpError(f"mode(s) {nested} draw each fold's synthetic data with its own part ranges: "
+                            "method 'shmp' or 'cnn' only")
         if self.cnn_base is not None and self.method != "cnn":
             raise ShmpError("a CNN base network is only used with method 'cnn'")
 
