@@ -113,6 +113,7 @@ from shmp.model.file import MAX_SEGMENTS
 from shmp.outputs.batch import OutputLock, check_output_file, remove_stale_parts
 from shmp.srf import SRFDetector
 from shmp.synthetic import sample_frame
+from shmp.synthetic.ranges import resolve_part_ranges
 
 __all__ = ["add_arguments", "run", "parse_crf_weight", "training_frames", "check_training_frames"]
 
@@ -156,6 +157,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--synthetic-fraction", type=float, default=0.5, metavar="F",
                         help="--method cnn: share of the crops from synthetic frames rendered during training, "
                              "of the split's training tools (default 0.5; 1: synthetic only)")
+    parser.add_argument("--part-ranges", default=None, metavar="JSON",
+                        help="--method cnn: part sizes of the synthetic tools rendered during training (a file "
+                             "written by python -m shmp.synthetic.qa.calibration --write-ranges, as shmp generate "
+                             "--part-ranges reads; default: the catalogue's, from published tool dimensions)")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="--method cnn: where the network trains (default auto: CUDA when present)")
     parser.add_argument("--init", default=None, metavar="MODEL",
@@ -371,6 +376,9 @@ def run(args) -> int:
 def _run(args) -> int:
     apply_max_pixels(args)
     method = getattr(args, "method", "shmp")
+    if method not in ("cnn", "cnn-material") and getattr(args, "part_ranges", None):
+        raise ConfigError(f"--part-ranges applies to --method cnn or cnn-material (they render synthetic frames "
+                          f"while they train); for {method}, generate its --data with shmp generate --part-ranges")
     if method in ("srf", "cnn", "cnn-material"):
         if method == "srf" and getattr(args, "roi", "none") not in ("none", "auto"):
             raise ConfigError(f"--roi {args.roi} applies to --method shmp or cnn, not srf (it labels whole frames)")
@@ -502,7 +510,8 @@ def _run_cnn(args) -> int:
                   synthetic_tools=list(load_split(args.split).train), checkpoint=checkpoint, device=args.device,
                   progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
                   learning_rate=(3e-4 if init else 1e-3) if lr is None else float(lr),
-                  eval_every=int(getattr(args, "eval_every", 250)), roi=train_roi(getattr(args, "roi", "none")))
+                  eval_every=int(getattr(args, "eval_every", 250)), roi=train_roi(getattr(args, "roi", "none")),
+                  part_ranges=resolve_part_ranges(getattr(args, "part_ranges", None)))
     cls = CNNMaterialDetector if getattr(args, "method", "cnn") == "cnn-material" else CNNDetector
     if init is not None:  # fine-tuning: the network, its features and widths come from the file
         model = cls.load(init).set_params(warm_start=True, **params)

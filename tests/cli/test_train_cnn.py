@@ -63,3 +63,26 @@ def test_init_fine_tunes_a_cnn_and_calibration_data_refits_its_temperature(cnn_m
     assert main(["train", "--method", "cnn", "--init", str(tmp_path / "missing.npz"), "--data", str(tiny_dataset),
                  "--split", "category_split", "--out", str(tmp_path / "c.npz"), "--quiet"]) == 2
     assert "missing.npz" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_part_ranges_file_sizes_the_cnn_s_synthetic_tools_and_is_refused_elsewhere(cnn_model, tiny_dataset, tmp_path,
+                                                                                  capsys):
+    from shmp import load_estimator
+    from shmp.synthetic.ranges import PartRanges
+
+    ranges = PartRanges({"knife": {"cut.length": (0.15, 0.18)}}, "a test")
+    path = tmp_path / "ranges.json"
+    path.write_text(json.dumps(ranges.to_dict()))
+    out = tmp_path / "tuned.npz"
+    assert main(["train", "--method", "cnn", "--init", str(cnn_model), "--data", str(tiny_dataset), "--split",
+                 "category_split", "--steps", "1", "--batch-size", "2", "--device", "cpu", "--max-frames-per-tool",
+                 "1", "--part-ranges", str(path), "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    assert load_estimator(out).part_ranges == ranges
+    assert main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--part-ranges", str(path),
+                 "--out", str(tmp_path / "s.npz"), "--quiet"]) == 2
+    assert "--part-ranges applies to --method cnn" in capsys.readouterr().err
+    path.write_text('{"knife": {"cut.length": [0.3, 0.1]}}')
+    assert main(["train", "--method", "cnn", "--init", str(cnn_model), "--data", str(tiny_dataset), "--split",
+                 "category_split", "--part-ranges", str(path), "--out", str(tmp_path / "c.npz"), "--quiet"]) == 2
+    assert "0 <= lo <= hi" in capsys.readouterr().err and not (tmp_path / "c.npz").exists()
