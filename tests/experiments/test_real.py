@@ -435,3 +435,40 @@ def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_tra
     assert sorted(f["tool"] for f in res["nested"]["CNN"]["frames"]) == sorted(r.tool for r in ds.records)
     report = (out / "report.md").read_text()
     assert "**CNN, nested:" in report and "part ranges computed by rule from the fold's training frames" in report
+
+
+@pytest.mark.slow
+def test_real_benchmark_scores_the_two_stream_network_the_same_way(few_real, tmp_path, monkeypatch):
+    """--method cnn-material: a two-stream base on extended synthetic frames, fine-tuned per fold on the real
+    frames (no material labels: the material loss sees the synthetic ones only); its rows carry its name."""
+    pytest.importorskip("torch")
+    from shmp.cnn import CNNDetector, CNNMaterialDetector
+    from shmp.core.errors import ShmpError
+
+    fitted = []
+    fit = CNNMaterialDetector.fit
+
+    def spy_fit(self, frames=(), *a, **k):
+        fitted.append((type(self).__name__, self.warm_start, self.extended))
+        return fit(self, frames, *a, **k)
+
+    monkeypatch.setattr(CNNMaterialDetector, "fit", spy_fit)
+    out = tmp_path / "mat"
+    res = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both-recal",), augment=0,
+                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn-material")
+    assert fitted == [("CNNMaterialDetector", False, True)] + [("CNNMaterialDetector", True, True)] * 2
+    assert list(res["both-recal"]) == ["CNN + material", "CNN + material, ROI auto"]
+    assert res["both-recal"]["CNN + material"]["n_frames"] == 12
+    meta = json.loads((out / "metrics.json").read_text())["meta"]
+    assert meta["cnn"]["model"] == "CNN-material"
+    assert isinstance(CNNMaterialDetector.load(out / "cnn" / "base.npz"), CNNMaterialDetector)
+    report = (out / "report.md").read_text()
+    assert "**CNN + material, both-recal:" in report and "two-stream CNN with material cues" in report
+    # a single-stream base is not a two-stream one
+    plain = CNNDetector(widths=(4, 4, 4), n_steps=1, batch_size=1, crop_size=32, synthetic_fraction=1.0,
+                        synthetic_tools=("mug_03",), stat_frames=1, device="cpu", eval_every=0).fit()
+    plain.save(tmp_path / "plain.npz")
+    with pytest.raises(ShmpError):
+        real.run_real(None, few_real, tmp_path / "r", preset="tiny", folds=2, modes=("synthetic",), n_jobs=1,
+                      cache_dir=tmp_path / "cache", progress=False, method="cnn-material",
+                      cnn_base=tmp_path / "plain.npz")

@@ -47,9 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="shmp", choices=METHODS,
                    help="shmp: S-HMP's All and All + CRF (default); srf: the structured random forest of section 3.4 "
                         "(features of section 3.3); both: all three, on the same frames; cnn: the affordance CNN of "
-                        "section 3.5 (needs shmp[cnn]; renders its own synthetic frames, no --data)")
+                        "section 3.5 (needs shmp[cnn]; renders its own synthetic frames, no --data); cnn-material: the "
+                        "two-stream CNN with material cues of section 4.3, the same way (extended synthetic frames)")
     p.add_argument("--cnn-base", default=None, metavar="MODEL",
-                   help="--method cnn: a CNN model trained on synthetic frames only, of tools no real frame shows, "
+                   help="--method cnn or cnn-material: a model of that method trained on synthetic frames only, of "
+                        "tools no real frame shows, "
                         "as the base network (default: train one, written under OUT/cnn/)")
     p.add_argument("--align-domains", action="store_true",
                    help="in 'both', map the real frames' features onto the synthetic frames' moments (per dimension, "
@@ -76,7 +78,7 @@ def _run(args) -> None:
         extra[k.strip()] = json.loads(v)
     rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
     views = args.views if args.views is not None else DEFAULT_VIEWS.get(args.preset)
-    data = args.data if args.data or args.method == "cnn" else synthetic_root(args.preset, views=views)
+    data = args.data if args.data or args.method in ("cnn", "cnn-material") else synthetic_root(args.preset, views=views)
     modes = None if args.modes is None else tuple(m.strip() for m in args.modes.split(",") if m.strip())
     run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
              modes=modes, real_weight=rw, augment=args.augment,

@@ -38,7 +38,7 @@ from shmp.cnn.file import training_params
 from shmp.core.errors import ShmpError
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
-from shmp.experiments.real.settings import CNN_NAME, CNN_ROI_NAME, NESTED_MODES, RECAL_MODES, RealSettings
+from shmp.experiments.real.settings import NESTED_MODES, RECAL_MODES, RealSettings
 from shmp.model.prediction import with_roi
 from shmp.synthetic import tool_names
 
@@ -77,7 +77,7 @@ def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[C
     path.parent.mkdir(parents=True, exist_ok=True)
     ckpt = path.with_name(path.name + ".ckpt.npz")
     if path.is_file():
-        saved = CNNDetector.load(path)
+        saved = type(model).load(path)
         if _same_params(saved, model):
             return saved, 0.0
     if start is not None:
@@ -86,7 +86,7 @@ def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[C
     resume = None
     if ckpt.is_file():
         try:
-            if _same_params(CNNDetector.load(ckpt), model):
+            if _same_params(type(model).load(ckpt), model):
                 resume = ckpt
         except ShmpError:
             resume = None
@@ -113,7 +113,7 @@ def base_network(s: RealSettings, data: RealData, models: CNNModels) -> CNNDetec
     """
     real_tools = sorted({r.tool for r in data.real_rec})
     if s.cnn_base is not None:
-        base = CNNDetector.load(s.cnn_base)
+        base = s.cnn_class.load(s.cnn_base)
         seen = set(base.synthetic_tools or tool_names()) & set(real_tools)
         if base.data_manifest_.get("n_frames", 0) or "init" in base.data_manifest_ or seen:
             raise ShmpError(f"--cnn-base {s.cnn_base}: the base network must train on synthetic frames only and "
@@ -126,7 +126,7 @@ def base_network(s: RealSettings, data: RealData, models: CNNModels) -> CNNDetec
     if s.progress:
         print(f"  CNN base: {params['n_steps']} steps on synthetic frames of {len(params['synthetic_tools'])} tools "
               f"(none of the {len(real_tools)} real frames' tools)", flush=True)
-    models.base, models.seconds["base"] = _fit_or_reuse(CNNDetector(**params), models.folder / "base.npz", [])
+    models.base, models.seconds["base"] = _fit_or_reuse(s.cnn_class(**params), models.folder / "base.npz", [])
     return models.base
 
 
@@ -156,7 +156,7 @@ def cnn_fold_model(s: RealSettings, data: RealData, mode: str, fold: Fold, model
             if kind in NESTED_MODES:
                 params["part_ranges"] = fold.part_ranges
                 name += f"-ranges-{fold.part_ranges.digest}"
-            tuned, seconds = _fit_or_reuse(CNNDetector(**params), models.folder / f"{name}.npz",
+            tuned, seconds = _fit_or_reuse(type(base)(**params), models.folder / f"{name}.npz",
                                            FrameList(fold.real_tr), start=base)
             models.tuned[(fold.index, kind)] = tuned
             models.seconds["fine_tune"] += seconds
@@ -172,19 +172,20 @@ def run_cnn_fold(s: RealSettings, data: RealData, mode: str, fold: Fold, scores:
     """Score the held-out real frames of ``fold`` with its CNN, on the whole frame and on its region of
     interest (``roi="auto"``: the rest background); notes for the progress line."""
     model = cnn_fold_model(s, data, mode, fold, models)
+    whole, in_roi = s.names
     for r in fold.scored:
         frame = data.rl.load_labelled(r)
         P = model.predict_proba(frame)
         labels = np.argmax(P, axis=2).astype(np.uint8)
-        scores.add(CNN_NAME, labels, P, frame.labels, frame.ranks, r, region="whole-frame")
-        scores.calib[CNN_NAME].add_pixels(P, frame.labels)
+        scores.add(whole, labels, P, frame.labels, frame.ranks, r, region="whole-frame")
+        scores.calib[whole].add_pixels(P, frame.labels)
         if examples is not None:
             examples[r.stem] = (r, labels)
         # the same maps with everything off the region of interest certain background, as roi="auto" labels
         P, region = with_roi(model, "auto").restrict(P.copy(), frame)
         labels = np.argmax(P, axis=2).astype(np.uint8)
-        scores.add(CNN_ROI_NAME, labels, P, frame.labels, frame.ranks, r, region=region)
-        scores.calib[CNN_ROI_NAME].add_pixels(P, frame.labels)
+        scores.add(in_roi, labels, P, frame.labels, frame.ranks, r, region=region)
+        scores.calib[in_roi].add_pixels(P, frame.labels)
     notes = [f"CNN {model.n_steps_done_} steps" + (f" after {model.data_manifest_['init']['n_steps']}"
                                                      if "init" in model.data_manifest_ else "")]
     if fold.calib_tr:

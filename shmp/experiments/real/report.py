@@ -17,7 +17,15 @@ import numpy as np
 from shmp.core.labels import AFFORDANCES
 from shmp.experiments import thesis
 from shmp.experiments.plots import new_figure, plot_confusion, save_figure
-from shmp.experiments.real.settings import CNN_HEADLINE_MODES, CNN_NAME, CNN_ROI_NAME, HEADLINE_MODE, SRF_NAME
+from shmp.experiments.real.settings import (
+    CNN_HEADLINE_MODES,
+    CNN_NAME,
+    CNN_ROI_NAME,
+    HEADLINE_MODE,
+    MATERIAL_NAME,
+    MATERIAL_ROI_NAME,
+    SRF_NAME,
+)
 from shmp.experiments.report import json_default
 from shmp.experiments.tables import markdown_table, write_markdown
 from shmp.io.umd import atomic_write_bytes
@@ -56,19 +64,21 @@ def _headline_lines(results: dict) -> list[str]:
     """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such; or the
     CNN's fine-tuned and recalibrated network."""
 
-    mode = next((m for m in CNN_HEADLINE_MODES if CNN_NAME in results.get(m, {})), None)
+    whole, in_roi = next(((a, b) for a, b in ((CNN_NAME, CNN_ROI_NAME), (MATERIAL_NAME, MATERIAL_ROI_NAME))
+                          if any(a in m for m in results.values())), (CNN_NAME, CNN_ROI_NAME))
+    mode = next((m for m in CNN_HEADLINE_MODES if whole in results.get(m, {})), None)
     if mode is not None:
         ranges = ("part ranges computed by rule from the fold's training frames" if mode == "nested"
                   else "the catalogue's part ranges")
-        lines = ["## Headline: nested", "", f"**CNN, {mode}: {_fig(results[mode][CNN_NAME])}.** The base network "
+        lines = ["## Headline: nested", "", f"**{whole}, {mode}: {_fig(results[mode][whole])}.** The base network "
                  "trained on synthetic frames of tools that no real frame shows, with the catalogue's part ranges; "
                  f"each fold's network fine-tuned on its training frames and on synthetic ones ({ranges}), and its "
                  "temperature fitted on those real frames; no scored frame took part.", ""]
-        roi = results[mode].get(CNN_ROI_NAME)
+        roi = results[mode].get(in_roi)
         if roi is not None:
             lines += [f"The same networks labelling only the region of interest (`--roi auto`, the default of "
                       f"`shmp predict`): {_fig(roi)}.", ""]
-        opt = results.get("optimistic", {}).get(CNN_NAME)
+        opt = results.get("optimistic", {}).get(whole)
         if opt is not None:
             lines += [f"Optimistic, not the headline: {_fig(opt)}, with part ranges computed from every real "
                       "frame, the scored ones included.", ""]
@@ -91,7 +101,7 @@ def _thesis_rows(results: dict) -> list:
     names = {n for m in results.values() for n in m}
     return [(label, tab) for label, tab, present in (
         ("S-HMP", THESIS_TABLE_33, bool(names & set(SHMP_NAMES))), ("SRF", THESIS_SRF_TABLE_33, SRF_NAME in names),
-        ("CNN", THESIS_CNN_TABLE_33, CNN_NAME in names)) if present]
+        ("CNN", THESIS_CNN_TABLE_33, bool(names & {CNN_NAME, MATERIAL_NAME}))) if present]
 
 #: Most real frames in the picture of predictions, and its columns.
 MAX_PICTURED, PICTURE_COLUMNS = 16, 4
@@ -142,7 +152,10 @@ def _intro_lines(meta: dict, has_shmp: bool, has_srf: bool) -> list[str]:
     if "cnn" in meta:
         c = meta["cnn"]
         made = f"given, `{c['base']['file']}`" if c["base"]["file"] else f"{c['seconds']['base']:.0f} s"
-        lines += [(f"CNN (thesis section 3.5, Table 3.1): a base network trained {c['base']['n_steps']} steps on "
+        what = ("The two-stream CNN with material cues (thesis section 4.3, Fig. 4.1b; the material stream on RGB, "
+                "its material loss on the synthetic frames only, the real ones having no material labels)"
+                if c.get("model") == "CNN-material" else "CNN (thesis section 3.5, Table 3.1)")
+        lines += [(f"{what}: a base network trained {c['base']['n_steps']} steps on "
                    f"synthetic frames of {c['base']['synthetic_tools']} tools that no real frame shows "
                    f"({made}), the same for every fold; `both` fine-tunes it "
                    f"{c['fine_tune']['n_steps']} steps per fold on the fold's real training frames and synthetic "
@@ -328,5 +341,6 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
              + _reliability_lines(out, results)
              + _confusion_lines(out, results)
              + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else
-                                 (CNN_NAME if "cnn" in meta else SRF_NAME)))
+                                 next((n for n in (CNN_NAME, MATERIAL_NAME) if any(n in m for m in results.values())),
+                                      SRF_NAME)))
     write_markdown(out / "report.md", "\n".join(lines))

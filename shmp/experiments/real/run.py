@@ -115,7 +115,7 @@ def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
         meta["nested"] = state.nested
     if s.use_cnn:
         base = state.cnn.base
-        meta["cnn"] = {"base": {"n_steps": int(base.n_steps_done_), "synthetic_tools": len(base.synthetic_tools),
+        meta["cnn"] = {"model": base.MODEL_NAME, "base": {"n_steps": int(base.n_steps_done_), "synthetic_tools": len(base.synthetic_tools),
                                 "params": s.size.cnn_params(),
                                 "file": str(s.cnn_base) if s.cnn_base is not None else None},
                        "fine_tune": s.size.cnn_finetune_params(),
