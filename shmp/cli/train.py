@@ -161,6 +161,10 @@ def add_arguments(parser) -> None:
                         help="--method cnn: part sizes of the synthetic tools rendered during training (a file "
                              "written by python -m shmp.synthetic.qa.calibration --write-ranges, as shmp generate "
                              "--part-ranges reads; default: the catalogue's, from published tool dimensions)")
+    parser.add_argument("--capture-fraction", type=float, default=0.0, metavar="F",
+                        help="--method cnn: share of the synthetic frames rendered under other capture conditions "
+                             "(a folded cloth or towel instead of the board; close-range time-of-flight or the "
+                             "other-lab sensor whose depth misses thin parts; default 0: the UMD captures')")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="--method cnn: where the network trains (default auto: CUDA when present)")
     parser.add_argument("--init", default=None, metavar="MODEL",
@@ -376,6 +380,9 @@ def run(args) -> int:
 def _run(args) -> int:
     apply_max_pixels(args)
     method = getattr(args, "method", "shmp")
+    if method not in ("cnn", "cnn-material") and getattr(args, "capture_fraction", 0.0):
+        raise ConfigError(f"--capture-fraction applies to --method cnn or cnn-material; for {method}, generate its "
+                          "--data with shmp generate --support / --sensor")
     if method not in ("cnn", "cnn-material") and getattr(args, "part_ranges", None):
         raise ConfigError(f"--part-ranges applies to --method cnn or cnn-material (they render synthetic frames "
                           f"while they train); for {method}, generate its --data with shmp generate --part-ranges")
@@ -511,7 +518,8 @@ def _run_cnn(args) -> int:
                   progress=not args.quiet, random_state=int(args.seed), memory=getattr(args, "memory", None),
                   learning_rate=(3e-4 if init else 1e-3) if lr is None else float(lr),
                   eval_every=int(getattr(args, "eval_every", 250)), roi=train_roi(getattr(args, "roi", "none")),
-                  part_ranges=resolve_part_ranges(getattr(args, "part_ranges", None)))
+                  part_ranges=resolve_part_ranges(getattr(args, "part_ranges", None)),
+                  capture_fraction=float(getattr(args, "capture_fraction", 0.0)))
     cls = CNNMaterialDetector if getattr(args, "method", "cnn") == "cnn-material" else CNNDetector
     if init is not None:  # fine-tuning: the network, its features and widths come from the file
         model = cls.load(init).set_params(warm_start=True, **params)

@@ -173,6 +173,12 @@ class CNNDetector(BaseEstimator):
         ranges, from published tool dimensions). The real-data benchmark's
         ``nested`` mode fine-tunes with ranges computed from a fold's
         training frames only.
+    capture_fraction : float, default 0.0
+        Share of the synthetic frames rendered under capture conditions
+        beyond the UMD captures': on a folded cloth or towel instead of the
+        board, and with a close-range time-of-flight sensor or the other-lab
+        sensor (ripples; parts under 1 cm in front of their background
+        missing from the depth), drawn uniformly (:class:`shmp.cnn.train.CropStream`).
 
     Attributes
     ----------
@@ -213,7 +219,7 @@ class CNNDetector(BaseEstimator):
                  targets: str = "label", stat_frames: int = 16, checkpoint=None, checkpoint_every: int = 500,
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
                  roi=None, memory=None, warm_start: bool = False, extended: bool = False, synthetic_objects=None,
-                 object_fraction: float = 0.2, part_ranges=None):
+                 object_fraction: float = 0.2, part_ranges=None, capture_fraction: float = 0.0):
         self.features = features
         self.widths = widths
         self.n_steps = n_steps
@@ -242,6 +248,7 @@ class CNNDetector(BaseEstimator):
         self.synthetic_objects = synthetic_objects
         self.object_fraction = object_fraction
         self.part_ranges = part_ranges
+        self.capture_fraction = capture_fraction
 
     #: ``model`` and ``method`` fields of the model file (:mod:`shmp.cnn.file`).
     MODEL_NAME = "CNN"
@@ -257,7 +264,7 @@ class CNNDetector(BaseEstimator):
     def _validate(self):
         """Check the parameters (:class:`ConfigError` naming the bad one); the kinds."""
         kinds = resolve_kinds(self.features)
-        frac = ("synthetic_fraction", "augment_fraction", "positive_fraction", "object_fraction")
+        frac = ("synthetic_fraction", "augment_fraction", "positive_fraction", "object_fraction", "capture_fraction")
         checks = [
             ("widths", isinstance(self.widths, (tuple, list)) and len(self.widths) == 3
              and all(is_int(w, 1) for w in self.widths), "3 ints >= 1"),
@@ -340,7 +347,8 @@ class CNNDetector(BaseEstimator):
                           randomize=self.randomize, seed=self.random_state, cache_bytes=self._memory(kinds),
                           extended=bool(self.extended), synthetic_objects=self._objects(),
                           object_fraction=float(self.object_fraction), materials=self.USES_RGB,
-                          part_ranges=resolve_part_ranges(self.part_ranges))
+                          part_ranges=resolve_part_ranges(self.part_ranges),
+                          capture_fraction=float(self.capture_fraction))
 
     # --------------------------------------------------------------- training
     def fit(self, frames=(), y=None, *, validation=None, callback=None, resume=None, manifest=None):

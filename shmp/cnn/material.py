@@ -99,7 +99,8 @@ class CNNMaterialDetector(CNNDetector):
                  eval_every: int = 250, device: str = "auto", progress: bool = False, random_state: int = 0,
                  roi=None, memory=None, warm_start: bool = False, extended: bool = True, synthetic_objects=None,
                  object_fraction: float = 0.2, material_widths=None, material_weight: float = 1.0,
-                 fuse_kernel: int = 1, material_gradient: bool = True, part_ranges=None):
+                 fuse_kernel: int = 1, material_gradient: bool = True, part_ranges=None,
+                 capture_fraction: float = 0.0):
         super().__init__(features=features, widths=widths, n_steps=n_steps, batch_size=batch_size,
                          crop_size=crop_size, learning_rate=learning_rate, weight_decay=weight_decay,
                          synthetic_fraction=synthetic_fraction, synthetic_tools=synthetic_tools,
@@ -108,7 +109,8 @@ class CNNMaterialDetector(CNNDetector):
                          checkpoint=checkpoint, checkpoint_every=checkpoint_every, eval_every=eval_every,
                          device=device, progress=progress, random_state=random_state, roi=roi, memory=memory,
                          warm_start=warm_start, extended=extended, synthetic_objects=synthetic_objects,
-                         object_fraction=object_fraction, part_ranges=part_ranges)
+                         object_fraction=object_fraction, part_ranges=part_ranges,
+                         capture_fraction=capture_fraction)
         self.material_widths = material_widths
         self.material_weight = material_weight
         self.fuse_kernel = fuse_kernel

@@ -74,6 +74,11 @@ from shmp.io.augment import Augmentation, random_augment
 from shmp.io.frame import Frame
 from shmp.synthetic import data_options, render_tool_frame
 from shmp.synthetic.scenes import turntable_companions
+from shmp.synthetic.sensor import SENSORS
+from shmp.synthetic.support import SUPPORTS
+
+#: The sensors a capture-condition frame draws from (:data:`~shmp.synthetic.sensor.SENSORS`).
+SENSOR_NAMES = tuple(SENSORS)
 
 __all__ = ["CropStream", "TARGETS", "MARGIN", "learning_rate_at", "fit_network", "optimizer_arrays",
            "load_optimizer_arrays", "affordance_loss", "material_loss", "IGNORE_MATERIAL"]
@@ -149,6 +154,13 @@ class CropStream:
         Crops carry RGB channels and material targets (module notes).
     part_ranges : PartRanges or None, default None
         Part sizes of the rendered tools (None: the catalogue's ranges).
+    capture_fraction : float, default 0.0
+        Share of the synthetic frames rendered under a capture condition
+        drawn uniformly from every support (:data:`~shmp.synthetic.support.SUPPORTS`:
+        the board, a folded cloth or towel) and sensor
+        (:data:`~shmp.synthetic.sensor.SENSORS`: Kinect-like, close-range
+        time of flight, and the other-lab sensor whose depth misses thin
+        parts and ripples), instead of the UMD captures' board and Kinect.
 
     Notes
     -----
@@ -161,7 +173,8 @@ class CropStream:
     def __init__(self, frames, kinds, *, synthetic_tools=(), synthetic_fraction=0.5, augment_fraction=0.5,
                  augmentation=None, crop_size=96, batch_size=8, positive_fraction=0.8, targets="label",
                  randomize="default", seed=0, focal=WORKING_FOCAL, cache_bytes=None, extended=False,
-                 synthetic_objects=(), object_fraction=0.0, materials=False, part_ranges=None):
+                 synthetic_objects=(), object_fraction=0.0, materials=False, part_ranges=None,
+                 capture_fraction=0.0):
         self.frames = frames
         self.kinds = tuple(kinds)
         self.synthetic_tools = tuple(synthetic_tools)
@@ -186,6 +199,7 @@ class CropStream:
         self.object_fraction = float(object_fraction) if self.synthetic_objects else 0.0
         self.materials = bool(materials)
         self.part_ranges = part_ranges
+        self.capture_fraction = float(capture_fraction)
         self.sensor = data_options(extended=True).sensor_model() if self.extended else None
         self.cache_bytes = None if cache_bytes is None else int(cache_bytes)
         self._cache = {}
@@ -209,8 +223,13 @@ class CropStream:
             k = int(rng.integers(max(len(self.synthetic_objects), 1)))
             if synth and obj:
                 tool = self.synthetic_objects[k]
+        capture = None
+        if self.capture_fraction > 0:  # drawn last, so that the streams without it keep their draws
+            cap = rng.uniform() < self.capture_fraction
+            pick = (SUPPORTS[int(rng.integers(len(SUPPORTS)))], SENSOR_NAMES[int(rng.integers(len(SENSOR_NAMES)))])
+            capture = pick if cap else None
         if synth:
-            return working_frame(self._render(tool, view, rseed), self.focal), None
+            return working_frame(self._render(tool, view, rseed, capture), self.focal), None
         frame = self.frames[i]
         if not isinstance(frame, Frame) or frame.labels is None:
             raise DataError(None, f"training item {i} is not a labelled shmp.io.Frame")
@@ -219,16 +238,22 @@ class CropStream:
                                  self.focal), None
         return working_frame(frame, self.focal), i
 
-    def _render(self, tool: str, view: int, rseed: int) -> Frame:
-        """A synthetic frame of ``tool`` (or object), at the working resolution's size."""
+    def _render(self, tool: str, view: int, rseed: int, capture=None) -> Frame:
+        """A synthetic frame of ``tool`` (or object), at the working resolution's size; ``capture``, a
+        ``(support, sensor)`` pair, or None for the board and the stream's own sensor."""
         size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
+        support, sensor = ("board", None) if capture is None else capture
+        if sensor is not None:
+            sensor = data_options(extended=self.extended, sensor=sensor).sensor_model()
         if not self.extended:
             return render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize,
-                                     part_ranges=self.part_ranges)
+                                     part_ranges=self.part_ranges, support=support,
+                                     **({} if sensor is None else {"sensor": sensor}))
         allowed = set(self.synthetic_objects)
         companions = bool(allowed) and all(o in allowed for o in turntable_companions(tool, rseed))
-        return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=self.sensor, randomize=self.randomize,
-                                 companions=companions, part_ranges=self.part_ranges)
+        return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=sensor or self.sensor,
+                                 randomize=self.randomize, companions=companions, part_ranges=self.part_ranges,
+                                 support=support)
 
     def _stack(self, frame, key, box):
         """Input maps of ``frame`` on ``box = (y0, x0, y1, x1)`` (cached whole for a given frame)."""

@@ -193,6 +193,38 @@ def test_part_ranges_size_the_tools_rendered_during_training_and_are_kept_in_the
         CNNDetector(part_ranges={"knife": {"cut.length": (0.3, 0.1)}}).fit()
 
 
+def test_capture_fraction_renders_that_share_of_frames_under_other_supports_and_sensors(monkeypatch):
+    """capture_fraction: that share of synthetic draws gets a (support, sensor) pair, every support and sensor
+    drawn; at 0 the stream's batches are those of a stream without it; the pair reaches the renderer."""
+    from shmp.cnn import train as cnn_train
+    from shmp.synthetic.sensor import SENSORS
+    from shmp.synthetic.support import SUPPORTS
+
+    def stream(cf):
+        m = CNNDetector(n_steps=1, widths=(4, 4, 4), batch_size=2, crop_size=32, synthetic_fraction=1.0,
+                        synthetic_tools=("mug_03",), stat_frames=1, device="cpu", eval_every=0, capture_fraction=cf)
+        return m._stream((), *m._validate())
+
+    plain = CNNDetector(n_steps=1, widths=(4, 4, 4), batch_size=2, crop_size=32, synthetic_fraction=1.0,
+                        synthetic_tools=("mug_03",), stat_frames=1, device="cpu", eval_every=0)
+    np.testing.assert_array_equal(stream(0.0).batch(0)[0], plain._stream((), *plain._validate()).batch(0)[0])
+    seen = []
+    monkeypatch.setattr(cnn_train.CropStream, "_render", lambda self, tool, view, rseed, capture=None:
+                        seen.append(capture) or _step_frame(rseed % 97))
+    st = stream(0.5)
+    for k in range(200):
+        st.draw_frame(st.rng(k))
+    caps = [c for c in seen if c is not None]
+    assert 0.4 < len(caps) / len(seen) < 0.6
+    assert {c[0] for c in caps} == set(SUPPORTS) and {c[1] for c in caps} == set(SENSORS)
+    monkeypatch.undo()
+    a = stream(1.0)._render("mug_03", 0, 5, ("cloth", "other"))
+    b = stream(1.0)._render("mug_03", 0, 5)
+    assert a.shape == b.shape and not np.array_equal(a.depth, b.depth)
+    with pytest.raises(ConfigError, match="capture_fraction"):
+        CNNDetector(capture_fraction=1.5).fit()
+
+
 def test_resume_from_a_checkpoint_equals_an_uninterrupted_run(step_frames, tmp_path):
     params = dict(n_steps=6, checkpoint_every=3, random_state=3, **TINY)
     full = CNNDetector(checkpoint=tmp_path / "full.npz", **params).fit(step_frames)
