@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -67,3 +68,19 @@ def _whole_synthetic_frame(tool: str, view: int):
 def whole_synthetic_frame():
     """:func:`_whole_synthetic_frame`: ``(frame, part ids)`` of a tool on its board, table and wall behind."""
     return _whole_synthetic_frame
+
+
+def _tree_digest(root) -> str:
+    """SHA-256 of every file's relative path and bytes under ``root``, in sorted order."""
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture
+def tree_digest():
+    """A function: the digest of a folder's files (paths and bytes), to compare generated datasets."""
+    return _tree_digest

@@ -1,6 +1,5 @@
 """Capture conditions beyond UMD's: cloth supports, the other lab's sensor, unregistered depth, close range."""
 
-import hashlib
 import json
 from dataclasses import replace
 
@@ -28,15 +27,6 @@ from shmp.synthetic.support import FOLD_HEIGHT, PRESS_FALLOFF, PRESS_MARGIN, hei
 from shmp.synthetic.tools import build_tool
 
 NONE = resolve_randomization("none")
-
-
-def _digest(root):
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
 
 
 # --- cloth supports ------------------------------------------------------------------------------
@@ -182,11 +172,11 @@ def test_unregistered_depth_is_detected(tool):
 SMALL = Preset("tiny", (80, 60), 1, ("knife_01", "mug_03"), 1, 1)
 
 
-def test_default_options_keep_the_default_bytes(tmp_path):
+def test_default_options_keep_the_default_bytes(tmp_path, tree_digest):
     a = generate(SMALL, tmp_path / "a", seed=0, progress=False)
     b = generate(SMALL, tmp_path / "b", seed=0, progress=False,
                  options=data_options(support="board", distance_scale=0.0, depth_offset=0.0))
-    assert _digest(a) == _digest(b)
+    assert tree_digest(a) == tree_digest(b)
     assert "data_options" not in (a / "manifest.json").read_text()
     f = render_tool_frame("mug_03", 0, 3, 0, (80, 60))
     g = render_tool_frame("mug_03", 0, 3, 0, (80, 60), support="board", distance_scale=1.0)
@@ -196,16 +186,16 @@ def test_default_options_keep_the_default_bytes(tmp_path):
     assert set(data_options(extended=True).manifest()) == {"materials", "objects", "sensor", "material_noise"}
 
 
-def test_capture_options_recorded_and_same_seed_same_bytes(tmp_path):
+def test_capture_options_recorded_and_same_seed_same_bytes(tmp_path, tree_digest):
     opts = data_options(sensor="other", support="cloth", depth_offset=0.025)
     a = generate(SMALL, tmp_path / "a", seed=2, progress=False, options=opts)
     b = generate(SMALL, tmp_path / "b", seed=2, progress=False, options=opts)
-    assert _digest(a) == _digest(b)
+    assert tree_digest(a) == tree_digest(b)
     m = json.loads((a / "manifest.json").read_text())["data_options"]
     assert m["support"] == "cloth" and m["sensor"] == "other" and m["depth_offset"] == 0.025
     assert "distance_scale" not in m
     c = generate(SMALL, tmp_path / "c", seed=2, progress=False, options=data_options(support="cloth"))
-    assert _digest(c) != _digest(a)
+    assert tree_digest(c) != tree_digest(a)
     assert DataOptions(support="cloth").camera_scale() == 1.0
     assert DataOptions(sensor="other").camera_scale() == CLOSE_RANGE_SCALE
     assert DataOptions(distance_scale=0.7).camera_scale() == 0.7

@@ -1,6 +1,5 @@
 """Chapter 4's synthetic data: material labels, material-aware and time-of-flight depth, non-tool objects."""
 
-import hashlib
 
 import cv2
 import numpy as np
@@ -149,23 +148,14 @@ def test_frame_validates_materials():
         Frame(rgb, depth, k, materials=np.zeros((4, 4), np.uint8))
 
 
-def _digest(root):
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
-
-
 SMALL = Preset("tiny", (80, 60), 1, ("knife_01", "mug_03"), 1, 1)
 
 
-def test_extended_generation_same_seed_same_bytes(tmp_path):
+def test_extended_generation_same_seed_same_bytes(tmp_path, tree_digest):
     opts = data_options(extended=True)
     a = generate(SMALL, tmp_path / "a", seed=3, progress=False, options=opts)
     b = generate(SMALL, tmp_path / "b", seed=3, progress=False, options=opts)
-    assert _digest(a) == _digest(b)
+    assert tree_digest(a) == tree_digest(b)
     ds = UMDDataset(a)
     assert {"apple_01", "cloth_01", "knife_01"} <= set(ds.tools)
     apple = ds.load(next(r for r in ds.records if r.tool == "apple_01"))
@@ -173,10 +163,10 @@ def test_extended_generation_same_seed_same_bytes(tmp_path):
     assert (apple.materials == material_id("food")).any()
 
 
-def test_default_generation_writes_no_material_file(tmp_path):
+def test_default_generation_writes_no_material_file(tmp_path, tree_digest):
     a = generate(SMALL, tmp_path / "a", seed=0, progress=False)
     b = generate(SMALL, tmp_path / "b", seed=0, progress=False, options=DataOptions())
-    assert _digest(a) == _digest(b)
+    assert tree_digest(a) == tree_digest(b)
     assert not list(a.rglob("*_material.png"))
     assert "data_options" not in (a / "manifest.json").read_text()
     ds = UMDDataset(a)
