@@ -11,7 +11,7 @@ With ``--other-lab DIR`` it also labels the unlabelled frames there (``<stem>_rg
 ``<stem>_depth.png``) and writes a picture of them, one column per model (for checks: such frames are
 not shipped).
 
-    python bench/bench_capture_conditions.py NAME=MODEL [NAME=MODEL ...] [--frames N] [--other-lab DIR --picture OUT.jpg]
+    python bench/bench_capture_conditions.py [NAME=MODEL ...] (default: the shipped CNN) [--frames N] [--other-lab DIR --picture OUT.jpg]
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from shmp.io.frame import Frame, Intrinsics
 from shmp.io.splits import load_split
 from shmp.io.umd import read_depth, read_rgb
 from shmp.model.prediction import with_roi
+from shmp.resources import CNN_MODEL
 from shmp.synthetic.generator import render_tool_frame
 
 #: (name, support, sensor) of each measured condition.
@@ -55,7 +56,7 @@ def score(model, frames):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("models", nargs="+", metavar="NAME=MODEL")
+    ap.add_argument("models", nargs="*", metavar="NAME=MODEL", default=[f"CNN (shipped)={CNN_MODEL}"])
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--other-lab", default=None)
     ap.add_argument("--picture", default=None)

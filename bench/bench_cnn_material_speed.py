@@ -11,11 +11,10 @@ two-stream network at most 0.15 s per frame on 2 cores.
     python bench/bench_cnn_material_speed.py [THREADS]
 """
 
-import statistics
 import sys
-import time
 
 import torch
+from _timing import print_time_table  # bench/_timing.py
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector
 from shmp.synthetic import render_tool_frame
@@ -29,16 +28,4 @@ models = {"CNN (Table 3.1)": CNNDetector(**common).fit(),
           "CNN + material (Fig. 4.1b)": CNNMaterialDetector(**common).fit()}
 print(f"torch threads: {torch.get_num_threads()}; {len(frames) * 2} timed 640x480 frames each through predict_frame, "
       "after a warm-up\n")
-print("| model | median s / frame | min | ratio to the CNN |")
-print("|---|---:|---:|---:|")
-base = None
-for name, m in models.items():
-    m.predict_frame(frames[0])
-    ts = []
-    for f in frames * 2:
-        t0 = time.perf_counter()
-        m.predict_frame(f)
-        ts.append(time.perf_counter() - t0)
-    med = statistics.median(ts)
-    base = base or med
-    print(f"| {name} | {med:.3f} | {min(ts):.3f} | {med / base:.2f}x |")
+print_time_table(models, frames, call="predict_frame")

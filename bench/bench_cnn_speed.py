@@ -10,11 +10,10 @@ the default widths fitted for 0 steps.
     python bench/bench_cnn_speed.py [CNN_MODEL]
 """
 
-import statistics
 import sys
-import time
 
 import torch
+from _timing import print_time_table  # bench/_timing.py
 
 import shmp
 from shmp.cnn import CNNDetector
@@ -28,16 +27,4 @@ else:
     cnn = CNNDetector(n_steps=0, synthetic_fraction=1.0, stat_frames=2, device="cpu").fit()
 models = {"CNN (Table 3.1)": cnn, "S-HMP (shipped)": shmp.load_estimator(SHMP_MODEL)}
 print(f"torch threads: {torch.get_num_threads()}; {len(frames) * 2} timed 640x480 frames each, after a warm-up\n")
-print("| model | median s / frame | min | ratio to the CNN |")
-print("|---|---:|---:|---:|")
-base = None
-for name, m in models.items():
-    m.predict_proba(frames[0])
-    ts = []
-    for f in frames * 2:
-        t0 = time.perf_counter()
-        m.predict_proba(f)
-        ts.append(time.perf_counter() - t0)
-    med = statistics.median(ts)
-    base = base or med
-    print(f"| {name} | {med:.3f} | {min(ts):.3f} | {med / base:.1f}x |")
+print_time_table(models, frames, call="predict_proba", digits=1)
