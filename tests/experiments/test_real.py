@@ -407,6 +407,7 @@ def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_tra
     (never a held-out one), its temperature is fitted on them, and the headline is the nested row."""
     pytest.importorskip("torch")
     from shmp.cnn import CNNDetector
+    from shmp.core.errors import ShmpError
     from shmp.experiments.real.nested import fold_part_ranges
     from shmp.io import UMDDataset
 
@@ -415,12 +416,16 @@ def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_tra
 
     def spy_fit(self, frames=(), *a, **k):
         fits.append((self.warm_start, self.part_ranges))
+        captures.append(self.capture_fraction)
         return fit(self, frames, *a, **k)
 
+    captures = []
     monkeypatch.setattr(CNNDetector, "fit", spy_fit)
     out = tmp_path / "real"
     res = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both-recal", "nested"), augment=0,
-                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn")
+                        n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn",
+                        cnn_params={"capture_fraction": 0.25})
+    assert captures == [0.0] + [0.25] * 4                     # the extra parameter: every fine-tuning, not the base
     meta = json.loads((out / "metrics.json").read_text())["meta"]
     ds = UMDDataset(few_real, frames="labelled")
     tuned = [r for w, r in fits if w]
@@ -435,6 +440,13 @@ def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_tra
     assert sorted(f["tool"] for f in res["nested"]["CNN"]["frames"]) == sorted(r.tool for r in ds.records)
     report = (out / "report.md").read_text()
     assert "**CNN, nested:" in report and "part ranges computed by rule from the fold's training frames" in report
+    assert "`capture_fraction=0.25`" in report
+    with pytest.raises(ShmpError, match="set by the benchmark"):
+        real.run_real(None, few_real, tmp_path / "x", preset="tiny", folds=2, method="cnn",
+                      cnn_params={"part_ranges": None})
+    with pytest.raises(ShmpError, match="only used with method"):
+        real.run_real(tmp_path, few_real, tmp_path / "x", preset="tiny", folds=2, method="shmp",
+                      cnn_params={"capture_fraction": 0.5})
 
 
 @pytest.mark.slow

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--method cnn or cnn-material: a model of that method trained on synthetic frames only, of "
                         "tools no real frame shows, "
                         "as the base network (default: train one, written under OUT/cnn/)")
+    p.add_argument("--cnn-param", action="append", default=[], metavar="NAME=JSON",
+                   help="--method cnn or cnn-material: an extra CNN parameter of every fold's fine-tuning, e.g. "
+                        "capture_fraction=0.5 (repeatable)")
     p.add_argument("--align-domains", action="store_true",
                    help="in 'both', map the real frames' features onto the synthetic frames' moments (per dimension, "
                         "from each fold's training frames)")
@@ -69,13 +72,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _pairs(items) -> dict:
+    """``{name: value}`` of ``NAME=JSON`` options (ValueError on bad JSON)."""
+    out = {}
+    for kv in items:
+        k, _, v = kv.partition("=")
+        out[k.strip()] = json.loads(v)
+    return out
+
+
 def _run(args) -> None:
     """Run the benchmark the parsed ``args`` ask for (raises ShmpError or ValueError on a bad option)."""
 
-    extra = {}
-    for kv in args.param:
-        k, _, v = kv.partition("=")
-        extra[k.strip()] = json.loads(v)
+    extra = _pairs(args.param)
     rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
     views = args.views if args.views is not None else DEFAULT_VIEWS.get(args.preset)
     data = args.data if args.data or args.method in ("cnn", "cnn-material") else synthetic_root(args.preset, views=views)
@@ -84,7 +93,7 @@ def _run(args) -> None:
              modes=modes, real_weight=rw, augment=args.augment,
              n_jobs=args.jobs, seed=args.seed, cache_dir=args.cache, progress=not args.no_progress,
              model_params=extra, method=args.method, align_domains=args.align_domains,
-             adapt_domains=args.adapt_domains, cnn_base=args.cnn_base)
+             adapt_domains=args.adapt_domains, cnn_base=args.cnn_base, cnn_params=_pairs(args.cnn_param))
 
 
 def main(argv=None) -> int:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import json
 import time
 from pathlib import Path
 
@@ -153,6 +154,9 @@ def cnn_fold_model(s: RealSettings, data: RealData, mode: str, fold: Fold, model
                       tune["synthetic_fraction"], "warm_start": True, "random_state": s.seed + 1 + fold.index,
                       "progress": s.progress, "checkpoint": None, "checkpoint_every": 250}
             name = f"fold{fold.index + 1}-{kind}-{weights_digest(base)}"
+            if s.cnn_params:
+                params.update(s.cnn_params)
+                name += "-" + hashlib.sha256(json.dumps(s.cnn_params, sort_keys=True).encode()).hexdigest()[:8]
             if kind in NESTED_MODES:
                 params["part_ranges"] = fold.part_ranges
                 name += f"-ranges-{fold.part_ranges.digest}"

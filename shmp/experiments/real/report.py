@@ -160,7 +160,9 @@ def _intro_lines(meta: dict, has_shmp: bool, has_srf: bool) -> list[str]:
                    f"({made}), the same for every fold; `both` fine-tunes it "
                    f"{c['fine_tune']['n_steps']} steps per fold on the fold's real training frames and synthetic "
                    f"ones ({c['seconds']['fine_tune']:.0f} s in all); the `recal` modes refit the sigmoids' "
-                   f"temperature on the fold's real training frames."), ""]
+                   f"temperature on the fold's real training frames."
+                   + (f" Every fine-tuning also has {', '.join(f'`{k}={v}`' for k, v in c['fine_tune_extra'].items())}."
+                      if c.get("fine_tune_extra") else "")), ""]
     if has_srf:
         t = meta["srf"]
         lines += [(f"SRF (thesis section 3.4; {t['params']['n_trees']} trees, depth <= {t['params']['max_depth']}, "

@@ -118,7 +118,8 @@ def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
         meta["cnn"] = {"model": base.MODEL_NAME, "base": {"n_steps": int(base.n_steps_done_), "synthetic_tools": len(base.synthetic_tools),
                                 "params": s.size.cnn_params(),
                                 "file": str(s.cnn_base) if s.cnn_base is not None else None},
-                       "fine_tune": s.size.cnn_finetune_params(),
+                       "fine_tune": {**s.size.cnn_finetune_params(), **(s.cnn_params or {})},
+                       "fine_tune_extra": dict(s.cnn_params or {}),
                        "seconds": {k: round(v, 1) for k, v in state.cnn.seconds.items()}}
     if s.use_srf:
         t = state.srf_times
@@ -132,7 +133,8 @@ def run_meta(s: RealSettings, data: RealData, state: RunState) -> dict:
 def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset: str = "demo", folds: int = 6,
              modes=None, real_weight="balanced", augment: int = 0, n_jobs: int = 2, seed: int = 0,
              cache_dir=None, progress: bool = True, model_params: dict | None = None, method: str = "shmp",
-             align_domains: bool = False, adapt_domains: bool = False, cnn_base=None) -> dict:
+             align_domains: bool = False, adapt_domains: bool = False, cnn_base=None,
+             cnn_params: dict | None = None) -> dict:
     """Score every real frame with models that never saw its tool; write the report.
 
     Parameters
@@ -206,6 +208,10 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
         With ``method="cnn"``: a CNN model file to use as the base network
         instead of training one (refused unless it trained on synthetic
         frames only and rendered none of the real frames' tools).
+    cnn_params : dict, optional
+        Extra :class:`~shmp.cnn.CNNDetector` parameters of every fold's
+        fine-tuning (an ablation, e.g. ``{"capture_fraction": 0.5}``); the
+        fold networks' file names carry their digest.
 
     Returns
     -------
@@ -227,7 +233,8 @@ def run_real(synthetic, real=REAL_SAMPLE, out="experiments/runs/real", *, preset
     state = RunState(time.perf_counter())
     modes = DEFAULT_MODES.get(method, DEFAULT_MODES["shmp"]) if modes is None else modes
     s = RealSettings(synthetic, real, out, preset, folds, tuple(modes), real_weight, augment, n_jobs, seed,
-                     cache_dir, progress, model_params, method, align_domains, adapt_domains, cnn_base)
+                     cache_dir, progress, model_params, method, align_domains, adapt_domains, cnn_base,
+                     dict(cnn_params or {}))
     data = load_data(s)
     if s.use_cnn:
         state.cnn = CNNModels(Path(out) / "cnn")

@@ -84,6 +84,7 @@ class RealSettings:
     align_domains: bool
     adapt_domains: bool
     cnn_base: object = None
+    cnn_params: dict | None = None
 
     def __post_init__(self):
         bad_modes = [m for m in self.modes if m not in MODES]
@@ -99,6 +100,11 @@ class RealSettings:
         if nested and self.use_srf:
             raise ShmpError(f"mode(s) {nested} draw each fold's synthetic data with its own part ranges: "
                             "method 'shmp' or 'cnn' only")
+        if self.cnn_params and not self.use_cnn:
+            raise ShmpError("CNN fine-tuning parameters are only used with method 'cnn' or 'cnn-material'")
+        bad = sorted(set(self.cnn_params or {}) & {"features", "widths", "warm_start", "random_state", "part_ranges"})
+        if bad:
+            raise ShmpError(f"CNN fine-tuning parameter(s) {bad} are set by the benchmark itself")
         if self.cnn_base is not None and not self.use_cnn:
             raise ShmpError("a CNN base network is only used with method 'cnn' or 'cnn-material'")
 
