@@ -14,7 +14,8 @@ cut on the knives' frames (a knife's metal blade is what the material stream
 is for). A picture of the two-stream network's material maps on real frames
 is written beside the JSON.
 
-    python bench/cnn_material_real.py STEPS OUT_DIR     (checkpoints every 250 steps; rerun to resume)
+    python bench/cnn_material_real.py STEPS OUT_DIR [picture]   (checkpoints every 250 steps; rerun to resume;
+                                                                 picture: only redraw the picture)
 """
 
 import json
@@ -26,7 +27,7 @@ import cv2
 import numpy as np
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector
-from shmp.core.labels import AFFORDANCES, N_CLASSES
+from shmp.core.labels import AFFORDANCES, MATERIAL_COLORS, MATERIAL_NAMES, N_CLASSES
 from shmp.evaluation import Evaluation
 from shmp.experiments.plots import overlay_labels
 from shmp.io import UMDDataset
@@ -72,12 +73,14 @@ def score(model, records):
     return res
 
 
+picture_only = len(sys.argv) > 3 and sys.argv[3] == "picture"
 knives = [r for r in real.records if r.category in ("knife", "saw", "scissors", "shears")]
-rows = {name: {"all": score(m, real.records), "cutting tools": score(m, knives)} for name, m in models.items()}
-report = {"steps": n_steps, "train_s": seconds, "n_frames": len(real.records),
-          "cutting_tools": sorted(r.stem for r in knives), "scores": rows}
-(out / "scores.json").write_text(json.dumps(report, indent=1))
-print(json.dumps(report, indent=1))
+if not picture_only:
+    rows = {name: {"all": score(m, real.records), "cutting tools": score(m, knives)} for name, m in models.items()}
+    report = {"steps": n_steps, "train_s": seconds, "n_frames": len(real.records),
+              "cutting_tools": sorted(r.stem for r in knives), "scores": rows}
+    (out / "scores.json").write_text(json.dumps(report, indent=1))
+    print(json.dumps(report, indent=1))
 
 # the picture: RGB, ground truth, CNN, CNN + material (affordances), its material map; one frame per category
 side, picks, cats = 180, [], set()
@@ -100,8 +103,14 @@ for r in picks[:10]:
     cells = [tile(f.rgb, r.tool), tile(overlay_labels(f.rgb, f.labels), "ground truth"),
              tile(overlay_labels(f.rgb, models["CNN"].predict(f)), "CNN"),
              tile(overlay_labels(f.rgb, two.predict(f)), "CNN + material"),
-             tile(colorize_materials(two.predict_materials(f), legend=True), "materials")]
+             tile(colorize_materials(two.predict_materials(f), legend=False), "materials")]
     grid.append(np.concatenate(cells, 1))
-img = np.concatenate(grid, 0)
+# one legend of the material colours under the grid
+legend = np.full((44, grid[0].shape[1], 3), 255, np.uint8)
+for k, name in enumerate(MATERIAL_NAMES[1:]):
+    x, y = 8 + (k % 5) * (legend.shape[1] // 5), 6 + (k // 5) * 20
+    cv2.rectangle(legend, (x, y), (x + 14, y + 14), tuple(int(c) for c in MATERIAL_COLORS[k + 1]), -1)
+    cv2.putText(legend, name, (x + 20, y + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+img = np.concatenate(grid + [legend], 0)
 cv2.imwrite(str(out / "real_material_maps.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
 print(f"wrote {out / 'real_material_maps.jpg'}")
