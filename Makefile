@@ -17,7 +17,7 @@ MEMORY ?=
 ROI ?=
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter table41 real clean data default-model default-cnn
+.PHONY: venv demo test test-fast bench known novel features table22 table33 table35 clutter table41 real clean data default-model default-cnn default-cnn-capture
 
 $(VENV)/.installed: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 1; }
@@ -68,16 +68,26 @@ default-model: data_synth/demo-v9/manifest.json
 	$(SHMP) train --data data_synth/demo-v9 --calibration-data shmp/resources/real_sample --augment 4 \
 	    --split category_split --features all --preset demo --seed 0 --jobs $(JOBS) --out shmp/resources/models/shmp.npz
 
-# the shipped CNN (the model of shmp predict with shmp[cnn]): a base network trained on synthetic frames only,
-# of the 51 test tools of category_split (8000 steps, about 35 minutes on 2 cores), then fine-tuned on the 47 shipped real
-# frames with 4 augmented copies each and its temperature fitted on them (about 3 minutes)
+# the shipped CNN (the model of shmp predict with shmp[cnn]), make real METHOD=cnn's nested recipe on all 47 frames: a
+# base network trained on synthetic frames only, of the 51 test tools of category_split, with the catalogue's part
+# sizes (8000 steps, about 77 minutes on 2 cores), then fine-tuned 600 steps on the 47 shipped real frames with 4
+# augmented copies each and on synthetic frames sized by the rule on those frames (build/part_ranges.json), its
+# temperature fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
+# frames under other capture conditions (cloth supports, close-range and other-lab sensors), for such scenes
 build/cnn-base.npz: | venv
 	mkdir -p build
 	$(PY) bench/cnn_real.py 8000 build/cnn-base.npz
-default-cnn: build/cnn-base.npz
+build/part_ranges.json: | venv
+	mkdir -p build
+	$(PY) -m shmp.synthetic.qa.calibration --write-ranges build/part_ranges.json
+default-cnn: build/cnn-base.npz build/part_ranges.json
 	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
 	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
-	    --out shmp/resources/models/cnn.npz
+	    --part-ranges build/part_ranges.json --out shmp/resources/models/cnn.npz
+default-cnn-capture: build/cnn-base.npz build/part_ranges.json
+	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
+	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
+	    --part-ranges build/part_ranges.json --capture-fraction 0.5 --out shmp/resources/models/cnn-capture.npz
 
 clean:
 	rm -rf demo experiments/runs .cache

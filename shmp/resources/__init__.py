@@ -13,7 +13,7 @@
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["resource_path", "CNN_MODEL", "SHMP_MODEL", "UMD_META", "REAL_SAMPLE", "SAMPLES_RGB", "EXPERIMENTS"]
+__all__ = ["resource_path", "CNN_MODEL", "CNN_CAPTURE_MODEL", "SHMP_MODEL", "UMD_META", "REAL_SAMPLE", "SAMPLES_RGB", "EXPERIMENTS"]
 
 
 def resource_path(*parts: str) -> Path:
@@ -22,6 +22,9 @@ def resource_path(*parts: str) -> Path:
 
 
 CNN_MODEL = resource_path("models", "cnn.npz")
+#: The shipped CNN's recipe with half its fine-tuning's synthetic frames under other capture conditions (cloth
+#: supports, close-range and other-lab sensors; ``make default-cnn-capture``): for scenes unlike the UMD captures.
+CNN_CAPTURE_MODEL = resource_path("models", "cnn-capture.npz")
 SHMP_MODEL = resource_path("models", "shmp.npz")
 UMD_META = resource_path("umd_meta")
 REAL_SAMPLE = resource_path("real_sample")

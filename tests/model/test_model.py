@@ -588,3 +588,18 @@ def test_roi_codes_the_tool_and_labels_the_rest_background(fitted, tiny_split):
     assert not ts.sample_weight[~act].any() and ts_full.sample_weight[~act].any()
     np.testing.assert_array_equal(ts.sample_weight[act], ts_full.sample_weight[act])
     np.testing.assert_array_equal(scan.sample_weight, ts.sample_weight)
+
+
+def test_shipped_cnns_record_their_recipe():
+    """make default-cnn / default-cnn-capture: fine-tuned from a synthetic base with part sizes from the 47 frames;
+    only the capture model draws other capture conditions."""
+    pytest.importorskip("torch")
+    from shmp.cnn import CNNDetector
+    from shmp.resources import CNN_CAPTURE_MODEL, CNN_MODEL, REAL_SAMPLE
+
+    stems = {p.name[:-len("_rgb.jpg")] for p in (REAL_SAMPLE / "tools").glob("*/*_rgb.jpg")}
+    for path, capture in ((CNN_MODEL, 0.0), (CNN_CAPTURE_MODEL, 0.5)):
+        m = CNNDetector.load(path)
+        assert m.capture_fraction == capture and m.warm_start and m.n_steps_done_ == 600
+        assert set(m.part_ranges.frames) == stems and len(stems) == 47
+        assert m.data_manifest_["init"]["n_steps"] == 8000 and 0 < m.temperature_ < 1
