@@ -100,8 +100,10 @@ VIEWS ?=
 ADAPT ?=
 METHOD ?=
 CNN_BASE ?=
+CNN_PARAM ?=
 real: venv
 	$(PY) -m shmp.experiments.real --preset $(PRESET) --jobs $(JOBS) --seed $(SEED) \
 	    $(if $(DATA),--data $(DATA),) $(if $(REAL),--real $(REAL),) $(if $(VIEWS),--views $(VIEWS),) \
 	    $(if $(ADAPT),--adapt-domains,) $(if $(METHOD),--method $(METHOD),) $(if $(CNN_BASE),--cnn-base $(CNN_BASE),) \
+	    $(if $(CNN_PARAM),--cnn-param $(CNN_PARAM),) \
 	    --out experiments/runs/real$(if $(filter demo,$(PRESET)),,-$(PRESET))$(if $(METHOD),-$(METHOD),)
