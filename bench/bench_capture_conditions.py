@@ -22,6 +22,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _common import off_tool, whole_frames  # bench/_common.py
 
 from shmp import load_estimator
 from shmp.evaluation import Evaluation
@@ -31,17 +32,10 @@ from shmp.io.splits import load_split
 from shmp.io.umd import read_depth, read_rgb
 from shmp.model.prediction import with_roi
 from shmp.resources import CNN_MODEL
-from shmp.synthetic.generator import render_tool_frame
 
 #: (name, support, sensor) of each measured condition.
 CONDITIONS = (("UMD (board, Kinect)", "board", "kinect"), ("cloth, Kinect", "cloth", "kinect"),
               ("cloth, other-lab sensor", "cloth", "other"), ("board, time of flight", "board", "tof"))
-
-
-def frames_of(support: str, sensor: str, n: int):
-    tools = sorted(load_split("category_split").test)
-    return [render_tool_frame(tools[(7 * i) % len(tools)], (37 * i) % 300, 300, 7, (640, 480), sensor=sensor,
-                              support=support) for i in range(n)]
 
 
 def score(model, frames):
@@ -49,8 +43,7 @@ def score(model, frames):
     for f in frames:
         pred = model.predict_frame(f)
         ev.add(pred.labels, pred.proba, f.labels, f.ranks)
-        near = cv2.dilate((f.labels > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-        off += int(((pred.labels > 0) & ~near).sum())
+        off += int(off_tool(pred.labels, f.labels).sum())
     return ev.to_dict()["mean"]["fw"], off / max(len(frames), 1)
 
 
@@ -66,7 +59,7 @@ def main() -> None:
     print(f"{'':26s} " + " ".join(f"{'F^w / off-tool px':>28s}" for _ in models))
     for name, support, sensor in CONDITIONS:
         t0 = time.perf_counter()
-        frames = frames_of(support, sensor, a.frames)
+        frames = whole_frames(sorted(load_split("category_split").test), a.frames, sensor=sensor, support=support)
         cells = [score(m, frames) for _, m in models]
         print(f"{name:26s} " + " ".join(f"{fw:>18.3f} / {off:>7.0f}" for fw, off in cells)
               + f"   ({time.perf_counter() - t0:.0f} s)", flush=True)

@@ -14,7 +14,7 @@ two-stream network at most 0.15 s per frame on 2 cores.
 import sys
 
 import torch
-from _timing import print_time_table  # bench/_timing.py
+from _common import print_time_table  # bench/_common.py
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector
 from shmp.synthetic import render_tool_frame

@@ -13,7 +13,7 @@ the default widths fitted for 0 steps.
 import sys
 
 import torch
-from _timing import print_time_table  # bench/_timing.py
+from _common import print_time_table  # bench/_common.py
 
 import shmp
 from shmp.cnn import CNNDetector

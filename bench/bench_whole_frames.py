@@ -14,21 +14,14 @@ from __future__ import annotations
 import sys
 import time
 
-import cv2
-import numpy as np
+from _common import off_tool, whole_frames  # bench/_common.py
 
 from shmp import load_estimator
 from shmp.evaluation import Evaluation
 from shmp.io.splits import load_split
 from shmp.model.prediction import with_roi
 from shmp.resources import CNN_MODEL, SHMP_MODEL
-from shmp.synthetic.generator import render_tool_frame
 from shmp.synthetic.render import SCENE_PARTS
-
-
-def whole_frame(tool: str, view: int):
-    """A 640x480 synthetic frame of ``tool`` (seed 7) and the scene part id of each pixel."""
-    return render_tool_frame(tool, view, 300, 7, (640, 480), return_parts=True)
 
 
 def main(n_frames: int = 12) -> None:
@@ -44,8 +37,7 @@ def main(n_frames: int = 12) -> None:
     print(f"{'model':16s} {'roi':5s} {'F^w':>6s} {'off-tool px/frame':>18s} {'board':>8s} {'table/wall':>10s} "
           f"{'region=support-plane':>21s} {'s/frame':>8s}")
     for name, model, tools in models:
-        picks = [tools[(7 * i) % len(tools)] for i in range(n_frames)]
-        frames = [whole_frame(t, (37 * i) % 300) for i, t in enumerate(picks)]
+        frames = whole_frames(tools, n_frames, return_parts=True)
         for roi in (None, "auto"):
             m = with_roi(model, "none" if roi is None else roi)
             ev = Evaluation("full")
@@ -55,8 +47,7 @@ def main(n_frames: int = 12) -> None:
             for frame, part in frames:
                 pred = m.predict_frame(frame)
                 ev.add(pred.labels, pred.proba, frame.labels, frame.ranks)
-                near = cv2.dilate((frame.labels > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-                lab = (pred.labels > 0) & ~near
+                lab = off_tool(pred.labels, frame.labels)
                 off += int(lab.sum())
                 board += int((lab & (part >= SCENE_PARTS.index("board_side")) & (part < len(SCENE_PARTS))).sum())
                 rest += int((lab & (part >= 0) & (part < SCENE_PARTS.index("board_side"))).sum())

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _common import real_scores  # bench/_common.py
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector
-from shmp.core.labels import AFFORDANCES, MATERIAL_COLORS, MATERIAL_NAMES, N_CLASSES
-from shmp.evaluation import Evaluation
+from shmp.core.labels import AFFORDANCES, MATERIAL_COLORS, MATERIAL_NAMES
 from shmp.experiments.plots import overlay_labels
 from shmp.io import UMDDataset
 from shmp.io.splits import load_split
@@ -59,17 +59,9 @@ for name, cls in (("CNN", CNNDetector), ("CNN + material", CNNMaterialDetector))
 
 def score(model, records):
     res = {}
-    for protocol in ("full", "authors"):
-        ev_p, ev_1 = Evaluation(protocol), Evaluation(protocol)
-        for r in records:
-            f = real.load_labelled(r)
-            P = model.predict_proba(f)
-            lab = np.argmax(P, axis=2).astype(np.uint8)
-            ev_p.add(lab, P, f.labels, f.ranks)
-            ev_1.add(lab, np.eye(N_CLASSES, dtype=np.float32)[lab], f.labels, f.ranks)
-        dp, d1 = ev_p.to_dict(), ev_1.to_dict()
-        res[protocol] = {"proba": {"mean": dp["mean"]["fw"], **{a: dp["affordances"][a]["fw"] for a in AFFORDANCES}},
-                         "one_hot": {"mean": d1["mean"]["fw"], **{a: d1["affordances"][a]["fw"] for a in AFFORDANCES}}}
+    for protocol, d in real_scores(model, real, records).items():
+        res[protocol] = {kind: {"mean": d[kind]["mean"]["fw"], **{a: d[kind]["affordances"][a]["fw"] for a in AFFORDANCES}}
+                         for kind in ("proba", "one_hot")}
     return res
 
 

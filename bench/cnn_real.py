@@ -16,11 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+from _common import real_scores  # bench/_common.py
 
 from shmp.cnn import CNNDetector
-from shmp.core.labels import N_CLASSES
-from shmp.evaluation import Evaluation
 from shmp.io import UMDDataset
 from shmp.io.splits import load_split
 from shmp.resources import REAL_SAMPLE
@@ -40,14 +38,6 @@ if not out.is_file():
     m.save(out)
 m = CNNDetector.load(out)
 t1 = time.time()
-rows = {}
-for protocol in ("full", "authors"):
-    ev_p, ev_1 = Evaluation(protocol), Evaluation(protocol)
-    for i in range(len(real)):
-        f = real[i]
-        P = m.predict_proba(f)
-        lab = np.argmax(P, axis=2).astype(np.uint8)
-        ev_p.add(lab, P, f.labels, f.ranks)
-        ev_1.add(lab, np.eye(N_CLASSES, dtype=np.float32)[lab], f.labels, f.ranks)
-    rows[protocol] = {"proba": ev_p.to_dict()["mean"], "one_hot": ev_1.to_dict()["mean"]}
+scores = real_scores(m, real, real.records)
+rows = {protocol: {"proba": d["proba"]["mean"], "one_hot": d["one_hot"]["mean"]} for protocol, d in scores.items()}
 print(json.dumps({"steps": n_steps, "train_s": round(t1 - t0, 1), "scores": rows}, indent=1))

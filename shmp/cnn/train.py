@@ -200,7 +200,7 @@ class CropStream:
         self.materials = bool(materials)
         self.part_ranges = part_ranges
         self.capture_fraction = float(capture_fraction)
-        self.sensor = data_options(extended=True).sensor_model() if self.extended else None
+        self.sensor = data_options(extended=self.extended).sensor_model()
         self.cache_bytes = None if cache_bytes is None else int(cache_bytes)
         self._cache = {}
         self._cached_bytes = 0
@@ -242,18 +242,14 @@ class CropStream:
         """A synthetic frame of ``tool`` (or object), at the working resolution's size; ``capture``, a
         ``(support, sensor)`` pair, or None for the board and the stream's own sensor."""
         size = (round(640 * self.focal / 570.3), round(480 * self.focal / 570.3))
-        support, sensor = ("board", None) if capture is None else capture
-        if sensor is not None:
-            sensor = data_options(extended=self.extended, sensor=sensor).sensor_model()
-        if not self.extended:
-            return render_tool_frame(tool, view, N_VIEWS, rseed, size, randomize=self.randomize,
-                                     part_ranges=self.part_ranges, support=support,
-                                     **({} if sensor is None else {"sensor": sensor}))
-        allowed = set(self.synthetic_objects)
-        companions = bool(allowed) and all(o in allowed for o in turntable_companions(tool, rseed))
-        return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=sensor or self.sensor,
-                                 randomize=self.randomize, companions=companions, part_ranges=self.part_ranges,
-                                 support=support)
+        support, name = capture or ("board", None)
+        sensor = self.sensor if name is None else data_options(extended=self.extended, sensor=name).sensor_model()
+        companions = False
+        if self.extended:
+            allowed = set(self.synthetic_objects)
+            companions = bool(allowed) and all(o in allowed for o in turntable_companions(tool, rseed))
+        return render_tool_frame(tool, view, N_VIEWS, rseed, size, sensor=sensor, randomize=self.randomize,
+                                 companions=companions, part_ranges=self.part_ranges, support=support)
 
     def _stack(self, frame, key, box):
         """Input maps of ``frame`` on ``box = (y0, x0, y1, x1)`` (cached whole for a given frame)."""

@@ -14,7 +14,7 @@ from shmp.core.errors import ShmpError
 from shmp.experiments.__main__ import synthetic_root
 from shmp.experiments.config import SIZE_PRESETS
 from shmp.experiments.real.run import run_real
-from shmp.experiments.real.settings import DEFAULT_MODES, DEFAULT_VIEWS, METHODS, MODES
+from shmp.experiments.real.settings import CNN_METHODS, DEFAULT_MODES, DEFAULT_VIEWS, METHODS, MODES
 from shmp.resources import REAL_SAMPLE
 
 __all__ = ["build_parser", "main"]
@@ -87,7 +87,7 @@ def _run(args) -> None:
     extra = _pairs(args.param)
     rw = args.real_weight if args.real_weight == "balanced" else float(args.real_weight)
     views = args.views if args.views is not None else DEFAULT_VIEWS.get(args.preset)
-    data = args.data if args.data or args.method in ("cnn", "cnn-material") else synthetic_root(args.preset, views=views)
+    data = args.data if args.data or args.method in CNN_METHODS else synthetic_root(args.preset, views=views)
     modes = None if args.modes is None else tuple(m.strip() for m in args.modes.split(",") if m.strip())
     run_real(data, args.real, args.out, preset=args.preset, folds=args.folds,
              modes=modes, real_weight=rw, augment=args.augment,

@@ -60,12 +60,17 @@ def _fig(d) -> str:
             f"(one-hot {d['one_hot']['authors_protocol']['mean']['fw']:.3f})")
 
 
+def _cnn_rows(results: dict) -> tuple | None:
+    """The names of the network's rows among ``results`` (whole frame, region of interest), or None."""
+    return next(((a, b) for a, b in ((CNN_NAME, CNN_ROI_NAME), (MATERIAL_NAME, MATERIAL_ROI_NAME))
+                 if any(a in m for m in results.values())), None)
+
+
 def _headline_lines(results: dict) -> list[str]:
     """The headline: the nested figure of S-HMP's All + CRF, and the optimistic one labelled as such; or the
     CNN's fine-tuned and recalibrated network."""
 
-    whole, in_roi = next(((a, b) for a, b in ((CNN_NAME, CNN_ROI_NAME), (MATERIAL_NAME, MATERIAL_ROI_NAME))
-                          if any(a in m for m in results.values())), (CNN_NAME, CNN_ROI_NAME))
+    whole, in_roi = _cnn_rows(results) or (CNN_NAME, CNN_ROI_NAME)
     mode = next((m for m in CNN_HEADLINE_MODES if whole in results.get(m, {})), None)
     if mode is not None:
         ranges = ("part ranges computed by rule from the fold's training frames" if mode == "nested"
@@ -101,7 +106,7 @@ def _thesis_rows(results: dict) -> list:
     names = {n for m in results.values() for n in m}
     return [(label, tab) for label, tab, present in (
         ("S-HMP", THESIS_TABLE_33, bool(names & set(SHMP_NAMES))), ("SRF", THESIS_SRF_TABLE_33, SRF_NAME in names),
-        ("CNN", THESIS_CNN_TABLE_33, bool(names & {CNN_NAME, MATERIAL_NAME}))) if present]
+        ("CNN", THESIS_CNN_TABLE_33, _cnn_rows(results) is not None)) if present]
 
 #: Most real frames in the picture of predictions, and its columns.
 MAX_PICTURED, PICTURE_COLUMNS = 16, 4
@@ -343,6 +348,5 @@ def write_report(out: Path, results: dict, meta: dict, examples: dict, real_ds) 
              + _reliability_lines(out, results)
              + _confusion_lines(out, results)
              + _prediction_lines(out, examples, real_ds, "All + CRF" if has_shmp else
-                                 next((n for n in (CNN_NAME, MATERIAL_NAME) if any(n in m for m in results.values())),
-                                      SRF_NAME)))
+                                 (_cnn_rows(results) or (SRF_NAME,))[0]))
     write_markdown(out / "report.md", "\n".join(lines))

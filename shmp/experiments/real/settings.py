@@ -13,7 +13,7 @@ from shmp.cnn import CNNDetector, CNNMaterialDetector
 from shmp.core.errors import ShmpError
 from shmp.experiments.config import SizePreset, get_size_preset
 
-__all__ = ["CNN_HEADLINE_MODES", "CNN_NAME", "CNN_ROI_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "MATERIAL_NAME",
+__all__ = ["CNN_HEADLINE_MODES", "CNN_METHODS", "CNN_NAME", "CNN_ROI_NAME", "DEFAULT_MODES", "DEFAULT_VIEWS", "HEADLINE_MODE", "MATERIAL_NAME",
            "MATERIAL_ROI_NAME", "METHODS", "MODES", "NESTED_MODES",
            "RECAL_MODES", "SRF_NAME", "RealSettings"]
 
@@ -41,6 +41,8 @@ DEFAULT_VIEWS = {"demo": 9}
 #: Which methods are scored: S-HMP ("All", "All + CRF"), the SRF, S-HMP and the SRF ("both"), the CNN, or the
 #: two-stream CNN with the material stream of thesis chapter 4 (``cnn-material``).
 METHODS = ("shmp", "srf", "both", "cnn", "cnn-material")
+#: The methods that train a network (rendering their own synthetic frames: no synthetic dataset needed).
+CNN_METHODS = ("cnn", "cnn-material")
 #: The name of the SRF's rows.
 SRF_NAME = "SRF"
 #: The name of the CNN's rows.
@@ -121,7 +123,7 @@ class RealSettings:
     @property
     def use_cnn(self) -> bool:
         """Whether the affordance CNN (or the two-stream CNN with material cues) is trained and scored."""
-        return self.method in ("cnn", "cnn-material")
+        return self.method in CNN_METHODS
 
     @property
     def cnn_class(self):
