@@ -23,17 +23,23 @@ and the tensors of both streams and of the fusion (``cnn/geometry.conv_1.weight`
 
 from __future__ import annotations
 
+import copy
+import time
+import warnings
+from pathlib import Path
+
 import numpy as np
 
 from shmp.cnn._torch import require_torch
 from shmp.cnn.inputs import resolve_kinds
 from shmp.cnn.train import optimizer_arrays
-from shmp.core.errors import ConfigError, ModelFileError
+from shmp.core.errors import ConfigError, ModelFileError, ShmpError
 from shmp.io.augment import Augmentation
 from shmp.io.modelfile import jsonable, load_model, save_model
 from shmp.synthetic.ranges import PartRanges, resolve_part_ranges
 
-__all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json", "training_params", "RUNTIME_PARAMS"]
+__all__ = ["write_cnn", "read_cnn", "json_params", "params_from_json", "training_params", "fit_or_reuse",
+           "RUNTIME_PARAMS"]
 
 #: Parameters that say where and how visibly a network trains, or what it labels, not what it learns: a
 #: checkpoint resumed, or a network reused, may differ in them.
@@ -59,6 +65,67 @@ def json_params(model) -> dict:
 def training_params(model) -> dict:
     """The JSON parameters that decide what the network learns: :func:`json_params` but :data:`RUNTIME_PARAMS`."""
     return {k: v for k, v in json_params(model).items() if k not in RUNTIME_PARAMS}
+
+
+def fit_or_reuse(model, path, frames=(), *, start=None, manifest=None):
+    """``model`` fitted on ``frames`` and written to ``path``, or the network there if it trained the same way.
+
+    The file at ``path`` is reused when its :func:`training_params` are
+    ``model``'s; the caller names ``path`` by what else decides the weights
+    (the training frames). While it trains, the network is checkpointed to
+    ``<path>.ckpt.npz`` every ``model.checkpoint_every`` steps (250 when
+    the model's is 0), and a checkpoint left there by a stopped run with the
+    same parameters is resumed: the weights are those of an uninterrupted
+    run. A damaged file or checkpoint is trained over, with a warning
+    naming it.
+
+    Parameters
+    ----------
+    model : CNNDetector
+        Unfitted (or the parameters of the fine-tuning, with ``start``).
+    path : path-like
+        The model file (its folder is created).
+    frames : sequence of Frame, default ()
+        The labelled frames of :meth:`~shmp.cnn.CNNDetector.fit`.
+    start : CNNDetector, optional
+        A fitted network to fine-tune (``warm_start``) with ``model``'s parameters.
+    manifest : dict, optional
+        :meth:`~shmp.cnn.CNNDetector.fit`'s ``manifest``.
+
+    Returns
+    -------
+    model : CNNDetector
+        Fitted, with its checkpoint parameter cleared.
+    seconds : float
+        Training time (0 when the file was reused).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ckpt = path.with_name(path.name + ".ckpt.npz")
+    mine = training_params(model)
+    if path.is_file():
+        try:
+            saved = type(model).load(path)
+        except ShmpError as e:
+            warnings.warn(f"{path}: not reused, trained again ({e})", stacklevel=2)
+        else:
+            if training_params(saved) == mine:
+                return saved, 0.0
+    if start is not None:
+        model = copy.deepcopy(start).set_params(**model.get_params())
+    model.set_params(checkpoint=ckpt, checkpoint_every=int(model.checkpoint_every) or 250)
+    resume = None
+    if ckpt.is_file():
+        try:
+            resume = ckpt if training_params(type(model).load(ckpt)) == mine else None
+        except ShmpError as e:
+            warnings.warn(f"{ckpt}: not resumed ({e})", stacklevel=2)
+    t0 = time.perf_counter()
+    model.fit(frames, resume=resume, manifest=manifest)
+    model.set_params(checkpoint=None)
+    model.save(path)
+    ckpt.unlink(missing_ok=True)
+    return model, time.perf_counter() - t0
 
 
 def params_from_json(params: dict) -> dict:

@@ -33,12 +33,13 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector
+from shmp.cnn.file import fit_or_reuse, training_params
 from shmp.core.errors import ConfigError, FrameError
 from shmp.core.labels import AFFORDANCES
 from shmp.core.options import memory_bytes
 from shmp.evaluation import Evaluation
 from shmp.experiments.bank import FeatureBank, readable_frames
-from shmp.experiments.cache import ArrayStore, default_cache_dir
+from shmp.experiments.cache import ArrayStore, config_key, default_cache_dir, frame_key
 from shmp.experiments.config import (
     FRAME_METHODS,
     ExperimentConfig,
@@ -152,7 +153,8 @@ def _extended(ds) -> bool:
 
 
 def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 1, manifest: dict | None = None,
-                   frame_weight=None, synthetic_tools=None, synthetic_objects=None, extended: bool = False):
+                   frame_weight=None, synthetic_tools=None, synthetic_objects=None, extended: bool = False,
+                   folder=None, progress: bool = False):
     """A fitted frame detector of ``spec`` (method ``srf`` or ``cnn``) on the frames of ``train``.
 
     Parameters
@@ -188,6 +190,15 @@ def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 
         ``cnn-material``, :class:`~shmp.cnn.CNNMaterialDetector`; for
         ``cnn`` when the experiment's data is extended, so that the two
         networks of Table 4.1 see the same frames).
+    folder : path-like, optional
+        CNNs: the network is written under it, named by the split, the
+        model's name and a key over its training parameters and the
+        training frames' contents (:func:`network_path`); a network already
+        there is reused, and a checkpoint left by a stopped run is resumed
+        (:func:`shmp.cnn.file.fit_or_reuse`). ``train`` must then be a
+        dataset (its records name the frames). None: trained in memory.
+    progress : bool
+        CNNs: a progress bar with the loss.
 
     Raises
     ------
@@ -215,12 +226,34 @@ def train_detector(spec: ModelSpec, train, preset, seed: int = 0, n_jobs: int = 
         objects = None if synthetic_objects is None else list(synthetic_objects)
         model = cls(**{**sp.cnn_params(), "features": spec.features, "random_state": seed,
                        "synthetic_tools": tools, "extended": bool(extended or spec.method == "cnn-material"),
-                       "synthetic_objects": objects})
-        return model.fit(train, manifest=manifest)
+                       "synthetic_objects": objects, "progress": bool(progress)})
+        if folder is None:
+            return model.fit(train, manifest=manifest)
+        return fit_or_reuse(model, network_path(folder, spec, model, train.records, manifest), train,
+                            manifest=manifest)[0]
     raise ConfigError(f"model {spec.name!r}: method {spec.method!r} is not a frame detector; "
                       f"use one of {list(FRAME_METHODS)}")
 
 
+
+
+def network_path(folder, spec: ModelSpec, model, records, manifest: dict | None = None) -> Path:
+    """Where an experiment keeps the network of ``spec`` trained on ``records``: ``<folder>/<split>-<name>-<key>.npz``.
+
+    The key is a SHA-1 (:func:`~shmp.experiments.cache.config_key`, the shmp
+    version included) over the model's training parameters
+    (:func:`shmp.cnn.file.training_params`), ``manifest`` and the contents
+    of the training frames (:func:`~shmp.experiments.cache.frame_key`): a
+    network is reused only by a run that would train the same one.
+    """
+    manifest = dict(manifest or {})
+    key = config_key(training_params(model), manifest, [frame_key(r) for r in records])[:16]
+    stem = "-".join(_slug(str(x)) for x in (manifest.get("split", "split"), spec.name))
+    return Path(folder) / f"{stem}-{key}.npz"
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "._" else "_" for c in text).strip("_") or "model"
 
 
 def _detector_info(spec: ModelSpec, model, n_train: int, seconds: float) -> tuple[dict, str]:
@@ -263,7 +296,8 @@ def _fit_and_score_detectors(cfg: ExperimentConfig, ds: UMDDataset, plan, preset
         t0 = time.perf_counter()
         models[m.name] = train_detector(m, train, preset, seed, n_jobs=bank.n_jobs, synthetic_tools=tools,
                                         synthetic_objects=objects, extended=_extended(ds),
-                                        manifest={"split": plan.split, "preset": preset.name})
+                                        manifest={"split": plan.split, "preset": preset.name},
+                                        folder=bank.store.root / "cnn", progress=bank.progress)
         infos[m.name], line = _detector_info(m, models[m.name], len(train), time.perf_counter() - t0)
         if bank.progress:
             print(line, flush=True)

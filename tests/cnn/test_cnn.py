@@ -20,6 +20,7 @@ from shmp.cnn import (  # noqa: E402
     layer_shapes,
     resolve_kinds,
 )
+from shmp.cnn.file import fit_or_reuse  # noqa: E402
 from shmp.cnn.inputs import channel_stats, standardize, working_frame  # noqa: E402
 from shmp.cnn.network import bilinear_matrix, output_size  # noqa: E402
 from shmp.core.errors import ConfigError, ModelFileError  # noqa: E402
@@ -238,6 +239,32 @@ def test_resume_from_a_checkpoint_equals_an_uninterrupted_run(step_frames, tmp_p
     assert resumed.n_steps_done_ == 6
     with pytest.raises(ConfigError, match="other parameters"):
         CNNDetector(checkpoint=ck, **{**params, "learning_rate": 0.5}).fit(step_frames, resume=ck)
+
+
+def test_fit_or_reuse_resumes_a_stopped_run_reuses_a_finished_one_and_retrains_a_damaged_file(step_frames,
+                                                                                                tmp_path):
+    params = dict(n_steps=6, checkpoint_every=3, random_state=3, **TINY)
+    full = CNNDetector(**params).fit(step_frames)
+    path = tmp_path / "net.npz"
+    ck = tmp_path / "net.npz.ckpt.npz"
+    CNNDetector(checkpoint=ck, **params).fit(step_frames, callback=lambda info: info["step"] < 4)  # "killed" at 4
+    seen = []
+    with pytest.MonkeyPatch.context() as mp:
+        fit = CNNDetector.fit
+        mp.setattr(CNNDetector, "fit", lambda self, *a, **k: seen.append(k.get("resume")) or fit(self, *a, **k))
+        model, seconds = fit_or_reuse(CNNDetector(**params), path, step_frames)
+        assert seen == [ck] and seconds > 0 and path.is_file() and not ck.exists()
+        a, b = full.network_.state_dict(), model.network_.state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a) and model.checkpoint is None
+        again, seconds = fit_or_reuse(CNNDetector(**{**params, "device": "cpu", "progress": False}), path, step_frames)
+        assert seen == [ck] and seconds == 0.0                       # reused: no training
+        assert all(torch.equal(a[k], again.network_.state_dict()[k]) for k in a)
+        other, _ = fit_or_reuse(CNNDetector(**{**params, "learning_rate": 0.5}), path, step_frames)
+        assert seen == [ck, None]                                    # other parameters: trained afresh
+        path.write_bytes(b"not a model file")
+        with pytest.warns(UserWarning, match="not reused"):
+            fit_or_reuse(CNNDetector(**params), path, step_frames)
+        assert len(seen) == 3 and CNNDetector.load(path).n_steps_done_ == 6
 
 
 # -------------------------------------------------------------- model files

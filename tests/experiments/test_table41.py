@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip("torch")
 
+from shmp.cnn import CNNDetector  # noqa: E402
 from shmp.experiments import thesis  # noqa: E402
 from shmp.experiments.config import load_config  # noqa: E402
 from shmp.experiments.runner import run_experiment  # noqa: E402
@@ -28,7 +29,7 @@ def test_the_object_folds_split_tools_and_objects_by_name(tiny_extended_dataset)
     assert object_fold(["knife_01", "apple_01"]) == object_fold(["apple_01", "knife_01"])
 
 
-def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset, tmp_path):
+def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset, tmp_path, monkeypatch):
     cfg = load_config("table41")
     assert cfg.settings["extended"] == [f"object-fold:{k}" for k in range(1, 6)] and cfg.no_affordance
     assert [m.method for m in cfg.models] == ["cnn", "cnn-material"]
@@ -46,3 +47,12 @@ def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["reference"] == "table41"
     assert thesis.metrics_reference("table41", "CNN+Material")["no_affordance"] == {"fw": 0.992, "rw": 0.290,
                                                                                     "tau": 0.991}
+    # the networks are kept in the cache, named by split, model and key: a rerun (a stopped one too) trains none
+    nets = sorted(p.name for p in (tmp_path / "cache" / "cnn").glob("*.npz"))
+    assert len(nets) == 2 and [n.split("-")[:2] for n in nets] == [
+        ["object_fold_2", "CNN"], ["object_fold_2", "CNN___material"]]
+    monkeypatch.setattr(CNNDetector, "fit", lambda *a, **k: pytest.fail("a network was trained again"))
+    again = run_experiment(one, tiny_extended_dataset, tmp_path / "again", preset="tiny", n_jobs=1,
+                           cache_dir=tmp_path / "cache", progress=False)
+    for name in ("CNN", "CNN + material"):
+        assert again["settings"]["extended"][name]["pooled"] == models[name]["pooled"]

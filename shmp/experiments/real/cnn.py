@@ -29,13 +29,12 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
 from shmp.cnn import CNNDetector
-from shmp.cnn.file import training_params
+from shmp.cnn.file import fit_or_reuse
 from shmp.core.errors import ShmpError
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
@@ -68,42 +67,6 @@ class CNNModels:
         self.seconds = {"base": 0.0, "fine_tune": 0.0}
 
 
-def _fit_or_reuse(model: CNNDetector, path: Path, frames, start=None) -> tuple[CNNDetector, float]:
-    """``model`` fitted on ``frames`` and saved to ``path``, or the file there if its parameters are the same.
-
-    A checkpoint ``path.ckpt.npz`` of a stopped run with the same parameters
-    is resumed. ``start`` (a fitted CNNDetector) is the network to fine-tune.
-    Returns the model and the training seconds (0 when reused).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ckpt = path.with_name(path.name + ".ckpt.npz")
-    if path.is_file():
-        saved = type(model).load(path)
-        if _same_params(saved, model):
-            return saved, 0.0
-    if start is not None:
-        model = copy.deepcopy(start).set_params(**model.get_params())
-    model.set_params(checkpoint=ckpt)
-    resume = None
-    if ckpt.is_file():
-        try:
-            if _same_params(type(model).load(ckpt), model):
-                resume = ckpt
-        except ShmpError:
-            resume = None
-    t0 = time.perf_counter()
-    model.fit(frames, resume=resume)
-    model.set_params(checkpoint=None)
-    model.save(path)
-    ckpt.unlink(missing_ok=True)
-    return model, time.perf_counter() - t0
-
-
-def _same_params(a: CNNDetector, b: CNNDetector) -> bool:
-    """Whether two estimators were (or would be) trained the same way (:func:`shmp.cnn.file.training_params`)."""
-    return training_params(a) == training_params(b)
-
-
 def base_network(s: RealSettings, data: RealData, models: CNNModels) -> CNNDetector:
     """The run's base network: ``s.cnn_base`` if given (checked), else trained on synthetic frames only.
 
@@ -127,7 +90,7 @@ def base_network(s: RealSettings, data: RealData, models: CNNModels) -> CNNDetec
     if s.progress:
         print(f"  CNN base: {params['n_steps']} steps on synthetic frames of {len(params['synthetic_tools'])} tools "
               f"(none of the {len(real_tools)} real frames' tools)", flush=True)
-    models.base, models.seconds["base"] = _fit_or_reuse(s.cnn_class(**params), models.folder / "base.npz", [])
+    models.base, models.seconds["base"] = fit_or_reuse(s.cnn_class(**params), models.folder / "base.npz", [])
     return models.base
 
 
@@ -160,7 +123,7 @@ def cnn_fold_model(s: RealSettings, data: RealData, mode: str, fold: Fold, model
             if kind in NESTED_MODES:
                 params["part_ranges"] = fold.part_ranges
                 name += f"-ranges-{fold.part_ranges.digest}"
-            tuned, seconds = _fit_or_reuse(type(base)(**params), models.folder / f"{name}.npz",
+            tuned, seconds = fit_or_reuse(type(base)(**params), models.folder / f"{name}.npz",
                                            FrameList(fold.real_tr), start=base)
             models.tuned[(fold.index, kind)] = tuned
             models.seconds["fine_tune"] += seconds
