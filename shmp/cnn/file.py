@@ -77,7 +77,8 @@ def fit_or_reuse(model, path, frames=(), *, start=None, manifest=None):
     the model's is 0), and a checkpoint left there by a stopped run with the
     same parameters is resumed: the weights are those of an uninterrupted
     run. A damaged file or checkpoint is trained over, with a warning
-    naming it.
+    naming it. The file's data manifest records ``"train_seconds"``, the
+    time the run that finished it spent training.
 
     Parameters
     ----------
@@ -122,10 +123,12 @@ def fit_or_reuse(model, path, frames=(), *, start=None, manifest=None):
             warnings.warn(f"{ckpt}: not resumed ({e})", stacklevel=2)
     t0 = time.perf_counter()
     model.fit(frames, resume=resume, manifest=manifest)
+    seconds = time.perf_counter() - t0
     model.set_params(checkpoint=None)
+    model.data_manifest_["train_seconds"] = round(seconds, 1)
     model.save(path)
     ckpt.unlink(missing_ok=True)
-    return model, time.perf_counter() - t0
+    return model, seconds
 
 
 def params_from_json(params: dict) -> dict:

@@ -56,3 +56,5 @@ def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset
                            cache_dir=tmp_path / "cache", progress=False)
     for name in ("CNN", "CNN + material"):
         assert again["settings"]["extended"][name]["pooled"] == models[name]["pooled"]
+        first, second = models[name]["per_split"][0], again["settings"]["extended"][name]["per_split"][0]
+        assert "reused" not in first and second["reused"] and 0 < second["fit_seconds"] <= first["fit_seconds"]
