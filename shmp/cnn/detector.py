@@ -32,7 +32,7 @@ from shmp.cnn.inputs import (
 from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, layer_shapes, upsample
 from shmp.cnn.train import TARGETS, CropStream, fit_network
 from shmp.core.errors import ConfigError, DataError, FrameError
-from shmp.core.labels import N_AFFORDANCES, N_CLASSES
+from shmp.core.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
 from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
 from shmp.evaluation import Evaluation
@@ -45,16 +45,36 @@ from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 from shmp.synthetic.catalog import object_names
 from shmp.synthetic.ranges import resolve_part_ranges
 
-__all__ = ["CNNDetector", "heldout_fmeasure", "TEMPERATURES"]
+__all__ = ["CNNDetector", "heldout_fmeasure", "OFFSETS", "RECALIBRATION_CRITERIA", "TEMPERATURES"]
+
+#: The ``criterion`` of :meth:`CNNDetector.recalibrate`.
+RECALIBRATION_CRITERIA = ("fw", "fw-affordance", "nll")
 
 #: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 22 values from 0.02 to 4, log-spaced.
 TEMPERATURES = tuple(float(t) for t in np.geomspace(0.02, 4.0, 22))
+
+#: Candidate logit offsets of :meth:`CNNDetector.recalibrate` (``"fw-affordance"``): an affordance's map is
+#: ``sigmoid((z - b) / T)``, so ``b`` moves where it crosses 1/2.
+OFFSETS = (-4.0, -3.0, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 #: Bytes the torch runtime holds besides the tensors of training (its libraries and allocator), counted
 #: in the memory bound.
 TORCH_OVERHEAD = 400 * 2**20
 
 
+
+
+def _fw_scores(model, logits, labels, temperature: float, offsets) -> tuple[float, np.ndarray]:
+    """Mean F^w (-1 when none applies) and the seven affordances' F^w (NaN where no frame has one) of the
+    maps of ``logits`` at ``temperature`` and ``offsets`` against ``labels`` (whole frames)."""
+    ev = Evaluation("full")
+    for z, lab in zip(logits, labels):
+        P = model._proba_from_logits(z, temperature, offsets)
+        ev.add(np.argmax(P, axis=2).astype(np.uint8), P, lab)
+    d = ev.to_dict()
+    per = np.array([np.nan if d["affordances"][a]["fw"] is None else float(d["affordances"][a]["fw"])
+                    for a in AFFORDANCES])
+    return (-1.0 if d["mean"]["fw"] is None else float(d["mean"]["fw"])), per
 
 
 def _network_bytes(config: CNNConfig, s: int, batch: int) -> int:
@@ -192,6 +212,10 @@ class CNNDetector(BaseEstimator):
         The training loss of every step.
     n_steps_done_ : int
     temperature_ : float
+    affordance_offsets_ : ndarray of float, shape (7,), or None
+        A logit offset per affordance (:meth:`recalibrate` ``"fw-affordance"``):
+        affordance ``k``'s map is ``sigmoid((z_k - b_k) / temperature_)``;
+        None: no offsets.
         The logits are divided by it before the sigmoids (1 after :meth:`fit`;
         :meth:`recalibrate` refits it).
     data_manifest_ : dict
@@ -430,6 +454,7 @@ class CNNDetector(BaseEstimator):
             if init is not None:
                 self.data_manifest_["init"] = init
             self.temperature_ = 1.0
+            self.affordance_offsets_ = None
             self.fw_curve_ = []
 
             def save_checkpoint(step, opt, losses):
@@ -495,18 +520,22 @@ class CNNDetector(BaseEstimator):
         return self._outputs(frame)["affordance"]
 
     @staticmethod
-    def _proba_from_logits(z: np.ndarray, temperature: float) -> np.ndarray:
-        """HxWx8 maps of :meth:`predict_proba` from the (7, H, W) logits ``z`` (torch's threads do the maths)."""
+    def _proba_from_logits(z: np.ndarray, temperature: float, offsets=None) -> np.ndarray:
+        """HxWx8 maps of :meth:`predict_proba` from the (7, H, W) logits ``z`` (torch's threads do the maths):
+        ``sigmoid((z_k - b_k) / temperature)``, ``b`` the seven ``offsets`` (None: 0)."""
         t = require_torch()
-        p = t.sigmoid(t.from_numpy(z) / float(temperature))
+        z = t.from_numpy(z)
+        if offsets is not None:
+            z = z - t.from_numpy(np.asarray(offsets, np.float32)).view(-1, 1, 1)
+        p = t.sigmoid(z / float(temperature))
         P = t.cat([t.prod(1.0 - p, dim=0, keepdim=True), p]).clamp_(0.0, 1.0)
         return np.ascontiguousarray(P.permute(1, 2, 0).numpy())
 
     def predict_proba(self, frame: Frame) -> np.ndarray:
         """Probability maps, float32 HxWx8 (channel 0 no affordance, 1..7 the independent sigmoids).
 
-        Channel ``k`` is ``sigmoid(z_k / temperature_)`` of the network's
-        logit ``z_k`` upsampled to the frame; channel 0 ``prod(1 - p_k)``.
+        Channel ``k`` is ``sigmoid((z_k - b_k) / temperature_)`` of the network's logit ``z_k`` upsampled to
+        the frame, ``b_k`` its offset (``affordance_offsets_``, else 0); channel 0 ``prod(1 - p_k)``.
 
         Raises
         ------
@@ -521,7 +550,9 @@ class CNNDetector(BaseEstimator):
         """:meth:`predict_proba` and the region labelled (``Prediction.region``), with the frame's 3D points
         when the caller has them (the region of interest's) and the logits when already computed."""
         z = self._logits(frame) if logits is None else logits
-        return self.restrict(self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0))), frame, points)
+        P = self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0)),
+                                    getattr(self, "affordance_offsets_", None))
+        return self.restrict(P, frame, points)
 
     def restrict(self, P, frame: Frame, points=None):
         """Probability maps ``P`` of ``frame`` made certain background outside the region of interest (``roi``).
@@ -562,15 +593,21 @@ class CNNDetector(BaseEstimator):
         ----------
         frames : sequence of Frame
             With ground truth; frames of the domain the model will label.
-        criterion : {"fw", "nll"}
+        criterion : {"fw", "fw-affordance", "nll"}
             ``"fw"`` (default): the temperature among ``temperatures`` (and
             the current one) whose probability maps score the highest mean
             F^w over the seven affordances on these frames (each over the
             frames that have it, whole frames; thesis section 3.6.3); ties go
-            to the temperature nearest 1. ``"nll"``: the temperature
+            to the temperature nearest 1. ``"fw-affordance"``: that
+            temperature, then a logit offset per affordance, the one of
+            :data:`OFFSETS` with the highest F^w of that affordance at that
+            temperature (an affordance's F^w depends on its own map only;
+            ties go to the offset nearest 0), set in ``affordance_offsets_``;
+            an affordance no frame has keeps 0. ``"nll"``: the temperature
             minimising the mean binary cross-entropy of the seven outputs
             against the label maps (bounded search on ``log T`` in
-            ``[0.05, 20]``).
+            ``[0.05, 20]``). ``"fw"`` and ``"nll"`` clear
+            ``affordance_offsets_``.
         temperatures : sequence of float, optional
             Candidates of ``"fw"`` (default :data:`TEMPERATURES`).
 
@@ -594,8 +631,8 @@ class CNNDetector(BaseEstimator):
         moves channel 0 and so may change which pixels are labelled.
         """
         check_is_fitted(self, "network_")
-        if criterion not in ("fw", "nll"):
-            raise ConfigError(f"criterion must be 'fw' or 'nll', got {criterion!r}")
+        if criterion not in RECALIBRATION_CRITERIA:
+            raise ConfigError(f"criterion must be one of {RECALIBRATION_CRITERIA}, got {criterion!r}")
         frames = frames if hasattr(frames, "__len__") and hasattr(frames, "__getitem__") else list(frames)
         if not len(frames):
             raise DataError(None, "no frames to recalibrate on")
@@ -623,18 +660,25 @@ class CNNDetector(BaseEstimator):
             if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
                 raise ConfigError("temperatures must be positive finite numbers")
             grid = np.unique(np.append(grid, before))
-            scores = []
-            for T in grid:
-                ev = Evaluation("full")
-                for z, lab in zip(logits, labels):
-                    P = self._proba_from_logits(z, float(T))
-                    ev.add(np.argmax(P, axis=2).astype(np.uint8), P, lab)
-                fw = ev.to_dict()["mean"]["fw"]
-                scores.append(-1.0 if fw is None else float(fw))
-            scores = np.asarray(scores)
+            scores = np.asarray([_fw_scores(self, logits, labels, float(T), None)[0] for T in grid])
             best = np.flatnonzero(scores >= scores.max() - 1e-12)
             self.temperature_ = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
             info.update(temperatures=grid.tolist(), scores=scores.tolist())
+            if criterion == "fw-affordance":
+                offsets = np.asarray(OFFSETS, dtype=float)
+                per_aff = np.asarray([_fw_scores(self, logits, labels, self.temperature_,
+                                                 np.full(N_AFFORDANCES, b))[1] for b in offsets])  # (offsets, 7)
+                chosen = np.zeros(N_AFFORDANCES)
+                for k in range(N_AFFORDANCES):
+                    col = per_aff[:, k]
+                    if np.isfinite(col).any():
+                        top = np.flatnonzero(col >= np.nanmax(col) - 1e-12)
+                        chosen[k] = offsets[top[np.argmin(np.abs(offsets[top]))]]
+                self.affordance_offsets_ = chosen
+                info.update(affordance_offsets=chosen.tolist(), offsets=offsets.tolist(),
+                            affordance_scores=np.where(np.isfinite(per_aff), per_aff, -1.0).tolist())
+        if criterion != "fw-affordance":
+            self.affordance_offsets_ = None
         info["temperature"] = float(self.temperature_)
         self.recalibration_ = info
         self.data_manifest_ = {**getattr(self, "data_manifest_", {}), "recalibration": info}

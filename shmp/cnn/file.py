@@ -8,7 +8,8 @@ A checkpoint adds Adam's state, ``optim/<i>/exp_avg``, ``optim/<i>/exp_avg_sq``
 and ``optim/<i>/step`` per parameter. Metadata: ``model`` (``"CNN"``),
 ``method`` (``"cnn"``), ``params`` (the estimator's), ``config`` (the
 :class:`~shmp.cnn.network.CNNConfig`), ``kinds``, ``n_steps_done``, ``temperature`` (of the sigmoids),
-``data`` and, in a checkpoint, ``checkpoint`` (``{"step": ...}``). A
+``affordance_offsets`` (seven logit offsets, where :meth:`~shmp.cnn.CNNDetector.recalibrate`
+fitted one per affordance), ``data`` and, in a checkpoint, ``checkpoint`` (``{"step": ...}``). A
 checkpoint is also a model file: :meth:`CNNDetector.load` reads it as the
 network of that step. Weights are read into a network built from
 ``config`` (never ``torch.load``).
@@ -34,6 +35,7 @@ from shmp.cnn._torch import require_torch
 from shmp.cnn.inputs import resolve_kinds
 from shmp.cnn.train import optimizer_arrays
 from shmp.core.errors import ConfigError, ModelFileError, ShmpError
+from shmp.core.labels import N_AFFORDANCES
 from shmp.io.augment import Augmentation
 from shmp.io.modelfile import jsonable, load_model, save_model
 from shmp.synthetic.ranges import PartRanges, resolve_part_ranges
@@ -161,6 +163,8 @@ def write_cnn(model, path, *, optimizer=None, step=None) -> str:
         "temperature": float(getattr(model, "temperature_", 1.0)),
         "data": jsonable(model.data_manifest_),
     }
+    if getattr(model, "affordance_offsets_", None) is not None:
+        meta["affordance_offsets"] = [float(v) for v in model.affordance_offsets_]
     if optimizer is not None:
         arrays.update(optimizer_arrays(optimizer))
         meta["checkpoint"] = {"step": int(step), "optimizer": "adam"}
@@ -232,6 +236,11 @@ def cnn_from_content(cls, arrays: dict, meta: dict, path, *, with_optimizer: boo
             np.isfinite(temperature) and temperature > 0):
         raise ModelFileError(path, f"invalid CNN model: temperature {temperature!r} is not a positive number")
     model.temperature_ = float(temperature)
+    per = meta.get("affordance_offsets")
+    if per is not None and not (isinstance(per, list) and len(per) == N_AFFORDANCES and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in per)):
+        raise ModelFileError(path, f"invalid CNN model: affordance_offsets {per!r} is not {N_AFFORDANCES} numbers")
+    model.affordance_offsets_ = None if per is None else np.asarray(per, dtype=float)
     model.data_manifest_ = meta.get("data", {})
     model.model_meta_ = meta
     if not with_optimizer:

@@ -24,6 +24,7 @@ from shmp.cnn.file import fit_or_reuse  # noqa: E402
 from shmp.cnn.inputs import channel_stats, standardize, working_frame  # noqa: E402
 from shmp.cnn.network import bilinear_matrix, output_size  # noqa: E402
 from shmp.core.errors import ConfigError, ModelFileError  # noqa: E402
+from shmp.core.labels import AFFORDANCES  # noqa: E402
 from shmp.evaluation import Evaluation  # noqa: E402
 from shmp.io.frame import Frame, Intrinsics  # noqa: E402
 
@@ -374,6 +375,55 @@ def test_recalibrate_picks_the_temperature_of_the_best_fw_and_keeps_the_ranking(
         soft.recalibrate(frames, criterion="brier")
     with pytest.raises(ConfigError):
         soft.recalibrate(frames, temperatures=(0.0,))
+
+
+def test_recalibrate_per_affordance_picks_each_affordances_best_offset(fitted, step_frames, tmp_path):
+    import copy
+
+    from shmp.cnn.detector import OFFSETS
+
+    frames = []
+    for f in step_frames[:4]:  # the blocks' left halves "cut" (2), the rest "pound" (5)
+        lab = f.labels.copy()
+        ys, xs = np.nonzero(lab == 5)
+        lab[(lab == 5) & (np.arange(lab.shape[1])[None] < (xs.min() + xs.max()) // 2)] = 2
+        frames.append(Frame(f.rgb, f.depth, f.intrinsics, lab))
+    grid = (0.1, 0.3, 1.0, 3.0)
+    m = copy.deepcopy(fitted).recalibrate(frames, criterion="fw-affordance", temperatures=grid)
+    info = m.recalibration_
+    common = copy.deepcopy(fitted).recalibrate(frames, criterion="fw", temperatures=grid)
+    assert m.temperature_ == common.temperature_ and common.affordance_offsets_ is None  # the temperature of "fw"
+    scores = np.asarray(info["affordance_scores"])                       # (offsets, 7); -1: no frame has it
+    assert info["offsets"] == list(OFFSETS) and scores.shape == (len(OFFSETS), 7)
+    for k, a in enumerate(AFFORDANCES):
+        if a in ("cut", "pound"):
+            assert scores[list(OFFSETS).index(m.affordance_offsets_[k]), k] == scores[:, k].max()
+        else:
+            assert (scores[:, k] == -1).all() and m.affordance_offsets_[k] == 0.0
+    assert len(set(np.round(scores[:, 1], 6))) > 1  # the offset matters for cut
+    # each map is sigmoid((z_k - b_k) / T)
+    z = fitted._logits(frames[0])
+    P = m.predict_proba(frames[0])
+    for k in (1, 4):
+        want = 1 / (1 + np.exp(-(z[k] - m.affordance_offsets_[k]) / m.temperature_))
+        np.testing.assert_allclose(P[..., k + 1], want, atol=1e-5)
+    # no affordance scores lower than with the common temperature alone
+    def fw(model):
+        ev = Evaluation("full")
+        for f in frames:
+            Q = model.predict_proba(f)
+            ev.add(np.argmax(Q, axis=2).astype(np.uint8), Q, f.labels)
+        return ev.to_dict()["affordances"]
+    mine, theirs = fw(m), fw(common)
+    for a in ("cut", "pound"):
+        assert mine[a]["fw"] >= theirs[a]["fw"] - 1e-9
+    path = tmp_path / "per.npz"
+    m.save(path)
+    again = CNNDetector.load(path)
+    np.testing.assert_array_equal(again.affordance_offsets_, m.affordance_offsets_)
+    np.testing.assert_array_equal(again.predict_proba(frames[0]), P)
+    again.recalibrate(frames, temperatures=grid)                           # "fw": no offsets again
+    assert again.affordance_offsets_ is None
 
 
 def test_a_temperature_is_applied_to_the_logits_as_sigmoid_of_z_over_t(fitted, step_frames):
