@@ -129,6 +129,12 @@ def mean_std(values, scale: float = 100.0, fmt: str = ".1f", ddof: int = 1) -> s
 def metrics_table(metrics: Mapping, names: Sequence[str] = ("fw", "rw", "tau"), floatfmt: str = ".3f") -> str:
     """Table 3.3: one row per affordance plus the mean, ``(F^w, R^w, tau)`` per method.
 
+    With a ``"no_affordance"`` entry (Table 4.1), its row follows the
+    affordances', and two means replace the one: over the seven affordances,
+    and over those and "no affordance" (Table 4.1's Mean row); each is the
+    mean of the rows shown that have a value, computed the same way for
+    every column (the thesis's included).
+
     Parameters
     ----------
     metrics : dict
@@ -153,9 +159,24 @@ def metrics_table(metrics: Mapping, names: Sequence[str] = ("fw", "rw", "tau"), 
     rows = []
     for a in AFFORDANCES:
         rows.append([a] + [cell(r.get("affordances", {}).get(a, {})) for r in runs.values()])
-    if any("no_affordance" in r for r in runs.values()):  # Table 4.1's row (Evaluation's no_affordance)
-        rows.append(["no affordance"] + [cell(r.get("no_affordance", {})) for r in runs.values()])
-    rows.append(["Mean"] + [cell(r.get("mean", {})) for r in runs.values()])
+    if not any("no_affordance" in r for r in runs.values()):
+        rows.append(["Mean"] + [cell(r.get("mean", {})) for r in runs.values()])
+        return markdown_table(rows, headers)
+    # Table 4.1: the "no affordance" row (Evaluation's no_affordance), and its Mean, which averages the eight
+    # rows; both means are computed from the rows shown, the same way for every column
+    rows.append(["no affordance"] + [cell(r.get("no_affordance", {})) for r in runs.values()])
+
+    def mean_of(r, with_none: bool) -> dict:
+        ds = [r.get("affordances", {}).get(a, {}) for a in AFFORDANCES] + ([r.get("no_affordance", {})] if with_none
+                                                                            else [])
+        out = {}
+        for n in names:
+            v = [float(d[n]) for d in ds if d.get(n) is not None and np.isfinite(float(d[n]))]
+            out[n] = float(np.mean(v)) if v else None
+        return out
+
+    rows.append(["Mean of the 7 affordances"] + [cell(mean_of(r, False)) for r in runs.values()])
+    rows.append(["Mean with no affordance (Table 4.1's)"] + [cell(mean_of(r, True)) for r in runs.values()])
     return markdown_table(rows, headers)
 
 

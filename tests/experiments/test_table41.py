@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 pytest.importorskip("torch")
 
 from shmp.cnn import CNNDetector  # noqa: E402
+from shmp.core.labels import AFFORDANCES  # noqa: E402
 from shmp.experiments import thesis  # noqa: E402
 from shmp.experiments.config import load_config  # noqa: E402
 from shmp.experiments.runner import run_experiment  # noqa: E402
@@ -44,6 +46,14 @@ def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset
     report = (tmp_path / "out" / "report.md").read_text()
     assert "no affordance" in report and "thesis CNN + material, Table 4.1" in report
     assert "0.4551" in report or "0.455" in report
+    # Table 4.1's Mean averages the eight rows (no affordance too): ours is computed the same way beside it
+    mean_row = next(line for line in report.splitlines() if line.startswith("| Mean with no affordance"))
+    assert "0.455, 0.094, 0.972" in mean_row and "0.403, 0.087, 0.969" in mean_row
+    pooled = models["CNN"]["pooled"]
+    want = np.mean([pooled["affordances"][a]["fw"] for a in AFFORDANCES] + [pooled["no_affordance"]["fw"]])
+    assert f"{want:.3f}," in mean_row.split("|")[2]
+    assert "| Mean of the 7 affordances" in report and f"{pooled['mean']['fw']:.3f}," in next(
+        line for line in report.splitlines() if line.startswith("| Mean of the 7")).split("|")[2]
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["reference"] == "table41"
     assert thesis.metrics_reference("table41", "CNN+Material")["no_affordance"] == {"fw": 0.992, "rw": 0.290,
                                                                                     "tau": 0.991}
