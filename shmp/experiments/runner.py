@@ -268,7 +268,8 @@ def _detector_info(spec: ModelSpec, model, n_train: int, seconds: float) -> tupl
         info["final_loss"] = float(model.loss_curve_[-1]) if len(model.loss_curve_) else None
         what = f"{model.n_steps_done_} steps, synthetic frames of {len(model.synthetic_tools)} tools"
         trained = getattr(model, "data_manifest_", {}).get("train_seconds")
-        if trained is not None and seconds < trained:  # the network file of an earlier run (train_detector's folder)
+        # the network file of an earlier run (train_detector's folder): read, not trained (far less than its time)
+        if trained is not None and seconds < 0.5 * trained:
             info.update(fit_seconds=float(trained), reused=True)
             return info, (f"  {spec.method.upper()} {spec.name!r}: {n_train} training frames, {what}, {trained:.0f} s "
                           f"(trained by an earlier run, reused)")

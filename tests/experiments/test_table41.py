@@ -67,4 +67,6 @@ def test_table41_runs_end_to_end_at_tiny_beside_the_thesis(tiny_extended_dataset
     for name in ("CNN", "CNN + material"):
         assert again["settings"]["extended"][name]["pooled"] == models[name]["pooled"]
         first, second = models[name]["per_split"][0], again["settings"]["extended"][name]["per_split"][0]
-        assert "reused" not in first and second["reused"] and 0 < second["fit_seconds"] <= first["fit_seconds"]
+        assert "reused" not in first and second["reused"]
+        # the training time its file records: within the first run's (which also built and saved it), to rounding
+        assert 0 < second["fit_seconds"] <= first["fit_seconds"] + 0.06
