@@ -212,12 +212,12 @@ class CNNDetector(BaseEstimator):
         The training loss of every step.
     n_steps_done_ : int
     temperature_ : float
+        The logits are divided by it before the sigmoids (1 after :meth:`fit`;
+        :meth:`recalibrate` refits it).
     affordance_offsets_ : ndarray of float, shape (7,), or None
         A logit offset per affordance (:meth:`recalibrate` ``"fw-affordance"``):
         affordance ``k``'s map is ``sigmoid((z_k - b_k) / temperature_)``;
         None: no offsets.
-        The logits are divided by it before the sigmoids (1 after :meth:`fit`;
-        :meth:`recalibrate` refits it).
     data_manifest_ : dict
         What the network trained on; with ``warm_start``, ``"init"`` holds
         the starting network's steps and manifest.
