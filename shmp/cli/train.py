@@ -134,9 +134,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--calibration-data", action="append", default=None, metavar="DIR",
                         help="S-HMP: labelled frames (the split's training side) that do not train the SVM but refit "
                              "its softmax temperature afterwards, e.g. a few real frames beside synthetic --data")
-    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll"),
+    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll", "fw-affordance", "auto"),
                         help="with --calibration-data: the temperature of the highest mean F^w of their probability "
-                             "maps (fw, default) or of the lowest negative log-likelihood (nll)")
+                             "maps (fw, default) or of the lowest negative log-likelihood (nll); --method cnn also: "
+                             "fw-affordance (that temperature and a logit offset per affordance) or auto (fw or "
+                             "fw-affordance, whichever scores higher fitted on half of the frames' tools and scored "
+                             "on the other half, both ways)")
     parser.add_argument("--split", required=True, metavar="SPLIT",
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
                              "selected by tool name in every --data")
@@ -391,6 +394,10 @@ def _run(args) -> int:
             raise ConfigError(f"--roi {args.roi} applies to --method shmp or cnn, not srf (it labels whole frames)")
         if method == "srf" and getattr(args, "calibration_data", None):
             raise ConfigError("--calibration-data applies to --method shmp or cnn, not srf")
+    if method == "shmp" and getattr(args, "calibration_criterion", "fw") not in ("fw", "nll"):
+        raise ConfigError(f"--calibration-criterion {args.calibration_criterion} applies to --method cnn or "
+                          "cnn-material; S-HMP fits one softmax temperature (fw or nll)")
+    if method in ("srf", "cnn", "cnn-material"):
         return _run_srf(args) if method == "srf" else _run_cnn(args)
     features = resolve_features(args.features)
     crf_weight = parse_crf_weight(args.crf_weight)
@@ -539,7 +546,9 @@ def _run_cnn(args) -> int:
         note = "" if not model.fw_curve_ else f", held-out F^w {model.fw_curve_[-1][1]:.3f} on {len(validation)} frames"
         if calib is not None:
             model.recalibrate(calib, criterion=args.calibration_criterion)
-            note += f", temperature {model.temperature_:.3g} on {len(calib)} calibration frames"
+            offsets = ", offsets per affordance" if model.affordance_offsets_ is not None else ""
+            note += (f", temperature {model.temperature_:.3g}{offsets} ({model.recalibration_['criterion']}) on "
+                     f"{len(calib)} calibration frames")
         digest = model.save(out)
         checkpoint.unlink(missing_ok=True)
     return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}{note}", bad)

@@ -15,6 +15,7 @@ import copy
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+from scipy.special import expit
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
@@ -32,11 +33,10 @@ from shmp.cnn.inputs import (
 from shmp.cnn.network import MIN_INPUT, AffordanceCNN, CNNConfig, layer_shapes, upsample
 from shmp.cnn.train import TARGETS, CropStream, fit_network
 from shmp.core.errors import ConfigError, DataError, FrameError
-from shmp.core.labels import AFFORDANCES, N_AFFORDANCES, N_CLASSES
+from shmp.core.labels import N_AFFORDANCES, N_CLASSES
 from shmp.core.options import memory_bytes
 from shmp.core.params import check_params, is_int, is_number
-from shmp.evaluation import Evaluation
-from shmp.evaluation.metrics import weighted_fmeasure
+from shmp.evaluation.metrics import weighted_fmeasure, weighted_fmeasure_maps
 from shmp.geometry import ROI_MODES, backproject, clean_depth, grow_to_labels, region_of_interest, surface_normals
 from shmp.io.augment import Augmentation
 from shmp.io.frame import Frame
@@ -48,10 +48,11 @@ from shmp.synthetic.ranges import resolve_part_ranges
 __all__ = ["CNNDetector", "heldout_fmeasure", "OFFSETS", "RECALIBRATION_CRITERIA", "TEMPERATURES"]
 
 #: The ``criterion`` of :meth:`CNNDetector.recalibrate`.
-RECALIBRATION_CRITERIA = ("fw", "fw-affordance", "nll")
+RECALIBRATION_CRITERIA = ("fw", "fw-affordance", "nll", "auto")
 
-#: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 22 values from 0.02 to 4, log-spaced.
-TEMPERATURES = tuple(float(t) for t in np.geomspace(0.02, 4.0, 22))
+#: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 31 log-spaced values
+#: ``0.02 * 200**(k / 21)``, ``k = -9 .. 21``, from 0.0021 (near-binary maps) to 4.
+TEMPERATURES = tuple(float(0.02 * 200.0 ** (k / 21)) for k in range(-9, 22))
 
 #: Candidate logit offsets of :meth:`CNNDetector.recalibrate` (``"fw-affordance"``): an affordance's map is
 #: ``sigmoid((z - b) / T)``, so ``b`` moves where it crosses 1/2.
@@ -62,19 +63,46 @@ OFFSETS = (-4.0, -3.0, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 
 TORCH_OVERHEAD = 400 * 2**20
 
 
+class _FwTable:
+    """Per-frame F^w (whole frames) of each affordance's map ``sigmoid((z_k - b) / T)`` against labels.
 
+    The searches of :meth:`CNNDetector.recalibrate` score every candidate
+    ``(T, b)`` on one network pass's logits; a candidate's table is computed
+    once and kept, and each mask's distance transform is computed once per
+    batch of candidates (:func:`shmp.evaluation.metrics.weighted_fmeasure_maps`).
+    Means are those of :class:`shmp.evaluation.Evaluation` ``("full")``: an
+    affordance's over the frames that have it, then over the affordances.
+    """
 
-def _fw_scores(model, logits, labels, temperature: float, offsets) -> tuple[float, np.ndarray]:
-    """Mean F^w (-1 when none applies) and the seven affordances' F^w (NaN where no frame has one) of the
-    maps of ``logits`` at ``temperature`` and ``offsets`` against ``labels`` (whole frames)."""
-    ev = Evaluation("full")
-    for z, lab in zip(logits, labels):
-        P = model._proba_from_logits(z, temperature, offsets)
-        ev.add(np.argmax(P, axis=2).astype(np.uint8), P, lab)
-    d = ev.to_dict()
-    per = np.array([np.nan if d["affordances"][a]["fw"] is None else float(d["affordances"][a]["fw"])
-                    for a in AFFORDANCES])
-    return (-1.0 if d["mean"]["fw"] is None else float(d["mean"]["fw"])), per
+    def __init__(self, logits, labels):
+        self.logits, self.labels = logits, labels
+        self.masks = [{k: lab == k + 1 for k in range(N_AFFORDANCES) if (lab == k + 1).any()} for lab in labels]
+        self._tables = {}  # (T, b) -> (n_frames, 7) F^w, NaN where a frame lacks the affordance
+
+    def fill(self, candidates):
+        """Compute the tables of the ``(T, b)`` candidates not yet computed."""
+        todo = [c for c in dict.fromkeys(candidates) if c not in self._tables]
+        if not todo:
+            return
+        tables = np.full((len(todo), len(self.logits), N_AFFORDANCES), np.nan)
+        for i, (z, masks) in enumerate(zip(self.logits, self.masks)):
+            for k, gt in masks.items():
+                maps = (expit((z[k] - np.float32(b)) / np.float32(T)) for T, b in todo)
+                tables[:, i, k] = weighted_fmeasure_maps(maps, gt)
+        self._tables.update(zip(todo, tables))
+
+    def mean(self, frames, temperature: float, offsets=None) -> tuple[float, np.ndarray]:
+        """Mean F^w over the seven affordances (-1 when none applies) and each affordance's (NaN where no
+        frame has it) over the frames of index ``frames``, affordance ``k`` offset by ``offsets[k]`` (None: 0)."""
+        b = np.zeros(N_AFFORDANCES) if offsets is None else np.asarray(offsets, dtype=float)
+        self.fill([(float(temperature), float(v)) for v in b])
+        per = np.full(N_AFFORDANCES, np.nan)
+        for k in range(N_AFFORDANCES):
+            col = self._tables[(float(temperature), float(b[k]))][frames, k]
+            if np.isfinite(col).any():
+                per[k] = np.nanmean(col)
+        ok = np.isfinite(per)
+        return (float(per[ok].mean()) if ok.any() else -1.0), per
 
 
 def _network_bytes(config: CNNConfig, s: int, batch: int) -> int:
@@ -515,8 +543,19 @@ class CNNDetector(BaseEstimator):
         """The output maps of ``net`` for the input batch ``x``, by name (at the network's output grid)."""
         return {"affordance": net(x)}
 
-    def _logits(self, frame: Frame) -> np.ndarray:
-        """The seven output logits upsampled to the frame, float32 (7, H, W), before the temperature."""
+    def decision_function(self, frame: Frame) -> np.ndarray:
+        """The seven affordance logits ``z_k`` upsampled to the frame, float32 (7, H, W).
+
+        :meth:`predict_proba` is ``sigmoid((z_k - b_k) / temperature_)`` of
+        them (``b_k`` the ``affordance_offsets_``, else 0).
+
+        Raises
+        ------
+        FrameError
+            ``frame`` is not a :class:`~shmp.io.Frame`, or is empty.
+        sklearn.exceptions.NotFittedError
+            Before :meth:`fit`.
+        """
         return self._outputs(frame)["affordance"]
 
     @staticmethod
@@ -549,7 +588,7 @@ class CNNDetector(BaseEstimator):
     def _proba(self, frame: Frame, points=None, logits=None):
         """:meth:`predict_proba` and the region labelled (``Prediction.region``), with the frame's 3D points
         when the caller has them (the region of interest's) and the logits when already computed."""
-        z = self._logits(frame) if logits is None else logits
+        z = self.decision_function(frame) if logits is None else logits
         P = self._proba_from_logits(z, float(getattr(self, "temperature_", 1.0)),
                                     getattr(self, "affordance_offsets_", None))
         return self.restrict(P, frame, points)
@@ -593,7 +632,7 @@ class CNNDetector(BaseEstimator):
         ----------
         frames : sequence of Frame
             With ground truth; frames of the domain the model will label.
-        criterion : {"fw", "fw-affordance", "nll"}
+        criterion : {"fw", "fw-affordance", "nll", "auto"}
             ``"fw"`` (default): the temperature among ``temperatures`` (and
             the current one) whose probability maps score the highest mean
             F^w over the seven affordances on these frames (each over the
@@ -606,7 +645,14 @@ class CNNDetector(BaseEstimator):
             an affordance no frame has keeps 0. ``"nll"``: the temperature
             minimising the mean binary cross-entropy of the seven outputs
             against the label maps (bounded search on ``log T`` in
-            ``[0.05, 20]``). ``"fw"`` and ``"nll"`` clear
+            ``[0.05, 20]``). ``"auto"``: ``"fw"`` or ``"fw-affordance"``,
+            chosen on these frames alone: their tools (``frame.id.tool``; a
+            frame without an id is its own tool; augmented copies go with
+            their tool) are split in two halves, sorted by name and taken
+            alternately, each criterion is fitted on one half and scored
+            (mean F^w, whole frames) on the other, both ways, and the one with
+            the higher mean is fitted on every frame (ties and fewer than two
+            tools: ``"fw"``). ``"fw"`` and ``"nll"`` clear
             ``affordance_offsets_``.
         temperatures : sequence of float, optional
             Candidates of ``"fw"`` (default :data:`TEMPERATURES`).
@@ -624,29 +670,56 @@ class CNNDetector(BaseEstimator):
 
         Notes
         -----
-        ``recalibration_`` (also in the model file's data manifest) holds
-        the criterion, the number of frames, the temperature before and
-        after and, for ``"fw"``, the candidates and their scores. Scaling the
-        logits does not move a pixel's arg-max among the affordances, but it
-        moves channel 0 and so may change which pixels are labelled.
+        The network runs once per frame (:meth:`decision_function`); every
+        candidate is scored on those logits. ``recalibration_`` (also in the
+        model file's data manifest) holds the criterion applied, the number
+        of frames, the temperature before and after and, for ``"fw"``, the
+        candidates and their scores; with ``"auto"``, ``"chosen"`` holds the
+        choice, the halves' tools and the inner scores (``"inner_fw"``).
+        Scaling the logits does not move a pixel's arg-max among the
+        affordances, but it moves channel 0 and so may change which pixels
+        are labelled.
         """
         check_is_fitted(self, "network_")
         if criterion not in RECALIBRATION_CRITERIA:
             raise ConfigError(f"criterion must be one of {RECALIBRATION_CRITERIA}, got {criterion!r}")
+        grid = np.asarray(TEMPERATURES if temperatures is None else temperatures, dtype=float)
+        if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
+            raise ConfigError("temperatures must be positive finite numbers")
         frames = frames if hasattr(frames, "__len__") and hasattr(frames, "__getitem__") else list(frames)
         if not len(frames):
             raise DataError(None, "no frames to recalibrate on")
         before = float(getattr(self, "temperature_", 1.0))
-        logits, labels = [], []
+        logits, labels, tools = [], [], []
         for i in range(len(frames)):
             f = frames[i]
             if not isinstance(f, Frame) or f.labels is None:
                 raise DataError(None, f"recalibration item {i} is not a labelled shmp.io.Frame")
-            logits.append(self._logits(f))
+            logits.append(self.decision_function(f))
             labels.append(f.labels)
-        info = {"criterion": criterion, "n_frames": len(frames), "temperature_before": before}
+            tools.append(f.id.tool if f.id is not None else f"<frame {i}>")
+        table = _FwTable(logits, labels)
+        chosen = None
+        if criterion == "auto":
+            criterion, chosen = self._choose_criterion(table, tools, grid, before)
+        temperature, offsets, info = self._fit_calibration(table, np.arange(len(frames)), criterion, grid, before)
+        self.temperature_ = temperature
+        self.affordance_offsets_ = offsets
+        info = {"criterion": criterion, "n_frames": len(frames), "temperature_before": before, **info,
+                "temperature": temperature}
+        if chosen is not None:
+            info["chosen"] = chosen
+        self.recalibration_ = info
+        self.data_manifest_ = {**getattr(self, "data_manifest_", {}), "recalibration": info}
+        return self
+
+    @staticmethod
+    def _fit_calibration(table: _FwTable, frames, criterion: str, grid, before: float):
+        """The temperature, the offsets (None but for ``"fw-affordance"``) and the search's record of
+        :meth:`recalibrate` ``criterion`` on the frames of index ``frames`` of ``table``; nothing is set."""
         if criterion == "nll":
-            targets = [np.stack([lab == k for k in range(1, N_AFFORDANCES + 1)]) for lab in labels]
+            logits = [table.logits[i] for i in frames]
+            targets = [np.stack([table.labels[i] == k for k in range(1, N_AFFORDANCES + 1)]) for i in frames]
             n = sum(z.size for z in logits)
 
             def bce(log_t):
@@ -654,35 +727,43 @@ class CNNDetector(BaseEstimator):
                 return sum(float(np.sum(np.logaddexp(0.0, z / T) - y * (z / T))) for z, y in zip(logits, targets)) / n
 
             res = minimize_scalar(bce, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
-            self.temperature_ = float(np.exp(res.x))
-        else:
-            grid = np.asarray(TEMPERATURES if temperatures is None else temperatures, dtype=float)
-            if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
-                raise ConfigError("temperatures must be positive finite numbers")
-            grid = np.unique(np.append(grid, before))
-            scores = np.asarray([_fw_scores(self, logits, labels, float(T), None)[0] for T in grid])
-            best = np.flatnonzero(scores >= scores.max() - 1e-12)
-            self.temperature_ = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
-            info.update(temperatures=grid.tolist(), scores=scores.tolist())
-            if criterion == "fw-affordance":
-                offsets = np.asarray(OFFSETS, dtype=float)
-                per_aff = np.asarray([_fw_scores(self, logits, labels, self.temperature_,
-                                                 np.full(N_AFFORDANCES, b))[1] for b in offsets])  # (offsets, 7)
-                chosen = np.zeros(N_AFFORDANCES)
-                for k in range(N_AFFORDANCES):
-                    col = per_aff[:, k]
-                    if np.isfinite(col).any():
-                        top = np.flatnonzero(col >= np.nanmax(col) - 1e-12)
-                        chosen[k] = offsets[top[np.argmin(np.abs(offsets[top]))]]
-                self.affordance_offsets_ = chosen
-                info.update(affordance_offsets=chosen.tolist(), offsets=offsets.tolist(),
-                            affordance_scores=np.where(np.isfinite(per_aff), per_aff, -1.0).tolist())
+            return float(np.exp(res.x)), None, {}
+        grid = np.unique(np.append(grid, before))
+        table.fill([(float(T), 0.0) for T in grid])
+        scores = np.asarray([table.mean(frames, float(T))[0] for T in grid])
+        best = np.flatnonzero(scores >= scores.max() - 1e-12)
+        temperature = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
+        info = {"temperatures": grid.tolist(), "scores": scores.tolist()}
         if criterion != "fw-affordance":
-            self.affordance_offsets_ = None
-        info["temperature"] = float(self.temperature_)
-        self.recalibration_ = info
-        self.data_manifest_ = {**getattr(self, "data_manifest_", {}), "recalibration": info}
-        return self
+            return temperature, None, info
+        offsets = np.asarray(OFFSETS, dtype=float)
+        table.fill([(temperature, float(b)) for b in offsets])
+        per_aff = np.asarray([table.mean(frames, temperature, np.full(N_AFFORDANCES, b))[1]
+                              for b in offsets])  # (offsets, 7)
+        chosen = np.zeros(N_AFFORDANCES)
+        for k in range(N_AFFORDANCES):
+            col = per_aff[:, k]
+            if np.isfinite(col).any():
+                top = np.flatnonzero(col >= np.nanmax(col) - 1e-12)
+                chosen[k] = offsets[top[np.argmin(np.abs(offsets[top]))]]
+        info.update(affordance_offsets=chosen.tolist(), offsets=offsets.tolist(),
+                    affordance_scores=np.where(np.isfinite(per_aff), per_aff, -1.0).tolist())
+        return temperature, chosen, info
+
+    @classmethod
+    def _choose_criterion(cls, table: _FwTable, tools, grid, before: float) -> tuple[str, dict]:
+        """``"fw"`` or ``"fw-affordance"`` by halves of the tools (:meth:`recalibrate` ``"auto"``), and the record."""
+        names = sorted(set(tools))
+        halves = [[i for i, t in enumerate(tools) if names.index(t) % 2 == h] for h in (0, 1)]
+        inner = {"fw": [], "fw-affordance": []}
+        if len(names) >= 2:
+            for fit_on, score_on in ((0, 1), (1, 0)):
+                T, offsets, _ = cls._fit_calibration(table, halves[fit_on], "fw-affordance", grid, before)
+                inner["fw"].append(table.mean(halves[score_on], T)[0])  # "fw-affordance" fits "fw"'s T first
+                inner["fw-affordance"].append(table.mean(halves[score_on], T, offsets)[0])
+        best = "fw-affordance" if inner["fw"] and np.mean(inner["fw-affordance"]) > np.mean(inner["fw"]) else "fw"
+        return best, {"criterion": best, "inner_fw": inner,
+                      "halves": [sorted({tools[i] for i in h}) for h in halves]}
 
     def predict(self, frame: Frame) -> np.ndarray:
         """Pixel labels (uint8 HxW, 0..7): the most probable of the eight maps of :meth:`predict_proba`."""

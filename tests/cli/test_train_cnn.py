@@ -49,13 +49,23 @@ def test_init_fine_tunes_a_cnn_and_calibration_data_refits_its_temperature(cnn_m
     out = tmp_path / "tuned.npz"
     rc = main(["train", "--method", "cnn", "--init", str(cnn_model), "--data", str(real_sample_dir), "--split",
                "category_split", "--steps", "2", "--batch-size", "2", "--device", "cpu", "--max-frames-per-tool", "1",
-               "--calibration-data", str(real_sample_dir), "--out", str(out), "--quiet"])
+               "--calibration-data", str(real_sample_dir), "--calibration-criterion", "auto", "--out", str(out),
+               "--quiet"])
     assert rc == 0, capsys.readouterr().err
     base, tuned = load_estimator(cnn_model), load_estimator(out)
     assert tuned.data_manifest_["init"]["n_steps"] == base.n_steps_done_ == 3 and tuned.n_steps_done_ == 2
     assert tuned.learning_rate == pytest.approx(3e-4) and tuned.warm_start
     rec = tuned.data_manifest_["recalibration"]
     assert rec["n_frames"] > 0 and tuned.temperature_ == rec["temperature"] and "calibration_data" in tuned.data_manifest_
+    # "auto": the criterion chosen on halves of the calibration frames' tools, the one applied recorded
+    a, b = (set(h) for h in rec["chosen"]["halves"])
+    assert a and b and not a & b and len(a | b) == rec["n_frames"]  # one frame per tool
+    assert rec["criterion"] == rec["chosen"]["criterion"] and (tuned.affordance_offsets_ is not None) == (
+        rec["criterion"] == "fw-affordance")
+    assert main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--calibration-data",
+                 str(real_sample_dir), "--calibration-criterion", "auto", "--out", str(tmp_path / "h.npz"),
+                 "--quiet"]) == 2
+    assert "applies to --method cnn" in capsys.readouterr().err
     # the SRF takes no calibration data; a fine-tuning start that is not a CNN file is refused
     assert main(["train", "--method", "srf", "--data", str(tiny_dataset), "--split", "category_split",
                  "--calibration-data", str(real_sample_dir), "--out", str(tmp_path / "s.npz"), "--quiet"]) == 2

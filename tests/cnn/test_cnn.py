@@ -370,7 +370,8 @@ def test_recalibrate_picks_the_temperature_of_the_best_fw_and_keeps_the_ranking(
     soft = copy.deepcopy(fitted)
     soft.recalibrate(frames, criterion="nll")
     assert 0.05 <= soft.temperature_ <= 20
-    assert len(TEMPERATURES) == 22 and min(TEMPERATURES) == pytest.approx(0.02) and max(TEMPERATURES) == pytest.approx(4)
+    assert len(TEMPERATURES) == 31 and min(TEMPERATURES) == pytest.approx(0.02 / 200 ** (9 / 21)) and max(TEMPERATURES) == pytest.approx(4)
+    assert np.allclose(np.diff(np.log(TEMPERATURES)), np.log(200) / 21) and any(np.isclose(TEMPERATURES, 0.02))
     with pytest.raises(ConfigError):
         soft.recalibrate(frames, criterion="brier")
     with pytest.raises(ConfigError):
@@ -402,7 +403,7 @@ def test_recalibrate_per_affordance_picks_each_affordances_best_offset(fitted, s
             assert (scores[:, k] == -1).all() and m.affordance_offsets_[k] == 0.0
     assert len(set(np.round(scores[:, 1], 6))) > 1  # the offset matters for cut
     # each map is sigmoid((z_k - b_k) / T)
-    z = fitted._logits(frames[0])
+    z = fitted.decision_function(frames[0])
     P = m.predict_proba(frames[0])
     for k in (1, 4):
         want = 1 / (1 + np.exp(-(z[k] - m.affordance_offsets_[k]) / m.temperature_))
@@ -426,12 +427,62 @@ def test_recalibrate_per_affordance_picks_each_affordances_best_offset(fitted, s
     assert again.affordance_offsets_ is None
 
 
+def test_recalibrate_auto_chooses_the_criterion_on_halves_of_the_tools_and_runs_the_network_once(
+        fitted, step_frames, monkeypatch):
+    """"auto": "fw" or "fw-affordance", each fitted on one half of the tools and scored on the other (both ways,
+    recomputed here through predict_proba), the better refitted on every frame; one network pass per frame."""
+    import copy
+
+    from shmp.io.frame import FrameId
+
+    tools = ["b_01", "a_01", "c_01", "a_01", "d_01", "b_01"]  # two frames each of a and b (a copy goes with its tool)
+    frames = []
+    for f, tool in zip(step_frames, tools):
+        lab = f.labels.copy()
+        ys, xs = np.nonzero(lab == 5)
+        lab[(lab == 5) & (np.arange(lab.shape[1])[None] < (xs.min() + xs.max()) // 2)] = 2
+        frames.append(Frame(f.rgb, f.depth, f.intrinsics, lab, id=FrameId(tool, len(frames))))
+    grid = (0.1, 0.3, 1.0, 3.0)
+    calls = []
+    run = CNNDetector.decision_function
+    monkeypatch.setattr(CNNDetector, "decision_function", lambda self, f: calls.append(f.name) or run(self, f))
+    m = copy.deepcopy(fitted).recalibrate(frames, criterion="auto", temperatures=grid)
+    assert sorted(calls) == sorted(f.name for f in frames)  # every candidate scored on one pass's logits
+    chosen = m.recalibration_["chosen"]
+    assert chosen["halves"] == [["a_01", "c_01"], ["b_01", "d_01"]]  # sorted, alternately
+
+    def mean_fw(model, fs):
+        ev = Evaluation("full")
+        for f in fs:
+            P = model.predict_proba(f)
+            ev.add(np.argmax(P, axis=2).astype(np.uint8), P, f.labels)
+        return ev.to_dict()["mean"]["fw"]
+
+    halves = [[f for f in frames if f.id.tool in h] for h in chosen["halves"]]
+    want = {"fw": [], "fw-affordance": []}
+    for fit_on, score_on in ((0, 1), (1, 0)):
+        for crit in want:
+            ref = copy.deepcopy(fitted).recalibrate(halves[fit_on], criterion=crit, temperatures=grid)
+            want[crit].append(mean_fw(ref, halves[score_on]))
+    for crit in want:
+        np.testing.assert_allclose(chosen["inner_fw"][crit], want[crit], atol=1e-6)
+    best = "fw-affordance" if np.mean(want["fw-affordance"]) > np.mean(want["fw"]) else "fw"
+    assert chosen["criterion"] == best == m.recalibration_["criterion"]
+    ref = copy.deepcopy(fitted).recalibrate(frames, criterion=best, temperatures=grid)  # refitted on every frame
+    assert m.temperature_ == ref.temperature_
+    assert (m.affordance_offsets_ is None) == (best == "fw") == (ref.affordance_offsets_ is None)
+    if best == "fw-affordance":
+        np.testing.assert_array_equal(m.affordance_offsets_, ref.affordance_offsets_)
+    one = copy.deepcopy(fitted).recalibrate(frames[1:2] + frames[3:4], criterion="auto", temperatures=grid)
+    assert one.recalibration_["criterion"] == "fw" and one.recalibration_["chosen"]["inner_fw"]["fw"] == []
+
+
 def test_a_temperature_is_applied_to_the_logits_as_sigmoid_of_z_over_t(fitted, step_frames):
     import copy
 
     m = copy.deepcopy(fitted)
     f = step_frames[0]
-    z = m._logits(f)
+    z = m.decision_function(f)
     m.temperature_ = 0.5
     P = m.predict_proba(f)
     p = 1 / (1 + np.exp(-z / 0.5))

@@ -23,6 +23,7 @@ from shmp.evaluation.metrics import (
     rank_weighted_fmeasure,
     rank_weights,
     weighted_fmeasure,
+    weighted_fmeasure_maps,
 )
 
 
@@ -216,6 +217,23 @@ def test_fw_bounds_and_monotone_in_noise():
 def test_fw_rejects_bad_input(pred, gt):
     with pytest.raises(ConfigError):
         weighted_fmeasure(pred, gt)
+
+
+def test_fw_of_several_maps_equals_one_at_a_time_and_takes_a_generator():
+    rng = np.random.default_rng(3)
+    gt = _square()
+    maps = [gt.astype(float), np.zeros(gt.shape), rng.random(gt.shape), np.clip(gt + 0.3 * rng.random(gt.shape), 0, 1)]
+    got = weighted_fmeasure_maps((m for m in maps), gt)
+    np.testing.assert_array_equal(got, [weighted_fmeasure(m, gt) for m in maps])
+    assert got[0] == pytest.approx(1.0) and got[1] == 0.0
+    np.testing.assert_array_equal(weighted_fmeasure_maps(np.stack(maps), gt, beta=0.5),
+                                  [weighted_fmeasure(m, gt, beta=0.5) for m in maps])
+    assert np.isnan(weighted_fmeasure_maps(maps, np.zeros(gt.shape, bool))).all()
+    assert weighted_fmeasure_maps([], gt).shape == (0,)
+    with pytest.raises(ConfigError, match=r"preds\[1\]"):
+        weighted_fmeasure_maps([maps[0], maps[0] + 2.0], gt)
+    with pytest.raises(ConfigError, match="boolean"):
+        weighted_fmeasure_maps(maps, gt.astype(np.uint8))
 
 
 def test_fw_rejects_bad_beta():

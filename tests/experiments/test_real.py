@@ -485,39 +485,3 @@ def test_real_benchmark_scores_the_two_stream_network_the_same_way(few_real, tmp
                       cache_dir=tmp_path / "cache", progress=False, method="cnn-material",
                       cnn_base=tmp_path / "plain.npz")
 
-
-def test_nested_recalibration_chooses_the_criterion_on_halves_of_the_given_tools(few_real, monkeypatch):
-    """The nested mode's temperature: one or one per affordance, chosen by fitting on one half of the fold's
-    training tools and scoring on the other, both ways; then refitted on all of them."""
-    pytest.importorskip("torch")
-    from shmp.cnn import CNNDetector
-    from shmp.experiments.real.cnn import nested_recalibration
-    from shmp.io import UMDDataset
-
-    ds = UMDDataset(few_real)
-    pairs = [(ds, r) for r in ds.records]
-    model = CNNDetector(widths=(4, 4, 4), n_steps=2, batch_size=2, crop_size=32, synthetic_fraction=0.0,
-                        augment_fraction=0.0, stat_frames=0, eval_every=0, device="cpu").fit(
-        [ds.load_labelled(r) for r in ds.records[:3]])
-    calls = []
-    recal = CNNDetector.recalibrate
-
-    def spy(self, frames, **k):
-        calls.append(({r.tool for r in frames.records}, k["criterion"]))
-        return recal(self, frames, **k)
-
-    monkeypatch.setattr(CNNDetector, "recalibrate", spy)
-    out = nested_recalibration(model, pairs, temperatures=(0.3, 1.0, 3.0))
-    chosen = out.recalibration_["chosen"]
-    tools = {r.tool for r in ds.records}
-    a, b = (set(h) for h in chosen["halves"])
-    assert a and b and not a & b and a | b == tools
-    assert [c for _, c in calls[:2]] == ["fw-affordance", "fw-affordance"] and {frozenset(t) for t, _ in calls[:2]} == {
-        frozenset(a), frozenset(b)}
-    assert calls[2] == (tools, chosen["criterion"]) and len(calls) == 3   # refitted on every frame
-    inner = chosen["inner_fw"]
-    assert len(inner["fw"]) == len(inner["fw-affordance"]) == 2
-    want = "fw-affordance" if np.mean(inner["fw-affordance"]) > np.mean(inner["fw"]) else "fw"
-    assert chosen["criterion"] == want == out.recalibration_["criterion"]
-    assert (out.affordance_offsets_ is not None) == (want == "fw-affordance")
-    assert not hasattr(model, "recalibration_") and model.affordance_offsets_ is None  # the given one unchanged

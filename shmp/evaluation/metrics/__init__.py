@@ -19,11 +19,19 @@ from shmp.evaluation.metrics.accuracy import (
     confusion_matrix,
     per_class_accuracy,
 )
-from shmp.evaluation.metrics.fmeasure import EPS, MAX_RANK, rank_weighted_fmeasure, rank_weights, weighted_fmeasure
+from shmp.evaluation.metrics.fmeasure import (
+    EPS,
+    MAX_RANK,
+    rank_weighted_fmeasure,
+    rank_weights,
+    weighted_fmeasure,
+    weighted_fmeasure_maps,
+)
 from shmp.evaluation.metrics.ranking import TAU_ITEMS, kendall_tau, pixel_kendall_tau
 
 __all__ = [
     "weighted_fmeasure",
+    "weighted_fmeasure_maps",
     "rank_weighted_fmeasure",
     "rank_weights",
     "kendall_tau",

@@ -14,7 +14,7 @@ from scipy import ndimage
 from shmp.core.errors import ConfigError
 from shmp.core.labels import NOT_APPLICABLE_RANK
 
-__all__ = ["EPS", "MAX_RANK", "weighted_fmeasure", "rank_weights", "rank_weighted_fmeasure"]
+__all__ = ["EPS", "MAX_RANK", "weighted_fmeasure", "weighted_fmeasure_maps", "rank_weights", "rank_weighted_fmeasure"]
 
 
 #: MATLAB's ``eps`` (2^-52), the regulariser of WFb.m.
@@ -72,12 +72,21 @@ def _check_beta(beta) -> float:
 _G1 = _gaussian_7x7_sigma5_1d()
 
 
-def _wfb(fg: np.ndarray, gt: np.ndarray, beta2: float) -> float:
-    """WFb.m on validated input (``fg`` float64 in [0, 1], ``gt`` bool, not empty)."""
-    dgt = gt.astype(np.float64)
-    E = np.abs(fg - dgt)
+def _mask_terms(gt: np.ndarray):
+    """The parts of WFb.m that depend on the mask only: the mask, the index of every pixel's nearest mask
+    pixel and the pixel importance ``B``."""
     # [Dst, IDXT] = bwdist(dGT): distance to, and index of, the nearest GT pixel.
     dst, idx = ndimage.distance_transform_edt(~gt, return_indices=True)
+    # B(~GT) = 2 - exp(log(1 - 0.5) / 5 .* Dst(~GT)); B(GT) = 1
+    B = np.where(gt, 1.0, 2.0 - np.exp(np.log(0.5) / 5.0 * dst))
+    return gt, idx, B
+
+
+def _wfb_terms(fg: np.ndarray, terms, beta2: float) -> float:
+    """WFb.m of ``fg`` (float64 in [0, 1]) against the mask of ``terms`` (:func:`_mask_terms`)."""
+    gt, idx, B = terms
+    dgt = gt.astype(np.float64)
+    E = np.abs(fg - dgt)
     # Et(~GT) = Et(IDXT(~GT)): background takes the error of its nearest GT pixel.
     Et = E[idx[0], idx[1]]
     # EA = imfilter(Et, fspecial('gaussian', 7, 5)): correlation, zero padding,
@@ -86,8 +95,6 @@ def _wfb(fg: np.ndarray, gt: np.ndarray, beta2: float) -> float:
     EA = ndimage.correlate1d(EA, _G1, axis=1, mode="constant", cval=0.0)
     # MIN_E_EA(GT & EA < E) = EA(GT & EA < E)
     min_e_ea = np.where(gt & (EA < E), EA, E)
-    # B(~GT) = 2 - exp(log(1 - 0.5) / 5 .* Dst(~GT)); B(GT) = 1
-    B = np.where(gt, 1.0, 2.0 - np.exp(np.log(0.5) / 5.0 * dst))
     Ew = min_e_ea * B
     ew_gt = Ew[gt]
     TPw = dgt.sum() - ew_gt.sum()
@@ -95,6 +102,11 @@ def _wfb(fg: np.ndarray, gt: np.ndarray, beta2: float) -> float:
     R = 1.0 - ew_gt.mean()  # weighted recall
     P = TPw / (EPS + TPw + FPw)  # weighted precision
     return float((1.0 + beta2) * R * P / (EPS + R + beta2 * P))
+
+
+def _wfb(fg: np.ndarray, gt: np.ndarray, beta2: float) -> float:
+    """WFb.m on validated input (``fg`` float64 in [0, 1], ``gt`` bool, not empty)."""
+    return _wfb_terms(fg, _mask_terms(gt), beta2)
 
 
 def weighted_fmeasure(pred, gt, beta: float = 1.0) -> float:
@@ -173,6 +185,47 @@ def weighted_fmeasure(pred, gt, beta: float = 1.0) -> float:
     if not gt.any():
         return float("nan")
     return _wfb(fg, gt, beta * beta)
+
+
+def weighted_fmeasure_maps(preds, gt, beta: float = 1.0) -> np.ndarray:
+    """:func:`weighted_fmeasure` of several maps against one mask, its distance transform computed once.
+
+    For scoring candidates (temperatures, thresholds, offsets) of one
+    image's map: the result equals ``[weighted_fmeasure(p, gt, beta) for p
+    in preds]``, but the Euclidean distance transform of ``gt`` and the pixel
+    importance are computed once for all of them.
+
+    Parameters
+    ----------
+    preds : iterable of array_like, each of shape (H, W)
+        Foreground maps with values in ``[0, 1]`` (e.g. an (n, H, W) array);
+        taken one at a time, so a generator keeps one map in memory.
+    gt : ndarray of bool, shape (H, W)
+    beta : float, default 1.0
+
+    Returns
+    -------
+    ndarray of float64, shape (n,)
+        NaN for every map when ``gt`` holds no pixel.
+
+    Raises
+    ------
+    ConfigError
+        As :func:`weighted_fmeasure`, naming the map.
+    """
+    gt = np.asarray(gt)
+    if gt.ndim != 2:
+        raise ConfigError(f"gt must be a 2-D mask, got shape {gt.shape}")
+    if gt.dtype != bool:
+        raise ConfigError(f"gt must be a boolean mask (e.g. labels == k), got dtype {gt.dtype}")
+    beta2 = _check_beta(beta) ** 2
+    terms = _mask_terms(gt) if gt.any() else None
+    out = []
+    for i, pred in enumerate(preds):
+        pred, _ = _check_2d_pair(pred, gt, pred_name=f"preds[{i}]")
+        fg = _check_unit_map(pred, f"preds[{i}]")
+        out.append(float("nan") if terms is None else _wfb_terms(fg, terms, beta2))
+    return np.asarray(out, dtype=np.float64)
 
 
 def rank_weights(n_ranks: int = MAX_RANK) -> np.ndarray:

@@ -18,7 +18,7 @@ Nothing fitted with a real frame sees the frames it scores:
   (:func:`shmp.experiments.real.nested.fold_part_ranges`) and refits the
   temperature on the fold's real training frames, with or without a logit
   offset per affordance, whichever scores higher on those frames split by
-  tool (:func:`nested_recalibration`); ``optimistic`` the same with ranges
+  tool (:meth:`shmp.cnn.CNNDetector.recalibrate` ``"auto"``); ``optimistic`` the same with ranges
   from every real frame, the scored ones included.
 
 Every network is written under ``<out>/cnn/`` (with checkpoints while it
@@ -38,15 +38,13 @@ import numpy as np
 from shmp.cnn import CNNDetector
 from shmp.cnn.file import fit_or_reuse
 from shmp.core.errors import ShmpError
-from shmp.evaluation import Evaluation
 from shmp.experiments.real.data import FrameList, RealData
 from shmp.experiments.real.fold import Fold, ModeScores
 from shmp.experiments.real.settings import NESTED_MODES, RECAL_MODES, RealSettings
 from shmp.model.prediction import with_roi
 from shmp.synthetic import tool_names
 
-__all__ = ["CNNModels", "base_tools", "base_network", "cnn_fold_model", "nested_recalibration", "run_cnn_fold",
-           "weights_digest"]
+__all__ = ["CNNModels", "base_tools", "base_network", "cnn_fold_model", "run_cnn_fold", "weights_digest"]
 
 
 def base_tools(real_tools) -> tuple:
@@ -133,56 +131,9 @@ def cnn_fold_model(s: RealSettings, data: RealData, mode: str, fold: Fold, model
             models.seconds["fine_tune"] += seconds
         model = models.tuned[(fold.index, kind)]
     if fold.calib_tr:
-        if mode in NESTED_MODES:
-            return nested_recalibration(model, fold.calib_tr)
-        model = copy.deepcopy(model).recalibrate(FrameList(fold.calib_tr), criterion=RECAL_MODES[mode])
+        criterion = "auto" if mode in NESTED_MODES else RECAL_MODES[mode]
+        model = copy.deepcopy(model).recalibrate(FrameList(fold.calib_tr), criterion=criterion)
     return model
-
-
-def _mean_fw(model: CNNDetector, frames) -> float:
-    """Mean F^w (whole frames) of ``model``'s probability maps on labelled ``frames`` (-1 when none applies)."""
-    ev = Evaluation("full")
-    for i in range(len(frames)):
-        f = frames[i]
-        P = model.predict_proba(f)
-        ev.add(np.argmax(P, axis=2).astype(np.uint8), P, f.labels)
-    fw = ev.to_dict()["mean"]["fw"]
-    return -1.0 if fw is None else float(fw)
-
-
-def nested_recalibration(model: CNNDetector, pairs, temperatures=None) -> CNNDetector:
-    """``model`` recalibrated on the real frames ``pairs``, the criterion chosen on those frames alone.
-
-    One temperature for all affordances (``"fw"``), or that and a logit
-    offset per affordance (``"fw-affordance"``, :meth:`shmp.cnn.CNNDetector.recalibrate`): the
-    frames' tools are split in two halves (sorted by name, alternately;
-    augmented copies go with their frame), each criterion is fitted on one
-    half and scored (mean F^w, whole frames) on the other, both ways, and
-    the one with the higher mean is refitted on every frame (ties: ``"fw"``,
-    the simpler). With fewer than two tools, ``"fw"``. The choice and the
-    inner scores are in ``recalibration_["chosen"]`` (and the model's data
-    manifest). ``temperatures``: the candidates (default
-    :data:`shmp.cnn.detector.TEMPERATURES`).
-    """
-    pairs = list(pairs)
-    tools = sorted({r.tool for _, r in pairs})
-    halves = [[p for p in pairs if tools.index(p[1].tool) % 2 == h] for h in (0, 1)]
-    inner = {"fw": [], "fw-affordance": []}
-    if len(tools) >= 2:
-        for fit_on, score_on in ((halves[0], halves[1]), (halves[1], halves[0])):
-            per = copy.deepcopy(model).recalibrate(FrameList(fit_on), criterion="fw-affordance",
-                                                   temperatures=temperatures)
-            one = copy.deepcopy(per)
-            one.affordance_offsets_ = None  # "fw-affordance" fits the common temperature of "fw" first
-            test = FrameList(score_on)
-            inner["fw"].append(_mean_fw(one, test))
-            inner["fw-affordance"].append(_mean_fw(per, test))
-    chosen = "fw-affordance" if inner["fw"] and np.mean(inner["fw-affordance"]) > np.mean(inner["fw"]) else "fw"
-    out = copy.deepcopy(model).recalibrate(FrameList(pairs), criterion=chosen, temperatures=temperatures)
-    out.recalibration_["chosen"] = {"criterion": chosen, "inner_fw": inner, "halves": [
-        sorted({r.tool for _, r in h}) for h in halves]}
-    out.data_manifest_["recalibration"] = out.recalibration_
-    return out
 
 
 def run_cnn_fold(s: RealSettings, data: RealData, mode: str, fold: Fold, scores: ModeScores, models: CNNModels,

@@ -27,7 +27,7 @@ For the CNN (``method="cnn"``), the nested modes fine-tune the base network
 per fold on the fold's real training frames and on synthetic frames rendered
 during training with the fold's part ranges (:func:`make_nested_cnn_fold`);
 its temperature (with or without a logit offset per affordance, chosen on those frames alone:
-:func:`shmp.experiments.real.cnn.nested_recalibration`) is refitted on the same real frames.
+:meth:`shmp.cnn.CNNDetector.recalibrate` ``"auto"``) is refitted on the same real frames.
 
 ``optimistic`` runs the same pipeline with part ranges computed from *every*
 real frame, the scored ones included: the by-code form of the fit that
