@@ -72,7 +72,8 @@ default-model: data_synth/demo-v9/manifest.json
 # base network trained on synthetic frames only, of the 51 test tools of category_split, with the catalogue's part
 # sizes (8000 steps, about 77 minutes on 2 cores), then fine-tuned 600 steps on the 47 shipped real frames with 4
 # augmented copies each and on synthetic frames sized by the rule on those frames (build/part_ranges.json), its
-# temperature fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
+# temperature (with or without an offset per affordance, chosen on halves of their tools: --calibration-criterion
+# auto) fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
 # frames under other capture conditions (cloth supports, close-range and other-lab sensors), for such scenes
 build/cnn-base.npz: | venv
 	mkdir -p build
@@ -82,11 +83,11 @@ build/part_ranges.json: | venv
 	$(PY) -m shmp.synthetic.qa.calibration --write-ranges build/part_ranges.json
 default-cnn: build/cnn-base.npz build/part_ranges.json
 	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
-	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
+	    --calibration-data shmp/resources/real_sample --calibration-criterion auto --split category_split --steps 600 --seed 0 \
 	    --part-ranges build/part_ranges.json --out shmp/resources/models/cnn.npz
 default-cnn-capture: build/cnn-base.npz build/part_ranges.json
 	$(SHMP) train --method cnn --init build/cnn-base.npz --data shmp/resources/real_sample --augment 4 \
-	    --calibration-data shmp/resources/real_sample --split category_split --steps 600 --seed 0 \
+	    --calibration-data shmp/resources/real_sample --calibration-criterion auto --split category_split --steps 600 --seed 0 \
 	    --part-ranges build/part_ranges.json --capture-fraction 0.5 --out shmp/resources/models/cnn-capture.npz
 
 clean:
