@@ -603,3 +603,8 @@ def test_shipped_cnns_record_their_recipe():
         assert m.capture_fraction == capture and m.warm_start and m.n_steps_done_ == 600
         assert set(m.part_ranges.frames) == stems and len(stems) == 47
         assert m.data_manifest_["init"]["n_steps"] == 8000 and 0 < m.temperature_ < 1
+        # calibrated as the nested headline is (make default-cnn: --calibration-criterion auto, halves of the 47 tools)
+        rec = m.data_manifest_["recalibration"]
+        assert rec["temperature"] == m.temperature_ and rec["n_frames"] == 47 * 5
+        assert sorted(sum(rec["chosen"]["halves"], [])) == sorted({s.rsplit("_", 1)[0] for s in stems})
+        assert (m.affordance_offsets_ is not None) == (rec["criterion"] == "fw-affordance")
