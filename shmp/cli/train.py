@@ -86,6 +86,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector, require_torch
+from shmp.cnn.detector import AUTO_CRITERIA
 from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ConfigError, DataError, ShmpError
 from shmp.core.features import FEATURE_SETS, resolve_features
@@ -134,11 +135,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--calibration-data", action="append", default=None, metavar="DIR",
                         help="S-HMP: labelled frames (the split's training side) that do not train the SVM but refit "
                              "its softmax temperature afterwards, e.g. a few real frames beside synthetic --data")
-    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll", "fw-affordance", "auto"),
+    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll") + AUTO_CRITERIA[1:] + ("auto",),
                         help="with --calibration-data: the temperature of the highest mean F^w of their probability "
                              "maps (fw, default) or of the lowest negative log-likelihood (nll); --method cnn also: "
-                             "fw-affordance (that temperature and a logit offset per affordance) or auto (fw or "
-                             "fw-affordance, whichever scores higher fitted on half of the frames' tools and scored "
+                             "fw-offset (that temperature and one logit offset for all affordances), fw-affordance "
+                             "(that temperature and a logit offset per affordance) or auto (fw, fw-offset or "
+                             "fw-affordance, whichever scores highest fitted on half of the frames' tools and scored "
                              "on the other half, both ways)")
     parser.add_argument("--split", required=True, metavar="SPLIT",
                         help="category_split, novel_split, fold:K (K=1..10) or all; trains on its training side, "
@@ -546,9 +548,8 @@ def _run_cnn(args) -> int:
         note = "" if not model.fw_curve_ else f", held-out F^w {model.fw_curve_[-1][1]:.3f} on {len(validation)} frames"
         if calib is not None:
             model.recalibrate(calib, criterion=args.calibration_criterion)
-            offsets = ", offsets per affordance" if model.affordance_offsets_ is not None else ""
-            note += (f", temperature {model.temperature_:.3g}{offsets} ({model.recalibration_['criterion']}) on "
-                     f"{len(calib)} calibration frames")
+            note += (f", {model.describe_calibration()} ({model.recalibration_['criterion']}) on {len(calib)} "
+                     "calibration frames")
         digest = model.save(out)
         checkpoint.unlink(missing_ok=True)
     return _finish(out, digest, t0, f"{steps} steps, final loss {float(model.loss_curve_[-1]):.4f}{note}", bad)

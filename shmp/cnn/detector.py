@@ -45,17 +45,19 @@ from shmp.synthetic import RANDOMIZATION_LEVELS, tool_names
 from shmp.synthetic.catalog import object_names
 from shmp.synthetic.ranges import resolve_part_ranges
 
-__all__ = ["CNNDetector", "heldout_fmeasure", "OFFSETS", "RECALIBRATION_CRITERIA", "TEMPERATURES"]
+__all__ = ["AUTO_CRITERIA", "CNNDetector", "heldout_fmeasure", "OFFSETS", "RECALIBRATION_CRITERIA", "TEMPERATURES"]
 
 #: The ``criterion`` of :meth:`CNNDetector.recalibrate`.
-RECALIBRATION_CRITERIA = ("fw", "fw-affordance", "nll", "auto")
+RECALIBRATION_CRITERIA = ("fw", "fw-offset", "fw-affordance", "nll", "auto")
+#: The criteria ``"auto"`` chooses among, simplest first (ties go to the simpler).
+AUTO_CRITERIA = ("fw", "fw-offset", "fw-affordance")
 
 #: Candidate temperatures of :meth:`CNNDetector.recalibrate` (``"fw"``): 31 log-spaced values
 #: ``0.02 * 200**(k / 21)``, ``k = -9 .. 21``, from 0.0021 (near-binary maps) to 4.
 TEMPERATURES = tuple(float(0.02 * 200.0 ** (k / 21)) for k in range(-9, 22))
 
-#: Candidate logit offsets of :meth:`CNNDetector.recalibrate` (``"fw-affordance"``): an affordance's map is
-#: ``sigmoid((z - b) / T)``, so ``b`` moves where it crosses 1/2.
+#: Candidate logit offsets of :meth:`CNNDetector.recalibrate` (``"fw-offset"``, ``"fw-affordance"``): an
+#: affordance's map is ``sigmoid((z - b) / T)``, so ``b`` moves where it crosses 1/2.
 OFFSETS = (-4.0, -3.0, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 #: Bytes the torch runtime holds besides the tensors of training (its libraries and allocator), counted
@@ -243,8 +245,8 @@ class CNNDetector(BaseEstimator):
         The logits are divided by it before the sigmoids (1 after :meth:`fit`;
         :meth:`recalibrate` refits it).
     affordance_offsets_ : ndarray of float, shape (7,), or None
-        A logit offset per affordance (:meth:`recalibrate` ``"fw-affordance"``):
-        affordance ``k``'s map is ``sigmoid((z_k - b_k) / temperature_)``;
+        A logit offset per affordance (:meth:`recalibrate` ``"fw-affordance"``;
+        ``"fw-offset"``: one value seven times): affordance ``k``'s map is ``sigmoid((z_k - b_k) / temperature_)``;
         None: no offsets.
     data_manifest_ : dict
         What the network trained on; with ``warm_start``, ``"init"`` holds
@@ -632,12 +634,16 @@ class CNNDetector(BaseEstimator):
         ----------
         frames : sequence of Frame
             With ground truth; frames of the domain the model will label.
-        criterion : {"fw", "fw-affordance", "nll", "auto"}
+        criterion : {"fw", "fw-offset", "fw-affordance", "nll", "auto"}
             ``"fw"`` (default): the temperature among ``temperatures`` (and
             the current one) whose probability maps score the highest mean
             F^w over the seven affordances on these frames (each over the
             frames that have it, whole frames; thesis section 3.6.3); ties go
-            to the temperature nearest 1. ``"fw-affordance"``: that
+            to the temperature nearest 1. ``"fw-offset"``: that temperature,
+            then one logit offset for all seven affordances, the one of
+            :data:`OFFSETS` with the highest mean F^w at that temperature
+            (ties go to the offset nearest 0; it moves where every map crosses
+            1/2, which a temperature cannot). ``"fw-affordance"``: that
             temperature, then a logit offset per affordance, the one of
             :data:`OFFSETS` with the highest F^w of that affordance at that
             temperature (an affordance's F^w depends on its own map only;
@@ -645,14 +651,15 @@ class CNNDetector(BaseEstimator):
             an affordance no frame has keeps 0. ``"nll"``: the temperature
             minimising the mean binary cross-entropy of the seven outputs
             against the label maps (bounded search on ``log T`` in
-            ``[0.05, 20]``). ``"auto"``: ``"fw"`` or ``"fw-affordance"``,
+            ``[0.05, 20]``). ``"auto"``: one of :data:`AUTO_CRITERIA`,
             chosen on these frames alone: their tools (``frame.id.tool``; a
             frame without an id is its own tool; augmented copies go with
             their tool) are split in two halves, sorted by name and taken
             alternately, each criterion is fitted on one half and scored
             (mean F^w, whole frames) on the other, both ways, and the one with
-            the higher mean is fitted on every frame (ties and fewer than two
-            tools: ``"fw"``). ``"fw"`` and ``"nll"`` clear
+            the highest mean is fitted on every frame (ties go to the simpler,
+            the earlier in :data:`AUTO_CRITERIA`; fewer than two tools:
+            ``"fw"``). ``"fw"`` and ``"nll"`` clear
             ``affordance_offsets_``.
         temperatures : sequence of float, optional
             Candidates of ``"fw"`` (default :data:`TEMPERATURES`).
@@ -715,7 +722,7 @@ class CNNDetector(BaseEstimator):
 
     @staticmethod
     def _fit_calibration(table: _FwTable, frames, criterion: str, grid, before: float):
-        """The temperature, the offsets (None but for ``"fw-affordance"``) and the search's record of
+        """The temperature, the seven offsets (None for ``"fw"`` and ``"nll"``) and the search's record of
         :meth:`recalibrate` ``criterion`` on the frames of index ``frames`` of ``table``; nothing is set."""
         if criterion == "nll":
             logits = [table.logits[i] for i in frames]
@@ -734,10 +741,16 @@ class CNNDetector(BaseEstimator):
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
         temperature = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
         info = {"temperatures": grid.tolist(), "scores": scores.tolist()}
-        if criterion != "fw-affordance":
+        if criterion == "fw":
             return temperature, None, info
         offsets = np.asarray(OFFSETS, dtype=float)
         table.fill([(temperature, float(b)) for b in offsets])
+        if criterion == "fw-offset":
+            means = np.asarray([table.mean(frames, temperature, np.full(N_AFFORDANCES, b))[0] for b in offsets])
+            top = np.flatnonzero(means >= means.max() - 1e-12)
+            shared = float(offsets[top[np.argmin(np.abs(offsets[top]))]])
+            info.update(offset=shared, offsets=offsets.tolist(), offset_scores=means.tolist())
+            return temperature, np.full(N_AFFORDANCES, shared), info
         per_aff = np.asarray([table.mean(frames, temperature, np.full(N_AFFORDANCES, b))[1]
                               for b in offsets])  # (offsets, 7)
         chosen = np.zeros(N_AFFORDANCES)
@@ -752,18 +765,30 @@ class CNNDetector(BaseEstimator):
 
     @classmethod
     def _choose_criterion(cls, table: _FwTable, tools, grid, before: float) -> tuple[str, dict]:
-        """``"fw"`` or ``"fw-affordance"`` by halves of the tools (:meth:`recalibrate` ``"auto"``), and the record."""
+        """One of :data:`AUTO_CRITERIA` by halves of the tools (:meth:`recalibrate` ``"auto"``), and the record."""
         names = sorted(set(tools))
         halves = [[i for i, t in enumerate(tools) if names.index(t) % 2 == h] for h in (0, 1)]
-        inner = {"fw": [], "fw-affordance": []}
+        inner = {c: [] for c in AUTO_CRITERIA}
         if len(names) >= 2:
             for fit_on, score_on in ((0, 1), (1, 0)):
-                T, offsets, _ = cls._fit_calibration(table, halves[fit_on], "fw-affordance", grid, before)
-                inner["fw"].append(table.mean(halves[score_on], T)[0])  # "fw-affordance" fits "fw"'s T first
-                inner["fw-affordance"].append(table.mean(halves[score_on], T, offsets)[0])
-        best = "fw-affordance" if inner["fw"] and np.mean(inner["fw-affordance"]) > np.mean(inner["fw"]) else "fw"
+                for c in AUTO_CRITERIA:
+                    T, offsets, _ = cls._fit_calibration(table, halves[fit_on], c, grid, before)
+                    inner[c].append(table.mean(halves[score_on], T, offsets)[0])
+        means = [np.mean(inner[c]) if inner[c] else -np.inf for c in AUTO_CRITERIA]
+        best = AUTO_CRITERIA[int(np.argmax(means))]  # the first of equal means: the simpler
         return best, {"criterion": best, "inner_fw": inner,
                       "halves": [sorted({tools[i] for i in h}) for h in halves]}
+
+    def describe_calibration(self) -> str:
+        """The calibration in words: ``"temperature 0.02"``, with ``" and one logit offset (-0.5) for every
+        affordance"`` or ``" and a logit offset per affordance"`` when :meth:`recalibrate` set them."""
+        text = f"temperature {float(getattr(self, 'temperature_', 1.0)):.3g}"
+        b = getattr(self, "affordance_offsets_", None)
+        if b is None:
+            return text
+        if np.all(np.asarray(b) == b[0]):
+            return text + f" and one logit offset ({float(b[0]):g}) for every affordance"
+        return text + " and a logit offset per affordance"
 
     def predict(self, frame: Frame) -> np.ndarray:
         """Pixel labels (uint8 HxW, 0..7): the most probable of the eight maps of :meth:`predict_proba`."""

@@ -418,6 +418,17 @@ def test_recalibrate_per_affordance_picks_each_affordances_best_offset(fitted, s
     mine, theirs = fw(m), fw(common)
     for a in ("cut", "pound"):
         assert mine[a]["fw"] >= theirs[a]["fw"] - 1e-9
+    # "fw-offset": one offset for every affordance, the best mean F^w among OFFSETS at the same temperature
+    one = copy.deepcopy(fitted).recalibrate(frames, criterion="fw-offset", temperatures=grid)
+    means = np.asarray(one.recalibration_["offset_scores"])
+    assert one.temperature_ == common.temperature_ and len(set(one.affordance_offsets_)) == 1
+    assert means[list(OFFSETS).index(one.affordance_offsets_[0])] == means.max() and len(set(np.round(means, 6))) > 1
+    assert one.describe_calibration() == (f"temperature {one.temperature_:.3g} and one logit offset "
+                                          f"({one.affordance_offsets_[0]:g}) for every affordance")
+    assert m.describe_calibration().endswith("a logit offset per affordance") and common.describe_calibration() == (
+        f"temperature {common.temperature_:.3g}")
+    np.testing.assert_allclose(means[list(OFFSETS).index(0.0)], common.recalibration_["scores"][
+        common.recalibration_["temperatures"].index(common.temperature_)], atol=1e-12)
     path = tmp_path / "per.npz"
     m.save(path)
     again = CNNDetector.load(path)
@@ -433,6 +444,7 @@ def test_recalibrate_auto_chooses_the_criterion_on_halves_of_the_tools_and_runs_
     recomputed here through predict_proba), the better refitted on every frame; one network pass per frame."""
     import copy
 
+    from shmp.cnn.detector import AUTO_CRITERIA
     from shmp.io.frame import FrameId
 
     tools = ["b_01", "a_01", "c_01", "a_01", "d_01", "b_01"]  # two frames each of a and b (a copy goes with its tool)
@@ -459,19 +471,21 @@ def test_recalibrate_auto_chooses_the_criterion_on_halves_of_the_tools_and_runs_
         return ev.to_dict()["mean"]["fw"]
 
     halves = [[f for f in frames if f.id.tool in h] for h in chosen["halves"]]
-    want = {"fw": [], "fw-affordance": []}
+    want = {c: [] for c in AUTO_CRITERIA}
+    assert AUTO_CRITERIA == ("fw", "fw-offset", "fw-affordance")
     for fit_on, score_on in ((0, 1), (1, 0)):
         for crit in want:
             ref = copy.deepcopy(fitted).recalibrate(halves[fit_on], criterion=crit, temperatures=grid)
             want[crit].append(mean_fw(ref, halves[score_on]))
     for crit in want:
         np.testing.assert_allclose(chosen["inner_fw"][crit], want[crit], atol=1e-6)
-    best = "fw-affordance" if np.mean(want["fw-affordance"]) > np.mean(want["fw"]) else "fw"
+    means = [np.mean(want[c]) for c in AUTO_CRITERIA]
+    best = next(c for c, v in zip(AUTO_CRITERIA, means) if v >= max(means) - 1e-6)  # ties: the simpler
     assert chosen["criterion"] == best == m.recalibration_["criterion"]
     ref = copy.deepcopy(fitted).recalibrate(frames, criterion=best, temperatures=grid)  # refitted on every frame
     assert m.temperature_ == ref.temperature_
     assert (m.affordance_offsets_ is None) == (best == "fw") == (ref.affordance_offsets_ is None)
-    if best == "fw-affordance":
+    if best != "fw":
         np.testing.assert_array_equal(m.affordance_offsets_, ref.affordance_offsets_)
     one = copy.deepcopy(fitted).recalibrate(frames[1:2] + frames[3:4], criterion="auto", temperatures=grid)
     assert one.recalibration_["criterion"] == "fw" and one.recalibration_["chosen"]["inner_fw"]["fw"] == []

@@ -16,9 +16,10 @@ Nothing fitted with a real frame sees the frames it scores:
 * ``nested`` (the headline) fine-tunes as ``both`` with the synthetic
   frames' part sizes computed by rule from the fold's training frames
   (:func:`shmp.experiments.real.nested.fold_part_ranges`) and refits the
-  temperature on the fold's real training frames, with or without a logit
-  offset per affordance, whichever scores higher on those frames split by
-  tool (:meth:`shmp.cnn.CNNDetector.recalibrate` ``"auto"``); ``optimistic`` the same with ranges
+  temperature on the fold's real training frames, alone, with one logit
+  offset for every affordance or with one per affordance, whichever scores
+  highest on those frames split by tool
+  (:meth:`shmp.cnn.CNNDetector.recalibrate` ``"auto"``); ``optimistic`` the same with ranges
   from every real frame, the scored ones included.
 
 Every network is written under ``<out>/cnn/`` (with checkpoints while it
@@ -158,8 +159,5 @@ def run_cnn_fold(s: RealSettings, data: RealData, mode: str, fold: Fold, scores:
     notes = [f"CNN {model.n_steps_done_} steps" + (f" after {model.data_manifest_['init']['n_steps']}"
                                                      if "init" in model.data_manifest_ else "")]
     if fold.calib_tr:
-        r = model.recalibration_
-        notes.append(f"temperature {r['temperature']:.3g}" + (" and offsets per affordance" if r["criterion"] ==
-                                                               "fw-affordance" else "")
-                     + f" on {len(fold.calib_tr)} real frames")
+        notes.append(f"{model.describe_calibration()} on {len(fold.calib_tr)} real frames")
     return notes

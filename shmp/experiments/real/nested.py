@@ -26,7 +26,7 @@ fixed: it is not chosen inside the fold.
 For the CNN (``method="cnn"``), the nested modes fine-tune the base network
 per fold on the fold's real training frames and on synthetic frames rendered
 during training with the fold's part ranges (:func:`make_nested_cnn_fold`);
-its temperature (with or without a logit offset per affordance, chosen on those frames alone:
+its temperature (alone, with one logit offset or with one per affordance, chosen on those frames alone:
 :meth:`shmp.cnn.CNNDetector.recalibrate` ``"auto"``) is refitted on the same real frames.
 
 ``optimistic`` runs the same pipeline with part ranges computed from *every*

@@ -75,8 +75,8 @@ def _headline_lines(results: dict) -> list[str]:
     if mode is not None:
         ranges = ("part ranges computed by rule from the fold's training frames" if mode == "nested"
                   else "the catalogue's part ranges")
-        calib = ("temperature fitted on those real frames, with or without a logit offset per affordance as two "
-                 "halves of their tools chose" if mode == "nested" else "temperature fitted on those real frames")
+        calib = ("temperature fitted on those real frames, alone, with one logit offset or with one per affordance "
+                 "as two halves of their tools chose" if mode == "nested" else "temperature fitted on those real frames")
         lines = ["## Headline: nested", "", f"**{whole}, {mode}: {_fig(results[mode][whole])}.** The base network "
                  "trained on synthetic frames of tools that no real frame shows, with the catalogue's part ranges; "
                  f"each fold's network fine-tuned on its training frames and on synthetic ones ({ranges}), and its "
