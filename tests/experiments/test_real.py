@@ -419,12 +419,20 @@ def test_real_benchmark_cnn_nested_fine_tunes_each_fold_with_ranges_from_its_tra
         captures.append(self.capture_fraction)
         return fit(self, frames, *a, **k)
 
-    captures = []
+    captures, criteria = [], []
+    recal = CNNDetector.recalibrate
+
+    def spy_recal(self, frames, **k):
+        criteria.append(k.get("criterion", "fw"))
+        return recal(self, frames, **k)
+
     monkeypatch.setattr(CNNDetector, "fit", spy_fit)
+    monkeypatch.setattr(CNNDetector, "recalibrate", spy_recal)
     out = tmp_path / "real"
     res = real.run_real(None, few_real, out, preset="tiny", folds=2, modes=("both-recal", "nested"), augment=0,
                         n_jobs=1, cache_dir=tmp_path / "cache", progress=False, method="cnn",
                         cnn_params={"capture_fraction": 0.25})
+    assert criteria == ["fw", "fw", "auto", "auto"]   # both-recal: one temperature; nested: chosen in the fold
     assert captures == [0.0] + [0.25] * 4                     # the extra parameter: every fine-tuning, not the base
     meta = json.loads((out / "metrics.json").read_text())["meta"]
     ds = UMDDataset(few_real, frames="labelled")
