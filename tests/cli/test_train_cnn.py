@@ -61,7 +61,7 @@ def test_init_fine_tunes_a_cnn_and_calibration_data_refits_its_temperature(cnn_m
     a, b = (set(h) for h in rec["chosen"]["halves"])
     assert a and b and not a & b and len(a | b) == rec["n_frames"]  # one frame per tool
     assert rec["criterion"] == rec["chosen"]["criterion"] and (tuned.affordance_offsets_ is not None) == (
-        rec["criterion"] == "fw-affordance")
+        rec["criterion"] != "fw")
     assert main(["train", "--data", str(tiny_dataset), "--split", "category_split", "--calibration-data",
                  str(real_sample_dir), "--calibration-criterion", "auto", "--out", str(tmp_path / "h.npz"),
                  "--quiet"]) == 2

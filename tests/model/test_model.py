@@ -607,4 +607,4 @@ def test_shipped_cnns_record_their_recipe():
         rec = m.data_manifest_["recalibration"]
         assert rec["temperature"] == m.temperature_ and rec["n_frames"] == 47 * 5
         assert sorted(sum(rec["chosen"]["halves"], [])) == sorted({s.rsplit("_", 1)[0] for s in stems})
-        assert (m.affordance_offsets_ is not None) == (rec["criterion"] == "fw-affordance")
+        assert (m.affordance_offsets_ is not None) == (rec["criterion"] != "fw")
