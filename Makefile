@@ -72,8 +72,8 @@ default-model: data_synth/demo-v9/manifest.json
 # base network trained on synthetic frames only, of the 51 test tools of category_split, with the catalogue's part
 # sizes (8000 steps, about 77 minutes on 2 cores), then fine-tuned 600 steps on the 47 shipped real frames with 4
 # augmented copies each and on synthetic frames sized by the rule on those frames (build/part_ranges.json), its
-# temperature (with or without an offset per affordance, chosen on halves of their tools: --calibration-criterion
-# auto) fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
+# temperature (alone or with logit offsets, as halves of their tools choose: --calibration-criterion auto)
+# fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
 # frames under other capture conditions (cloth supports, close-range and other-lab sensors), for such scenes
 build/cnn-base.npz: | venv
 	mkdir -p build

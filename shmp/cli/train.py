@@ -86,7 +86,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from shmp.cnn import CNNDetector, CNNMaterialDetector, require_torch
-from shmp.cnn.detector import AUTO_CRITERIA
+from shmp.cnn.detector import RECALIBRATION_CRITERIA
 from shmp.core.cluster import use_scheduler
 from shmp.core.errors import ConfigError, DataError, ShmpError
 from shmp.core.features import FEATURE_SETS, resolve_features
@@ -135,7 +135,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--calibration-data", action="append", default=None, metavar="DIR",
                         help="S-HMP: labelled frames (the split's training side) that do not train the SVM but refit "
                              "its softmax temperature afterwards, e.g. a few real frames beside synthetic --data")
-    parser.add_argument("--calibration-criterion", default="fw", choices=("fw", "nll") + AUTO_CRITERIA[1:] + ("auto",),
+    parser.add_argument("--calibration-criterion", default="fw", choices=RECALIBRATION_CRITERIA,
                         help="with --calibration-data: the temperature of the highest mean F^w of their probability "
                              "maps (fw, default) or of the lowest negative log-likelihood (nll); --method cnn also: "
                              "fw-offset (that temperature and one logit offset for all affordances), fw-affordance "

@@ -107,6 +107,12 @@ class _FwTable:
         return (float(per[ok].mean()) if ok.any() else -1.0), per
 
 
+def _best(candidates, scores, distance):
+    """The candidate of the highest score (NaN: none), ties broken by the smallest ``distance``."""
+    top = np.flatnonzero(scores >= np.nanmax(scores) - 1e-12)
+    return candidates[top[np.argmin(distance[top])]]
+
+
 def _network_bytes(config: CNNConfig, s: int, batch: int) -> int:
     """Bytes of a training step of one Table 3.1 network on ``batch`` crops of ``s`` pixels: activations kept
     for the backward pass and their gradients, weights with their gradients and Adam's two moments."""
@@ -738,27 +744,21 @@ class CNNDetector(BaseEstimator):
         grid = np.unique(np.append(grid, before))
         table.fill([(float(T), 0.0) for T in grid])
         scores = np.asarray([table.mean(frames, float(T))[0] for T in grid])
-        best = np.flatnonzero(scores >= scores.max() - 1e-12)
-        temperature = float(grid[best[np.argmin(np.abs(np.log(grid[best])))]])
+        temperature = float(_best(grid, scores, np.abs(np.log(grid))))
         info = {"temperatures": grid.tolist(), "scores": scores.tolist()}
         if criterion == "fw":
             return temperature, None, info
         offsets = np.asarray(OFFSETS, dtype=float)
         table.fill([(temperature, float(b)) for b in offsets])
+        at = [table.mean(frames, temperature, np.full(N_AFFORDANCES, b)) for b in offsets]
         if criterion == "fw-offset":
-            means = np.asarray([table.mean(frames, temperature, np.full(N_AFFORDANCES, b))[0] for b in offsets])
-            top = np.flatnonzero(means >= means.max() - 1e-12)
-            shared = float(offsets[top[np.argmin(np.abs(offsets[top]))]])
+            means = np.asarray([m for m, _ in at])
+            shared = float(_best(offsets, means, np.abs(offsets)))
             info.update(offset=shared, offsets=offsets.tolist(), offset_scores=means.tolist())
             return temperature, np.full(N_AFFORDANCES, shared), info
-        per_aff = np.asarray([table.mean(frames, temperature, np.full(N_AFFORDANCES, b))[1]
-                              for b in offsets])  # (offsets, 7)
-        chosen = np.zeros(N_AFFORDANCES)
-        for k in range(N_AFFORDANCES):
-            col = per_aff[:, k]
-            if np.isfinite(col).any():
-                top = np.flatnonzero(col >= np.nanmax(col) - 1e-12)
-                chosen[k] = offsets[top[np.argmin(np.abs(offsets[top]))]]
+        per_aff = np.asarray([per for _, per in at])  # (offsets, 7)
+        chosen = np.asarray([_best(offsets, col, np.abs(offsets)) if np.isfinite(col).any() else 0.0
+                             for col in per_aff.T], dtype=float)
         info.update(affordance_offsets=chosen.tolist(), offsets=offsets.tolist(),
                     affordance_scores=np.where(np.isfinite(per_aff), per_aff, -1.0).tolist())
         return temperature, chosen, info
