@@ -366,13 +366,24 @@ def test_nested_fold_ranges_come_from_the_training_frames_only(all_real):
 
 
 @pytest.mark.slow
-def test_real_benchmark_nested_generates_each_fold_from_its_training_frames(tiny_dataset, few_real, tmp_path):
+def test_real_benchmark_nested_generates_each_fold_from_its_training_frames(tiny_dataset, few_real, tmp_path,
+                                                                          monkeypatch):
     from pathlib import Path
 
     from shmp.core.errors import ShmpError
+    from shmp.experiments.real import run as real_run
     from shmp.experiments.real.nested import fold_part_ranges
     from shmp.io import UMDDataset
 
+    made, make = [], real_run.make_nested_fold
+
+    def spy(s, data, *a):
+        assert not any(id(fd.dataset) in data.features for fd in made)  # an earlier fold's features are released
+        fold, fd = make(s, data, *a)
+        made.append(fd)
+        return fold, fd
+
+    monkeypatch.setattr(real_run, "make_nested_fold", spy)
     out = tmp_path / "nested"
     res = real.run_real(tiny_dataset, few_real, out, preset="tiny", folds=3, modes=("optimistic", "nested"),
                         augment=0, n_jobs=1, cache_dir=tmp_path / "cache", progress=False)

@@ -84,6 +84,8 @@ def run_mode(s: RealSettings, data: RealData, mode: str, state: RunState) -> dic
                                              state.examples if last and not s.use_shmp else None)
             srf_fit += fit_seconds
             notes.append(note)
+        if fd is not None:  # the fold's own synthetic features: released before the next fold codes its data
+            del data.features[id(fd.dataset)]
         if s.progress:
             trained = (f"{len(fold.real_tr)} real frames and synthetic ones rendered on the fly" if s.use_cnn else
                        f"{len(fold.syn_tr)} synthetic + {len(fold.real_tr)} real frames (weight {fold.real_weight:.3g})")
