@@ -30,12 +30,15 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
+# one pytest worker per core, at most 4 (pytest-xdist; each worker builds the session's fixtures once)
+TEST_WORKERS ?= -n auto --maxprocesses 4
+
 test: venv
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q $(TEST_WORKERS) tests
 
 # the fast tests (under 2 minutes): no slow, cluster or subprocess tests
 test-fast: venv
-	$(PY) -m pytest -q tests -m "not slow and not cluster and not subprocess"
+	$(PY) -m pytest -q $(TEST_WORKERS) tests -m "not slow and not cluster and not subprocess"
 
 # synthetic data of a preset, generated once; data_synth/demo-v9: the demo preset with 9 views of each tool
 data_synth/demo-v%/manifest.json: | venv
