@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from shmp.core.errors import ConfigError, ModelFileError
 from shmp.io.modelfile import FORMAT_VERSION, _archive_bytes, _canonical_json, content_hash, load_model, save_model
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _arrays():
@@ -598,11 +602,13 @@ def test_shipped_cnns_record_their_recipe():
     from shmp.resources import CNN_CAPTURE_MODEL, CNN_MODEL, REAL_SAMPLE
 
     stems = {p.name[:-len("_rgb.jpg")] for p in (REAL_SAMPLE / "tools").glob("*/*_rgb.jpg")}
+    # the base's steps as the Makefile's build/cnn-base.npz recipe gives them
+    base_steps = int(re.search(r"bench/cnn_real\.py (\d+) build/cnn-base\.npz", (REPO / "Makefile").read_text())[1])
     for path, capture in ((CNN_MODEL, 0.0), (CNN_CAPTURE_MODEL, 0.5)):
         m = CNNDetector.load(path)
         assert m.capture_fraction == capture and m.warm_start and m.n_steps_done_ == 600
         assert set(m.part_ranges.frames) == stems and len(stems) == 47
-        assert m.data_manifest_["init"]["n_steps"] == 8000 and 0 < m.temperature_ < 1
+        assert m.data_manifest_["init"]["n_steps"] == base_steps and 0 < m.temperature_ < 1
         # calibrated as the nested headline is (make default-cnn: --calibration-criterion auto, halves of the 47 tools)
         rec = m.data_manifest_["recalibration"]
         assert rec["temperature"] == m.temperature_ and rec["n_frames"] == 47 * 5
