@@ -73,7 +73,7 @@ default-model: data_synth/demo-v9/manifest.json
 
 # the shipped CNN (the model of shmp predict with shmp[cnn]), make real METHOD=cnn's nested recipe on all 47 frames: a
 # base network trained on synthetic frames only, of the 51 test tools of category_split, with the catalogue's part
-# sizes (24000 steps, about 2.5 hours on one core of this 2-core machine), then fine-tuned 600 steps on the 47 shipped real frames with 4
+# sizes (24000 steps, about 2.3 hours on one core of this 2-core machine), then fine-tuned 600 steps on the 47 shipped real frames with 4
 # augmented copies each and on synthetic frames sized by the rule on those frames (build/part_ranges.json), its
 # temperature (alone or with logit offsets, as halves of their tools choose: --calibration-criterion auto)
 # fitted on the real frames (about 8 minutes); default-cnn-capture: the same with half the synthetic
