@@ -35,6 +35,13 @@ def print_time_table(models: dict, frames, call: str = "predict_proba", digits: 
     return out
 
 
+def tile(img, text: str, size: tuple, interpolation=cv2.INTER_AREA) -> np.ndarray:
+    """``img`` resized to ``size`` (width, height) with ``text`` written at its top left: one cell of a figure."""
+    t = np.ascontiguousarray(cv2.resize(img, size, interpolation=interpolation))
+    cv2.putText(t, text, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    return t
+
+
 def whole_frames(tools, n: int, **render):
     """``n`` synthetic 640x480 frames (seed 7: instances and scenes no shipped model trained on), cycling through
     ``tools`` and the turntable's views; ``render`` goes to :func:`shmp.synthetic.render_tool_frame`."""

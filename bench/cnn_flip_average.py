@@ -25,13 +25,6 @@ from shmp.io.splits import load_split
 from shmp.resources import CNN_MODEL
 
 
-def proba(z: np.ndarray, temperature: float, offsets) -> np.ndarray:
-    """HxWx8 maps as :meth:`CNNDetector.predict_proba` makes them from the (7, H, W) logits ``z``."""
-    b = np.zeros(7, np.float32) if offsets is None else np.asarray(offsets, np.float32)
-    p = 1.0 / (1.0 + np.exp(-(z - b[:, None, None]) / temperature))
-    return np.moveaxis(np.concatenate([np.prod(1.0 - p, axis=0, keepdims=True), p]), 0, -1)
-
-
 def main(n_frames: int = 24) -> None:
     model = load_estimator(CNN_MODEL)
     frames = whole_frames(sorted(load_split("category_split").train), n_frames)
@@ -44,13 +37,13 @@ def main(n_frames: int = 24) -> None:
         t0 = time.perf_counter()
         z = model.decision_function(frame)
         t1 = time.perf_counter()
-        z_avg = 0.5 * (z + model.decision_function(flip(frame, "horizontal"))[:, :, ::-1])
+        z_avg = np.ascontiguousarray(0.5 * (z + model.decision_function(flip(frame, "horizontal"))[:, :, ::-1]))
         t2 = time.perf_counter()
         seconds["plain"] += t1 - t0
         seconds["flip-averaged"] += t2 - t0
         for c, (temperature, offsets) in calibrations.items():
             for how, logits in (("plain", z), ("flip-averaged", z_avg)):
-                P = proba(logits, temperature, offsets)
+                P = model._proba_from_logits(logits, temperature, offsets)  # predict_proba's maps of these logits
                 labels = P.argmax(-1)
                 evs[c, how, "proba"].add(labels, P, frame.labels, frame.ranks)
                 evs[c, how, "one-hot"].add(labels, np.eye(8, dtype=np.float32)[labels], frame.labels, frame.ranks)

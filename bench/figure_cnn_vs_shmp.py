@@ -13,6 +13,7 @@ import sys
 
 import cv2
 import numpy as np
+from _common import tile  # bench/_common.py
 
 import shmp
 from shmp.experiments.plots import overlay_labels
@@ -29,22 +30,13 @@ for i, r in enumerate(ds.records):
         seen.add(r.category)
         picks.append(i)
 picks = picks[:n]
-side = 200
-
-
-def tile(img, text):
-    t = cv2.resize(img, (side, side), interpolation=cv2.INTER_NEAREST if img.dtype == np.uint8 else cv2.INTER_AREA)
-    t = np.ascontiguousarray(t)
-    cv2.putText(t, text, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
-    return t
-
-
+side = (200, 200)
 rows = []
 for i in picks:
     f = ds[i]
-    cells = [tile(f.rgb, f.id.tool), tile(overlay_labels(f.rgb, f.labels), "ground truth")]
+    cells = [tile(f.rgb, f.id.tool, side, cv2.INTER_NEAREST), tile(overlay_labels(f.rgb, f.labels), "ground truth", side, cv2.INTER_NEAREST)]
     for name, m in models.items():
-        cells.append(tile(overlay_labels(f.rgb, m.predict(f)), name))
+        cells.append(tile(overlay_labels(f.rgb, m.predict(f)), name, side, cv2.INTER_NEAREST))
     rows.append(np.concatenate(cells, 1))
 grid = np.concatenate(rows, 0)
 cv2.imwrite(out, cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])

@@ -13,7 +13,7 @@ import sys
 
 import cv2
 import numpy as np
-from _common import off_tool, whole_frames  # bench/_common.py
+from _common import off_tool, tile, whole_frames  # bench/_common.py
 
 from shmp import load_estimator
 from shmp.experiments.plots import overlay_labels
@@ -30,18 +30,12 @@ frames = whole_frames(sorted(load_split("category_split").train), n)
 size = (320, 240)
 
 
-def tile(img, text):
-    t = np.ascontiguousarray(cv2.resize(img, size, interpolation=cv2.INTER_AREA))
-    cv2.putText(t, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    return t
-
-
 rows = []
 for f in frames:
-    cells = [tile(f.rgb, f.id.tool), tile(overlay_labels(f.rgb, f.labels), "ground truth")]
+    cells = [tile(f.rgb, f.id.tool, size), tile(overlay_labels(f.rgb, f.labels), "ground truth", size)]
     for name, m in columns.items():
         labels = m.predict_frame(f).labels
-        cells.append(tile(overlay_labels(f.rgb, labels), f"{name}: {int(off_tool(labels, f.labels).sum())} px off"))
+        cells.append(tile(overlay_labels(f.rgb, labels), f"{name}: {int(off_tool(labels, f.labels).sum())} px off", size))
     rows.append(np.concatenate(cells, 1))
 cv2.imwrite(out, cv2.cvtColor(np.concatenate(rows, 0), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
 print(f"wrote {out}: {len(frames)} frames x (RGB, ground truth, {', '.join(columns)})")
